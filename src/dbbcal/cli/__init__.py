@@ -1,0 +1,58 @@
+"""The ``dbbcal`` command line.
+
+The CLI only wires: every verb lives in its own module of this package and calls the
+library. Verbs are imported lazily (only the one that runs), so a slow import in one
+verb does not slow the others down, and ``dbbcal --help`` stays fast.
+
+Exit codes (DESIGN.md): 0 success, 1 the computation failed, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import click
+
+from dbbcal.errors import DbbcalError
+
+# verb name -> "module:attribute" of its click command. Add a verb by adding a line.
+_VERBS: dict[str, str] = {
+    "robot": "dbbcal.cli.robot:robot",
+}
+
+
+class _LazyGroup(click.Group):
+    """A click group whose sub-commands are imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(_VERBS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        target = _VERBS.get(cmd_name)
+        if target is None:
+            return None
+        module_name, attr = target.split(":")
+        return getattr(importlib.import_module(module_name), attr)
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except DbbcalError as exc:
+            click.echo(f"dbbcal: error: {exc}", err=True)
+            sys.exit(exc.exit_code)
+
+
+@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="dbbcal")
+def main() -> None:
+    """Calibrate serial robots from double-ball-bar circular tests.
+
+    \b
+    Examples:
+      dbbcal demo --out demo-run           # the paper's experiment on a virtual cell
+      dbbcal robot show epson-c4-a901      # a preset's parameters
+      dbbcal circle evaluate P01.csv --length 150 --json
+
+    Shell completion (bash): eval "$(_DBBCAL_COMPLETE=bash_source dbbcal)"
+    """

@@ -1,0 +1,58 @@
+"""Exception types shared by the whole package.
+
+Every error a user can act on derives from :class:`DbbcalError` and carries the
+process exit code the command line uses for it (see DESIGN.md):
+
+* ``InputError`` (exit 2): a file or argument is wrong. The message names the file,
+  the row/key/field and what to do about it.
+* ``ComputationError`` (exit 1): the input was fine but the computation failed
+  (no convergence, nothing identifiable, unreachable targets).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+
+class DbbcalError(Exception):
+    """Base class of every error dbbcal raises on purpose."""
+
+    exit_code: int = 1
+
+
+class InputError(DbbcalError, ValueError):
+    """Bad input: the message says which file, which row or key, and the fix."""
+
+    exit_code = 2
+
+
+class ComputationError(DbbcalError):
+    """The computation could not be completed (no convergence, rank zero, ...)."""
+
+    exit_code = 1
+
+
+class UnreachableError(ComputationError):
+    """Inverse kinematics could not reach some targets.
+
+    Attributes
+    ----------
+    indices:
+        0-based indices of the targets that failed, in input order.
+    reasons:
+        One short reason per failed index: ``"out of reach"``, ``"joint limit"``
+        or ``"singular"`` (possibly followed by details).
+    """
+
+    def __init__(self, indices: Sequence[int], reasons: Sequence[str], message: str = ""):
+        self.indices = [int(i) for i in indices]
+        self.reasons = list(reasons)
+        if not message:
+            shown = ", ".join(
+                f"#{i} ({r})" for i, r in zip(self.indices[:10], self.reasons[:10], strict=False)
+            )
+            more = "" if len(self.indices) <= 10 else f" and {len(self.indices) - 10} more"
+            message = (
+                f"inverse kinematics failed for {len(self.indices)} target(s): {shown}{more}"
+            )
+        super().__init__(message)
