@@ -1,0 +1,341 @@
+"""The kinematic model of a serial arm: joints, conventions, parameters.
+
+A model is an immutable chain ``Base * J_1(q_1) * ... * J_n(q_n) * Tool``. Each joint
+transform is a product of elementary rotations/translations in one of three conventions
+(q is the joint variable):
+
+* ``dh`` (standard Denavit-Hartenberg): ``Rz(theta+q) Tz(d) Tx(a) Rx(alpha)``
+* ``hayati`` (standard DH with the Hayati angle, used for nearly parallel consecutive
+  axes; ``beta`` replaces ``d``): ``Rz(theta+q) Tx(a) Rx(alpha) Ry(beta)``
+* ``mdh`` (Craig's modified DH): ``Rx(alpha) Tx(a) Rz(theta+q) Tz(d)``; the joint's
+  ``alpha`` and ``a`` are Craig's alpha_{i-1}, a_{i-1}.
+
+For a prismatic joint q adds to ``d`` instead of ``theta``. Base and tool transforms are
+``Trans(x, y, z) Rz(rz) Ry(ry) Rx(rx)``.
+
+Every geometric quantity is a parameter, named ``theta1, d1, a1, alpha1`` (``theta2, a2,
+alpha2, beta2`` on a Hayati joint), ..., then ``base_x .. base_rz`` and ``tool_x .. tool_rz``.
+Lengths are mm, angles rad.
+
+Internally the chain is split at the joint variables into constant 4x4 segments
+``C_0 V_1(q_1) C_1 ... V_n(q_n) C_n`` (each V a pure rotation or translation about z);
+forward kinematics and the analytic Jacobians work on that form (see ``fk.py`` and
+``jacobian.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from dbbcal.kinematics.transforms import rot, trans
+
+CONVENTIONS = ("dh", "hayati", "mdh")
+JOINT_TYPES = ("revolute", "prismatic")
+FRAME_PARAMS = ("x", "y", "z", "rx", "ry", "rz")
+
+# Per convention: the parameters of a joint in order, and the elementary operations of its
+# transform as (parameter name or "q", "R"|"T", axis index).
+_JOINT_PARAMS = {
+    "dh": ("theta", "d", "a", "alpha"),
+    "hayati": ("theta", "a", "alpha", "beta"),
+    "mdh": ("theta", "d", "a", "alpha"),
+}
+_JOINT_OPS = {
+    "dh": (("theta", "R", 2), ("q", "R", 2), ("d", "T", 2), ("a", "T", 0), ("alpha", "R", 0)),
+    "hayati": (("theta", "R", 2), ("q", "R", 2), ("a", "T", 0), ("alpha", "R", 0),
+               ("beta", "R", 1)),
+    "mdh": (("alpha", "R", 0), ("a", "T", 0), ("theta", "R", 2), ("q", "R", 2), ("d", "T", 2)),
+}
+_FRAME_OPS = (("x", "T", 0), ("y", "T", 1), ("z", "T", 2), ("rz", "R", 2), ("ry", "R", 1),
+              ("rx", "R", 0))
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One joint: convention, geometric values (mm, rad) and optional limits (rad or mm).
+
+    ``d`` is ``None`` on a Hayati joint and ``beta`` is ``None`` otherwise.
+    """
+
+    convention: str
+    theta: float
+    a: float
+    alpha: float
+    d: float | None = 0.0
+    beta: float | None = None
+    joint_type: str = "revolute"
+    limits: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.convention not in CONVENTIONS:
+            raise ValueError(f"unknown convention {self.convention!r}; use one of {CONVENTIONS}")
+        if self.joint_type not in JOINT_TYPES:
+            raise ValueError(f"unknown joint type {self.joint_type!r}; use one of {JOINT_TYPES}")
+        if (self.convention == "hayati") != (self.beta is not None):
+            raise ValueError("a Hayati joint has beta and no d; other joints have d and no beta")
+        if self.convention == "hayati" and self.d is not None:
+            raise ValueError("a Hayati joint has beta instead of d; set d=None")
+        if self.convention == "hayati" and self.joint_type == "prismatic":
+            raise ValueError("a Hayati joint has no d, so it cannot be prismatic")
+        if self.limits is not None and not self.limits[0] < self.limits[1]:
+            raise ValueError(f"limits {self.limits} must be [lower, upper] with lower < upper")
+
+    @property
+    def param_keys(self) -> tuple[str, ...]:
+        return _JOINT_PARAMS[self.convention]
+
+    def values(self) -> tuple[float, ...]:
+        return tuple(getattr(self, k) for k in self.param_keys)
+
+
+@dataclass(frozen=True)
+class ParamOp:
+    """Where a parameter enters the chain: segment, constant prefix within it, op kind."""
+
+    segment: int          # index s of the constant segment C_s holding this factor
+    prefix: np.ndarray    # (4, 4) product of the factors of C_s before this one
+    kind: str             # "R" rotation or "T" translation
+    axis: int             # 0, 1, 2 = local x, y, z
+
+
+def _check_frame(values: Sequence[float] | None, what: str) -> np.ndarray:
+    arr = np.zeros(6) if values is None else np.asarray(values, dtype=float).reshape(-1)
+    if arr.shape != (6,):
+        raise ValueError(f"{what} must have 6 values [x, y, z, rx, ry, rz], got {arr.shape}")
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class RobotModel:
+    """An immutable serial-arm model. See the module docstring for the conventions.
+
+    Parameters
+    ----------
+    joints:
+        Joints from base to tool.
+    base, tool:
+        Six numbers ``[x, y, z, rx, ry, rz]`` (mm, rad): ``Trans(x,y,z) Rz(rz) Ry(ry) Rx(rx)``.
+    name, source:
+        Free text kept in the robot file (``source`` says where the numbers come from).
+    """
+
+    joints: tuple[Joint, ...]
+    base: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    tool: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    name: str = "robot"
+    source: str = ""
+    angle_unit: str = "deg"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "joints", tuple(self.joints))
+        if not self.joints:
+            raise ValueError("a robot needs at least one joint")
+        for label, value in (("base", self.base), ("tool", self.tool)):
+            arr = _check_frame(value, label)
+            arr.setflags(write=False)
+            object.__setattr__(self, label, arr)
+        if self.angle_unit not in ("deg", "rad"):
+            raise ValueError("angle_unit must be 'deg' or 'rad'")
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def n_joints(self) -> int:
+        return len(self.joints)
+
+    @cached_property
+    def param_names(self) -> list[str]:
+        """Parameter names: joint parameters (``theta1, d1, a1, alpha1``, ...), then
+        ``base_x .. base_rz`` and ``tool_x .. tool_rz``."""
+        names = [f"{k}{i}" for i, j in enumerate(self.joints, start=1) for k in j.param_keys]
+        names += [f"base_{k}" for k in FRAME_PARAMS] + [f"tool_{k}" for k in FRAME_PARAMS]
+        return names
+
+    @cached_property
+    def n_kinematic(self) -> int:
+        """Number of joint parameters (the first ``4 * n_joints`` entries of ``params``)."""
+        return 4 * self.n_joints
+
+    @cached_property
+    def params(self) -> np.ndarray:
+        """All parameter values in ``param_names`` order (mm, rad); read-only."""
+        vals = [v for j in self.joints for v in j.values()]
+        arr = np.concatenate([np.asarray(vals, dtype=float), self.base, self.tool])
+        arr.setflags(write=False)
+        return arr
+
+    @cached_property
+    def param_index(self) -> dict[str, int]:
+        return {n: i for i, n in enumerate(self.param_names)}
+
+    @cached_property
+    def is_length(self) -> np.ndarray:
+        """Boolean mask over ``params``: True for lengths (mm), False for angles (rad)."""
+        lengths = {"d", "a", "x", "y", "z"}
+        out = []
+        for n in self.param_names:
+            key = n.split("_", 1)[1] if "_" in n else n.rstrip("0123456789")
+            out.append(key in lengths)
+        return np.array(out)
+
+    @cached_property
+    def limits(self) -> np.ndarray:
+        """(n_joints, 2) joint limits; ``-inf, inf`` where a joint has none."""
+        lim = np.full((self.n_joints, 2), [-np.inf, np.inf])
+        for i, j in enumerate(self.joints):
+            if j.limits is not None:
+                lim[i] = j.limits
+        lim.setflags(write=False)
+        return lim
+
+    @cached_property
+    def prismatic(self) -> np.ndarray:
+        """(n_joints,) boolean: True where the joint variable is a length (mm)."""
+        return np.array([j.joint_type == "prismatic" for j in self.joints])
+
+    def with_params(self, values: Sequence[float] | np.ndarray) -> RobotModel:
+        """A new model with all parameters replaced (``values`` in ``param_names`` order)."""
+        v = np.asarray(values, dtype=float).reshape(-1)
+        if v.shape != self.params.shape:
+            raise ValueError(f"expected {self.params.size} parameter values, got {v.size}")
+        if not np.all(np.isfinite(v)):
+            bad = [self.param_names[i] for i in np.flatnonzero(~np.isfinite(v))]
+            raise ValueError(f"parameter values must be finite; not finite: {bad}")
+        joints, k = [], 0
+        for j in self.joints:
+            kw = dict(zip(j.param_keys, v[k:k + 4].tolist(), strict=True))
+            k += 4
+            joints.append(Joint(convention=j.convention, joint_type=j.joint_type,
+                                limits=j.limits, d=kw.pop("d", None), beta=kw.pop("beta", None),
+                                **kw))
+        n = 4 * self.n_joints
+        return RobotModel(tuple(joints), base=v[n:n + 6].copy(), tool=v[n + 6:n + 12].copy(),
+                          name=self.name, source=self.source, angle_unit=self.angle_unit)
+
+    def perturbed(self, deltas: Mapping[str, float]) -> RobotModel:
+        """A new model with ``deltas`` (``{name: delta}``, mm or rad) added to parameters."""
+        v = self.params.copy()
+        for name, delta in deltas.items():
+            if name not in self.param_index:
+                raise KeyError(f"unknown parameter {name!r}; known: {', '.join(self.param_names)}")
+            v[self.param_index[name]] += float(delta)
+        return self.with_params(v)
+
+    def with_tool(self, tool: Sequence[float]) -> RobotModel:
+        """A new model with another tool transform ``[x, y, z, rx, ry, rz]`` (mm, rad)."""
+        v = self.params.copy()
+        v[4 * self.n_joints + 6:] = _check_frame(tool, "tool")
+        return self.with_params(v)
+
+    # ------------------------------------------------------------------ chain form
+    def chain(self, params: np.ndarray | None = None) -> tuple[list[np.ndarray], list[ParamOp]]:
+        """Constant segments ``[C_0, ..., C_n]`` and, per parameter, where it enters.
+
+        ``params`` (optional, any float or complex dtype) overrides the model's values;
+        this is how complex-step derivative checks run through the same code.
+        """
+        p = self.params if params is None else np.asarray(params)
+        if p.shape != self.params.shape:
+            raise ValueError(f"expected {self.params.size} parameter values, got {p.shape}")
+        dtype = np.result_type(p.dtype, float)
+        value = dict(zip(self.param_names, p, strict=True))
+        ops: list[tuple[str | None, str, int]] = []  # (param name or None for q, kind, axis)
+        ops += [(f"base_{k}", kind, ax) for k, kind, ax in _FRAME_OPS]
+        for i, j in enumerate(self.joints, start=1):
+            for key, kind, ax in _JOINT_OPS[j.convention]:
+                if key == "q":
+                    ops.append((None, "T" if j.joint_type == "prismatic" else "R", 2))
+                else:
+                    ops.append((f"{key}{i}", kind, ax))
+        ops += [(f"tool_{k}", kind, ax) for k, kind, ax in _FRAME_OPS]
+
+        segments: list[np.ndarray] = []
+        where: dict[str, ParamOp] = {}
+        current = np.eye(4, dtype=dtype)
+        for name, kind, ax in ops:
+            if name is None:
+                segments.append(current)
+                current = np.eye(4, dtype=dtype)
+                continue
+            where[name] = ParamOp(len(segments), current.copy(), kind, ax)
+            factor = rot(ax, value[name]) if kind == "R" else trans(ax, value[name])
+            current = current @ factor
+        segments.append(current)
+        return segments, [where[n] for n in self.param_names]
+
+    @cached_property
+    def _segments(self) -> list[np.ndarray]:
+        segs = self.chain()[0]
+        for s in segs:
+            s.setflags(write=False)
+        return segs
+
+    @cached_property
+    def _param_ops(self) -> list[ParamOp]:
+        return self.chain()[1]
+
+    # ------------------------------------------------------------------ kinematics
+    def fk(self, q) -> np.ndarray:
+        """Tool transform(s) for joint values ``q`` (n,) or (N, n) (rad; mm if prismatic).
+
+        Returns (4, 4) or (N, 4, 4), mm.
+        """
+        from dbbcal.kinematics.fk import fk_transforms
+
+        return fk_transforms(self, q)
+
+    def fk_positions(self, q) -> np.ndarray:
+        """Tool-point position(s) only, the fast path: (3,) or (N, 3), mm."""
+        from dbbcal.kinematics.fk import fk_positions
+
+        return fk_positions(self, q)
+
+    def param_jacobian(self, q) -> np.ndarray:
+        """d(tool position)/d(params): (N, 3, P) for q of shape (N, n) (or (3, P) for (n,))."""
+        from dbbcal.kinematics.jacobian import param_jacobian
+
+        return param_jacobian(self, q)
+
+    def pose_param_jacobian(self, q) -> np.ndarray:
+        """d(position, orientation)/d(params): (N, 6, P); rows 3-5 are the rotation vector
+        of the small orientation change ``R' R^T`` in the base frame (rad per unit)."""
+        from dbbcal.kinematics.jacobian import pose_param_jacobian
+
+        return pose_param_jacobian(self, q)
+
+    def joint_jacobian(self, q) -> np.ndarray:
+        """Geometric joint Jacobian in the base frame: (N, 6, n) (or (6, n)); rows are
+        linear (mm per unit q) then angular velocity (rad per unit q)."""
+        from dbbcal.kinematics.jacobian import joint_jacobian
+
+        return joint_jacobian(self, q)
+
+    def ik(self, target, q0, **options) -> np.ndarray:
+        """Joint solution(s) nearest the seed ``q0`` reaching ``target`` (see ``ik.solve_ik``)."""
+        from dbbcal.kinematics.ik import solve_ik
+
+        return solve_ik(self, target, q0, **options)
+
+    def to_toml(self, path, force: bool = True) -> None:
+        """Write the model as a robot TOML file that :func:`dbbcal.load_robot` reads back
+        to the identical parameters (written atomically)."""
+        from dbbcal.kinematics.robot_file import write_robot
+
+        write_robot(self, path, force=force)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, RobotModel):
+            return NotImplemented
+        return (self.param_names == other.param_names
+                and np.array_equal(self.params, other.params)
+                and np.array_equal(self.limits, other.limits)
+                and [j.joint_type for j in self.joints] == [j.joint_type for j in other.joints])
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        conv = ",".join(j.convention for j in self.joints)
+        return f"RobotModel({self.name!r}, {self.n_joints} joints [{conv}])"

@@ -1,0 +1,220 @@
+"""Robot files (TOML): strict reading with messages that name file, joint and fix; exact writing.
+
+Format (DESIGN.md)::
+
+    name = "EPSON C4-A901"
+    angle_unit = "deg"          # or "rad"; lengths are mm
+    source = "where the numbers come from"
+    [[joints]]                  # base to tool
+    convention = "dh"           # "dh" | "mdh"; a "beta" key (instead of "d") makes it Hayati
+    type = "revolute"           # optional: "revolute" (default) | "prismatic"
+    theta = 90.0
+    d = 320.0
+    a = 100.0
+    alpha = 90.0
+    limits = [-170.0, 170.0]    # optional (angle unit, or mm for a prismatic joint)
+    [tool]                      # optional; [base] likewise
+    xyz = [0.0, 0.0, 0.0]
+    rpy = [0.0, 0.0, 0.0]       # roll, pitch, yaw: Trans(xyz) Rz(yaw) Ry(pitch) Rx(roll)
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from dbbcal.errors import InputError
+from dbbcal.kinematics.model import Joint, RobotModel
+
+TOP_KEYS = {"name", "angle_unit", "source", "description", "joints", "base", "tool"}
+JOINT_KEYS = {"convention", "type", "theta", "d", "a", "alpha", "beta", "limits", "name"}
+FRAME_KEYS = {"xyz", "rpy"}
+
+
+def _suggest(key: str, allowed: set[str]) -> str:
+    close = difflib.get_close_matches(key, sorted(allowed), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _number(value, where: str, src: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(f"{src}: {where} must be a number, got {value!r}; write e.g. 0.0")
+    if not math.isfinite(value):
+        raise InputError(f"{src}: {where} is {value!r}; it must be a finite number")
+    return float(value)
+
+
+def _vector(value, n: int, where: str, src: str) -> list[float]:
+    if not isinstance(value, list) or len(value) != n:
+        raise InputError(f"{src}: {where} must be a list of {n} numbers, got {value!r}")
+    return [_number(v, f"{where}[{i}]", src) for i, v in enumerate(value)]
+
+
+def robot_from_dict(doc: dict, src: str = "<robot>") -> RobotModel:
+    """Build a model from a parsed robot file, validating every key (InputError on fault)."""
+    unknown = set(doc) - TOP_KEYS
+    if unknown:
+        k = sorted(unknown)[0]
+        raise InputError(f"{src}: unknown top-level key {k!r}{_suggest(k, TOP_KEYS)}; "
+                         f"allowed keys: {', '.join(sorted(TOP_KEYS))}")
+    if "angle_unit" not in doc:
+        raise InputError(f'{src}: missing angle_unit; add angle_unit = "deg" (or "rad") at the '
+                         "top of the file (lengths are always mm)")
+    unit = doc["angle_unit"]
+    if unit not in ("deg", "rad"):
+        raise InputError(f'{src}: angle_unit = {unit!r}; it must be "deg" or "rad"')
+    to_rad = math.radians if unit == "deg" else float
+    joints_doc = doc.get("joints")
+    if not isinstance(joints_doc, list) or not joints_doc:
+        raise InputError(f"{src}: no [[joints]] tables; add one [[joints]] table per joint, "
+                         "base to tool")
+    joints = []
+    for i, jd in enumerate(joints_doc, start=1):
+        where = f"joint {i}"
+        if not isinstance(jd, dict):
+            raise InputError(f"{src}: {where} must be a [[joints]] table")
+        unknown = set(jd) - JOINT_KEYS
+        if unknown:
+            k = sorted(unknown)[0]
+            raise InputError(f"{src}: {where}: unknown key {k!r}{_suggest(k, JOINT_KEYS)}; "
+                             f"allowed: {', '.join(sorted(JOINT_KEYS))}")
+        conv = jd.get("convention")
+        if conv not in ("dh", "mdh"):
+            raise InputError(f'{src}: {where}: convention = {conv!r}; write convention = "dh" '
+                             'or "mdh" (add a beta key instead of d for a Hayati joint)')
+        jtype = jd.get("type", "revolute")
+        if jtype not in ("revolute", "prismatic"):
+            raise InputError(f'{src}: {where}: type = {jtype!r}; use "revolute" or "prismatic"')
+        has_d, has_beta = "d" in jd, "beta" in jd
+        if has_d and has_beta:
+            raise InputError(f"{src}: {where} has both d and beta; a Hayati joint uses beta "
+                             "instead of d: remove one of them")
+        if has_beta and conv != "dh":
+            raise InputError(f"{src}: {where}: beta (Hayati) is only defined with "
+                             'convention = "dh"; remove beta or change the convention')
+        required = ["theta", "a", "alpha"] + (["beta"] if has_beta else ["d"])
+        for key in required:
+            if key not in jd:
+                raise InputError(f"{src}: {where}: missing {key}; add {key} = 0.0 "
+                                 f"(every {'Hayati' if has_beta else conv} joint needs "
+                                 f"{', '.join(required)})")
+        vals = {k: _number(jd[k], f"{where}.{k}", src) for k in required}
+        limits = None
+        if "limits" in jd:
+            lo, hi = _vector(jd["limits"], 2, f"{where}.limits", src)
+            if not lo < hi:
+                raise InputError(f"{src}: {where}: limits = [{lo}, {hi}] are the wrong way "
+                                 "round; write [lower, upper] with lower < upper")
+            conv_lim = float if jtype == "prismatic" else to_rad
+            limits = (conv_lim(lo), conv_lim(hi))
+        if jtype == "prismatic" and has_beta:
+            raise InputError(f"{src}: {where}: a prismatic joint needs d, not beta")
+        joints.append(Joint(
+            convention="hayati" if has_beta else conv,
+            theta=to_rad(vals["theta"]), a=vals["a"], alpha=to_rad(vals["alpha"]),
+            d=None if has_beta else vals["d"], beta=to_rad(vals["beta"]) if has_beta else None,
+            joint_type=jtype, limits=limits))
+    frames = {}
+    for label in ("base", "tool"):
+        fd = doc.get(label, {})
+        if not isinstance(fd, dict):
+            raise InputError(f"{src}: [{label}] must be a table with xyz and rpy")
+        unknown = set(fd) - FRAME_KEYS
+        if unknown:
+            k = sorted(unknown)[0]
+            raise InputError(f"{src}: [{label}]: unknown key {k!r}{_suggest(k, FRAME_KEYS)}; "
+                             "allowed: xyz, rpy")
+        xyz = _vector(fd.get("xyz", [0.0, 0.0, 0.0]), 3, f"{label}.xyz", src)
+        rpy = [to_rad(v) for v in _vector(fd.get("rpy", [0.0, 0.0, 0.0]), 3, f"{label}.rpy", src)]
+        frames[label] = np.array(xyz + rpy)
+    for key in ("name", "source", "description"):
+        if key in doc and not isinstance(doc[key], str):
+            raise InputError(f"{src}: {key} must be a string")
+    return RobotModel(tuple(joints), base=frames["base"], tool=frames["tool"],
+                      name=doc.get("name", Path(src).stem), source=doc.get("source", ""),
+                      angle_unit=unit)
+
+
+def read_robot(path: str | os.PathLike) -> RobotModel:
+    """Read and validate a robot TOML file (InputError names file, joint and fix)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{p}: no such robot file; give a preset name "
+                         "(see `dbbcal robot list`) or the path of a robot TOML file") from None
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read the robot file ({exc.strerror})") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{p}: not valid TOML ({exc}); fix the syntax at that line") from None
+    return robot_from_dict(doc, str(p))
+
+
+def _exact_degrees(rad: float) -> float | None:
+    """A float ``deg`` with ``math.radians(deg) == rad`` exactly, or None if none is near."""
+    guess = math.degrees(rad)
+    cand = guess
+    for _ in range(8):
+        if math.radians(cand) == rad:
+            return cand
+        cand = math.nextafter(cand, math.inf if math.radians(cand) < rad else -math.inf)
+    return None
+
+
+def robot_to_dict(model: RobotModel) -> dict:
+    """The robot file of ``model`` as a dict, in its angle unit when that round-trips exactly
+    (each degree value is chosen so that converting it back gives the identical radian
+    value); otherwise in radians."""
+    angle_values = [j.theta for j in model.joints] + [j.alpha for j in model.joints]
+    angle_values += [j.beta for j in model.joints if j.beta is not None]
+    angle_values += [v for j in model.joints if j.limits and j.joint_type == "revolute"
+                     for v in j.limits]
+    angle_values += list(model.base[3:]) + list(model.tool[3:])
+    unit = model.angle_unit
+    if unit == "deg" and any(_exact_degrees(float(v)) is None for v in angle_values):
+        unit = "rad"
+
+    def ang(v: float) -> float:
+        return float(v) if unit == "rad" else _exact_degrees(float(v))
+
+    doc: dict = {"name": model.name, "angle_unit": unit}
+    if model.source:
+        doc["source"] = model.source
+    joints = []
+    for j in model.joints:
+        jd: dict = {"convention": "mdh" if j.convention == "mdh" else "dh"}
+        if j.joint_type != "revolute":
+            jd["type"] = j.joint_type
+        jd["theta"] = ang(j.theta)
+        if j.d is not None:
+            jd["d"] = float(j.d)
+        jd["a"] = float(j.a)
+        jd["alpha"] = ang(j.alpha)
+        if j.beta is not None:
+            jd["beta"] = ang(j.beta)
+        if j.limits is not None:
+            conv = float if j.joint_type == "prismatic" else ang
+            jd["limits"] = [conv(j.limits[0]), conv(j.limits[1])]
+        joints.append(jd)
+    doc["joints"] = joints
+    for label, frame in (("base", model.base), ("tool", model.tool)):
+        if np.any(frame != 0.0):
+            doc[label] = {"xyz": [float(v) for v in frame[:3]],
+                          "rpy": [ang(v) for v in frame[3:]]}
+    return doc
+
+
+def write_robot(model: RobotModel, path: str | os.PathLike, force: bool = True) -> None:
+    """Write ``model`` as TOML atomically; :func:`read_robot` gives back identical params."""
+    import tomli_w
+
+    from dbbcal.fileio import atomic_write_text
+
+    atomic_write_text(path, tomli_w.dumps(robot_to_dict(model)), force=force)
