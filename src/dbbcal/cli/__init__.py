@@ -19,6 +19,7 @@ from dbbcal.errors import DbbcalError
 # verb name -> "module:attribute" of its click command. Add a verb by adding a line.
 _VERBS: dict[str, str] = {
     "robot": "dbbcal.cli.robot:robot",
+    "circle": "dbbcal.cli.circle:circle",
 }
 
 

@@ -1,0 +1,151 @@
+"""``dbbcal circle``: circular-test metrology verbs (``evaluate``)."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import click
+
+from dbbcal.errors import InputError
+
+
+@click.group()
+def circle() -> None:
+    """Circular (ballbar) test figures."""
+
+
+def _parse_centre(text: str | None):
+    if text is None:
+        return None
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) not in (2, 3) or not all(math.isfinite(v) for v in vals):
+        raise InputError(
+            f"--centre {text!r}: give 2 or 3 comma-separated numbers in mm, e.g. "
+            "--centre 35,571,120."
+        )
+    return vals + [0.0] * (3 - len(vals))
+
+
+@circle.command("evaluate")
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option(
+    "--length",
+    "length_mm",
+    type=float,
+    required=True,
+    help="Nominal (calibrated) bar length in mm; radius = length + deviation.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON (DESIGN.md keys).")
+@click.option(
+    "--plot",
+    "plot_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Also write the polar deviation plot (.png or .svg).",
+)
+@click.option("--force", is_flag=True, help="Replace an existing --plot file.")
+@click.option(
+    "--range",
+    "range_mm",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Instrument measuring range, +-mm; readings beyond it are rejected.",
+)
+@click.option(
+    "--centre",
+    "centre",
+    default=None,
+    help="Nominal centre X,Y[,Z] in mm, for position (x_mm, y_mm) data; "
+    "default the file's '# centre_mm' line, else the origin.",
+)
+def evaluate(
+    file: str,
+    length_mm: float,
+    as_json: bool,
+    plot_path: str | None,
+    force: bool,
+    range_mm: float,
+    centre: str | None,
+) -> None:
+    """Roundness and ISO 230-4 figures of one circle-test CSV.
+
+    FILE is a circle CSV (columns angle_deg, deviation_mm[, time_s, q1..qN], or
+    x_mm, y_mm[, z_mm] instead of deviation_mm). Prints the paper's RE, the LSC, MZC,
+    MCC and MIC circles (centres relative to the nominal centre, in the circle plane)
+    and the ISO 230-4 circular deviation G (LSC centre) and radial deviations F.
+
+    \b
+    Example:
+      dbbcal circle evaluate P01.csv --length 150 --json --plot P01.png
+    """
+    from dbbcal.fileio import check_writable
+    from dbbcal.metrology.circle_io import read_circle_csv
+    from dbbcal.metrology.evaluation import evaluate_circle
+
+    if not (math.isfinite(length_mm) and length_mm > 0):
+        raise InputError(f"--length {length_mm!r}: the bar length must be a positive number of mm.")
+    if not (math.isfinite(range_mm) and range_mm > 0):
+        raise InputError(f"--range {range_mm!r}: must be a positive number of mm.")
+    if plot_path is not None:
+        if not plot_path.lower().endswith((".png", ".svg")):
+            raise InputError(f"--plot {plot_path}: use a .png or .svg file name.")
+        check_writable(plot_path, force)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        data = read_circle_csv(file, range_mm=range_mm)
+    notes = [str(w.message) for w in caught]
+    for note in notes:
+        click.echo(f"dbbcal: warning: {note}", err=True)
+    t, r = data.profile(nominal_length_mm=length_mm, centre_mm=_parse_centre(centre))
+    result = evaluate_circle(t, r, length_mm)
+    if plot_path is not None:
+        from dbbcal.metrology.polar_plot import PolarTrace, plot_polar_deviation
+
+        label = data.meta.name if data.meta and data.meta.name else "measured"
+        plot_polar_deviation(
+            plot_path, [PolarTrace(t, r, label)], length_mm, force=force, title=None
+        )
+    if as_json:
+        out = result.to_dict()
+        out["source"] = data.source
+        out["coverage_deg"] = data.coverage_deg()
+        out["warnings"] = notes
+        click.echo(json.dumps(out, indent=2))
+        return
+    click.echo(_human(result, data.source, data.coverage_deg(), plot_path))
+
+
+def _human(result, source: str, coverage: float, plot_path: str | None) -> str:
+    um = 1e3
+    lines = [
+        f"{source}: {result.samples} samples, nominal radius {result.nominal_radius_mm:g} mm, "
+        f"coverage {coverage:.1f} deg",
+        f"  paper RE (nominal centre)     {result.re_mm * um:10.2f} um",
+        f"  ISO 230-4 G (LSC centre)      {result.G_lsc_mm * um:10.2f} um",
+    ]
+    if result.G_mzc_mm is not None:
+        lines.append(f"  ISO 230-4 G (MZC centre)      {result.G_mzc_mm * um:10.2f} um")
+    lines.append(
+        f"  ISO 230-4 F_max / F_min       {result.F_max_mm * um:+10.2f} / "
+        f"{result.F_min_mm * um:+.2f} um"
+    )
+    lines.append("  circle   centre u, v (mm)            radius (mm)      roundness (um)")
+    names = {"lsc": "LSC", "mzc": "MZC", "mcc": "MCC", "mic": "MIC"}
+    for key, name in names.items():
+        f = result.fits.get(key)
+        if f is None:
+            lines.append(f"  {name}      (not defined: the profile does not surround its centre)")
+            continue
+        lines.append(
+            f"  {name}   {f.centre_mm[0]:+12.6f} {f.centre_mm[1]:+12.6f}   "
+            f"{f.radius_mm:14.6f}   {f.roundness_mm * um:12.2f}"
+        )
+    if plot_path:
+        lines.append(f"  polar plot written to {plot_path}")
+    return "\n".join(lines)

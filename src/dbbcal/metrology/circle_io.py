@@ -1,0 +1,519 @@
+"""Circle-test data (the circle CSV of DESIGN.md): read, validate, write.
+
+File format
+-----------
+Optional metadata lines first, each ``# key: value`` with keys ``name``, ``centre_mm``
+(three numbers, comma separated, base frame), ``nominal_length_mm``, ``plane``
+(``xy`` | ``yz`` | ``zx``) and ``direction`` (``cw`` | ``ccw``); other ``#`` lines are
+comments. Then a header row and one row per sample, comma separated:
+
+* ``angle_deg`` (required): bar angle in the circle plane, degrees;
+* ``deviation_mm``: bar length minus nominal length, mm (DBB data), and/or
+  ``x_mm, y_mm[, z_mm]``: full tool-ball position, mm (simulation, laser tracker);
+  at least one of the two is required;
+* ``time_s`` (optional): sample time, seconds, strictly increasing;
+* ``q1 .. qN`` (optional): joint angles as logged by the controller, degrees.
+
+Every error is an :class:`~dbbcal.errors.InputError` naming the file, the line and
+column and the fix. An arc that does not close emits :class:`OpenArcWarning` with its
+coverage in degrees.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import re
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dbbcal.errors import InputError
+from dbbcal.fileio import atomic_write_text
+
+__all__ = [
+    "DEFAULT_RANGE_MM",
+    "CircleData",
+    "CircleMeta",
+    "OpenArcWarning",
+    "arc_coverage_deg",
+    "plane_axes",
+    "read_circle_csv",
+    "write_circle_csv",
+]
+
+DEFAULT_RANGE_MM = 1.0
+"""Default DBB measuring range, +-mm (PAPER_NOTES section 4)."""
+
+_FIXED_COLUMNS = ("time_s", "angle_deg", "deviation_mm", "x_mm", "y_mm", "z_mm")
+_Q_RE = re.compile(r"^q([1-9][0-9]*)$")
+_PLANES = {"xy": (0, 1, 2), "yz": (1, 2, 0), "zx": (2, 0, 1)}
+_META_KEYS = ("name", "centre_mm", "nominal_length_mm", "plane", "direction")
+
+
+class OpenArcWarning(UserWarning):
+    """The samples do not go all the way round the circle."""
+
+
+def plane_axes(plane: str) -> tuple[int, int, int]:
+    """Indices (u, v, normal) of the base-frame axes of a circle plane ``xy``/``yz``/``zx``.
+
+    The bar angle is measured from the u axis towards the v axis.
+    """
+    try:
+        return _PLANES[plane]
+    except KeyError:
+        raise InputError(
+            f"plane {plane!r} is not one of {sorted(_PLANES)}; use 'xy' for a horizontal circle."
+        ) from None
+
+
+@dataclass(frozen=True)
+class CircleMeta:
+    """What a circle test was: name, centre ball (3,) mm, bar length mm, plane, direction."""
+
+    name: str = ""
+    centre_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    nominal_length_mm: float | None = None
+    plane: str = "xy"
+    direction: str = "ccw"
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.centre_mm, dtype=float).reshape(-1)
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise InputError(f"circle metadata: centre_mm must be 3 finite numbers; got {c!r}.")
+        object.__setattr__(self, "centre_mm", c)
+        plane_axes(self.plane)
+        if self.direction not in ("cw", "ccw"):
+            raise InputError(
+                f"circle metadata: direction {self.direction!r} must be 'cw' or 'ccw'."
+            )
+        if self.nominal_length_mm is not None:
+            L = float(self.nominal_length_mm)
+            if not (math.isfinite(L) and L > 0):
+                raise InputError(
+                    f"circle metadata: nominal_length_mm must be a positive number; got {L!r}."
+                )
+            object.__setattr__(self, "nominal_length_mm", L)
+
+
+@dataclass
+class CircleData:
+    """One circle test, as arrays.
+
+    Attributes
+    ----------
+    angle_deg:
+        (N,) bar angle in the circle plane, degrees.
+    deviation_mm:
+        (N,) DBB reading (bar length minus nominal length), mm, or None.
+    time_s:
+        (N,) sample times, s, strictly increasing, or None.
+    joints_deg:
+        (N, n) joint angles, degrees, or None.
+    xyz_mm:
+        (N, 2) or (N, 3) tool-ball positions, mm, or None.
+    source:
+        Where the data came from (file path), used in messages.
+    meta:
+        Optional :class:`CircleMeta`.
+    """
+
+    angle_deg: np.ndarray
+    deviation_mm: np.ndarray | None = None
+    time_s: np.ndarray | None = None
+    joints_deg: np.ndarray | None = None
+    xyz_mm: np.ndarray | None = None
+    source: str = "<memory>"
+    meta: CircleMeta | None = None
+
+    def __post_init__(self) -> None:
+        src = self.source
+        a = np.asarray(self.angle_deg, dtype=float)
+        if a.ndim != 1 or a.size == 0:
+            raise InputError(f"{src}: angle_deg must be a non-empty 1-D array; got {a.shape}.")
+        n = a.size
+        self.angle_deg = a
+
+        def vec(name, v, cols=None):
+            if v is None:
+                return None
+            v = np.asarray(v, dtype=float)
+            want = (n,) if cols is None else None
+            ok = v.shape == want if cols is None else (v.ndim == 2 and v.shape[0] == n)
+            if cols is not None and ok:
+                ok = v.shape[1] in cols
+            if not ok:
+                raise InputError(
+                    f"{src}: {name} has shape {v.shape}; expected "
+                    + (f"({n},)" if cols is None else f"({n}, k), k in {min(cols)}..{max(cols)}")
+                    + " to match angle_deg."
+                )
+            return v
+
+        self.deviation_mm = vec("deviation_mm", self.deviation_mm)
+        self.time_s = vec("time_s", self.time_s)
+        self.joints_deg = vec("joints_deg", self.joints_deg, cols=range(1, 100))
+        self.xyz_mm = vec("xyz_mm", self.xyz_mm, cols=(2, 3))
+        if self.deviation_mm is None and self.xyz_mm is None:
+            raise InputError(
+                f"{src}: neither deviation_mm nor xyz_mm given; a circle test needs one of them."
+            )
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples N."""
+        return int(self.angle_deg.size)
+
+    def profile(
+        self,
+        nominal_length_mm: float | None = None,
+        centre_mm=None,
+        plane: str | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The measured profile about the nominal centre: (angle_rad (N,), radius_mm (N,)).
+
+        DBB data: angle = ``angle_deg`` in radians, radius = nominal length + deviation
+        (``nominal_length_mm`` or ``meta.nominal_length_mm`` required). Position data
+        (only when there is no ``deviation_mm``): the positions minus the centre
+        (``centre_mm`` or ``meta.centre_mm``; for 2-column positions its first two
+        components), projected on the plane (``plane`` or ``meta.plane``, default xy);
+        angle and radius are those of the actual point.
+        """
+        meta = self.meta or CircleMeta()
+        if self.deviation_mm is not None:
+            L = nominal_length_mm if nominal_length_mm is not None else meta.nominal_length_mm
+            if L is None:
+                raise InputError(
+                    f"{self.source}: the nominal bar length is needed to turn deviations into "
+                    "radii; pass --length MM (or add '# nominal_length_mm: ...' to the file)."
+                )
+            if not (math.isfinite(float(L)) and float(L) > 0):
+                raise InputError(f"{self.source}: nominal length {L!r} must be positive, in mm.")
+            return np.radians(self.angle_deg), float(L) + self.deviation_mm
+        c = np.asarray(centre_mm if centre_mm is not None else meta.centre_mm, dtype=float)
+        p = self.xyz_mm
+        if p.shape[1] == 2:
+            d = p - c.reshape(-1)[:2]
+            u, v = d[:, 0], d[:, 1]
+        else:
+            iu, iv, _ = plane_axes(plane or meta.plane)
+            d = p - c.reshape(3)
+            u, v = d[:, iu], d[:, iv]
+        return np.arctan2(v, u), np.hypot(u, v)
+
+    def coverage_deg(self) -> float:
+        """Angular coverage of the samples, degrees (360 minus the largest angular gap)."""
+        return arc_coverage_deg(self.angle_deg)
+
+
+def arc_coverage_deg(angle_deg) -> float:
+    """360 degrees minus the largest gap between angularly adjacent samples, degrees."""
+    a = np.sort(np.mod(np.asarray(angle_deg, dtype=float), 360.0))
+    if a.size < 2:
+        return 0.0
+    gaps = np.diff(np.r_[a, a[0] + 360.0])
+    return float(360.0 - gaps.max())
+
+
+def _check_closure(angle_deg: np.ndarray, source: str) -> None:
+    a = np.sort(np.mod(angle_deg, 360.0))
+    if a.size < 2:
+        return
+    gaps = np.diff(np.r_[a, a[0] + 360.0])
+    typical = float(np.median(gaps))
+    largest = float(gaps.max())
+    if largest > max(3.0 * typical, 1.0):
+        warnings.warn(
+            f"{source}: the arc does not close: the samples cover {360.0 - largest:.1f} deg of "
+            f"360 (largest gap {largest:.1f} deg, typical step {typical:.3g} deg). Roundness "
+            "figures of an open arc are not those of a full circle; record a full turn.",
+            OpenArcWarning,
+            stacklevel=3,
+        )
+
+
+# ------------------------------------------------------------------------------- reading
+
+
+def _suggest(name: str) -> str:
+    known = [*_FIXED_COLUMNS, "q1"]
+    m = difflib.get_close_matches(name.lower(), known, n=1, cutoff=0.6)
+    return f" Did you mean {m[0]!r}?" if m else ""
+
+
+def _parse_meta(key: str, value: str, path: str, lineno: int) -> object:
+    where = f"{path}: line {lineno}, metadata {key!r}"
+    if key == "name":
+        return value
+    if key in ("plane", "direction"):
+        return value.lower()
+    try:
+        if key == "nominal_length_mm":
+            return float(value)
+        nums = [float(x) for x in value.replace(";", ",").split(",") if x.strip()]
+    except ValueError:
+        raise InputError(
+            f"{where}: {value!r} is not a number list; "
+            "write e.g. '# centre_mm: 35.0, 571.0, 120.0'."
+        ) from None
+    if len(nums) != 3:
+        raise InputError(f"{where}: needs 3 numbers (x, y, z in mm); got {len(nums)}.")
+    return np.array(nums)
+
+
+def read_circle_csv(
+    path: str | os.PathLike,
+    *,
+    range_mm: float | None = DEFAULT_RANGE_MM,
+) -> CircleData:
+    """Read and validate a circle CSV (format in the module docstring).
+
+    Parameters
+    ----------
+    path:
+        The CSV file.
+    range_mm:
+        Instrument measuring range, +-mm: a ``deviation_mm`` beyond it is an error
+        (None disables the check).
+
+    Returns
+    -------
+    CircleData
+        With ``source`` = the path and ``meta`` from the ``#`` lines (None if there
+        are none).
+
+    Raises
+    ------
+    InputError
+        Missing or misnamed columns (with the closest valid name), a cell that is not
+        a finite number (its line and column), a ragged row, ``time_s`` not strictly
+        increasing, a reading outside the range, fewer than 3 samples.
+    """
+    p = Path(path)
+    src = str(p)
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(f"{src}: no such file; check the path.") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{src}: cannot be read as UTF-8 text ({exc}).") from None
+
+    lines = text.splitlines()
+    meta_kw: dict[str, object] = {}
+    header_line = None
+    i = 0
+    for i, raw in enumerate(lines):
+        s = raw.strip()
+        if not s:
+            continue
+        if s.startswith("#"):
+            body = s[1:].strip()
+            if ":" in body:
+                key, value = (x.strip() for x in body.split(":", 1))
+                if key in _META_KEYS:
+                    meta_kw[key] = _parse_meta(key, value, src, i + 1)
+                elif difflib.get_close_matches(key, _META_KEYS, n=1, cutoff=0.8):
+                    best = difflib.get_close_matches(key, _META_KEYS, n=1, cutoff=0.8)[0]
+                    raise InputError(
+                        f"{src}: line {i + 1}: unknown metadata key {key!r}; did you mean "
+                        f"{best!r}? Valid keys: {', '.join(_META_KEYS)}."
+                    )
+            continue
+        header_line = i
+        break
+    if header_line is None:
+        raise InputError(
+            f"{src}: no header row; the first non-comment line must name the columns, "
+            "e.g. 'angle_deg,deviation_mm'."
+        )
+    header = [h.strip() for h in lines[header_line].split(",")]
+    if len(header) == 1 and (";" in header[0] or "\t" in header[0]):
+        raise InputError(
+            f"{src}: line {header_line + 1}: the header has no commas; the circle CSV is comma "
+            "separated (found ';' or tabs). Save it with ',' as the separator."
+        )
+    col: dict[str, int] = {}
+    qcols: dict[int, int] = {}
+    for j, h in enumerate(header):
+        if h in col or (h.startswith("q") and _Q_RE.match(h) and int(h[1:]) in qcols):
+            raise InputError(f"{src}: line {header_line + 1}: column {h!r} appears twice.")
+        if h in _FIXED_COLUMNS:
+            col[h] = j
+            continue
+        m = _Q_RE.match(h)
+        if m:
+            qcols[int(m.group(1))] = j
+            continue
+        hint = _suggest(h)
+        if hint or not h:
+            raise InputError(
+                f"{src}: line {header_line + 1}, column {j + 1}: unknown column {h!r}.{hint} "
+                f"Valid columns: {', '.join(_FIXED_COLUMNS)}, q1..qN."
+            )
+        warnings.warn(f"{src}: column {h!r} is not a circle-CSV column; ignored.", stacklevel=2)
+    if "angle_deg" not in col:
+        near = [h for h in header if difflib.get_close_matches(h.lower(), ["angle_deg"], 1, 0.5)]
+        hint = f" (found {near[0]!r}: rename it to 'angle_deg', in degrees)" if near else ""
+        raise InputError(
+            f"{src}: line {header_line + 1}: required column 'angle_deg' is missing{hint}."
+        )
+    has_xy = "x_mm" in col or "y_mm" in col
+    if has_xy and not ("x_mm" in col and "y_mm" in col):
+        missing = "y_mm" if "x_mm" in col else "x_mm"
+        raise InputError(
+            f"{src}: line {header_line + 1}: position data needs both x_mm and y_mm; "
+            f"{missing!r} is missing."
+        )
+    if "z_mm" in col and not has_xy:
+        raise InputError(f"{src}: line {header_line + 1}: z_mm without x_mm and y_mm.")
+    if "deviation_mm" not in col and not has_xy:
+        raise InputError(
+            f"{src}: line {header_line + 1}: required column 'deviation_mm' is missing (or "
+            "give positions as x_mm, y_mm[, z_mm]). Columns found: " + ", ".join(header) + "."
+        )
+    if qcols and sorted(qcols) != list(range(1, len(qcols) + 1)):
+        gap = next(k for k in range(1, len(qcols) + 2) if k not in qcols)
+        raise InputError(
+            f"{src}: line {header_line + 1}: joint columns must be q1..qN without gaps; "
+            f"'q{gap}' is missing."
+        )
+
+    ncol = len(header)
+    rows: list[list[float]] = []
+    linenos: list[int] = []
+    for k in range(header_line + 1, len(lines)):
+        s = lines[k].strip()
+        if not s or s.startswith("#"):
+            continue
+        cells = [c.strip() for c in s.split(",")]
+        if len(cells) != ncol:
+            raise InputError(
+                f"{src}: line {k + 1}: {len(cells)} values for {ncol} columns; every row needs "
+                "one value per header column."
+            )
+        vals = []
+        for j, c in enumerate(cells):
+            try:
+                v = float(c)
+            except ValueError:
+                v = None
+            if v is None or not math.isfinite(v):
+                raise InputError(
+                    f"{src}: line {k + 1}, column {header[j]!r}: {c!r} is not a finite number; "
+                    "fix or delete that row."
+                )
+            vals.append(v)
+        rows.append(vals)
+        linenos.append(k + 1)
+    if len(rows) < 3:
+        raise InputError(
+            f"{src}: {len(rows)} data row(s); a circle test needs at least 3 samples "
+            "(normally hundreds or thousands)."
+        )
+    arr = np.array(rows)
+    lines_arr = np.array(linenos)
+
+    def get(name):
+        return arr[:, col[name]].copy() if name in col else None
+
+    t = get("time_s")
+    if t is not None:
+        bad = np.flatnonzero(np.diff(t) <= 0)
+        if bad.size:
+            k = int(bad[0]) + 1
+            raise InputError(
+                f"{src}: line {lines_arr[k]}, column 'time_s': {t[k]!r} s does not increase "
+                f"(previous sample {t[k - 1]!r} s); times must be strictly increasing. Sort "
+                "the rows by time or remove duplicated samples."
+            )
+    dev = get("deviation_mm")
+    if dev is not None and range_mm is not None:
+        bad = np.flatnonzero(np.abs(dev) > range_mm)
+        if bad.size:
+            k = int(bad[0])
+            raise InputError(
+                f"{src}: line {lines_arr[k]}, column 'deviation_mm': reading {dev[k]!r} mm is "
+                f"outside the instrument range +-{range_mm:g} mm ({bad.size} such rows). Check "
+                "that the file holds deviations (bar length minus nominal length), not bar "
+                "lengths, and the set-up; or allow a wider range (--range)."
+            )
+    xyz = None
+    if has_xy:
+        names = ["x_mm", "y_mm"] + (["z_mm"] if "z_mm" in col else [])
+        xyz = arr[:, [col[c] for c in names]]
+    joints = arr[:, [qcols[k] for k in sorted(qcols)]] if qcols else None
+    meta = None
+    if meta_kw:
+        try:
+            meta = CircleMeta(**meta_kw)
+        except InputError as exc:
+            raise InputError(f"{src}: {exc}") from None
+    data = CircleData(
+        angle_deg=get("angle_deg"),
+        deviation_mm=dev,
+        time_s=t,
+        joints_deg=joints,
+        xyz_mm=xyz,
+        source=src,
+        meta=meta,
+    )
+    _check_closure(data.angle_deg, src)
+    return data
+
+
+# ------------------------------------------------------------------------------- writing
+
+
+def _fmt(v: float) -> str:
+    return repr(float(v))
+
+
+def write_circle_csv(
+    path: str | os.PathLike,
+    data: CircleData,
+    force: bool = False,
+    meta: CircleMeta | None = None,
+) -> Path:
+    """Write ``data`` as a circle CSV that :func:`read_circle_csv` reads back exactly.
+
+    Columns: ``time_s`` (if any), ``angle_deg``, ``deviation_mm`` (if any),
+    ``x_mm, y_mm[, z_mm]`` (if any), ``q1..qN`` (if any); floats in shortest
+    round-trip form. ``meta`` (default ``data.meta``) is written as ``#`` lines.
+    The write is atomic; an existing file is refused unless ``force``.
+    """
+    meta = meta if meta is not None else data.meta
+    out: list[str] = []
+    if meta is not None:
+        out.append(f"# name: {meta.name}")
+        out.append("# centre_mm: " + ", ".join(_fmt(v) for v in meta.centre_mm))
+        if meta.nominal_length_mm is not None:
+            out.append(f"# nominal_length_mm: {_fmt(meta.nominal_length_mm)}")
+        out.append(f"# plane: {meta.plane}")
+        out.append(f"# direction: {meta.direction}")
+    cols: list[tuple[str, np.ndarray]] = []
+    if data.time_s is not None:
+        cols.append(("time_s", data.time_s))
+    cols.append(("angle_deg", data.angle_deg))
+    if data.deviation_mm is not None:
+        cols.append(("deviation_mm", data.deviation_mm))
+    if data.xyz_mm is not None:
+        for j, name in enumerate(("x_mm", "y_mm", "z_mm")[: data.xyz_mm.shape[1]]):
+            cols.append((name, data.xyz_mm[:, j]))
+    if data.joints_deg is not None:
+        for j in range(data.joints_deg.shape[1]):
+            cols.append((f"q{j + 1}", data.joints_deg[:, j]))
+    for name, v in cols:
+        if not np.all(np.isfinite(v)):
+            k = int(np.flatnonzero(~np.isfinite(v))[0])
+            raise InputError(
+                f"{path}: refusing to write a non-finite {name} at sample {k}; the reader "
+                "would reject the file."
+            )
+    out.append(",".join(name for name, _ in cols))
+    mat = np.column_stack([v for _, v in cols])
+    out.extend(",".join(_fmt(v) for v in row) for row in mat)
+    return atomic_write_text(path, "\n".join(out) + "\n", force=force)
