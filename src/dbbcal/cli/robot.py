@@ -1,0 +1,250 @@
+"""``dbbcal robot``: robot models (presets and TOML files): list, show, check, fk.
+
+Only wiring: every number comes from :mod:`dbbcal.kinematics`. Angles are printed in
+degrees, lengths in mm.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import click
+import numpy as np
+
+from dbbcal.errors import InputError
+
+_ROBOT_ARG_HELP = "a preset name (see `dbbcal robot list`) or the path of a robot TOML file"
+
+
+def _load(name_or_path: str):
+    from dbbcal.kinematics import load_robot
+
+    return load_robot(name_or_path)
+
+
+def _param_rows(model) -> list[dict]:
+    """One dict per parameter: name, value in file units (deg / mm), unit."""
+    rows = []
+    for name, value, is_len in zip(model.param_names, model.params, model.is_length,
+                                   strict=True):
+        rows.append({"name": name, "value": float(value) if is_len else math.degrees(value),
+                     "unit": "mm" if is_len else "deg"})
+    return rows
+
+
+def model_summary(model) -> dict:
+    """A JSON-able description of a model: joints, conventions, parameters, limits.
+
+    Angles in degrees (``*_deg`` keys), lengths in mm.
+    """
+    tool0 = model.fk(np.zeros(model.n_joints))
+    from dbbcal.kinematics.transforms import matrix_to_rpy
+
+    joints = []
+    for i, j in enumerate(model.joints, start=1):
+        jd = {"index": i, "convention": j.convention, "type": j.joint_type,
+              "theta_deg": math.degrees(j.theta), "a_mm": j.a,
+              "alpha_deg": math.degrees(j.alpha)}
+        if j.d is not None:
+            jd["d_mm"] = j.d
+        if j.beta is not None:
+            jd["beta_deg"] = math.degrees(j.beta)
+        if j.limits is not None:
+            conv = float if j.joint_type == "prismatic" else math.degrees
+            jd["limits"] = [conv(j.limits[0]), conv(j.limits[1])]
+        joints.append(jd)
+    return {
+        "name": model.name,
+        "source": model.source,
+        "n_joints": model.n_joints,
+        "n_params": len(model.param_names),
+        "joints": joints,
+        "base": {"xyz_mm": [float(v) for v in model.base[:3]],
+                 "rpy_deg": [math.degrees(v) for v in model.base[3:]]},
+        "tool": {"xyz_mm": [float(v) for v in model.tool[:3]],
+                 "rpy_deg": [math.degrees(v) for v in model.tool[3:]]},
+        "params": _param_rows(model),
+        "tool_at_zero": {"xyz_mm": [float(v) for v in tool0[:3, 3]],
+                         "rpy_deg": [math.degrees(v) for v in matrix_to_rpy(tool0)]},
+    }
+
+
+def _fmt(v: float | None, width: int = 10, prec: int = 4) -> str:
+    return " " * width if v is None else f"{v:{width}.{prec}f}"
+
+
+def _print_summary(s: dict) -> None:
+    click.echo(f"{s['name']}: {s['n_joints']} joints, {s['n_params']} parameters")
+    if s["source"]:
+        click.echo(f"source: {s['source']}")
+    click.echo("")
+    click.echo(f"{'joint':>5}  {'conv':<7}{'theta deg':>10}{'d mm':>10}{'a mm':>10}"
+               f"{'alpha deg':>10}{'beta deg':>10}  limits deg")
+    for j in s["joints"]:
+        lim = "" if "limits" not in j else f"[{j['limits'][0]:g}, {j['limits'][1]:g}]"
+        click.echo(f"{j['index']:>5}  {j['convention']:<7}{_fmt(j['theta_deg'])}"
+                   f"{_fmt(j.get('d_mm'))}{_fmt(j['a_mm'])}{_fmt(j['alpha_deg'])}"
+                   f"{_fmt(j.get('beta_deg'))}  {lim}")
+    for label in ("base", "tool"):
+        f = s[label]
+        click.echo(f"{label}: xyz = [{', '.join(f'{v:g}' for v in f['xyz_mm'])}] mm, "
+                   f"rpy = [{', '.join(f'{v:g}' for v in f['rpy_deg'])}] deg")
+    t = s["tool_at_zero"]
+    click.echo(f"tool point at q = 0: [{', '.join(f'{v:.4f}' for v in t['xyz_mm'])}] mm, "
+               f"rpy [{', '.join(f'{v:.4f}' for v in t['rpy_deg'])}] deg")
+
+
+@click.group()
+def robot() -> None:
+    """Robot models: presets, robot TOML files, forward kinematics.
+
+    \b
+    Examples:
+      dbbcal robot list
+      dbbcal robot show epson-c4-a901
+      dbbcal robot check my_robot.toml
+      dbbcal robot fk epson-c4-a901 --q 0,0,0,0,0,0
+    """
+
+
+@robot.command("list")
+@click.option("--json", "as_json", is_flag=True, help="Print the preset names as a JSON list.")
+def list_(as_json: bool) -> None:
+    """List the robot presets shipped with dbbcal.
+
+    \b
+    Example:
+      dbbcal robot list --json
+    """
+    from dbbcal.presets import list_presets
+
+    names = list_presets()
+    if as_json:
+        click.echo(json.dumps(names))
+        return
+    for name in names:
+        m = _load(name)
+        click.echo(f"{name:<16} {m.name} ({m.n_joints} joints)")
+
+
+@robot.command("show")
+@click.argument("robot_name", metavar="ROBOT")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print joints, parameters (deg, mm) and tool pose at q = 0 as JSON.")
+def show(robot_name: str, as_json: bool) -> None:
+    """Show the parameters of ROBOT (a preset name or a robot TOML file).
+
+    Angles in degrees, lengths in mm; also the tool point at q = 0.
+
+    \b
+    Examples:
+      dbbcal robot show epson-c4-a901
+      dbbcal robot show calibrated_robot.toml --json
+    """
+    summary = model_summary(_load(robot_name))
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        _print_summary(summary)
+
+
+@robot.command("check")
+@click.argument("robot_name", metavar="ROBOT")
+@click.option("--json", "as_json", is_flag=True, help="Print the checks as JSON.")
+@click.option("--quiet", is_flag=True, help="Print nothing on success (exit code only).")
+def check(robot_name: str, as_json: bool, quiet: bool) -> None:
+    """Validate ROBOT (a robot TOML file or a preset) and check it round-trips.
+
+    Reads the file strictly (unknown keys, missing values, bad units are named with the
+    fix; exit 2), writes it back to TOML in memory and checks that reading that gives
+    the identical parameters, and that forward kinematics at q = 0 and at the middle of
+    the joint limits is finite.
+
+    \b
+    Example:
+      dbbcal robot check my_robot.toml
+    """
+    import tomllib
+
+    import tomli_w
+
+    from dbbcal.kinematics import robot_from_dict
+    from dbbcal.kinematics.robot_file import robot_to_dict
+
+    model = _load(robot_name)
+    back = robot_from_dict(tomllib.loads(tomli_w.dumps(robot_to_dict(model))), "<round trip>")
+    roundtrip = bool(back == model)
+    lim = model.limits
+    bounded = np.isfinite(lim).all(axis=1)
+    mid = np.zeros(model.n_joints)
+    mid[bounded] = lim[bounded].mean(axis=1)
+    poses = model.fk(np.stack([np.zeros(model.n_joints), mid]))
+    finite = bool(np.all(np.isfinite(poses)))
+    result = {"robot": robot_name, "name": model.name, "n_joints": model.n_joints,
+              "n_params": len(model.param_names), "roundtrip_identical": roundtrip,
+              "fk_finite": finite, "ok": roundtrip and finite}
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+    elif not quiet:
+        click.echo(f"{robot_name}: {model.name}, {model.n_joints} joints "
+                   f"({', '.join(j.convention for j in model.joints)}), "
+                   f"{len(model.param_names)} parameters")
+        click.echo(f"  TOML round trip identical: {'yes' if roundtrip else 'NO'}")
+        click.echo(f"  forward kinematics finite: {'yes' if finite else 'NO'}")
+        if result["ok"]:
+            click.echo("  ok")
+    if not result["ok"]:
+        raise InputError(f"{robot_name}: the robot file does not round-trip or gives "
+                         "non-finite forward kinematics; check its values")
+
+
+def parse_joint_vector(text: str, n: int, option: str = "--q") -> list[float]:
+    """Parse ``"a,b,c,..."`` into ``n`` finite floats; InputError naming the option."""
+    try:
+        vals = [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        vals = []
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise InputError(f"{option} {text!r}: give {n} comma-separated finite numbers, one "
+                         f"per joint, e.g. {option} {','.join(['0'] * n)}")
+    return vals
+
+
+@robot.command("fk")
+@click.argument("robot_name", metavar="ROBOT")
+@click.option("--q", "q_texts", multiple=True, required=True,
+              help="Joint values q1,...,qN (degrees unless --rad; mm for prismatic joints). "
+              "Repeat for several poses.")
+@click.option("--rad", is_flag=True, help="Joint values are in radians.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print each pose as JSON: xyz_mm, rpy_deg and the 4x4 matrix (mm).")
+def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, as_json: bool) -> None:
+    """Forward kinematics of ROBOT: tool position (mm) and orientation (rpy, deg).
+
+    \b
+    Examples:
+      dbbcal robot fk epson-c4-a901 --q 0,0,0,0,0,0
+      dbbcal robot fk epson-c4-a901 --q 10,20,-30,0,45,0 --q 0,0,0,0,0,0 --json
+    """
+    from dbbcal.kinematics.transforms import matrix_to_rpy
+
+    model = _load(robot_name)
+    qs = np.array([parse_joint_vector(t, model.n_joints) for t in q_texts])
+    if not rad:
+        qs = np.where(model.prismatic, qs, np.radians(qs))
+    poses = model.fk(qs)
+    out = []
+    for q, T in zip(qs, poses, strict=True):
+        qshow = q if rad else np.where(model.prismatic, q, np.degrees(q))
+        out.append({"q": [float(v) for v in qshow], "q_unit": "rad" if rad else "deg",
+                    "xyz_mm": [float(v) for v in T[:3, 3]],
+                    "rpy_deg": [math.degrees(v) for v in matrix_to_rpy(T)],
+                    "matrix": [[float(v) for v in row] for row in T]})
+    if as_json:
+        click.echo(json.dumps(out if len(out) > 1 else out[0], indent=2))
+        return
+    for o in out:
+        click.echo(f"q = [{', '.join(f'{v:g}' for v in o['q'])}] {o['q_unit']}: "
+                   f"xyz = [{', '.join(f'{v:.4f}' for v in o['xyz_mm'])}] mm, "
+                   f"rpy = [{', '.join(f'{v:.4f}' for v in o['rpy_deg'])}] deg")
