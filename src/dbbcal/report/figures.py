@@ -1,0 +1,543 @@
+"""The standard figures of dbbcal reports, as functions of plain numpy data.
+
+Every function takes arrays (mm, rad unless the argument name says otherwise) and returns a
+:class:`matplotlib.figure.Figure` drawn on its own Agg canvas (pyplot's global state is
+never touched, so the functions are safe in tests, threads and headless machines). Save a
+figure with :func:`save_figure` (atomic, refuses to overwrite without ``force``) or pass it
+to :meth:`dbbcal.report.html.Report.add_figure`.
+
+Figures:
+
+* :func:`identifiability_figure`: singular-value spectrum with the rank tolerance, and
+  which parameters are identifiable;
+* :func:`parameter_figure`: identified minus nominal with +-2 std error bars, lengths in
+  um and angles in arcsec; :func:`parameter_rows` gives the same data as a table;
+* :func:`convergence_figure`: ||S|| (or the residual RMS) per iteration, log scale, one
+  or several runs;
+* :func:`polar_before_after`: one circle's radial deviation before/after (drawn by the
+  metrology engineer's :mod:`dbbcal.metrology.polar_plot`, written to a PNG/SVG file);
+* :func:`roundness_map`: roundness error over the working plane, before and after side
+  by side on one colour scale;
+* :func:`plane_bars`: per-plane roundness before/after;
+* :func:`residual_histogram`: residual distributions before/after;
+* :func:`interferometer_figure`: positional deviation along an axis per target and
+  direction, before/after; :func:`iso230_2_rows` gives the ISO 230-2 table.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "convergence_figure",
+    "figure_png_bytes",
+    "identifiability_figure",
+    "interferometer_figure",
+    "iso230_2_rows",
+    "parameter_figure",
+    "parameter_rows",
+    "plane_bars",
+    "polar_before_after",
+    "residual_histogram",
+    "roundness_map",
+    "save_figure",
+]
+
+BEFORE_COLOUR = "#c0392b"
+AFTER_COLOUR = "#1f77b4"
+_ARCSEC_PER_RAD = 180.0 / math.pi * 3600.0
+
+
+def _new_figure(width_in: float, height_in: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _vector(values, name: str, n: int | None = None) -> np.ndarray:
+    arr = np.asarray(values, dtype=float).reshape(-1)
+    if n is not None and arr.size != n:
+        raise ValueError(f"{name}: expected {n} values, got {arr.size}")
+    return arr
+
+
+def figure_png_bytes(fig, dpi: int = 110) -> bytes:
+    """The figure as PNG bytes."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
+
+
+def save_figure(fig, path: str | os.PathLike, force: bool = False, dpi: int = 110) -> Path:
+    """Write ``fig`` atomically as PNG or SVG (by suffix); refuses an existing file
+    unless ``force``."""
+    from dbbcal.errors import InputError
+    from dbbcal.fileio import atomic_write_bytes, check_writable
+
+    p = Path(path)
+    fmt = {".png": "png", ".svg": "svg"}.get(p.suffix.lower())
+    if fmt is None:
+        raise InputError(f"{p}: a figure is written as .png or .svg; change the suffix")
+    check_writable(p, force)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, dpi=dpi)
+    return atomic_write_bytes(p, buf.getvalue(), force=force)
+
+
+# ---------------------------------------------------------------------- identifiability
+def identifiability_figure(
+    param_names: Sequence[str],
+    identifiable: Sequence[bool],
+    singular_values: Sequence[float] | None = None,
+    tolerance: float | None = None,
+    title: str = "Identifiability",
+):
+    """Singular values of the scaled Jacobian (log scale, with the rank tolerance) and
+    the identifiable / unidentifiable parameters.
+
+    Parameters
+    ----------
+    param_names:
+        (P,) names of the parameters the analysis considered.
+    identifiable:
+        (P,) True where the parameter is identifiable.
+    singular_values:
+        (k,) singular values of the column-scaled Jacobian, any order (optional).
+    tolerance:
+        Rank tolerance on the singular values, same scale (optional; drawn as a line).
+    """
+    names = list(param_names)
+    ok = np.asarray(identifiable, dtype=bool).reshape(-1)
+    if ok.size != len(names):
+        raise ValueError(f"identifiable: expected {len(names)} flags, got {ok.size}")
+    with_sv = singular_values is not None and len(singular_values) > 0
+    fig = _new_figure(11.0 if with_sv else 7.0, max(3.2, 0.22 * len(names) + 1.0))
+    axes = fig.subplots(1, 2, width_ratios=[1.3, 1.0]) if with_sv else [fig.subplots()]
+    if with_sv:
+        ax = axes[0]
+        sv = np.sort(np.abs(_vector(singular_values, "singular_values")))[::-1]
+        floor = np.finfo(float).tiny
+        idx = np.arange(1, sv.size + 1)
+        above = sv > (tolerance if tolerance is not None else -1.0)
+        ax.semilogy(idx[above], np.maximum(sv[above], floor), "o", color=AFTER_COLOUR,
+                    label=f"above tolerance ({int(above.sum())})")
+        if (~above).any():
+            ax.semilogy(idx[~above], np.maximum(sv[~above], floor), "x", color=BEFORE_COLOUR,
+                        label=f"below tolerance ({int((~above).sum())})")
+        if tolerance is not None:
+            ax.axhline(tolerance, color="0.3", ls="--", lw=1, label=f"tolerance {tolerance:.2g}")
+        ax.set_xlabel("index")
+        ax.set_ylabel("singular value (scaled Jacobian)")
+        ax.set_title("Singular values")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize="small")
+    ax = axes[-1]
+    y = np.arange(len(names))[::-1]
+    colours = [AFTER_COLOUR if o else BEFORE_COLOUR for o in ok]
+    ax.barh(y, np.ones(len(names)), color=colours, height=0.8)
+    for yi, n, o in zip(y, names, ok, strict=True):
+        ax.text(0.03, yi, f"{n}: {'identifiable' if o else 'not identifiable'}",
+                va="center", ha="left", color="white", fontsize=8)
+    ax.set_xlim(0, 1)
+    ax.set_ylim(-0.6, len(names) - 0.4)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(f"{int(ok.sum())} of {len(names)} identifiable")
+    fig.suptitle(title)
+    return fig
+
+
+# ---------------------------------------------------------------------- parameters
+def parameter_rows(
+    param_names: Sequence[str],
+    nominal: Sequence[float],
+    identified: Sequence[float],
+    std: Sequence[float | None],
+    identifiable: Sequence[bool],
+    is_length: Sequence[bool],
+) -> tuple[list[str], list[list]]:
+    """Headers and rows of the parameter table: lengths in mm, angles in degrees;
+    the change and its standard error in um or arcsec.
+
+    ``std`` may hold ``None`` or NaN where no standard error exists (parameter held).
+    """
+    names = list(param_names)
+    n = len(names)
+    nom, ide = _vector(nominal, "nominal", n), _vector(identified, "identified", n)
+    sd = np.array([np.nan if s is None else float(s) for s in std], dtype=float)
+    if sd.size != n:
+        raise ValueError(f"std: expected {n} values, got {sd.size}")
+    ok = np.asarray(identifiable, dtype=bool).reshape(-1)
+    is_len = np.asarray(is_length, dtype=bool).reshape(-1)
+    headers = ["parameter", "unit", "nominal", "identified", "change", "std of change",
+               "change unit", "identifiable"]
+    rows = []
+    for i, name in enumerate(names):
+        if is_len[i]:
+            unit, scale, cunit = "mm", 1.0, "um"
+            nv, iv = nom[i], ide[i]
+            k = 1e3
+        else:
+            unit, scale, cunit = "deg", 180.0 / math.pi, "arcsec"
+            nv, iv = nom[i] * scale, ide[i] * scale
+            k = _ARCSEC_PER_RAD
+        change = (ide[i] - nom[i]) * k
+        std_txt = "" if not np.isfinite(sd[i]) else f"{sd[i] * k:.4g}"
+        rows.append([name, unit, f"{nv:.6f}", f"{iv:.6f}", f"{change:.4g}", std_txt, cunit,
+                     "yes" if ok[i] else "no (held at nominal)"])
+    return headers, rows
+
+
+def parameter_figure(
+    param_names: Sequence[str],
+    nominal: Sequence[float],
+    identified: Sequence[float],
+    std: Sequence[float | None],
+    identifiable: Sequence[bool],
+    is_length: Sequence[bool],
+    title: str = "Identified parameter changes (identified - nominal), +-2 std",
+):
+    """Bars of identified minus nominal with +-2 std error bars: lengths (um) and angles
+    (arcsec) in two panels; unidentifiable parameters are drawn hollow at their (zero)
+    change."""
+    names = list(param_names)
+    n = len(names)
+    nom, ide = _vector(nominal, "nominal", n), _vector(identified, "identified", n)
+    sd = np.array([np.nan if s is None else float(s) for s in std], dtype=float)
+    ok = np.asarray(identifiable, dtype=bool).reshape(-1)
+    is_len = np.asarray(is_length, dtype=bool).reshape(-1)
+    groups = [(is_len, 1e3, "length change (um)"),
+              (~is_len, _ARCSEC_PER_RAD, "angle change (arcsec)")]
+    groups = [g for g in groups if g[0].any()]
+    fig = _new_figure(11.0, 3.3 * len(groups))
+    axes = np.atleast_1d(fig.subplots(len(groups), 1, squeeze=False)[:, 0])
+    for ax, (mask, k, label) in zip(axes, groups, strict=True):
+        idx = np.flatnonzero(mask)
+        x = np.arange(idx.size)
+        change = (ide[idx] - nom[idx]) * k
+        err = np.where(np.isfinite(sd[idx]), 2 * sd[idx] * k, 0.0)
+        good = ok[idx]
+        ax.bar(x[good], change[good], yerr=err[good], color=AFTER_COLOUR, capsize=3,
+               label="identified")
+        if (~good).any():
+            ax.bar(x[~good], change[~good], fill=False, edgecolor=BEFORE_COLOUR,
+                   hatch="//", label="not identifiable (held)")
+        ax.axhline(0, color="0.2", lw=0.8)
+        ax.set_xticks(x, [names[i] for i in idx], rotation=60, fontsize=8)
+        ax.set_ylabel(label)
+        ax.grid(True, axis="y", alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.suptitle(title)
+    return fig
+
+
+# ---------------------------------------------------------------------- convergence
+def convergence_figure(
+    runs: Sequence[float] | Mapping[str, Sequence[float]],
+    accepted: Sequence[bool] | Mapping[str, Sequence[bool]] | None = None,
+    ylabel: str = "||S|| (mm)",
+    title: str = "Convergence",
+    reference: Mapping[str, Sequence[float]] | None = None,
+):
+    """||S|| per iteration on a log scale (iteration 0 is the start).
+
+    Parameters
+    ----------
+    runs:
+        One sequence of values (iteration 0, 1, ...) or ``{label: sequence}``.
+    accepted:
+        Optional per-iteration flags (same shapes as ``runs``): rejected steps are
+        drawn as red crosses.
+    reference:
+        Optional ``{label: sequence}`` drawn dashed (e.g. the paper's values).
+    """
+    series = dict(runs) if isinstance(runs, Mapping) else {"": runs}
+    flags = (dict(accepted) if isinstance(accepted, Mapping)
+             else {"": accepted} if accepted is not None else {})
+    fig = _new_figure(7.5, 4.5)
+    ax = fig.subplots()
+    tiny = np.finfo(float).tiny
+    for label, values in series.items():
+        v = _vector(values, f"runs[{label!r}]")
+        if v.size == 0:
+            continue
+        it = np.arange(v.size)
+        line = ax.semilogy(it, np.maximum(v, tiny), "o-", label=label or None)[0]
+        f = flags.get(label)
+        if f is not None:
+            f = np.asarray(f, dtype=bool).reshape(-1)
+            if f.size == v.size and (~f).any():
+                ax.semilogy(it[~f], np.maximum(v[~f], tiny), "x", color=BEFORE_COLOUR,
+                            ms=9, label=f"{label + ': ' if label else ''}rejected step")
+        del line
+    for label, values in (reference or {}).items():
+        v = _vector(values, f"reference[{label!r}]")
+        ax.semilogy(np.arange(v.size), np.maximum(v, tiny), "s--", alpha=0.6,
+                    label=f"{label}")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.xaxis.get_major_locator().set_params(integer=True)
+    if any(series) or reference:
+        ax.legend(fontsize="small")
+    return fig
+
+
+# ---------------------------------------------------------------------- circles
+def polar_before_after(
+    path: str | os.PathLike,
+    angle_rad: Sequence[float],
+    radius_before_mm: Sequence[float],
+    radius_after_mm: Sequence[float] | None,
+    nominal_radius_mm: float,
+    title: str | None = None,
+    force: bool = False,
+    angle_after_rad: Sequence[float] | None = None,
+) -> Path:
+    """One circle's magnified radial deviation before (and after) calibration, written
+    to ``path`` (.png or .svg) by :func:`dbbcal.metrology.polar_plot.plot_polar_deviation`.
+
+    ``radius_*_mm`` are (N,) radii about the nominal centre (bar length + deviation);
+    ``angle_after_rad`` defaults to ``angle_rad``. Returns the path written.
+    """
+    from dbbcal.metrology.polar_plot import PolarTrace, plot_polar_deviation
+
+    traces = [PolarTrace(np.asarray(angle_rad, float), np.asarray(radius_before_mm, float),
+                         "before")]
+    if radius_after_mm is not None:
+        ta = angle_rad if angle_after_rad is None else angle_after_rad
+        traces.append(PolarTrace(np.asarray(ta, float), np.asarray(radius_after_mm, float),
+                                 "after"))
+    return plot_polar_deviation(path, traces, nominal_radius_mm, title=title, force=force)
+
+
+def _map_panel(ax, xy: np.ndarray, values_um: np.ndarray, norm, cmap, names, title: str):
+    sc = None
+    if xy.shape[0] >= 4:
+        # a surface only where the centres span the plane (not all on one line)
+        centred = xy - xy.mean(axis=0)
+        if np.linalg.matrix_rank(centred, tol=1e-6 * max(1.0, np.abs(centred).max())) == 2:
+            sc = ax.tricontourf(xy[:, 0], xy[:, 1], values_um, levels=14, cmap=cmap,
+                                norm=norm, alpha=0.85)
+    pts = ax.scatter(xy[:, 0], xy[:, 1], c=values_um, cmap=cmap, norm=norm, s=70,
+                     edgecolors="black", linewidths=0.6, zorder=3)
+    for (x, y), v, nm in zip(xy, values_um, names, strict=True):
+        ax.annotate(f"{nm}\n{v:.0f}" if nm else f"{v:.0f}", (x, y), textcoords="offset points",
+                    xytext=(0, 7), ha="center", fontsize=6.5, zorder=4)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    return sc if sc is not None else pts
+
+
+def roundness_map(
+    centres_mm: Sequence[Sequence[float]],
+    re_before_mm: Sequence[float],
+    re_after_mm: Sequence[float] | None = None,
+    names: Sequence[str] | None = None,
+    title: str = "Roundness error over the working plane (um)",
+):
+    """Roundness error at each circle centre over the working plane: before and after
+    side by side on one colour scale (um), as the paper's Fig. 8.
+
+    ``centres_mm`` is (N, 2) or (N, 3) (x, y used); ``re_*_mm`` are (N,) in mm.
+    """
+    c = np.asarray(centres_mm, dtype=float)
+    if c.ndim != 2 or c.shape[1] not in (2, 3) or c.shape[0] == 0:
+        raise ValueError(f"centres_mm must be (N, 2) or (N, 3), got {c.shape}")
+    n = c.shape[0]
+    before = _vector(re_before_mm, "re_before_mm", n) * 1e3
+    after = None if re_after_mm is None else _vector(re_after_mm, "re_after_mm", n) * 1e3
+    labels = list(names) if names is not None else [""] * n
+    from matplotlib.colors import Normalize
+
+    allv = before if after is None else np.concatenate([before, after])
+    lo, hi = float(allv.min()), float(allv.max())
+    norm = Normalize(lo, hi if hi > lo else lo + 1.0)
+    cmap = "viridis"
+    panels = [("before", before)] + ([] if after is None else [("after", after)])
+    fig = _new_figure(6.0 * len(panels) + 1.0, 5.2)
+    axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
+    mappable = None
+    for ax, (label, vals) in zip(axes, panels, strict=True):
+        mappable = _map_panel(ax, c[:, :2], vals, norm, cmap, labels,
+                              f"{label}: mean {vals.mean():.1f} um")
+    fig.colorbar(mappable, ax=list(axes), label="roundness error RE (um)", shrink=0.85)
+    fig.suptitle(title)
+    return fig
+
+
+def plane_bars(
+    names: Sequence[str],
+    re_before_mm: Sequence[float],
+    re_after_mm: Sequence[float] | None = None,
+    title: str = "Roundness error per plane",
+):
+    """Per-plane roundness error before/after (um) with the means as dashed lines, as
+    the paper's Fig. 9."""
+    labels = list(names)
+    n = len(labels)
+    before = _vector(re_before_mm, "re_before_mm", n) * 1e3
+    after = None if re_after_mm is None else _vector(re_after_mm, "re_after_mm", n) * 1e3
+    fig = _new_figure(max(7.0, 0.32 * n + 2.5), 4.3)
+    ax = fig.subplots()
+    x = np.arange(n)
+    w = 0.4 if after is not None else 0.7
+    ax.bar(x - (w / 2 if after is not None else 0), before, w, color=BEFORE_COLOUR,
+           label=f"before (mean {before.mean():.1f} um)")
+    ax.axhline(before.mean(), color=BEFORE_COLOUR, ls="--", lw=1)
+    if after is not None:
+        ax.bar(x + w / 2, after, w, color=AFTER_COLOUR,
+               label=f"after (mean {after.mean():.1f} um)")
+        ax.axhline(after.mean(), color=AFTER_COLOUR, ls="--", lw=1)
+    ax.set_xticks(x, labels, rotation=60 if n > 10 else 0, fontsize=8)
+    ax.set_ylabel("roundness error RE (um)")
+    ax.set_title(title)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize="small")
+    return fig
+
+
+def residual_histogram(
+    residual_before_mm: Sequence[float],
+    residual_after_mm: Sequence[float] | None = None,
+    title: str = "Residuals of the observation model",
+    bins: int = 60,
+):
+    """Histograms of the residuals (measured minus model, um) before and after, with
+    their RMS in the legend."""
+    b = _vector(residual_before_mm, "residual_before_mm") * 1e3
+    a = None if residual_after_mm is None else _vector(residual_after_mm,
+                                                       "residual_after_mm") * 1e3
+    if b.size == 0:
+        raise ValueError("residual_before_mm is empty")
+    allv = b if a is None else np.concatenate([b, a])
+    lo, hi = float(allv.min()), float(allv.max())
+    if hi <= lo:
+        lo, hi = lo - 0.5, hi + 0.5
+    edges = np.linspace(lo, hi, bins + 1)
+    fig = _new_figure(7.5, 4.3)
+    ax = fig.subplots()
+    rms_b = float(np.sqrt(np.mean(b**2)))
+    ax.hist(b, bins=edges, color=BEFORE_COLOUR, alpha=0.55, label=f"before, RMS {rms_b:.3g} um")
+    if a is not None and a.size:
+        rms_a = float(np.sqrt(np.mean(a**2)))
+        ax.hist(a, bins=edges, color=AFTER_COLOUR, alpha=0.55,
+                label=f"after, RMS {rms_a:.3g} um")
+    ax.set_xlabel("residual (um)")
+    ax.set_ylabel("count")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    return fig
+
+
+# ---------------------------------------------------------------------- interferometer
+def _per_target(target: np.ndarray, dev: np.ndarray, direction: np.ndarray):
+    key = np.round(target / 1e-6).astype(np.int64)
+    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    t = target[first]
+    out = {}
+    for d in (1, -1):
+        mean = np.full(t.size, np.nan)
+        sd = np.full(t.size, np.nan)
+        for j in range(t.size):
+            sel = (inv == j) & (direction == d)
+            if sel.any():
+                mean[j] = dev[sel].mean()
+                sd[j] = dev[sel].std(ddof=1) if sel.sum() > 1 else 0.0
+        out[d] = (mean, sd)
+    return t, out
+
+
+def interferometer_figure(
+    target_mm: Sequence[float],
+    deviation_before_mm: Sequence[float],
+    direction: Sequence[int] | None = None,
+    deviation_after_mm: Sequence[float] | None = None,
+    axis_name: str = "X",
+    target_after_mm: Sequence[float] | None = None,
+    direction_after: Sequence[int] | None = None,
+):
+    """Positional deviation (measured - target, um) along one axis: every reading as a
+    dot, the mean per target and direction as a line with a +-2 s band; before and
+    after (optional) in two colours.
+
+    ``target_mm``, ``deviation_*_mm`` and ``direction`` (+1 up, -1 down; default all +1)
+    are (M,) arrays; the after data may have its own targets/directions.
+    """
+    fig = _new_figure(8.0, 4.6)
+    ax = fig.subplots()
+    sets = [("before", target_mm, deviation_before_mm, direction, BEFORE_COLOUR)]
+    if deviation_after_mm is not None:
+        sets.append(("after", target_after_mm if target_after_mm is not None else target_mm,
+                     deviation_after_mm,
+                     direction_after if direction_after is not None else direction,
+                     AFTER_COLOUR))
+    for label, tgt, dev, dirn, colour in sets:
+        t = _vector(tgt, f"{label} target_mm")
+        x = _vector(dev, f"{label} deviation_mm", t.size) * 1e3
+        d = (np.ones(t.size, dtype=int) if dirn is None
+             else np.asarray(dirn, dtype=int).reshape(-1))
+        if d.size != t.size:
+            raise ValueError(f"{label} direction: expected {t.size} values, got {d.size}")
+        ax.plot(t, x, ".", color=colour, alpha=0.35, ms=4)
+        tt, stats = _per_target(t, x, d)
+        for dv, ls, word in ((1, "-", "up"), (-1, "--", "down")):
+            mean, sd = stats[dv]
+            if np.isfinite(mean).any():
+                ax.plot(tt, mean, ls, color=colour, marker="o", ms=3,
+                        label=f"{label}, {word}: range {np.nanmax(mean) - np.nanmin(mean):.1f}"
+                        " um (means)")
+                ax.fill_between(tt, mean - 2 * sd, mean + 2 * sd, color=colour, alpha=0.12)
+    ax.axhline(0, color="0.2", lw=0.8)
+    ax.set_xlabel(f"target position along {axis_name} (mm)")
+    ax.set_ylabel("positional deviation (um)")
+    ax.set_title(f"Laser interferometer, {axis_name} axis")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    return fig
+
+
+_ISO_ROWS = (
+    ("A_mm", "A, accuracy"),
+    ("A_up_mm", "A up"),
+    ("A_down_mm", "A down"),
+    ("E_mm", "E, systematic positioning error"),
+    ("M_mm", "M, mean positioning error"),
+    ("R_mm", "R, repeatability"),
+    ("R_up_mm", "R up"),
+    ("R_down_mm", "R down"),
+    ("B_mm", "B, reversal error (max |B_j|)"),
+    ("B_mean_mm", "mean reversal error"),
+)
+
+
+def iso230_2_rows(results: Mapping[str, object]) -> tuple[list[str], list[list]]:
+    """Headers and rows of the ISO 230-2 table, in um, one column per result.
+
+    ``results`` maps a column label (e.g. ``"X before"``) to an
+    :class:`dbbcal.metrology.interferometer.Iso230_2Result` or its ``to_dict()``.
+    """
+    cols = {}
+    for label, res in results.items():
+        cols[label] = res if isinstance(res, Mapping) else res.to_dict()
+    headers = ["figure (um)", *cols]
+    rows = []
+    for key, text in _ISO_ROWS:
+        rows.append([text] + [f"{1e3 * float(c[key]):.2f}" if key in c else ""
+                              for c in cols.values()])
+    rows.append(["runs per direction"] + [str(c.get("runs", "")) for c in cols.values()])
+    return headers, rows
