@@ -1,0 +1,341 @@
+"""Inverse kinematics: batched damped Newton (Levenberg-Marquardt) nearest to a seed.
+
+For every target the iteration solves, by SVD, the damped step
+
+    dq = argmin ||J dq - e||^2 + lam ||dq||^2,   e = [p_t - p, w * log(R_t R^T)]
+
+where J is the geometric joint Jacobian (angular rows scaled by the length ``w``, so that
+millimetres and radians weigh alike), and adapts ``lam`` per target: a step that lowers
+the error is taken and ``lam`` shrinks, otherwise ``lam`` grows and the step is retried.
+Near the solution ``lam`` vanishes and the convergence is quadratic, so targets are met
+to 1e-9 mm and 1e-9 rad. Joint limits are respected by projection (clipping) after each
+step; revolute results are moved by whole turns to the value nearest the seed that lies
+within the limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dbbcal.errors import UnreachableError
+from dbbcal.kinematics.fk import as_joint_array, fk_frames
+from dbbcal.kinematics.jacobian import joint_jacobian_from_frames
+from dbbcal.kinematics.transforms import rotation_log
+
+TWO_PI = 2.0 * np.pi
+
+
+@dataclass
+class IKResult:
+    """Outcome of :func:`solve_ik_detailed` for N targets.
+
+    ``q`` (N, n) joint values (rad; mm for prismatic joints), ``converged`` (N,),
+    ``pos_err_mm`` (N,) and ``rot_err_rad`` (N,) remaining errors (``rot_err_rad`` is 0
+    with ``position_only``), ``iterations`` (N,), ``reasons`` (N,) "" where converged,
+    else "out of reach", "joint limit", "singular" or "did not converge" (+ details).
+    """
+
+    q: np.ndarray
+    converged: np.ndarray
+    pos_err_mm: np.ndarray
+    rot_err_rad: np.ndarray
+    iterations: np.ndarray
+    reasons: list[str]
+
+    @property
+    def failed(self) -> np.ndarray:
+        return np.flatnonzero(~self.converged)
+
+
+def _targets(model, target, position_only: bool) -> tuple[np.ndarray, bool]:
+    t = np.asarray(target, dtype=float)
+    if position_only:
+        single = t.shape == (3,)
+        t = t.reshape(-1, 3) if single or (t.ndim == 2 and t.shape[1] == 3) else None
+        if t is None:
+            raise ValueError(f"position targets must have shape (3,) or (N, 3); got "
+                             f"{np.shape(target)}")
+    else:
+        single = t.shape == (4, 4)
+        if single:
+            t = t[None]
+        if t.ndim != 3 or t.shape[1:] != (4, 4):
+            raise ValueError(f"pose targets must have shape (4, 4) or (N, 4, 4); got "
+                             f"{np.shape(target)} (pass position_only=True for (N, 3) points)")
+    if not np.all(np.isfinite(t)):
+        raise ValueError("targets contain NaN or infinite values; expected finite numbers")
+    return t, single
+
+
+def reach_bound_mm(model) -> float:
+    """An upper bound of the distance from the base origin the tool point can reach."""
+    total = float(np.linalg.norm(model.base[:3]) + np.linalg.norm(model.tool[:3]))
+    for j in model.joints:
+        d = abs(j.d) if j.d is not None else 0.0
+        if j.joint_type == "prismatic" and j.limits is not None:
+            d = abs(j.d) + max(abs(j.limits[0]), abs(j.limits[1]))
+        elif j.joint_type == "prismatic":
+            return np.inf
+        total += float(np.hypot(j.a, d))
+    return total
+
+
+def _rotation_weight(model) -> float:
+    """Length (mm) that makes one radian of orientation error weigh like ``w`` mm."""
+    return max(reach_bound_mm(model) / 2.0, 1.0) if np.isfinite(reach_bound_mm(model)) else 500.0
+
+
+def _errors(model, q, tgt, position_only, w):
+    frames, tool = fk_frames(model, q)
+    e_pos = tgt[:, :3, 3] - tool[:, :, 3] if not position_only else tgt - tool[:, :, 3]
+    jac = joint_jacobian_from_frames(model, frames, tool)
+    if position_only:
+        return e_pos, np.zeros(len(q)), e_pos, jac[:, :3]
+    e_rot = rotation_log(tgt[:, :3, :3] @ tool[:, :, :3].transpose(0, 2, 1))
+    e = np.concatenate([e_pos, w * e_rot], axis=1)
+    jac = jac.copy()
+    jac[:, 3:] *= w
+    return e_pos, np.linalg.norm(e_rot, axis=1), e, jac
+
+
+def _nearest_turn(model, q, seed):
+    """Shift revolute joints by whole turns to the value nearest the seed within limits."""
+    lo, hi = model.limits[:, 0], model.limits[:, 1]
+    k0 = np.round((seed - q) / TWO_PI)
+    best = q.copy()
+    for k in (k0 - 1.0, k0, k0 + 1.0):
+        cand = q + k * TWO_PI
+        ok = (cand >= lo) & (cand <= hi) & ~model.prismatic[None, :]
+        closer = np.abs(cand - seed) < np.abs(best - seed)
+        best = np.where(ok & closer, cand, best)
+    return best
+
+
+def solve_ik_detailed(model, target, q0, *, position_only: bool = False, path: bool = False,
+                      tol_mm: float = 1e-9, tol_rad: float = 1e-9, max_iter: int = 100,
+                      respect_limits: bool = True, restarts: int = 8) -> IKResult:
+    """Solve IK for N targets without raising for unreachable ones; see :func:`solve_ik`."""
+    tgt, _ = _targets(model, target, position_only)
+    n_tgt = tgt.shape[0]
+    seed, _ = as_joint_array(model, q0, "q0")
+    if seed.shape[0] == 1:
+        seed = np.repeat(seed, n_tgt, axis=0)
+    elif seed.shape[0] != n_tgt:
+        raise ValueError(f"q0 must have shape ({model.n_joints},) or ({n_tgt}, "
+                         f"{model.n_joints}) for {n_tgt} targets; got {np.shape(q0)}")
+    if path and n_tgt > 1:
+        res = _solve_path(model, tgt, seed[0], position_only, tol_mm, tol_rad, max_iter,
+                          respect_limits)
+        return _retry_failed(model, tgt, res.q, res, position_only, tol_mm, tol_rad, max_iter,
+                             respect_limits, restarts)
+    res = _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
+                       respect_limits)
+    return _retry_failed(model, tgt, seed, res, position_only, tol_mm, tol_rad, max_iter,
+                         respect_limits, restarts)
+
+
+def _retry_failed(model, tgt, seed, res, position_only, tol_mm, tol_rad, max_iter,
+                  respect_limits, restarts) -> IKResult:
+    """Retry the targets that failed from seeds scattered around their own seed.
+
+    A damped Newton iteration can stall against a joint limit or crawl along the narrow
+    valley of a near-singular wrist; a few deterministic restarts (fixed generator, seed
+    + N(0, 0.3 rad), twice the iterations) recover those, and the converged solution
+    nearest the seed is kept. Targets that still fail keep their diagnosis.
+    """
+    rng = np.random.default_rng(20261212)
+    lo, hi = model.limits[:, 0], model.limits[:, 1]
+    for _ in range(restarts):
+        bad = res.failed
+        if bad.size == 0:
+            break
+        trial_seed = np.clip(seed[bad] + rng.normal(0.0, 0.3, seed[bad].shape), lo, hi)
+        r = _solve_batch(model, tgt[bad], trial_seed, position_only, tol_mm, tol_rad,
+                         2 * max_iter, respect_limits)
+        for k, i in enumerate(bad):
+            if r.converged[k]:
+                res.q[i] = _nearest_turn(model, r.q[k:k + 1], seed[i:i + 1])[0]
+                res.converged[i] = True
+                res.pos_err_mm[i] = r.pos_err_mm[k]
+                res.rot_err_rad[i] = r.rot_err_rad[k]
+                res.iterations[i] += r.iterations[k]
+                res.reasons[i] = ""
+    return res
+
+
+def _damped_step(jac: np.ndarray, err: np.ndarray, lam: np.ndarray):
+    """Damped least-squares steps by SVD: (N, n) steps and the smallest singular values."""
+    u, s, vt = np.linalg.svd(jac, full_matrices=False)
+    denom = s * s + lam[:, None] * s[:, :1] ** 2
+    filt = np.divide(s, denom, out=np.zeros_like(s), where=denom > 0)
+    dq = np.einsum("nji,nj->ni", vt, filt * np.einsum("nji,nj->ni", u, err))
+    return dq, s[:, -1]
+
+
+def _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
+                 respect_limits) -> IKResult:
+    n_tgt = seed.shape[0]
+    lo, hi = (model.limits[:, 0], model.limits[:, 1]) if respect_limits else (-np.inf, np.inf)
+    w = _rotation_weight(model)
+    q = np.clip(seed, lo, hi)
+    pos_err = np.empty(n_tgt)
+    rot_err = np.empty(n_tgt)
+    iters = np.zeros(n_tgt, dtype=int)
+    sing_min = np.full(n_tgt, np.inf)
+    lam = np.full(n_tgt, 1e-6)   # damping relative to the largest squared singular value
+    nu = np.full(n_tgt, 2.0)
+    active = np.arange(n_tgt)
+    e_pos, e_rot, e, jac = _errors(model, q, tgt, position_only, w)
+    cost = np.einsum("ij,ij->i", e, e)
+    pos_err[:] = np.linalg.norm(e_pos, axis=1)
+    rot_err[:] = e_rot
+    for _ in range(max_iter):
+        done = (pos_err[active] <= tol_mm) & (rot_err[active] <= tol_rad)
+        active = active[~done]
+        if active.size == 0:
+            break
+        iters[active] += 1
+        ja, ea = jac[active], e[active]
+        dq, s_min = _damped_step(ja, ea, lam[active])
+        sing_min[active] = s_min
+        if respect_limits:
+            # a joint at a limit that the step pushes further out is frozen for this
+            # step (its column removed), so the other joints still converge
+            blocked = (q[active] + dq < lo) | (q[active] + dq > hi)
+            if np.any(blocked):
+                rows = np.flatnonzero(blocked.any(axis=1))
+                jb = ja[rows] * ~blocked[rows, None, :]
+                dq[rows], _ = _damped_step(jb, ea[rows], lam[active[rows]])
+        q_new = np.clip(q[active] + dq, lo, hi)
+        dq = q_new - q[active]
+        ep_n, er_n, e_n, j_n = _errors(model, q_new, tgt[active], position_only, w)
+        cost_n = np.einsum("ij,ij->i", e_n, e_n)
+        lin = ea - np.einsum("nij,nj->ni", ja, dq)
+        predicted = cost[active] - np.einsum("ij,ij->i", lin, lin)
+        better = cost_n < cost[active]
+        # Nielsen's damping update from the gain ratio: smooth, no oscillation of lam
+        rho = np.where(predicted > 0, (cost[active] - cost_n) / np.where(predicted > 0,
+                                                                          predicted, 1.0), 0.0)
+        idx = active[better]
+        q[idx] = q_new[better]
+        e[idx], jac[idx], cost[idx] = e_n[better], j_n[better], cost_n[better]
+        pos_err[idx] = np.linalg.norm(ep_n[better], axis=1)
+        rot_err[idx] = er_n[better]
+        shrink = np.maximum(1.0 / 3.0, 1.0 - (2.0 * rho[better] - 1.0) ** 3)
+        lam[idx] = np.maximum(lam[idx] * shrink, 1e-15)
+        nu[idx] = 2.0
+        worse = active[~better]
+        lam[worse] *= nu[worse]
+        nu[worse] *= 2.0
+        # damping this large means no step improves the error any more: stop trying
+        active = active[lam[active] < 1e6]
+    converged = (pos_err <= tol_mm) & (rot_err <= tol_rad)
+    if respect_limits:
+        q = _nearest_turn(model, q, seed)
+    reasons = _diagnose(model, tgt, q, converged, sing_min, position_only, respect_limits,
+                        pos_err, rot_err)
+    return IKResult(q, converged, pos_err, rot_err, iters, reasons)
+
+
+def _diagnose(model, tgt, q, converged, sing_min, position_only, respect_limits,
+              pos_err, rot_err) -> list[str]:
+    reasons = [""] * len(q)
+    bound = reach_bound_mm(model)
+    base = model.base[:3]
+    pts = tgt if position_only else tgt[:, :3, 3]
+    lo, hi = model.limits[:, 0], model.limits[:, 1]
+    span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+    for i in np.flatnonzero(~converged):
+        dist = float(np.linalg.norm(pts[i] - base))
+        at_limit = respect_limits and np.any(
+            (np.abs(q[i] - lo) < 1e-9 * span) | (np.abs(q[i] - hi) < 1e-9 * span))
+        detail = f"remaining error {pos_err[i]:.3g} mm, {rot_err[i]:.3g} rad"
+        if dist > bound:
+            reasons[i] = f"out of reach ({dist:.1f} mm from the base, reach <= {bound:.1f} mm)"
+        elif at_limit:
+            joints = np.flatnonzero((np.abs(q[i] - lo) < 1e-9 * span)
+                                    | (np.abs(q[i] - hi) < 1e-9 * span)) + 1
+            reasons[i] = f"joint limit (joint {', '.join(map(str, joints))}; {detail})"
+        elif sing_min[i] < 1e-9 * max(1.0, bound):
+            reasons[i] = f"singular ({detail})"
+        else:
+            reasons[i] = f"out of reach or did not converge ({detail})"
+    return reasons
+
+
+def _solve_path(model, tgt, seed0, position_only, tol_mm, tol_rad, max_iter,
+                respect_limits) -> IKResult:
+    """Continuous path: coarse points solved one after another (each seeded by the
+    previous), the rest in one batch seeded by the preceding coarse solution; any point
+    whose joints jump away from its neighbour is re-solved seeded by that neighbour."""
+    n_tgt = tgt.shape[0]
+    stride = max(1, n_tgt // 32)
+    coarse = np.arange(0, n_tgt, stride)
+    q_coarse = np.empty((coarse.size, model.n_joints))
+    prev = seed0[None, :]
+    for k, i in enumerate(coarse):
+        r = _solve_batch(model, tgt[i:i + 1], prev, position_only, tol_mm, tol_rad, max_iter,
+                         respect_limits)
+        q_coarse[k] = r.q[0]
+        prev = r.q
+    seeds = q_coarse[np.searchsorted(coarse, np.arange(n_tgt), side="right") - 1]
+    res = _solve_batch(model, tgt, seeds, position_only, tol_mm, tol_rad, max_iter,
+                       respect_limits)
+    step = np.abs(np.diff(res.q, axis=0)).max(axis=1)
+    typical = np.median(step) if step.size else 0.0
+    jump_limit = max(10.0 * typical, 1e-3)
+    for i in np.flatnonzero(step > jump_limit) + 1:
+        r = _solve_batch(model, tgt[i:i + 1], res.q[i - 1:i], position_only, tol_mm, tol_rad,
+                         max_iter, respect_limits)
+        if r.converged[0] or not res.converged[i]:
+            res.q[i] = r.q[0]
+            res.converged[i] = r.converged[0]
+            res.pos_err_mm[i] = r.pos_err_mm[0]
+            res.rot_err_rad[i] = r.rot_err_rad[0]
+            res.reasons[i] = r.reasons[0]
+    return res
+
+
+def solve_ik(model, target, q0, *, position_only: bool = False, path: bool = False,
+             tol_mm: float = 1e-9, tol_rad: float = 1e-9, max_iter: int = 100,
+             respect_limits: bool = True, restarts: int = 8) -> np.ndarray:
+    """Joint solution(s) nearest the seed ``q0`` that reach ``target``.
+
+    Parameters
+    ----------
+    target:
+        Tool poses (4, 4) or (N, 4, 4), mm; or tool-point positions (3,) or (N, 3) with
+        ``position_only=True`` (the orientation is then free).
+    q0:
+        Seed (n,) for all targets, or one seed per target (N, n), rad.
+    path:
+        Treat the targets as a continuous path: each point is seeded by the solution of
+        the previous one (``q0`` seeds the first), so the joints stay on one branch.
+    tol_mm, tol_rad:
+        Convergence tolerances on the position and orientation errors.
+    respect_limits:
+        Keep the joints within the model's limits.
+    restarts:
+        How many times targets that fail are retried from seeds scattered around their
+        own seed (deterministic); 0 disables it.
+
+    Returns
+    -------
+    (n,) or (N, n) joint values.
+
+    Raises
+    ------
+    UnreachableError
+        Naming the targets not reached and why ("out of reach", "joint limit",
+        "singular", "did not converge").
+    """
+    _, single = _targets(model, target, position_only)
+    res = solve_ik_detailed(model, target, q0, position_only=position_only, path=path,
+                            tol_mm=tol_mm, tol_rad=tol_rad, max_iter=max_iter,
+                            respect_limits=respect_limits, restarts=restarts)
+    if not np.all(res.converged):
+        bad = res.failed
+        raise UnreachableError(bad, [res.reasons[i] for i in bad])
+    return res.q[0] if single else res.q
