@@ -41,6 +41,12 @@ nav ul{columns:2;padding-left:18px}
 """
 
 
+# The page loads nothing from anywhere: no scripts, images only from data: URIs, styles
+# only inline. A browser enforces this, so a figure that referenced a file or a URL would
+# show as a console error (the browser test checks there is none).
+CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
+
+
 def _fmt(value) -> str:
     if isinstance(value, float):
         return f"{value:.6g}"
@@ -116,6 +122,7 @@ class Report:
         sub = f"<p>{html.escape(self.subtitle)}</p>" if self.subtitle else ""
         return ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
                 "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+                f"<meta http-equiv='Content-Security-Policy' content=\"{CSP}\">"
                 f"<title>{html.escape(self.title)}</title><style>{_CSS}</style></head><body>"
                 f"<header><h1>{html.escape(self.title)}</h1>{sub}</header><main>{nav}"
                 f"{''.join(parts)}<p class='muted'>Written by dbbcal on {stamp}.</p>"

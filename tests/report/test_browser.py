@@ -1,0 +1,86 @@
+"""The report in a real headless browser (Debian chromium): the page loads with no
+console error, every embedded image decodes, and a screenshot is not blank."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dbbcal.report import figures as F
+from dbbcal.report.html import Report
+
+pytestmark = pytest.mark.browser
+
+
+def _sample_report(path, tmp_path) -> None:
+    """A report with every kind of standard figure (8 images)."""
+    rng = np.random.default_rng(7)
+    rep = Report("Browser test report", "every standard figure")
+    rep.add_heading("Identifiability")
+    names = [f"p{i}" for i in range(12)]
+    ok = rng.random(12) > 0.3
+    rep.add_figure(F.identifiability_figure(names, ok, np.logspace(1, -15, 12), 1e-9),
+                   caption="identifiability")
+    is_len = np.arange(12) % 2 == 0
+    nom = rng.normal(size=12)
+    ide = nom + ok * rng.normal(scale=1e-3, size=12)
+    headers, rows = F.parameter_rows(names, nom, ide, [1e-4] * 12, ok, is_len)
+    rep.add_table(headers, rows, caption="parameters")
+    rep.add_figure(F.parameter_figure(names, nom, ide, [1e-4] * 12, ok, is_len))
+    rep.add_heading("Convergence")
+    rep.add_figure(F.convergence_figure([1.0, 1e-3, 1e-8]), caption="convergence")
+    rep.add_heading("Circles")
+    t = np.linspace(0, 2 * np.pi, 180, endpoint=False)
+    polar = F.polar_before_after(tmp_path / "polar.png", t, 150 + 0.1 * np.cos(2 * t),
+                                 150 + 0.02 * np.cos(2 * t), 150.0)
+    rep.add_figure(polar, caption="polar")
+    svg = F.save_figure(F.plane_bars(["P1", "P2", "P3"], [0.5, 0.4, 0.45], [0.3, 0.3, 0.35]),
+                        tmp_path / "bars.svg")
+    rep.add_figure(svg, caption="bars as SVG")
+    c = np.array([[x, y] for x in (-100.0, 0.0, 100.0) for y in (500.0, 600.0)])
+    rep.add_figure(F.roundness_map(c, rng.random(6), rng.random(6)), caption="map")
+    rep.add_figure(F.residual_histogram(rng.normal(size=500) * 0.1, rng.normal(size=500) * 0.01))
+    rep.add_heading("Interferometer")
+    tg = np.repeat(np.linspace(-100, 100, 6), 4)
+    d = np.tile([1, 1, -1, -1], 6)
+    rep.add_figure(F.interferometer_figure(tg, rng.normal(size=24) * 0.01, d), caption="X")
+    rep.add_key_values({"planes": 3, "improvement": "20 %"})
+    rep.write(path)
+
+
+def test_report_loads_images_decode_and_screenshot_not_blank(chromium, tmp_path):
+    import matplotlib.image as mpimg
+
+    page = tmp_path / "report.html"
+    _sample_report(page, tmp_path)
+    text = page.read_text(encoding="utf-8")
+    n_images = text.count("<img ")
+    assert n_images == 8
+    assert "http://" not in text and "https://" not in text  # nothing to fetch
+
+    assert chromium.console_lines(page) == []
+
+    probe = chromium.probe(page, tmp_path)
+    assert probe["errors"] == []
+    assert len(probe["images"]) == n_images
+    bad = [im for im in probe["images"] if not im["ok"]]
+    assert bad == []
+    assert all(im["w"] > 100 and im["h"] > 100 for im in probe["images"])
+    assert probe["title"] == "Browser test report"
+
+    png = chromium.screenshot(page, tmp_path / "shot.png")
+    img = mpimg.imread(png)
+    assert img.shape[0] == 2000 and img.shape[1] == 1280
+    assert float(img[..., :3].var()) > 1e-3  # a blank page has variance 0
+
+
+def test_probe_detects_a_broken_image(chromium, tmp_path):
+    """The checks can fail: a page with an undecodable image and an external reference."""
+    rep = Report("broken")
+    rep.add_html('<img alt="broken" src="data:image/png;base64,AAAA">')
+    rep.add_html('<img alt="external" src="https://example.invalid/x.png">')
+    page = rep.write(tmp_path / "broken.html")
+    probe = chromium.probe(page, tmp_path)
+    assert [im["ok"] for im in probe["images"]] == [False, False]
+    assert probe["errors"]  # the failed load and the CSP violation are reported
+    assert chromium.console_lines(page)  # the CSP refusal is logged to the console
