@@ -1,0 +1,97 @@
+"""``dbbcal robot list|show|check|fk``: success and bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import dbbcal
+from dbbcal.cli import main
+
+
+def run(*args):
+    return CliRunner().invoke(main, list(args), catch_exceptions=False)
+
+
+def test_list_json_and_text():
+    r = run("robot", "list", "--json")
+    assert r.exit_code == 0
+    assert json.loads(r.output) == dbbcal.list_presets()
+    r = run("robot", "list")
+    assert "epson-c4-a901" in r.output and "EPSON C4-A901" in r.output
+
+
+def test_show_json_matches_model():
+    r = run("robot", "show", "epson-c4-a901", "--json")
+    assert r.exit_code == 0
+    s = json.loads(r.output)
+    model = dbbcal.load_robot("epson-c4-a901")
+    assert s["n_joints"] == 6 and s["n_params"] == len(model.param_names)
+    assert [p["name"] for p in s["params"]] == model.param_names
+    assert s["joints"][1]["convention"] == "hayati" and "beta_deg" in s["joints"][1]
+    assert s["tool_at_zero"]["xyz_mm"] == pytest.approx([0.0, 650.13, 720.0], abs=1e-9)
+    d1 = next(p for p in s["params"] if p["name"] == "d1")
+    assert d1 == {"name": "d1", "value": 320.0, "unit": "mm"}
+
+
+def test_show_text():
+    r = run("robot", "show", "puma560-mdh")
+    assert r.exit_code == 0 and "mdh" in r.output and "tool point at q = 0" in r.output
+
+
+def test_fk_matches_library_in_degrees_and_radians():
+    model = dbbcal.load_robot("epson-c4-a901")
+    q = np.array([10.0, 20.0, -30.0, 5.0, 45.0, 60.0])
+    r = run("robot", "fk", "epson-c4-a901", "--q", ",".join(map(str, q)), "--json")
+    assert r.exit_code == 0
+    out = json.loads(r.output)
+    T = model.fk(np.radians(q))
+    assert np.allclose(out["matrix"], T, atol=1e-12)
+    assert out["xyz_mm"] == pytest.approx(T[:3, 3].tolist(), abs=1e-12)
+    r2 = run("robot", "fk", "epson-c4-a901", "--rad", "--q", ",".join(map(str, np.radians(q))),
+             "--q", "0,0,0,0,0,0", "--json")
+    both = json.loads(r2.output)
+    assert len(both) == 2 and np.allclose(both[0]["matrix"], T, atol=1e-12)
+    assert both[1]["xyz_mm"] == pytest.approx([0.0, 650.13, 720.0], abs=1e-9)
+
+
+def test_check_file_roundtrip(tmp_path):
+    p = tmp_path / "r.toml"
+    dbbcal.load_robot("ur5e").perturbed({"a2": 0.123}).to_toml(p)
+    r = run("robot", "check", str(p), "--json")
+    assert r.exit_code == 0
+    out = json.loads(r.output)
+    assert out["ok"] and out["roundtrip_identical"] and out["n_joints"] == 6
+    assert run("robot", "check", str(p), "--quiet").output == ""
+
+
+@pytest.mark.parametrize("verb", ["show", "check"])
+def test_unknown_robot_exit_2(verb):
+    r = CliRunner().invoke(main, ["robot", verb, "no-such-robot"])
+    assert r.exit_code == 2
+    assert "no-such-robot" in r.output and "presets" in r.output
+
+
+def test_bad_robot_file_names_key_and_fix(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text('angle_unit = "deg"\n[[joints]]\nconvention = "dh"\ntheta = 0.0\n'
+                 'a = 1.0\nalpha = 0.0\nd = 0.0\nlenght = 3\n')
+    r = CliRunner().invoke(main, ["robot", "check", str(p)])
+    assert r.exit_code == 2
+    assert str(p) in r.output and "lenght" in r.output and "joint 1" in r.output
+
+
+@pytest.mark.parametrize("q", ["1,2,3", "a,b,c,d,e,f", "0,0,0,0,0,nan"])
+def test_fk_bad_joint_vector_exit_2(q):
+    r = CliRunner().invoke(main, ["robot", "fk", "epson-c4-a901", "--q", q])
+    assert r.exit_code == 2
+    assert "--q" in r.output and "6 comma-separated" in r.output
+
+
+def test_help_has_examples():
+    for verb in ("list", "show", "check", "fk"):
+        r = run("robot", verb, "--help")
+        assert r.exit_code == 0 and "dbbcal robot" in r.output and "Example" in r.output
