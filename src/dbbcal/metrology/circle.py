@@ -222,9 +222,9 @@ def _lsc_xy(xy: np.ndarray, tol_mm: float = 1e-12, max_iter: int = 50) -> Circle
     q = xy - m
     A = np.column_stack([q, np.ones(len(q))])
     b = 0.5 * np.einsum("ij,ij->i", q, q)
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    sol, _, rank, sv = np.linalg.lstsq(A, b, rcond=None)
     c = sol[:2]
-    if not np.all(np.isfinite(c)):
+    if rank < 3 or sv[-1] <= 1e-12 * sv[0] or not np.all(np.isfinite(c)):
         raise ComputationError("LSC: the points are collinear; no circle fits them.")
     scale = max(1.0, float(np.sqrt(np.mean(np.einsum("ij,ij->i", q, q)))))
     converged = False

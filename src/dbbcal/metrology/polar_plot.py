@@ -22,7 +22,7 @@ import numpy as np
 from dbbcal.errors import InputError
 from dbbcal.fileio import atomic_write_bytes, check_writable
 
-__all__ = ["PolarTrace", "plot_polar_deviation"]
+__all__ = ["PolarTrace", "legend_label", "plot_polar_deviation"]
 
 _FORMATS = {".png": "png", ".svg": "svg"}
 
@@ -34,6 +34,17 @@ class PolarTrace:
     angle_rad: np.ndarray
     radius_mm: np.ndarray
     label: str = ""
+
+
+def legend_label(trace: PolarTrace) -> str:
+    """Legend text of a trace: its label, RE and G (LSC centre), in um to 0.1 um."""
+    from dbbcal.metrology.circle import lsc
+
+    r = np.asarray(trace.radius_mm, dtype=float)
+    re_um = float(r.max() - r.min()) * 1e3
+    g_um = lsc(trace.angle_rad, r).roundness_mm * 1e3
+    head = f"{trace.label}: " if trace.label else ""
+    return f"{head}RE {re_um:.1f} um, G {g_um:.1f} um"
 
 
 def plot_polar_deviation(
@@ -82,8 +93,6 @@ def plot_polar_deviation(
     R = float(nominal_radius_mm)
     if not (np.isfinite(R) and R > 0):
         raise InputError(f"{p}: nominal radius {nominal_radius_mm!r} mm must be positive.")
-    from dbbcal.metrology.circle import lsc
-
     prepared = []
     for k, tr in enumerate(traces):
         t = np.asarray(tr.angle_rad, dtype=float)
@@ -98,9 +107,7 @@ def plot_polar_deviation(
                 f"{p}: trace {k} ({tr.label or 'unnamed'}): non-finite angle or radius."
             )
         dev_um = (r - R) * 1e3
-        re_um = float(dev_um.max() - dev_um.min())
-        g_um = lsc(t, r).roundness_mm * 1e3
-        label = f"{tr.label + ': ' if tr.label else ''}RE {re_um:.1f} um, G {g_um:.1f} um"
+        label = legend_label(tr)
         order = np.argsort(np.mod(t, 2 * np.pi), kind="stable")
         tt = np.mod(t, 2 * np.pi)[order]
         dd = dev_um[order]
@@ -130,6 +137,9 @@ def plot_polar_deviation(
     ax.set_title(title or f"Radial deviation, nominal radius {R:g} mm (magnified)")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.06), fontsize="small", ncol=1)
     fig.tight_layout()
+    import matplotlib
+
     buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=dpi)
+    with matplotlib.rc_context({"svg.fonttype": "none"}):  # SVG text stays text
+        fig.savefig(buf, format=fmt, dpi=dpi)
     return atomic_write_bytes(p, buf.getvalue(), force=force)
