@@ -20,6 +20,7 @@ from dbbcal.errors import DbbcalError
 _VERBS: dict[str, str] = {
     "robot": "dbbcal.cli.robot:robot",
     "circle": "dbbcal.cli.circle:circle",
+    "verify": "dbbcal.cli.verify:verify",
 }
 
 
