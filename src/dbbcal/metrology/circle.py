@@ -217,16 +217,21 @@ def lsc(angle_rad, radius_mm, *, tol_mm: float = 1e-12, max_iter: int = 50) -> C
 
 
 def _lsc_xy(xy: np.ndarray, tol_mm: float = 1e-12, max_iter: int = 50) -> CircleFit:
-    # Algebraic start, in coordinates centred on the mean for conditioning.
+    # Algebraic (Kasa) start, in coordinates centred on the mean for conditioning;
+    # 3x3 normal equations (cond(A^T A) = cond(A)^2 is checked below).
     m = xy.mean(axis=0)
     q = xy - m
-    A = np.column_stack([q, np.ones(len(q))])
-    b = 0.5 * np.einsum("ij,ij->i", q, q)
-    sol, _, rank, sv = np.linalg.lstsq(A, b, rcond=None)
-    c = sol[:2]
-    if rank < 3 or sv[-1] <= 1e-12 * sv[0] or not np.all(np.isfinite(c)):
+    qx, qy = q[:, 0], q[:, 1]
+    n = float(len(q))
+    bb = 0.5 * (qx * qx + qy * qy)
+    sxx, syy, sxy = qx @ qx, qy @ qy, qx @ qy
+    M = np.array([[sxx, sxy, 0.0], [sxy, syy, 0.0], [0.0, 0.0, n]])  # sum(qx) = sum(qy) = 0
+    rhs = np.array([qx @ bb, qy @ bb, bb.sum()])
+    ev = np.linalg.eigvalsh(M[:2, :2])
+    if ev[0] <= 1e-24 * ev[1] or ev[1] <= 0:
         raise ComputationError("LSC: the points are collinear; no circle fits them.")
-    scale = max(1.0, float(np.sqrt(np.mean(np.einsum("ij,ij->i", q, q)))))
+    c = np.linalg.solve(M, rhs)[:2]
+    scale = max(1.0, float(np.sqrt((sxx + syy) / n)))
     converged = False
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 - `it` is reported
@@ -234,10 +239,11 @@ def _lsc_xy(xy: np.ndarray, tol_mm: float = 1e-12, max_iter: int = 50) -> Circle
         if np.any(r == 0):
             raise ComputationError("LSC: a point coincides with the centre estimate.")
         ux, uy = dx / r, dy / r
-        # residual e_i = r_i - mean(r); d e_i / d c = -u_i + mean(u)
+        # residual e_i = r_i - mean(r) (R eliminated); d e_i / d c = -(u_i - mean(u))
         e = r - r.mean()
-        J = np.column_stack([-(ux - ux.mean()), -(uy - uy.mean())])
-        step, *_ = np.linalg.lstsq(J, -e, rcond=None)
+        jx, jy = ux - ux.mean(), uy - uy.mean()
+        JtJ = np.array([[jx @ jx, jx @ jy], [jx @ jy, jy @ jy]])
+        step = np.linalg.solve(JtJ, np.array([jx @ e, jy @ e]))
         c = c + step
         if float(np.hypot(*step)) <= tol_mm * scale:
             converged = True
