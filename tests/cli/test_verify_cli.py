@@ -136,3 +136,41 @@ def test_bad_inputs_exit_2(files, tmp_path):
 def test_duplicate_names_rejected(files):
     r = invoke("verify", files["aP01"], files["bP01"])
     assert r.exit_code == 2 and "P01" in r.output and "more than once" in r.output
+
+
+def _campaign(folder, amp, line_scale):
+    import dbbcal
+    from dbbcal.calibration.campaign import Campaign, CircleTest, LineTest, write_campaign
+
+    circles = []
+    for k, (x, y) in enumerate([(35.0, 571.0), (-35.0, 631.0)]):
+        dev = (amp + 0.01 * k) * np.cos(np.radians(2 * A))
+        circles.append(CircleTest(name=f"P{k + 1:02d}", centre_mm=[x, y, 120.0],
+                                  data=CircleData(A, dev)))
+    line = LineTest(name="X", origin_mm=[0.0, 600.0, 120.0], direction=[1.0, 0.0, 0.0],
+                    data=_line(folder / "tmp_X.csv", line_scale))
+    (folder / "tmp_X.csv").unlink()
+    camp = Campaign(robot=dbbcal.load_robot("epson-c4-a901"), bar_length_mm=150.0,
+                    circles=circles, lines=[line], robot_ref="epson-c4-a901")
+    return write_campaign(folder / "campaign.toml", camp, write_joints=False)
+
+
+def test_campaigns_before_after(tmp_path):
+    (tmp_path / "before").mkdir()
+    (tmp_path / "after").mkdir()
+    before = _campaign(tmp_path / "before", 0.2, 1.0)
+    after = _campaign(tmp_path / "after", 0.1, 0.5)
+    r = invoke("verify", after, "--before", before, "--json")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert [c["name"] for c in out["circles"]] == ["P01", "P02"]
+    assert [c["re_after_mm"] for c in out["circles"]] == pytest.approx([0.2, 0.22])
+    assert out["circles"][1]["centre_mm"] == [-35.0, 631.0, 120.0]
+    assert out["summary"]["improvement_pct"] == pytest.approx(100 * (0.41 - 0.21) / 0.41)
+    assert out["interferometer"]["X"]["range_after_mm"] < out["interferometer"]["X"][
+        "range_before_mm"]
+    bad = tmp_path / "bad.toml"
+    bad.write_text((tmp_path / "after" / "campaign.toml").read_text().replace("[ballbar]",
+                                                                              "[balbar]"))
+    r = invoke("verify", bad)
+    assert r.exit_code == 2 and "balbar" in r.output and "ballbar" in r.output

@@ -116,22 +116,16 @@ def _circle_from_csv(path: Path, length_mm: float | None, range_mm: float | None
 
 def _from_campaign(path: Path, range_mm: float | None, out: VerificationInputs) -> None:
     from dbbcal.calibration.campaign import read_campaign
-    from dbbcal.metrology.interferometer import read_positioning_csv
 
-    camp = read_campaign(path)
-    base = path.parent
-    L = float(camp.ballbar_length_mm)
+    camp = read_campaign(path, resolve=False, range_mm=range_mm)
+    L = float(camp.bar_length_mm)
     for circ in camp.circles:
-        data_path = Path(circ.data_path)
-        if not data_path.is_absolute():
-            data_path = base / data_path
-        out.circles.append(_circle_from_csv(data_path, L, range_mm, name=circ.name,
-                                            centre=circ.centre_mm, notes=out.warnings))
-    for line in getattr(camp, "lines", []) or []:
-        lp = Path(line.data_path)
-        if not lp.is_absolute():
-            lp = base / lp
-        out.lines.append(LineInput(line.name, read_positioning_csv(lp), str(lp)))
+        t, r = circ.data.profile(nominal_length_mm=L, centre_mm=circ.centre_mm,
+                                 plane=circ.plane)
+        out.circles.append(CircleInput(circ.name, t, r, L, np.asarray(circ.centre_mm, float),
+                                       circ.data.source))
+    for line in camp.lines:
+        out.lines.append(LineInput(line.name, line.data, line.data.source))
 
 
 def load_inputs(paths: list[str | os.PathLike], length_mm: float | None = None,
