@@ -100,6 +100,17 @@ def _errors(model, q, tgt, position_only, w):
     return e_pos, np.linalg.norm(e_rot, axis=1), e, jac
 
 
+def _into_limits(model, q):
+    """Revolute values outside the limits moved by whole turns inside where possible."""
+    lo, hi = model.limits[:, 0], model.limits[:, 1]
+    out = q.copy()
+    for k in (-2.0, -1.0, 1.0, 2.0):
+        cand = q + k * TWO_PI
+        fix = ((out < lo) | (out > hi)) & (cand >= lo) & (cand <= hi) & ~model.prismatic
+        out = np.where(fix, cand, out)
+    return out
+
+
 def _nearest_turn(model, q, seed):
     """Shift revolute joints by whole turns to the value nearest the seed within limits."""
     lo, hi = model.limits[:, 0], model.limits[:, 1]
@@ -147,21 +158,26 @@ def _retry_failed(model, tgt, seed, res, position_only, tol_mm, tol_rad, max_ite
     """
     rng = np.random.default_rng(20261212)
     lo, hi = model.limits[:, 0], model.limits[:, 1]
+    bad = res.failed
+    if bad.size == 0 or restarts <= 0:
+        return res
+    best = np.full(bad.size, np.inf)
     for _ in range(restarts):
-        bad = res.failed
-        if bad.size == 0:
-            break
         trial_seed = np.clip(seed[bad] + rng.normal(0.0, 0.3, seed[bad].shape), lo, hi)
         r = _solve_batch(model, tgt[bad], trial_seed, position_only, tol_mm, tol_rad,
-                         2 * max_iter, respect_limits)
-        for k, i in enumerate(bad):
-            if r.converged[k]:
-                res.q[i] = _nearest_turn(model, r.q[k:k + 1], seed[i:i + 1])[0]
-                res.converged[i] = True
-                res.pos_err_mm[i] = r.pos_err_mm[k]
-                res.rot_err_rad[i] = r.rot_err_rad[k]
-                res.iterations[i] += r.iterations[k]
-                res.reasons[i] = ""
+                         2 * max_iter, respect_limits, diagnose=False)
+        q_r = _nearest_turn(model, r.q, seed[bad])
+        dist = np.linalg.norm(q_r - seed[bad], axis=1)
+        take = r.converged & (dist < best)
+        for k in np.flatnonzero(take):
+            i = bad[k]
+            best[k] = dist[k]
+            res.q[i] = q_r[k]
+            res.converged[i] = True
+            res.pos_err_mm[i] = r.pos_err_mm[k]
+            res.rot_err_rad[i] = r.rot_err_rad[k]
+            res.iterations[i] += r.iterations[k]
+            res.reasons[i] = ""
     return res
 
 
@@ -175,11 +191,11 @@ def _damped_step(jac: np.ndarray, err: np.ndarray, lam: np.ndarray):
 
 
 def _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
-                 respect_limits) -> IKResult:
+                 respect_limits, diagnose=True) -> IKResult:
     n_tgt = seed.shape[0]
     lo, hi = (model.limits[:, 0], model.limits[:, 1]) if respect_limits else (-np.inf, np.inf)
     w = _rotation_weight(model)
-    q = np.clip(seed, lo, hi)
+    q = np.clip(_into_limits(model, seed) if respect_limits else seed, lo, hi)
     pos_err = np.empty(n_tgt)
     rot_err = np.empty(n_tgt)
     iters = np.zeros(n_tgt, dtype=int)
@@ -234,35 +250,61 @@ def _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
     converged = (pos_err <= tol_mm) & (rot_err <= tol_rad)
     if respect_limits:
         q = _nearest_turn(model, q, seed)
-    reasons = _diagnose(model, tgt, q, converged, sing_min, position_only, respect_limits,
-                        pos_err, rot_err)
+    if diagnose:
+        reasons = _diagnose(model, tgt, q, converged, sing_min, position_only,
+                            respect_limits, pos_err, rot_err, max_iter)
+    else:
+        reasons = ["" if c else "did not converge" for c in converged]
     return IKResult(q, converged, pos_err, rot_err, iters, reasons)
 
 
 def _diagnose(model, tgt, q, converged, sing_min, position_only, respect_limits,
-              pos_err, rot_err) -> list[str]:
+              pos_err, rot_err, max_iter) -> list[str]:
+    """A reason for every target that did not converge.
+
+    Beyond the reach bound: "out of reach". Otherwise, with limits on, the target is
+    solved again without limits from where it stopped: if that converges outside the
+    limits the reason is "joint limit" naming the joints and the values they would need.
+    Else "singular" when the Jacobian lost rank there, or "did not converge".
+    """
     reasons = [""] * len(q)
+    bad = np.flatnonzero(~converged)
+    if bad.size == 0:
+        return reasons
     bound = reach_bound_mm(model)
-    base = model.base[:3]
     pts = tgt if position_only else tgt[:, :3, 3]
+    dist = np.linalg.norm(pts[bad] - model.base[:3], axis=1)
+    free = None
+    if respect_limits:
+        free = _solve_batch(model, tgt[bad], q[bad], position_only, 1e-9, 1e-9, max_iter,
+                            respect_limits=False, diagnose=False)
     lo, hi = model.limits[:, 0], model.limits[:, 1]
-    span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
-    for i in np.flatnonzero(~converged):
-        dist = float(np.linalg.norm(pts[i] - base))
-        at_limit = respect_limits and np.any(
-            (np.abs(q[i] - lo) < 1e-9 * span) | (np.abs(q[i] - hi) < 1e-9 * span))
+    for k, i in enumerate(bad):
         detail = f"remaining error {pos_err[i]:.3g} mm, {rot_err[i]:.3g} rad"
-        if dist > bound:
-            reasons[i] = f"out of reach ({dist:.1f} mm from the base, reach <= {bound:.1f} mm)"
-        elif at_limit:
-            joints = np.flatnonzero((np.abs(q[i] - lo) < 1e-9 * span)
-                                    | (np.abs(q[i] - hi) < 1e-9 * span)) + 1
-            reasons[i] = f"joint limit (joint {', '.join(map(str, joints))}; {detail})"
-        elif sing_min[i] < 1e-9 * max(1.0, bound):
+        if dist[k] > bound:
+            reasons[i] = (f"out of reach ({dist[k]:.1f} mm from the base, reach <= "
+                          f"{bound:.1f} mm)")
+            continue
+        if free is not None and free.converged[k]:
+            qf = _into_limits(model, free.q[k:k + 1])[0]
+            outside = np.flatnonzero((qf < lo) | (qf > hi))
+            if outside.size:
+                need = ", ".join(
+                    f"joint {j + 1} needs {_show(model, j, qf[j])} outside "
+                    f"[{_show(model, j, lo[j])}, {_show(model, j, hi[j])}]" for j in outside)
+                reasons[i] = f"joint limit ({need})"
+                continue
+        if sing_min[i] < 1e-9 * max(1.0, bound):
             reasons[i] = f"singular ({detail})"
-        else:
+        elif free is not None and not free.converged[k]:
             reasons[i] = f"out of reach or did not converge ({detail})"
+        else:
+            reasons[i] = f"did not converge ({detail})"
     return reasons
+
+
+def _show(model, j, value) -> str:
+    return f"{value:.2f} mm" if model.prismatic[j] else f"{np.rad2deg(value):.2f} deg"
 
 
 def _solve_path(model, tgt, seed0, position_only, tol_mm, tol_rad, max_iter,
@@ -339,3 +381,30 @@ def solve_ik(model, target, q0, *, position_only: bool = False, path: bool = Fal
         bad = res.failed
         raise UnreachableError(bad, [res.reasons[i] for i in bad])
     return res.q[0] if single else res.q
+
+
+def ik_multistart(model, target, *, position_only: bool = False, n_starts: int = 256,
+                  seed: int = 0, prefer=None) -> np.ndarray:
+    """A solution for one target when no good seed is known.
+
+    Solves from ``n_starts`` seeded random starts in the joint box (joints without limits:
+    [-pi, pi]) and returns the converged solution nearest ``prefer`` (default: the zero
+    pose), or raises UnreachableError if none converged. Use it to seed :func:`solve_ik`
+    (e.g. the first point of a path).
+    """
+    t, _ = _targets(model, target, position_only)
+    if t.shape[0] != 1:
+        raise ValueError("ik_multistart takes one target")
+    rng = np.random.default_rng(seed)
+    lo = np.where(np.isfinite(model.limits[:, 0]), model.limits[:, 0], -np.pi)
+    hi = np.where(np.isfinite(model.limits[:, 1]), model.limits[:, 1], np.pi)
+    starts = rng.uniform(np.maximum(lo, -np.pi), np.minimum(hi, np.pi),
+                         (n_starts, model.n_joints))
+    res = solve_ik_detailed(model, np.repeat(t, n_starts, axis=0), starts,
+                            position_only=position_only, restarts=0)
+    if not np.any(res.converged):
+        reason = max(set(res.reasons), key=res.reasons.count)
+        raise UnreachableError([0], [reason])
+    ref = np.zeros(model.n_joints) if prefer is None else np.asarray(prefer, dtype=float)
+    good = res.q[res.converged]
+    return good[np.argmin(np.linalg.norm(good - ref, axis=1))]

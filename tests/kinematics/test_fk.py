@@ -1,0 +1,84 @@
+"""Forward kinematics: shapes, agreement of the two kernels and of batched vs single."""
+
+import numpy as np
+import pytest
+from helpers import custom_models, perturbed_model, random_q
+
+import dbbcal
+from dbbcal.kinematics.transforms import rot, trans, xyz_rpy_to_matrix
+
+
+def reference_fk(model, q):
+    """The chain written out factor by factor, one pose at a time (slow, obvious)."""
+    out = []
+    for qi in np.atleast_2d(q):
+        t = xyz_rpy_to_matrix(model.base[:3], model.base[3:])
+        for j, joint in enumerate(model.joints):
+            var = qi[j]
+            pr = joint.joint_type == "prismatic"
+            th = joint.theta + (0.0 if pr else var)
+            if joint.convention == "dh":
+                d = joint.d + (var if pr else 0.0)
+                t = t @ rot(2, th) @ trans(2, d) @ trans(0, joint.a) @ rot(0, joint.alpha)
+            elif joint.convention == "hayati":
+                t = t @ rot(2, th) @ trans(0, joint.a) @ rot(0, joint.alpha) @ rot(1, joint.beta)
+            else:
+                d = joint.d + (var if pr else 0.0)
+                t = t @ rot(0, joint.alpha) @ trans(0, joint.a) @ rot(2, th) @ trans(2, d)
+        t = t @ xyz_rpy_to_matrix(model.tool[:3], model.tool[3:])
+        out.append(t)
+    return np.array(out)
+
+
+def all_models():
+    rng = np.random.default_rng(11)
+    return [perturbed_model(n, rng) for n in dbbcal.list_presets()] + custom_models()
+
+
+@pytest.mark.parametrize("model", all_models(), ids=lambda m: m.name)
+def test_fk_matches_factor_by_factor_reference(model):
+    rng = np.random.default_rng(5)
+    q = random_q(model, 300, rng)
+    ref = reference_fk(model, q)
+    np.testing.assert_allclose(model.fk(q), ref, atol=1e-10)
+    np.testing.assert_allclose(model.fk_positions(q), ref[:, :3, 3], atol=1e-10)
+
+
+def test_batched_equals_single_and_blocks_join_seamlessly():
+    model = perturbed_model("epson-c4-a901", np.random.default_rng(1))
+    rng = np.random.default_rng(2)
+    q = random_q(model, 20000, rng)  # more than two blocks of the kernels
+    full = model.fk(q)
+    pos = model.fk_positions(q)
+    for i in (0, 8191, 8192, 19999):
+        np.testing.assert_allclose(model.fk(q[i]), full[i], atol=1e-12)
+        np.testing.assert_allclose(model.fk_positions(q[i]), pos[i], atol=1e-12)
+    assert model.fk(q[0]).shape == (4, 4)
+    assert model.fk_positions(q[:1]).shape == (1, 3)
+    np.testing.assert_array_equal(full[:, 3], np.broadcast_to([0, 0, 0, 1], (20000, 4)))
+
+
+@pytest.mark.parametrize("bad", [np.zeros(5), np.zeros((3, 7)), np.zeros((2, 3, 6)), "abc"])
+def test_fk_wrong_shape_names_expected_shape(bad):
+    model = dbbcal.load_robot("epson-c4-a901")
+    with pytest.raises(ValueError, match=r"\(N, 6\)"):
+        model.fk(bad)
+    with pytest.raises(ValueError, match=r"\(N, 6\)"):
+        model.fk_positions(bad)
+
+
+def test_fk_refuses_nan():
+    model = dbbcal.load_robot("epson-c4-a901")
+    q = np.zeros((4, 6))
+    q[2, 3] = np.nan
+    with pytest.raises(ValueError, match=r"NaN.*rows \[2\]"):
+        model.fk(q)
+
+
+def test_half_angle_cos_sin_accuracy():
+    from dbbcal.kinematics.transforms import half_angle_cos_sin
+
+    x = np.concatenate([np.linspace(-20, 20, 200001), [np.pi, -np.pi, np.pi / 2, 0.0]])
+    c, s = half_angle_cos_sin(x)
+    assert np.max(np.abs(c - np.cos(x))) < 1e-15
+    assert np.max(np.abs(s - np.sin(x))) < 1e-15
