@@ -53,37 +53,39 @@ def segments_for(model, params=None) -> list[np.ndarray]:
     return model._segments if params is None else model.chain(params)[0]
 
 
-def fk_frames(model, q: np.ndarray, params=None) -> tuple[np.ndarray, np.ndarray]:
-    """Joint frames and tool transform for validated q (N, n).
+def fk_frames_t(model, q: np.ndarray, params=None) -> tuple[np.ndarray, np.ndarray]:
+    """Joint frames with poses last, for validated q (N, n).
 
-    Returns ``frames`` (n + 1, N, 3, 4): ``frames[0]`` is the identity and ``frames[j]``
-    (j >= 1) is ``F_j = C_0 V_1 ... C_{j-1} V_j`` (the frame whose z axis is joint j's
-    axis, after its motion); and ``tool`` (N, 3, 4), the tool transform rows 0-2.
+    Returns ``frames`` (n + 1, 3, 4, N): ``frames[0]`` is the identity and ``frames[j]``
+    (j >= 1) is ``F_j = C_0 V_1 ... C_{j-1} V_j`` (its z axis is joint j's axis, after
+    the joint's motion), and ``tool`` (3, 4, N): rows 0-2 of the tool transform.
+    The poses-last layout makes every later step an elementwise or BLAS operation.
     """
     segs = segments_for(model, params)
     dtype = np.result_type(segs[0].dtype, float)
     n_pose = q.shape[0]
-    frames = np.empty((model.n_joints + 1, n_pose, 3, 4), dtype=dtype)
-    frames[0] = np.eye(4, dtype=dtype)[:3]
-    m = np.broadcast_to(segs[0][:3], (n_pose, 3, 4)).copy()
+    frames = np.empty((model.n_joints + 1, 3, 4, n_pose), dtype=dtype)
+    frames[0] = np.eye(4, dtype=dtype)[:3, :, None]
+    m = np.empty((3, 4, n_pose), dtype=dtype)
+    m[:] = segs[0][:3, :, None]
     for j in range(model.n_joints):
-        _apply_joint(m, q[:, j], model.prismatic[j])
+        qj = q[:, j]
+        if model.prismatic[j]:
+            m[:, 3] += qj * m[:, 2]
+        else:
+            c, s = _cos_sin(qj)
+            col0 = m[:, 0].copy()
+            m[:, 0] = c * col0 + s * m[:, 1]
+            m[:, 1] = c * m[:, 1] - s * col0
         frames[j + 1] = m
-        m = m @ segs[j + 1]
+        m = np.matmul(segs[j + 1].T, m)
     return frames, m
 
 
-def _apply_joint(m: np.ndarray, qj: np.ndarray, prismatic: bool) -> None:
-    """In place: m (N, 3, 4) <- m * V(q_j) (Rz(q) or Tz(q))."""
-    if prismatic:
-        m[:, :, 3] += qj[:, None] * m[:, :, 2]
-        return
-    c, s = _cos_sin(qj)
-    c = c[:, None]
-    s = s[:, None]
-    col0 = m[:, :, 0].copy()
-    m[:, :, 0] = c * col0 + s * m[:, :, 1]
-    m[:, :, 1] = c * m[:, :, 1] - s * col0
+def fk_frames(model, q: np.ndarray, params=None) -> tuple[np.ndarray, np.ndarray]:
+    """As :func:`fk_frames_t` with poses first: frames (n + 1, N, 3, 4), tool (N, 3, 4)."""
+    frames, tool = fk_frames_t(model, q, params)
+    return frames.transpose(0, 3, 1, 2), tool.transpose(2, 0, 1)
 
 
 def fk_transforms(model, q) -> np.ndarray:

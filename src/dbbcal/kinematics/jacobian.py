@@ -11,51 +11,72 @@ where ``dw`` is the angular change of the tool frame in the base frame, i.e. the
 derivative of the rotation vector of ``R(params + h e_k) R(params)^T`` at h = 0. The
 joints are factors of the same kind (rotation or translation about the z axis of the joint
 frame), which gives the geometric joint Jacobian. No finite differences anywhere.
+
+Internally everything is computed with the poses last (arrays ``(3, k, N)``), so each
+step is one BLAS product or an elementwise operation over all poses.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from dbbcal.kinematics.fk import as_joint_array, fk_frames
+from dbbcal.kinematics.fk import as_joint_array, fk_frames, fk_frames_t
 
 
-def _segment_tables(model, ops) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
-    """Per segment s: (s, param indices, local axes (k,3), local origins (k,3), is-rotation)."""
+def _segment_tables(ops) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per segment s: (s, param indices, local axes (3,k), local origins (3,k), is-rotation)."""
     tables = []
-    segments = sorted({op.segment for op in ops})
-    for s in segments:
+    for s in sorted({op.segment for op in ops}):
         idx = np.array([k for k, op in enumerate(ops) if op.segment == s])
-        axes = np.array([ops[k].prefix[:3, ops[k].axis] for k in idx])
-        origins = np.array([ops[k].prefix[:3, 3] for k in idx])
+        axes = np.array([ops[k].prefix[:3, ops[k].axis] for k in idx]).T
+        origins = np.array([ops[k].prefix[:3, 3] for k in idx]).T
         is_rot = np.array([ops[k].kind == "R" for k in idx])
         tables.append((s, idx, axes, origins, is_rot))
     return tables
 
 
-def _pose_param_jacobian(model, qa: np.ndarray, params=None) -> np.ndarray:
-    """(N, 6, P) for validated qa; ``params`` may override (complex allowed)."""
-    frames, tool = fk_frames(model, qa, params)
-    ops = model._param_ops if params is None else model.chain(params)[1]
-    tables = _segment_tables(model, ops)
-    n_pose = qa.shape[0]
-    p = tool[:, :, 3]
-    jac = np.zeros((n_pose, 6, len(ops)), dtype=tool.dtype)
+def _cross_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Cross product along axis 0 of (3, ...) arrays."""
+    return np.stack([u[1] * v[2] - u[2] * v[1],
+                     u[2] * v[0] - u[0] * v[2],
+                     u[0] * v[1] - u[1] * v[0]])
+
+
+def pose_param_jacobian_t(model, qa: np.ndarray, params=None,
+                          orientation: bool = True) -> np.ndarray:
+    """Poses-last Jacobian (6 or 3, P, N) for validated qa; ``params`` may override
+    (complex allowed, for complex-step checks)."""
+    frames, tool = fk_frames_t(model, qa, params)
+    if params is None:
+        tables = model.__dict__.get("_jac_tables")
+        if tables is None:
+            tables = _segment_tables(model._param_ops)
+            model.__dict__["_jac_tables"] = tables  # cached on the immutable model
+    else:
+        tables = _segment_tables(model.chain(params)[1])
+    n_rows = 6 if orientation else 3
+    p = tool[:, 3]                                              # (3, N)
+    jac = np.zeros((n_rows, model.params.size, qa.shape[0]), dtype=tool.dtype)
     for s, idx, axes, origins, is_rot in tables:
-        rs = frames[s][:, :, :3]                                   # (N, 3, 3)
-        u = np.einsum("nij,kj->nki", rs, axes)                     # (N, k, 3)
-        o = np.einsum("nij,kj->nki", rs, origins) + frames[s][:, None, :, 3]
-        lin = np.where(is_rot[None, :, None], np.cross(u, p[:, None, :] - o), u)
-        ang = np.where(is_rot[None, :, None], u, 0.0)
-        jac[:, :3, idx] = lin.transpose(0, 2, 1)
-        jac[:, 3:, idx] = ang.transpose(0, 2, 1)
+        rs = frames[s][:, :3]                                   # (3, 3, N)
+        u = np.matmul(axes.T, rs)                               # (3, k, N): R_s @ axes
+        rot_idx, rot_k = idx[is_rot], np.flatnonzero(is_rot)
+        tr_idx, tr_k = idx[~is_rot], np.flatnonzero(~is_rot)
+        if tr_k.size:
+            jac[:3, tr_idx] = u[:, tr_k]
+        if rot_k.size:
+            ur = u[:, rot_k]
+            o = np.matmul(origins[:, rot_k].T, rs) + frames[s][:, None, 3]
+            jac[:3, rot_idx] = _cross_rows(ur, p[:, None, :] - o)
+            if orientation:
+                jac[3:, rot_idx] = ur
     return jac
 
 
 def pose_param_jacobian(model, q) -> np.ndarray:
     """d(position (mm), orientation (rad))/d(params): (N, 6, P) or (6, P) for q (n,)."""
     qa, single = as_joint_array(model, q)
-    jac = _pose_param_jacobian(model, qa)
+    jac = np.ascontiguousarray(pose_param_jacobian_t(model, qa).transpose(2, 0, 1))
     return jac[0] if single else jac
 
 
@@ -65,14 +86,15 @@ def param_jacobian(model, q) -> np.ndarray:
     Units: mm per mm for lengths, mm per rad for angles.
     """
     qa, single = as_joint_array(model, q)
-    jac = _pose_param_jacobian(model, qa)[:, :3]
+    jac = pose_param_jacobian_t(model, qa, orientation=False)
+    jac = np.ascontiguousarray(jac.transpose(2, 0, 1))
     return jac[0] if single else jac
 
 
 def joint_jacobian_from_frames(model, frames: np.ndarray, tool: np.ndarray) -> np.ndarray:
-    """Geometric joint Jacobian (N, 6, n) from the frames of :func:`fk_frames`."""
+    """Geometric joint Jacobian (N, 6, n) from the poses-first frames of :func:`fk_frames`."""
     p = tool[:, :, 3]
-    z = frames[1:, :, :, 2].transpose(1, 0, 2)                     # (N, n, 3)
+    z = frames[1:, :, :, 2].transpose(1, 0, 2)                 # (N, n, 3)
     o = frames[1:, :, :, 3].transpose(1, 0, 2)
     pris = model.prismatic[None, :, None]
     lin = np.where(pris, z, np.cross(z, p[:, None, :] - o))
