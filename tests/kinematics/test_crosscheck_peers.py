@@ -6,7 +6,7 @@ the peer's own primitives, not from dbbcal's internal chain.
 
 import numpy as np
 import pytest
-from helpers import perturbed_model, random_q
+from kin_helpers import perturbed_model, random_q
 
 import dbbcal
 

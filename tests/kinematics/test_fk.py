@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from helpers import custom_models, perturbed_model, random_q
+from kin_helpers import custom_models, perturbed_model, random_q
 
 import dbbcal
 from dbbcal.kinematics.transforms import rot, trans, xyz_rpy_to_matrix

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from helpers import random_q
+from kin_helpers import random_q
 
 import dbbcal
 from dbbcal.errors import UnreachableError
