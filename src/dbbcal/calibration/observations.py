@@ -1,0 +1,379 @@
+"""Observation models: residuals and exact Jacobians of circle and interferometer data.
+
+Every kind predicts what an instrument reads from the tool-ball position ``p(q; params)``
+(mm) at the logged/commanded joints ``q``:
+
+* ``xy`` / ``xyz``: the position itself, ``p_x, p_y`` (``xy``) or all three (``xyz``), mm.
+  No nuisance parameters (the data are taken to be in the robot base frame).
+* ``dbb``: the bar deviation ``||p - c_k|| - (L + dL)``, mm, with the centre-ball position
+  ``c_k`` of set-up k (three nuisance parameters ``NAME:cx, NAME:cy, NAME:cz``, base frame)
+  and optionally one bar-length offset ``dL`` shared by all set-ups (``bar_length_offset``).
+  The component of ``c_k`` normal to the circle plane enters only at second order
+  (d reading / d c_normal = -(p - c)_normal / ||p - c||, which is zero for a circle in the
+  plane of its centre): it is kept as a parameter, so that the identifiability analysis
+  reports it as unrecognised and the solvers hold it at its nominal value, and the
+  second-order trace it leaves, about dz^2 / 2L, shows in the residuals (docs/method.md).
+* ``axis``: 1-D laser-interferometer reading ``u . (p - o) + z_j`` along the unit direction
+  ``u`` from the line origin ``o``, with the reading's own zero ``z_j`` as nuisance
+  (``NAME:zero``), mm.
+
+Residuals are ``(measured - predicted) / sigma`` with the block's ``sigma_mm`` (1 by
+default, so unweighted residuals are in mm); several kinds combine in one vector. Rows of
+a block are component-major: for ``xy`` first the x of every sample, then the y.
+
+The Jacobians are analytic: the position Jacobian of every parameter is ``u x (p - o)``
+(rotation about a local axis ``u`` through ``o``) or ``u`` (translation), as in
+``dbbcal.kinematics.jacobian`` but laid out with the poses last for speed, and the chain
+rule through each kind's reading. :meth:`ObservationModel.jacobians` returns
+d(predicted)/d(params) and d(predicted)/d(nuisance), both divided by sigma (the
+Jacobian of the residuals is their negative).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dbbcal.errors import InputError
+
+__all__ = [
+    "KINDS",
+    "ObservationBlock",
+    "ObservationModel",
+    "blocks_from_campaign",
+    "position_jacobian",
+]
+
+KINDS = ("xy", "xyz", "dbb", "axis")
+_NCOMP = {"xy": 2, "xyz": 3, "dbb": 1, "axis": 1}
+
+
+def position_jacobian(model, q: np.ndarray, params=None, columns=None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Tool positions and their parameter Jacobian with the poses last.
+
+    Parameters
+    ----------
+    model:
+        The robot.
+    q:
+        (N, n) joint values, rad.
+    params:
+        Optional (P,) parameter values overriding the model's (complex allowed, for
+        complex-step checks).
+    columns:
+        Indices of the parameters wanted (default all P).
+
+    Returns
+    -------
+    (p, jac):
+        ``p`` (3, N) tool positions, mm; ``jac`` (3, len(columns), N), mm per mm or rad.
+    """
+    from dbbcal.kinematics.fk import as_joint_array, fk_frames
+
+    qa, _ = as_joint_array(model, q)
+    frames, tool = fk_frames(model, qa, params)
+    ops = model._param_ops if params is None else model.chain(params)[1]
+    cols = np.arange(len(ops)) if columns is None else np.asarray(columns, dtype=int)
+    n_pose = qa.shape[0]
+    p = np.ascontiguousarray(tool[:, :, 3].T)
+    jac = np.empty((3, cols.size, n_pose), dtype=p.dtype)
+    fr = frames.transpose(0, 2, 3, 1)  # (n+1, 3, 4, N)
+    seg_of = np.array([ops[c].segment for c in cols])
+    for s in np.unique(seg_of):
+        pos = np.flatnonzero(seg_of == s)           # positions in the output
+        k = cols[pos]
+        a = np.array([ops[i].prefix[:3, ops[i].axis] for i in k])   # (k, 3) local axes
+        b = np.array([ops[i].prefix[:3, 3] for i in k])             # (k, 3) local origins
+        fs = np.ascontiguousarray(fr[s])                            # (3, 4, N)
+        u = a[None] @ fs[:, :3]                                     # (3, k, N)
+        rot = np.array([ops[i].kind == "R" for i in k])
+        if np.any(~rot):
+            jac[:, pos[~rot]] = u[:, ~rot]
+        if np.any(rot):
+            o = b[rot][None] @ fs[:, :3] + fs[:, 3][:, None, :]
+            d = p[:, None, :] - o
+            ur = u[:, rot]
+            pr = pos[rot]
+            jac[0, pr] = ur[1] * d[2] - ur[2] * d[1]
+            jac[1, pr] = ur[2] * d[0] - ur[0] * d[2]
+            jac[2, pr] = ur[0] * d[1] - ur[1] * d[0]
+    return p, jac
+
+
+@dataclass
+class ObservationBlock:
+    """The readings of one set-up (a circle or an interferometer line).
+
+    Attributes
+    ----------
+    kind:
+        ``"xy"``, ``"xyz"``, ``"dbb"`` or ``"axis"``.
+    name:
+        Set-up name, used in the nuisance names.
+    q:
+        (N, n) joint values of the samples, rad.
+    measured:
+        (N, 2) / (N, 3) positions (mm) for ``xy`` / ``xyz``; (N,) bar deviations (mm) for
+        ``dbb``; (N,) interferometer readings along the axis (mm) for ``axis``.
+    centre_mm:
+        (3,) nominal centre-ball position (``dbb``), base frame, mm.
+    bar_length_mm:
+        Nominal bar length L (``dbb``), mm.
+    origin_mm, direction:
+        (3,) line origin (mm) and unit direction (``axis``).
+    sigma_mm:
+        Standard deviation of one reading, mm (residual weight 1/sigma).
+    """
+
+    kind: str
+    name: str
+    q: np.ndarray
+    measured: np.ndarray
+    centre_mm: np.ndarray | None = None
+    bar_length_mm: float | None = None
+    origin_mm: np.ndarray | None = None
+    direction: np.ndarray | None = None
+    sigma_mm: float = 1.0
+    plane_normal: int = field(default=2)
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise InputError(f"set-up {self.name!r}: kind {self.kind!r} is not one of {KINDS}.")
+        self.q = np.asarray(self.q, dtype=float)
+        self.measured = np.asarray(self.measured, dtype=float)
+        n = self.q.shape[0]
+        want = {"xy": (n, 2), "xyz": (n, 3), "dbb": (n,), "axis": (n,)}[self.kind]
+        if self.measured.shape != want:
+            raise InputError(f"set-up {self.name!r}: {self.kind} data have shape "
+                             f"{self.measured.shape}; expected {want} for {n} joint samples.")
+        if not np.all(np.isfinite(self.measured)):
+            raise InputError(f"set-up {self.name!r}: the readings contain NaN or inf; remove "
+                             "those samples.")
+        if self.kind == "dbb":
+            if self.centre_mm is None or self.bar_length_mm is None:
+                raise InputError(f"set-up {self.name!r}: dbb data need centre_mm and "
+                                 "bar_length_mm.")
+            self.centre_mm = np.asarray(self.centre_mm, dtype=float).reshape(3)
+            self.bar_length_mm = float(self.bar_length_mm)
+        if self.kind == "axis":
+            if self.origin_mm is None or self.direction is None:
+                raise InputError(f"set-up {self.name!r}: axis data need origin_mm and "
+                                 "direction.")
+            self.origin_mm = np.asarray(self.origin_mm, dtype=float).reshape(3)
+            d = np.asarray(self.direction, dtype=float).reshape(3)
+            self.direction = d / np.linalg.norm(d)
+        if not (np.isfinite(self.sigma_mm) and self.sigma_mm > 0):
+            raise InputError(f"set-up {self.name!r}: sigma_mm must be positive.")
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.q.shape[0])
+
+    @property
+    def n_rows(self) -> int:
+        return self.n_samples * _NCOMP[self.kind]
+
+    def nuisance_names(self) -> list[str]:
+        if self.kind == "dbb":
+            return [f"{self.name}:cx", f"{self.name}:cy", f"{self.name}:cz"]
+        if self.kind == "axis":
+            return [f"{self.name}:zero"]
+        return []
+
+    def nuisance_start(self) -> np.ndarray:
+        if self.kind == "dbb":
+            return self.centre_mm.copy()
+        if self.kind == "axis":
+            return np.zeros(1)
+        return np.zeros(0)
+
+    def measured_rows(self) -> np.ndarray:
+        """(n_rows,) measured values in residual-row order (component-major)."""
+        if self.kind in ("xy", "xyz"):
+            return self.measured.T.reshape(-1)
+        return self.measured
+
+
+class ObservationModel:
+    """The stacked observation model of a set of blocks on one robot.
+
+    Parameters
+    ----------
+    robot:
+        The nominal :class:`~dbbcal.RobotModel` (its ``params`` are the starting values).
+    blocks:
+        The :class:`ObservationBlock` list.
+    columns:
+        Indices of the robot parameters the fit may use (default: the joint parameters,
+        ``range(robot.n_kinematic)``; add base/tool indices to consider them too).
+    bar_offset:
+        Add one nuisance ``bar_length_offset`` (mm) shared by the ``dbb`` blocks.
+
+    Attributes
+    ----------
+    param_names:
+        Names of the considered robot parameters (``columns``).
+    nuisance_names, nuisance0:
+        Nuisance parameter names and starting values (nominal centres, zeros).
+    n_rows:
+        Number of residuals m.
+    """
+
+    def __init__(self, robot, blocks, columns=None, bar_offset: bool = False) -> None:
+        if not blocks:
+            raise InputError("no observations: give at least one circle or line.")
+        self.robot = robot
+        self.blocks = list(blocks)
+        self.columns = (np.arange(robot.n_kinematic) if columns is None
+                        else np.asarray(columns, dtype=int))
+        self.param_names = [robot.param_names[i] for i in self.columns]
+        for b in self.blocks:
+            if b.q.shape[1] != robot.n_joints:
+                raise InputError(f"set-up {b.name!r}: {b.q.shape[1]} joint values per sample "
+                                 f"for a {robot.n_joints}-joint robot.")
+        self.q = np.concatenate([b.q for b in self.blocks])
+        self._pose_slices = []
+        self._row_slices = []
+        self._nuis_slices = []
+        names: list[str] = []
+        start: list[np.ndarray] = []
+        pose = row = 0
+        for b in self.blocks:
+            self._pose_slices.append(slice(pose, pose + b.n_samples))
+            self._row_slices.append(slice(row, row + b.n_rows))
+            nn = b.nuisance_names()
+            self._nuis_slices.append(slice(len(names), len(names) + len(nn)))
+            names += nn
+            start.append(b.nuisance_start())
+            pose += b.n_samples
+            row += b.n_rows
+        self.bar_offset = bool(bar_offset) and any(b.kind == "dbb" for b in self.blocks)
+        if self.bar_offset:
+            names.append("bar_length_offset")
+            start.append(np.zeros(1))
+        if len(set(names)) != len(names):
+            raise InputError("set-up names must be unique (two share a nuisance name).")
+        self.nuisance_names = names
+        self.nuisance0 = np.concatenate(start) if start else np.zeros(0)
+        self.n_rows = row
+        self.measured = np.concatenate([b.measured_rows() for b in self.blocks])
+        self.weights = np.concatenate([np.full(b.n_rows, 1.0 / b.sigma_mm) for b in self.blocks])
+
+    # ------------------------------------------------------------------ evaluation
+    def _full_params(self, x_cols) -> np.ndarray:
+        """Robot parameter vector with the considered ``columns`` set to ``x_cols``."""
+        x_cols = np.asarray(x_cols)
+        p = self.robot.params.astype(np.result_type(x_cols.dtype, float))
+        p[self.columns] = x_cols
+        return p
+
+    def x0(self) -> np.ndarray:
+        """Starting values of the considered robot parameters (the nominal model)."""
+        return self.robot.params[self.columns].copy()
+
+    def _evaluate(self, x_cols, nuisance, want_jac: bool):
+        params = self._full_params(x_cols)
+        complex_ = np.iscomplexobj(params) or np.iscomplexobj(nuisance)
+        nuisance = np.asarray(nuisance)
+        if want_jac or complex_:
+            same = not complex_ and np.array_equal(params, self.robot.params)
+            p, jac = position_jacobian(self.robot, self.q, params=None if same else params,
+                                       columns=self.columns)
+        else:
+            p = self.robot.with_params(params).fk_positions(self.q).T
+            jac = None
+        dtype = np.result_type(p.dtype, nuisance.dtype)
+        pred = np.empty(self.n_rows, dtype=dtype)
+        jk = np.zeros((self.n_rows, self.columns.size), dtype=dtype) if want_jac else None
+        jn = np.zeros((self.n_rows, len(self.nuisance_names)), dtype=dtype) if want_jac else None
+        d_l = nuisance[-1] if self.bar_offset else 0.0
+        for b, ps, rs, ns in zip(self.blocks, self._pose_slices, self._row_slices,
+                                 self._nuis_slices, strict=True):
+            pb = p[:, ps]
+            if b.kind in ("xy", "xyz"):
+                nc = _NCOMP[b.kind]
+                pred[rs] = pb[:nc].reshape(-1)
+                if want_jac:
+                    jk[rs] = jac[:nc, :, ps].transpose(0, 2, 1).reshape(-1, self.columns.size)
+            elif b.kind == "dbb":
+                c = nuisance[ns]
+                d = pb - c[:, None]
+                r = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+                pred[rs] = r - b.bar_length_mm - d_l
+                if want_jac:
+                    e = d / r
+                    jk[rs] = np.einsum("in,ikn->nk", e, jac[:, :, ps])
+                    jn[rs, ns] = -e.T
+                    if self.bar_offset:
+                        jn[rs, -1] = -1.0
+            else:  # axis
+                z0 = nuisance[ns][0]
+                u = b.direction
+                pred[rs] = u @ (pb - b.origin_mm[:, None]) + z0
+                if want_jac:
+                    jk[rs] = np.einsum("i,ikn->nk", u, jac[:, :, ps])
+                    jn[rs, ns] = 1.0
+        w = self.weights
+        if want_jac:
+            return pred, jk * w[:, None], jn * w[:, None]
+        return pred, None, None
+
+    def predict(self, x_cols, nuisance) -> np.ndarray:
+        """(m,) predicted readings (unweighted, mm) for parameter values ``x_cols``
+        (len(columns),) and ``nuisance`` (K,); complex values allowed."""
+        return self._evaluate(x_cols, nuisance, want_jac=False)[0]
+
+    def residuals(self, x_cols, nuisance) -> np.ndarray:
+        """(m,) weighted residuals ``(measured - predicted) / sigma``."""
+        return (self.measured - self.predict(x_cols, nuisance)) * self.weights
+
+    def jacobians(self, x_cols, nuisance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Weighted residuals and model Jacobians at ``(x_cols, nuisance)``.
+
+        Returns ``(r (m,), jk (m, len(columns)), jn (m, K))`` with
+        ``jk = d(predicted)/d(params) / sigma`` and ``jn`` likewise for the nuisance, so
+        that the residual Jacobian is ``-[jk, jn]`` and the paper's ``J eta = S`` reads
+        ``jk eta = r``.
+        """
+        pred, jk, jn = self._evaluate(x_cols, nuisance, want_jac=True)
+        return (self.measured - pred) * self.weights, jk, jn
+
+    def block_residuals(self, r: np.ndarray) -> dict[str, np.ndarray]:
+        """Split a residual vector into ``{set-up name: residual rows}``."""
+        return {b.name: r[rs] for b, rs in zip(self.blocks, self._row_slices, strict=True)}
+
+    def nuisance_of(self, nuisance: np.ndarray) -> dict[str, np.ndarray]:
+        """``{set-up name: its nuisance values}`` (centres (3,) mm, zeros (1,) mm)."""
+        return {b.name: nuisance[ns] for b, ns in zip(self.blocks, self._nuis_slices,
+                                                      strict=True) if ns.stop > ns.start}
+
+
+def blocks_from_campaign(campaign, sigma_dbb_mm: float = 1.0, sigma_xy_mm: float = 1.0,
+                         sigma_axis_mm: float = 1.0) -> list[ObservationBlock]:
+    """Observation blocks of a (resolved) campaign: one per circle and per line.
+
+    The kind of a circle follows from its data (see ``campaign.py``); ``sigma_*`` weight
+    the kinds against each other when they are combined (mm per reading).
+    """
+    from dbbcal.metrology.circle_io import plane_axes
+
+    camp = campaign.resolved()
+    blocks = []
+    for c in camp.circles:
+        kind = c.kind
+        if kind == "dbb":
+            meas = c.data.deviation_mm
+            sigma = sigma_dbb_mm
+        else:
+            meas = c.data.xyz_mm
+            sigma = sigma_xy_mm
+        blocks.append(ObservationBlock(kind=kind, name=c.name, q=c.joints_rad, measured=meas,
+                                       centre_mm=c.centre_mm, bar_length_mm=camp.bar_length_mm,
+                                       sigma_mm=sigma, plane_normal=plane_axes(c.plane)[2]))
+    for ln in camp.lines:
+        blocks.append(ObservationBlock(kind="axis", name=ln.name, q=ln.joints_rad,
+                                       measured=ln.data.measured_mm, origin_mm=ln.origin_mm,
+                                       direction=ln.direction, sigma_mm=sigma_axis_mm))
+    return blocks
