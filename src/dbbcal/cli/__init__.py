@@ -19,7 +19,9 @@ from dbbcal.errors import DbbcalError
 # verb name -> "module:attribute" of its click command. Add a verb by adding a line.
 _VERBS: dict[str, str] = {
     "robot": "dbbcal.cli.robot:robot",
+    "identifiability": "dbbcal.cli.identifiability:identifiability",
     "circle": "dbbcal.cli.circle:circle",
+    "calibrate": "dbbcal.cli.calibrate:calibrate",
     "verify": "dbbcal.cli.verify:verify",
 }
 

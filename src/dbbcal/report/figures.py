@@ -303,12 +303,14 @@ def polar_before_after(
     title: str | None = None,
     force: bool = False,
     angle_after_rad: Sequence[float] | None = None,
+    dpi: int = 120,
 ) -> Path:
     """One circle's magnified radial deviation before (and after) calibration, written
     to ``path`` (.png or .svg) by :func:`dbbcal.metrology.polar_plot.plot_polar_deviation`.
 
     ``radius_*_mm`` are (N,) radii about the nominal centre (bar length + deviation);
-    ``angle_after_rad`` defaults to ``angle_rad``. Returns the path written.
+    ``angle_after_rad`` defaults to ``angle_rad``; ``dpi`` the PNG resolution. Returns
+    the path written.
     """
     from dbbcal.metrology.polar_plot import PolarTrace, plot_polar_deviation
 
@@ -318,7 +320,8 @@ def polar_before_after(
         ta = angle_rad if angle_after_rad is None else angle_after_rad
         traces.append(PolarTrace(np.asarray(ta, float), np.asarray(radius_after_mm, float),
                                  "after"))
-    return plot_polar_deviation(path, traces, nominal_radius_mm, title=title, force=force)
+    return plot_polar_deviation(path, traces, nominal_radius_mm, title=title, force=force,
+                                dpi=dpi)
 
 
 def _map_panel(ax, xy: np.ndarray, values_um: np.ndarray, norm, cmap, names, title: str):

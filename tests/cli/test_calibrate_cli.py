@@ -1,0 +1,205 @@
+"""``dbbcal calibrate``: the report folder on a small noise-free campaign, failure paths
+(exit 1 still writes what was learned) and bad input (exit 2 names file and fix)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import dbbcal
+from dbbcal.cli import main
+
+IDX = [0, 5, 10, 15, 20, 29]  # six of the paper's 30 centres
+
+
+def invoke(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def _write(folder, samples=60, joints=True, centres=None):
+    from dbbcal.calibration.campaign import write_campaign
+    from dbbcal.calibration.paper import PAPER_CENTRES_MM, paper_campaign, paper_error_deltas
+
+    nom = dbbcal.load_robot("epson-c4-a901")
+    true = nom.perturbed(paper_error_deltas(nom, "A1-2", "deg"))
+    c = PAPER_CENTRES_MM[IDX] if centres is None else centres
+    rng = np.random.default_rng(5)
+    offsets = rng.normal(scale=0.05, size=(len(c), 3)) * [1, 1, 0]
+    camp = paper_campaign(samples=samples, true_robot=true, centres_mm=c,
+                          centre_offsets_mm=offsets)
+    folder.mkdir(parents=True, exist_ok=True)
+    return write_campaign(folder / "campaign.toml", camp, write_joints=joints), true, offsets
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    base = tmp_path_factory.mktemp("cal")
+    toml, true, offsets = _write(base / "campaign")
+    out = base / "out"
+    r = invoke("calibrate", toml, "--out", out, "--quiet")
+    return r, toml, out, true, offsets
+
+
+def test_results_json_has_design_keys(calibrated):
+    r, _, out, _, _ = calibrated
+    assert r.exit_code == 0, r.output
+    res = json.loads((out / "results.json").read_text())
+    assert set(res) >= {"identifiability", "params", "residual_rms_mm", "iterations"}
+    assert set(res["identifiability"]) >= {"rank", "identifiable", "unidentifiable",
+                                           "condition_number", "nuisance"}
+    model = dbbcal.load_robot("epson-c4-a901")
+    considered = res["identifiability"]["identifiable"] + res["identifiability"]["unidentifiable"]
+    assert sorted(considered) == sorted(model.param_names[:model.n_kinematic])
+    for name, p in res["params"].items():
+        assert set(p) >= {"nominal", "identified", "std"}
+        assert p["nominal"] == pytest.approx(model.params[model.param_index[name]], abs=0)
+    assert set(res["residual_rms_mm"]) == {"before", "after"}
+    assert isinstance(res["iterations"], list) and res["iterations"]
+    assert len(res["circles"]) == len(IDX)
+
+
+def test_noise_free_fit_reaches_the_data(calibrated):
+    _, _, out, _, _ = calibrated
+    res = json.loads((out / "results.json").read_text())
+    rms = res["residual_rms_mm"]
+    # noise-free data: what remains is the part of the true errors outside the identifiable
+    # span (second order, far below a micrometre here) and rounding
+    assert rms["before"] > 0.01
+    assert rms["after"] < 1e-5
+    for c in res["circles"]:
+        assert c["re_after_predicted_mm"] < 1e-4 < c["re_before_mm"]
+
+
+def test_identified_centres_match_the_set_up_errors(calibrated):
+    _, _, out, _, offsets = calibrated
+    from dbbcal.calibration.paper import PAPER_CENTRES_MM
+
+    res = json.loads((out / "results.json").read_text())
+    got = np.array([c["identified_centre_mm"] for c in res["circles"]])
+    # in-plane components of each set-up error are identified (to what the kinematic
+    # errors absorb, well below 10 um here); the height is held at nominal
+    assert np.abs(got[:, :2] - (PAPER_CENTRES_MM[IDX] + offsets)[:, :2]).max() < 0.01
+    assert np.array_equal(got[:, 2], PAPER_CENTRES_MM[IDX][:, 2])
+
+
+def test_calibrated_robot_file_is_the_identified_model(calibrated):
+    _, _, out, _, _ = calibrated
+    res = json.loads((out / "results.json").read_text())
+    cal = dbbcal.load_robot(out / "calibrated_robot.toml")
+    for name, p in res["params"].items():
+        assert cal.params[cal.param_index[name]] == p["identified"]
+        if not p["fitted"]:
+            assert p["identified"] == p["nominal"]
+
+
+def test_report_and_figures_exist(calibrated):
+    _, _, out, _, _ = calibrated
+    html = (out / "report.html").read_text()
+    res = json.loads((out / "results.json").read_text())
+    for rel in res["files"].values():
+        assert (out / rel).exists(), rel
+    figs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert html.count("<img ") == len(figs)
+    standard = ["convergence.png", "identifiability.png", "parameters.png", "plane_bars.png",
+                "residual_histogram.png", "roundness_map.png"]
+    polar = [f"polar_P{k + 1:02d}.png" for k in range(len(IDX))]
+    assert figs == sorted(standard + polar)
+    for text in ("Identifiability", "Parameters", "Convergence", "Residuals", "Circles"):
+        assert text in html
+
+
+def test_refuses_existing_folder_without_force(calibrated):
+    _, toml, out, _, _ = calibrated
+    r = invoke("calibrate", toml, "--out", out, "--quiet")
+    assert r.exit_code == 2 and "--force" in r.output
+
+
+def test_json_paper_method_and_force(tmp_path):
+    toml, _, _ = _write(tmp_path / "c", samples=36, joints=False)  # joints by nominal IK
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("user file")
+    r = invoke("calibrate", toml, "--out", out, "--method", "paper", "--iterations", "6",
+               "--json", "--force")
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.stdout)
+    assert res == json.loads((out / "results.json").read_text())
+    assert res["method"] == "paper" and len(res["iterations"]) <= 6
+    assert res["residual_rms_mm"]["after"] < 1e-3 * res["residual_rms_mm"]["before"]
+    assert (out / "keep.txt").read_text() == "user file"
+
+
+def test_nothing_identifiable_exits_1_and_writes_what_it_learned(tmp_path):
+    """Three readings, and three set-up unknowns (centre x, y and the bar offset) that
+    explain any three readings: no kinematic parameter is identifiable."""
+    from dbbcal.calibration.campaign import Campaign, CircleTest, write_campaign
+    from dbbcal.metrology.circle_io import CircleData
+
+    ang = np.array([-90.0, 30.0, 150.0])
+    circ = CircleTest(name="P01", centre_mm=[35.0, 571.0, 120.0],
+                      data=CircleData(ang, np.array([0.01, -0.02, 0.015])))
+    camp = Campaign(robot=dbbcal.load_robot("epson-c4-a901"), bar_length_mm=150.0,
+                    circles=[circ], robot_ref="epson-c4-a901")
+    toml = write_campaign(tmp_path / "campaign.toml", camp)
+    out = tmp_path / "out"
+    r = invoke("calibrate", toml, "--out", out, "--bar-offset", "--quiet")
+    assert r.exit_code == 1, r.output
+    assert "nothing is identifiable" in r.output and str(out) in r.output
+    res = json.loads((out / "results.json").read_text())
+    assert res["status"]["ok"] is False and "identifiable" in res["status"]["message"]
+    assert res["identifiability"]["rank"] == 0
+    assert (out / "report.html").exists() and not (out / "calibrated_robot.toml").exists()
+
+
+def _campaign_text(tmp_path):
+    toml, _, _ = _write(tmp_path / "c", samples=12)
+    return toml, toml.read_text()
+
+
+@pytest.mark.parametrize("edit, expect", [
+    (lambda t: t.replace("[ballbar]", "[balbar]"), ["balbar", "ballbar"]),
+    (lambda t: t.replace('data = "P01.csv"', 'data = "nope.csv"'), ["nope.csv", "P01"]),
+    (lambda t: t.replace("length = 150.0", "length = -1.0"), ["length", "positive"]),
+    (lambda t: t.replace('robot = "epson-c4-a901"', 'robot = "epson"'), ["epson", "preset"]),
+    (lambda t: t.replace("centre = [35.0, 571.0, 120.0]", "centre = [3000.0, 571.0, 120.0]"),
+     ["P01"]),
+])
+def test_bad_campaign_exit_2(tmp_path, edit, expect):
+    toml, text = _campaign_text(tmp_path)
+    toml.write_text(edit(text))
+    r = invoke("calibrate", toml, "--out", tmp_path / "out", "--quiet")
+    assert r.exit_code == 2, r.output
+    for word in expect:
+        assert word in r.output
+    assert not (tmp_path / "out").exists()  # nothing written on bad input
+
+
+def test_bad_csv_row_names_file_and_line(tmp_path):
+    toml, _ = _campaign_text(tmp_path)
+    csv = toml.parent / "P02.csv"
+    lines = csv.read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if "deviation_mm" in ln and not ln.startswith("#"))
+    col = lines[k].split(",").index("deviation_mm")
+    cells = lines[k + 2].split(",")
+    cells[col] = "abc"
+    lines[k + 2] = ",".join(cells)
+    csv.write_text("\n".join(lines) + "\n")
+    r = invoke("calibrate", toml, "--out", tmp_path / "out")
+    assert r.exit_code == 2
+    assert "P02.csv" in r.output and f"line {k + 3}" in r.output and "deviation_mm" in r.output
+
+
+def test_missing_campaign_and_bad_options(tmp_path):
+    r = invoke("calibrate", tmp_path / "none.toml", "--out", tmp_path / "o")
+    assert r.exit_code == 2 and "none.toml" in r.output
+    toml, _ = _campaign_text(tmp_path)
+    assert invoke("calibrate", toml, "--range", "0").exit_code == 2
+    assert invoke("calibrate", toml, "--method", "newton").exit_code == 2
+
+
+def test_help_has_examples():
+    r = invoke("calibrate", "--help")
+    assert r.exit_code == 0 and "dbbcal calibrate" in r.output and "Examples" in r.output
