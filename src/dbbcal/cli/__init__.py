@@ -22,6 +22,7 @@ _VERBS: dict[str, str] = {
     "identifiability": "dbbcal.cli.identifiability:identifiability",
     "circle": "dbbcal.cli.circle:circle",
     "calibrate": "dbbcal.cli.calibrate:calibrate",
+    "compensate": "dbbcal.cli.compensate:compensate",
     "verify": "dbbcal.cli.verify:verify",
 }
 

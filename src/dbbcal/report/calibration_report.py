@@ -365,6 +365,9 @@ def write_calibration_report(
 
     result.calibrated.to_toml(out / "calibrated_robot.toml", force=True)
     written["calibrated_robot.toml"] = out / "calibrated_robot.toml"
+    # the nominal robot beside it, so that `dbbcal compensate` knows what was calibrated
+    robot.to_toml(out / "nominal_robot.toml", force=True)
+    written["nominal_robot.toml"] = out / "nominal_robot.toml"
     res = result.to_json_dict()
     res["status"] = {"ok": bool(result.converged), "converged": bool(result.converged),
                      "message": result.message}
