@@ -84,3 +84,29 @@ def test_probe_detects_a_broken_image(chromium, tmp_path):
     assert [im["ok"] for im in probe["images"]] == [False, False]
     assert probe["errors"]  # the failed load and the CSP violation are reported
     assert chromium.console_lines(page)  # the CSP refusal is logged to the console
+
+
+def test_calibration_report_in_the_browser(chromium, tmp_path):
+    """The real calibration report (every section, a circle per polar plot)."""
+    import matplotlib.image as mpimg
+
+    import dbbcal
+    from dbbcal.calibration.identify import calibrate_campaign
+    from dbbcal.calibration.paper import PAPER_CENTRES_MM, paper_campaign, paper_error_deltas
+    from dbbcal.report.calibration_report import write_calibration_report
+
+    nom = dbbcal.load_robot("epson-c4-a901")
+    camp = paper_campaign(samples=36, true_robot=nom.perturbed(paper_error_deltas(nom, "A1-2")),
+                          centres_mm=PAPER_CENTRES_MM[[0, 10, 20]])
+    res = calibrate_campaign(camp, "paper", n_iter=4)
+    written = write_calibration_report(tmp_path / "cal", res, camp)
+    page = written["report.html"]
+    n_images = page.read_text(encoding="utf-8").count("<img ")
+    assert n_images == 6 + 3
+    assert chromium.console_lines(page) == []
+    probe = chromium.probe(page, tmp_path)
+    assert probe["errors"] == []
+    assert [im["ok"] for im in probe["images"]] == [True] * n_images
+    assert probe["headings"] >= 5
+    img = mpimg.imread(chromium.screenshot(page, tmp_path / "cal.png"))
+    assert float(img[..., :3].var()) > 1e-3

@@ -1,0 +1,102 @@
+"""The calibration report builder: its residuals agree with the solver's, its predicted
+circles follow the stated rule, and the folder holds every file."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import dbbcal
+from dbbcal.calibration.identify import calibrate_campaign
+from dbbcal.calibration.paper import PAPER_CENTRES_MM, paper_campaign, paper_error_deltas
+from dbbcal.report import calibration_report as CR
+
+IDX = [0, 7, 14, 22, 29]
+
+
+def _campaign(kind="dbb", samples=48, seed=3):
+    nom = dbbcal.load_robot("epson-c4-a901")
+    true = nom.perturbed(paper_error_deltas(nom, "A1-2", "deg"))
+    rng = np.random.default_rng(seed)
+    off = rng.normal(scale=0.05, size=(len(IDX), 3)) * [1, 1, 0] if kind == "dbb" else None
+    return paper_campaign(samples=samples, kind=kind, true_robot=true,
+                          centres_mm=PAPER_CENTRES_MM[IDX], centre_offsets_mm=off)
+
+
+@pytest.fixture(scope="module")
+def dbb_result():
+    camp = _campaign()
+    return camp, calibrate_campaign(camp, "lm")
+
+
+def test_residuals_agree_with_the_solver(dbb_result):
+    camp, res = dbb_result
+    nuis, offset = CR.identified_setup(res)
+    outcomes, r_before, r_after = CR.circle_outcomes(camp, res.calibrated, nuis, offset)
+    assert np.allclose(r_after, res.residuals_after, atol=1e-12)
+    assert np.sqrt(np.mean(r_before**2)) == pytest.approx(res.residual_rms_before_mm, rel=1e-12)
+    for o, c in zip(outcomes, camp.circles, strict=True):
+        # before: the measured profile; after: bar length + residual after (circle about
+        # the identified centre ball)
+        assert np.array_equal(o.radius_before_mm, camp.bar_length_mm + c.data.deviation_mm)
+        assert np.allclose(o.radius_after_mm, camp.bar_length_mm + o.residual_after_mm)
+        assert o.re_before_mm == pytest.approx(np.ptp(c.data.deviation_mm))
+        assert o.g_before_mm <= o.re_before_mm + 1e-12
+
+
+def test_xy_outcomes_use_commanded_point_plus_residual():
+    camp = _campaign(kind="xy")
+    res = calibrate_campaign(camp, "lm")
+    nuis, offset = CR.identified_setup(res)
+    assert nuis == {} and offset == 0.0
+    outcomes, _, _ = CR.circle_outcomes(camp, res.calibrated, nuis)
+    o, c = outcomes[0], camp.circles[0]
+    cmd = c.commanded_points(camp.bar_length_mm)
+    e = o.residual_after_mm.reshape(2, -1).T
+    want = np.hypot(*(cmd[:, :2] + e - c.centre_mm[:2]).T)
+    assert np.allclose(o.radius_after_mm, want)
+    assert o.identified_centre_mm is None
+
+
+def test_param_table_and_convergence_series(dbb_result):
+    _, res = dbb_result
+    pt = CR.param_table(res)
+    assert pt["names"] == res.param_names
+    assert [s is None for s in pt["std"]] == [not f for f in res.fitted]
+    norms, acc = CR.convergence_series(res)
+    assert norms[0] == pytest.approx(res.iterations[0].residual_norm)
+    assert norms[-1] == pytest.approx(np.linalg.norm(res.residuals_after), rel=1e-9)
+    assert len(norms) == len(acc)
+
+
+def test_results_json_is_strict_json():
+    text = CR.results_json_text({"a": float("nan"), "b": np.float64(1.5), "c": [np.inf],
+                                 "d": np.array([1, 2]), "e": np.bool_(True)})
+    assert json.loads(text) == {"a": None, "b": 1.5, "c": [None], "d": [1, 2], "e": True}
+
+
+def test_report_folder(dbb_result, tmp_path):
+    camp, res = dbb_result
+    out = tmp_path / "rep"
+    written = CR.write_calibration_report(out, res, camp, extra={"options": {"x": 1}})
+    data = json.loads((out / "results.json").read_text())
+    assert data["options"] == {"x": 1} and data["status"]["converged"] is True
+    assert dbbcal.load_robot(out / "nominal_robot.toml") == camp.robot
+    assert dbbcal.load_robot(out / "calibrated_robot.toml") == res.calibrated
+    assert set(data["summary"]) >= {"re_mean_before_mm", "re_mean_after_predicted_mm"}
+    assert all(p.exists() for p in written.values())
+    with pytest.raises(dbbcal.InputError, match="not empty"):
+        CR.write_calibration_report(out, res, camp)
+
+
+def test_failure_report(tmp_path):
+    camp = _campaign(samples=12)
+    out = tmp_path / "fail"
+    CR.write_failure_report(out, camp, "nothing is identifiable (test)")
+    data = json.loads((out / "results.json").read_text())
+    assert data["status"] == {"ok": False, "converged": False,
+                              "message": "nothing is identifiable (test)"}
+    assert "nothing is identifiable (test)" in (out / "report.html").read_text()
+    assert not (out / "calibrated_robot.toml").exists()
