@@ -14,7 +14,8 @@ parameter point (by default the nominal model), in five steps:
    onto the orthogonal complement of the identifiable nuisance columns (what a centre
    shift can explain is not evidence about the robot).
 3. **Zero columns ("unrecognised").** A projected column whose norm is below the rank
-   tolerance times the largest column norm.
+   tolerance times ``sqrt(m)`` (the norm of a column that moves every reading by 1 mm per
+   mm-equivalent of parameter; ``||w||`` with weights w).
 4. **Dependent columns ("related").** The numerical rank r is the number of singular
    values of the scaled, projected matrix above the tolerance; QR with column pivoting
    (``scipy.linalg.qr(pivoting=True)``) orders the columns, the first r are the
@@ -214,7 +215,8 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
                      pose_precision_mm: float = 1e-6, noise_mm: float | None = None,
                      max_std_mm: float | None = None,
                      considered: str = "joint parameters",
-                     kinds: dict[str, int] | None = None) -> IdentifiabilityResult:
+                     kinds: dict[str, int] | None = None,
+                     column_ref: float | None = None) -> IdentifiabilityResult:
     """Identifiability from model Jacobians (see the module docstring).
 
     Parameters
@@ -237,6 +239,10 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
     noise_mm, max_std_mm:
         Optional noise rule (both needed): reading standard deviation and the largest
         acceptable standard error of an identified combination (mm at ``L_c``).
+    column_ref:
+        Norm of a column whose every reading moves 1 mm (per mm-equivalent of parameter):
+        the reference of the zero-column test (default ``sqrt(m)``, i.e. unit weights;
+        with weights w it is ``||w||``).
     """
     jk = np.asarray(jk, dtype=float)
     jn = np.asarray(jn, dtype=float).reshape(jk.shape[0], -1)
@@ -257,9 +263,9 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
     ks = jk * scale
 
     # nuisance first
+    ref = float(np.sqrt(m)) if column_ref is None else float(column_ref)
     n_norm = np.linalg.norm(jn, axis=0)
-    n_max = float(n_norm.max()) if n_k else 0.0
-    n_nonzero = np.flatnonzero(n_norm > rtol * max(n_max, 1e-300)) if n_k else np.zeros(0, int)
+    n_nonzero = np.flatnonzero(n_norm > rtol * ref) if n_k else np.zeros(0, int)
     if n_nonzero.size:
         ns = jn[:, n_nonzero] / n_norm[n_nonzero]
         ind_n, _, _ = _independent(ns, rtol)
@@ -273,10 +279,8 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
     nuis_unident = [n for i, n in enumerate(nuisance_names) if i not in set(n_ind.tolist())]
 
     # zero columns, then rank and pivoting on the projected kinematic part
-    k_norm0 = np.linalg.norm(ks, axis=0)
     k_norm = np.linalg.norm(kp, axis=0)
-    ref = float(k_norm0.max()) if n_p else 0.0
-    nonzero = np.flatnonzero(k_norm > rtol * max(ref, 1e-300))
+    nonzero = np.flatnonzero(k_norm > rtol * ref)
     ind_local, dep_local, s_all = _independent(kp[:, nonzero], rtol)
     ind = nonzero[ind_local]
     dep = nonzero[dep_local]
@@ -319,9 +323,11 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
     if dep.size:
         coef, *_ = np.linalg.lstsq(kp[:, ind], kp[:, dep], rcond=None)
         for col, j in enumerate(dep):
-            # scaled: kp_j = kp_ind c  ->  physical: J_j = J_ind (c * scale_j / scale_ind)
-            c_phys = coef[:, col] * scale[j] / scale[ind]
-            big = np.abs(c_phys) > 1e-9 * max(1.0, float(np.abs(c_phys).max()))
+            # scaled: kp_j = kp_ind c, and J = kp / scale, so J_j = J_ind c scale_ind / scale_j
+            c_s = coef[:, col]
+            c_phys = c_s * scale[ind] / scale[j]
+            # terms below 1e-6 of the largest (scaled) are rounding of the least squares
+            big = np.abs(c_s) > 1e-6 * max(1e-300, float(np.abs(c_s).max()))
             rel = {names[i]: float(c) for i, c, b in zip(ind, c_phys, big, strict=True) if b}
             relations[names[j]] = rel
             vec = {names[j]: 1.0}
@@ -395,4 +401,5 @@ def identifiability(obs, x=None, nuisance=None, *, rtol: float | None = None,
                             length_scale_mm, rtol=rtol, pose_precision_mm=pose_precision_mm,
                             noise_mm=noise_mm,
                             max_std_mm=max_std_mm,
-                            considered=considered_text(obs.robot, obs.columns), kinds=kinds)
+                            considered=considered_text(obs.robot, obs.columns), kinds=kinds,
+                            column_ref=float(np.linalg.norm(obs.weights)))

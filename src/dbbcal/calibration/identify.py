@@ -248,13 +248,14 @@ def _analysis(obs, x, nuis, rtol, pose_precision_mm, noise_mm, max_std_mm, lengt
 # ----------------------------------------------------------------------------- solvers
 
 
-def _tsvd(a: np.ndarray, rtol: float):
+def _tsvd(a: np.ndarray, rtol: float, ref: float):
     """Truncated SVD of the nonzero, unit-normalised columns of ``a``.
 
+    A column is zero when its norm is below ``rtol * ref`` (see identifiability.py).
     Returns (nonzero mask, column norms, U_r, s_r, V_r) at the numerical rank.
     """
     norms = np.linalg.norm(a, axis=0)
-    nz = norms > rtol * max(float(norms.max()) if norms.size else 0.0, 1e-300)
+    nz = norms > rtol * ref
     if not np.any(nz):
         return nz, norms, np.zeros((a.shape[0], 0)), np.zeros(0), np.zeros((0, 0))
     u, s, vt = np.linalg.svd(a[:, nz] / norms[nz], full_matrices=False)
@@ -279,10 +280,11 @@ def _paper_iterations(obs, x, nuis, *, eps, n_iter, max_halvings, rtol_fn, scale
             jn = jn * keep_n
         rtol = rtol_fn((jk.shape[0], jk.shape[1] + jn.shape[1]))
         # nuisance first: project the kinematic columns and S off the nuisance span
-        nzn, nrm_n, un, sn, vn = _tsvd(jn, rtol)
+        ref = float(np.linalg.norm(obs.weights))
+        nzn, nrm_n, un, sn, vn = _tsvd(jn, rtol, ref)
         kp = ak - un @ (un.T @ ak)
         sp = r - un @ (un.T @ r)
-        nzk, nrm_k, uk, sk, vk = _tsvd(kp, rtol)
+        nzk, nrm_k, uk, sk, vk = _tsvd(kp, rtol, ref)
         rank = int(sk.size)
         if rank == 0:
             records.append(IterationRecord(it, False, "rejected: no identifiable column",

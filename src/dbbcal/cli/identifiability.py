@@ -1,0 +1,70 @@
+"""``dbbcal identifiability``: which parameters a campaign can determine.
+
+Only wiring: the campaign reader (:mod:`dbbcal.calibration.campaign`), the observation
+models and :func:`dbbcal.calibration.identifiability.identifiability`.
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+
+@click.command("identifiability")
+@click.argument("campaign_file", metavar="CAMPAIGN.toml",
+                type=click.Path(dir_okay=False, path_type=str))
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+@click.option("--base-tool", is_flag=True,
+              help="Also consider the base and tool parameters (default: the joint "
+                   "parameters only, the kinematic part).")
+@click.option("--bar-offset", is_flag=True,
+              help="Treat the bar length as unknown (one offset shared by all DBB set-ups).")
+@click.option("--noise", "noise_mm", type=float, default=None, metavar="MM",
+              help="Reading noise (1 sigma, mm) for the noise rule; needs --max-std.")
+@click.option("--max-std", "max_std_mm", type=float, default=None, metavar="MM",
+              help="Largest acceptable standard error of an identified combination (mm at "
+                   "the arm's reach); combinations worse than this are unidentifiable.")
+@click.option("--pose-precision", "pose_precision_mm", type=float, default=1e-6,
+              show_default=True, metavar="MM",
+              help="Precision of the poses (mm) in the rank tolerance.")
+def identifiability(campaign_file: str, as_json: bool, base_tool: bool, bar_offset: bool,
+                    noise_mm: float | None, max_std_mm: float | None,
+                    pose_precision_mm: float) -> None:
+    """Rank, identifiable and unidentifiable parameters of a campaign, at the nominal model.
+
+    The analysis removes what the set-up parameters (centre balls, interferometer zeros)
+    explain, then finds zero columns ("unrecognised") and dependent columns ("related")
+    by SVD and QR with column pivoting, and prints the combinations in which the
+    unidentifiable parameters enter, the condition number and the observability indices.
+
+    \b
+    Examples:
+      dbbcal identifiability campaign.toml
+      dbbcal identifiability campaign.toml --json > ident.json
+      dbbcal identifiability campaign.toml --base-tool --noise 0.0005 --max-std 0.01
+    """
+    from dbbcal.calibration.campaign import read_campaign
+    from dbbcal.calibration.identifiability import identifiability as analyse
+    from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign
+    from dbbcal.errors import InputError
+
+    if (noise_mm is None) != (max_std_mm is None):
+        raise InputError("--noise and --max-std go together: give both (mm) or neither.")
+    for name, v in (("--noise", noise_mm), ("--max-std", max_std_mm),
+                    ("--pose-precision", pose_precision_mm)):
+        if v is not None and not v > 0:
+            raise InputError(f"{name} must be a positive number of mm; got {v!r}.")
+    campaign = read_campaign(campaign_file)
+    robot = campaign.robot
+    cols = range(robot.params.size) if base_tool else range(robot.n_kinematic)
+    obs = ObservationModel(robot, blocks_from_campaign(campaign), columns=cols,
+                           bar_offset=bar_offset)
+    result = analyse(obs, noise_mm=noise_mm, max_std_mm=max_std_mm,
+                     pose_precision_mm=pose_precision_mm)
+    if as_json:
+        click.echo(json.dumps(result.to_json_dict(), indent=2))
+    else:
+        click.echo(f"campaign: {campaign_file} ({len(campaign.circles)} circle(s), "
+                   f"{len(campaign.lines)} line(s)); robot {robot.name}")
+        click.echo(result.summary())

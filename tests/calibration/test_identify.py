@@ -1,0 +1,216 @@
+"""Solvers: the paper's iterative least squares and LM, against the accuracy targets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dbbcal
+from dbbcal.calibration.campaign import circle_joints
+from dbbcal.calibration.identifiability import identifiability
+from dbbcal.calibration.identify import calibrate_campaign
+from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign
+from dbbcal.calibration.paper import PAPER_TOOL_RPY_DEG, paper_angles_rad, paper_error_deltas
+from dbbcal.errors import ComputationError, InputError
+
+from .conftest import SAMPLES, campaign_from
+
+LEVELS = ["A1-1", "A1-2", "A1-3", "A2-1", "A2-2", "A2-3"]
+RPY = np.radians(PAPER_TOOL_RPY_DEG)
+
+
+@pytest.fixture(scope="module")
+def held_out_joints(epson, paper_base):
+    """Joints at bar angles between the measured ones (offset 5 deg) on 8 of the planes."""
+    ang = paper_angles_rad(SAMPLES) + np.radians(5.0)
+    return np.vstack([circle_joints(epson, c.centre_mm, paper_base.bar_length_mm, ang, RPY)
+                      for c in paper_base.circles[::4]])
+
+
+@pytest.fixture(scope="module")
+def dbb_span(epson, paper_base):
+    return identifiability(ObservationModel(epson, blocks_from_campaign(paper_base)))
+
+
+@pytest.mark.parametrize("unit", ["deg", "rad"])
+@pytest.mark.parametrize("level", LEVELS)
+def test_paper_method_xy_tables(epson, paper_base, held_out_joints, level, unit):
+    true = epson.perturbed(paper_error_deltas(epson, level, unit))
+    camp = campaign_from(paper_base, true, "xy")
+    # A2-3 read as radians puts 0.01 rad on every angle: the first least-squares step is
+    # 0.017 rad, above the paper's eps = 0.01 (see docs/method.md); eps = 0.02 lets it pass
+    eps = 0.02 if (level, unit) == ("A2-3", "rad") else 0.01
+    res = calibrate_campaign(camp, method="paper", eps=eps, n_iter=5)
+    assert len(res.iterations) <= 5
+    assert res.residual_rms_before_mm > 0.02
+    assert res.residual_rms_after_mm < 1e-6
+    assert all(r.accepted for r in res.iterations[:3])
+    # on the measured planes, at poses not used in the fit, the calibrated model predicts
+    # the true tool-ball position in the plane
+    d = res.calibrated.fk_positions(held_out_joints) - true.fk_positions(held_out_joints)
+    assert np.abs(d[:, :2]).max() < 1e-6
+
+
+def test_paper_eps_check_recalculates(epson, paper_base):
+    true = epson.perturbed(paper_error_deltas(epson, "A2-3", "rad"))
+    res = calibrate_campaign(campaign_from(paper_base, true, "xy"), method="paper", eps=0.01,
+                             n_iter=3)
+    first = res.iterations[0]
+    assert first.max_abs_eta >= 0.01 and "recalculated" in first.reason and first.accepted
+    norms = [r.residual_norm for r in res.iterations]
+    assert all(b < a for a, b in zip(norms, norms[1:], strict=False))   # ||S'|| < ||S||
+    assert res.residual_rms_after_mm < res.residual_rms_before_mm
+
+
+def test_lm_xy_in_identifiable_span(epson, paper_base):
+    ident = identifiability(ObservationModel(
+        epson, blocks_from_campaign(campaign_from(paper_base, epson, "xy"))))
+    rng = np.random.default_rng(11)
+    true = epson.perturbed({n: rng.normal() * 0.01 for n in ident.identifiable})
+    res = calibrate_campaign(campaign_from(paper_base, true, "xy"), method="lm")
+    assert res.residual_rms_after_mm < 1e-9
+    assert np.abs(res.calibrated.params - true.params).max() < 1e-8
+    assert set(res.held) == set(ident.unidentifiable)
+
+
+def _dbb_true(epson, span, seed=7, scale=0.01):
+    rng = np.random.default_rng(seed)
+    return epson.perturbed({n: rng.normal() * scale for n in span.identifiable})
+
+
+def _readings(model, q, centre, length):
+    return np.linalg.norm(model.fk_positions(q) - centre, axis=1) - length
+
+
+@pytest.mark.parametrize("method", ["lm", "paper"])
+def test_dbb_held_out_circles(epson, paper_base, dbb_span, method):
+    true = _dbb_true(epson, dbb_span)
+    rng = np.random.default_rng(8)
+    offs = rng.normal(size=(30, 3)) * 0.05
+    offs[:, 2] = 0.0
+    camp = campaign_from(paper_base, true, "dbb", centre_offsets_mm=offs)
+    opts = {} if method == "lm" else {"reselect": False}
+    res = calibrate_campaign(camp, method=method, **opts)
+    assert res.residual_rms_after_mm < 1e-9
+    cen = res.centres_mm()
+    for k, c in enumerate(camp.circles):
+        assert np.abs(cen[c.name][:2] - (c.centre_mm + offs[k])[:2]).max() < 1e-7
+    # new centres on the same plane, not used in the fit
+    for centre in ([0.0, 600.0, 120.0], [140.0, 650.0, 120.0], [-210.0, 540.0, 120.0]):
+        centre = np.array(centre)
+        q = circle_joints(epson, centre, 150.0, paper_angles_rad(72), RPY)
+        err = _readings(res.calibrated, q, centre, 150.0) - _readings(true, q, centre, 150.0)
+        assert np.abs(err).max() < 1e-6
+
+
+def test_dbb_centre_height_floor(epson, paper_base, dbb_span):
+    """A centre ball off its plane by dz leaves sqrt(L^2 + dz^2) - L ~ dz^2 / 2L."""
+    true = _dbb_true(epson, dbb_span)
+    rng = np.random.default_rng(9)
+    dz = rng.uniform(0.5, 1.0, size=30)
+    offs = np.zeros((30, 3))
+    offs[:, 2] = dz
+    camp = campaign_from(paper_base, true, "dbb", centre_offsets_mm=offs)
+    res = calibrate_campaign(camp, method="lm")
+    L = paper_base.bar_length_mm
+    floor = np.sqrt(L * L + dz * dz) - L                 # per circle, mm
+    assert res.converged and np.isfinite(res.residual_rms_after_mm)
+    # the solver does not hide it: the floor is there, about the size of dz^2/2L ...
+    rms_floor = float(np.sqrt(np.mean(floor ** 2)))
+    assert 0.05 * rms_floor < res.residual_rms_after_mm <= 1.0001 * rms_floor
+    # ... and the reported residual is the true one
+    obs = ObservationModel(epson, blocks_from_campaign(camp))
+    pred = obs.predict(res.identified_values, res.nuisance_values)
+    assert np.sqrt(np.mean((obs.measured - pred) ** 2)) == pytest.approx(
+        res.residual_rms_after_mm, rel=1e-9)
+    # nor does it diverge: the identified robot stays near the truth (error << dz)
+    assert np.abs(res.calibrated.params - true.params)[epson.is_length].max() < 0.05
+
+
+def test_dbb_unobservable_kinematic_floor(epson, paper_base, dbb_span):
+    """Errors a planar DBB campaign cannot see (d1 lifts the arm, alpha1 tilts it) leave
+    a second-order trace; LM converges, reports it, and stays near the truth."""
+    true = _dbb_true(epson, dbb_span).perturbed({"d1": 0.8, "alpha1": 1e-3})
+    camp = campaign_from(paper_base, true, "dbb")
+    res = calibrate_campaign(camp, method="lm")
+    dz = true.fk_positions(np.vstack([c.joints_rad for c in camp.circles]))[:, 2] - 120.0
+    trace = dz ** 2 / (2 * paper_base.bar_length_mm)
+    assert res.converged and res.residual_rms_after_mm <= res.residual_rms_before_mm
+    assert res.residual_rms_after_mm <= float(np.sqrt(np.mean(trace ** 2)))
+    assert res.residual_rms_after_mm > 1e-6              # visible, not absorbed to zero
+    assert {"d1", "alpha1"} <= set(res.held)
+    for n in ("d1", "alpha1"):
+        assert res.to_json_dict()["params"][n]["std"] is None
+
+
+def test_results_json_and_robot_file(epson, paper_base, dbb_span, tmp_path):
+    true = _dbb_true(epson, dbb_span)
+    res = calibrate_campaign(campaign_from(paper_base, true, "dbb"), method="paper",
+                             reselect=False)
+    d = res.to_json_dict()
+    assert {"identifiability", "params", "residual_rms_mm", "iterations"} <= set(d)
+    assert set(d["params"]) == set(epson.param_names[:24])
+    assert {"nominal", "identified", "std"} <= set(d["params"]["a2"])
+    assert d["residual_rms_mm"]["after"] < d["residual_rms_mm"]["before"]
+    assert d["iterations"][0]["accepted"] and "max_abs_eta" in d["iterations"][0]
+    out = tmp_path / "cal.toml"
+    res.write_robot(out)
+    back = dbbcal.load_robot(out)
+    assert np.abs(back.params - res.calibrated.params).max() < 1e-12
+    with pytest.raises(InputError, match="exists"):
+        res.write_robot(out)
+    corr = np.asarray(res.correlation)
+    assert np.allclose(np.diag(corr), 1.0) and np.all(np.abs(corr) <= 1 + 1e-12)
+
+
+def test_robust_loss_and_bounds(epson, paper_base, dbb_span):
+    true = _dbb_true(epson, dbb_span)
+    camp = campaign_from(paper_base, true, "dbb")
+    dev = camp.circles[3].data.deviation_mm
+    dev[5] += 0.5                                        # one wild reading
+    plain = calibrate_campaign(camp, method="lm")
+    robust = calibrate_campaign(camp, method="lm", loss="soft_l1", f_scale=1e-4)
+    err = lambda r: np.abs(r.calibrated.params - true.params).max()  # noqa: E731
+    assert err(robust) < 0.1 * err(plain)
+    name = dbb_span.identifiable[0]
+    v0 = float(epson.params[epson.param_index[name]])
+    bounded = calibrate_campaign(camp, method="lm", bounds={name: (v0 - 1e-4, v0 + 1e-4)})
+    i = bounded.param_names.index(name)
+    assert abs(bounded.identified_values[i] - v0) <= 1e-4 + 1e-12
+    with pytest.raises(InputError, match="unknown parameter"):
+        calibrate_campaign(camp, method="lm", bounds={"nope": (0, 1)})
+
+
+def test_nothing_identifiable(epson, paper_base):
+    with pytest.raises(ComputationError, match="nothing is identifiable"):
+        calibrate_campaign(paper_base, method="lm", columns=["theta6", "d1"])
+    with pytest.raises(InputError, match="method"):
+        calibrate_campaign(paper_base, method="newton")
+
+
+@pytest.mark.slow
+def test_standard_errors_are_honest(epson, paper_base, dbb_span):
+    """300 seeded noisy trials: each identifiable combination's true value lies within
+    +-2 reported standard errors in 90-98 % of them (95.4 % expected)."""
+    rng0 = np.random.default_rng(2024)
+    # small errors in every joint parameter (the linear regime), unidentifiable ones too
+    deltas = {n: rng0.normal() * (1e-3 if epson.is_length[i] else 1e-6)
+              for i, n in enumerate(epson.param_names[:24])}
+    true = epson.perturbed(deltas)
+    rel = dbb_span.relations
+    combo = {}
+    for n in dbb_span.identifiable:     # true value of the combination n stands for
+        combo[n] = deltas[n] + sum(rel[d].get(n, 0.0) * deltas[d] for d in rel)
+    noise = 0.35e-3
+    trials = 300
+    hits = {n: 0 for n in combo}
+    for t in range(trials):
+        camp = campaign_from(paper_base, true, "dbb", noise_mm=noise,
+                             rng=np.random.default_rng(10_000 + t))
+        res = calibrate_campaign(camp, method="lm")
+        for n in combo:
+            i = res.param_names.index(n)
+            est = res.identified_values[i] - res.nominal_values[i]
+            hits[n] += abs(est - combo[n]) <= 2.0 * res.std[i]
+    rates = {n: h / trials for n, h in hits.items()}
+    assert all(0.90 <= r <= 0.98 for r in rates.values()), rates
