@@ -60,7 +60,7 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
 @click.option("--method", type=click.Choice(["lm", "paper"]), default="lm", show_default=True,
               help="lm: Levenberg-Marquardt over the identifiable parameters; paper: the "
               "paper's iterative least squares.")
-@click.option("--include-base-tool", is_flag=True,
+@click.option("--base-tool", "include_base_tool", is_flag=True,
               help="Also consider the base and tool parameters (default: joint parameters).")
 @click.option("--bar-offset", is_flag=True,
               help="Fit one bar-length offset shared by all DBB set-ups (then a common "
