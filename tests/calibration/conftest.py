@@ -11,13 +11,13 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from dataclasses import replace  # noqa: E402
+from dataclasses import replace
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
 
-import dbbcal  # noqa: E402
-from dbbcal.calibration.paper import paper_campaign  # noqa: E402
+import dbbcal
+from dbbcal.calibration.paper import paper_campaign
 
 SAMPLES = 36  # per circle in the tests (10 deg steps); the benchmark uses 360
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -58,7 +60,7 @@ def test_paper_eps_check_recalculates(epson, paper_base):
     first = res.iterations[0]
     assert first.max_abs_eta >= 0.01 and "recalculated" in first.reason and first.accepted
     norms = [r.residual_norm for r in res.iterations]
-    assert all(b < a for a, b in zip(norms, norms[1:], strict=False))   # ||S'|| < ||S||
+    assert all(b < a for a, b in itertools.pairwise(norms))   # ||S'|| < ||S||
     assert res.residual_rms_after_mm < res.residual_rms_before_mm
 
 

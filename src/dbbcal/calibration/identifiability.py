@@ -320,7 +320,10 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
     null_space: list[dict[str, float]] = []
     for j in zero:
         null_space.append({names[j]: 1.0})
-    if dep.size:
+    if dep.size and not ind.size:
+        null_space += [{names[j]: 1.0} for j in dep]
+        relations = {names[j]: {} for j in dep}
+    elif dep.size:
         coef, *_ = np.linalg.lstsq(kp[:, ind], kp[:, dep], rcond=None)
         for col, j in enumerate(dep):
             # scaled: kp_j = kp_ind c, and J = kp / scale, so J_j = J_ind c scale_ind / scale_j
