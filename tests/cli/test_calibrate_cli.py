@@ -203,3 +203,25 @@ def test_missing_campaign_and_bad_options(tmp_path):
 def test_help_has_examples():
     r = invoke("calibrate", "--help")
     assert r.exit_code == 0 and "dbbcal calibrate" in r.output and "Examples" in r.output
+
+
+def test_no_convergence_exits_1_and_still_writes_everything(tmp_path, monkeypatch):
+    """A solver that stops without converging (here: LM limited to 2 evaluations through
+    the library's max_nfev option) gives exit 1, the reason, and the full report."""
+    import dbbcal.calibration.identify as ident
+
+    real = ident.calibrate_campaign
+
+    def limited(campaign, method="lm", **kw):
+        return real(campaign, method, max_nfev=2, **kw)
+
+    monkeypatch.setattr(ident, "calibrate_campaign", limited)
+    toml, _, _ = _write(tmp_path / "c", samples=24)
+    out = tmp_path / "out"
+    r = invoke("calibrate", toml, "--out", out, "--quiet")
+    assert r.exit_code == 1, r.output
+    assert "did not converge" in r.output and str(out) in r.output
+    res = json.loads((out / "results.json").read_text())
+    assert res["converged"] is False and res["status"]["ok"] is False
+    assert (out / "calibrated_robot.toml").exists() and (out / "report.html").exists()
+    assert "NOT converged" in (out / "report.html").read_text()
