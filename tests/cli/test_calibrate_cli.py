@@ -225,3 +225,34 @@ def test_no_convergence_exits_1_and_still_writes_everything(tmp_path, monkeypatc
     assert res["converged"] is False and res["status"]["ok"] is False
     assert (out / "calibrated_robot.toml").exists() and (out / "report.html").exists()
     assert "NOT converged" in (out / "report.html").read_text()
+
+
+def test_campaign_with_interferometer_line(tmp_path):
+    """Circles and a laser-interferometer line fitted together; the report shows the line's
+    figures and its ISO 230-2 table."""
+    from dbbcal.calibration.campaign import LineTest, line_joints, write_campaign
+    from dbbcal.calibration.paper import PAPER_CENTRES_MM, paper_campaign, paper_error_deltas
+    from dbbcal.metrology.interferometer import PositioningData
+
+    nom = dbbcal.load_robot("epson-c4-a901")
+    true = nom.perturbed(paper_error_deltas(nom, "A1-2", "deg"))
+    camp = paper_campaign(samples=36, true_robot=true, centres_mm=PAPER_CENTRES_MM[[0, 12, 25]])
+    tg = np.repeat(np.linspace(-150.0, 150.0, 6), 10)
+    d = np.tile(np.repeat([1, -1], 5), 6)
+    run = np.tile(np.arange(1, 6), 12)
+    origin, u = np.array([0.0, 600.0, 120.0]), np.array([1.0, 0.0, 0.0])
+    stub = LineTest("X", origin, u, PositioningData(tg, tg, d, run))
+    q = line_joints(nom, stub)
+    measured = (true.fk_positions(q) - origin) @ u
+    line = LineTest("X", origin, u, PositioningData(tg, measured, d, run))
+    camp.lines.append(line)
+    toml = write_campaign(tmp_path / "c" / "campaign.toml", camp)
+    out = tmp_path / "out"
+    r = invoke("calibrate", toml, "--out", out, "--quiet")
+    assert r.exit_code == 0, r.output
+    res = json.loads((out / "results.json").read_text())
+    assert "X:zero" in res["nuisance"]
+    assert res["residual_rms_by_setup_mm"]["X"]["after"] < 1e-5
+    html = (out / "report.html").read_text()
+    assert "Laser interferometer" in html and "ISO 230-2" in html
+    assert (out / "figures" / "interferometer_X.png").exists()
