@@ -174,3 +174,52 @@ def test_campaigns_before_after(tmp_path):
                                                                               "[balbar]"))
     r = invoke("verify", bad)
     assert r.exit_code == 2 and "balbar" in r.output and "ballbar" in r.output
+
+
+def test_workflow_calibrate_compensate_measure_verify(tmp_path):
+    """The chain a cell runs, with the virtual truth standing in for the robot: calibrate
+    from DBB circles, compensate each circle's joint program, 'measure' the compensated
+    circles on the true robot, verify against the first measurement."""
+    import dbbcal
+    from dbbcal.calibration.campaign import write_campaign
+    from dbbcal.calibration.compensate import JointProgram, read_program_csv, write_program_csv
+    from dbbcal.calibration.paper import PAPER_CENTRES_MM, paper_campaign, paper_error_deltas
+
+    nom = dbbcal.load_robot("epson-c4-a901")
+    true = nom.perturbed(paper_error_deltas(nom, "A1-2", "deg"))
+    centres = PAPER_CENTRES_MM[[0, 9, 18, 27]]
+    before = paper_campaign(samples=48, true_robot=true, centres_mm=centres)
+    (tmp_path / "before").mkdir()
+    toml_b = write_campaign(tmp_path / "before" / "campaign.toml", before)
+    r = invoke("calibrate", toml_b, "--out", tmp_path / "cal", "--quiet")
+    assert r.exit_code == 0, r.output
+    model = tmp_path / "cal" / "calibrated_robot.toml"
+    after = paper_campaign(samples=48, true_robot=true, centres_mm=centres)
+    for c in after.circles:
+        prog = tmp_path / f"{c.name}_program.csv"
+        write_program_csv(prog, JointProgram(c.joints_rad))
+        out = tmp_path / f"{c.name}_corrected.csv"
+        r = invoke("compensate", "--model", model, "--program", prog, "--out", out,
+                   "--position-only", "--quiet")
+        assert r.exit_code == 0, r.output
+        q = read_program_csv(out).q_rad
+        p = true.fk_positions(q)  # the true robot runs the corrected program
+        c.data.deviation_mm = np.linalg.norm(p - c.centre_mm, axis=1) - after.bar_length_mm
+        c.data.joints_deg = np.degrees(q)
+        c.joints_rad = q
+    (tmp_path / "after").mkdir()
+    toml_a = write_campaign(tmp_path / "after" / "campaign.toml", after)
+    r = invoke("verify", toml_a, "--before", toml_b, "--json", "--fail-if-worse")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    s = out["summary"]
+    assert s["re_mean_before_mm"] > 0.05
+    # noise-free and geometric only: the compensated circles are round (ISO 230-4 G about
+    # their own centre) to what the identifiable span leaves, below a micrometre ...
+    assert max(c["G_after_mm"] for c in out["circles"]) < 1e-3
+    assert min(c["G_before_mm"] for c in out["circles"]) > 0.01
+    # ... but they may sit off the centre ball by what the centre nuisance absorbed: a bar
+    # cannot tell a shift of the robot from a shift of its centre ball, so RE (about the
+    # nominal centre) keeps a small eccentricity (here a few um of 130 um)
+    assert s["re_mean_after_mm"] < 0.1 * s["re_mean_before_mm"]
+    assert s["improvement_pct"] > 90.0

@@ -272,7 +272,8 @@ def _new_report(campaign, title: str | None):
 
 
 def _campaign_name(campaign) -> str:
-    return campaign.name or Path(str(campaign.source)).parent.name or "campaign"
+    src = Path(str(campaign.source))
+    return campaign.name or (src.resolve().parent.name if src.exists() else src.stem)
 
 
 def convergence_series(result) -> tuple[list[float], list[bool]]:
