@@ -38,6 +38,8 @@ dl.kv{display:grid;grid-template-columns:max-content auto;gap:2px 18px}
 dl.kv dt{font-weight:600}dl.kv dd{margin:0}
 nav ul{columns:2;padding-left:18px}
 .muted{color:#6a7585;font-size:.9em}
+.tablewrap{overflow-x:auto;max-width:100%}
+@media print{header{background:none;color:#000}section{box-shadow:none;break-inside:avoid}}
 """
 
 
@@ -87,8 +89,8 @@ class Report:
         body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt(c))}</td>" for c in row)
                        + "</tr>" for row in rows)
         cap = f"<caption>{html.escape(caption)}</caption>" if caption else ""
-        self._body().append(f"<table>{cap}<thead><tr>{head}</tr></thead>"
-                            f"<tbody>{body}</tbody></table>")
+        self._body().append(f"<div class='tablewrap'><table>{cap}<thead><tr>{head}</tr>"
+                            f"</thead><tbody>{body}</tbody></table></div>")
 
     def add_figure(self, figure, caption: str = "", alt: str = "") -> None:
         """Embed a matplotlib Figure (as PNG) or a PNG/SVG file given by path."""
