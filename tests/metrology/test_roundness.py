@@ -320,3 +320,53 @@ def test_property_mcc_and_mic_bound_every_point(profile):
     for c in (f["lsc"].centre_mm, np.zeros(2)):
         assert f["mcc"].radius_mm <= dist(c).max() + tol
         assert f["mic"].radius_mm >= dist(c).min() - tol
+
+
+# ------------------------------------------------------------- degenerate regressions
+
+
+def test_two_point_mcc_of_an_oval_converges_to_the_centre():
+    # The MCC touches only at t = 0 and pi: the LP leaves the centre free across the
+    # diameter to first order; the trust region must settle it (it used to oscillate).
+    t = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
+    r = 150 + 0.5 * np.cos(2 * t)
+    f = mcc(t, r)
+    assert f.converged and f.iterations <= 3
+    assert f.radius_mm == pytest.approx(150.5, abs=1e-12)
+    np.testing.assert_allclose(f.centre_mm, 0, atol=1e-6)
+
+
+def test_mcc_of_three_points_on_a_short_arc_is_the_diameter_circle():
+    # three points within 157 deg: the MCC has the two outer points as its diameter
+    t = np.radians([168.66, 297.58, 325.08])
+    r = np.array([211.6, 211.0, 212.0])
+    xy = np.column_stack([r * np.cos(t), r * np.sin(t)])
+    ref_r, ref_c = _mcc_brute(xy)
+    f = mcc(t, r)
+    assert f.radius_mm == pytest.approx(ref_r, abs=1e-9)
+    np.testing.assert_allclose(f.centre_mm, ref_c, atol=1e-6)
+
+
+def test_sparse_profile_whose_inscribed_circle_escapes_raises():
+    rng = np.random.default_rng(800)
+    n = int(rng.integers(3, 40))
+    R, amp = rng.uniform(1, 500), rng.uniform(0, 0.1)
+    t = np.sort(rng.uniform(0, 2 * np.pi, n))
+    r = np.abs(R * (1 + amp * rng.normal(size=n))) + 1e-3
+    with pytest.raises(ComputationError, match="too sparse"):
+        mic(t, r)
+    assert "mic" not in fit_all(t, r)
+
+
+def test_lsc_of_two_point_clusters_converges():
+    t = np.radians([142.6, 142.7, 300.7, 304.7])
+    r = np.array([378.5, 355.26, 339.69, 337.91])
+    xy = np.column_stack([r * np.cos(t), r * np.sin(t)])
+    f = lsc(t, r)
+
+    def res(p):
+        return np.hypot(xy[:, 0] - p[0], xy[:, 1] - p[1]) - p[2]
+
+    ref = least_squares(res, [*f.centre_mm, f.radius_mm], xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    # an ill-posed fit (nearly two points): compare the cost, not the parameters
+    assert np.sum(res([*f.centre_mm, f.radius_mm]) ** 2) <= 2 * ref.cost * (1 + 1e-9)

@@ -21,7 +21,8 @@ Methods (ISO 12181-1 / ISO 4291 vocabulary):
 
 MZC, MCC and MIC are minimax problems. They are solved by the limacon linear program
 (``scipy.optimize.linprog``, HiGHS) about the current centre, re-linearised about the
-new centre until the centre stops moving. At that fixed point the linearisation is the
+new centre until the linear model predicts no further improvement (a trust region on
+the step handles degenerate cases). At that fixed point the linearisation is the
 exact first-order model of the distances, so the centre satisfies the exact optimality
 conditions; the radii reported are the exact distances about it (no limacon error is
 left in the result). MCC is convex, so its fixed point is the global optimum; for MZC
@@ -34,6 +35,7 @@ answer is that of the LP over all N points.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -188,13 +190,14 @@ def paper_re(angle_rad, radius_mm) -> CircleFit:
     return CircleFit("re", np.zeros(2), float(np.mean(r)), r.copy(), 0, True)
 
 
-def lsc(angle_rad, radius_mm, *, tol_mm: float = 1e-12, max_iter: int = 50) -> CircleFit:
+def lsc(angle_rad, radius_mm, *, tol_mm: float = 1e-12, max_iter: int = 500) -> CircleFit:
     """Least-squares circle: minimise ``sum_i (|p_i - c| - R)^2`` over centre c and R.
 
     A true geometric (orthogonal-distance) fit with equal weight per point, valid for
     any angular spacing and for arcs. Start: the algebraic (Kasa) circle; then
     Gauss-Newton on the centre with R = mean distance eliminated (variable projection),
-    until the centre step is below ``tol_mm`` (mm, scaled by max(1, R)).
+    damped Levenberg-Marquardt style when a step would raise the cost, until the centre
+    step is below ``tol_mm`` (mm, scaled by max(1, R)).
 
     Parameters
     ----------
@@ -216,7 +219,7 @@ def lsc(angle_rad, radius_mm, *, tol_mm: float = 1e-12, max_iter: int = 50) -> C
     return _lsc_xy(xy, tol_mm=tol_mm, max_iter=max_iter)
 
 
-def _lsc_xy(xy: np.ndarray, tol_mm: float = 1e-12, max_iter: int = 50) -> CircleFit:
+def _lsc_xy(xy: np.ndarray, tol_mm: float = 1e-12, max_iter: int = 500) -> CircleFit:
     # Algebraic (Kasa) start, in coordinates centred on the mean for conditioning;
     # 3x3 normal equations (cond(A^T A) = cond(A)^2 is checked below).
     m = xy.mean(axis=0)
@@ -234,8 +237,10 @@ def _lsc_xy(xy: np.ndarray, tol_mm: float = 1e-12, max_iter: int = 50) -> Circle
     scale = max(1.0, float(np.sqrt((sxx + syy) / n)))
     converged = False
     it = 0
+    lam = 0.0  # Levenberg-Marquardt damping: 0 (pure Gauss-Newton) unless a step fails
+    r, dx, dy = _radii(q, c)
+    cost = float(np.sum((r - r.mean()) ** 2))
     for it in range(1, max_iter + 1):  # noqa: B007 - `it` is reported
-        r, dx, dy = _radii(q, c)
         if np.any(r == 0):
             raise ComputationError("LSC: a point coincides with the centre estimate.")
         ux, uy = dx / r, dy / r
@@ -243,9 +248,19 @@ def _lsc_xy(xy: np.ndarray, tol_mm: float = 1e-12, max_iter: int = 50) -> Circle
         e = r - r.mean()
         jx, jy = ux - ux.mean(), uy - uy.mean()
         JtJ = np.array([[jx @ jx, jx @ jy], [jx @ jy, jy @ jy]])
-        step = np.linalg.solve(JtJ, np.array([jx @ e, jy @ e]))
-        c = c + step
-        if float(np.hypot(*step)) <= tol_mm * scale:
+        g = np.array([jx @ e, jy @ e])
+        for _ in range(60):
+            step = np.linalg.solve(JtJ + lam * np.diag(np.diag(JtJ)), g)
+            r_new, dx_new, dy_new = _radii(q, c + step)
+            cost_new = float(np.sum((r_new - r_new.mean()) ** 2))
+            small = float(np.hypot(*step)) <= tol_mm * scale
+            if cost_new <= cost or small:
+                break
+            lam = max(10.0 * lam, 1e-6)
+        if cost_new <= cost:
+            c, r, dx, dy, cost = c + step, r_new, dx_new, dy_new, cost_new
+            lam = 0.1 * lam if lam > 1e-9 else 0.0
+        if small:
             converged = True
             break
     if not converged:
@@ -253,7 +268,6 @@ def _lsc_xy(xy: np.ndarray, tol_mm: float = 1e-12, max_iter: int = 50) -> Circle
             f"LSC: Gauss-Newton did not converge in {max_iter} iterations; the profile may "
             "be a very short arc or nearly collinear."
         )
-    r, _, _ = _radii(q, c)
     return CircleFit("lsc", c + m, float(r.mean()), r, it, True)
 
 
@@ -387,31 +401,51 @@ def _minimax(
     work = np.zeros(0, dtype=np.int64)
     converged = False
     it = 0
-    best: tuple[float, np.ndarray] | None = None
+    step_tol = tol_mm * max(1.0, r0)
+    box_mm = 0.2 * r0  # trust region for the centre step, shrunk when a step fails
+    obj_c = _objective(kind, r)
     for it in range(1, max_iter + 1):
         r, dx, dy = _radii(xy, c)
         if np.any(r == 0):
             raise ComputationError(f"{kind.upper()}: a point coincides with the centre.")
         ux, uy = dx / r, dy / r
         dev = r - r0
-        sc = float(np.max(np.abs(dev - np.median(dev)))) or 1.0
+        # scale the LP to O(1) numbers; the floor keeps the trust region (in scaled
+        # units) finite for profiles that are round to rounding error
+        sc = max(float(np.max(np.abs(dev - np.median(dev)))), 1e-6 * max(1.0, r0))
         s = dev / sc
         if it == 1:  # seed the working set; later steps inherit it and grow it on demand
             work = _sector_extremes(np.arctan2(dy, dx), s, 32)
-        box = 0.2 * r0 / sc
-        d, _, _, work = _lp_step(kind, s, ux, uy, work, box)
+        d, lo, hi, work = _lp_step(kind, s, ux, uy, work, box_mm / sc)
+        lp_value = {"mzc": hi - lo, "mcc": hi, "mic": -lo}[kind]
+        # improvement the linear model predicts (mm); ~0 means d = 0 is optimal too,
+        # i.e. the current centre already satisfies the first-order conditions
+        predicted = (_objective(kind, s) - lp_value) * sc
         d = d * sc
-        obj = _objective(kind, r)
-        if best is None or obj < best[0]:
-            best = (obj, c.copy())
-        c = c + d
-        if float(np.hypot(*d)) <= tol_mm * max(1.0, r0):
+        if predicted <= 1e-9 * sc + 1e-13 * max(1.0, r0):
             converged = True
             break
+        r_new, dxn, dyn = _radii(xy, c + d)
+        if kind in ("mzc", "mic") and _largest_gap(np.arctan2(dyn, dxn)) >= np.pi:
+            raise ComputationError(
+                f"{kind.upper()}: the centre leaves the region the points surround (the "
+                f"profile of {xy.shape[0]} points is too sparse or too far from round); the "
+                f"{'minimum-zone' if kind == 'mzc' else 'maximum-inscribed'} circle is not "
+                "defined for it."
+            )
+        obj_new = _objective(kind, r_new)
+        if obj_new < obj_c:
+            c, obj_c = c + d, obj_new
+            if float(np.hypot(*d)) <= step_tol:
+                converged = True
+                break
+        else:  # the linearisation overreached (or the step is degenerate): shrink
+            box_mm = 0.25 * float(np.max(np.abs(d)))
+            if box_mm <= step_tol:
+                converged = True
+                break
     r, _, _ = _radii(xy, c)
-    if not converged and best is not None and best[0] < _objective(kind, r):
-        c = best[1]
-        r, _, _ = _radii(xy, c)
+    c, r = _polish(kind, xy, c, r)
     if kind == "mzc":
         radius = 0.5 * (r.max() + r.min())
     elif kind == "mcc":
@@ -419,6 +453,59 @@ def _minimax(
     else:
         radius = r.min()
     return CircleFit(kind, c, float(radius), r, it, converged)
+
+
+def _contacts(r: np.ndarray, outer: bool, tol: float, k: int = 4) -> np.ndarray:
+    """Indices of up to ``k`` points within ``tol`` of the largest (smallest) radius."""
+    ext = r.max() if outer else r.min()
+    idx = np.flatnonzero(np.abs(r - ext) <= tol)
+    if idx.size > k:
+        idx = idx[np.argsort(np.abs(r[idx] - ext))[:k]]
+    return idx
+
+
+def _polish(kind: str, xy: np.ndarray, c: np.ndarray, r: np.ndarray):
+    """Exact finish on the contact points of a converged minimax fit.
+
+    The linear program fixes the centre only to first order; where the contacts leave a
+    direction free to first order (two diametrically opposite contacts, as in the MCC of
+    an oval) the centre may sit off the optimum by a distance whose cost is second
+    order. Here the candidate centres equidistant from the contacts (midpoints and
+    circumcentres for MCC/MIC, the meeting point of the outer and inner bisectors for
+    MZC) are tried and the best is kept if it lowers the exact objective.
+    """
+    span = max(float(r.max() - r.min()), 1e-12 * max(1.0, float(r.mean())))
+    tol = 1e-6 * span
+    cands = []
+    if kind in ("mcc", "mic"):
+        idx = _contacts(r, kind == "mcc", tol)
+        for i, j in itertools.combinations(idx, 2):
+            cands.append(0.5 * (xy[i] + xy[j]))
+        for i, j, k in itertools.combinations(idx, 3):
+            A = 2.0 * np.array([xy[j] - xy[i], xy[k] - xy[i]])
+            if abs(np.linalg.det(A)) > 1e-12 * float(np.sum(A * A)):
+                b = [xy[j] @ xy[j] - xy[i] @ xy[i], xy[k] @ xy[k] - xy[i] @ xy[i]]
+                cands.append(np.linalg.solve(A, b))
+    else:
+        out, inn = _contacts(r, True, tol), _contacts(r, False, tol)
+        for i, j in itertools.combinations(out, 2):
+            for k, m in itertools.combinations(inn, 2):
+                A = 2.0 * np.array([xy[j] - xy[i], xy[m] - xy[k]])
+                if abs(np.linalg.det(A)) > 1e-12 * float(np.sum(A * A)):
+                    b = [xy[j] @ xy[j] - xy[i] @ xy[i], xy[m] @ xy[m] - xy[k] @ xy[k]]
+                    cands.append(np.linalg.solve(A, b))
+    if not cands:
+        return c, r
+    C = np.array(cands)
+    C = C[np.all(np.isfinite(C), axis=1) & (np.hypot(*(C - c).T) <= 10 * span)]
+    if C.size == 0:
+        return c, r
+    D = np.hypot(xy[None, :, 0] - C[:, None, 0], xy[None, :, 1] - C[:, None, 1])
+    obj = {"mzc": D.max(1) - D.min(1), "mcc": D.max(1), "mic": -D.min(1)}[kind]
+    b = int(np.argmin(obj))
+    if obj[b] < _objective(kind, r):
+        return C[b], D[b]
+    return c, r
 
 
 def _objective(kind: str, r: np.ndarray) -> float:
@@ -436,7 +523,7 @@ def _start(t: np.ndarray, r: np.ndarray, start_mm) -> np.ndarray:
 
 
 def mzc(
-    angle_rad, radius_mm, *, start_mm=None, tol_mm: float = 1e-10, max_iter: int = 30
+    angle_rad, radius_mm, *, start_mm=None, tol_mm: float = 1e-12, max_iter: int = 30
 ) -> CircleFit:
     """Minimum-zone circle: concentric circles of least radial separation enclosing the profile.
 
@@ -447,7 +534,7 @@ def mzc(
     start_mm:
         (2,) starting centre, mm; default the LSC centre.
     tol_mm:
-        Stop when the centre step is below ``tol_mm * max(1, R)`` mm.
+        Also stop when the centre step is below ``tol_mm * max(1, R)`` mm.
 
     Returns
     -------
@@ -461,7 +548,7 @@ def mzc(
 
 
 def mcc(
-    angle_rad, radius_mm, *, start_mm=None, tol_mm: float = 1e-10, max_iter: int = 30
+    angle_rad, radius_mm, *, start_mm=None, tol_mm: float = 1e-12, max_iter: int = 30
 ) -> CircleFit:
     """Minimum circumscribed circle: the smallest circle that contains every point.
 
@@ -474,7 +561,7 @@ def mcc(
 
 
 def mic(
-    angle_rad, radius_mm, *, start_mm=None, tol_mm: float = 1e-10, max_iter: int = 30
+    angle_rad, radius_mm, *, start_mm=None, tol_mm: float = 1e-12, max_iter: int = 30
 ) -> CircleFit:
     """Maximum inscribed circle: the largest circle inside the profile (no point inside it).
 
@@ -498,7 +585,7 @@ def fit_all(angle_rad, radius_mm) -> dict[str, CircleFit]:
     c0 = out["lsc"].centre_mm
     for kind in ("mzc", "mcc", "mic"):
         try:
-            out[kind] = _minimax(kind, xy, c0, 1e-10, 30)
+            out[kind] = _minimax(kind, xy, c0, 1e-12, 30)
         except ComputationError:
             if kind == "mcc":
                 raise
