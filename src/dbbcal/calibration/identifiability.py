@@ -216,7 +216,8 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
                      max_std_mm: float | None = None,
                      considered: str = "joint parameters",
                      kinds: dict[str, int] | None = None,
-                     column_ref: float | None = None) -> IdentifiabilityResult:
+                     column_ref: float | None = None,
+                     nuisance_groups=None) -> IdentifiabilityResult:
     """Identifiability from model Jacobians (see the module docstring).
 
     Parameters
@@ -243,6 +244,10 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
         Norm of a column whose every reading moves 1 mm (per mm-equivalent of parameter):
         the reference of the zero-column test (default ``sqrt(m)``, i.e. unit weights;
         with weights w it is ``||w||``).
+    nuisance_groups:
+        Optional ``(groups, shared)`` as ``ObservationModel.nuisance_groups`` returns:
+        per set-up its rows and nuisance columns, and the shared nuisance columns; the
+        nuisance stage then works set-up by set-up (same result, much less work).
     """
     jk = np.asarray(jk, dtype=float)
     jn = np.asarray(jn, dtype=float).reshape(jk.shape[0], -1)
@@ -262,19 +267,39 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
     scale = np.where(is_length, 1.0, 1.0 / length_scale_mm)
     ks = jk * scale
 
-    # nuisance first
+    # nuisance first, set-up by set-up (their columns live on disjoint rows), then the
+    # shared nuisance on what is left
     ref = float(np.sqrt(m)) if column_ref is None else float(column_ref)
-    n_norm = np.linalg.norm(jn, axis=0)
-    n_nonzero = np.flatnonzero(n_norm > rtol * ref) if n_k else np.zeros(0, int)
-    if n_nonzero.size:
-        ns = jn[:, n_nonzero] / n_norm[n_nonzero]
-        ind_n, _, _ = _independent(ns, rtol)
-        n_ind = n_nonzero[ind_n]
-        qn, _ = np.linalg.qr(jn[:, n_ind] / n_norm[n_ind])
-        kp = ks - qn @ (qn.T @ ks)
+    if nuisance_groups is None:
+        groups, glob = [(slice(0, m), np.arange(n_k))], np.zeros(0, int)
     else:
-        n_ind = np.zeros(0, int)
-        kp = ks
+        groups, glob = nuisance_groups
+    kp = ks.copy()
+    jg = jn[:, glob].copy()
+    chosen: list[int] = []
+    for rows, cols in groups:
+        cols = np.asarray(cols, dtype=int)
+        sub = jn[rows][:, cols]
+        nrm = np.linalg.norm(sub, axis=0)
+        nz = np.flatnonzero(nrm > rtol * ref)
+        if nz.size == 0:
+            continue
+        ind_n, _, _ = _independent(sub[:, nz] / nrm[nz], rtol)
+        keep = nz[ind_n]
+        chosen += cols[keep].tolist()
+        qn, _ = np.linalg.qr(sub[:, keep] / nrm[keep])
+        kp[rows] -= qn @ (qn.T @ kp[rows])
+        jg[rows] -= qn @ (qn.T @ jg[rows])
+    if glob.size:
+        nrm = np.linalg.norm(jg, axis=0)
+        nz = np.flatnonzero(nrm > rtol * ref)
+        if nz.size:
+            ind_n, _, _ = _independent(jg[:, nz] / nrm[nz], rtol)
+            keep = nz[ind_n]
+            chosen += glob[keep].tolist()
+            qn, _ = np.linalg.qr(jg[:, keep] / nrm[keep])
+            kp -= qn @ (qn.T @ kp)
+    n_ind = np.array(sorted(chosen), dtype=int)
     nuis_ident = [nuisance_names[i] for i in sorted(n_ind)]
     nuis_unident = [n for i, n in enumerate(nuisance_names) if i not in set(n_ind.tolist())]
 
@@ -405,4 +430,5 @@ def identifiability(obs, x=None, nuisance=None, *, rtol: float | None = None,
                             noise_mm=noise_mm,
                             max_std_mm=max_std_mm,
                             considered=considered_text(obs.robot, obs.columns), kinds=kinds,
-                            column_ref=float(np.linalg.norm(obs.weights)))
+                            column_ref=float(np.linalg.norm(obs.weights)),
+                            nuisance_groups=obs.nuisance_groups())

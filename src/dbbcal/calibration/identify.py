@@ -237,6 +237,44 @@ def _covariance(a: np.ndarray, r: np.ndarray, rtol: float) -> tuple[np.ndarray, 
     return cov, s2
 
 
+def _covariance_blocked(ak: np.ndarray, jn: np.ndarray, groups, fit_set: np.ndarray,
+                        r: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Covariance with set-up nuisance eliminated block by block (all by QR / SVD).
+
+    With ``A`` the kinematic columns and ``B_b`` each set-up's fitted nuisance columns,
+    the kinematic covariance is ``s^2 (A_p^T A_p)^+`` with ``A_p`` = A projected off every
+    ``B_b`` (the Schur complement), and the nuisance variances are the diagonals of
+    ``s^2 R_b^-1 R_b^-T + G_b C_kk G_b^T`` with ``B_b = Q_b R_b``, ``G_b = R_b^-1 Q_b^T A_b``.
+    Returns ``(C_kk, nuisance variances (K,))``.
+    """
+    m = ak.shape[0]
+    ap = ak.copy()
+    facts = []
+    n_fit = 0
+    for rows, cols in groups:
+        c = cols[fit_set[cols]]
+        if c.size == 0:
+            continue
+        q, rr = np.linalg.qr(jn[rows][:, c])
+        ap[rows] -= q @ (q.T @ ak[rows])
+        facts.append((rows, c, q, rr))
+        n_fit += c.size
+    norms = np.linalg.norm(ap, axis=0)
+    norms[norms == 0] = 1.0
+    _, s, vt = np.linalg.svd(ap / norms, full_matrices=False)
+    keep = s > rtol * s[0] if s.size else np.zeros(0, bool)
+    dof = m - int(keep.sum()) - n_fit
+    s2 = float(r @ r) / dof if dof > 0 else float("nan")
+    vs = vt[keep].T / s[keep]
+    ckk = (vs @ vs.T) / np.outer(norms, norms) * s2
+    var = np.full(jn.shape[1], np.nan)
+    for rows, c, q, rr in facts:
+        g = np.linalg.solve(rr, q.T @ ak[rows])
+        rinv = np.linalg.inv(rr)
+        var[c] = np.diag(s2 * rinv @ rinv.T + g @ ckk @ g.T)
+    return ckk, var
+
+
 def _analysis(obs, x, nuis, rtol, pose_precision_mm, noise_mm, max_std_mm, length_scale_mm):
     from dbbcal.calibration.identifiability import identifiability
 
@@ -410,6 +448,7 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
         return max(max(shape) * EPS, pose_precision_mm / length_scale_mm)
 
     records: list[IterationRecord] = []
+    last_jac: dict[str, np.ndarray] = {}
     converged = True
     message = ""
     if method == "paper":
@@ -463,30 +502,90 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
                     raise InputError(f"bounds for {name}: ({a}, {b}) must satisfy low < high "
                                      f"and contain the nominal value {z0[k]!r}.")
         use_trf = loss != "linear" or bool(np.isfinite(lo).any() or np.isfinite(hi).any())
-        kw = dict(jac=jac, x_scale="jac", ftol=1e-15, xtol=1e-15, gtol=1e-15)
+        groups, glob = obs.nuisance_groups()
+        free = np.zeros(n0.size, bool)
+        free[fit_n] = True
+        varpro = (not use_trf and fit_n.size > 0 and not np.any(free[glob]))
+        kw = dict(x_scale="jac", ftol=1e-15, xtol=1e-15, gtol=1e-15)
         if max_nfev is not None:
             kw["max_nfev"] = max_nfev
-        if use_trf:
-            sol = least_squares(fun, z0, method="trf", loss=loss, f_scale=f_scale,
+        if varpro:
+            # variable projection: the set-up parameters are eliminated set-up by set-up
+            # (each is the least-squares fit for the current robot), and LM works on the
+            # kinematic parameters with the Jacobian projected off each set-up's nuisance
+            # columns (Kaufman); the gradient is exact, so the minimiser is the same
+            cache: dict[str, object] = {"z": None, "nu": n0.copy()}
+
+            def inner(z):
+                if cache["z"] is not None and np.array_equal(cache["z"], z):
+                    return cache["x"], cache["nu"]
+                x = x0.copy()
+                x[fit_k] = z
+                nu = obs.fit_local_nuisance(x, cache["nu"], free)
+                cache.update(z=np.array(z), x=x, nu=nu)
+                return x, nu
+
+            def fun_vp(z):
+                x, nu = inner(z)
+                return obs.residuals(x, nu)
+
+            def jac_vp(z):
+                x, nu = inner(z)
+                r, jk, jn = obs.jacobians(x, nu, subset=fit_k)
+                last_jac.update(x=x, nu=nu, r=r, jk=jk, jn=jn)
+                a = -jk
+                for rows, cols in groups:
+                    c = cols[free[cols]]
+                    if c.size:
+                        q, _ = np.linalg.qr(jn[rows][:, c])
+                        a[rows] -= q @ (q.T @ a[rows])
+                records.append(IterationRecord(len(records) + 1, True,
+                                               "LM outer iteration (Jacobian evaluation, "
+                                               "set-up parameters eliminated)",
+                                               float(np.linalg.norm(r)), float("nan"),
+                                               float("nan"), nk + fit_n.size, 1.0,
+                                               _rms(r / obs.weights)))
+                if progress:
+                    progress(f"LM iteration {len(records)}: "
+                             f"||r|| {records[-1].residual_norm:.6g}")
+                return a
+
+            sol = least_squares(fun_vp, x0[fit_k], jac=jac_vp, method="lm", **kw)
+            x, nuis = inner(sol.x)
+        elif use_trf:
+            sol = least_squares(fun, z0, jac=jac, method="trf", loss=loss, f_scale=f_scale,
                                 bounds=(lo, hi), **kw)
+            x, nuis = unpack(sol.x)
         else:
-            sol = least_squares(fun, z0, method="lm", **kw)
-        x, nuis = unpack(sol.x)
+            sol = least_squares(fun, z0, jac=jac, method="lm", **kw)
+            x, nuis = unpack(sol.x)
         converged = bool(sol.status > 0)
         message = str(sol.message)
         if sol.status < 0:
             raise ComputationError(f"Levenberg-Marquardt failed: {sol.message}")
 
     # uncertainty at the solution, over the identifiable variables
-    r, jk, jn = obs.jacobians(x, nuis)
-    a = np.hstack([jk[:, fit_k], jn[:, fit_n]])
-    cov, _ = _covariance(a, r, rtol_fn(a.shape))
-    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    if last_jac and np.array_equal(last_jac["x"], x) and np.array_equal(last_jac["nu"], nuis):
+        r, jk_fit, jn = last_jac["r"], last_jac["jk"], last_jac["jn"]
+    else:
+        r, jk_fit, jn = obs.jacobians(x, nuis, subset=fit_k)
     nk = fit_k.size
+    groups, glob = obs.nuisance_groups()
+    fit_set = np.zeros(n0.size, bool)
+    fit_set[fit_n] = True
     std = np.full(x0.size, np.nan)
-    std[fit_k] = sd[:nk]
     nstd = np.full(n0.size, np.nan)
-    nstd[fit_n] = sd[nk:]
+    if not np.any(fit_set[glob]):
+        cov, nvar = _covariance_blocked(jk_fit, jn, groups, fit_set, r,
+                                        rtol_fn((jk_fit.shape[0], nk + fit_n.size)))
+        std[fit_k] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        nstd[fit_set] = np.sqrt(np.clip(nvar[fit_set], 0.0, None))
+    else:
+        a = np.hstack([jk_fit, jn[:, fit_n]])
+        cov, _ = _covariance(a, r, rtol_fn(a.shape))
+        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        std[fit_k] = sd[:nk]
+        nstd[fit_n] = sd[nk:]
     ck = cov[:nk, :nk]
     dk = np.sqrt(np.clip(np.diag(ck), 1e-300, None))
     corr = ck / np.outer(dk, dk)

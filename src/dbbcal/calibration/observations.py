@@ -49,8 +49,8 @@ KINDS = ("xy", "xyz", "dbb", "axis")
 _NCOMP = {"xy": 2, "xyz": 3, "dbb": 1, "axis": 1}
 
 
-def position_jacobian(model, q: np.ndarray, params=None, columns=None
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def position_jacobian(model, q: np.ndarray, params=None, columns=None, *,
+                      validated: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Tool positions and their parameter Jacobian with the poses last.
 
     Parameters
@@ -64,29 +64,30 @@ def position_jacobian(model, q: np.ndarray, params=None, columns=None
         complex-step checks).
     columns:
         Indices of the parameters wanted (default all P).
+    validated:
+        ``q`` is already a checked float (N, n) array (skips the validation).
 
     Returns
     -------
     (p, jac):
         ``p`` (3, N) tool positions, mm; ``jac`` (3, len(columns), N), mm per mm or rad.
     """
-    from dbbcal.kinematics.fk import as_joint_array, fk_frames
+    from dbbcal.kinematics.fk import as_joint_array, fk_frames_t
 
-    qa, _ = as_joint_array(model, q)
-    frames, tool = fk_frames(model, qa, params)
+    qa = q if validated else as_joint_array(model, q)[0]
+    fr, tool = fk_frames_t(model, qa, params)          # (n+1, 3, 4, N), (3, 4, N)
     ops = model._param_ops if params is None else model.chain(params)[1]
     cols = np.arange(len(ops)) if columns is None else np.asarray(columns, dtype=int)
     n_pose = qa.shape[0]
-    p = np.ascontiguousarray(tool[:, :, 3].T)
+    p = np.ascontiguousarray(tool[:, 3])
     jac = np.empty((3, cols.size, n_pose), dtype=p.dtype)
-    fr = frames.transpose(0, 2, 3, 1)  # (n+1, 3, 4, N)
     seg_of = np.array([ops[c].segment for c in cols])
     for s in np.unique(seg_of):
         pos = np.flatnonzero(seg_of == s)           # positions in the output
         k = cols[pos]
         a = np.array([ops[i].prefix[:3, ops[i].axis] for i in k])   # (k, 3) local axes
         b = np.array([ops[i].prefix[:3, 3] for i in k])             # (k, 3) local origins
-        fs = np.ascontiguousarray(fr[s])                            # (3, 4, N)
+        fs = fr[s]                                                  # (3, 4, N)
         u = a[None] @ fs[:, :3]                                     # (3, k, N)
         rot = np.array([ops[i].kind == "R" for i in k])
         if np.any(~rot):
@@ -233,7 +234,10 @@ class ObservationModel:
             if b.q.shape[1] != robot.n_joints:
                 raise InputError(f"set-up {b.name!r}: {b.q.shape[1]} joint values per sample "
                                  f"for a {robot.n_joints}-joint robot.")
-        self.q = np.concatenate([b.q for b in self.blocks])
+        from dbbcal.kinematics.fk import as_joint_array
+
+        self.q = np.ascontiguousarray(as_joint_array(
+            robot, np.concatenate([b.q for b in self.blocks]))[0])
         self._pose_slices = []
         self._row_slices = []
         self._nuis_slices = []
@@ -273,52 +277,68 @@ class ObservationModel:
         """Starting values of the considered robot parameters (the nominal model)."""
         return self.robot.params[self.columns].copy()
 
-    def _evaluate(self, x_cols, nuisance, want_jac: bool):
+    def _positions(self, params) -> np.ndarray:
+        """(3, N) tool positions for real parameter values (the fast kernel)."""
+        from dbbcal.kinematics.fk import positions_kernel
+
+        model = self.robot if params is None else self.robot.with_params(params)
+        return positions_kernel(model._segments, model.prismatic, self.q).T
+
+    def _evaluate(self, x_cols, nuisance, want_jac: bool, subset=None):
         params = self._full_params(x_cols)
-        complex_ = np.iscomplexobj(params) or np.iscomplexobj(nuisance)
+        cols = self.columns if subset is None else self.columns[np.asarray(subset, int)]
         nuisance = np.asarray(nuisance)
+        complex_ = np.iscomplexobj(params) or np.iscomplexobj(nuisance)
+        same = not complex_ and np.array_equal(params, self.robot.params)
         if want_jac or complex_:
-            same = not complex_ and np.array_equal(params, self.robot.params)
             p, jac = position_jacobian(self.robot, self.q, params=None if same else params,
-                                       columns=self.columns)
+                                       columns=cols, validated=True)
         else:
-            p = self.robot.with_params(params).fk_positions(self.q).T
+            p = self._positions(None if same else params)
             jac = None
         dtype = np.result_type(p.dtype, nuisance.dtype)
+        n_pose = p.shape[1]
         pred = np.empty(self.n_rows, dtype=dtype)
-        jk = np.zeros((self.n_rows, self.columns.size), dtype=dtype) if want_jac else None
-        jn = np.zeros((self.n_rows, len(self.nuisance_names)), dtype=dtype) if want_jac else None
+        # per pose: the direction the scalar kinds (dbb, axis) read along
+        g = np.zeros((3, n_pose), dtype=dtype)
+        scalar = np.zeros(n_pose, bool)
         d_l = nuisance[-1] if self.bar_offset else 0.0
+        jn = np.zeros((self.n_rows, len(self.nuisance_names)), dtype=dtype) if want_jac else None
         for b, ps, rs, ns in zip(self.blocks, self._pose_slices, self._row_slices,
                                  self._nuis_slices, strict=True):
             pb = p[:, ps]
             if b.kind in ("xy", "xyz"):
-                nc = _NCOMP[b.kind]
-                pred[rs] = pb[:nc].reshape(-1)
-                if want_jac:
-                    jk[rs] = jac[:nc, :, ps].transpose(0, 2, 1).reshape(-1, self.columns.size)
-            elif b.kind == "dbb":
-                c = nuisance[ns]
-                d = pb - c[:, None]
+                pred[rs] = pb[:_NCOMP[b.kind]].reshape(-1)
+                continue
+            scalar[ps] = True
+            if b.kind == "dbb":
+                d = pb - nuisance[ns][:, None]
                 r = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
                 pred[rs] = r - b.bar_length_mm - d_l
+                e = d / r
+                g[:, ps] = e
                 if want_jac:
-                    e = d / r
-                    jk[rs] = np.einsum("in,ikn->nk", e, jac[:, :, ps])
                     jn[rs, ns] = -e.T
                     if self.bar_offset:
                         jn[rs, -1] = -1.0
             else:  # axis
-                z0 = nuisance[ns][0]
-                u = b.direction
-                pred[rs] = u @ (pb - b.origin_mm[:, None]) + z0
+                pred[rs] = b.direction @ (pb - b.origin_mm[:, None]) + nuisance[ns][0]
+                g[:, ps] = b.direction[:, None]
                 if want_jac:
-                    jk[rs] = np.einsum("i,ikn->nk", u, jac[:, :, ps])
                     jn[rs, ns] = 1.0
-        w = self.weights
-        if want_jac:
-            return pred, jk * w[:, None], jn * w[:, None]
-        return pred, None, None
+        if not want_jac:
+            return pred, None, None
+        jk = np.empty((self.n_rows, cols.size), dtype=dtype)
+        if np.any(scalar):
+            proj = (g[:, None, :] * jac).sum(axis=0).T       # (N, P): g . dp/dparam
+        for b, ps, rs in zip(self.blocks, self._pose_slices, self._row_slices, strict=True):
+            if b.kind in ("xy", "xyz"):
+                nc = _NCOMP[b.kind]
+                jk[rs] = jac[:nc, :, ps].transpose(0, 2, 1).reshape(-1, cols.size)
+            else:
+                jk[rs] = proj[ps]
+        w = self.weights[:, None]
+        return pred, jk * w, jn * w
 
     def predict(self, x_cols, nuisance) -> np.ndarray:
         """(m,) predicted readings (unweighted, mm) for parameter values ``x_cols``
@@ -329,16 +349,71 @@ class ObservationModel:
         """(m,) weighted residuals ``(measured - predicted) / sigma``."""
         return (self.measured - self.predict(x_cols, nuisance)) * self.weights
 
-    def jacobians(self, x_cols, nuisance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def jacobians(self, x_cols, nuisance, subset=None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Weighted residuals and model Jacobians at ``(x_cols, nuisance)``.
+
+        ``subset`` (optional indices into the considered parameters) limits ``jk`` to
+        those columns.
 
         Returns ``(r (m,), jk (m, len(columns)), jn (m, K))`` with
         ``jk = d(predicted)/d(params) / sigma`` and ``jn`` likewise for the nuisance, so
         that the residual Jacobian is ``-[jk, jn]`` and the paper's ``J eta = S`` reads
         ``jk eta = r``.
         """
-        pred, jk, jn = self._evaluate(x_cols, nuisance, want_jac=True)
+        pred, jk, jn = self._evaluate(x_cols, nuisance, want_jac=True, subset=subset)
         return (self.measured - pred) * self.weights, jk, jn
+
+    def nuisance_groups(self) -> tuple[list[tuple[slice, np.ndarray]], np.ndarray]:
+        """Block structure of the nuisance Jacobian.
+
+        Returns ``(groups, global_idx)``: per set-up with nuisance parameters its residual
+        rows and its nuisance indices (those columns are zero outside these rows), and
+        the indices of the nuisance shared by several set-ups (the bar-length offset).
+        """
+        groups = [(rs, np.arange(ns.start, ns.stop)) for rs, ns in
+                  zip(self._row_slices, self._nuis_slices, strict=True) if ns.stop > ns.start]
+        glob = np.array([len(self.nuisance_names) - 1] if self.bar_offset else [], dtype=int)
+        return groups, glob
+
+    def fit_local_nuisance(self, x_cols, nuisance, free, max_iter: int = 30,
+                           tol_mm: float = 1e-13) -> np.ndarray:
+        """Best set-up parameters for fixed robot parameters (Gauss-Newton per set-up).
+
+        Minimises each set-up's residual over its own nuisance parameters whose ``free``
+        entry is True (others, and the shared bar offset, stay as given), with the
+        positions of the robot ``x_cols`` held fixed. Each step is the least-squares
+        solution of the set-up's nuisance Jacobian by QR; iterations stop when the step
+        is below ``tol_mm``. Returns the new (K,) nuisance vector.
+        """
+        nu = np.array(nuisance, dtype=float)
+        free = np.asarray(free, dtype=bool)
+        p = self._positions(self._full_params(x_cols))
+        d_l = nu[-1] if self.bar_offset else 0.0
+        for b, ps, rs, ns in zip(self.blocks, self._pose_slices, self._row_slices,
+                                 self._nuis_slices, strict=True):
+            idx = np.arange(ns.start, ns.stop)[free[ns]]
+            if idx.size == 0:
+                continue
+            w = self.weights[rs]
+            meas = self.measured[rs]
+            pb = p[:, ps]
+            if b.kind == "axis":                 # linear in its zero: one exact step
+                nu[idx] = np.mean(meas - b.direction @ (pb - b.origin_mm[:, None]))
+                continue
+            local = idx - ns.start
+            for _ in range(max_iter):
+                c = nu[ns]
+                d = pb - c[:, None]
+                r = np.sqrt(np.sum(d * d, axis=0))
+                res = (meas - (r - b.bar_length_mm - d_l)) * w
+                jb = (-(d / r).T)[:, local] * w[:, None]      # d predicted / d c
+                q, rr = np.linalg.qr(jb)
+                step = np.linalg.solve(rr, q.T @ res)
+                nu[idx] += step
+                if np.abs(step).max() < tol_mm:
+                    break
+        return nu
 
     def block_residuals(self, r: np.ndarray) -> dict[str, np.ndarray]:
         """Split a residual vector into ``{set-up name: residual rows}``."""
