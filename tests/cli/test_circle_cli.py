@@ -110,3 +110,31 @@ def test_help_has_an_example():
     res = run("circle", "evaluate", "--help")
     assert res.exit_code == 0
     assert "dbbcal circle evaluate P01.csv --length 150" in res.stdout
+
+
+def test_reverse_run_adds_hysteresis_and_bidirectional_g(tmp_path):
+    a = np.linspace(0, 360, N, endpoint=False)
+    t = np.radians(a)
+    oval, lag = 0.008 * np.cos(2 * t), 0.002
+    ccw = CircleData(angle_deg=a, deviation_mm=oval + lag)
+    cw = CircleData(angle_deg=a[::-1], deviation_mm=(oval - lag)[::-1])
+    p_ccw = write_circle_csv(tmp_path / "ccw.csv", ccw)
+    p_cw = write_circle_csv(tmp_path / "cw.csv", cw)
+    svg = tmp_path / "both.svg"
+    args = ["circle", "evaluate", str(p_ccw), "--length", "150", "--reverse", str(p_cw)]
+    res = run(*args, "--json", "--plot", str(svg))
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    iso = out["iso230_4"]
+    # same oval, radii 2 um apart: H = 4 um; G(b) = oval width + 4 um
+    assert iso["H_mm"] == pytest.approx(2 * lag, abs=1e-9)
+    assert iso["G_b_mm"] == pytest.approx(0.016 + 2 * lag, abs=1e-9)
+    assert iso["G_b_mzc_mm"] <= iso["G_b_mm"] + 1e-12
+    assert out["direction"] == "ccw" and out["reverse"]["direction"] == "cw"
+    assert out["reverse"]["samples"] == N
+    text = svg.read_text()
+    assert "CCW: RE 16.0 um" in text and "CW: RE 16.0 um" in text
+    human = run(*args)
+    assert human.exit_code == 0 and "hysteresis H" in human.stdout
+    same = run("circle", "evaluate", str(p_ccw), "--length", "150", "--reverse", str(p_ccw))
+    assert same.exit_code == 2 and "opposite-direction" in same.stderr

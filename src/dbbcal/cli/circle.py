@@ -64,6 +64,14 @@ def _parse_centre(text: str | None):
     help="Nominal centre X,Y[,Z] in mm, for position (x_mm, y_mm) data; "
     "default the file's '# centre_mm' line, else the origin.",
 )
+@click.option(
+    "--reverse",
+    "reverse_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="CSV of the same circle run in the opposite direction: adds the ISO 230-4 "
+    "hysteresis H and bidirectional G(b), and overlays both runs on the plot.",
+)
 def evaluate(
     file: str,
     length_mm: float,
@@ -72,6 +80,7 @@ def evaluate(
     force: bool,
     range_mm: float,
     centre: str | None,
+    reverse_path: str | None,
 ) -> None:
     """Roundness and ISO 230-4 figures of one circle-test CSV.
 
@@ -80,9 +89,13 @@ def evaluate(
     MCC and MIC circles (centres relative to the nominal centre, in the circle plane)
     and the ISO 230-4 circular deviation G (LSC centre) and radial deviations F.
 
+    With --reverse, the second file is the opposite-direction run of the same circle
+    and the hysteresis H and bidirectional G(b) are added.
+
     \b
-    Example:
+    Examples:
       dbbcal circle evaluate P01.csv --length 150 --json --plot P01.png
+      dbbcal circle evaluate P01_ccw.csv --length 150 --reverse P01_cw.csv --plot P01.svg
     """
     from dbbcal.fileio import check_writable
     from dbbcal.metrology.circle_io import read_circle_csv
@@ -96,29 +109,78 @@ def evaluate(
         if not plot_path.lower().endswith((".png", ".svg")):
             raise InputError(f"--plot {plot_path}: use a .png or .svg file name.")
         check_writable(plot_path, force)
+    centre_mm = _parse_centre(centre)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         data = read_circle_csv(file, range_mm=range_mm)
+        other = None if reverse_path is None else read_circle_csv(reverse_path, range_mm=range_mm)
     notes = [str(w.message) for w in caught]
     for note in notes:
         click.echo(f"dbbcal: warning: {note}", err=True)
-    t, r = data.profile(nominal_length_mm=length_mm, centre_mm=_parse_centre(centre))
+    t, r = data.profile(nominal_length_mm=length_mm, centre_mm=centre_mm)
     result = evaluate_circle(t, r, length_mm)
+    traces = [(t, r, _label(data))]
+    bidir = None
+    if other is not None:
+        from dbbcal.metrology.iso230_4 import (
+            bidirectional_circular_deviation,
+            circular_hysteresis,
+        )
+
+        t2, r2 = other.profile(nominal_length_mm=length_mm, centre_mm=centre_mm)
+        if _direction(data) == _direction(other):
+            raise InputError(
+                f"{other.source}: --reverse must be the opposite-direction run, but both "
+                f"files run {_direction(data)}. Pass the other direction's file."
+            )
+        bidir = {
+            "H_mm": circular_hysteresis(t, r, t2, r2),
+            "G_b_mm": bidirectional_circular_deviation(t, r, t2, r2),
+            "G_b_mzc_mm": bidirectional_circular_deviation(t, r, t2, r2, centre="mzc"),
+            "reverse": evaluate_circle(t2, r2, length_mm),
+            "reverse_source": other.source,
+        }
+        traces.append((t2, r2, _label(other)))
     if plot_path is not None:
         from dbbcal.metrology.polar_plot import PolarTrace, plot_polar_deviation
 
-        label = data.meta.name if data.meta and data.meta.name else "measured"
-        plot_polar_deviation(
-            plot_path, [PolarTrace(t, r, label)], length_mm, force=force, title=None
-        )
+        plot_polar_deviation(plot_path, [PolarTrace(*tr) for tr in traces], length_mm, force=force)
     if as_json:
         out = result.to_dict()
         out["source"] = data.source
+        out["direction"] = _direction(data)
         out["coverage_deg"] = data.coverage_deg()
         out["warnings"] = notes
+        if bidir is not None:
+            out["iso230_4"]["H_mm"] = bidir["H_mm"]
+            out["iso230_4"]["G_b_mm"] = bidir["G_b_mm"]
+            out["iso230_4"]["G_b_mzc_mm"] = bidir["G_b_mzc_mm"]
+            out["reverse"] = bidir["reverse"].to_dict()
+            out["reverse"]["source"] = bidir["reverse_source"]
+            out["reverse"]["direction"] = _direction(other)
         click.echo(json.dumps(out, indent=2))
         return
     click.echo(_human(result, data.source, data.coverage_deg(), plot_path))
+    if bidir is not None:
+        click.echo(
+            f"  with reverse run {bidir['reverse_source']} ({_direction(other)}):\n"
+            f"  ISO 230-4 hysteresis H        {bidir['H_mm'] * 1e3:10.2f} um\n"
+            f"  ISO 230-4 G(b) (LSC centre)   {bidir['G_b_mm'] * 1e3:10.2f} um\n"
+            f"  ISO 230-4 G(b) (MZC centre)   {bidir['G_b_mzc_mm'] * 1e3:10.2f} um\n"
+            f"  reverse run G (LSC centre)    {bidir['reverse'].G_lsc_mm * 1e3:10.2f} um"
+        )
+
+
+def _direction(data) -> str:
+    """Direction of a run from its samples in recorded order (``cw`` or ``ccw``)."""
+    from dbbcal.metrology.circle_io import infer_direction
+
+    return infer_direction(data.angle_deg)
+
+
+def _label(data) -> str:
+    name = data.meta.name if data.meta and data.meta.name else ""
+    return f"{name} {_direction(data).upper()}".strip()
 
 
 def _human(result, source: str, coverage: float, plot_path: str | None) -> str:

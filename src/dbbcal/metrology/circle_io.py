@@ -40,6 +40,7 @@ __all__ = [
     "CircleMeta",
     "OpenArcWarning",
     "arc_coverage_deg",
+    "infer_direction",
     "plane_axes",
     "read_circle_csv",
     "write_circle_csv",
@@ -208,6 +209,16 @@ class CircleData:
     def coverage_deg(self) -> float:
         """Angular coverage of the samples, degrees (360 minus the largest angular gap)."""
         return arc_coverage_deg(self.angle_deg)
+
+
+def infer_direction(angle_deg) -> str:
+    """``"ccw"`` if the angles mostly increase in time order, else ``"cw"``.
+
+    Angles in degrees, (N,), in the order they were recorded; steps are unwrapped so a
+    pass through 360/0 counts as a small step.
+    """
+    a = np.radians(np.asarray(angle_deg, dtype=float))
+    return "ccw" if float(np.sum(np.diff(np.unwrap(a)))) >= 0 else "cw"
 
 
 def arc_coverage_deg(angle_deg) -> float:
