@@ -132,8 +132,15 @@ def plot_polar_deviation(
     ax.plot(ring, np.zeros_like(ring), color="black", lw=1.5, label="nominal circle (0 um)")
     for t, d, label in prepared:
         ax.plot(t, d, lw=1.0, label=label)
-    ax.set_rlabel_position(22.5)
-    ax.set_ylabel("radial deviation (um)", labelpad=28)
+    from matplotlib.ticker import MaxNLocator
+
+    locator = MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10])
+    ticks = [v for v in locator.tick_values(rmin, rmax) if rmin <= v <= rmax]
+    ax.set_yticks(ticks)
+    ax.set_yticklabels([f"{v:+g}" if v else "0" for v in ticks], fontsize="small")
+    ax.set_rlabel_position(100.0)  # labels up the (nearly) vertical axis, well apart
+    step = ticks[1] - ticks[0] if len(ticks) > 1 else span
+    ax.set_ylabel(f"radial deviation (um), {step:g} um per ring", labelpad=28)
     ax.set_title(title or f"Radial deviation, nominal radius {R:g} mm (magnified)")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.06), fontsize="small", ncol=1)
     fig.tight_layout()
