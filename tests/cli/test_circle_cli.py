@@ -138,3 +138,24 @@ def test_reverse_run_adds_hysteresis_and_bidirectional_g(tmp_path):
     assert human.exit_code == 0 and "hysteresis H" in human.stdout
     same = run("circle", "evaluate", str(p_ccw), "--length", "150", "--reverse", str(p_ccw))
     assert same.exit_code == 2 and "opposite-direction" in same.stderr
+
+
+def test_length_mismatch_and_missing_centre_are_reported(circle_csv, tmp_path):
+    path, *_ = circle_csv  # its metadata says 150 mm
+    res = run("circle", "evaluate", str(path), "--length", "100", "--json")
+    assert res.exit_code == 0
+    assert "--length is 100" in res.stderr
+    assert any("nominal_length_mm 150" in w for w in json.loads(res.stdout)["warnings"])
+    pos = tmp_path / "pos.csv"
+    a = np.radians(np.arange(0, 360, 10.0))
+    rows = [
+        f"{np.degrees(x):.12g},{35 + 150 * np.cos(x):.12f},{571 + 150 * np.sin(x):.12f}" for x in a
+    ]
+    pos.write_text("angle_deg,x_mm,y_mm\n" + "\n".join(rows) + "\n")
+    res = run("circle", "evaluate", str(pos), "--length", "150", "--json")
+    assert res.exit_code == 0 and "about the origin" in res.stderr
+    res = run("circle", "evaluate", str(pos), "--length", "150", "--json", "--centre", "35,571")
+    out = json.loads(res.stdout)
+    assert res.exit_code == 0 and out["re_mm"] < 1e-9 and not out["warnings"]
+    bad = run("circle", "evaluate", str(pos), "--length", "150", "--centre", "35;571")
+    assert bad.exit_code == 2 and "--centre" in bad.stderr

@@ -115,6 +115,20 @@ def evaluate(
         data = read_circle_csv(file, range_mm=range_mm)
         other = None if reverse_path is None else read_circle_csv(reverse_path, range_mm=range_mm)
     notes = [str(w.message) for w in caught]
+    for d in (data, other):
+        if d is None:
+            continue
+        meta_len = d.meta.nominal_length_mm if d.meta is not None else None
+        if d.deviation_mm is not None and meta_len is not None and meta_len != length_mm:
+            notes.append(
+                f"{d.source}: the file says nominal_length_mm {meta_len:g} but --length is "
+                f"{length_mm:g}; radii use --length."
+            )
+        if d.deviation_mm is None and centre_mm is None and d.meta is None:
+            notes.append(
+                f"{d.source}: position data without a centre (no --centre and no "
+                "'# centre_mm' line): radii are taken about the origin."
+            )
     for note in notes:
         click.echo(f"dbbcal: warning: {note}", err=True)
     t, r = data.profile(nominal_length_mm=length_mm, centre_mm=centre_mm)
