@@ -103,6 +103,7 @@ def test_open_arc_warns_and_still_evaluates(tmp_path):
     out = json.loads(res.stdout)
     assert "150.0 deg of 360" in res.stderr
     assert out["warnings"] and out["mzc"] is None and out["mic"] is None
+    assert "do not surround" in out["omitted"]["mzc"]
     assert out["coverage_deg"] == pytest.approx(150.0)
 
 

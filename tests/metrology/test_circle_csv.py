@@ -174,3 +174,18 @@ def test_circledata_checks_shapes():
         CircleData(angle_deg=np.zeros(3), deviation_mm=np.zeros(4))
     with pytest.raises(InputError, match="neither deviation_mm nor xyz_mm"):
         CircleData(angle_deg=np.zeros(3))
+
+
+def test_direction_and_plane_helpers():
+    from dbbcal.metrology import bar_angle_deg, infer_direction, plane_axes
+
+    assert infer_direction([0, 90, 180, 270, 359]) == "ccw"
+    assert infer_direction([10, 0, 350, 300]) == "cw"  # through 0/360
+    assert plane_axes("xy") == (0, 1, 2) and plane_axes("yz") == (1, 2, 0)
+    with pytest.raises(InputError, match="plane 'xz'"):
+        plane_axes("xz")
+    c = np.array([1.0, 2.0, 3.0])
+    p = c + np.array([[0, 1.0, 0], [0, 0, 1.0], [1.0, 0, 0]])
+    np.testing.assert_allclose(bar_angle_deg(p, c, "xy"), [90, 0, 0])
+    np.testing.assert_allclose(bar_angle_deg(p, c, "yz"), [0, 90, 0])
+    np.testing.assert_allclose(bar_angle_deg(p, c, "zx"), [0, 0, 90])

@@ -216,7 +216,8 @@ def _human(result, source: str, coverage: float, plot_path: str | None) -> str:
     for key, name in names.items():
         f = result.fits.get(key)
         if f is None:
-            lines.append(f"  {name}      (not defined: the profile does not surround its centre)")
+            why = result.omitted.get(key, "not computed")
+            lines.append(f"  {name}      not computed: {why}")
             continue
         lines.append(
             f"  {name}   {f.centre_mm[0]:+12.6f} {f.centre_mm[1]:+12.6f}   "

@@ -573,11 +573,13 @@ def mic(
     return _minimax("mic", xy, _start(t, r, start_mm), tol_mm, max_iter)
 
 
-def fit_all(angle_rad, radius_mm) -> dict[str, CircleFit]:
+def fit_all(angle_rad, radius_mm, omitted: dict[str, str] | None = None) -> dict[str, CircleFit]:
     """Every fit of one profile, sharing the LSC centre as the minimax starting point.
 
     Returns ``{"re", "lsc", "mzc", "mcc", "mic"}`` -> :class:`CircleFit`. MZC and MIC
-    are omitted (absent from the dict) when the profile does not surround its centre.
+    are left out of the dict when they cannot be computed (the profile does not
+    surround its centre); the reason is stored in ``omitted`` (a dict the caller
+    passes) under the same key.
     """
     t, r = _check_profile(angle_rad, radius_mm)
     xy = np.column_stack([r * np.cos(t), r * np.sin(t)])
@@ -586,7 +588,9 @@ def fit_all(angle_rad, radius_mm) -> dict[str, CircleFit]:
     for kind in ("mzc", "mcc", "mic"):
         try:
             out[kind] = _minimax(kind, xy, c0, 1e-12, 30)
-        except ComputationError:
+        except ComputationError as exc:
             if kind == "mcc":
                 raise
+            if omitted is not None:
+                omitted[kind] = str(exc)
     return out

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from dbbcal.metrology.circle import CircleFit, _check_profile, fit_all
 from dbbcal.metrology.iso230_4 import radial_deviation
@@ -27,6 +27,8 @@ class CircleEvaluation:
         ISO 230-4 circular deviation about the LSC and MZC centres (G_mzc None if no MZC).
     F_max_mm, F_min_mm:
         ISO 230-4 radial deviation extremes about the nominal centre.
+    omitted:
+        Fit name -> why it could not be computed (e.g. ``"mzc"`` on an open arc).
     """
 
     samples: int
@@ -36,6 +38,7 @@ class CircleEvaluation:
     G_mzc_mm: float | None
     F_max_mm: float
     F_min_mm: float
+    omitted: dict[str, str] = field(default_factory=dict)
 
     @property
     def re_mm(self) -> float:
@@ -64,6 +67,7 @@ class CircleEvaluation:
                 "F_max_mm": self.F_max_mm,
                 "F_min_mm": self.F_min_mm,
             },
+            "omitted": dict(self.omitted),
         }
 
 
@@ -78,7 +82,8 @@ def evaluate_circle(angle_rad, radius_mm, nominal_radius_mm: float) -> CircleEva
         Nominal radius (the bar length for DBB data), mm.
     """
     t, r = _check_profile(angle_rad, radius_mm)
-    fits = fit_all(t, r)
+    omitted: dict[str, str] = {}
+    fits = fit_all(t, r, omitted)
     fmax, fmin = radial_deviation(r, nominal_radius_mm)
     return CircleEvaluation(
         samples=int(t.size),
@@ -88,4 +93,5 @@ def evaluate_circle(angle_rad, radius_mm, nominal_radius_mm: float) -> CircleEva
         G_mzc_mm=fits["mzc"].roundness_mm if "mzc" in fits else None,
         F_max_mm=fmax,
         F_min_mm=fmin,
+        omitted=omitted,
     )
