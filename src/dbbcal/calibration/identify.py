@@ -506,7 +506,7 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
         free = np.zeros(n0.size, bool)
         free[fit_n] = True
         varpro = (not use_trf and fit_n.size > 0 and not np.any(free[glob]))
-        kw = dict(x_scale="jac", ftol=1e-15, xtol=1e-15, gtol=1e-15)
+        kw = dict(x_scale="jac", ftol=1e-15, xtol=1e-12, gtol=1e-15)
         if max_nfev is not None:
             kw["max_nfev"] = max_nfev
         if varpro:
