@@ -49,6 +49,20 @@ def _cos_sin(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return half_angle_cos_sin(x)
 
 
+def _cos_sin_into(q: np.ndarray, c: np.ndarray, s: np.ndarray, t: np.ndarray,
+                  u: np.ndarray) -> None:
+    """cos q -> c, sin q -> s from tan(q/2) (see ``transforms.half_angle_cos_sin``),
+    writing only into the given buffers (t, u are scratch)."""
+    np.multiply(q, 0.5, out=t)
+    np.tan(t, out=t)
+    np.multiply(t, t, out=u)
+    np.subtract(1.0, u, out=c)
+    np.add(u, 1.0, out=u)
+    np.divide(c, u, out=c)
+    np.add(t, t, out=s)
+    np.divide(s, u, out=s)
+
+
 def segments_for(model, params=None) -> list[np.ndarray]:
     return model._segments if params is None else model.chain(params)[0]
 
@@ -123,14 +137,7 @@ def transforms_kernel(segs: list[np.ndarray], prismatic: np.ndarray,
                 np.multiply(bm[:, 2], qj, out=bw[:, 0])
                 np.add(bm[:, 3], bw[:, 0], out=bm[:, 3])
             else:
-                np.multiply(qj, 0.5, out=bt)
-                np.tan(bt, out=bt)
-                np.multiply(bt, bt, out=bu)
-                np.subtract(1.0, bu, out=bc)
-                np.add(bu, 1.0, out=bu)
-                np.divide(bc, bu, out=bc)  # cos q
-                np.add(bt, bt, out=bs)
-                np.divide(bs, bu, out=bs)  # sin q
+                _cos_sin_into(qj, bc, bs, bt, bu)
                 # columns (0, 1) <- (c col0 + s col1, c col1 - s col0)
                 np.multiply(bm[:, 0], bc, out=bw[:, 0])
                 np.multiply(bm[:, 1], bs, out=bw[:, 1])
@@ -178,15 +185,7 @@ def positions_kernel(segs: list[np.ndarray], prismatic: np.ndarray, qa: np.ndarr
             if prismatic[j]:
                 np.add(bv[2], qj, out=bv[2])
             else:
-                # cos/sin from tan(q/2): see transforms.half_angle_cos_sin
-                np.multiply(qj, 0.5, out=bt)
-                np.tan(bt, out=bt)
-                np.multiply(bt, bt, out=bu)
-                np.subtract(1.0, bu, out=bc)
-                np.add(bu, 1.0, out=bu)
-                np.divide(bc, bu, out=bc)  # cos q
-                np.add(bt, bt, out=bs)
-                np.divide(bs, bu, out=bs)  # sin q
+                _cos_sin_into(qj, bc, bs, bt, bu)
                 # (x, y) <- Rz(q) (x, y), via rows of w as scratch
                 np.multiply(bc, bv[0], out=bw[0])
                 np.multiply(bs, bv[1], out=bw[1])
