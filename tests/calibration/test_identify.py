@@ -216,3 +216,36 @@ def test_standard_errors_are_honest(epson, paper_base, dbb_span):
             hits[n] += abs(est - combo[n]) <= 2.0 * res.std[i]
     rates = {n: h / trials for n, h in hits.items()}
     assert all(0.90 <= r <= 0.98 for r in rates.values()), rates
+
+
+def test_dbb_and_interferometer_together(epson, paper_base, dbb_span):
+    """DBB circles and laser-interferometer lines in one fit (kinds combined)."""
+    from dataclasses import replace
+
+    from dbbcal.calibration.campaign import LineTest, line_joints
+    from dbbcal.metrology.interferometer import PositioningData
+
+    true = _dbb_true(epson, dbb_span, seed=12)
+    camp = campaign_from(paper_base, true, "dbb")
+    t = np.linspace(0.0, 220.0, 12)
+    lines = []
+    for name, origin, u in (("X", [-110.0, 600.0, 120.0], [1.0, 0.0, 0.0]),
+                            ("Y", [0.0, 490.0, 120.0], [0.0, 1.0, 0.0])):
+        stub = LineTest(name=name, origin_mm=origin, direction=u,
+                        data=PositioningData(t, t, np.ones(12), np.ones(12)))
+        q = line_joints(epson, stub)
+        zero = 0.37                        # the interferometer's own zero, unknown
+        meas = (true.fk_positions(q) - stub.origin_mm) @ stub.direction + zero
+        lines.append(replace(stub, data=PositioningData(t, meas, np.ones(12), np.ones(12)),
+                             joints_rad=q))
+    both = replace(camp, lines=lines)
+    res = calibrate_campaign(both, method="lm", sigma_dbb_mm=0.001, sigma_axis_mm=0.002)
+    assert res.residual_rms_after_mm < 1e-9
+    d = res.to_json_dict()
+    assert d["nuisance"]["X:zero"]["value"] == pytest.approx(0.37, abs=1e-9)
+    assert d["identifiability"]["readings_by_kind"] == {"dbb": 30 * SAMPLES, "axis": 24}
+    # a base rotation shifts a straight line's readings by a constant: the zeros absorb
+    # it, so theta1 stays unrecognised with lines too
+    assert "theta1" in d["identifiability"]["unrecognised"]
+    assert d["identifiability"]["rank"] >= 9
+    assert np.abs(res.calibrated.params - true.params)[epson.is_length].max() < 1e-8
