@@ -150,6 +150,9 @@ def test_results_json_and_robot_file(epson, paper_base, dbb_span, tmp_path):
     res = calibrate_campaign(campaign_from(paper_base, true, "dbb"), method="paper",
                              reselect=False)
     d = res.to_json_dict()
+    import json
+
+    json.dumps(d, allow_nan=False)                      # strict JSON, no NaN
     assert {"identifiability", "params", "residual_rms_mm", "iterations"} <= set(d)
     assert set(d["params"]) == set(epson.param_names[:24])
     assert {"nominal", "identified", "std"} <= set(d["params"]["a2"])
@@ -181,6 +184,15 @@ def test_robust_loss_and_bounds(epson, paper_base, dbb_span):
     assert abs(bounded.identified_values[i] - v0) <= 1e-4 + 1e-12
     with pytest.raises(InputError, match="unknown parameter"):
         calibrate_campaign(camp, method="lm", bounds={"nope": (0, 1)})
+
+
+def test_progress_lines(epson, paper_base, dbb_span):
+    camp = campaign_from(paper_base, _dbb_true(epson, dbb_span), "dbb")
+    for method in ("lm", "paper"):
+        lines: list[str] = []
+        res = calibrate_campaign(camp, method=method, progress=lines.append, n_iter=3)
+        assert len(lines) == len(res.iterations) > 0
+        assert all("iteration" in ln for ln in lines)
 
 
 def test_nothing_identifiable(epson, paper_base):
