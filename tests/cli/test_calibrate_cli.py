@@ -152,6 +152,8 @@ def test_nothing_identifiable_exits_1_and_writes_what_it_learned(tmp_path):
     assert res["status"]["ok"] is False and "identifiable" in res["status"]["message"]
     assert res["identifiability"]["rank"] == 0
     assert (out / "report.html").exists() and not (out / "calibrated_robot.toml").exists()
+    r2 = invoke("calibrate", toml, "--out", out, "--bar-offset", "--json", "--force")
+    assert r2.exit_code == 1 and json.loads(r2.stdout)["status"]["ok"] is False
 
 
 def _campaign_text(tmp_path):

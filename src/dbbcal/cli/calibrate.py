@@ -142,8 +142,10 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
             ident = _identifiability_only(campaign, include_base_tool, bar_offset)
         except ComputationError:
             pass
-        write_failure_report(out_dir, campaign, str(exc), identifiability=ident, force=True,
-                             extra=extra)
+        written = write_failure_report(out_dir, campaign, str(exc), identifiability=ident,
+                                       force=True, extra=extra)
+        if as_json:
+            click.echo(written["results.json"].read_text(encoding="utf-8"), nl=False)
         raise ComputationError(f"{campaign_file}: calibration failed: {exc} "
                                f"(the analysis and the report are in {out_dir})") from None
     say("writing the report")
