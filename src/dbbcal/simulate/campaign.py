@@ -1,0 +1,154 @@
+"""Virtual campaigns: the sub-plane grid measured on the virtual cell, written as files.
+
+:func:`write_virtual_campaign` runs the "before" measurements of
+:func:`~dbbcal.simulate.experiment.run_experiment`'s set-up on the virtual robot and
+writes them with :func:`dbbcal.calibration.campaign.write_campaign`: a campaign TOML plus
+one circle CSV per plane and direction (``angle_deg, deviation_mm, time_s, q1..qN`` in
+degrees, as a controller logs its joints) and the interferometer lines' CSVs, so a
+simulated campaign goes down the same path (``dbbcal calibrate``) as a real one. The
+truth is written beside it (``true_robot.toml``, ``truth.json``) for checking, and says
+so.
+
+:func:`check_reachable` checks every circle of a grid before anything is measured and
+names the circle that cannot be reached and why.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from dbbcal.errors import InputError, UnreachableError
+from dbbcal.simulate.experiment import ExperimentConfig, build_campaign
+
+__all__ = ["check_reachable", "write_virtual_campaign"]
+
+
+def check_reachable(model, centres_mm, names, bar_length_mm: float,
+                    tool_rpy_deg=(180.0, 0.0, 0.0)) -> list:
+    """Nominal joint knots of every circle; raises InputError naming the first circle
+    that is out of reach or meets a joint limit (and why)."""
+    from dbbcal.simulate.motion import circle_knots
+
+    out = []
+    for c, nm in zip(np.asarray(centres_mm, float), names, strict=True):
+        try:
+            out.append(circle_knots(model, c, bar_length_mm, tool_rpy_deg, name=nm))
+        except UnreachableError as exc:
+            raise InputError(f"{exc} (circle {nm}: centre {list(np.round(c, 3))} mm, bar "
+                             f"{bar_length_mm:g} mm)") from None
+    return out
+
+
+def write_virtual_campaign(
+    out_dir: str | os.PathLike,
+    config: ExperimentConfig | None = None,
+    *,
+    samples: int = 360,
+    force: bool = False,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> Path:
+    """Measure the grid of ``config`` on the virtual cell and write a campaign folder.
+
+    Parameters
+    ----------
+    out_dir:
+        Output folder (refused if it exists and is not empty, unless ``force``).
+    config:
+        The cell and the grid (:class:`~dbbcal.simulate.experiment.ExperimentConfig`).
+    samples:
+        Readings per circle written to the CSVs (the 1 kHz record decimated evenly; 0
+        keeps every sample).
+    progress:
+        ``progress(label, done, total)`` after each plane.
+
+    Returns
+    -------
+    Path
+        The campaign TOML (``out_dir/campaign.toml``).
+    """
+    import dbbcal
+    from dbbcal.calibration.campaign import LineTest, write_campaign
+    from dbbcal.fileio import atomic_write_text, prepare_output_dir
+    from dbbcal.metrology.ballbar import DbbInstrument
+    from dbbcal.simulate.effects import default_effects
+    from dbbcal.simulate.geometric import draw_geometric_errors
+    from dbbcal.simulate.instruments import (
+        joint_commands,
+        line_targets,
+        measure_circle,
+        measure_line,
+        place_centre_ball,
+    )
+    from dbbcal.simulate.motion import CircleMotion
+    from dbbcal.simulate.robot import VirtualRobot
+
+    cfg = replace(config) if config is not None else ExperimentConfig()
+    out = prepare_output_dir(out_dir, force)
+    nominal = dbbcal.load_robot(cfg.robot)
+    centres, names = cfg.resolved_centres()
+    L = float(cfg.bar_length_mm)
+    knots = check_reachable(nominal, centres, names, L, cfg.tool_rpy_deg)
+    rng_err = np.random.default_rng([cfg.seed, 1])
+    rng_setup = np.random.default_rng([cfg.seed, 2])
+    rng_noise = np.random.default_rng([cfg.seed, 3]) if cfg.reading_noise else None
+    errors = dict(cfg.errors) if cfg.errors is not None else draw_geometric_errors(
+        nominal, cfg.length_error_mm, np.radians(cfg.angle_error_deg), rng_err,
+        distribution=cfg.distribution)
+    effects = cfg.effects or default_effects()
+    robot = VirtualRobot(nominal, errors, effects, seed=cfg.seed)
+    inst = cfg.instrument or DbbInstrument()
+    runs = []
+    balls = {}
+    total = centres.shape[0] + (1 if cfg.interferometer else 0)
+    for k, (c, nm) in enumerate(zip(centres, names, strict=True)):
+        qt = joint_commands(nominal, c[None], cfg.tool_rpy_deg, knots[k].q[0],
+                            what=f"centre of {nm}")[0]
+        ball = place_centre_ball(robot, qt, cfg.setup_sigma_mm, rng_setup)
+        balls[nm] = ball
+        by_dir = {d: measure_circle(robot, knots[k],
+                                    CircleMotion(tuple(c), L, d, cfg.feed_mm_s,
+                                                 tool_rpy_deg=tuple(cfg.tool_rpy_deg)),
+                                    ball, inst, rng_noise, name=f"{nm}-{d}")
+                  for d in ("ccw", "cw")}
+        runs.append((nm, c, by_dir))
+        if progress is not None:
+            progress(nm, k + 1, total)
+    campaign = build_campaign(runs, nominal, L, cfg.robot, samples, cfg.tool_rpy_deg)
+    campaign = replace(campaign, name=f"virtual cell, seed {cfg.seed}")
+    lines = []
+    if cfg.interferometer:
+        origin = np.asarray(cfg.line_origin_mm if cfg.line_origin_mm is not None else
+                            [0.5 * (centres[:, 0].min() + centres[:, 0].max()),
+                             0.5 * (centres[:, 1].min() + centres[:, 1].max()),
+                             float(np.mean(centres[:, 2]))], dtype=float)
+        seed_q = knots[int(np.argmin(np.linalg.norm(centres - origin, axis=1)))].q[0]
+        offs = line_targets(cfg.line_half_range_mm, cfg.line_targets)
+        for ax, u in (("X", [1.0, 0.0, 0.0]), ("Y", [0.0, 1.0, 0.0])):
+            data = measure_line(robot, nominal, origin, ax.lower(), offs, runs=cfg.line_runs,
+                                tool_rpy_deg=cfg.tool_rpy_deg, q_seed=seed_q,
+                                name=f"{ax} line")
+            lines.append(LineTest(name=ax, origin_mm=origin, direction=np.array(u), data=data,
+                                  tool_rpy_deg=np.asarray(cfg.tool_rpy_deg, float)))
+        if progress is not None:
+            progress("interferometer", total, total)
+    campaign = replace(campaign, lines=lines)
+    toml = write_campaign(out / "campaign.toml", campaign, force=True)
+    robot.true.to_toml(out / "true_robot.toml", force=True)
+    truth = {
+        "note": "The truth of this virtual campaign, for checking a calibration; a real "
+                "campaign has no such file.",
+        "seed": int(cfg.seed),
+        "geometric_errors": {k: float(v) for k, v in errors.items()},
+        "effects_on": effects.enabled_names(),
+        "centre_ball_true_mm": {k: [float(x) for x in v] for k, v in balls.items()},
+        "feed_mm_s": float(cfg.feed_mm_s),
+        "samples_per_circle": int(samples),
+    }
+    atomic_write_text(out / "truth.json", json.dumps(truth, indent=2) + "\n", force=True)
+    return toml

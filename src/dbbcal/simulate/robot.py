@@ -1,0 +1,164 @@
+"""The virtual robot: true geometry plus the non-geometric effects of its drives.
+
+:class:`VirtualRobot` takes commanded joint trajectories ``(times, q_cmd)`` and returns
+the actual tool-ball positions. The chain per joint is (see :mod:`.effects`): command ->
+servo lag (continuous motion) -> encoder quantisation (the motor angle the controller
+logs) -> transmission error -> backlash -> gravity compliance -> (static stops only)
+repeatability; then the forward kinematics of the *true* model (nominal + geometric
+errors) gives the tool-ball centre.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dbbcal.errors import InputError
+from dbbcal.kinematics.fk import as_joint_array
+from dbbcal.kinematics.model import RobotModel
+from dbbcal.simulate.effects import (
+    NonGeometric,
+    TransmissionError,
+    default_effects,
+    gravity_torques,
+)
+from dbbcal.simulate.geometric import true_model
+
+__all__ = ["JointResponse", "VirtualRobot"]
+
+ARCSEC = np.pi / (180.0 * 3600.0)
+
+
+@dataclass
+class JointResponse:
+    """What the drives did with a command (all (N, n), rad).
+
+    ``motor`` is the motor angle seen on the output side, as the controller logs it
+    (after servo lag and quantisation); ``output`` the true link angle the forward
+    kinematics uses; ``positions_mm`` (N, 3) the tool-ball centres.
+    """
+
+    motor: np.ndarray
+    output: np.ndarray
+    positions_mm: np.ndarray
+
+
+@dataclass
+class VirtualRobot:
+    """A robot with true kinematic parameters and drive effects.
+
+    Parameters
+    ----------
+    nominal:
+        The nominal model (what the controller knows).
+    errors:
+        Geometric errors ``{name: delta}`` (mm, rad) added to the nominal parameters.
+    effects:
+        The non-geometric effects (:func:`~dbbcal.simulate.effects.default_effects` if
+        None); switch them off with ``effects.off()`` or ``effects.only(...)``.
+    seed:
+        Seeds the random parts that belong to the robot (transmission-error phases and
+        repeatability draws).
+    """
+
+    nominal: RobotModel
+    errors: Mapping[str, float] = field(default_factory=dict)
+    effects: NonGeometric | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.effects is None:
+            self.effects = default_effects()
+        self.true = true_model(self.nominal, dict(self.errors))
+        n = self.nominal.n_joints
+        rng = np.random.default_rng([int(self.seed), 0x7E])
+        te: TransmissionError = self.effects.transmission
+        self._te_tables = te.tables(n, rng)
+        self._rng_repeat = np.random.default_rng([int(self.seed), 0x9E])
+
+    # ------------------------------------------------------------------ joint chain
+    def _downstream(self, motor: np.ndarray, static: bool) -> np.ndarray:
+        eff = self.effects
+        q = motor
+        if eff.transmission.enabled:
+            q = q + TransmissionError.evaluate(q, *self._te_tables)
+        q = eff.backlash.apply(q)
+        if eff.compliance.enabled:
+            stiff = np.asarray(eff.compliance.stiffness_nm_per_rad, dtype=float)
+            q = q + gravity_torques(self.true, q, eff.compliance) / stiff[None, :]
+        if static and eff.repeatability.enabled:
+            sig = np.broadcast_to(np.asarray(eff.repeatability.sigma_arcsec, float),
+                                  (q.shape[1],)) * ARCSEC
+            q = q + self._rng_repeat.normal(size=q.shape) * sig[None, :]
+        return q
+
+    def respond(self, times_s, q_cmd) -> JointResponse:
+        """Continuous motion: the response to a commanded joint trajectory.
+
+        Parameters
+        ----------
+        times_s:
+            (N,) uniformly spaced sample times, s (the servo lag is integrated on them).
+        q_cmd:
+            (N, n) commanded joint angles, rad.
+        """
+        q, _ = as_joint_array(self.nominal, q_cmd, "q_cmd")
+        t = np.asarray(times_s, dtype=float).reshape(-1)
+        if t.shape[0] != q.shape[0]:
+            raise InputError(f"times_s has {t.shape[0]} samples, q_cmd {q.shape[0]}.")
+        motor = self.effects.servo_lag.apply(t, q)
+        motor = self.effects.quantisation.apply(motor)
+        out = self._downstream(motor, static=False)
+        return JointResponse(motor, out, self.true.fk_positions(out))
+
+    def tool_positions(self, times_s, q_cmd) -> np.ndarray:
+        """Actual tool-ball centres (N, 3), mm, for a commanded trajectory."""
+        return self.respond(times_s, q_cmd).positions_mm
+
+    def static_response(self, q_path, stops) -> JointResponse:
+        """Point-to-point positioning: the robot moves through ``q_path`` (M, n) and stops
+        at the sample indices ``stops`` (K,); returns the response at the stops.
+
+        No servo lag (the robot has settled); backlash follows the whole path (so the
+        approach direction matters); repeatability draws a new error per stop.
+        """
+        q, _ = as_joint_array(self.nominal, q_path, "q_path")
+        idx = np.asarray(stops, dtype=int).reshape(-1)
+        motor = self.effects.quantisation.apply(q)
+        eff = self.effects
+        qq = motor
+        if eff.transmission.enabled:
+            qq = qq + TransmissionError.evaluate(qq, *self._te_tables)
+        qq = eff.backlash.apply(qq)[idx]
+        if eff.compliance.enabled:
+            stiff = np.asarray(eff.compliance.stiffness_nm_per_rad, dtype=float)
+            qq = qq + gravity_torques(self.true, qq, eff.compliance) / stiff[None, :]
+        if eff.repeatability.enabled:
+            sig = np.broadcast_to(np.asarray(eff.repeatability.sigma_arcsec, float),
+                                  (qq.shape[1],)) * ARCSEC
+            qq = qq + self._rng_repeat.normal(size=qq.shape) * sig[None, :]
+        return JointResponse(motor[idx], qq, self.true.fk_positions(qq))
+
+    def static_position(self, q) -> np.ndarray:
+        """Tool-ball centres (K, 3), mm, at rest at joint angles ``q`` (K, n), each
+        approached on its own (backlash engaged as ``Backlash.initial_direction`` says;
+        no repeatability draw). Used to place the centre ball at the taught point."""
+        qa, _ = as_joint_array(self.nominal, q, "q")
+        eff = self.effects
+        motor = eff.quantisation.apply(qa)
+        qq = motor
+        if eff.transmission.enabled:
+            qq = qq + TransmissionError.evaluate(qq, *self._te_tables)
+        if eff.backlash.enabled:
+            from dbbcal.simulate.effects import ARCMIN
+
+            n = qa.shape[1]
+            w = np.broadcast_to(np.asarray(eff.backlash.width_arcmin, float), (n,)) * ARCMIN
+            d = np.broadcast_to(np.asarray(eff.backlash.initial_direction, int), (n,))
+            qq = qq - 0.5 * w[None, :] * np.sign(d)[None, :]
+        if eff.compliance.enabled:
+            stiff = np.asarray(eff.compliance.stiffness_nm_per_rad, dtype=float)
+            qq = qq + gravity_torques(self.true, qq, eff.compliance) / stiff[None, :]
+        return self.true.fk_positions(qq)
