@@ -24,6 +24,9 @@ _VERBS: dict[str, str] = {
     "calibrate": "dbbcal.cli.calibrate:calibrate",
     "compensate": "dbbcal.cli.compensate:compensate",
     "verify": "dbbcal.cli.verify:verify",
+    "demo": "dbbcal.cli.demo:demo",
+    "reproduce": "dbbcal.cli.reproduce:reproduce",
+    "simulate": "dbbcal.cli.simulate:simulate",
 }
 
 

@@ -1,0 +1,68 @@
+"""``dbbcal demo``: the paper's 30-plane experiment plus the interferometer on a virtual cell."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import time
+
+import click
+
+from dbbcal.simulate.progress import progress_callback
+
+
+def default_out() -> str:
+    """A new folder name ``dbbcal-demo-YYYYmmdd-HHMMSS`` (local time)."""
+    return "dbbcal-demo-" + _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+
+
+@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Output folder (default: a new dbbcal-demo-YYYYmmdd-HHMMSS).")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seeds the virtual robot's errors, the set-ups and the noise.")
+@click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
+@click.option("--quiet", is_flag=True, help="No progress bar and no summary.")
+@click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
+def demo(out_dir: str | None, seed: int, force: bool, quiet: bool, as_json: bool) -> None:
+    """Run the paper's experiment end to end on the virtual cell.
+
+    Measures the 30 sub-planes of Table 4 (150 mm bar, CCW and CW, 1 kHz), identifies
+    the kinematic errors, compensates the joint commands, measures again, and verifies
+    with a laser interferometer along X and Y. Writes results.json, the figures and
+    report.html to --out.
+
+    \b
+    Example:
+      dbbcal demo --out demo-run --seed 0
+    """
+    from dbbcal.fileio import prepare_output_dir
+    from dbbcal.simulate.experiment import ExperimentConfig, run_experiment
+    from dbbcal.simulate.outputs import write_experiment_outputs
+
+    out = prepare_output_dir(out_dir or default_out(), force)
+    t0 = time.perf_counter()
+    cfg = ExperimentConfig(seed=seed)
+    with progress_callback("virtual experiment", quiet) as cb:
+        result = run_experiment(cfg, progress=cb)
+    paths = write_experiment_outputs(result, out)
+    elapsed = time.perf_counter() - t0
+    if as_json:
+        click.echo(paths["results"].read_text(encoding="utf-8"), nl=False)
+    if not quiet:
+        s = result.summary
+        isum = result.interferometer_summary()
+        lines = [
+            f"roundness error over {s['planes']} planes: mean {s['re_mean_before_mm']:.4f} -> "
+            f"{s['re_mean_after_mm']:.4f} mm ({s['improvement_pct']:.1f} %), std "
+            f"{s['re_std_before_mm']:.4f} -> {s['re_std_after_mm']:.4f} mm "
+            "(paper: 0.4637 -> 0.3644 mm, -21.4 %; 0.0720 -> 0.0656 mm)",
+        ]
+        for ax in ("x", "y"):
+            if ax in isum:
+                d = isum[ax]
+                lines.append(f"interferometer {ax.upper()}: range {d['range_before_mm']:.4f} -> "
+                             f"{d['range_after_mm']:.4f} mm, std {d['std_before_mm']:.4f} -> "
+                             f"{d['std_after_mm']:.4f} mm")
+        lines.append(f"wrote {out}/results.json, report.html and {len(paths) - 2} figures "
+                     f"in {elapsed:.1f} s")
+        click.echo("\n".join(lines), err=as_json)
