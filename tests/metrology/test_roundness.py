@@ -370,3 +370,33 @@ def test_lsc_of_two_point_clusters_converges():
     ref = least_squares(res, [*f.centre_mm, f.radius_mm], xtol=1e-15, ftol=1e-15, gtol=1e-15)
     # an ill-posed fit (nearly two points): compare the cost, not the parameters
     assert np.sum(res([*f.centre_mm, f.radius_mm]) ** 2) <= 2 * ref.cost * (1 + 1e-9)
+
+
+def test_optimality_certificate_accepts_optima_and_rejects_others():
+    from dbbcal.metrology.circle import _certified
+
+    s = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    xy = np.column_stack([150.1 * np.cos(s), 149.9 * np.sin(s)])
+
+    def radii(c):
+        return np.hypot(xy[:, 0] - c[0], xy[:, 1] - c[1])
+
+    # ellipse about its centre: outer contacts at 0/180 deg, inner at 90/270 alternate
+    assert _certified("mzc", xy, np.zeros(2), radii(np.zeros(2)))
+    assert _certified("mcc", xy, np.zeros(2), radii(np.zeros(2)))  # two opposite contacts
+    # the MIC touches only at 90/270 deg; whether two opposite contacts are optimal is a
+    # second-order question (here they are: the curvature at the minor axis makes the
+    # distances shrink off-centre), so the first-order certificate declines and the LP
+    # iteration decides. On the *sampled* ellipse the centre can slide along the major
+    # axis until the neighbours of the minor-axis samples bind (x_1 = 2.36 mm away:
+    # d^2 = b^2 + (1 - b^2/a^2) x_1^2 - 2 x_1 delta + delta^2), which gains
+    # delta^2 / 2b ~ 3e-8 mm over the continuous ellipse's radius b.
+    assert not _certified("mic", xy, np.zeros(2), radii(np.zeros(2)))
+    t, r = xy_to_profile(xy)
+    m = mic(t, r)
+    assert 149.9 < m.radius_mm < 149.9 + 1e-7
+    assert abs(m.centre_mm[1]) < 1e-9 and 1e-3 < abs(m.centre_mm[0]) < 5e-3
+    assert m.radius_mm >= radii(np.zeros(2)).min()
+    off = np.array([0.01, 0.0])
+    assert not _certified("mzc", xy, off, radii(off))
+    assert not _certified("mcc", xy, off, radii(off))

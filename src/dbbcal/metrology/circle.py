@@ -20,9 +20,12 @@ Methods (ISO 12181-1 / ISO 4291 vocabulary):
 * ``mic``: maximum inscribed circle (largest circle containing no point).
 
 MZC, MCC and MIC are minimax problems. They are solved by the limacon linear program
-(``scipy.optimize.linprog``, HiGHS) about the current centre, re-linearised about the
-new centre until the linear model predicts no further improvement (a trust region on
-the step handles degenerate cases). At that fixed point the linearisation is the
+(``scipy.optimize.linprog``, HiGHS) about the current centre. The LP's active
+constraints name the contact points; the centre equidistant from them (closed form) is
+accepted when it passes the exact optimality test (:func:`_certified`: the alternation
+criterion for MZC). Otherwise the LP is re-linearised about the new centre until the
+linear model predicts no further improvement (a trust region on the step handles
+degenerate cases). At that fixed point the linearisation is the
 exact first-order model of the distances, so the centre satisfies the exact optimality
 conditions; the radii reported are the exact distances about it (no limacon error is
 left in the result). MCC is convex, so its fixed point is the global optimum; for MZC
@@ -306,11 +309,13 @@ def _sector_extremes(phi: np.ndarray, s: np.ndarray, sectors: int) -> np.ndarray
     """Indices of the largest and smallest ``s`` in each of ``sectors`` angular sectors."""
     k = np.floor((phi + np.pi) * (sectors / (2 * np.pi))).astype(np.int64)
     np.clip(k, 0, sectors - 1, out=k)
-    order = np.lexsort((s, k))
-    ks = k[order]
-    first = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    last = np.r_[first[1:] - 1, len(ks) - 1]
-    return np.unique(np.r_[order[first], order[last]])
+    order = np.argsort(k, kind="stable")
+    ks, ss = k[order], s[order]
+    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    grp = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, ks.size]))
+    gmax = np.maximum.reduceat(ss, starts)[grp]
+    gmin = np.minimum.reduceat(ss, starts)[grp]
+    return np.unique(order[(ss == gmax) | (ss == gmin)])
 
 
 def _largest_gap(phi: np.ndarray) -> float:
@@ -417,6 +422,16 @@ def _minimax(
         if it == 1:  # seed the working set; later steps inherit it and grow it on demand
             work = _sector_extremes(np.arctan2(dy, dx), s, 32)
         d, lo, hi, work = _lp_step(kind, s, ux, uy, work, box_mm / sc)
+        # Fast exit: the LP's active constraints name the contact points; the centre
+        # equidistant from them is the exact optimum if it passes the optimality test.
+        lin = s - ux * d[0] - uy * d[1]
+        act_out = np.flatnonzero(hi - lin <= 1e-7) if kind != "mic" else np.zeros(0, int)
+        act_in = np.flatnonzero(lin - lo <= 1e-7) if kind != "mcc" else np.zeros(0, int)
+        if act_out.size <= 4 and act_in.size <= 4:
+            best = _best_candidate(kind, xy, _candidate_centres(kind, xy, act_out, act_in))
+            if best is not None and _certified(kind, xy, best[1], best[2]):
+                c, r = best[1], best[2]
+                return CircleFit(kind, c, _fit_radius(kind, r), r, it, True)
         lp_value = {"mzc": hi - lo, "mcc": hi, "mic": -lo}[kind]
         # improvement the linear model predicts (mm); ~0 means d = 0 is optimal too,
         # i.e. the current centre already satisfies the first-order conditions
@@ -446,13 +461,15 @@ def _minimax(
                 break
     r, _, _ = _radii(xy, c)
     c, r = _polish(kind, xy, c, r)
+    return CircleFit(kind, c, _fit_radius(kind, r), r, it, converged)
+
+
+def _fit_radius(kind: str, r: np.ndarray) -> float:
     if kind == "mzc":
-        radius = 0.5 * (r.max() + r.min())
-    elif kind == "mcc":
-        radius = r.max()
-    else:
-        radius = r.min()
-    return CircleFit(kind, c, float(radius), r, it, converged)
+        return float(0.5 * (r.max() + r.min()))
+    if kind == "mcc":
+        return float(r.max())
+    return float(r.min())
 
 
 def _contacts(r: np.ndarray, outer: bool, tol: float, k: int = 4) -> np.ndarray:
@@ -464,21 +481,16 @@ def _contacts(r: np.ndarray, outer: bool, tol: float, k: int = 4) -> np.ndarray:
     return idx
 
 
-def _polish(kind: str, xy: np.ndarray, c: np.ndarray, r: np.ndarray):
-    """Exact finish on the contact points of a converged minimax fit.
+def _candidate_centres(kind: str, xy: np.ndarray, out: np.ndarray, inn: np.ndarray) -> np.ndarray:
+    """Centres equidistant from sets of contact points, (K, 2) mm.
 
-    The linear program fixes the centre only to first order; where the contacts leave a
-    direction free to first order (two diametrically opposite contacts, as in the MCC of
-    an oval) the centre may sit off the optimum by a distance whose cost is second
-    order. Here the candidate centres equidistant from the contacts (midpoints and
-    circumcentres for MCC/MIC, the meeting point of the outer and inner bisectors for
-    MZC) are tried and the best is kept if it lowers the exact objective.
+    MCC: midpoints and circumcentres of outer contacts; MIC: the same of inner ones;
+    MZC: meeting points of the perpendicular bisector of two outer contacts with that
+    of two inner contacts.
     """
-    span = max(float(r.max() - r.min()), 1e-12 * max(1.0, float(r.mean())))
-    tol = 1e-6 * span
     cands = []
     if kind in ("mcc", "mic"):
-        idx = _contacts(r, kind == "mcc", tol)
+        idx = out if kind == "mcc" else inn
         for i, j in itertools.combinations(idx, 2):
             cands.append(0.5 * (xy[i] + xy[j]))
         for i, j, k in itertools.combinations(idx, 3):
@@ -487,24 +499,75 @@ def _polish(kind: str, xy: np.ndarray, c: np.ndarray, r: np.ndarray):
                 b = [xy[j] @ xy[j] - xy[i] @ xy[i], xy[k] @ xy[k] - xy[i] @ xy[i]]
                 cands.append(np.linalg.solve(A, b))
     else:
-        out, inn = _contacts(r, True, tol), _contacts(r, False, tol)
         for i, j in itertools.combinations(out, 2):
             for k, m in itertools.combinations(inn, 2):
                 A = 2.0 * np.array([xy[j] - xy[i], xy[m] - xy[k]])
                 if abs(np.linalg.det(A)) > 1e-12 * float(np.sum(A * A)):
                     b = [xy[j] @ xy[j] - xy[i] @ xy[i], xy[m] @ xy[m] - xy[k] @ xy[k]]
                     cands.append(np.linalg.solve(A, b))
-    if not cands:
-        return c, r
-    C = np.array(cands)
-    C = C[np.all(np.isfinite(C), axis=1) & (np.hypot(*(C - c).T) <= 10 * span)]
+    C = np.array(cands).reshape(-1, 2)
+    return C[np.all(np.isfinite(C), axis=1)]
+
+
+def _certified(kind: str, xy: np.ndarray, c: np.ndarray, r: np.ndarray) -> bool:
+    """Whether centre ``c`` (with exact radii ``r``) meets the exact optimality conditions.
+
+    Contacts are the points within rounding error of the extreme radii. MCC: the origin
+    lies in the convex hull of the outer contact directions (no angular gap between
+    them beyond 180 deg); MIC: the same for at least 3 inner contacts, strictly (two
+    opposite contacts leave a direction in which the inscribed circle still grows);
+    MZC: outer and inner contact directions alternate around the centre at least
+    twice each (the convex hulls of the two direction sets meet: the alternation
+    criterion of the minimum zone).
+    """
+    R = max(1.0, float(r.mean()))
+    tol = 1e-12 * R + 1e-9 * float(r.max() - r.min())
+    out = np.flatnonzero(r >= r.max() - tol)
+    inn = np.flatnonzero(r <= r.min() + tol)
+    if out.size > 16 or inn.size > 16:  # a flat top: leave it to the LP iteration
+        return False
+    ang = np.arctan2(xy[:, 1] - c[1], xy[:, 0] - c[0])
+    if kind in ("mcc", "mic"):
+        idx = out if kind == "mcc" else inn
+        if idx.size < (2 if kind == "mcc" else 3):
+            return False
+        gap = _largest_gap(ang[idx])
+        return gap <= np.pi * (1 + 1e-9) if kind == "mcc" else gap < np.pi * (1 - 1e-9)
+    if out.size < 2 or inn.size < 2 or np.intersect1d(out, inn).size:
+        return False
+    a = np.r_[ang[out], ang[inn]]
+    lab = np.r_[np.ones(out.size), np.zeros(inn.size)][np.argsort(a)]
+    changes = int(np.sum(lab != np.roll(lab, 1)))
+    return changes >= 4
+
+
+def _best_candidate(kind: str, xy: np.ndarray, C: np.ndarray):
+    """(objective, centre, radii) of the best of candidate centres C (K, 2), or None."""
     if C.size == 0:
-        return c, r
+        return None
     D = np.hypot(xy[None, :, 0] - C[:, None, 0], xy[None, :, 1] - C[:, None, 1])
     obj = {"mzc": D.max(1) - D.min(1), "mcc": D.max(1), "mic": -D.min(1)}[kind]
     b = int(np.argmin(obj))
-    if obj[b] < _objective(kind, r):
-        return C[b], D[b]
+    return float(obj[b]), C[b], D[b]
+
+
+def _polish(kind: str, xy: np.ndarray, c: np.ndarray, r: np.ndarray):
+    """Exact finish on the contact points of a converged minimax fit.
+
+    The linear program fixes the centre only to first order; where the contacts leave a
+    direction free to first order (two diametrically opposite contacts, as in the MCC of
+    an oval) the centre may sit off the optimum by a distance whose cost is second
+    order. Here the candidate centres equidistant from the contacts
+    (:func:`_candidate_centres`) are tried and the best is kept if it lowers the exact
+    objective.
+    """
+    span = max(float(r.max() - r.min()), 1e-12 * max(1.0, float(r.mean())))
+    tol = 1e-6 * span
+    C = _candidate_centres(kind, xy, _contacts(r, True, tol), _contacts(r, False, tol))
+    C = C[np.hypot(*(C - c).T) <= 10 * span] if C.size else C
+    best = _best_candidate(kind, xy, C)
+    if best is not None and best[0] < _objective(kind, r):
+        return best[1], best[2]
     return c, r
 
 
