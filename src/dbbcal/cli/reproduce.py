@@ -1,0 +1,146 @@
+"""``dbbcal reproduce``: the paper's figures and tables side by side with ours."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import time
+
+import click
+
+
+def _table(headers: list[str], rows: list[list]) -> str:
+    cells = [[str(h) for h in headers]] + [[f"{c:.4f}" if isinstance(c, float) else str(c)
+                                            for c in r] for r in rows]
+    w = [max(len(r[j]) for r in cells) for j in range(len(headers))]
+    lines = ["  ".join(c.ljust(w[j]) for j, c in enumerate(r)) for r in cells]
+    lines.insert(1, "  ".join("-" * x for x in w))
+    return "\n".join(lines)
+
+
+@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Output folder (default: a new dbbcal-reproduce-YYYYmmdd-HHMMSS).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the virtual cell.")
+@click.option("--samples", type=int, default=120, show_default=True,
+              help="Points per circle of the Fig. 5 simulation.")
+@click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
+@click.option("--quiet", is_flag=True, help="No progress bar and no tables.")
+@click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
+def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: bool,
+              as_json: bool) -> None:
+    """Recompute the paper's figures and tables and print them beside the paper's values.
+
+    Fig. 5 (convergence of the paper's method for A1-1..3 and A2-1..3, angle errors read
+    as degrees and as radians), Table 5 and Figs. 8-9 (roundness over the 30 sub-planes
+    before/after, on the virtual cell), Table 6 and Fig. 12 (interferometer). Writes
+    results.json, the figures and report.html to --out.
+
+    \b
+    Example:
+      dbbcal reproduce --out paper-vs-ours
+    """
+    from dbbcal.errors import InputError
+    from dbbcal.fileio import atomic_write_text, prepare_output_dir
+    from dbbcal.report import figures as F
+    from dbbcal.simulate.experiment import ExperimentConfig, run_experiment
+    from dbbcal.simulate.outputs import PAPER_TABLE5, PAPER_TABLE6, write_experiment_outputs
+    from dbbcal.simulate.paper import PAPER_FIG5_START_MM, fig5_convergence
+    from dbbcal.simulate.progress import progress_callback
+
+    if samples < 8:
+        raise InputError(f"--samples {samples}: give at least 8 points per circle.")
+    out = prepare_output_dir(out_dir or "dbbcal-reproduce-" +
+                             _dt.datetime.now().strftime("%Y%m%d-%H%M%S"), force)
+    t0 = time.perf_counter()
+    with progress_callback("Fig. 5 simulation", quiet) as cb:
+        runs = fig5_convergence(samples=samples, progress=cb)
+    with progress_callback("virtual experiment", quiet) as cb:
+        result = run_experiment(ExperimentConfig(seed=seed), progress=cb)
+
+    fig5 = {}
+    for unit in ("rad", "deg"):
+        sel = [r for r in runs if r.angle_unit == unit]
+        fig = F.convergence_figure(
+            {r.level: r.rms_modulus_mm for r in sel},
+            accepted={r.level: r.accepted for r in sel}, ylabel="RMS error modulus (mm)",
+            title=f"Fig. 5: the paper's method, angle errors read in {unit}",
+            reference={f"paper start {lv}": [v] for lv, v in PAPER_FIG5_START_MM.items()
+                       if unit == "rad"} or None)
+        fig5[unit] = F.save_figure(fig, out / f"fig5_convergence_{unit}.png", force=True)
+    extra = {"fig5": [r.to_json_dict() for r in runs],
+             "paper": {"table5": PAPER_TABLE5, "table6": PAPER_TABLE6,
+                       "fig5_start_mm": PAPER_FIG5_START_MM}}
+    paths = write_experiment_outputs(
+        result, out, title="dbbcal reproduce: the paper's figures and tables beside ours",
+        extra_json=extra)
+    # add Fig. 5 to the report: rebuild it with the convergence section first
+    _add_fig5_section(out / "report.html", runs, fig5)
+    elapsed = time.perf_counter() - t0
+    payload = json.loads(paths["results"].read_text(encoding="utf-8"))
+    payload["timings_s"]["reproduce_total"] = elapsed
+    atomic_write_text(paths["results"], json.dumps(payload, indent=2) + "\n", force=True)
+    if as_json:
+        click.echo(json.dumps(payload, indent=2))
+    if quiet:
+        return
+    echo = (lambda s: click.echo(s, err=True)) if as_json else click.echo
+    rows5 = []
+    for r in runs:
+        rows5.append([r.level, r.angle_unit, PAPER_FIG5_START_MM[r.level],
+                      r.mean_modulus_start_mm, f"{r.rms_modulus_mm[-1]:.3g}",
+                      "-" if r.iterations_to_nm is None else r.iterations_to_nm])
+    echo("Fig. 5: mean error modulus at the start (mm), final RMS modulus (mm), iterations "
+         "to < 1 nm (paper: 3-4)")
+    echo(_table(["level", "angles in", "paper start", "ours start", "ours final",
+                 "iterations to nm"], rows5))
+    s = result.summary
+    echo("\nTable 5: roundness error over the 30 sub-planes (mm)")
+    echo(_table(["", "paper", "ours"], [
+        ["mean before", PAPER_TABLE5["re_mean_before_mm"], s["re_mean_before_mm"]],
+        ["std before", PAPER_TABLE5["re_std_before_mm"], s["re_std_before_mm"]],
+        ["mean after", PAPER_TABLE5["re_mean_after_mm"], s["re_mean_after_mm"]],
+        ["std after", PAPER_TABLE5["re_std_after_mm"], s["re_std_after_mm"]],
+        ["improvement %", PAPER_TABLE5["improvement_pct"], s["improvement_pct"]]]))
+    isum = result.interferometer_summary()
+    rows6 = []
+    for ax in ("x", "y"):
+        for k, lab in (("range_before_mm", "range before"), ("std_before_mm", "std before"),
+                       ("range_after_mm", "range after"), ("std_after_mm", "std after")):
+            rows6.append([ax.upper(), lab, PAPER_TABLE6[ax][k], isum[ax][k]])
+    echo("\nTable 6: interferometer positioning error (mm)")
+    echo(_table(["axis", "", "paper", "ours"], rows6))
+    echo(f"\nFigs. 5, 8, 9, 12 and report.html in {out} ({elapsed:.1f} s)")
+
+
+def _add_fig5_section(report_path, runs, fig5_paths) -> None:
+    """Insert the Fig. 5 section into the written report (a self-contained page)."""
+    import base64
+    import html
+
+    from dbbcal.fileio import atomic_write_text
+    from dbbcal.simulate.paper import PAPER_FIG5_START_MM
+
+    text = report_path.read_text(encoding="utf-8")
+    rows = "".join(
+        f"<tr><td>{r.level}</td><td>{r.angle_unit}</td><td>{PAPER_FIG5_START_MM[r.level]}</td>"
+        f"<td>{r.mean_modulus_start_mm:.4f}</td><td>{r.rms_modulus_mm[-1]:.3g}</td>"
+        f"<td>{'-' if r.iterations_to_nm is None else r.iterations_to_nm}</td></tr>"
+        for r in runs)
+    imgs = "".join(
+        f"<figure><img alt='Fig. 5 ({u})' src='data:image/png;base64,"
+        f"{base64.b64encode(p.read_bytes()).decode('ascii')}'><figcaption>Fig. 5, angle "
+        f"errors read in {html.escape(u)}.</figcaption></figure>" for u, p in fig5_paths.items())
+    section = (
+        "<section><h2 id='fig5'>Simulation: convergence (Fig. 5)</h2>"
+        "<p>Noise-free xy data on the 30 circles, every joint parameter perturbed at the levels "
+        "of Tables 2-3, the paper's iterative least squares (eps = 0.01). Only the reading of "
+        "the angle errors in radians reproduces the paper's starting values.</p>"
+        "<div class='tablewrap'><table><thead><tr><th>level</th><th>angles in</th>"
+        "<th>paper start (mm)</th><th>ours start (mm)</th><th>ours final RMS (mm)</th>"
+        "<th>iterations to &lt; 1 nm</th></tr></thead><tbody>" + rows +
+        "</tbody></table></div>" + imgs + "</section>")
+    marker = "<section>"
+    i = text.find(marker)
+    text = text[:i] + section + text[i:] if i >= 0 else text
+    atomic_write_text(report_path, text, force=True)

@@ -1,0 +1,57 @@
+"""dbbcal demo: one real run (the whole 30-plane experiment, ~20 s)."""
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+import dbbcal.cli
+
+PLANE_KEYS = {"name", "centre_mm", "re_before_mm", "re_after_mm"}
+SUMMARY_KEYS = {"re_mean_before_mm", "re_std_before_mm", "re_mean_after_mm", "re_std_after_mm",
+                "improvement_pct"}
+LINE_KEYS = {"range_before_mm", "std_before_mm", "range_after_mm", "std_after_mm"}
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "run"
+    r = CliRunner().invoke(dbbcal.cli.main, ["demo", "--out", str(out), "--seed", "0"])
+    assert r.exit_code == 0, r.output
+    return out, r.output
+
+
+@pytest.mark.slow
+def test_demo_results_json_has_design_keys(demo_run):
+    out, text = demo_run
+    d = json.loads((out / "results.json").read_text())
+    assert len(d["planes"]) == 30
+    for p in d["planes"]:
+        assert PLANE_KEYS <= set(p) and len(p["centre_mm"]) == 3
+    assert SUMMARY_KEYS <= set(d["summary"])
+    assert set(d["interferometer"]) == {"x", "y"}
+    for ax in ("x", "y"):
+        assert LINE_KEYS <= set(d["interferometer"][ax])
+    s = d["summary"]
+    b = [p["re_before_mm"] for p in d["planes"]]
+    a = [p["re_after_mm"] for p in d["planes"]]
+    assert abs(s["re_mean_before_mm"] - sum(b) / 30) < 1e-12
+    assert abs(s["improvement_pct"] - 100 * (1 - sum(a) / sum(b))) < 1e-9
+    assert 10 < s["improvement_pct"] < 70     # tens of percent, as in the paper
+    for name in ("report.html", "roundness_map.png", "plane_bars.png", "interferometer_x.png",
+                 "interferometer_y.png"):
+        assert (out / name).stat().st_size > 1000, name
+    assert "roundness error over 30 planes" in text
+
+
+@pytest.mark.slow
+def test_demo_refuses_an_existing_non_empty_folder(demo_run):
+    out, _ = demo_run
+    r = CliRunner().invoke(dbbcal.cli.main, ["demo", "--out", str(out), "--quiet"])
+    assert r.exit_code == 2
+    assert "--force" in r.output
+
+
+def test_demo_help():
+    r = CliRunner().invoke(dbbcal.cli.main, ["demo", "--help"])
+    assert r.exit_code == 0 and "dbbcal demo --out" in r.output

@@ -1,0 +1,40 @@
+"""dbbcal reproduce: the paper's figures and tables beside ours (one real run)."""
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+import dbbcal.cli
+
+
+@pytest.mark.slow
+def test_reproduce_prints_paper_beside_ours(tmp_path):
+    out = tmp_path / "rep"
+    r = CliRunner().invoke(dbbcal.cli.main, ["reproduce", "--out", str(out), "--samples", "24"])
+    assert r.exit_code == 0, r.output
+    d = json.loads((out / "results.json").read_text())
+    runs = {(f["level"], f["angle_unit"]): f for f in d["fig5"]}
+    assert len(runs) == 12
+    for lv in ("A1-1", "A1-2", "A1-3", "A2-1", "A2-2", "A2-3"):
+        rad, deg = runs[lv, "rad"], runs[lv, "deg"]
+        # PAPER_NOTES section 3: only the radian reading reaches the published start
+        assert abs(rad["mean_modulus_start_mm"] / rad["paper_start_mm"] - 1) < 0.15, lv
+        assert deg["mean_modulus_start_mm"] < 0.3 * deg["paper_start_mm"], lv
+        assert deg["iterations_to_nm"] is not None and deg["iterations_to_nm"] <= 5, lv
+    for lv in ("A1-1", "A1-2", "A1-3", "A2-1", "A2-2"):
+        assert runs[lv, "rad"]["iterations_to_nm"] <= 5, lv
+    assert d["paper"]["table5"]["re_mean_before_mm"] == 0.4637
+    for table in ("Fig. 5", "Table 5", "Table 6"):
+        assert table in r.output
+    assert "0.4637" in r.output and "0.4251" in r.output
+    html = (out / "report.html").read_text()
+    assert "Fig. 5" in html and "Table 5" in html and html.count("<img") >= 7
+    for name in ("fig5_convergence_rad.png", "fig5_convergence_deg.png", "roundness_map.png"):
+        assert (out / name).exists()
+
+
+def test_reproduce_refuses_non_empty_out(tmp_path):
+    (tmp_path / "f").write_text("x")
+    r = CliRunner().invoke(dbbcal.cli.main, ["reproduce", "--out", str(tmp_path), "--quiet"])
+    assert r.exit_code == 2
