@@ -330,8 +330,11 @@ def _map_panel(ax, xy: np.ndarray, values_um: np.ndarray, norm, cmap, names, tit
         # a surface only where the centres span the plane (not all on one line)
         centred = xy - xy.mean(axis=0)
         if np.linalg.matrix_rank(centred, tol=1e-6 * max(1.0, np.abs(centred).max())) == 2:
-            sc = ax.tricontourf(xy[:, 0], xy[:, 1], values_um, levels=14, cmap=cmap,
-                                norm=norm, alpha=0.85)
+            # explicit levels over the shared range: tricontourf would otherwise pick
+            # levels from this panel's own data and the panels would not compare
+            levels = np.linspace(norm.vmin, norm.vmax, 15)
+            sc = ax.tricontourf(xy[:, 0], xy[:, 1], values_um, levels=levels, cmap=cmap,
+                                norm=norm, alpha=0.85, extend="both")
     pts = ax.scatter(xy[:, 0], xy[:, 1], c=values_um, cmap=cmap, norm=norm, s=70,
                      edgecolors="black", linewidths=0.6, zorder=3)
     for (x, y), v, nm in zip(xy, values_um, names, strict=True):
@@ -373,11 +376,13 @@ def roundness_map(
     panels = [("before", before)] + ([] if after is None else [("after", after)])
     fig = _new_figure(6.0 * len(panels) + 1.0, 5.2)
     axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
-    mappable = None
     for ax, (label, vals) in zip(axes, panels, strict=True):
-        mappable = _map_panel(ax, c[:, :2], vals, norm, cmap, labels,
-                              f"{label}: mean {vals.mean():.1f} um")
-    fig.colorbar(mappable, ax=list(axes), label="roundness error RE (um)", shrink=0.85)
+        _map_panel(ax, c[:, :2], vals, norm, cmap, labels, f"{label}: mean {vals.mean():.1f} um")
+    from matplotlib.cm import ScalarMappable
+
+    # the colour bar shows the shared scale of both panels, not one panel's contours
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=list(axes),
+                 label="roundness error RE (um)", shrink=0.85)
     fig.suptitle(title)
     return fig
 
