@@ -15,7 +15,8 @@ def test_reproduce_prints_paper_beside_ours(tmp_path):
     assert r.exit_code == 0, r.output
     d = json.loads((out / "results.json").read_text())
     runs = {(f["level"], f["angle_unit"]): f for f in d["fig5"]}
-    assert len(runs) == 12
+    assert len(runs) == 12 and len(d["fig5"]) == 13
+    assert d["fig5"][-1]["eps"] is None and d["fig5"][-1]["iterations_to_nm"] <= 5
     for lv in ("A1-1", "A1-2", "A1-3", "A2-1", "A2-2", "A2-3"):
         rad, deg = runs[lv, "rad"], runs[lv, "deg"]
         # PAPER_NOTES section 3: only the radian reading reaches the published start

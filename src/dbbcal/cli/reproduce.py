@@ -55,6 +55,9 @@ def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: 
     t0 = time.perf_counter()
     with progress_callback("Fig. 5 simulation", quiet) as cb:
         runs = fig5_convergence(samples=samples, progress=cb)
+        # the step bound eps = 0.01 (dimensionless) slows the largest level down; without
+        # it the paper's 3-4 iterations are reached (docs/virtual-cell.md)
+        runs += fig5_convergence(samples=samples, eps=None, units=("rad",), levels=("A2-3",))
     with progress_callback("virtual experiment", quiet) as cb:
         result = run_experiment(ExperimentConfig(seed=seed), progress=cb)
 
@@ -62,8 +65,8 @@ def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: 
     for unit in ("rad", "deg"):
         sel = [r for r in runs if r.angle_unit == unit]
         fig = F.convergence_figure(
-            {r.level: r.rms_modulus_mm for r in sel},
-            accepted={r.level: r.accepted for r in sel}, ylabel="RMS error modulus (mm)",
+            {_label(r): r.rms_modulus_mm for r in sel},
+            accepted={_label(r): r.accepted for r in sel}, ylabel="RMS error modulus (mm)",
             title=f"Fig. 5: the paper's method, angle errors read in {unit}",
             reference={f"paper start {lv}": [v] for lv, v in PAPER_FIG5_START_MM.items()
                        if unit == "rad"} or None)
@@ -87,7 +90,7 @@ def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: 
     echo = (lambda s: click.echo(s, err=True)) if as_json else click.echo
     rows5 = []
     for r in runs:
-        rows5.append([r.level, r.angle_unit, PAPER_FIG5_START_MM[r.level],
+        rows5.append([_label(r), r.angle_unit, PAPER_FIG5_START_MM[r.level],
                       r.mean_modulus_start_mm, f"{r.rms_modulus_mm[-1]:.3g}",
                       "-" if r.iterations_to_nm is None else r.iterations_to_nm])
     echo("Fig. 5: mean error modulus at the start (mm), final RMS modulus (mm), iterations "
@@ -113,6 +116,10 @@ def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: 
     echo(f"\nFigs. 5, 8, 9, 12 and report.html in {out} ({elapsed:.1f} s)")
 
 
+def _label(run) -> str:
+    return run.level if run.eps is not None else f"{run.level} (no step bound)"
+
+
 def _add_fig5_section(report_path, runs, fig5_paths) -> None:
     """Insert the Fig. 5 section into the written report (a self-contained page)."""
     import base64
@@ -123,7 +130,7 @@ def _add_fig5_section(report_path, runs, fig5_paths) -> None:
 
     text = report_path.read_text(encoding="utf-8")
     rows = "".join(
-        f"<tr><td>{r.level}</td><td>{r.angle_unit}</td><td>{PAPER_FIG5_START_MM[r.level]}</td>"
+        f"<tr><td>{_label(r)}</td><td>{r.angle_unit}</td><td>{PAPER_FIG5_START_MM[r.level]}</td>"
         f"<td>{r.mean_modulus_start_mm:.4f}</td><td>{r.rms_modulus_mm[-1]:.3g}</td>"
         f"<td>{'-' if r.iterations_to_nm is None else r.iterations_to_nm}</td></tr>"
         for r in runs)
@@ -135,7 +142,9 @@ def _add_fig5_section(report_path, runs, fig5_paths) -> None:
         "<section><h2 id='fig5'>Simulation: convergence (Fig. 5)</h2>"
         "<p>Noise-free xy data on the 30 circles, every joint parameter perturbed at the levels "
         "of Tables 2-3, the paper's iterative least squares (eps = 0.01). Only the reading of "
-        "the angle errors in radians reproduces the paper's starting values.</p>"
+        "the angle errors in radians reproduces the paper's starting values. The step bound "
+        "max|eta| < eps slows the largest level (A2-3 read in radians) down; without it "
+        "(last row) the nanometre level is reached in 4 iterations, as the paper reports.</p>"
         "<div class='tablewrap'><table><thead><tr><th>level</th><th>angles in</th>"
         "<th>paper start (mm)</th><th>ours start (mm)</th><th>ours final RMS (mm)</th>"
         "<th>iterations to &lt; 1 nm</th></tr></thead><tbody>" + rows +

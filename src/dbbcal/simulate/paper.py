@@ -39,9 +39,10 @@ class ConvergenceRun:
     rms_modulus_mm: list[float]
     accepted: list[bool]
     iterations_to_nm: int | None
+    eps: float | None = 0.01
 
     def to_json_dict(self) -> dict:
-        return {"level": self.level, "angle_unit": self.angle_unit,
+        return {"level": self.level, "angle_unit": self.angle_unit, "eps": self.eps,
                 "mean_modulus_start_mm": float(self.mean_modulus_start_mm),
                 "paper_start_mm": PAPER_FIG5_START_MM[self.level],
                 "rms_modulus_mm": [float(v) for v in self.rms_modulus_mm],
@@ -92,7 +93,7 @@ def fig5_convergence(samples: int = 120, n_iter: int = 8, eps: float | None = 0.
                            else it.residual_norm / np.sqrt(npts))
                 acc.append(bool(it.accepted))
             nm = next((i for i, v in enumerate(rms) if v < 1e-6), None)
-            out.append(ConvergenceRun(lv, unit, start, rms, acc, nm))
+            out.append(ConvergenceRun(lv, unit, start, rms, acc, nm, eps))
             if progress is not None:
                 progress(f"Fig. 5 {lv} ({unit})", len(out), total)
     return out
