@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -258,3 +259,58 @@ def test_campaign_with_interferometer_line(tmp_path):
     html = (out / "report.html").read_text()
     assert "Laser interferometer" in html and "ISO 230-2" in html
     assert (out / "figures" / "interferometer_X.png").exists()
+
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "epson-30-planes"
+
+
+@pytest.mark.slow
+def test_example_campaign_end_to_end(tmp_path):
+    """The shipped example folder (virtual cell, 60 circles, 2 interferometer lines)
+    through `dbbcal calibrate`, as the user guide and the example's README run it."""
+    out = tmp_path / "cal"
+    r = invoke("calibrate", EXAMPLE / "campaign.toml", "--out", out, "--joints", "ik",
+               "--quiet")
+    assert r.exit_code == 0, r.output
+    res = json.loads((out / "results.json").read_text())
+    assert set(res) >= {"identifiability", "params", "residual_rms_mm", "iterations"}
+    assert set(res["identifiability"]) >= {"rank", "identifiable", "unidentifiable",
+                                           "condition_number", "nuisance"}
+    assert all(set(p) >= {"nominal", "identified", "std"} for p in res["params"].values())
+    assert res["status"]["ok"] and res["status"]["warnings"] == []
+    assert len(res["circles"]) == 60
+    rms = res["residual_rms_mm"]
+    # the virtual robot's non-geometric effects remain (about 60 um RMS); the geometric
+    # part (about 0.1 mm RMS of the 0.15 mm before) is removed
+    assert rms["after"] < 0.6 * rms["before"]
+    assert res["summary"]["re_mean_after_predicted_mm"] < res["summary"]["re_mean_before_mm"]
+    html = (out / "report.html").read_text()
+    assert html.count("<img ") == len(list((out / "figures").glob("*.png"))) == 60 + 6 + 2
+    assert "Laser interferometer" in html
+    cal = dbbcal.load_robot(out / "calibrated_robot.toml")
+    assert cal.param_names == dbbcal.load_robot("epson-c4-a901").param_names
+
+
+def test_warnings_and_strict(tmp_path, monkeypatch):
+    import dbbcal.report.calibration_report as CR
+
+    monkeypatch.setattr(CR, "plausibility_warnings", lambda result, campaign: ["d6 ran away"])
+    toml, _, _ = _write(tmp_path / "c", samples=12)
+    r = invoke("calibrate", toml, "--out", tmp_path / "a", "--quiet")
+    assert r.exit_code == 0 and "warning: d6 ran away" in r.output
+    r = invoke("calibrate", toml, "--out", tmp_path / "b", "--quiet", "--strict")
+    assert r.exit_code == 1 and "implausible" in r.output and "d6 ran away" in r.output
+    res = json.loads((tmp_path / "b" / "results.json").read_text())
+    assert res["status"]["warnings"] == ["d6 ran away"]
+
+
+def test_joints_ik_and_noise_rule(tmp_path):
+    toml, _, _ = _write(tmp_path / "c", samples=24)
+    r = invoke("calibrate", toml, "--out", tmp_path / "o", "--joints", "ik", "--noise", "0.001",
+               "--max-std", "0.01", "--json", "--quiet")
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.stdout)
+    assert res["options"]["joints"] == "ik" and res["options"]["noise_mm"] == 0.001
+    assert res["identifiability"]["tolerance"]["noise_mm"] == 0.001
+    r = invoke("calibrate", toml, "--out", tmp_path / "p", "--noise", "0.001")
+    assert r.exit_code == 2 and "--max-std" in r.output

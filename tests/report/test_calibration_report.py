@@ -100,3 +100,33 @@ def test_failure_report(tmp_path):
                               "message": "nothing is identifiable (test)"}
     assert "nothing is identifiable (test)" in (out / "report.html").read_text()
     assert not (out / "calibrated_robot.toml").exists()
+
+
+def test_plausibility_warnings(dbb_result):
+    from dataclasses import replace
+
+    camp, res = dbb_result
+    assert CR.plausibility_warnings(res, camp) == []
+    k = res.param_names.index("d6")
+    vals = res.identified_values.copy()
+    vals[k] += 6.0  # beyond the 5 mm of a plausible length error
+    w = CR.plausibility_warnings(replace(res, identified_values=vals), camp)
+    assert len(w) == 1 and "d6 +6" in w[0] and "degenerate" in w[0]
+    j = res.param_names.index("alpha2")
+    vals = res.identified_values.copy()
+    vals[j] += np.radians(0.9)  # within 1 deg: no warning
+    assert CR.plausibility_warnings(replace(res, identified_values=vals), camp) == []
+    nuis = res.nuisance_values.copy()
+    nuis[res.nuisance_names.index(f"{camp.circles[1].name}:cz")] -= 400.0
+    w = CR.plausibility_warnings(replace(res, nuisance_values=nuis), camp)
+    assert len(w) == 1 and camp.circles[1].name in w[0]
+    w = CR.plausibility_warnings(replace(res, residual_rms_after_mm=1.0), camp)
+    assert w and "worse" in w[0]
+
+
+def test_warnings_shown_in_report(dbb_result, tmp_path):
+    camp, res = dbb_result
+    CR.write_calibration_report(tmp_path / "w", res, camp, warnings=["look <here>"])
+    assert "look &lt;here&gt;" in (tmp_path / "w" / "report.html").read_text()
+    data = json.loads((tmp_path / "w" / "results.json").read_text())
+    assert data["status"]["warnings"] == ["look <here>"]

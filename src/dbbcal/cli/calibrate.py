@@ -41,6 +41,17 @@ def _resolve_with_progress(campaign, quiet: bool):
                    lines=[lines[ln.name] for ln in campaign.lines])
 
 
+def _without_logged_joints(campaign):
+    """The campaign with the CSVs' joint columns dropped (joints by nominal IK)."""
+    from dbbcal.calibration.campaign import CircleTest
+
+    circles = [CircleTest(name=c.name, centre_mm=c.centre_mm,
+                          data=replace(c.data, joints_deg=None), direction=c.direction,
+                          tool_rpy_deg=c.tool_rpy_deg, plane=c.plane, data_file=c.data_file)
+               for c in campaign.circles]
+    return replace(campaign, circles=circles)
+
+
 def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
     """The identifiability analysis at the nominal model (what a failed fit still knows)."""
     from dbbcal.calibration.identifiability import identifiability
@@ -72,6 +83,19 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
               help="paper: step bound max|eta| (rad; lengths relative to the arm's reach).")
 @click.option("--iterations", type=int, default=10, show_default=True,
               help="paper: number of iterations.")
+@click.option("--joints", "joints", type=click.Choice(["log", "ik"]), default="log",
+              show_default=True,
+              help="log: the CSVs' q1..qN when present, else the nominal inverse kinematics "
+              "of the commanded points; ik: always the nominal inverse kinematics.")
+@click.option("--noise", "noise_mm", type=float, default=None, metavar="MM",
+              help="Reading noise (1 sigma, mm) for the identifiability noise rule; needs "
+              "--max-std.")
+@click.option("--max-std", "max_std_mm", type=float, default=None, metavar="MM",
+              help="Largest acceptable standard error of a fitted combination (mm at the "
+              "arm's reach); worse ones are held at nominal.")
+@click.option("--strict", is_flag=True,
+              help="Exit 1 when the result is implausible (parameter changes beyond 5 mm or "
+              "1 deg, centre balls beyond 5 mm), not only warn.")
 @click.option("--range", "range_mm", type=float, default=1.0, show_default=True,
               help="DBB measuring range, +-mm; readings beyond it are rejected as bad input.")
 @click.option("--seed", type=int, default=0, show_default=True,
@@ -81,8 +105,9 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
 @click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
 @click.option("--quiet", is_flag=True, help="No progress; print only errors (and --json).")
 def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base_tool: bool,
-              bar_offset: bool, loss: str, eps: float, iterations: int, range_mm: float,
-              seed: int, force: bool, as_json: bool, quiet: bool) -> None:
+              bar_offset: bool, loss: str, eps: float, iterations: int, joints: str,
+              noise_mm: float | None, max_std_mm: float | None, strict: bool,
+              range_mm: float, seed: int, force: bool, as_json: bool, quiet: bool) -> None:
     """Calibrate the robot of a campaign from its circle tests.
 
     Reads CAMPAIGN.toml and its CSVs (every problem is reported with the file, the row or
@@ -101,7 +126,11 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     """
     from dbbcal.calibration.campaign import read_campaign
     from dbbcal.calibration.identify import calibrate_campaign
-    from dbbcal.report.calibration_report import write_calibration_report, write_failure_report
+    from dbbcal.report.calibration_report import (
+        plausibility_warnings,
+        write_calibration_report,
+        write_failure_report,
+    )
 
     if not (math.isfinite(range_mm) and range_mm > 0):
         raise InputError(f"--range {range_mm!r}: must be a positive number of mm")
@@ -109,6 +138,12 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
         raise InputError(f"--eps {eps!r}: must be a positive number")
     if iterations < 1:
         raise InputError(f"--iterations {iterations}: must be at least 1")
+    for opt, v in (("--noise", noise_mm), ("--max-std", max_std_mm)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise InputError(f"{opt} {v!r}: must be a positive number of mm")
+    if (noise_mm is None) != (max_std_mm is None):
+        raise InputError("--noise and --max-std go together: the noise rule holds the "
+                         "combinations whose standard error at that noise exceeds --max-std")
     if out_dir is None:
         out_dir = "dbbcal-calibration-" + _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     check_out_dir(out_dir, force)
@@ -120,16 +155,21 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
 
     say(f"reading {campaign_file}")
     campaign = read_campaign(campaign_file, resolve=False, range_mm=range_mm)
+    if joints == "ik":
+        campaign = _without_logged_joints(campaign)
     campaign = _resolve_with_progress(campaign, quiet_progress)
     say(f"{len(campaign.circles)} circle(s), {len(campaign.lines)} line(s), "
         f"{campaign.n_readings} readings; identifying ({method})")
     options = {"method": method, "include_base_tool": include_base_tool,
                "bar_offset": bar_offset, "loss": loss, "eps": eps, "iterations": iterations,
-               "range_mm": range_mm, "seed": seed}
+               "joints": joints, "noise_mm": noise_mm, "max_std_mm": max_std_mm,
+               "strict": strict, "range_mm": range_mm, "seed": seed}
     extra = {"campaign": str(campaign_file), "robot": campaign.robot.name,
              "options": options}
     kwargs = {"include_base_tool": include_base_tool, "bar_offset": bar_offset,
               "progress": say if not quiet_progress else None}
+    if noise_mm is not None:
+        kwargs.update(noise_mm=noise_mm, max_std_mm=max_std_mm)
     if method == "lm":
         kwargs["loss"] = loss
     else:
@@ -148,9 +188,13 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
             click.echo(written["results.json"].read_text(encoding="utf-8"), nl=False)
         raise ComputationError(f"{campaign_file}: calibration failed: {exc} "
                                f"(the analysis and the report are in {out_dir})") from None
+    warnings = plausibility_warnings(result, campaign)
     say("writing the report")
     written = write_calibration_report(out_dir, result, campaign, force=True, extra=extra,
-                                       progress=progress_wrapper(quiet_progress))
+                                       progress=progress_wrapper(quiet_progress),
+                                       warnings=warnings)
+    for w in warnings:
+        click.echo(f"dbbcal: warning: {w}", err=True)
     if as_json:
         click.echo(written["results.json"].read_text(encoding="utf-8"), nl=False)
     elif not quiet:
@@ -159,6 +203,14 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     if not result.converged:
         raise ComputationError(f"{campaign_file}: the {method} solver did not converge "
                                f"({result.message}); what it reached is in {out_dir}")
+    if result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9):
+        raise ComputationError(f"{campaign_file}: the fit made the residuals worse "
+                               f"({result.residual_rms_before_mm:.6g} -> "
+                               f"{result.residual_rms_after_mm:.6g} mm RMS); the result in "
+                               f"{out_dir} must not be used")
+    if strict and warnings:
+        raise ComputationError(f"{campaign_file}: implausible result (--strict): "
+                               + "; ".join(warnings))
 
 
 def _human(res: dict, out_dir: str) -> str:

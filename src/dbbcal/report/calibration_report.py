@@ -21,6 +21,7 @@ deviation about the least-squares centre (eccentricity removed). Both are report
 
 from __future__ import annotations
 
+import html
 import json
 import math
 import os
@@ -30,11 +31,15 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "PLAUSIBLE_CENTRE_SHIFT_MM",
+    "PLAUSIBLE_CHANGE_DEG",
+    "PLAUSIBLE_CHANGE_MM",
     "CircleOutcome",
     "circle_outcomes",
     "convergence_series",
     "identified_setup",
     "param_table",
+    "plausibility_warnings",
     "results_json_text",
     "write_calibration_report",
     "write_failure_report",
@@ -318,6 +323,58 @@ def identified_setup(result) -> tuple[dict[str, np.ndarray], float]:
     return out, offset
 
 
+PLAUSIBLE_CHANGE_MM = 5.0
+"""A length change beyond this (mm) is flagged: manufacturing and assembly errors of
+industrial arms are tenths of a millimetre, so a change of several millimetres means a
+degenerate fit (a weakly determined parameter ran away), not a robot error."""
+PLAUSIBLE_CHANGE_DEG = 1.0
+"""An angle change beyond this (deg) is flagged, for the same reason (real errors are
+hundredths of a degree)."""
+PLAUSIBLE_CENTRE_SHIFT_MM = 5.0
+"""An identified centre ball this far (mm) from its nominal position is flagged: the set-up
+puts it within about a millimetre."""
+
+
+def plausibility_warnings(result, campaign) -> list[str]:
+    """Warnings about a result that fits the data but is physically implausible: the fit
+    made the residuals worse, a parameter changed by more than
+    :data:`PLAUSIBLE_CHANGE_MM` / :data:`PLAUSIBLE_CHANGE_DEG`, or an identified centre ball
+    lies more than :data:`PLAUSIBLE_CENTRE_SHIFT_MM` from its nominal position (the
+    campaign's ``centre``)."""
+    out = []
+    if result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9):
+        out.append(f"the fit made the residuals worse: RMS {result.residual_rms_before_mm:.6g} "
+                   f"mm before, {result.residual_rms_after_mm:.6g} mm after")
+    robot = result.nominal
+    big = []
+    for n, v0, v in zip(result.param_names, result.nominal_values, result.identified_values,
+                        strict=True):
+        d = float(v - v0)
+        if robot.is_length[robot.param_index[n]]:
+            if abs(d) > PLAUSIBLE_CHANGE_MM:
+                big.append(f"{n} {d:+.4g} mm")
+        elif abs(math.degrees(d)) > PLAUSIBLE_CHANGE_DEG:
+            big.append(f"{n} {math.degrees(d):+.4g} deg")
+    if big:
+        out.append("implausibly large parameter changes (" + ", ".join(big) + "): the fit is "
+                   "probably degenerate (a weakly determined parameter ran away); do not "
+                   "compensate with this model. Try --joints ik, --noise/--max-std, or add "
+                   "set-ups (dbbcal identifiability)")
+    nominal = {c.name: np.asarray(c.centre_mm, float) for c in campaign.circles}
+    far = []
+    for name, c in result.centres_mm().items():
+        if name in nominal:
+            shift = float(np.linalg.norm(np.asarray(c) - nominal[name]))
+            if shift > PLAUSIBLE_CENTRE_SHIFT_MM:
+                far.append(f"{name} {shift:.4g} mm")
+    if far:
+        out.append("identified centre balls implausibly far from their nominal positions ("
+                   + ", ".join(far[:6]) + (f" and {len(far) - 6} more" if len(far) > 6 else "")
+                   + "): a set-up places them within about a millimetre; the fit is probably "
+                   "degenerate")
+    return out
+
+
 def write_calibration_report(
     out_dir: str | os.PathLike,
     result,
@@ -327,6 +384,7 @@ def write_calibration_report(
     progress=None,
     extra: dict | None = None,
     title: str | None = None,
+    warnings: list[str] | None = None,
 ) -> dict[str, Path]:
     """Write the calibration report folder of ``result`` (a
     :class:`~dbbcal.calibration.identify.CalibrationResult`) on ``campaign``.
@@ -345,6 +403,9 @@ def write_calibration_report(
         Optional ``(iterable, label) -> iterable`` (a progress bar).
     extra:
         More top-level keys for ``results.json`` (e.g. the command's options).
+    warnings:
+        Messages shown at the top of the report and kept in ``status.warnings`` (e.g.
+        :func:`plausibility_warnings`).
 
     Returns
     -------
@@ -370,8 +431,10 @@ def write_calibration_report(
     robot.to_toml(out / "nominal_robot.toml", force=True)
     written["nominal_robot.toml"] = out / "nominal_robot.toml"
     res = result.to_json_dict()
-    res["status"] = {"ok": bool(result.converged), "converged": bool(result.converged),
-                     "message": result.message}
+    worse = result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9)
+    res["status"] = {"ok": bool(result.converged) and not worse,
+                     "converged": bool(result.converged),
+                     "message": result.message, "warnings": list(warnings or [])}
     res["circles"] = [{"name": o.name, "kind": o.kind,
                        "centre_mm": [float(v) for v in o.centre_mm],
                        "identified_centre_mm": None if o.identified_centre_mm is None
@@ -416,6 +479,8 @@ def write_calibration_report(
         kv["mean G after, predicted (um)"] = (
             f"{1e3 * res['summary']['G_mean_after_predicted_mm']:.2f}")
     rep.add_key_values(kv)
+    for w in warnings or []:
+        rep.add_html(f"<p class='warning'><strong>Warning:</strong> {html.escape(w)}</p>")
     rep.add_paragraph(
         "Residuals are measured minus predicted readings: before with the nominal robot and "
         "the set-up as written in the campaign, after with the calibrated robot and the "

@@ -39,6 +39,7 @@ dl.kv dt{font-weight:600}dl.kv dd{margin:0}
 nav ul{columns:2;padding-left:18px}
 .muted{color:#6a7585;font-size:.9em}
 .tablewrap{overflow-x:auto;max-width:100%}
+.warning{background:#fdecea;border-left:4px solid #c0392b;padding:6px 10px}
 @media print{header{background:none;color:#000}section{box-shadow:none;break-inside:avoid}}
 """
 
