@@ -114,7 +114,8 @@ def write_virtual_campaign(
         by_dir = {d: measure_circle(robot, knots[k],
                                     CircleMotion(tuple(c), L, d, cfg.feed_mm_s,
                                                  tool_rpy_deg=tuple(cfg.tool_rpy_deg)),
-                                    ball, inst, rng_noise, name=f"{nm}-{d}")
+                                    ball, inst, rng_noise, name=f"{nm}-{d}",
+                                    log_joints=cfg.log_joints)
                   for d in ("ccw", "cw")}
         runs.append((nm, c, by_dir))
         if progress is not None:

@@ -57,9 +57,9 @@ __all__ = [
     "run_experiment",
 ]
 
-DEFAULT_LENGTH_ERROR_MM = 0.15
+DEFAULT_LENGTH_ERROR_MM = 0.1
 """Default standard deviation of the length errors of the virtual robot, mm."""
-DEFAULT_ANGLE_ERROR_DEG = 0.02
+DEFAULT_ANGLE_ERROR_DEG = 0.015
 """Default standard deviation of the angle errors of the virtual robot, deg."""
 DEFAULT_CALIBRATE_OPTIONS = {"noise_mm": 0.02, "max_std_mm": 0.01}
 """Identification options of the experiment: the noise rule of the identifiability
@@ -97,6 +97,9 @@ class ExperimentConfig:
         Add the instrument's random noise (False: deterministic readings).
     fit_samples:
         Readings per circle passed to the identification (the 1 kHz record decimated).
+    log_joints:
+        Joint angles the controller logs with the readings: ``"motor"`` (encoder
+        feedback, after the servo lag) or ``"command"``.
     method, calibrate_options:
         ``calibrate_campaign`` method (``"lm"`` or ``"paper"``) and extra options.
     calibrate_on:
@@ -128,6 +131,7 @@ class ExperimentConfig:
     instrument: DbbInstrument | None = None
     reading_noise: bool = True
     fit_samples: int = 360
+    log_joints: str = "command"
     method: str = "lm"
     calibrate_options: dict = field(default_factory=lambda: dict(DEFAULT_CALIBRATE_OPTIONS))
     calibrate_on: Sequence[int] | None = None
@@ -368,7 +372,8 @@ def run_experiment(config: ExperimentConfig | None = None,
                             what=f"centre of {names[k]}")[0]
         ball = place_centre_ball(robot, qt, cfg.setup_sigma_mm, rng_setup)
         runs = {d: measure_circle(robot, kn, motion(c, d), ball, inst, rng_noise,
-                                  name=f"{names[k]}-{d}") for d in _directions()}
+                                  name=f"{names[k]}-{d}", log_joints=cfg.log_joints)
+                for d in _directions()}
         knots.append(kn)
         teach.append(qt)
         balls.append(ball)

@@ -5,8 +5,9 @@ ball at the commanded centre, so the ball sits where the *true* robot's tool bal
 the taught joint angles, plus a set-up error (seeded, ``setup_sigma_mm`` per axis: the
 seating and the bar's pivot). The controller believes the ball is at the commanded
 centre, sweeps the circle about it, and the DBB (:mod:`dbbcal.metrology.ballbar`)
-samples the distance at 1 kHz. The logged joint angles are the motor angles on the
-output side (encoder readings, after the servo lag), as a controller logs them.
+samples the distance at 1 kHz. The controller logs joint angles with the readings: the
+commanded angles, or the motor angles on the output side (encoder feedback, after the
+servo lag), as ``log_joints`` says.
 
 **Interferometer.** Along a line through the centre (X or Y), ``targets`` points are
 approached bidirectionally (ISO 230-2 pattern: up through all targets after an
@@ -111,12 +112,17 @@ def measure_circle(
     rng: np.random.Generator | None = None,
     name: str = "circle",
     decimate: int = 1,
+    log_joints: str = "motor",
 ) -> CircleRun:
     """Run one circle on the virtual robot and read it with the DBB.
 
     ``knots`` are the controller's joint commands around the circle (nominal, or
-    compensated); ``decimate`` keeps every k-th sample of the 1 kHz record (1 keeps all).
+    compensated); ``decimate`` keeps every k-th sample of the 1 kHz record (1 keeps all);
+    ``log_joints`` says which joint angles the controller logs: ``"motor"`` (the encoder
+    feedback, after the servo lag) or ``"command"`` (the commanded angles).
     """
+    if log_joints not in ("motor", "command"):
+        raise ValueError(f"log_joints must be 'motor' or 'command', got {log_joints!r}")
     t, _, q_cmd, on_arc = commanded_circle(motion, knots)
     resp = robot.respond(t, q_cmd)
     sel = np.flatnonzero(on_arc)[:: max(1, int(decimate))]
@@ -128,7 +134,8 @@ def measure_circle(
                       nominal_length_mm=motion.radius_mm, plane=motion.plane,
                       direction=motion.direction)
     data = CircleData(angle_deg=ang, deviation_mm=dev, time_s=t[sel] - t[sel[0]],
-                      joints_deg=np.degrees(resp.motor[sel]), xyz_mm=pos,
+                      joints_deg=np.degrees(resp.motor[sel] if log_joints == "motor"
+                                                   else q_cmd[sel]), xyz_mm=pos,
                       source=f"<virtual {name}>", meta=meta)
     return CircleRun(data, c, motion)
 
