@@ -131,8 +131,8 @@ def main() -> None:
     x[fit_k] = sol.x[:fit_k.size]
     err_peer = float(np.abs(x - true.params[:24]).max())
     rms_peer = float(np.sqrt(np.mean(sol.fun ** 2)))
-    print(f"peer: CPU {peer_cpu:.2f} s, wall {peer_wall:.2f} s, {sol.nfev} residual "
-          f"evaluations, rms after {rms_peer:.3g} mm, max parameter error {err_peer:.3g}")
+    print(f"peer: CPU {peer_cpu:.2f} s, wall {peer_wall:.2f} s, nfev {sol.nfev} (as scipy "
+          f"reports it), rms after {rms_peer:.3g} mm, max parameter error {err_peer:.3g}")
     print(f"ratio peer / ours: {peer_cpu / ours_cpu:.0f}x (CPU time), "
           f"{peer_wall / ours_wall:.0f}x (wall time)")
 
