@@ -269,8 +269,7 @@ def test_example_campaign_end_to_end(tmp_path):
     """The shipped example folder (virtual cell, 60 circles, 2 interferometer lines)
     through `dbbcal calibrate`, as the user guide and the example's README run it."""
     out = tmp_path / "cal"
-    r = invoke("calibrate", EXAMPLE / "campaign.toml", "--out", out, "--joints", "ik",
-               "--quiet")
+    r = invoke("calibrate", EXAMPLE / "campaign.toml", "--out", out, "--quiet")
     assert r.exit_code == 0, r.output
     res = json.loads((out / "results.json").read_text())
     assert set(res) >= {"identifiability", "params", "residual_rms_mm", "iterations"}
@@ -280,8 +279,8 @@ def test_example_campaign_end_to_end(tmp_path):
     assert res["status"]["ok"] and res["status"]["warnings"] == []
     assert len(res["circles"]) == 60
     rms = res["residual_rms_mm"]
-    # the virtual robot's non-geometric effects remain (about 60 um RMS); the geometric
-    # part (about 0.1 mm RMS of the 0.15 mm before) is removed
+    # the virtual robot's non-geometric effects remain (about 64 um RMS); the geometric
+    # part of the 137 um RMS before is removed
     assert rms["after"] < 0.6 * rms["before"]
     assert res["summary"]["re_mean_after_predicted_mm"] < res["summary"]["re_mean_before_mm"]
     html = (out / "report.html").read_text()
