@@ -121,3 +121,19 @@ def test_base_tool_option(epson, paper_base):
     r = identifiability(obs)
     assert len(r.param_names) == 36 and "base" in r.considered and "tool" in r.considered
     assert r.rank <= 9 + 3
+
+
+def test_paper_null_space_is_null(epson, paper_base, paper_dbb):
+    """Moving the parameters along any reported null vector changes no reading to first
+    order once the centre balls are refitted."""
+    obs = ObservationModel(epson, blocks_from_campaign(paper_base))
+    _, jk, jn = obs.jacobians(obs.x0(), obs.nuisance0)
+    names = obs.param_names
+    scale = np.where(epson.is_length[:24], 1.0, 1.0 / 891.26)   # column scaling (1/L_c)
+    for vec in paper_dbb.null_space:
+        v = np.array([vec.get(n, 0.0) for n in names])
+        effect = jk @ v
+        dn, *_ = np.linalg.lstsq(jn, -effect, rcond=None)
+        left = np.linalg.norm(effect + jn @ dn)
+        size = np.linalg.norm(jk * scale, axis=0).max() * np.abs(v / scale).max()
+        assert left <= 1e-8 * size, vec
