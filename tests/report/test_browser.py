@@ -110,3 +110,37 @@ def test_calibration_report_in_the_browser(chromium, tmp_path):
     assert probe["headings"] >= 5
     img = mpimg.imread(chromium.screenshot(page, tmp_path / "cal.png"))
     assert float(img[..., :3].var()) > 1e-3
+
+
+def test_verification_report_in_the_browser(chromium, tmp_path):
+    from click.testing import CliRunner
+
+    from dbbcal.cli import main
+    from dbbcal.metrology.circle_io import CircleData, CircleMeta, write_circle_csv
+    from dbbcal.metrology.interferometer import PositioningData, write_positioning_csv
+
+    a = np.arange(0.0, 360.0, 4.0)
+    args = []
+    for tag, amp in (("before", 0.2), ("after", 0.05)):
+        for k, (x, y) in enumerate([(35.0, 571.0), (-35.0, 631.0)]):
+            meta = CircleMeta(name=f"P{k + 1}", centre_mm=np.array([x, y, 120.0]),
+                              nominal_length_mm=150.0)
+            p = tmp_path / f"{tag}_P{k + 1}.csv"
+            write_circle_csv(p, CircleData(a, amp * np.cos(np.radians(2 * a + 30 * k)), meta=meta))
+            args += [str(p)] if tag == "after" else ["--before", str(p)]
+        tg = np.repeat(np.linspace(-100, 100, 5), 4)
+        d = np.tile([1, 1, -1, -1], 5)
+        run = np.tile([1, 2, 1, 2], 5)
+        dev = amp * (1e-3 * tg + 0.01 * d)
+        px = tmp_path / f"X_{tag}.csv"
+        write_positioning_csv(px, PositioningData(tg, tg + dev, d, run))
+        args += [str(px)] if tag == "after" else ["--before", str(px)]
+    out = tmp_path / "verify"
+    r = CliRunner().invoke(main, ["verify", *args, "--out", str(out), "--quiet"])
+    assert r.exit_code == 0, r.output
+    page = out / "report.html"
+    n_images = page.read_text(encoding="utf-8").count("<img ")
+    assert n_images == 2 + 2 + 1  # bars, map, polar x2, interferometer
+    assert chromium.console_lines(page) == []
+    probe = chromium.probe(page, tmp_path)
+    assert probe["errors"] == [] and [im["ok"] for im in probe["images"]] == [True] * n_images
