@@ -66,7 +66,8 @@ def test_param_table_and_convergence_series(dbb_result):
     assert pt["names"] == res.param_names
     assert [s is None for s in pt["std"]] == [not f for f in res.fitted]
     norms, acc = CR.convergence_series(res)
-    assert norms[0] == pytest.approx(res.iterations[0].residual_norm)
+    m = res.residuals_after.size
+    assert norms[0] == pytest.approx(res.residual_rms_before_mm * np.sqrt(m), rel=1e-12)
     assert norms[-1] == pytest.approx(np.linalg.norm(res.residuals_after), rel=1e-9)
     assert len(norms) == len(acc)
 

@@ -282,12 +282,18 @@ def _campaign_name(campaign) -> str:
 
 
 def convergence_series(result) -> tuple[list[float], list[bool]]:
-    """||S|| at the start of every iteration and at the end, with the acceptance flags
-    (the paper's method) or one point per Jacobian evaluation (LM), from a
-    :class:`~dbbcal.calibration.identify.CalibrationResult`."""
+    """||S|| at the start, at the start of every iteration and at the end, with the
+    acceptance flags (the paper's method) or one point per Jacobian evaluation (LM), from a
+    :class:`~dbbcal.calibration.identify.CalibrationResult` (unit weights: ||S|| in mm)."""
     recs = list(result.iterations)
     norms = [float(r.residual_norm) for r in recs]
     flags = [bool(r.accepted) for r in recs]
+    # the starting point (LM records its first Jacobian after the first step); with unit
+    # weights ||S|| = RMS * sqrt(m)
+    start = float(result.residual_rms_before_mm) * math.sqrt(max(result.residuals_after.size, 1))
+    if not norms or abs(norms[0] - start) > 1e-9 * max(1.0, start):
+        norms.insert(0, start)
+        flags.insert(0, True)
     final = float(np.linalg.norm(result.residuals_after))
     if result.method == "paper" and recs and recs[-1].accepted:
         final = float(recs[-1].residual_norm_after)
