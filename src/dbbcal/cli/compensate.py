@@ -104,6 +104,10 @@ def compensate(model_path: str, program_path: str, out_path: str, nominal: str |
                          "program to another file")
     check_writable(out_path, force)
     if details_path is not None:
+        if Path(details_path).resolve() in (Path(out_path).resolve(),
+                                            Path(program_path).resolve()):
+            raise InputError(f"--details {details_path}: is --out or --program; give the "
+                             "details their own file")
         check_writable(details_path, force)
     calibrated = load_robot(mp)
     nom, nominal_src = _nominal_for(mp, nominal)
