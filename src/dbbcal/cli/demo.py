@@ -28,20 +28,21 @@ def demo(out_dir: str | None, seed: int, force: bool, quiet: bool, as_json: bool
 
     Measures the 30 sub-planes of Table 4 (150 mm bar, CCW and CW, 1 kHz), identifies
     the kinematic errors, compensates the joint commands, measures again, and verifies
-    with a laser interferometer along X and Y. Writes results.json, the figures and
-    report.html to --out.
+    with a laser interferometer along X and Y and with circles 50 mm above and below the
+    calibration plane (a held-out check). Writes results.json, the figures, the
+    interferometer CSVs and report.html to --out.
 
     \b
     Example:
       dbbcal demo --out demo-run --seed 0
     """
     from dbbcal.fileio import prepare_output_dir
-    from dbbcal.simulate.experiment import ExperimentConfig, run_experiment
+    from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
     from dbbcal.simulate.outputs import write_experiment_outputs
 
     out = prepare_output_dir(out_dir or default_out(), force)
     t0 = time.perf_counter()
-    cfg = ExperimentConfig(seed=seed)
+    cfg = ExperimentConfig(seed=seed, **DEMO_OFFPLANE)
     with progress_callback("virtual experiment", quiet) as cb:
         result = run_experiment(cfg, progress=cb)
     paths = write_experiment_outputs(result, out)
@@ -63,6 +64,12 @@ def demo(out_dir: str | None, seed: int, force: bool, quiet: bool, as_json: bool
                 lines.append(f"interferometer {ax.upper()}: range {d['range_before_mm']:.4f} -> "
                              f"{d['range_after_mm']:.4f} mm, std {d['std_before_mm']:.4f} -> "
                              f"{d['std_after_mm']:.4f} mm")
-        lines.append(f"wrote {out}/results.json, report.html and {len(paths) - 2} figures "
-                     f"in {elapsed:.1f} s")
+        off = result.offplane_summary()
+        if off:
+            lines.append(f"held out: {off['planes']} circles 50 mm off the plane: mean "
+                         f"{off['re_mean_before_mm']:.4f} -> {off['re_mean_after_mm']:.4f} mm "
+                         f"({off['improvement_pct']:.1f} %)")
+        n_png = sum(1 for p in paths.values() if p.suffix == ".png")
+        lines.append(f"wrote {out}/results.json, report.html, {n_png} figures and the "
+                     f"interferometer CSVs in {elapsed:.1f} s")
         click.echo("\n".join(lines), err=as_json)

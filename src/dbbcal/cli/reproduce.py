@@ -43,7 +43,7 @@ def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: 
     from dbbcal.errors import InputError
     from dbbcal.fileio import atomic_write_text, prepare_output_dir
     from dbbcal.report import figures as F
-    from dbbcal.simulate.experiment import ExperimentConfig, run_experiment
+    from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
     from dbbcal.simulate.outputs import PAPER_TABLE5, PAPER_TABLE6, write_experiment_outputs
     from dbbcal.simulate.paper import PAPER_FIG5_START_MM, fig5_convergence
     from dbbcal.simulate.progress import progress_callback
@@ -59,7 +59,7 @@ def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: 
         # it the paper's 3-4 iterations are reached (docs/virtual-cell.md)
         runs += fig5_convergence(samples=samples, eps=None, units=("rad",), levels=("A2-3",))
     with progress_callback("virtual experiment", quiet) as cb:
-        result = run_experiment(ExperimentConfig(seed=seed), progress=cb)
+        result = run_experiment(ExperimentConfig(seed=seed, **DEMO_OFFPLANE), progress=cb)
 
     fig5 = {}
     for unit in ("rad", "deg"):

@@ -61,6 +61,9 @@ DEFAULT_LENGTH_ERROR_MM = 0.1
 """Default standard deviation of the length errors of the virtual robot, mm."""
 DEFAULT_ANGLE_ERROR_DEG = 0.015
 """Default standard deviation of the angle errors of the virtual robot, deg."""
+DEMO_OFFPLANE = {"offplane_dz_mm": (-50.0, 50.0), "offplane_planes": (1, 4, 8, 12, 16, 24)}
+"""The off-plane check of ``dbbcal demo``: circles 50 mm below and above the plane at the
+centres P02, P05, P09, P13, P17, P25."""
 DEFAULT_CALIBRATE_OPTIONS = {"noise_mm": 0.02, "max_std_mm": 0.01}
 """Identification options of the experiment: the noise rule of the identifiability
 analysis with the level of what the geometric model cannot explain (the non-geometric
@@ -415,7 +418,8 @@ def run_experiment(config: ExperimentConfig | None = None,
         cb = believed_centre(k)
         kc = compensated_knots(knots[k], cb, names[k])
         after = {d: measure_circle(robot, kc, motion(cb, d), balls[k], inst, rng_noise,
-                                   name=f"{names[k]}-{d}") for d in _directions()}
+                                   name=f"{names[k]}-{d}", log_joints=cfg.log_joints)
+                 for d in _directions()}
         rb = {d: r.re_mm for d, r in before[k].items()}
         ra = {d: r.re_mm for d, r in after.items()}
         planes.append(PlaneResult(names[k], centres[k].copy(), float(np.mean(list(rb.values()))),

@@ -69,7 +69,8 @@ def experiment_figures(result: ExperimentResult, out: Path) -> dict[str, Path]:
 
 
 def _rows_side_by_side(ours: dict, paper: dict, keys) -> list[list]:
-    return [[label, paper[k], round(ours[k], 4)] for label, k in keys]
+    return [[label, paper[k], round(ours[k], 1 if k.endswith("pct") else 4)]
+            for label, k in keys]
 
 
 def write_experiment_outputs(result: ExperimentResult, out_dir: str | os.PathLike, *,
@@ -91,6 +92,13 @@ def write_experiment_outputs(result: ExperimentResult, out_dir: str | os.PathLik
                                           json.dumps(payload, indent=2) + "\n", force=True)}
     figs = experiment_figures(result, out)
     paths.update(figs)
+    from dbbcal.metrology.interferometer import write_positioning_csv
+
+    for ax, data in result.lines_before.items():
+        paths[f"line_{ax}_before"] = write_positioning_csv(
+            out / f"interferometer_{ax}_before.csv", data, force=True)
+        paths[f"line_{ax}_after"] = write_positioning_csv(
+            out / f"interferometer_{ax}_after.csv", result.lines_after[ax], force=True)
 
     s = result.summary
     rep = Report(title, subtitle=(
