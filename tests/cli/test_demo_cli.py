@@ -42,6 +42,17 @@ def test_demo_results_json_has_design_keys(demo_run):
                  "interferometer_y.png"):
         assert (out / name).stat().st_size > 1000, name
     assert "roundness error over 30 planes" in text
+    off = d["held_out"]["off_plane"]
+    assert off["planes"] == 12 and off["re_mean_after_mm"] < off["re_mean_before_mm"]
+    from dbbcal.metrology.interferometer import paper_range_std, read_positioning_csv
+
+    for ax in ("x", "y"):
+        for when in ("before", "after"):
+            data = read_positioning_csv(out / f"interferometer_{ax}_{when}.csv")
+            assert data.target_mm.size == 12 * 2 * 5     # 12 targets, both ways, 5 runs
+            rng_, std_ = paper_range_std(data)
+            assert abs(rng_ - d["interferometer"][ax][f"range_{when}_mm"]) < 1e-12
+            assert abs(std_ - d["interferometer"][ax][f"std_{when}_mm"]) < 1e-12
 
 
 @pytest.mark.slow
