@@ -323,11 +323,13 @@ def run_experiment(config: ExperimentConfig | None = None,
 
     ``progress(label, done, total)`` is called after each step (planes, fit, lines).
     """
+    from dataclasses import replace
+
     import dbbcal
     from dbbcal.calibration.compensate import compensate_poses
     from dbbcal.calibration.identify import calibrate_campaign
 
-    cfg = config or ExperimentConfig()
+    cfg = replace(config) if config is not None else ExperimentConfig()
     t_start = time.perf_counter()
     nominal = dbbcal.load_robot(cfg.robot)
     centres, names = cfg.resolved_centres()

@@ -79,7 +79,8 @@ class VirtualRobot:
         self._rng_repeat = np.random.default_rng([int(self.seed), 0x9E])
 
     # ------------------------------------------------------------------ joint chain
-    def _downstream(self, motor: np.ndarray, static: bool) -> np.ndarray:
+    def _downstream(self, motor: np.ndarray) -> np.ndarray:
+        """Motor angles (N, n) -> link angles: transmission error, backlash, compliance."""
         eff = self.effects
         q = motor
         if eff.transmission.enabled:
@@ -88,10 +89,6 @@ class VirtualRobot:
         if eff.compliance.enabled:
             stiff = np.asarray(eff.compliance.stiffness_nm_per_rad, dtype=float)
             q = q + gravity_torques(self.true, q, eff.compliance) / stiff[None, :]
-        if static and eff.repeatability.enabled:
-            sig = np.broadcast_to(np.asarray(eff.repeatability.sigma_arcsec, float),
-                                  (q.shape[1],)) * ARCSEC
-            q = q + self._rng_repeat.normal(size=q.shape) * sig[None, :]
         return q
 
     def respond(self, times_s, q_cmd) -> JointResponse:
@@ -110,7 +107,7 @@ class VirtualRobot:
             raise InputError(f"times_s has {t.shape[0]} samples, q_cmd {q.shape[0]}.")
         motor = self.effects.servo_lag.apply(t, q)
         motor = self.effects.quantisation.apply(motor)
-        out = self._downstream(motor, static=False)
+        out = self._downstream(motor)
         return JointResponse(motor, out, self.true.fk_positions(out))
 
     def tool_positions(self, times_s, q_cmd) -> np.ndarray:
@@ -127,14 +124,8 @@ class VirtualRobot:
         q, _ = as_joint_array(self.nominal, q_path, "q_path")
         idx = np.asarray(stops, dtype=int).reshape(-1)
         motor = self.effects.quantisation.apply(q)
+        qq = self._downstream(motor)[idx]
         eff = self.effects
-        qq = motor
-        if eff.transmission.enabled:
-            qq = qq + TransmissionError.evaluate(qq, *self._te_tables)
-        qq = eff.backlash.apply(qq)[idx]
-        if eff.compliance.enabled:
-            stiff = np.asarray(eff.compliance.stiffness_nm_per_rad, dtype=float)
-            qq = qq + gravity_torques(self.true, qq, eff.compliance) / stiff[None, :]
         if eff.repeatability.enabled:
             sig = np.broadcast_to(np.asarray(eff.repeatability.sigma_arcsec, float),
                                   (qq.shape[1],)) * ARCSEC
