@@ -42,3 +42,20 @@ def test_refuses_non_empty_folder_and_unreachable_circle(tmp_path):
     with pytest.raises(InputError, match="circle far"):
         write_virtual_campaign(tmp_path / "y", ExperimentConfig(
             centres_mm=[[0.0, 1100.0, 120.0]], names=["far"]))
+
+
+def test_files_and_memory_go_down_one_path(tmp_path):
+    """The campaign folder, read back and calibrated, gives the identification of the
+    in-memory experiment on the same virtual cell (CSV floats round-trip exactly)."""
+    from dbbcal.calibration.identify import calibrate_campaign
+    from dbbcal.calibration.paper import PAPER_CENTRES_MM
+    from dbbcal.simulate.experiment import run_experiment
+
+    cfg = ExperimentConfig(centres_mm=PAPER_CENTRES_MM[::5], seed=5, fit_samples=60,
+                           interferometer=False)
+    toml = write_virtual_campaign(tmp_path / "c", cfg, samples=60)
+    from_files = calibrate_campaign(read_campaign(toml), method="lm", **cfg.calibrate_options)
+    in_memory = run_experiment(cfg).calibration
+    assert from_files.identifiability.identifiable == in_memory.identifiability.identifiable
+    np.testing.assert_allclose(from_files.identified_values, in_memory.identified_values,
+                               rtol=0, atol=1e-9)
