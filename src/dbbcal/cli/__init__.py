@@ -10,11 +10,19 @@ Exit codes (DESIGN.md): 0 success, 1 the computation failed, 2 bad input.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
-import click
+# The numerical work of every verb is many small matrix operations (6x6 SVDs, 4x4
+# products over blocks of poses): BLAS threads only add overhead and, on a loaded
+# machine, slowed them down up to 100x. One thread unless the user says otherwise; this
+# must happen before numpy is first imported.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from dbbcal.errors import DbbcalError
+import click  # noqa: E402 (after the BLAS set-up above)
+
+from dbbcal.errors import DbbcalError  # noqa: E402
 
 # verb name -> "module:attribute" of its click command. Add a verb by adding a line.
 _VERBS: dict[str, str] = {
