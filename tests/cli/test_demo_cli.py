@@ -13,12 +13,21 @@ SUMMARY_KEYS = {"re_mean_before_mm", "re_std_before_mm", "re_mean_after_mm", "re
 LINE_KEYS = {"range_before_mm", "std_before_mm", "range_after_mm", "std_after_mm"}
 
 
+def _runner() -> CliRunner:
+    try:                                   # click < 8.2 mixes stderr into stdout by default
+        return CliRunner(mix_stderr=False)
+    except TypeError:                      # click >= 8.2 keeps them apart
+        return CliRunner()
+
+
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "run"
-    r = CliRunner().invoke(dbbcal.cli.main, ["demo", "--out", str(out), "--seed", "0"])
+    r = _runner().invoke(dbbcal.cli.main, ["demo", "--out", str(out), "--seed", "0", "--json"])
     assert r.exit_code == 0, r.output
-    return out, r.output
+    # --json: stdout is exactly results.json; the summary and progress go to stderr
+    assert json.loads(r.stdout) == json.loads((out / "results.json").read_text())
+    return out, r.stderr
 
 
 @pytest.mark.slow
@@ -61,6 +70,14 @@ def test_demo_refuses_an_existing_non_empty_folder(demo_run):
     r = CliRunner().invoke(dbbcal.cli.main, ["demo", "--out", str(out), "--quiet"])
     assert r.exit_code == 2
     assert "--force" in r.output
+
+
+def test_default_out_is_a_new_timestamped_folder():
+    import re
+
+    from dbbcal.cli.demo import default_out
+
+    assert re.fullmatch(r"dbbcal-demo-\d{8}-\d{6}", default_out())
 
 
 def test_demo_help():
