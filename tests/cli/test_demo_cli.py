@@ -83,3 +83,10 @@ def test_default_out_is_a_new_timestamped_folder():
 def test_demo_help():
     r = CliRunner().invoke(dbbcal.cli.main, ["demo", "--help"])
     assert r.exit_code == 0 and "dbbcal demo --out" in r.output
+
+
+def test_demo_bad_fit_planes_exit_2(tmp_path):
+    r = CliRunner().invoke(dbbcal.cli.main, ["demo", "--out", str(tmp_path / "d"),
+                                             "--fit-planes", "0-3", "--quiet"])
+    assert r.exit_code == 2 and "--fit-planes" in r.output
+    assert not (tmp_path / "d").exists()      # refused before anything is written

@@ -20,10 +20,14 @@ def default_out() -> str:
               help="Output folder (default: a new dbbcal-demo-YYYYmmdd-HHMMSS).")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seeds the virtual robot's errors, the set-ups and the noise.")
+@click.option("--fit-planes", default=None,
+              help="Calibrate on these Table 4 planes only (1-based, e.g. '1-15'); the others "
+                   "are reported as held out. Default: all 30, as the paper.")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
 @click.option("--quiet", is_flag=True, help="No progress bar and no summary.")
 @click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
-def demo(out_dir: str | None, seed: int, force: bool, quiet: bool, as_json: bool) -> None:
+def demo(out_dir: str | None, seed: int, fit_planes: str | None, force: bool, quiet: bool,
+         as_json: bool) -> None:
     """Run the paper's experiment end to end on the virtual cell.
 
     Measures the 30 sub-planes of Table 4 (150 mm bar, CCW and CW, 1 kHz), identifies
@@ -33,16 +37,19 @@ def demo(out_dir: str | None, seed: int, force: bool, quiet: bool, as_json: bool
     interferometer CSVs and report.html to --out.
 
     \b
-    Example:
+    Examples:
       dbbcal demo --out demo-run --seed 0
+      dbbcal demo --out holdout --fit-planes 1-15    # planes 16-30 held out
     """
+    from dbbcal.cli.simulate import _plane_indices
     from dbbcal.fileio import prepare_output_dir
     from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
     from dbbcal.simulate.outputs import write_experiment_outputs
 
+    fit = _plane_indices(fit_planes, 30, "--fit-planes")
     out = prepare_output_dir(out_dir or default_out(), force)
     t0 = time.perf_counter()
-    cfg = ExperimentConfig(seed=seed, **DEMO_OFFPLANE)
+    cfg = ExperimentConfig(seed=seed, calibrate_on=fit, **DEMO_OFFPLANE)
     with progress_callback("virtual experiment", quiet) as cb:
         result = run_experiment(cfg, progress=cb)
     paths = write_experiment_outputs(result, out)
@@ -64,6 +71,11 @@ def demo(out_dir: str | None, seed: int, force: bool, quiet: bool, as_json: bool
                 lines.append(f"interferometer {ax.upper()}: range {d['range_before_mm']:.4f} -> "
                              f"{d['range_after_mm']:.4f} mm, std {d['std_before_mm']:.4f} -> "
                              f"{d['std_after_mm']:.4f} mm")
+        held = result.held_out_summary()
+        if held:
+            lines.append(f"held out: {held['planes']} planes not used for the fit: mean "
+                         f"{held['re_mean_before_mm']:.4f} -> {held['re_mean_after_mm']:.4f} mm "
+                         f"({held['improvement_pct']:.1f} %)")
         off = result.offplane_summary()
         if off:
             lines.append(f"held out: {off['planes']} circles 50 mm off the plane: mean "

@@ -7,8 +7,9 @@ import click
 from dbbcal.errors import InputError
 
 
-def _plane_indices(text: str | None, count: int) -> list[int] | None:
-    """Parse ``--planes`` ("1-6,9,12": 1-based, ranges allowed) into 0-based indices."""
+def _plane_indices(text: str | None, count: int, option: str = "--planes"
+                   ) -> list[int] | None:
+    """Parse a plane list ("1-6,9,12": 1-based, ranges allowed) into 0-based indices."""
     if not text:
         return None
     out: list[int] = []
@@ -21,11 +22,11 @@ def _plane_indices(text: str | None, count: int) -> list[int] | None:
             else:
                 out.append(int(part))
         except ValueError:
-            raise InputError(f"--planes: {part!r} is not a plane number or a range like 1-6; "
+            raise InputError(f"{option}: {part!r} is not a plane number or a range like 1-6; "
                              f"give numbers 1..{count} separated by commas.") from None
     bad = [i for i in out if not 1 <= i <= count]
     if bad:
-        raise InputError(f"--planes: {bad} outside 1..{count} (Table 4 has {count} planes).")
+        raise InputError(f"{option}: {bad} outside 1..{count} (Table 4 has {count} planes).")
     return sorted({i - 1 for i in out})
 
 
