@@ -214,7 +214,8 @@ def _identifiability_section(rep, ident: dict, robot, figdir: Path, written: dic
                    "and the identifiable parameters")
     kv = {"considered": ident.get("considered", ""),
           "rank": ident.get("rank"),
-          "condition number": ident.get("condition_number"),
+          "condition number": ident.get("condition_number")
+          if ident.get("condition_number") is not None else "not defined (nothing identifiable)",
           "identifiable": ", ".join(identifiable) or "-",
           "not identifiable (held at nominal)": ", ".join(ident.get("unidentifiable", []))
           or "-",
