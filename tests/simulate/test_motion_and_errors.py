@@ -81,3 +81,16 @@ def test_interferometer_shows_the_backlash_reversal(epson):
     # lost motion of 0.75 arcmin on the arm joints at a ~600 mm lever: reversal of tens of um
     assert 0.01 < iso.B_mm < 0.5
     assert iso.R_up_mm < 1e-9        # no repeatability error switched on: runs identical
+
+
+def test_measure_line_bad_axis(epson):
+    from dbbcal.simulate.effects import default_effects
+    from dbbcal.simulate.robot import VirtualRobot
+
+    robot = VirtualRobot(epson, {}, default_effects().off(), seed=0)
+    with pytest.raises(InputError, match="axis"):
+        measure_line(robot, epson, (0.0, 601.0, 120.0), "w", [0.0, 10.0])
+    with pytest.raises(InputError, match="non-zero"):
+        measure_line(robot, epson, (0.0, 601.0, 120.0), [0.0, 0.0, 0.0], [0.0, 10.0])
+    d = measure_line(robot, epson, (0.0, 601.0, 120.0), [1.0, 1.0, 0.0], [0.0, 10.0], runs=1)
+    np.testing.assert_allclose(d.measured_mm, d.target_mm, atol=1e-8)

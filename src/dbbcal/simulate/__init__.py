@@ -9,7 +9,9 @@ and the laser interferometer on it, campaign files, and the paper's experiment e
 * :mod:`~dbbcal.simulate.instruments`: DBB circle tests and interferometer lines;
 * :mod:`~dbbcal.simulate.campaign`: a virtual campaign folder (TOML + CSVs);
 * :mod:`~dbbcal.simulate.experiment`: measure, identify, compensate, verify;
-* :mod:`~dbbcal.simulate.paper`: the paper's figures and tables side by side with ours.
+* :mod:`~dbbcal.simulate.paper`: Fig. 5 of the paper recomputed;
+* :mod:`~dbbcal.simulate.outputs`: results.json, figures and report.html of a run;
+* :mod:`~dbbcal.simulate.progress`: the progress display of the verbs.
 
 See ``docs/virtual-cell.md``.
 """

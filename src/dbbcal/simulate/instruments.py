@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dbbcal.errors import UnreachableError
+from dbbcal.errors import InputError, UnreachableError
 from dbbcal.kinematics.model import RobotModel
 from dbbcal.kinematics.paths import tool_poses
 from dbbcal.metrology.ballbar import DbbInstrument, bar_angle_deg, dbb_readings
@@ -181,10 +181,15 @@ def measure_line(
     PositioningData
         ``target_mm`` (offsets), ``measured_mm`` (laser readings), directions, runs.
     """
-    u = {"x": np.array([1.0, 0, 0]), "y": np.array([0, 1.0, 0]), "z": np.array([0, 0, 1.0])}.get(
-        axis if isinstance(axis, str) else "", None)
-    if u is None:
-        u = np.asarray(axis, dtype=float)
+    axes = {"x": [1.0, 0.0, 0.0], "y": [0.0, 1.0, 0.0], "z": [0.0, 0.0, 1.0]}
+    if isinstance(axis, str):
+        if axis.lower() not in axes:
+            raise InputError(f"{name}: axis {axis!r} must be 'x', 'y', 'z' or a 3-vector.")
+        u = np.array(axes[axis.lower()])
+    else:
+        u = np.asarray(axis, dtype=float).reshape(3)
+        if not np.linalg.norm(u) > 0:
+            raise InputError(f"{name}: the axis direction must be a non-zero vector.")
         u = u / np.linalg.norm(u)
     o = np.asarray(origin_mm, dtype=float)
     off = np.sort(np.asarray(offsets_mm, dtype=float))
