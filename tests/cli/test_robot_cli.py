@@ -95,3 +95,35 @@ def test_help_has_examples():
     for verb in ("list", "show", "check", "fk"):
         r = run("robot", verb, "--help")
         assert r.exit_code == 0 and "dbbcal robot" in r.output and "Example" in r.output
+
+
+def test_fk_of_a_program(tmp_path):
+    from dbbcal.calibration.compensate import JointProgram, write_program_csv
+
+    model = dbbcal.load_robot("epson-c4-a901")
+    q = np.radians([[0, -30, 60, 0, 60, 0], [10, -20, 50, 5, 40, 10]])
+    prog = tmp_path / "p.csv"
+    write_program_csv(prog, JointProgram(q, names=["a", "b"]))
+    r = run("robot", "fk", "epson-c4-a901", "--program", str(prog))
+    assert r.exit_code == 0
+    lines = r.output.splitlines()
+    assert lines[0] == "name,x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg"
+    row = lines[2].split(",")
+    assert row[0] == "b"
+    assert [float(v) for v in row[1:4]] == pytest.approx(model.fk(q[1])[:3, 3].tolist(),
+                                                         abs=1e-9)
+    out = tmp_path / "poses.csv"
+    assert run("robot", "fk", "epson-c4-a901", "--program", str(prog), "--out",
+               str(out)).exit_code == 0
+    assert out.read_text() == r.output
+    again = CliRunner().invoke(main, ["robot", "fk", "epson-c4-a901", "--program", str(prog),
+                                      "--out", str(out)])
+    assert again.exit_code == 2 and "--force" in again.output
+    js = json.loads(run("robot", "fk", "epson-c4-a901", "--program", str(prog),
+                        "--json").output)
+    assert [p["name"] for p in js] == ["a", "b"]
+    both = CliRunner().invoke(main, ["robot", "fk", "epson-c4-a901", "--program", str(prog),
+                                     "--q", "0,0,0,0,0,0"])
+    assert both.exit_code == 2
+    none = CliRunner().invoke(main, ["robot", "fk", "epson-c4-a901"])
+    assert none.exit_code == 2 and "--q" in none.output

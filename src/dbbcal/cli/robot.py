@@ -211,25 +211,74 @@ def parse_joint_vector(text: str, n: int, option: str = "--q") -> list[float]:
     return vals
 
 
+def _poses_csv(names: list[str], poses: np.ndarray) -> str:
+    from dbbcal.kinematics.transforms import matrix_to_rpy
+
+    out = ["name,x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg"]
+    for nm, T in zip(names, poses, strict=True):
+        vals = [*T[:3, 3].tolist(), *np.degrees(matrix_to_rpy(T)).tolist()]
+        out.append(",".join([nm, *(repr(float(v)) for v in vals)]))
+    return "\n".join(out) + "\n"
+
+
 @robot.command("fk")
 @click.argument("robot_name", metavar="ROBOT")
-@click.option("--q", "q_texts", multiple=True, required=True,
+@click.option("--q", "q_texts", multiple=True,
               help="Joint values q1,...,qN (degrees unless --rad; mm for prismatic joints). "
               "Repeat for several poses.")
 @click.option("--rad", is_flag=True, help="Joint values are in radians.")
+@click.option("--program", "program_path", type=click.Path(dir_okay=False), default=None,
+              help="A joint program CSV (q1..qN in degrees, optional name, time_s) instead "
+              "of --q: prints (or writes with --out) one pose per point as CSV.")
+@click.option("--out", "out_path", type=click.Path(dir_okay=False), default=None,
+              help="With --program: write the poses CSV here instead of printing it.")
+@click.option("--force", is_flag=True, help="Replace an existing --out file.")
 @click.option("--json", "as_json", is_flag=True,
               help="Print each pose as JSON: xyz_mm, rpy_deg and the 4x4 matrix (mm).")
-def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, as_json: bool) -> None:
+def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, program_path: str | None,
+       out_path: str | None, force: bool, as_json: bool) -> None:
     """Forward kinematics of ROBOT: tool position (mm) and orientation (rpy, deg).
+
+    With --program, the poses of every point of a joint program, as a CSV
+    (name, x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg): e.g. to check a compensated
+    program, whose poses under the calibrated robot are those of the original program
+    under the nominal one.
 
     \b
     Examples:
       dbbcal robot fk epson-c4-a901 --q 0,0,0,0,0,0
       dbbcal robot fk epson-c4-a901 --q 10,20,-30,0,45,0 --q 0,0,0,0,0,0 --json
+      dbbcal robot fk cal/calibrated_robot.toml --program path_cal.csv --out poses.csv
     """
     from dbbcal.kinematics.transforms import matrix_to_rpy
 
     model = _load(robot_name)
+    if program_path is not None:
+        if q_texts:
+            raise InputError("give either --q or --program, not both")
+        from dbbcal.calibration.compensate import read_program_csv
+        from dbbcal.fileio import atomic_write_text, check_writable
+
+        if out_path is not None:
+            check_writable(out_path, force)
+        prog = read_program_csv(program_path, n_joints=model.n_joints)
+        q = np.where(model.prismatic, np.degrees(prog.q_rad), prog.q_rad)  # mm stays mm
+        names = prog.names or [f"point {i + 1}" for i in range(q.shape[0])]
+        poses = model.fk(q)
+        if as_json:
+            click.echo(json.dumps([{"name": nm, "xyz_mm": T[:3, 3].tolist(),
+                                    "rpy_deg": np.degrees(matrix_to_rpy(T)).tolist()}
+                                   for nm, T in zip(names, poses, strict=True)], indent=2))
+        elif out_path is not None:
+            atomic_write_text(out_path, _poses_csv(names, poses), force=force)
+        else:
+            click.echo(_poses_csv(names, poses), nl=False)
+        return
+    if not q_texts:
+        raise InputError("give the joint values with --q q1,...,qN (or a program with "
+                         "--program FILE.csv)")
+    if out_path is not None:
+        raise InputError("--out goes with --program")
     qs = np.array([parse_joint_vector(t, model.n_joints) for t in q_texts])
     if not rad:
         qs = np.where(model.prismatic, qs, np.radians(qs))
