@@ -156,3 +156,16 @@ def test_save_figure_atomic_and_suffix(tmp_path):
     F.save_figure(fig, out, force=True)
     with pytest.raises(InputError, match=r"\.png or \.svg"):
         F.save_figure(fig, tmp_path / "b.jpg")
+
+
+def test_merge_by_centre_averages_runs_at_one_centre():
+    c = [[35.0, 571.0, 120.0], [35.0, 571.0, 120.0], [-35.0, 571.0, 120.0]]
+    mc, names, before, after, none = F.merge_by_centre(c, ["P01-ccw", "P01-cw", "P02"],
+                                                       [0.4, 0.2, 0.5], [0.1, 0.3, 0.2], None)
+    assert mc.tolist() == [[35.0, 571.0, 120.0], [-35.0, 571.0, 120.0]]
+    assert names == ["P01", "P02"]
+    assert before.tolist() == pytest.approx([0.3, 0.5])
+    assert after.tolist() == pytest.approx([0.2, 0.2])
+    assert none is None
+    _, names2, _ = F.merge_by_centre(c[:2], ["a", "b"], [1.0, 2.0])
+    assert names2 == ["a"]  # no common prefix: the first name

@@ -546,10 +546,13 @@ def write_calibration_report(
                            "measured; after: predicted)")
         written["plane_bars"] = F.save_figure(fig, figdir / "plane_bars.png", force=True)
         rep.add_figure(written["plane_bars"], caption="Roundness error per circle")
-        if len(outcomes) >= 2:
-            fig = F.roundness_map(np.array([o.centre_mm for o in outcomes]), rb_l, ra_l, names,
+        mc, mn, mb, ma = F.merge_by_centre([o.centre_mm for o in outcomes], names, rb_l, ra_l)
+        if len(mn) >= 2:
+            fig = F.roundness_map(mc, mb, ma, mn,
                                   title="Roundness error over the working plane (um): "
-                                  "measured before, predicted after")
+                                  "measured before, predicted after"
+                                  + (" (mean of the runs at each centre)"
+                                     if len(mn) < len(names) else ""))
             written["roundness_map"] = F.save_figure(fig, figdir / "roundness_map.png",
                                                      force=True)
             rep.add_figure(written["roundness_map"], caption="Roundness map")

@@ -17,7 +17,7 @@ Figures:
 * :func:`polar_before_after`: one circle's radial deviation before/after (drawn by the
   metrology engineer's :mod:`dbbcal.metrology.polar_plot`, written to a PNG/SVG file);
 * :func:`roundness_map`: roundness error over the working plane, before and after side
-  by side on one colour scale;
+  by side on one colour scale (:func:`merge_by_centre` averages runs at one centre);
 * :func:`plane_bars`: per-plane roundness before/after;
 * :func:`residual_histogram`: residual distributions before/after;
 * :func:`interferometer_figure`: positional deviation along an axis per target and
@@ -40,6 +40,7 @@ __all__ = [
     "identifiability_figure",
     "interferometer_figure",
     "iso230_2_rows",
+    "merge_by_centre",
     "parameter_figure",
     "parameter_rows",
     "plane_bars",
@@ -346,6 +347,45 @@ def _map_panel(ax, xy: np.ndarray, values_um: np.ndarray, norm, cmap, names, tit
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     return sc if sc is not None else pts
+
+
+def merge_by_centre(centres_mm, names: Sequence[str], *values):
+    """Average the values of circles that share a centre (e.g. the CCW and CW runs of a
+    set-up), for :func:`roundness_map`.
+
+    ``centres_mm`` (N, 2|3); ``names`` (N,); each of ``values`` (N,) or None. Centres equal
+    to within 1e-6 mm are one point; its name is the common prefix of the names (trailing
+    ``-``, ``_`` and spaces removed), or the first name. Returns ``(centres (M, k),
+    names (M,), *means (M,))`` in order of first appearance (None stays None).
+    """
+    c = np.asarray(centres_mm, dtype=float)
+    keys = [tuple(np.round(row / 1e-6).astype(np.int64)) for row in c]
+    order: dict[tuple, list[int]] = {}
+    for i, k in enumerate(keys):
+        order.setdefault(k, []).append(i)
+    groups = list(order.values())
+    out_c = np.array([c[g[0]] for g in groups])
+    out_n = []
+    for g in groups:
+        members = [str(names[i]) for i in g]
+        k = 0
+        while all(len(m) > k and m[k] == members[0][k] for m in members):
+            k += 1
+        prefix = members[0][:k]
+        # cut back to a whole token: "P01-ccw", "P01-cw" -> "P01", not "P01-c"
+        if any(len(m) > k and m[k] not in "-_ " for m in members) and prefix[-1:] not in "-_ ":
+            cut = max(prefix.rfind(ch) for ch in "-_ ")
+            prefix = prefix[:cut] if cut > 0 else ""
+        prefix = prefix.rstrip("-_ ")
+        out_n.append(prefix or members[0])
+    means = []
+    for v in values:
+        if v is None:
+            means.append(None)
+            continue
+        arr = _vector(v, "values", c.shape[0])
+        means.append(np.array([arr[g].mean() for g in groups]))
+    return (out_c, out_n, *means)
 
 
 def roundness_map(

@@ -308,9 +308,11 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
         written["plane_bars"] = F.save_figure(bars, figdir / "plane_bars.png", force=True)
         rep.add_figure(written["plane_bars"], caption="Roundness error per circle")
         cents = [c["centre_mm"] for c in circles]
-        if all(cc is not None for cc in cents) and len(cents) >= 2:
-            fig = F.roundness_map(np.array(cents), re_b if has_before else re_a,
-                                  re_a if has_before else None, names)
+        merged = (F.merge_by_centre(cents, names, re_b if has_before else re_a,
+                                    re_a if has_before else None)
+                  if all(cc is not None for cc in cents) else None)
+        if merged is not None and len(merged[1]) >= 2:
+            fig = F.roundness_map(merged[0], merged[2], merged[3], merged[1])
             written["roundness_map"] = F.save_figure(fig, figdir / "roundness_map.png",
                                                      force=True)
             rep.add_figure(written["roundness_map"], caption="Roundness error over the plane")
