@@ -57,9 +57,9 @@ __all__ = [
     "run_experiment",
 ]
 
-DEFAULT_LENGTH_ERROR_MM = 0.1
+DEFAULT_LENGTH_ERROR_MM = 0.2
 """Default standard deviation of the length errors of the virtual robot, mm."""
-DEFAULT_ANGLE_ERROR_DEG = 0.015
+DEFAULT_ANGLE_ERROR_DEG = 0.03
 """Default standard deviation of the angle errors of the virtual robot, deg."""
 DEMO_OFFPLANE = {"offplane_dz_mm": (-50.0, 50.0), "offplane_planes": (1, 4, 8, 12, 16, 24)}
 """The off-plane check of ``dbbcal demo``: circles 50 mm below and above the plane at the
