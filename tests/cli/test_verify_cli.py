@@ -223,3 +223,26 @@ def test_workflow_calibrate_compensate_measure_verify(tmp_path):
     # nominal centre) keeps a small eccentricity (here a few um of 130 um)
     assert s["re_mean_after_mm"] < 0.1 * s["re_mean_before_mm"]
     assert s["improvement_pct"] > 90.0
+
+
+def test_position_data_and_single_run_interferometer(tmp_path):
+    """Laser-tracker style x_mm, y_mm circles are evaluated about their centre; an
+    interferometer file with one run per direction gives range/std but no ISO 230-2."""
+    t = np.radians(A)
+    r = 150.0 + 0.05 * np.cos(3 * t)
+    xy = np.column_stack([35.0 + r * np.cos(t), 571.0 + r * np.sin(t)])
+    meta = CircleMeta(name="T1", centre_mm=np.array([35.0, 571.0, 120.0]),
+                      nominal_length_mm=150.0)
+    p = tmp_path / "t1.csv"
+    write_circle_csv(p, CircleData(A, xyz_mm=xy, meta=meta))
+    tg = np.repeat([0.0, 100.0], 2)
+    data = PositioningData(tg, tg + np.array([0.01, 0.0, 0.02, 0.01]), [1, -1, 1, -1], [1] * 4)
+    x = tmp_path / "x.csv"
+    write_positioning_csv(x, data)
+    res = invoke("verify", p, x, "--json")
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert out["circles"][0]["re_after_mm"] == pytest.approx(0.1, abs=1e-9)
+    e = out["interferometer"]["x"]
+    assert e["range_after_mm"] == pytest.approx(0.02) and e["iso230_2_after"] is None
+    assert "at least 2" in e["iso230_2_after_note"]
