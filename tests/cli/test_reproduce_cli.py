@@ -11,7 +11,8 @@ import dbbcal.cli
 @pytest.mark.slow
 def test_reproduce_prints_paper_beside_ours(tmp_path):
     out = tmp_path / "rep"
-    r = CliRunner().invoke(dbbcal.cli.main, ["reproduce", "--out", str(out), "--samples", "24"])
+    r = CliRunner().invoke(dbbcal.cli.main, ["reproduce", "--out", str(out), "--samples", "24",
+                                             "--draws", "2"])
     assert r.exit_code == 0, r.output
     d = json.loads((out / "results.json").read_text())
     runs = {(f["level"], f["angle_unit"]): f for f in d["fig5"]}
@@ -26,6 +27,12 @@ def test_reproduce_prints_paper_beside_ours(tmp_path):
     for lv in ("A1-1", "A1-2", "A1-3", "A2-1", "A2-2"):
         assert runs[lv, "rad"]["iterations_to_nm"] <= 5, lv
     assert d["paper"]["table5"]["re_mean_before_mm"] == 0.4637
+    draws = d["table5_draws"]
+    assert [x["seed"] for x in draws["per_seed"]] == [0, 1]
+    assert draws["per_seed"][0]["re_mean_before_mm"] == d["summary"]["re_mean_before_mm"]
+    mean_b = sum(x["re_mean_before_mm"] for x in draws["per_seed"]) / 2
+    assert abs(draws["average"]["re_mean_before_mm"] - mean_b) < 1e-12
+    assert "Table 5 over 2 virtual robots" in r.output
     for table in ("Fig. 5", "Table 5", "Table 6"):
         assert table in r.output
     assert "0.4637" in r.output and "0.4251" in r.output

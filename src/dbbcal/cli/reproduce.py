@@ -24,11 +24,13 @@ def _table(headers: list[str], rows: list[list]) -> str:
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the virtual cell.")
 @click.option("--samples", type=int, default=120, show_default=True,
               help="Points per circle of the Fig. 5 simulation.")
+@click.option("--draws", type=int, default=8, show_default=True,
+              help="Virtual robots (seeds SEED, SEED+1, ...) Table 5 is averaged over.")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
 @click.option("--quiet", is_flag=True, help="No progress bar and no tables.")
 @click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
-def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: bool,
-              as_json: bool) -> None:
+def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: bool,
+              quiet: bool, as_json: bool) -> None:
     """Recompute the paper's figures and tables and print them beside the paper's values.
 
     Fig. 5 (convergence of the paper's method for A1-1..3 and A2-1..3, angle errors read
@@ -50,6 +52,8 @@ def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: 
 
     if samples < 8:
         raise InputError(f"--samples {samples}: give at least 8 points per circle.")
+    if draws < 1:
+        raise InputError(f"--draws {draws}: give at least 1.")
     out = prepare_output_dir(out_dir or "dbbcal-reproduce-" +
                              _dt.datetime.now().strftime("%Y%m%d-%H%M%S"), force)
     t0 = time.perf_counter()
@@ -60,6 +64,17 @@ def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: 
         runs += fig5_convergence(samples=samples, eps=None, units=("rad",), levels=("A2-3",))
     with progress_callback("virtual experiment", quiet) as cb:
         result = run_experiment(ExperimentConfig(seed=seed, **DEMO_OFFPLANE), progress=cb)
+    # the gain depends on the drawn errors: Table 5 also over several virtual robots
+    table5_draws = [{"seed": seed, **result.summary}]
+    with progress_callback("other draws", quiet) as cb:
+        for k in range(1, draws):
+            r = run_experiment(ExperimentConfig(seed=seed + k, interferometer=False))
+            table5_draws.append({"seed": seed + k, **r.summary})
+            cb(f"seed {seed + k}", k, draws - 1)
+    mean_b = sum(d["re_mean_before_mm"] for d in table5_draws) / len(table5_draws)
+    mean_a = sum(d["re_mean_after_mm"] for d in table5_draws) / len(table5_draws)
+    draws_avg = {"draws": len(table5_draws), "re_mean_before_mm": mean_b,
+                 "re_mean_after_mm": mean_a, "improvement_pct": 100.0 * (1.0 - mean_a / mean_b)}
 
     fig5 = {}
     for unit in ("rad", "deg"):
@@ -72,13 +87,14 @@ def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: 
                        if unit == "rad"} or None)
         fig5[unit] = F.save_figure(fig, out / f"fig5_convergence_{unit}.png", force=True)
     extra = {"fig5": [r.to_json_dict() for r in runs],
+             "table5_draws": {"per_seed": table5_draws, "average": draws_avg},
              "paper": {"table5": PAPER_TABLE5, "table6": PAPER_TABLE6,
                        "fig5_start_mm": PAPER_FIG5_START_MM}}
     paths = write_experiment_outputs(
         result, out, title="dbbcal reproduce: the paper's figures and tables beside ours",
         extra_json=extra)
     # add Fig. 5 to the report: rebuild it with the convergence section first
-    _add_fig5_section(out / "report.html", runs, fig5)
+    _add_fig5_section(out / "report.html", runs, fig5, table5_draws, draws_avg)
     elapsed = time.perf_counter() - t0
     payload = json.loads(paths["results"].read_text(encoding="utf-8"))
     payload["timings_s"]["reproduce_total"] = elapsed
@@ -105,6 +121,15 @@ def reproduce(out_dir: str | None, seed: int, samples: int, force: bool, quiet: 
         ["mean after", PAPER_TABLE5["re_mean_after_mm"], s["re_mean_after_mm"]],
         ["std after", PAPER_TABLE5["re_std_after_mm"], s["re_std_after_mm"]],
         ["improvement %", PAPER_TABLE5["improvement_pct"], s["improvement_pct"]]]))
+    if len(table5_draws) > 1:
+        echo(f"\nTable 5 over {len(table5_draws)} virtual robots (mean RE, mm)")
+        rows = [[str(d["seed"]), d["re_mean_before_mm"], d["re_mean_after_mm"],
+                 f"{d['improvement_pct']:.1f}"] for d in table5_draws]
+        rows.append(["average", draws_avg["re_mean_before_mm"], draws_avg["re_mean_after_mm"],
+                     f"{draws_avg['improvement_pct']:.1f}"])
+        rows.append(["paper", PAPER_TABLE5["re_mean_before_mm"], PAPER_TABLE5["re_mean_after_mm"],
+                     f"{PAPER_TABLE5['improvement_pct']:.1f}"])
+        echo(_table(["seed", "before", "after", "improvement %"], rows))
     isum = result.interferometer_summary()
     rows6 = []
     for ax in ("x", "y"):
@@ -120,7 +145,7 @@ def _label(run) -> str:
     return run.level if run.eps is not None else f"{run.level} (no step bound)"
 
 
-def _add_fig5_section(report_path, runs, fig5_paths) -> None:
+def _add_fig5_section(report_path, runs, fig5_paths, draws=(), draws_avg=None) -> None:
     """Insert the Fig. 5 section into the written report (a self-contained page)."""
     import base64
     import html
@@ -149,6 +174,21 @@ def _add_fig5_section(report_path, runs, fig5_paths) -> None:
         "<th>paper start (mm)</th><th>ours start (mm)</th><th>ours final RMS (mm)</th>"
         "<th>iterations to &lt; 1 nm</th></tr></thead><tbody>" + rows +
         "</tbody></table></div>" + imgs + "</section>")
+    if len(draws) > 1:
+        body = "".join(
+            f"<tr><td>{d['seed']}</td><td>{d['re_mean_before_mm']:.4f}</td>"
+            f"<td>{d['re_mean_after_mm']:.4f}</td><td>{d['improvement_pct']:.1f}</td></tr>"
+            for d in draws)
+        body += (f"<tr><td>average</td><td>{draws_avg['re_mean_before_mm']:.4f}</td>"
+                 f"<td>{draws_avg['re_mean_after_mm']:.4f}</td>"
+                 f"<td>{draws_avg['improvement_pct']:.1f}</td></tr>"
+                 "<tr><td>paper</td><td>0.4637</td><td>0.3644</td><td>21.4</td></tr>")
+        section += (
+            "<section><h2 id='draws'>Table 5 over several virtual robots</h2><p>The gain "
+            "depends on the drawn geometric errors; the same experiment on robots drawn from "
+            "consecutive seeds.</p><div class='tablewrap'><table><thead><tr><th>seed</th>"
+            "<th>mean RE before (mm)</th><th>mean RE after (mm)</th><th>improvement (%)</th>"
+            "</tr></thead><tbody>" + body + "</tbody></table></div></section>")
     marker = "<section>"
     i = text.find(marker)
     text = text[:i] + section + text[i:] if i >= 0 else text
