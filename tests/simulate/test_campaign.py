@@ -39,7 +39,7 @@ def test_refuses_non_empty_folder_and_unreachable_circle(tmp_path):
     (out / "keep.txt").write_text("mine")
     with pytest.raises(InputError, match="not empty"):
         write_virtual_campaign(out, ExperimentConfig(centres_mm=[[35.0, 571.0, 120.0]]))
-    with pytest.raises(InputError, match="circle far"):
+    with pytest.raises(InputError, match="circle 'far'"):
         write_virtual_campaign(tmp_path / "y", ExperimentConfig(
             centres_mm=[[0.0, 1100.0, 120.0]], names=["far"]))
 

@@ -40,8 +40,7 @@ def check_reachable(model, centres_mm, names, bar_length_mm: float,
         try:
             out.append(circle_knots(model, c, bar_length_mm, tool_rpy_deg, name=nm))
         except UnreachableError as exc:
-            raise InputError(f"{exc} (circle {nm}: centre {list(np.round(c, 3))} mm, bar "
-                             f"{bar_length_mm:g} mm)") from None
+            raise InputError(str(exc)) from None
     return out
 
 

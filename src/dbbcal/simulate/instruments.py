@@ -28,7 +28,13 @@ from dbbcal.kinematics.paths import tool_poses
 from dbbcal.metrology.ballbar import DbbInstrument, bar_angle_deg, dbb_readings
 from dbbcal.metrology.circle_io import CircleData, CircleMeta
 from dbbcal.metrology.interferometer import PositioningData
-from dbbcal.simulate.motion import CircleKnots, CircleMotion, commanded_circle, seed_joints
+from dbbcal.simulate.motion import (
+    CircleKnots,
+    CircleMotion,
+    _fmt_mm,
+    commanded_circle,
+    seed_joints,
+)
 from dbbcal.simulate.robot import VirtualRobot
 
 __all__ = [
@@ -66,7 +72,7 @@ def joint_commands(model: RobotModel, points_mm, tool_rpy_deg=(180.0, 0.0, 0.0),
         raise UnreachableError(
             bad.tolist(), [res.reasons[i] for i in bad],
             message=(f"{what}: {bad.size} of {pts.shape[0]} point(s) cannot be reached, "
-                     f"first {list(np.round(pts[bad[0]], 3))} mm: {res.reasons[bad[0]]}."))
+                     f"first {_fmt_mm(pts[bad[0]])} mm: {res.reasons[bad[0]]}."))
     return res.q
 
 

@@ -116,6 +116,11 @@ class CircleKnots:
         return spline(np.mod(np.asarray(angle_rad, dtype=float), 2 * np.pi))
 
 
+def _fmt_mm(v) -> str:
+    """A point as ``[x, y, z]`` with 3 decimals (plain numbers, for messages)."""
+    return "[" + ", ".join(f"{float(x):.3f}" for x in np.asarray(v, dtype=float).reshape(-1)) + "]"
+
+
 def seed_joints(model: RobotModel) -> np.ndarray:
     """A joint seed for the tool-vertical configuration in front of the robot.
 
@@ -161,7 +166,7 @@ def circle_knots(
     if bad.size:
         raise UnreachableError(
             bad.tolist(), [res.reasons[i] for i in bad],
-            message=(f"circle {name!r} (centre {list(np.round(centre_mm, 3))} mm, radius "
+            message=(f"circle {name!r} (centre {_fmt_mm(centre_mm)} mm, radius "
                      f"{radius_mm:g} mm): {bad.size} of {k} points cannot be reached, first "
                      f"at bar angle {np.degrees(a[bad[0]]):.1f} deg: {res.reasons[bad[0]]}. "
                      "Move the centre or shorten the bar."))

@@ -133,7 +133,8 @@ def write_experiment_outputs(result: ExperimentResult, out_dir: str | os.PathLik
         rep.add_table(["axis", "", "paper", "this run"], rows,
                       caption=f"{result.config.line_targets} targets over "
                               f"+-{result.config.line_half_range_mm:g} mm through "
-                              f"{list(np.round(result.line_origin_mm, 1))} mm, bidirectional, "
+                              "[" + ", ".join(f"{v:.1f}" for v in result.line_origin_mm) + "] mm, "
+                              "bidirectional, "
                               f"{result.config.line_runs} runs; range and std of every "
                               "deviation (measured - target).")
         for ax in ("x", "y"):
