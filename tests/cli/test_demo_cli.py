@@ -85,8 +85,9 @@ def test_demo_help():
     assert r.exit_code == 0 and "dbbcal demo --out" in r.output
 
 
-def test_demo_bad_fit_planes_exit_2(tmp_path):
-    r = CliRunner().invoke(dbbcal.cli.main, ["demo", "--out", str(tmp_path / "d"),
-                                             "--fit-planes", "0-3", "--quiet"])
-    assert r.exit_code == 2 and "--fit-planes" in r.output
+@pytest.mark.parametrize("args", [["--fit-planes", "0-3"], ["--feed", "-5"]])
+def test_demo_bad_options_exit_2(tmp_path, args):
+    r = CliRunner().invoke(dbbcal.cli.main, ["demo", "--out", str(tmp_path / "d"), *args,
+                                             "--quiet"])
+    assert r.exit_code == 2 and args[0] in r.output
     assert not (tmp_path / "d").exists()      # refused before anything is written

@@ -28,7 +28,7 @@ def test_simulate_campaign_writes_a_readable_campaign(tmp_path):
 
 def test_simulate_campaign_bad_input(tmp_path):
     for args, msg in ((["--planes", "0-3"], "outside 1..30"), (["--planes", "a"], "not a plane"),
-                      (["--samples", "3"], "--samples")):
+                      (["--samples", "3"], "--samples"), (["--feed", "0"], "--feed")):
         r = CliRunner().invoke(dbbcal.cli.main, ["simulate", "campaign", "--out",
                                                  str(tmp_path / "z"), *args])
         assert r.exit_code == 2, (args, r.output)
@@ -38,3 +38,20 @@ def test_simulate_campaign_bad_input(tmp_path):
 def test_help_has_an_example():
     r = CliRunner().invoke(dbbcal.cli.main, ["simulate", "campaign", "--help"])
     assert r.exit_code == 0 and "dbbcal simulate campaign --out" in r.output
+
+
+def test_feed_rate_sets_the_circle_duration(tmp_path):
+    import numpy as np
+
+    times = {}
+    for feed in ("50", "200"):
+        out = tmp_path / feed
+        r = CliRunner().invoke(dbbcal.cli.main, ["simulate", "campaign", "--out", str(out),
+                                                 "--planes", "1", "--samples", "40",
+                                                 "--no-lines", "--quiet", "--feed", feed])
+        assert r.exit_code == 0, r.output
+        c = read_campaign(out / "campaign.toml").circles[0]
+        times[feed] = float(np.ptp(c.data.time_s))
+    # one turn of a 150 mm circle: 2 pi 150 / feed seconds (minus the last decimated step)
+    assert abs(times["50"] - 2 * np.pi * 150 / 50) < 0.5
+    assert abs(times["200"] - 2 * np.pi * 150 / 200) < 0.2

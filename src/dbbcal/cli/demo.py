@@ -20,14 +20,16 @@ def default_out() -> str:
               help="Output folder (default: a new dbbcal-demo-YYYYmmdd-HHMMSS).")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seeds the virtual robot's errors, the set-ups and the noise.")
+@click.option("--feed", "feed_mm_s", type=float, default=100.0, show_default=True,
+              help="Feed rate of the circles, mm/s (servo lag grows with it).")
 @click.option("--fit-planes", default=None,
               help="Calibrate on these Table 4 planes only (1-based, e.g. '1-15'); the others "
                    "are reported as held out. Default: all 30, as the paper.")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
 @click.option("--quiet", is_flag=True, help="No progress bar and no summary.")
 @click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
-def demo(out_dir: str | None, seed: int, fit_planes: str | None, force: bool, quiet: bool,
-         as_json: bool) -> None:
+def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | None, force: bool,
+         quiet: bool, as_json: bool) -> None:
     """Run the paper's experiment end to end on the virtual cell.
 
     Measures the 30 sub-planes of Table 4 (150 mm bar, CCW and CW, 1 kHz), identifies
@@ -42,14 +44,17 @@ def demo(out_dir: str | None, seed: int, fit_planes: str | None, force: bool, qu
       dbbcal demo --out holdout --fit-planes 1-15    # planes 16-30 held out
     """
     from dbbcal.cli.simulate import _plane_indices
+    from dbbcal.errors import InputError
     from dbbcal.fileio import prepare_output_dir
     from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
     from dbbcal.simulate.outputs import write_experiment_outputs
 
     fit = _plane_indices(fit_planes, 30, "--fit-planes")
+    if not 0 < feed_mm_s <= 2000:
+        raise InputError(f"--feed {feed_mm_s:g}: give a feed rate in (0, 2000] mm/s.")
     out = prepare_output_dir(out_dir or default_out(), force)
     t0 = time.perf_counter()
-    cfg = ExperimentConfig(seed=seed, calibrate_on=fit, **DEMO_OFFPLANE)
+    cfg = ExperimentConfig(seed=seed, calibrate_on=fit, feed_mm_s=feed_mm_s, **DEMO_OFFPLANE)
     with progress_callback("virtual experiment", quiet) as cb:
         result = run_experiment(cfg, progress=cb)
     paths = write_experiment_outputs(result, out)

@@ -49,11 +49,13 @@ def simulate() -> None:
               help="Table 4 planes to measure, 1-based, e.g. '1-6,9' (default all 30).")
 @click.option("--samples", type=int, default=360, show_default=True,
               help="Readings per circle written (the 1 kHz record decimated; 0 keeps all).")
+@click.option("--feed", "feed_mm_s", type=float, default=100.0, show_default=True,
+              help="Feed rate of the circles, mm/s.")
 @click.option("--no-lines", is_flag=True, help="Do not write the interferometer lines.")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def campaign(out_dir: str, seed: int, planes: str | None, samples: int, no_lines: bool,
-             force: bool, quiet: bool) -> None:
+def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_s: float,
+             no_lines: bool, force: bool, quiet: bool) -> None:
     """Measure the Table 4 grid on the virtual cell and write a campaign folder.
 
     The folder holds campaign.toml, one circle CSV per plane and direction
@@ -72,13 +74,16 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, no_lines
 
     if samples < 0 or 0 < samples < 8:
         raise InputError(f"--samples {samples}: give 0 (all) or at least 8 readings per circle.")
+    if not 0 < feed_mm_s <= 2000:
+        raise InputError(f"--feed {feed_mm_s:g}: give a feed rate in (0, 2000] mm/s.")
     idx = _plane_indices(planes, PAPER_CENTRES_MM.shape[0])
     names = [f"P{k + 1:02d}" for k in range(PAPER_CENTRES_MM.shape[0])]
     if idx is not None:
         cfg = ExperimentConfig(seed=seed, centres_mm=PAPER_CENTRES_MM[idx],
-                               names=[names[i] for i in idx], interferometer=not no_lines)
+                               names=[names[i] for i in idx], interferometer=not no_lines,
+                               feed_mm_s=feed_mm_s)
     else:
-        cfg = ExperimentConfig(seed=seed, interferometer=not no_lines)
+        cfg = ExperimentConfig(seed=seed, interferometer=not no_lines, feed_mm_s=feed_mm_s)
     with progress_callback("measuring", quiet) as cb:
         toml = write_virtual_campaign(out_dir, cfg, samples=samples, force=force, progress=cb)
     if not quiet:
