@@ -449,6 +449,7 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
 
     records: list[IterationRecord] = []
     last_jac: dict[str, np.ndarray] = {}
+    inner_failed: list[tuple[str, str]] = []
     converged = True
     message = ""
     if method == "paper":
@@ -514,15 +515,22 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
             # (each is the least-squares fit for the current robot), and LM works on the
             # kinematic parameters with the Jacobian projected off each set-up's nuisance
             # columns (Kaufman); the gradient is exact, so the minimiser is the same
-            cache: dict[str, object] = {"z": None, "nu": n0.copy()}
+            # The reduced residual must be a function of z alone for LM's acceptance
+            # test (actual against predicted reduction) to mean anything: every inner fit
+            # starts from the nominal set-up parameters n0, never from the previous
+            # evaluation (a warm start makes the value depend on the evaluation order, so
+            # the point LM accepted is not the point re-evaluated at the end), and it is
+            # monotone per set-up, so the reduced residual at z0 is at most the one at
+            # (x0, n0) that "before" reports.
+            cache: dict[str, object] = {"z": None}
 
             def inner(z):
                 if cache["z"] is not None and np.array_equal(cache["z"], z):
                     return cache["x"], cache["nu"]
                 x = x0.copy()
                 x[fit_k] = z
-                nu = obs.fit_local_nuisance(x, cache["nu"], free)
-                cache.update(z=np.array(z), x=x, nu=nu)
+                nu, failed = obs.fit_local_nuisance(x, n0, free, return_status=True)
+                cache.update(z=np.array(z), x=x, nu=nu, failed=failed)
                 return x, nu
 
             def fun_vp(z):
@@ -552,6 +560,7 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
 
             sol = least_squares(fun_vp, x0[fit_k], jac=jac_vp, method="lm", **kw)
             x, nuis = inner(sol.x)
+            inner_failed = list(cache["failed"])
         elif use_trf:
             sol = least_squares(fun, z0, jac=jac, method="trf", loss=loss, f_scale=f_scale,
                                 bounds=(lo, hi), **kw)
@@ -559,10 +568,35 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
         else:
             sol = least_squares(fun, z0, jac=jac, method="lm", **kw)
             x, nuis = unpack(sol.x)
-        converged = bool(sol.status > 0)
-        message = str(sol.message)
         if sol.status < 0:
             raise ComputationError(f"Levenberg-Marquardt failed: {sol.message}")
+        converged = bool(sol.status > 0)
+        message = str(sol.message)
+        if inner_failed:
+            converged = False
+            names = ", ".join(n for n, _ in inner_failed[:5])
+            more = f" and {len(inner_failed) - 5} more" if len(inner_failed) > 5 else ""
+            message += (f"; the set-up fit did not converge at the solution for {names}{more} "
+                        f"({inner_failed[0][1]})")
+
+    # Never return a model worse than the start: the cost minimised is the weighted
+    # residual norm, compared here with the same function at the start (x0, n0). With one
+    # sigma for every reading (the default) its order is that of the reported RMS.
+    r_end = obs.residuals(x, nuis)
+    norm0 = float(np.linalg.norm(r0))
+    norm_end = float(np.linalg.norm(r_end))
+    if not np.isfinite(norm_end) or norm_end > norm0:
+        why = (f"rejected: the solution's residual norm {norm_end:.6g} exceeds the start's "
+               f"{norm0:.6g} (RMS {_rms(r_end / obs.weights):.6g} mm against "
+               f"{before:.6g} mm); returned the start")
+        records.append(IterationRecord(len(records) + 1, False, why, norm0, norm_end,
+                                       float("nan"), int(fit_k.size + fit_n.size), 0.0,
+                                       before))
+        if progress:
+            progress(f"{method} iteration {len(records)}: {why}")
+        x, nuis = x0.copy(), n0.copy()
+        converged = False
+        message = f"{message}; {why}" if message else why
 
     # uncertainty at the solution, over the identifiable variables
     if last_jac and np.array_equal(last_jac["x"], x) and np.array_equal(last_jac["nu"], nuis):

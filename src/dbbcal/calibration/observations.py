@@ -376,20 +376,37 @@ class ObservationModel:
         glob = np.array([len(self.nuisance_names) - 1] if self.bar_offset else [], dtype=int)
         return groups, glob
 
-    def fit_local_nuisance(self, x_cols, nuisance, free, max_iter: int = 30,
-                           tol_mm: float = 1e-13) -> np.ndarray:
+    def fit_local_nuisance(self, x_cols, nuisance, free, max_iter: int = 50,
+                           tol_mm: float = 1e-12, gtol: float = 1e-10,
+                           return_status: bool = False):
         """Best set-up parameters for fixed robot parameters (Gauss-Newton per set-up).
 
         Minimises each set-up's residual over its own nuisance parameters whose ``free``
         entry is True (others, and the shared bar offset, stay as given), with the
-        positions of the robot ``x_cols`` held fixed. Each step is the least-squares
-        solution of the set-up's nuisance Jacobian by QR; iterations stop when the step
-        is below ``tol_mm``. Returns the new (K,) nuisance vector.
+        positions of the robot ``x_cols`` held fixed, starting from ``nuisance``. Each step
+        is the least-squares solution of the set-up's nuisance Jacobian (by SVD, so that
+        a nearly dependent column, such as a centre height seen only through a slightly
+        non-planar path, gives the minimum-norm step rather than an overflow), and a step
+        is only taken if it lowers that set-up's residual norm: it is halved until it
+        does (up to 40 times). The fit is therefore monotone: no set-up ends with a larger
+        residual than it started with. A set-up has converged when its residual is
+        orthogonal to its nuisance columns to ``gtol`` (the cosine ``||U^T r|| / ||r||``,
+        scale-free; 1e-10 is far above the rounding level of a few hundred readings,
+        about 1e-14, and far below any reduction worth a step), when the step is below
+        ``tol_mm`` (rounding of mm coordinates of size 1e3 is about 1e-13 mm), when the
+        residual is zero to rounding, or when no halved step lowers the residual and the
+        reduction a step predicts is below what rounding of the cost can resolve; one that
+        stops otherwise (``max_iter`` reached, or no step lowers a residual that is not
+        stationary) is reported.
+
+        Returns the new (K,) nuisance vector, and with ``return_status`` also the list of
+        ``(set-up name, reason)`` for the set-ups that did not converge.
         """
         nu = np.array(nuisance, dtype=float)
         free = np.asarray(free, dtype=bool)
         p = self._positions(self._full_params(x_cols))
         d_l = nu[-1] if self.bar_offset else 0.0
+        failed: list[tuple[str, str]] = []
         for b, ps, rs, ns in zip(self.blocks, self._pose_slices, self._row_slices,
                                  self._nuis_slices, strict=True):
             idx = np.arange(ns.start, ns.stop)[free[ns]]
@@ -402,18 +419,58 @@ class ObservationModel:
                 nu[idx] = np.mean(meas - b.direction @ (pb - b.origin_mm[:, None]))
                 continue
             local = idx - ns.start
-            for _ in range(max_iter):
-                c = nu[ns]
+            # rounding error of one residual: eps times the size of the reading's terms
+            # (|meas| + L, weighted); of the residual norm: the norm of those
+            rnd = np.finfo(float).eps * float(np.linalg.norm((np.abs(meas) + b.bar_length_mm)
+                                                              * w))
+            floor = 1e3 * rnd
+
+            def resid(c, pb=pb, meas=meas, w=w, b=b):
                 d = pb - c[:, None]
                 r = np.sqrt(np.sum(d * d, axis=0))
-                res = (meas - (r - b.bar_length_mm - d_l)) * w
+                return (meas - (r - b.bar_length_mm - d_l)) * w, d, r
+
+            c = nu[ns].copy()
+            res, d, r = resid(c)
+            cost = float(res @ res)
+            why = f"not converged in {max_iter} Gauss-Newton iterations"
+            for _ in range(max_iter):
                 jb = (-(d / r).T)[:, local] * w[:, None]      # d predicted / d c
-                q, rr = np.linalg.qr(jb)
-                step = np.linalg.solve(rr, q.T @ res)
-                nu[idx] += step
-                if np.abs(step).max() < tol_mm:
+                u, s, vt = np.linalg.svd(jb, full_matrices=False)
+                g = u.T @ res
+                if np.sqrt(cost) <= floor or np.linalg.norm(g) <= gtol * np.sqrt(cost):
+                    why = ""
                     break
-        return nu
+                keep = s > s[0] * local.size * np.finfo(float).eps
+                step_l = vt[keep].T @ (g[keep] / s[keep])
+                t = 1.0
+                for _h in range(41):
+                    c_try = c.copy()
+                    c_try[local] += t * step_l
+                    res_t, d_t, r_t = resid(c_try)
+                    cost_t = float(res_t @ res_t)
+                    if cost_t < cost:
+                        break
+                    t *= 0.5
+                else:
+                    # no step lowers the residual: a stationary point if the reduction a
+                    # Gauss-Newton step predicts, ||U^T r||^2, is below what rounding lets
+                    # the cost resolve (2 ||r|| rnd, times 10 for margin)
+                    if float(g @ g) > 20.0 * np.sqrt(cost) * rnd:
+                        cosine = float(np.linalg.norm(g) / np.sqrt(cost))
+                        why = (f"no step lowers the residual (cosine {cosine:.3g} > gtol "
+                               f"{gtol:g})")
+                    else:
+                        why = ""
+                    break
+                c, res, d, r, cost = c_try, res_t, d_t, r_t, cost_t
+                if np.abs(t * step_l).max() < tol_mm:
+                    why = ""
+                    break
+            nu[ns] = c
+            if why:
+                failed.append((b.name, why))
+        return (nu, failed) if return_status else nu
 
     def block_residuals(self, r: np.ndarray) -> dict[str, np.ndarray]:
         """Split a residual vector into ``{set-up name: residual rows}``."""
