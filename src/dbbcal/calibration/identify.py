@@ -91,6 +91,11 @@ class IterationRecord:
         }
 
 
+GTOL_CHECK = 1e-6
+"""Largest cosine between the residual and a fitted column at a solution LM reports as
+converged (see the first-order check in :func:`identify`)."""
+
+
 def _num(v):
     v = float(v)
     return v if np.isfinite(v) else None
@@ -448,6 +453,7 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
         return max(max(shape) * EPS, pose_precision_mm / length_scale_mm)
 
     records: list[IterationRecord] = []
+    use_trf = False
     last_jac: dict[str, np.ndarray] = {}
     inner_failed: list[tuple[str, str]] = []
     converged = True
@@ -603,6 +609,25 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
         r, jk_fit, jn = last_jac["r"], last_jac["jk"], last_jac["jn"]
     else:
         r, jk_fit, jn = obs.jacobians(x, nuis, subset=fit_k)
+    if method == "lm" and converged and not use_trf:
+        # first-order check of the least-squares problem solved (MINPACK's gtol measure):
+        # at a minimum the residual is orthogonal to every fitted column, kinematic and
+        # nuisance (with the set-up parameters eliminated, the nuisance part is the inner
+        # fit's own condition and the kinematic part the reduced gradient, which is exact).
+        # Measured at converged solutions: 1e-13 to 5e-10; a step-size stop (xtol) away
+        # from a minimum leaves far more, so 1e-6 separates the two with margin.
+        cols = np.hstack([jk_fit, jn[:, fit_n]])
+        nr = float(np.linalg.norm(r))
+        cn = np.linalg.norm(cols, axis=0)
+        cn[cn == 0] = 1.0
+        # a residual at the rounding level of the positions (eps L_c per reading, 1e3
+        # for what accumulates along the chain) has no direction worth testing
+        floor = 1e3 * EPS * length_scale_mm * float(np.linalg.norm(obs.weights))
+        cosine = float(np.abs(cols.T @ r / cn).max() / nr) if nr > floor else 0.0
+        if cosine > GTOL_CHECK:
+            converged = False
+            message += (f"; not a stationary point: the residual's largest cosine with a "
+                        f"fitted column is {cosine:.3g} > {GTOL_CHECK:g}")
     nk = fit_k.size
     groups, glob = obs.nuisance_groups()
     fit_set = np.zeros(n0.size, bool)

@@ -388,14 +388,14 @@ class ObservationModel:
         a nearly dependent column, such as a centre height seen only through a slightly
         non-planar path, gives the minimum-norm step rather than an overflow), and a step
         is only taken if it lowers that set-up's residual norm: it is halved until it
-        does (up to 40 times). The fit is therefore monotone: no set-up ends with a larger
-        residual than it started with. A set-up has converged when its residual is
-        orthogonal to its nuisance columns to ``gtol`` (the cosine ``||U^T r|| / ||r||``,
-        scale-free; 1e-10 is far above the rounding level of a few hundred readings,
-        about 1e-14, and far below any reduction worth a step), when the step is below
-        ``tol_mm`` (rounding of mm coordinates of size 1e3 is about 1e-13 mm), when the
-        residual is zero to rounding, or when no halved step lowers the residual and the
-        reduction a step predicts is below what rounding of the cost can resolve; one that
+        does (up to 40 times). The fit is therefore monotone (to the rounding of the cost,
+        where a predicted reduction is too small to be checked on it): no set-up ends with
+        a larger residual than it started with. A set-up has converged when its residual
+        is orthogonal to its nuisance columns to ``gtol`` (the cosine
+        ``||U^T r|| / ||r||``, scale-free; 1e-10 is far above the rounding level of a few
+        hundred readings, about 1e-14, and far below any reduction worth a step), when
+        that gradient or the residual is at its rounding level, or when the step is below
+        ``tol_mm`` (rounding of mm coordinates of size 1e3 is about 1e-13 mm); one that
         stops otherwise (``max_iter`` reached, or no step lowers a residual that is not
         stationary) is reported.
 
@@ -438,30 +438,33 @@ class ObservationModel:
                 jb = (-(d / r).T)[:, local] * w[:, None]      # d predicted / d c
                 u, s, vt = np.linalg.svd(jb, full_matrices=False)
                 g = u.T @ res
-                if np.sqrt(cost) <= floor or np.linalg.norm(g) <= gtol * np.sqrt(cost):
+                # stationary: zero residual (to rounding), residual orthogonal to the
+                # columns (cosine gtol), or a gradient U^T r at its own rounding level
+                # (||U^T dr|| <= ||dr|| ~ rnd; 10 for margin)
+                gg = float(g @ g)
+                if (np.sqrt(cost) <= floor or np.sqrt(gg) <= gtol * np.sqrt(cost)
+                        or np.sqrt(gg) <= 10.0 * rnd):
                     why = ""
                     break
                 keep = s > s[0] * local.size * np.finfo(float).eps
                 step_l = vt[keep].T @ (g[keep] / s[keep])
+                # a reduction the Gauss-Newton step predicts, ||U^T r||^2, below what the
+                # cost can resolve (its rounding, 2 ||r|| rnd, times 10) cannot be checked
+                # on the cost: then the full step is taken if the cost does not rise by
+                # more than that rounding (the problem is linear to that precision)
+                slack = 20.0 * np.sqrt(cost) * rnd
                 t = 1.0
                 for _h in range(41):
                     c_try = c.copy()
                     c_try[local] += t * step_l
                     res_t, d_t, r_t = resid(c_try)
                     cost_t = float(res_t @ res_t)
-                    if cost_t < cost:
+                    if cost_t < cost or (t == 1.0 and gg <= slack and cost_t <= cost + slack):
                         break
                     t *= 0.5
                 else:
-                    # no step lowers the residual: a stationary point if the reduction a
-                    # Gauss-Newton step predicts, ||U^T r||^2, is below what rounding lets
-                    # the cost resolve (2 ||r|| rnd, times 10 for margin)
-                    if float(g @ g) > 20.0 * np.sqrt(cost) * rnd:
-                        cosine = float(np.linalg.norm(g) / np.sqrt(cost))
-                        why = (f"no step lowers the residual (cosine {cosine:.3g} > gtol "
-                               f"{gtol:g})")
-                    else:
-                        why = ""
+                    cosine = float(np.sqrt(gg / cost))
+                    why = f"no step lowers the residual (cosine {cosine:.3g} > gtol {gtol:g})"
                     break
                 c, res, d, r, cost = c_try, res_t, d_t, r_t, cost_t
                 if np.abs(t * step_l).max() < tol_mm:
