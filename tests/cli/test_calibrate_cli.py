@@ -280,7 +280,7 @@ def test_example_campaign_end_to_end(tmp_path):
     assert len(res["circles"]) == 60
     rms = res["residual_rms_mm"]
     # the virtual robot's non-geometric effects remain (about 64 um RMS); the geometric
-    # part of the 137 um RMS before is removed
+    # part of the 159 um RMS before is removed
     assert rms["after"] < 0.6 * rms["before"]
     assert res["summary"]["re_mean_after_predicted_mm"] < res["summary"]["re_mean_before_mm"]
     html = (out / "report.html").read_text()
