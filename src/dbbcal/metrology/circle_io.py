@@ -193,7 +193,9 @@ class CircleData:
                     "radii; pass --length MM (or add '# nominal_length_mm: ...' to the file)."
                 )
             if not (math.isfinite(float(L)) and float(L) > 0):
-                raise InputError(f"{self.source}: nominal length {L!r} must be positive, in mm.")
+                raise InputError(
+                    f"{self.source}: nominal length {float(L):g} must be positive, in mm."
+                )
             return np.radians(self.angle_deg), float(L) + self.deviation_mm
         c = np.asarray(centre_mm if centre_mm is not None else meta.centre_mm, dtype=float)
         p = self.xyz_mm
@@ -437,9 +439,9 @@ def read_circle_csv(
         if bad.size:
             k = int(bad[0]) + 1
             raise InputError(
-                f"{src}: line {lines_arr[k]}, column 'time_s': {t[k]!r} s does not increase "
-                f"(previous sample {t[k - 1]!r} s); times must be strictly increasing. Sort "
-                "the rows by time or remove duplicated samples."
+                f"{src}: line {lines_arr[k]}, column 'time_s': {float(t[k]):g} s does not "
+                f"increase (previous sample {float(t[k - 1]):g} s); times must be strictly "
+                "increasing. Sort the rows by time or remove duplicated samples."
             )
     dev = get("deviation_mm")
     if dev is not None and range_mm is not None:
@@ -447,9 +449,9 @@ def read_circle_csv(
         if bad.size:
             k = int(bad[0])
             raise InputError(
-                f"{src}: line {lines_arr[k]}, column 'deviation_mm': reading {dev[k]!r} mm is "
-                f"outside the instrument range +-{range_mm:g} mm ({bad.size} such rows). Check "
-                "that the file holds deviations (bar length minus nominal length), not bar "
+                f"{src}: line {lines_arr[k]}, column 'deviation_mm': reading {float(dev[k]):g} "
+                f"mm is outside the instrument range +-{range_mm:g} mm ({bad.size} such rows). "
+                "Check that the file holds deviations (bar length minus nominal length), not bar "
                 "lengths, and the set-up; or allow a wider range (--range)."
             )
     xyz = None
