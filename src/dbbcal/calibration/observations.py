@@ -384,13 +384,15 @@ class ObservationModel:
         Minimises each set-up's residual over its own nuisance parameters whose ``free``
         entry is True (others, and the shared bar offset, stay as given), with the
         positions of the robot ``x_cols`` held fixed, starting from ``nuisance``. Each step
-        is the least-squares solution of the set-up's nuisance Jacobian (by SVD, so that
-        a nearly dependent column, such as a centre height seen only through a slightly
-        non-planar path, gives the minimum-norm step rather than an overflow), and a step
-        is only taken if it lowers that set-up's residual norm: it is halved until it
-        does (up to 40 times). The fit is therefore monotone (to the rounding of the cost,
-        where a predicted reduction is too small to be checked on it): no set-up ends with
-        a larger residual than it started with. A set-up has converged when its residual
+        is the Newton step with the exact Hessian of the set-up's cost when that is
+        positive definite, else the Gauss-Newton step, the least-squares solution of the
+        set-up's nuisance Jacobian by SVD (a nearly dependent column, such as a centre
+        height seen only through a slightly non-planar path, then gives the minimum-norm
+        step rather than an overflow); a step is only taken if it lowers that set-up's
+        residual norm: it is halved until it does (up to 40 times, then the other step).
+        The fit is therefore monotone (to the rounding of the cost, where a predicted
+        reduction is too small to be checked on it): no set-up ends with a larger residual
+        than it started with. A set-up has converged when its residual
         is orthogonal to its nuisance columns to ``gtol`` (the cosine
         ``||U^T r|| / ||r||``, scale-free; 1e-10 is far above the rounding level of a few
         hundred readings, about 1e-14, and far below any reduction worth a step), when
@@ -447,21 +449,40 @@ class ObservationModel:
                     why = ""
                     break
                 keep = s > s[0] * local.size * np.finfo(float).eps
-                step_l = vt[keep].T @ (g[keep] / s[keep])
+                gn = vt[keep].T @ (g[keep] / s[keep])
+                # Newton step with the exact Hessian of the set-up's cost, in the basis V
+                # of the Jacobian's SVD: diag(s^2) + V^T S V with the second-order term
+                # S = -sum_i r_i w_i (I - e_i e_i^T) / ||p_i - c|| (the curvature of the
+                # bar length). Gauss-Newton alone drops S and crawls where it dominates:
+                # a centre height seen only at second order, where the residual, not the
+                # Jacobian, carries the curvature. Used when positive definite.
+                e = (d / r)[local]
+                sm = -(((res * w / r) * (np.eye(local.size)[:, :, None]
+                                         - e[:, None, :] * e[None, :, :])).sum(axis=2))
+                hv = np.diag(s * s) + vt @ sm @ vt.T
+                lam, ev = np.linalg.eigh(hv)
+                trials = [gn]
+                if lam[0] > lam[-1] * local.size * np.finfo(float).eps:
+                    trials.insert(0, vt.T @ (ev @ ((ev.T @ (s * g)) / lam)))
                 # a reduction the Gauss-Newton step predicts, ||U^T r||^2, below what the
                 # cost can resolve (its rounding, 2 ||r|| rnd, times 10) cannot be checked
                 # on the cost: then the full step is taken if the cost does not rise by
                 # more than that rounding (the problem is linear to that precision)
                 slack = 20.0 * np.sqrt(cost) * rnd
-                t = 1.0
-                for _h in range(41):
-                    c_try = c.copy()
-                    c_try[local] += t * step_l
-                    res_t, d_t, r_t = resid(c_try)
-                    cost_t = float(res_t @ res_t)
-                    if cost_t < cost or (t == 1.0 and gg <= slack and cost_t <= cost + slack):
-                        break
-                    t *= 0.5
+                for step_l in trials:
+                    t = 1.0
+                    for _h in range(41):
+                        c_try = c.copy()
+                        c_try[local] += t * step_l
+                        res_t, d_t, r_t = resid(c_try)
+                        cost_t = float(res_t @ res_t)
+                        if cost_t < cost or (t == 1.0 and gg <= slack
+                                             and cost_t <= cost + slack):
+                            break
+                        t *= 0.5
+                    else:
+                        continue
+                    break
                 else:
                     cosine = float(np.sqrt(gg / cost))
                     why = f"no step lowers the residual (cosine {cosine:.3g} > gtol {gtol:g})"
