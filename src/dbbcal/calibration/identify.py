@@ -601,6 +601,7 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
         if progress:
             progress(f"{method} iteration {len(records)}: {why}")
         x, nuis = x0.copy(), n0.copy()
+        r_end = r0
         converged = False
         message = f"{message}; {why}" if message else why
 
@@ -652,7 +653,7 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
     fitted[fit_k] = True
     nfitted = np.zeros(n0.size, bool)
     nfitted[fit_n] = True
-    res_after = r / obs.weights
+    res_after = r_end / obs.weights              # the same function as "before"
     res_before = r0 / obs.weights
     calibrated = obs.robot.with_params(obs._full_params(x))
     names = [b.name for b in obs.blocks]

@@ -1,0 +1,173 @@
+"""Regression: LM must never end worse than it started, nor call that converged.
+
+The bug: with the set-up centre balls eliminated by variable projection, each set-up's
+fit was an undamped Gauss-Newton iteration warm-started from the previous evaluation.
+When a centre height ``cz`` is fitted (the identifiability analysis calls it identifiable
+as soon as the logged path leaves the circle plane a little, e.g. motor joints after the
+servo lag) its first-order column is tiny while the second-order curvature of the bar
+length is not, so the Gauss-Newton step in ``cz`` was tens of mm and the set-up residual
+grew (0.17 -> 2.6 mm on one set-up of the virtual cell); the reduced residual LM saw was
+then neither the minimum over the centres nor a function of the robot parameters alone,
+and the result was reported worse than the start with ``converged=True``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dbbcal.calibration.identify import calibrate_campaign, identify
+from dbbcal.calibration.observations import ObservationBlock, ObservationModel
+
+from .conftest import campaign_from
+
+
+def _tilted_short_circles(epson, paper_base, n_circles=4):
+    """Circles whose logged joints put the nominal path slightly off its plane (joint 2
+    wobbles by 2e-5 rad, about 0.01 mm at the tool) and whose readings say the circle is
+    0.03 mm short of the bar (seeded 1 um noise): no centre height explains a short
+    circle (sqrt(R^2 + dz^2) >= R), so the best ``cz`` is near nominal while its
+    first-order column is almost zero: the case where Gauss-Newton diverged."""
+    rng = np.random.default_rng(0)
+    blocks = []
+    for c in paper_base.circles[:n_circles]:
+        q = c.joints_rad.copy()
+        ang = np.linspace(0.0, 2.0 * np.pi, q.shape[0], endpoint=False)
+        q[:, 1] += 2e-5 * np.sin(ang)
+        meas = -0.03 + rng.normal(0.0, 1e-3, q.shape[0])
+        blocks.append(ObservationBlock(kind="dbb", name=c.name, q=q, measured=meas,
+                                       centre_mm=c.centre_mm,
+                                       bar_length_mm=paper_base.bar_length_mm))
+    return blocks
+
+
+def _recomputed_rms(obs, res) -> float:
+    pred = obs.predict(res.identified_values, res.nuisance_values)
+    return float(np.sqrt(np.mean((obs.measured - pred) ** 2)))
+
+
+def test_set_up_fit_never_raises_a_set_up_residual(epson, paper_base):
+    obs = ObservationModel(epson, _tilted_short_circles(epson, paper_base))
+    x0, n0 = obs.x0(), obs.nuisance0
+    free = np.ones(n0.size, bool)                       # cz fitted as well
+    r0 = obs.block_residuals(obs.residuals(x0, n0))
+    nu = obs.fit_local_nuisance(x0, n0, free)
+    r1 = obs.block_residuals(obs.residuals(x0, nu))
+    for name in r0:
+        # monotone up to the rounding of the cost (1e-12 relative is 1e4 times it); the
+        # old Gauss-Newton went 0.18 -> 16.7 on P04 with cz moved 29 mm
+        assert np.linalg.norm(r1[name]) <= np.linalg.norm(r0[name]) * (1 + 1e-12), name
+    nu_s, failed = obs.fit_local_nuisance(x0, n0, free, return_status=True)
+    assert failed == [] and np.array_equal(nu_s, nu)
+    # the centre heights stay near nominal (no real height explains a short circle)
+    assert np.abs(nu - n0).max() < 0.01
+    # a fixed point: fitting again from its own result does not move it
+    nu2 = obs.fit_local_nuisance(x0, nu, free)
+    assert np.abs(nu2 - nu).max() < 1e-6
+
+
+@pytest.mark.parametrize("column", ["alpha3", "a3", "beta2"])
+def test_lm_never_ends_worse_than_the_start(epson, paper_base, column):
+    """One kinematic column fitted: the old code went 0.030 -> 47 mm (alpha3), 5.1 mm (a3),
+    2.7 mm (beta2), each reported as converged."""
+    obs = ObservationModel(epson, _tilted_short_circles(epson, paper_base),
+                           columns=[epson.param_index[column]])
+    res = identify(obs, method="lm")
+    assert res.residual_rms_after_mm <= res.residual_rms_before_mm
+    # the reported "after" is the residual of the returned parameters
+    assert _recomputed_rms(obs, res) == pytest.approx(res.residual_rms_after_mm, rel=1e-12)
+    if res.converged:
+        assert res.residual_rms_after_mm <= res.residual_rms_before_mm
+
+
+def _dbb_true(epson):
+    return epson.perturbed({"a2": 0.05, "d4": -0.04, "alpha2": 2e-4})
+
+
+def test_a_worse_solver_result_returns_the_start(epson, paper_base, monkeypatch):
+    """If the optimiser hands back a point worse than the start, identify returns the
+    start, says converged=False, and records why."""
+    import scipy.optimize
+    from scipy.optimize import OptimizeResult
+
+    camp = campaign_from(paper_base, _dbb_true(epson), "dbb")
+
+    def worse(fun, x0, jac=None, **kw):
+        x = np.asarray(x0, float) + 1e-2              # 10 um / 10 mrad: far worse
+        return OptimizeResult(x=x, status=3, message="fake: xtol", nfev=1, success=True)
+
+    monkeypatch.setattr(scipy.optimize, "least_squares", worse)
+    res = calibrate_campaign(camp, method="lm")
+    assert not res.converged
+    assert np.array_equal(res.identified_values, res.nominal_values)
+    assert res.residual_rms_after_mm == res.residual_rms_before_mm
+    assert not res.iterations[-1].accepted
+    assert "returned the start" in res.iterations[-1].reason
+    assert "returned the start" in res.message
+    assert res.to_json_dict()["converged"] is False
+
+
+def test_converged_only_at_a_stationary_point(epson, paper_base, monkeypatch):
+    """A solver that stops half way (better than the start, not at a minimum) with a
+    'converged' status is not reported as converged."""
+    import scipy.optimize
+
+    real = scipy.optimize.least_squares
+    camp = campaign_from(paper_base, _dbb_true(epson), "dbb")
+
+    def half_way(fun, x0, jac=None, **kw):
+        sol = real(fun, x0, jac=jac, **kw)
+        sol.x = np.asarray(x0, float) + 0.5 * (sol.x - np.asarray(x0, float))
+        return sol
+
+    full = calibrate_campaign(camp, method="lm")
+    assert full.converged
+    monkeypatch.setattr(scipy.optimize, "least_squares", half_way)
+    res = calibrate_campaign(camp, method="lm")
+    assert res.residual_rms_after_mm < res.residual_rms_before_mm
+    assert res.residual_rms_after_mm > 10 * full.residual_rms_after_mm
+    assert not res.converged
+    assert "not a stationary point" in res.message
+
+
+class _Stop(Exception):
+    pass
+
+
+def _virtual_cell_calibration(monkeypatch, **config):
+    """The calibration inside run_experiment, without the compensation and the runs after
+    it (which a wild calibrated model may make unreachable)."""
+    import dbbcal.calibration.identify as ident
+    from dbbcal.simulate.experiment import ExperimentConfig, run_experiment
+
+    real = ident.calibrate_campaign
+
+    def capture(*a, **k):
+        raise _Stop(real(*a, **k))
+
+    monkeypatch.setattr(ident, "calibrate_campaign", capture)
+    with pytest.raises(_Stop) as stop:
+        run_experiment(ExperimentConfig(seed=0, log_joints="motor", calibrate_options={},
+                                        interferometer=False, **config))
+    return stop.value.args[0]
+
+
+def test_virtual_cell_motor_joints_small(monkeypatch):
+    """The reported reproduction on 6 planes, 90 readings per circle: the old code went
+    0.176 -> 0.261 mm with converged=True; now 0.176 -> 0.027 mm."""
+    from dbbcal.calibration.paper import PAPER_CENTRES_MM
+
+    res = _virtual_cell_calibration(monkeypatch, centres_mm=PAPER_CENTRES_MM[:6],
+                                    fit_samples=90)
+    assert res.residual_rms_after_mm <= res.residual_rms_before_mm
+    assert res.converged
+    assert res.residual_rms_after_mm < 0.5 * res.residual_rms_before_mm
+
+
+def test_virtual_cell_motor_joints_reproduction(monkeypatch):
+    """The reproduction as reported (30 planes, 360 readings): 0.179 -> 0.398 mm before the
+    fix; now 0.179 -> 0.028 mm."""
+    res = _virtual_cell_calibration(monkeypatch)
+    assert res.residual_rms_after_mm <= res.residual_rms_before_mm
+    if res.converged:
+        assert res.residual_rms_after_mm < 0.5 * res.residual_rms_before_mm
