@@ -36,7 +36,13 @@ second-order residuals (docs/method.md).
 analytic Jacobian, over the identifiable parameters of the analysis at the nominal model
 plus the identifiable nuisance parameters; every other parameter is held at its nominal
 value and reported as such. ``loss`` (a robust loss such as ``"soft_l1"``, ``"huber"``)
-and ``bounds`` select the ``trf`` method, otherwise MINPACK's ``lm`` is used.
+and ``bounds`` select the ``trf`` method, otherwise MINPACK's ``lm`` is used (on the
+variable-projection form when every fitted nuisance parameter belongs to one set-up).
+Guarantees: the returned model is never worse than the start (weighted residual norm at
+the nominal model and nominal set-ups; otherwise the start is returned with
+``converged=False`` and the reason in the history and the message), and ``converged`` is
+True only if MINPACK stopped on a tolerance, every set-up fit converged, and (without
+loss and bounds) the solution is stationary: largest residual/column cosine <= 1e-6.
 
 **Results** (:class:`CalibrationResult`): identified values; standard errors from the
 covariance ``s^2 (J^T J)^-1`` of the fitted variables at the solution, computed by SVD,
@@ -615,7 +621,7 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
         # at a minimum the residual is orthogonal to every fitted column, kinematic and
         # nuisance (with the set-up parameters eliminated, the nuisance part is the inner
         # fit's own condition and the kinematic part the reduced gradient, which is exact).
-        # Measured at converged solutions: 1e-13 to 5e-10; a step-size stop (xtol) away
+        # Measured at converged solutions: 1e-13 to 4e-9; a step-size stop (xtol) away
         # from a minimum leaves far more, so 1e-6 separates the two with margin.
         cols = np.hstack([jk_fit, jn[:, fit_n]])
         nr = float(np.linalg.norm(r))
