@@ -425,7 +425,6 @@ class ObservationModel:
             # (|meas| + L, weighted); of the residual norm: the norm of those
             rnd = np.finfo(float).eps * float(np.linalg.norm((np.abs(meas) + b.bar_length_mm)
                                                               * w))
-            floor = 1e3 * rnd
 
             def resid(c, pb=pb, meas=meas, w=w, b=b):
                 d = pb - c[:, None]
@@ -440,12 +439,11 @@ class ObservationModel:
                 jb = (-(d / r).T)[:, local] * w[:, None]      # d predicted / d c
                 u, s, vt = np.linalg.svd(jb, full_matrices=False)
                 g = u.T @ res
-                # stationary: zero residual (to rounding), residual orthogonal to the
-                # columns (cosine gtol), or a gradient U^T r at its own rounding level
-                # (||U^T dr|| <= ||dr|| ~ rnd; 10 for margin)
+                # stationary: residual orthogonal to the columns (cosine gtol), or a
+                # gradient U^T r at its own rounding level (||U^T dr|| <= ||dr|| ~ rnd;
+                # 10 for margin), which includes a residual zero to rounding
                 gg = float(g @ g)
-                if (np.sqrt(cost) <= floor or np.sqrt(gg) <= gtol * np.sqrt(cost)
-                        or np.sqrt(gg) <= 10.0 * rnd):
+                if np.sqrt(gg) <= gtol * np.sqrt(cost) or np.sqrt(gg) <= 10.0 * rnd:
                     why = ""
                     break
                 keep = s > s[0] * local.size * np.finfo(float).eps
