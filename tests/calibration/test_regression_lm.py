@@ -76,8 +76,10 @@ def test_lm_never_ends_worse_than_the_start(epson, paper_base, column):
     assert res.residual_rms_after_mm <= res.residual_rms_before_mm
     # the reported "after" is the residual of the returned parameters
     assert _recomputed_rms(obs, res) == pytest.approx(res.residual_rms_after_mm, rel=1e-12)
-    if res.converged:
-        assert res.residual_rms_after_mm <= res.residual_rms_before_mm
+    # a result not reported as converged says why
+    assert res.converged or any(w in res.message for w in (
+        "did not converge", "not a stationary point", "returned the start",
+        "function evaluations"))
 
 
 def _dbb_true(epson):
@@ -169,5 +171,5 @@ def test_virtual_cell_motor_joints_reproduction(monkeypatch):
     fix; now 0.179 -> 0.028 mm."""
     res = _virtual_cell_calibration(monkeypatch)
     assert res.residual_rms_after_mm <= res.residual_rms_before_mm
-    if res.converged:
-        assert res.residual_rms_after_mm < 0.5 * res.residual_rms_before_mm
+    assert res.converged
+    assert res.residual_rms_after_mm < 0.5 * res.residual_rms_before_mm
