@@ -41,6 +41,15 @@ def _suggest(key: str, allowed: set[str]) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
+def _refuse_unknown(table: dict, allowed: set[str], prefix: str) -> None:
+    """InputError ``prefix 'key' (did you mean ...?); allowed: ...`` for a key not allowed."""
+    unknown = set(table) - allowed
+    if unknown:
+        k = sorted(unknown)[0]
+        raise InputError(f"{prefix} {k!r}{_suggest(k, allowed)}; "
+                         f"allowed: {', '.join(sorted(allowed))}")
+
+
 def _number(value, where: str, src: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise InputError(f"{src}: {where} must be a number, got {value!r}; write e.g. 0.0")
@@ -57,11 +66,7 @@ def _vector(value, n: int, where: str, src: str) -> list[float]:
 
 def robot_from_dict(doc: dict, src: str = "<robot>") -> RobotModel:
     """Build a model from a parsed robot file, validating every key (InputError on fault)."""
-    unknown = set(doc) - TOP_KEYS
-    if unknown:
-        k = sorted(unknown)[0]
-        raise InputError(f"{src}: unknown top-level key {k!r}{_suggest(k, TOP_KEYS)}; "
-                         f"allowed keys: {', '.join(sorted(TOP_KEYS))}")
+    _refuse_unknown(doc, TOP_KEYS, f"{src}: unknown top-level key")
     if "angle_unit" not in doc:
         raise InputError(f'{src}: missing angle_unit; add angle_unit = "deg" (or "rad") at the '
                          "top of the file (lengths are always mm)")
@@ -78,11 +83,7 @@ def robot_from_dict(doc: dict, src: str = "<robot>") -> RobotModel:
         where = f"joint {i}"
         if not isinstance(jd, dict):
             raise InputError(f"{src}: {where} must be a [[joints]] table")
-        unknown = set(jd) - JOINT_KEYS
-        if unknown:
-            k = sorted(unknown)[0]
-            raise InputError(f"{src}: {where}: unknown key {k!r}{_suggest(k, JOINT_KEYS)}; "
-                             f"allowed: {', '.join(sorted(JOINT_KEYS))}")
+        _refuse_unknown(jd, JOINT_KEYS, f"{src}: {where}: unknown key")
         conv = jd.get("convention")
         if conv not in ("dh", "mdh"):
             raise InputError(f'{src}: {where}: convention = {conv!r}; write convention = "dh" '
@@ -124,11 +125,7 @@ def robot_from_dict(doc: dict, src: str = "<robot>") -> RobotModel:
         fd = doc.get(label, {})
         if not isinstance(fd, dict):
             raise InputError(f"{src}: [{label}] must be a table with xyz and rpy")
-        unknown = set(fd) - FRAME_KEYS
-        if unknown:
-            k = sorted(unknown)[0]
-            raise InputError(f"{src}: [{label}]: unknown key {k!r}{_suggest(k, FRAME_KEYS)}; "
-                             "allowed: xyz, rpy")
+        _refuse_unknown(fd, FRAME_KEYS, f"{src}: [{label}]: unknown key")
         xyz = _vector(fd.get("xyz", [0.0, 0.0, 0.0]), 3, f"{label}.xyz", src)
         rpy = [to_rad(v) for v in _vector(fd.get("rpy", [0.0, 0.0, 0.0]), 3, f"{label}.rpy", src)]
         frames[label] = np.array(xyz + rpy)
