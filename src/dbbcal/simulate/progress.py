@@ -7,6 +7,7 @@ CI) it prints one line per step instead, so logs stay readable.
 from __future__ import annotations
 
 import contextlib
+import sys
 from collections.abc import Callable, Iterator
 
 import click
@@ -18,7 +19,7 @@ def progress_callback(label: str, quiet: bool) -> Iterator[Callable[[str, int, i
     if quiet:
         yield lambda *_: None
         return
-    stream = click.get_text_stream("stderr")
+    stream = sys.stderr  # click.get_text_stream is deprecated from click 8.5
     tty = stream.isatty()
     state: dict = {}
     try:
