@@ -112,15 +112,9 @@ def read_positioning_csv(path: str | os.PathLike) -> PositioningData:
     """
     import difflib
 
-    p = Path(path)
-    src = str(p)
-    try:
-        lines = p.read_text(encoding="utf-8-sig").splitlines()
-    except FileNotFoundError:
-        raise InputError(f"{src}: no such file; check the path.") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{src}: cannot be read as UTF-8 text ({exc}).") from None
-    body = [(k + 1, s.strip()) for k, s in enumerate(lines) if s.strip() and s.lstrip()[0] != "#"]
+    from dbbcal.fileio import read_data_lines
+
+    src, body = read_data_lines(path)
     if not body:
         raise InputError(f"{src}: empty; expected a header row '{','.join(_COLUMNS)}'.")
     hline, htext = body[0]
