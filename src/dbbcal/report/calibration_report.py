@@ -418,7 +418,7 @@ def write_calibration_report(
     -------
     ``{label: path}`` of every file written.
     """
-    from dbbcal.fileio import atomic_write_text, prepare_output_dir
+    from dbbcal.fileio import prepare_output_dir
     from dbbcal.report import figures as F
 
     wrap = progress or (lambda it, label: it)
@@ -580,6 +580,13 @@ def write_calibration_report(
     if campaign.lines:
         _lines_section(rep, campaign, figdir, written)
 
+    return _finish(out, rep, res, written)
+
+
+def _finish(out: Path, rep, res: dict, written: dict[str, Path]) -> dict[str, Path]:
+    """List the files in ``res["files"]``, then write results.json and report.html."""
+    from dbbcal.fileio import atomic_write_text
+
     files = {k: str(v.relative_to(out)) for k, v in written.items()}
     files.update({"report.html": "report.html", "results.json": "results.json"})
     res["files"] = files
@@ -602,7 +609,7 @@ def write_failure_report(
     ``results.json`` (``status`` with the reason, the ``identifiability`` analysis when
     there is one) and ``report.html`` with the identifiability section and the reason.
     No calibrated robot is written."""
-    from dbbcal.fileio import atomic_write_text, prepare_output_dir
+    from dbbcal.fileio import prepare_output_dir
 
     out = prepare_output_dir(out_dir, force)
     figdir = out / "figures"
@@ -626,9 +633,4 @@ def write_failure_report(
         _identifiability_section(rep, ident, campaign.robot, figdir, written)
     if campaign.lines:
         _lines_section(rep, campaign, figdir, written)
-    files = {k: str(v.relative_to(out)) for k, v in written.items()}
-    files.update({"report.html": "report.html", "results.json": "results.json"})
-    res["files"] = files
-    written["results.json"] = atomic_write_text(out / "results.json", results_json_text(res))
-    written["report.html"] = rep.write(out / "report.html", force=True)
-    return written
+    return _finish(out, rep, res, written)
