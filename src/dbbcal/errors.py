@@ -1,7 +1,7 @@
 """Exception types shared by the whole package.
 
 Every error a user can act on derives from :class:`DbbcalError` and carries the
-process exit code the command line uses for it (see DESIGN.md):
+process exit code the command line uses for it (see docs/formats.md, "Exit codes"):
 
 * ``InputError`` (exit 2): a file or argument is wrong. The message names the file,
   the row/key/field and what to do about it.

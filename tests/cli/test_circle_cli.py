@@ -1,4 +1,4 @@
-"""``dbbcal circle evaluate``: JSON keys of DESIGN.md, human output, plots, bad input."""
+"""``dbbcal circle evaluate``: JSON keys of docs/formats.md, human output, plots, bad input."""
 
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ def test_reproduce_prints_paper_beside_ours(tmp_path):
     assert d["fig5"][-1]["eps"] is None and d["fig5"][-1]["iterations_to_nm"] <= 5
     for lv in ("A1-1", "A1-2", "A1-3", "A2-1", "A2-2", "A2-3"):
         rad, deg = runs[lv, "rad"], runs[lv, "deg"]
-        # PAPER_NOTES section 3: only the radian reading reaches the published start
+        # docs/paper.md section 3: only the radian reading reaches the published start
         assert abs(rad["mean_modulus_start_mm"] / rad["paper_start_mm"] - 1) < 0.15, lv
         assert deg["mean_modulus_start_mm"] < 0.3 * deg["paper_start_mm"], lv
         assert deg["iterations_to_nm"] is not None and deg["iterations_to_nm"] <= 5, lv

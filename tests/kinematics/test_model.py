@@ -23,7 +23,7 @@ def test_epson_is_table1_read_as_dh_with_hayati_beta():
                                  "beta2"]
     assert len([n for n in m.param_names if not n.startswith(("base", "tool"))]) == 24
     t0 = m.fk(np.zeros(6))
-    # PAPER_NOTES section 2: tool-ball centre at (0, 650.13, 720) mm, tool axis along +y
+    # docs/paper.md section 2: tool-ball centre at (0, 650.13, 720) mm, tool axis along +y
     np.testing.assert_allclose(t0[:3, 3], [0.0, 650.13, 720.0], atol=1e-9)
     np.testing.assert_allclose(t0[:3, 2], [0.0, 1.0, 0.0], atol=1e-12)
 

@@ -127,7 +127,7 @@ class IdentifiabilityResult:
     kinds: dict[str, int] = field(default_factory=dict)
 
     def to_json_dict(self) -> dict:
-        """The DESIGN.md keys (``rank``, ``identifiable``, ``unidentifiable``,
+        """The keys of docs/formats.md (``rank``, ``identifiable``, ``unidentifiable``,
         ``condition_number``, ``nuisance``) plus the details."""
         return {
             "rank": int(self.rank),

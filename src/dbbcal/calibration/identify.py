@@ -4,7 +4,7 @@ Both solvers work on an :class:`~dbbcal.calibration.observations.ObservationMode
 residuals ``S = measured - predicted`` and the model Jacobian ``J`` (``J eta = S``).
 
 **The paper's method** (``method="paper"``), section 2.3 of the paper with its errata
-(PAPER_NOTES section 3). Each iteration:
+(docs/paper.md section 3). Each iteration:
 
 1. evaluate S and J at the current model; scale the columns (angles times 1/L_c, then
    unit norm) and drop the zero columns;
@@ -181,7 +181,7 @@ class CalibrationResult:
         return out
 
     def to_json_dict(self) -> dict:
-        """DESIGN.md's ``results.json`` keys plus details."""
+        """The ``results.json`` keys of docs/formats.md plus details."""
         params = {}
         for i, n in enumerate(self.param_names):
             params[n] = {

@@ -6,7 +6,7 @@
   (tool pointing straight down) and :data:`PAPER_START_DEG` (the bar starts along -y).
 * :func:`paper_error_levels`: Tables 2-3 (A1-1..3, A2-1..3); the tables label the angle
   errors in degrees, but the magnitudes of Fig. 5 are only reached when the values are
-  applied as radians (PAPER_NOTES section 3), so both readings are offered.
+  applied as radians (docs/paper.md section 3), so both readings are offered.
 * :func:`paper_error_deltas`: one level applied to every joint parameter of a model.
 * :func:`paper_campaign`: the 30 circles with nominal joint commands, and optionally the
   noise-free data a given "true" robot would produce (for tests, benchmarks, docs).

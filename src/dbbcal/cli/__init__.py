@@ -4,7 +4,7 @@ The CLI only wires: every verb lives in its own module of this package and calls
 library. Verbs are imported lazily (only the one that runs), so a slow import in one
 verb does not slow the others down, and ``dbbcal --help`` stays fast.
 
-Exit codes (DESIGN.md): 0 success, 1 the computation failed, 2 bad input.
+Exit codes (docs/formats.md): 0 success, 1 the computation failed, 2 bad input.
 """
 
 from __future__ import annotations

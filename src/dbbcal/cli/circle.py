@@ -40,7 +40,8 @@ def _parse_centre(text: str | None):
     required=True,
     help="Nominal (calibrated) bar length in mm; radius = length + deviation.",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON (DESIGN.md keys).")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the figures as JSON (keys: docs/formats.md).")
 @click.option(
     "--plot",
     "plot_path",

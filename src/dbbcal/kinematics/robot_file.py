@@ -1,6 +1,6 @@
 """Robot files (TOML): strict reading with messages that name file, joint and fix; exact writing.
 
-Format (DESIGN.md)::
+Format (docs/formats.md)::
 
     name = "EPSON C4-A901"
     angle_unit = "deg"          # or "rad"; lengths are mm

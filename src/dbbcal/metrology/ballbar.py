@@ -2,7 +2,7 @@
 
 A DBB measures one number per sample: the distance between the centres of the tool
 ball and the centre ball, reported as a deviation from the calibrated nominal length
-(PAPER_NOTES section 4)::
+(docs/paper.md section 4)::
 
     reading_k = (|p_k - c| - L) * (1 + scale_error) + noise_k,   quantised to the resolution
 

@@ -112,7 +112,7 @@ class CircleFit:
         return self.r_max_mm - self.r_min_mm
 
     def to_dict(self) -> dict:
-        """The JSON form of DESIGN.md: ``centre_mm`` [u, v], ``radius_mm``, ``roundness_mm``."""
+        """JSON form (docs/formats.md): ``centre_mm`` [u, v], ``radius_mm``, ``roundness_mm``."""
         return {
             "centre_mm": [float(self.centre_mm[0]), float(self.centre_mm[1])],
             "radius_mm": float(self.radius_mm),
@@ -278,7 +278,7 @@ def lsc_equal_spacing(angle_rad, radius_mm) -> CircleFit:
     """Closed-form limacon least-squares circle, for equally spaced angles only.
 
     ``a = (2/N) sum r_i cos t_i``, ``b = (2/N) sum r_i sin t_i``, ``R0 = mean(r)``
-    (PAPER_NOTES section 6). It agrees with :func:`lsc` to second order in the
+    (docs/paper.md section 6). It agrees with :func:`lsc` to second order in the
     eccentricity over the radius; it is here as an independent check.
 
     Raises

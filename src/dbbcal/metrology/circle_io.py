@@ -1,4 +1,4 @@
-"""Circle-test data (the circle CSV of DESIGN.md): read, validate, write.
+"""Circle-test data (the circle CSV of docs/formats.md): read, validate, write.
 
 File format
 -----------
@@ -47,7 +47,7 @@ __all__ = [
 ]
 
 DEFAULT_RANGE_MM = 1.0
-"""Default DBB measuring range, +-mm (PAPER_NOTES section 4)."""
+"""Default DBB measuring range, +-mm (docs/paper.md section 4)."""
 
 _FIXED_COLUMNS = ("time_s", "angle_deg", "deviation_mm", "x_mm", "y_mm", "z_mm")
 _Q_RE = re.compile(r"^q([1-9][0-9]*)$")

@@ -46,7 +46,7 @@ class CircleEvaluation:
         return self.fits["re"].roundness_mm
 
     def to_dict(self) -> dict:
-        """JSON form with the keys of DESIGN.md (plus ``G_mzc_mm``, ``nominal_radius_mm``)."""
+        """JSON form with the keys of docs/formats.md (plus ``G_mzc_mm``, ``nominal_radius_mm``)."""
 
         def fit(name):
             f = self.fits.get(name)

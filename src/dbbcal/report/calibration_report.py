@@ -396,7 +396,7 @@ def write_calibration_report(
     """Write the calibration report folder of ``result`` (a
     :class:`~dbbcal.calibration.identify.CalibrationResult`) on ``campaign``.
 
-    Files: ``results.json`` (``result.to_json_dict()``: DESIGN.md keys; plus ``circles``
+    Files: ``results.json`` (``result.to_json_dict()``, docs/formats.md; plus ``circles``
     (per circle: RE measured before, RE predicted after, residual RMS, identified centre),
     ``summary``, ``status``, ``files`` and the entries of ``extra``),
     ``calibrated_robot.toml``, ``report.html`` and ``figures/*.png``.

@@ -1,7 +1,7 @@
 """Verification of a calibration from measurements: circle tests and interferometer runs
 before and after compensation, their figures, and the verification report.
 
-Inputs are the files a cell produces: circle CSVs (DESIGN.md format), interferometer CSVs
+Inputs are the files a cell produces: circle CSVs (docs/formats.md), interferometer CSVs
 (:mod:`dbbcal.metrology.interferometer` format) or campaign TOML files (whose circles and
 ``[[line]]`` tables are expanded). The kind of a CSV is recognised from its header row
 (``angle_deg`` -> circle test, ``target_mm`` -> interferometer).

@@ -24,7 +24,7 @@ A joint command goes through the drive chain in this order (all per joint, radia
    random joint error per stop.
 
 Default values (EPSON C4-class arm with strain-wave gears) and their sources are in
-:func:`default_effects` and ``docs/virtual-cell.md``; PAPER_NOTES section 5 gives the
+:func:`default_effects` and ``docs/virtual-cell.md``; docs/paper.md section 5 gives the
 public figures (transmission accuracy 1-2 arcmin, lost motion 1-3 arcmin, repeatability
 +-0.1 arcmin on the gear; a robot repeatability of about +-0.02-0.03 mm).
 """
@@ -383,7 +383,7 @@ def default_effects() -> NonGeometric:
     * encoder: 17-bit motor encoders, gear ratio 100 (output step 0.48 urad);
     * transmission error: 0.4 / 0.25 arcmin at 1x / 2x per output turn and 0.08 arcmin
       at the wave-generator harmonic (peak-to-peak up to 1.5 arcmin, inside the 1-2
-      arcmin public figure for strain-wave gears, PAPER_NOTES section 5);
+      arcmin public figure for strain-wave gears, docs/paper.md section 5);
     * lost motion 0.75 arcmin on joints 1-3 and 1.0 arcmin on the wrist (the public
       figure, 1-3 arcmin, is the gear's hysteresis at rated torque; under position
       control at the low torques of a DBB test less of it shows);

@@ -201,7 +201,7 @@ def _summary(planes: Sequence[PlaneResult]) -> dict:
 
 @dataclass
 class ExperimentResult:
-    """What :func:`run_experiment` measured; ``to_json_dict`` gives DESIGN.md's keys."""
+    """What :func:`run_experiment` measured; ``to_json_dict`` gives the keys of docs/formats.md."""
 
     config: ExperimentConfig
     errors: dict[str, float]
@@ -240,7 +240,7 @@ class ExperimentResult:
         return out
 
     def to_json_dict(self) -> dict:
-        """DESIGN.md's ``results.json`` of ``dbbcal demo`` (plus extra keys)."""
+        """The ``results.json`` of ``dbbcal demo`` (docs/formats.md) (plus extra keys)."""
         cal = self.calibration
         out = {
             "planes": [p.to_json_dict() for p in self.planes],

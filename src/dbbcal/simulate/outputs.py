@@ -76,7 +76,7 @@ def _rows_side_by_side(ours: dict, paper: dict, keys) -> list[list]:
 def write_experiment_outputs(result: ExperimentResult, out_dir: str | os.PathLike, *,
                              title: str = "dbbcal demo: the paper's experiment on a virtual cell",
                              extra_json: dict | None = None) -> dict[str, Path]:
-    """Write ``results.json`` (DESIGN.md keys), the figures and ``report.html``.
+    """Write ``results.json`` (the keys of docs/formats.md), the figures and ``report.html``.
 
     ``out_dir`` must exist (see :func:`dbbcal.fileio.prepare_output_dir`). Returns the
     paths written, by key.

@@ -5,7 +5,7 @@ joint parameter of the EPSON model, noise-free ``xy`` data on the 30 circles of 
 the paper's iterative least squares; the mean error modulus ``|(dx, dy)|`` of the
 end-effector per iteration. Tables 2-3 print the angle errors in degrees, but only the
 reading in radians gives the published starting values (2.18 / 21.87 mm); both readings
-are computed (PAPER_NOTES section 3).
+are computed (docs/paper.md section 3).
 
 Per iteration the solver reports ``||S||`` (the norm of the stacked dx, dy residuals), so
 the curves show the RMS error modulus ``||S|| / sqrt(points)``; the starting mean modulus
