@@ -1,0 +1,193 @@
+"""The import graph of ``src/dbbcal`` follows the layers of the data flow:
+
+    errors, fileio, presets -> kinematics, metrology -> calibration -> workflow
+        -> report (renders given results), simulate (uses the workflow) -> cli (wiring)
+
+Every import counts, also the lazy ones inside functions (read with :mod:`ast`, nothing is
+imported). Rules whose code does not obey them yet keep the list of today's offenders:
+a rule then fails on any *new* offender and is marked xfail (non-strict) while known ones
+remain; once the list is empty in the code the rule simply passes (and fails on the next
+offender). Remove an entry from a KNOWN_* list when its move has landed.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import importlib
+import inspect
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+PKG = SRC / "dbbcal"
+MAX_LINES = 500
+
+LAYER = {"errors": 0, "fileio": 0, "presets": 0, "kinematics": 1, "metrology": 1,
+         "calibration": 2, "workflow": 3, "api": 3, "report": 4, "simulate": 4, "cli": 5,
+         "__main__": 6}
+"""Layer of each top-level part of the package: a module may import its own layer and
+the layers below, never above."""
+
+RENDERERS = {"dbbcal.metrology.polar_plot"}
+"""Modules outside report/ that only draw (report/ may use them)."""
+CLI_SHARED = {"dbbcal.cli", "dbbcal.cli.common", "dbbcal.cli._common", "dbbcal.cli.options",
+              "dbbcal.cli.output"}
+"""The cli modules every verb may import (shared wiring); a verb imports no other verb."""
+
+KNOWN_REPORT_COMPUTES = {
+    ("dbbcal.report.calibration_report", "dbbcal.calibration.observations.ObservationModel"),
+    ("dbbcal.report.calibration_report",
+     "dbbcal.calibration.observations.blocks_from_campaign"),
+    ("dbbcal.report.calibration_report", "dbbcal.metrology.circle.lsc"),
+    ("dbbcal.report.calibration_report", "dbbcal.metrology.circle_io.plane_axes"),
+    ("dbbcal.report.calibration_report", "dbbcal.metrology.interferometer.iso230_2"),
+    ("dbbcal.report.calibration_report", "dbbcal.metrology.interferometer.paper_range_std"),
+    ("dbbcal.report.verification", "dbbcal.calibration.campaign.read_campaign"),
+    ("dbbcal.report.verification", "dbbcal.metrology.circle_io.read_circle_csv"),
+    ("dbbcal.report.verification", "dbbcal.metrology.evaluation.evaluate_circle"),
+    ("dbbcal.report.verification", "dbbcal.metrology.interferometer.iso230_2"),
+    ("dbbcal.report.verification", "dbbcal.metrology.interferometer.paper_range_std"),
+    ("dbbcal.report.verification", "dbbcal.metrology.interferometer.read_positioning_csv"),
+}
+"""report/ computing (residuals, circle fits, ISO 230-2) or reading files itself, as of
+the first version: issue 13's report work moves it to the workflow."""
+KNOWN_SIMULATE_REPORT = {("dbbcal.simulate.outputs", "dbbcal.report"),
+                         ("dbbcal.simulate.outputs", "dbbcal.report.html")}
+KNOWN_CLI_SIBLINGS = {("dbbcal.cli.calibrate", "dbbcal.cli.verify"),
+                      ("dbbcal.cli.compensate", "dbbcal.cli.verify"),
+                      ("dbbcal.cli.demo", "dbbcal.cli.simulate")}
+KNOWN_LONG = {"dbbcal/calibration/campaign.py", "dbbcal/calibration/identify.py",
+              "dbbcal/calibration/observations.py", "dbbcal/metrology/circle.py",
+              "dbbcal/metrology/circle_io.py", "dbbcal/report/calibration_report.py",
+              "dbbcal/report/figures.py"}
+
+
+def _module_name(path: Path, src: Path = SRC) -> str:
+    parts = list(path.relative_to(src).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _imports(path: Path, src: Path = SRC) -> list[tuple[str, str | None]]:
+    """``(module, name)`` of every dbbcal import of a file (name None for ``import m``)."""
+    mod = _module_name(path, src)
+    package = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out += [(a.name, None) for a in node.names if a.name.split(".")[0] == "dbbcal"]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[:len(package) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.split(".")[0] == "dbbcal":
+                out += [(target, a.name) for a in node.names]
+    return out
+
+
+def _graph() -> dict[str, list[tuple[str, str | None]]]:
+    return {_module_name(p): _imports(p) for p in sorted(PKG.rglob("*.py"))}
+
+
+def _part(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else None
+
+
+def _is_module(target: str, name: str) -> bool:
+    try:
+        importlib.import_module(f"{target}.{name}")
+    except ImportError:
+        return False
+    return True
+
+
+def _is_result_type(target: str, name: str) -> bool:
+    """A data or result type (a dataclass, an exception or warning): report/ may import
+    these to read the results it renders; functions, models and modules are computation."""
+    obj = getattr(importlib.import_module(target), name, None)
+    return inspect.isclass(obj) and (dataclasses.is_dataclass(obj)
+                                     or issubclass(obj, Exception | Warning))
+
+
+def _ratchet(found: set, known: set, rule: str) -> None:
+    new = sorted(found - known)
+    assert not new, f"{rule}: new offender(s) {new}"
+    if found:
+        pytest.xfail(f"{rule}: {len(found)} known offender(s) remain: {sorted(found)}")
+
+
+def test_lower_layers_do_not_import_higher_ones():
+    bad = []
+    for mod, imports in _graph().items():
+        own = LAYER.get(_part(mod) or "", None)
+        if own is None:
+            continue
+        for target, _ in imports:
+            part = _part(target)
+            if part is not None and LAYER.get(part, 0) > own:
+                bad.append(f"{mod} -> {target}")
+    assert not bad, "imports against the layers:\n" + "\n".join(sorted(set(bad)))
+
+
+def test_report_imports_no_computation():
+    found = set()
+    for mod, imports in _graph().items():
+        if _part(mod) != "report":
+            continue
+        for target, name in imports:
+            if _part(target) not in ("calibration", "metrology", "simulate", "workflow"):
+                continue
+            if target in RENDERERS:
+                continue
+            if name is None or _is_module(target, name):
+                found.add((mod, target if name is None else f"{target}.{name}"))
+            elif not _is_result_type(target, name):
+                found.add((mod, f"{target}.{name}"))
+    _ratchet(found, KNOWN_REPORT_COMPUTES, "report/ imports computation")
+
+
+def test_simulate_does_not_import_report():
+    found = {(mod, target) for mod, imports in _graph().items() if _part(mod) == "simulate"
+             for target, _ in imports if _part(target) == "report"}
+    _ratchet(found, KNOWN_SIMULATE_REPORT, "simulate imports report")
+
+
+def test_cli_verbs_import_no_other_verb():
+    found = set()
+    for mod, imports in _graph().items():
+        if _part(mod) != "cli" or mod in CLI_SHARED:
+            continue
+        for target, name in imports:
+            full = target if name is None or not _is_module(target, name) else f"{target}.{name}"
+            if _part(full) == "cli" and full != mod and full not in CLI_SHARED:
+                found.add((mod, full))
+    _ratchet(found, KNOWN_CLI_SIBLINGS, "a cli verb imports another verb")
+
+
+def test_no_module_over_500_lines():
+    found = set()
+    for p in sorted(PKG.rglob("*.py")):
+        if len(p.read_text(encoding="utf-8").splitlines()) > MAX_LINES:
+            found.add(p.relative_to(SRC).as_posix())
+    _ratchet(found, KNOWN_LONG, f"modules over {MAX_LINES} lines")
+
+
+def test_the_graph_sees_lazy_and_relative_imports(tmp_path):
+    """The reader finds imports inside functions and resolves relative ones (so the rules
+    above can fail)."""
+    pkg = tmp_path / "dbbcal" / "report"
+    pkg.mkdir(parents=True)
+    f = pkg / "x.py"
+    f.write_text("def f():\n    from dbbcal.calibration.identify import identify\n"
+                 "    from . import figures\n    import dbbcal.simulate.robot\n")
+    assert _imports(f, tmp_path) == [("dbbcal.calibration.identify", "identify"),
+                                     ("dbbcal.report", "figures"),
+                                     ("dbbcal.simulate.robot", None)]
+    assert not _is_result_type("dbbcal.calibration.identify", "identify")
+    assert _is_result_type("dbbcal.calibration.identify", "CalibrationResult")
