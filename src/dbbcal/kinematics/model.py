@@ -28,9 +28,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
+from dbbcal.kinematics.metadata import EMPTY_METADATA, freeze_metadata, thaw_metadata
 from dbbcal.kinematics.transforms import rot, trans
 
 CONVENTIONS = ("dh", "hayati", "mdh")
@@ -121,6 +123,13 @@ class RobotModel:
         Six numbers ``[x, y, z, rx, ry, rz]`` (mm, rad): ``Trans(x,y,z) Rz(rz) Ry(ry) Rx(rx)``.
     name, source:
         Free text kept in the robot file (``source`` says where the numbers come from).
+    metadata:
+        Optional read-only mapping (the robot TOML's ``[calibration]`` table): what the
+        model was identified from, where it is valid. Validated and frozen by
+        :func:`dbbcal.kinematics.metadata.freeze_metadata` (tables become read-only
+        mappings, arrays tuples); empty when absent. :meth:`with_params`,
+        :meth:`perturbed` and :meth:`with_tool` keep it. Like ``name`` and ``source`` it
+        is not part of equality: two models are equal when their kinematics are.
     """
 
     joints: tuple[Joint, ...]
@@ -129,9 +138,11 @@ class RobotModel:
     name: str = "robot"
     source: str = ""
     angle_unit: str = "deg"
+    metadata: Mapping[str, Any] = field(default_factory=lambda: EMPTY_METADATA)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "joints", tuple(self.joints))
+        object.__setattr__(self, "metadata", freeze_metadata(self.metadata, "metadata"))
         if not self.joints:
             raise ValueError("a robot needs at least one joint")
         for label, value in (("base", self.base), ("tool", self.tool)):
@@ -213,7 +224,8 @@ class RobotModel:
                                 **kw))
         n = 4 * self.n_joints
         return RobotModel(tuple(joints), base=v[n:n + 6].copy(), tool=v[n + 6:n + 12].copy(),
-                          name=self.name, source=self.source, angle_unit=self.angle_unit)
+                          name=self.name, source=self.source, angle_unit=self.angle_unit,
+                          metadata=self.metadata)
 
     def perturbed(self, deltas: Mapping[str, float]) -> RobotModel:
         """A new model with ``deltas`` (``{name: delta}``, mm or rad) added to parameters."""
@@ -223,6 +235,16 @@ class RobotModel:
                 raise KeyError(f"unknown parameter {name!r}; known: {', '.join(self.param_names)}")
             v[self.param_index[name]] += float(delta)
         return self.with_params(v)
+
+    def with_metadata(self, metadata: Mapping[str, Any] | None) -> RobotModel:
+        """The same kinematics with ``metadata`` replacing the model's (None: empty)."""
+        return RobotModel(self.joints, base=self.base.copy(), tool=self.tool.copy(),
+                          name=self.name, source=self.source, angle_unit=self.angle_unit,
+                          metadata=metadata)
+
+    def metadata_dict(self) -> dict[str, Any]:
+        """A plain, mutable deep copy of :attr:`metadata` (dicts and lists)."""
+        return thaw_metadata(self.metadata)
 
     def with_tool(self, tool: Sequence[float]) -> RobotModel:
         """A new model with another tool transform ``[x, y, z, rx, ry, rz]`` (mm, rad)."""

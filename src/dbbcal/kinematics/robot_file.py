@@ -16,6 +16,11 @@ Format (DESIGN.md)::
     [tool]                      # optional; [base] likewise
     xyz = [0.0, 0.0, 0.0]
     rpy = [0.0, 0.0, 0.0]       # roll, pitch, yaw: Trans(xyz) Rz(yaw) Ry(pitch) Rx(roll)
+    [calibration]               # optional: RobotModel.metadata (provenance, validity domain)
+    method = "dbb"              # any keys; values str/int/float/bool, arrays, tables
+
+The ``[calibration]`` table is validated by ``dbbcal.kinematics.metadata.freeze_metadata``
+(no dates, no NaN/inf) and round-trips exactly.
 """
 
 from __future__ import annotations
@@ -29,9 +34,11 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.kinematics.metadata import freeze_metadata, thaw_metadata
 from dbbcal.kinematics.model import Joint, RobotModel
 
-TOP_KEYS = {"name", "angle_unit", "source", "description", "joints", "base", "tool"}
+TOP_KEYS = {"name", "angle_unit", "source", "description", "joints", "base", "tool",
+            "calibration"}
 JOINT_KEYS = {"convention", "type", "theta", "d", "a", "alpha", "beta", "limits", "name"}
 FRAME_KEYS = {"xyz", "rpy"}
 
@@ -132,9 +139,16 @@ def robot_from_dict(doc: dict, src: str = "<robot>") -> RobotModel:
     for key in ("name", "source", "description"):
         if key in doc and not isinstance(doc[key], str):
             raise InputError(f"{src}: {key} must be a string")
+    cal = doc.get("calibration")
+    if cal is not None and not isinstance(cal, dict):
+        raise InputError(f"{src}: calibration must be a [calibration] table, got {cal!r:.60}")
+    try:
+        metadata = freeze_metadata(cal, "calibration")
+    except ValueError as exc:
+        raise InputError(f"{src}: [calibration]: {exc}") from None
     return RobotModel(tuple(joints), base=frames["base"], tool=frames["tool"],
                       name=doc.get("name", Path(src).stem), source=doc.get("source", ""),
-                      angle_unit=unit)
+                      angle_unit=unit, metadata=metadata)
 
 
 def read_robot(path: str | os.PathLike) -> RobotModel:
@@ -205,6 +219,8 @@ def robot_to_dict(model: RobotModel) -> dict:
         if np.any(frame != 0.0):
             doc[label] = {"xyz": [float(v) for v in frame[:3]],
                           "rpy": [ang(v) for v in frame[3:]]}
+    if model.metadata:
+        doc["calibration"] = thaw_metadata(model.metadata)
     return doc
 
 
