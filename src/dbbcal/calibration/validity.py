@@ -1,0 +1,456 @@
+"""The validity domain of a calibration: what its campaign covered, and programs outside it.
+
+A model identified from ball-bar circles is checked only where the circles ran: in their
+planes, at their heights, over the area their tool-ball points swept, with the tool
+orientations and joint configurations used. Elsewhere the identified combinations may
+extrapolate badly (a horizontal-plane campaign says little about vertical motion).
+:func:`validity_domain` summarises a campaign as a :class:`ValidityDomain`;
+:func:`check_program` names every row of a joint program that leaves it.
+
+What a domain holds (all from the *commanded* tool-ball points and joints of the circles;
+interferometer lines are not included)
+------------------------------------------------------------------------------------------
+* per circle-plane kind (``xy``, ``yz``, ``zx``): the range of the plane-normal coordinate
+  (z for ``xy``, x for ``yz``, y for ``zx``) and the 2-D convex hull of the in-plane
+  coordinates (``xy``: (x, y); ``yz``: (y, z); ``zx``: (z, x)), mm, with vertices
+  dropped while the polygon moves inwards by at most 0.5 mm (1/20 of the default margin);
+* the distinct tool orientations ``[roll, pitch, yaw]`` deg;
+* the distinct bar lengths, mm (circle radii; recorded, not checked);
+* per joint the range of the joint commands, deg (mm for a prismatic joint).
+
+A program point is inside when, for at least one plane kind, its normal coordinate lies
+within the height range widened by ``height_margin_mm`` and its in-plane coordinates lie
+within ``extent_margin_mm`` of the hull; its tool orientation is within
+``tool_tolerance_deg`` (rotation angle) of a campaign orientation; and every joint lies
+within its campaign range widened by ``joint_margin_deg``. A program whose points span a
+plane (spread along its least principal direction at most ``height_margin_mm`` rms and
+along the second more than ``extent_margin_mm`` rms) is also checked as a whole: its plane
+normal must lie within ``plane_tolerance_deg`` of a campaign plane normal.
+
+Default margins and why: 10 mm in height and extent, a few per cent of the arm's link
+lengths, so a program run on the calibrated plane (or a few mm off it, as a centre ball is
+placed) is inside while a plane 90 mm higher is not; 5 deg in tool and plane orientation
+(a hand-taught tool is rarely set more precisely); 10 deg in joints. These are judgments,
+not derived bounds: a point inside is where the campaign tested the model, not a
+guarantee, and a point just outside is not known to be worse.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["PlaneCoverage", "ValidityDomain", "check_program", "validity_domain"]
+
+PLANE_AXES = {"xy": (0, 1, 2), "yz": (1, 2, 0), "zx": (2, 0, 1)}  # (u, v, normal) indices
+_AXIS = "xyz"
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class PlaneCoverage:
+    """What the circles of one plane kind covered.
+
+    ``plane`` ``"xy" | "yz" | "zx"``; ``height_mm`` (lo, hi) of the plane-normal
+    coordinate; ``hull_mm`` the convex hull of the in-plane coordinates (counter-clockwise
+    vertices (u, v), mm; fewer than 3 vertices when the points are collinear);
+    ``circles`` how many circles ran in this plane kind.
+    """
+
+    plane: str
+    height_mm: tuple[float, float]
+    hull_mm: tuple[tuple[float, float], ...]
+    circles: int = 0
+
+    @property
+    def normal_axis(self) -> str:
+        return _AXIS[PLANE_AXES[self.plane][2]]
+
+    def describe(self) -> str:
+        lo, hi = self.height_mm
+        u, v = (_AXIS[i] for i in PLANE_AXES[self.plane][:2])
+        hull = np.array(self.hull_mm)
+        span = (f" over {u} {hull[:, 0].min():.1f}..{hull[:, 0].max():.1f}, "
+                f"{v} {hull[:, 1].min():.1f}..{hull[:, 1].max():.1f} mm") if hull.size else ""
+        at = f"{lo:.1f} mm" if lo == hi else f"{lo:.1f}..{hi:.1f} mm"
+        return f"{self.plane} planes at {self.normal_axis} = {at}{span}"
+
+
+@dataclass(frozen=True)
+class ValidityDomain:
+    """What a campaign covered (see the module docstring); to/from a plain dict with
+    :meth:`to_dict` / :meth:`from_dict` (the model metadata's ``validity_domain`` table and
+    results.json)."""
+
+    planes: tuple[PlaneCoverage, ...]
+    tool_rpy_deg: tuple[tuple[float, float, float], ...]
+    bar_lengths_mm: tuple[float, ...]
+    joint_range: tuple[tuple[float, float], ...]
+    height_margin_mm: float = 10.0
+    extent_margin_mm: float = 10.0
+    tool_tolerance_deg: float = 5.0
+    plane_tolerance_deg: float = 5.0
+    joint_margin_deg: float = 10.0
+    prismatic: tuple[bool, ...] = field(default=())
+
+    def describe(self) -> str:
+        """One line naming the domain (for messages)."""
+        planes = "; ".join(p.describe() for p in self.planes)
+        tools = ", ".join("[" + ", ".join(f"{v:g}" for v in t) + "]" for t in self.tool_rpy_deg)
+        return (f"{planes} (+-{self.height_margin_mm:g} mm); tool rpy {tools} deg "
+                f"(+-{self.tool_tolerance_deg:g} deg)")
+
+    # ------------------------------------------------------------------ plain dict
+    def to_dict(self) -> dict:
+        """Plain dict of floats, strings and lists (TOML- and JSON-ready)."""
+        return {
+            "version": FORMAT_VERSION,
+            "planes": [{"plane": p.plane, "height_mm": [float(v) for v in p.height_mm],
+                        "hull_mm": [[float(a), float(b)] for a, b in p.hull_mm],
+                        "circles": int(p.circles)} for p in self.planes],
+            "tool_rpy_deg": [[float(v) for v in t] for t in self.tool_rpy_deg],
+            "bar_lengths_mm": [float(v) for v in self.bar_lengths_mm],
+            "joint_range": [[float(lo), float(hi)] for lo, hi in self.joint_range],
+            "prismatic": [bool(b) for b in self.prismatic],
+            "margins": {"height_mm": float(self.height_margin_mm),
+                        "extent_mm": float(self.extent_margin_mm),
+                        "tool_deg": float(self.tool_tolerance_deg),
+                        "plane_deg": float(self.plane_tolerance_deg),
+                        "joint_deg": float(self.joint_margin_deg)},
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Mapping, where: str = "validity_domain") -> ValidityDomain:
+        """Inverse of :meth:`to_dict`; ValueError naming the key for anything malformed."""
+        _mapping(doc, where)
+        known = {"version", "planes", "tool_rpy_deg", "bar_lengths_mm", "joint_range",
+                 "prismatic", "margins"}
+        extra = sorted(set(doc) - known)
+        if extra:
+            raise ValueError(f"{where}: unknown key {extra[0]!r}; known: "
+                             f"{', '.join(sorted(known))}")
+        version = doc.get("version")
+        if version != FORMAT_VERSION:
+            raise ValueError(f"{where}.version = {version!r}; this dbbcal reads version "
+                             f"{FORMAT_VERSION}")
+        planes = []
+        for i, pd in enumerate(_seq(doc.get("planes"), f"{where}.planes")):
+            w = f"{where}.planes[{i}]"
+            _mapping(pd, w)
+            plane = pd.get("plane")
+            if plane not in PLANE_AXES:
+                raise ValueError(f"{w}.plane = {plane!r}; use one of {sorted(PLANE_AXES)}")
+            lo, hi = _numbers(pd.get("height_mm"), 2, f"{w}.height_mm")
+            if not lo <= hi:
+                raise ValueError(f"{w}.height_mm = [{lo}, {hi}]: lower above upper")
+            hull = tuple(tuple(_numbers(v, 2, f"{w}.hull_mm[{k}]"))
+                         for k, v in enumerate(_seq(pd.get("hull_mm"), f"{w}.hull_mm")))
+            if not hull:
+                raise ValueError(f"{w}.hull_mm: empty; a plane needs at least one point")
+            circles = pd.get("circles", 0)
+            if isinstance(circles, bool) or not isinstance(circles, int) or circles < 0:
+                raise ValueError(f"{w}.circles = {circles!r}; a count >= 0")
+            planes.append(PlaneCoverage(plane, (lo, hi), hull, circles))
+        if not planes:
+            raise ValueError(f"{where}.planes: empty; a domain needs at least one plane")
+        tools = tuple(tuple(_numbers(v, 3, f"{where}.tool_rpy_deg[{k}]"))
+                      for k, v in enumerate(_seq(doc.get("tool_rpy_deg"),
+                                                 f"{where}.tool_rpy_deg")))
+        if not tools:
+            raise ValueError(f"{where}.tool_rpy_deg: empty; give the campaign's orientations")
+        bars = tuple(_numbers(doc.get("bar_lengths_mm", []), None, f"{where}.bar_lengths_mm"))
+        joints = tuple(tuple(_numbers(v, 2, f"{where}.joint_range[{k}]"))
+                       for k, v in enumerate(_seq(doc.get("joint_range", []),
+                                                  f"{where}.joint_range")))
+        for k, (lo, hi) in enumerate(joints):
+            if not lo <= hi:
+                raise ValueError(f"{where}.joint_range[{k}] = [{lo}, {hi}]: lower above upper")
+        prism = doc.get("prismatic", [False] * len(joints))
+        if (not isinstance(prism, Sequence) or len(prism) != len(joints)
+                or not all(isinstance(b, bool) for b in prism)):
+            raise ValueError(f"{where}.prismatic: {len(joints)} booleans, one per joint")
+        margins = doc.get("margins", {})
+        _mapping(margins, f"{where}.margins")
+        names = {"height_mm": "height_margin_mm", "extent_mm": "extent_margin_mm",
+                 "tool_deg": "tool_tolerance_deg", "plane_deg": "plane_tolerance_deg",
+                 "joint_deg": "joint_margin_deg"}
+        extra = sorted(set(margins) - set(names))
+        if extra:
+            raise ValueError(f"{where}.margins: unknown key {extra[0]!r}; known: "
+                             f"{', '.join(names)}")
+        kw = {}
+        for key, attr in names.items():
+            if key in margins:
+                (v,) = _numbers([margins[key]], 1, f"{where}.margins.{key}")
+                if v < 0:
+                    raise ValueError(f"{where}.margins.{key} = {v}: must be >= 0")
+                kw[attr] = v
+        return cls(planes=tuple(planes), tool_rpy_deg=tools, bar_lengths_mm=bars,
+                   joint_range=joints, prismatic=tuple(prism), **kw)
+
+
+def _mapping(v, where: str) -> None:
+    if not isinstance(v, Mapping):
+        raise ValueError(f"{where} must be a table, got {type(v).__name__}")
+
+
+def _seq(v, where: str) -> Sequence:
+    if isinstance(v, str) or not isinstance(v, Sequence):
+        raise ValueError(f"{where} must be an array, got {v!r:.60}")
+    return v
+
+
+def _numbers(v, n: int | None, where: str) -> list[float]:
+    v = _seq(v, where)
+    if n is not None and len(v) != n:
+        raise ValueError(f"{where} must hold {n} numbers, got {len(v)}")
+    out = []
+    for k, x in enumerate(v):
+        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            raise ValueError(f"{where}[{k}] = {x!r}: must be a finite number")
+        out.append(float(x))
+    return out
+
+
+# ---------------------------------------------------------------------------- building
+HULL_TOLERANCE_MM = 0.5
+
+
+def _simplify(poly: np.ndarray, tol: float) -> np.ndarray:
+    """Drop vertices of a convex polygon while each lies within ``tol`` of the chord of its
+    neighbours (the polygon only shrinks, by at most ``tol``)."""
+    poly = poly.copy()
+    while len(poly) > 3:
+        prev, nxt = np.roll(poly, 1, axis=0), np.roll(poly, -1, axis=0)
+        chord = nxt - prev
+        cross = chord[:, 0] * (poly[:, 1] - prev[:, 1]) - chord[:, 1] * (poly[:, 0] - prev[:, 0])
+        dev = np.abs(cross) / np.maximum(np.linalg.norm(chord, axis=1), 1e-300)
+        k = int(np.argmin(dev))
+        if dev[k] > tol:
+            break
+        poly = np.delete(poly, k, axis=0)
+    return poly
+
+
+def _hull_2d(uv: np.ndarray) -> tuple[tuple[float, float], ...]:
+    """Counter-clockwise convex hull vertices of (N, 2) points (collinear: the end points),
+    simplified to within :data:`HULL_TOLERANCE_MM` (inwards)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    pts = np.unique(uv, axis=0)
+    if len(pts) >= 3:
+        try:
+            hull = ConvexHull(pts)
+            poly = _simplify(pts[hull.vertices], HULL_TOLERANCE_MM)
+            return tuple((float(a), float(b)) for a, b in poly)
+        except QhullError:
+            pass  # collinear (a partial arc cannot be, but a degenerate set can)
+    if len(pts) == 1:
+        return ((float(pts[0, 0]), float(pts[0, 1])),)
+    d = pts - pts[0]
+    axis = d[np.argmax(np.linalg.norm(d, axis=1))]
+    t = d @ axis
+    return tuple((float(a), float(b)) for a, b in (pts[np.argmin(t)], pts[np.argmax(t)]))
+
+
+def _distinct_orientations(rpys: list[np.ndarray]) -> tuple[tuple[float, float, float], ...]:
+    """Distinct tool orientations (rotation angle between them above 1e-6 deg)."""
+    kept: list[np.ndarray] = []
+    mats: list[np.ndarray] = []
+    for r in rpys:
+        m = _rpy_matrix(r)
+        if all(_angle_between(m, k) > math.radians(1e-6) for k in mats):
+            kept.append(r)
+            mats.append(m)
+    return tuple(tuple(float(v) for v in r) for r in kept)
+
+
+def _rpy_matrix(rpy_deg) -> np.ndarray:
+    """Rotation ``Rz(yaw) Ry(pitch) Rx(roll)`` of ``[roll, pitch, yaw]`` deg (as campaigns)."""
+    from dbbcal.kinematics.transforms import xyz_rpy_to_matrix
+
+    return xyz_rpy_to_matrix((0.0, 0.0, 0.0), np.radians(np.asarray(rpy_deg, float)))[:3, :3]
+
+
+def _angle_between(a: np.ndarray, b: np.ndarray) -> float:
+    """Rotation angle (rad) of ``a^T b`` for rotation matrices (..., 3, 3)."""
+    c = (np.trace(np.swapaxes(a, -1, -2) @ b, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def _circle_bar_length(campaign, circle) -> float:
+    own = getattr(circle, "bar_length_mm", None)  # campaigns with a bar length per circle
+    return float(own) if own else float(campaign.bar_length_mm)
+
+
+def validity_domain(campaign, *, height_margin_mm: float = 10.0,
+                    extent_margin_mm: float = 10.0, tool_tolerance_deg: float = 5.0,
+                    plane_tolerance_deg: float = 5.0,
+                    joint_margin_deg: float = 10.0) -> ValidityDomain:
+    """The :class:`ValidityDomain` of ``campaign``'s circles (joints resolved by the
+    nominal inverse kinematics where the data have none). Margins as in the module
+    docstring."""
+    if not campaign.circles:
+        raise ValueError(f"{campaign.source}: no circles; a validity domain needs circles")
+    if any(c.joints_rad is None for c in campaign.circles):
+        campaign = campaign.resolved()
+    per_plane: dict[str, list[np.ndarray]] = {}
+    counts: dict[str, int] = {}
+    rpys, bars, joints = [], [], []
+    for c in campaign.circles:
+        L = _circle_bar_length(campaign, c)
+        per_plane.setdefault(c.plane, []).append(c.commanded_points(L))
+        counts[c.plane] = counts.get(c.plane, 0) + 1
+        rpys.append(np.asarray(c.tool_rpy_deg, float))
+        bars.append(L)
+        joints.append(c.joints_rad)
+    planes = []
+    for plane in sorted(per_plane):
+        u, v, n = PLANE_AXES[plane]
+        pts = np.vstack(per_plane[plane])
+        planes.append(PlaneCoverage(plane, (float(pts[:, n].min()), float(pts[:, n].max())),
+                                    _hull_2d(pts[:, [u, v]]), counts[plane]))
+    q = np.vstack(joints)
+    prismatic = tuple(bool(b) for b in campaign.robot.prismatic)
+    shown = np.where(np.array(prismatic), q, np.degrees(q))
+    return ValidityDomain(
+        planes=tuple(planes), tool_rpy_deg=_distinct_orientations(rpys),
+        bar_lengths_mm=tuple(sorted(set(bars))),
+        joint_range=tuple((float(lo), float(hi))
+                          for lo, hi in zip(shown.min(axis=0), shown.max(axis=0), strict=True)),
+        height_margin_mm=height_margin_mm, extent_margin_mm=extent_margin_mm,
+        tool_tolerance_deg=tool_tolerance_deg, plane_tolerance_deg=plane_tolerance_deg,
+        joint_margin_deg=joint_margin_deg, prismatic=prismatic)
+
+
+# ---------------------------------------------------------------------------- checking
+def _outside_hull(uv: np.ndarray, hull: np.ndarray) -> np.ndarray:
+    """(N,) distance of (N, 2) points outside a convex polygon (0 inside), mm."""
+    if len(hull) == 1:
+        return np.linalg.norm(uv - hull[0], axis=1)
+    segs = [(hull[0], hull[1])] if len(hull) == 2 else [
+        (hull[i], hull[(i + 1) % len(hull)]) for i in range(len(hull))]
+    dist = np.full(len(uv), np.inf)
+    inside = np.ones(len(uv), bool) if len(hull) >= 3 else np.zeros(len(uv), bool)
+    for a, b in segs:
+        ab = b - a
+        t = np.clip(((uv - a) @ ab) / (ab @ ab), 0.0, 1.0)
+        dist = np.minimum(dist, np.linalg.norm(uv - (a + t[:, None] * ab), axis=1))
+        cross = ab[0] * (uv[:, 1] - a[1]) - ab[1] * (uv[:, 0] - a[0])
+        inside &= cross >= 0.0          # counter-clockwise: interior on the left
+    return np.where(inside, 0.0, dist)
+
+
+def _f1(v: float) -> str:
+    """One decimal, without a negative zero."""
+    s = f"{v:.1f}"
+    return "0.0" if s == "-0.0" else s
+
+
+def _fmt_rpy(t) -> str:
+    return "[" + ", ".join(f"{v:g}" for v in t) + "]"
+
+
+def check_program(domain: ValidityDomain, model, q, names: Sequence[str] | None = None,
+                  ) -> list[str]:
+    """Every row of the joint program ``q`` (N, n) rad outside ``domain``, with why.
+
+    ``model`` gives the tool-ball point and tool orientation of each row (its forward
+    kinematics; pass the nominal robot the program was written for). Returns one string
+    per row outside (``"<name>: height ...; tool tilt ..."``, reasons ``height``,
+    ``extent``, ``tool tilt``, ``joint range``) and, first, one for the program as a whole
+    if it moves in a plane of another orientation (``plane orientation``); empty when
+    every row is inside.
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    n_pts = q.shape[0]
+    labels = list(names) if names is not None else [f"row {i + 1}" for i in range(n_pts)]
+    if len(labels) != n_pts:
+        raise ValueError(f"{len(labels)} names for {n_pts} rows")
+    T = model.fk(q)
+    p, R = T[:, :3, 3], T[:, :3, :3]
+    reasons: list[list[str]] = [[] for _ in range(n_pts)]
+
+    # position: inside if some plane kind holds it in height and extent
+    best = np.full(n_pts, np.inf)
+    why_pos = [""] * n_pts
+    for cov in domain.planes:
+        u, v, n = PLANE_AXES[cov.plane]
+        lo, hi = cov.height_mm
+        dh = np.maximum(lo - p[:, n], 0.0) + np.maximum(p[:, n] - hi, 0.0)
+        de = _outside_hull(p[:, [u, v]], np.array(cov.hull_mm))
+        bh = np.maximum(dh - domain.height_margin_mm, 0.0)
+        be = np.maximum(de - domain.extent_margin_mm, 0.0)
+        score = bh + be
+        for i in np.flatnonzero(score < best):
+            best[i] = score[i]
+            parts = []
+            if bh[i] > 0:
+                at = f"{lo:.1f} mm" if lo == hi else f"{lo:.1f}..{hi:.1f} mm"
+                parts.append(f"height: {_AXIS[n]} = {_f1(p[i, n])} mm, the {cov.plane} circles "
+                             f"ran at {_AXIS[n]} = {at} (+-{domain.height_margin_mm:g} mm)")
+            if be[i] > 0:
+                parts.append(f"extent: ({_AXIS[u]}, {_AXIS[v]}) = ({_f1(p[i, u])}, "
+                             f"{_f1(p[i, v])}) mm is {de[i]:.1f} mm outside the area the "
+                             f"{cov.plane} circles swept (margin "
+                             f"{domain.extent_margin_mm:g} mm)")
+            why_pos[i] = "; ".join(parts)
+    for i in np.flatnonzero(best > 0):
+        reasons[i].append(why_pos[i])
+
+    # tool orientation
+    mats = np.array([_rpy_matrix(t) for t in domain.tool_rpy_deg])
+    ang = np.degrees(_angle_between(mats[None], R[:, None]))          # (N, K)
+    k_near = np.argmin(ang, axis=1)
+    tilt = np.degrees(np.arccos(np.clip(
+        np.einsum("ni,ni->n", R[:, :, 2], mats[k_near][:, :, 2]), -1.0, 1.0)))
+    for i in np.flatnonzero(ang[np.arange(n_pts), k_near] > domain.tool_tolerance_deg):
+        reasons[i].append(
+            f"tool tilt: orientation {ang[i, k_near[i]]:.1f} deg (tool axis {tilt[i]:.1f} deg)"
+            f" from the nearest campaign orientation rpy "
+            f"{_fmt_rpy(domain.tool_rpy_deg[k_near[i]])} deg (tolerance "
+            f"{domain.tool_tolerance_deg:g} deg)")
+
+    # joint ranges
+    if domain.joint_range and len(domain.joint_range) == q.shape[1]:
+        prism = np.array(domain.prismatic or [False] * q.shape[1])
+        shown = np.where(prism, q, np.degrees(q))
+        rng = np.array(domain.joint_range)
+        m = domain.joint_margin_deg
+        out = (shown < rng[:, 0] - m) | (shown > rng[:, 1] + m)
+        for i in np.flatnonzero(out.any(axis=1)):
+            parts = [f"q{j + 1} = {_f1(shown[i, j])} {'mm' if prism[j] else 'deg'}, the "
+                     f"campaign used {rng[j, 0]:.1f}..{rng[j, 1]:.1f}"
+                     for j in np.flatnonzero(out[i])]
+            reasons[i].append(f"joint range: {', '.join(parts)} (+-{m:g})")
+
+    result = []
+    plane = _plane_orientation(domain, p)
+    if plane:
+        result.append(plane)
+    result += [f"{labels[i]}: {'; '.join(r)}" for i, r in enumerate(reasons) if r]
+    return result
+
+
+def _plane_orientation(domain: ValidityDomain, p: np.ndarray) -> str:
+    """The program-level reason if its points span a plane not parallel to a campaign's."""
+    if len(p) < 3:
+        return ""
+    centred = p - p.mean(axis=0)
+    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+    rms = s / math.sqrt(len(p))
+    if not (rms[2] <= domain.height_margin_mm and rms[1] > domain.extent_margin_mm):
+        return ""
+    normal = vt[2]
+    angles = {cov.plane: math.degrees(math.acos(min(1.0, abs(float(normal[PLANE_AXES[
+        cov.plane][2]]))))) for cov in domain.planes}
+    near = min(angles, key=angles.get)
+    if angles[near] <= domain.plane_tolerance_deg:
+        return ""
+    nrm = ", ".join(f"{v:.3f}" for v in normal)
+    return (f"program: plane orientation: it moves in a plane with normal ({nrm}), "
+            f"{angles[near]:.1f} deg from the campaign's {near} planes (tolerance "
+            f"{domain.plane_tolerance_deg:g} deg)")
