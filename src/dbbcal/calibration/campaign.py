@@ -16,6 +16,9 @@ File format
     direction = "ccw"               # optional, "ccw" (default) or "cw"
     tool_rpy = [180.0, 0.0, 0.0]    # optional, tool orientation on the circle, deg (default)
     plane = "xy"                    # optional, "xy" (default), "yz" or "zx"
+    setup = "P01"                   # optional: circles of one set-up (one placement of the
+                                    # centre ball, e.g. CCW and CW) share one centre;
+                                    # default the circle's own name
     [[line]]                        # optional: laser-interferometer lines
     name = "X"
     origin = [0.0, 600.0, 120.0]    # position of target 0 on the line, base frame, mm
@@ -62,7 +65,7 @@ __all__ = [
 DEFAULT_TOOL_RPY_DEG = (180.0, 0.0, 0.0)
 _TOP_KEYS = ("robot", "name", "ik_seed_deg", "ballbar", "circle", "line")
 _BALLBAR_KEYS = ("length",)
-_CIRCLE_KEYS = ("name", "centre", "data", "direction", "tool_rpy", "plane")
+_CIRCLE_KEYS = ("name", "centre", "data", "direction", "tool_rpy", "plane", "setup")
 _LINE_KEYS = ("name", "origin", "direction", "data", "tool_rpy")
 _PLANES = {"xy": (0, 1, 2), "yz": (1, 2, 0), "zx": (2, 0, 1)}
 
@@ -93,6 +96,9 @@ class CircleTest:
         (N, n) joint commands of the samples, rad, or None until resolved.
     joints_source:
         ``"csv"`` (logged joints) or ``"ik"`` (nominal inverse kinematics), "" if unresolved.
+    setup:
+        Set-up name: circles of one set-up (one placement of the centre ball) share one
+        identified centre and must have the same nominal ``centre_mm``; "" = ``name``.
     """
 
     name: str
@@ -104,8 +110,11 @@ class CircleTest:
     data_file: str = ""
     joints_rad: np.ndarray | None = None
     joints_source: str = ""
+    setup: str = ""
 
     def __post_init__(self) -> None:
+        if not self.setup:
+            self.setup = self.name
         self.centre_mm = _vec3(self.centre_mm, f"circle {self.name!r}: centre")
         self.tool_rpy_deg = _vec3(self.tool_rpy_deg, f"circle {self.name!r}: tool_rpy")
         if self.direction not in ("ccw", "cw"):
@@ -456,6 +465,10 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
             raise InputError(f"{where}: plane {plane!r} must be one of {sorted(_PLANES)}.")
         rpy = _number_list(t.get("tool_rpy", list(DEFAULT_TOOL_RPY_DEG)), 3,
                            f"{where}: tool_rpy")
+        setup = t.get("setup", str(name))
+        if not isinstance(setup, str) or not setup:
+            raise InputError(f"{where}: setup {setup!r} must be a non-empty name (circles "
+                             "with the same setup share one centre-ball placement).")
         csv = Path(data_file) if Path(data_file).is_absolute() else base / data_file
         if not csv.exists():
             raise InputError(f"{where}: data file {str(csv)!r} does not exist; a circle needs "
@@ -482,7 +495,7 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
                 f"q1..q{robot.n_joints} or no joint columns.")
         circles.append(CircleTest(name=str(name), centre_mm=centre, data=data,
                                   direction=direction, tool_rpy_deg=rpy, plane=plane,
-                                  data_file=str(data_file)))
+                                  data_file=str(data_file), setup=setup))
 
     lines = []
     raw_lines = doc.get("line", [])
@@ -593,6 +606,8 @@ def write_campaign(path: str | os.PathLike, campaign: Campaign, force: bool = Fa
                 f"tool_rpy = {_toml_value(c.tool_rpy_deg)}"]
         if c.plane != "xy":
             out.append(f"plane = {_toml_value(c.plane)}")
+        if c.setup != c.name:
+            out.append(f"setup = {_toml_value(c.setup)}")
     for ln, f in zip(campaign.lines, line_files, strict=True):
         out += ["", "[[line]]", f"name = {_toml_value(ln.name)}",
                 f"origin = {_toml_value(ln.origin_mm)}",

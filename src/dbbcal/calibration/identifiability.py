@@ -8,11 +8,14 @@ parameter point (by default the nominal model), in five steps:
    campaign, mm), so that every column is in mm of reading per mm of parameter (an angle
    error e is compared with the length error ``L_c e`` it produces at the arm's reach).
 2. **Nuisance first.** The set-up parameters (centre balls, interferometer zeros, bar
-   offset) must be free whatever the robot does, so they are analysed first: zero
-   nuisance columns (a centre-ball component normal to its circle plane) and dependent
-   ones are reported as unidentifiable nuisance; the kinematic columns are then projected
-   onto the orthogonal complement of the identifiable nuisance columns (what a centre
-   shift can explain is not evidence about the robot).
+   offset) must be free whatever the robot does, so they are analysed first: the
+   centre-ball component normal to a set-up's circle plane is held at nominal (the bar
+   sees it only at second order, or through a path that leaves the plane by the servo
+   lag, ~0.1 mm, which would otherwise admit it and let it run by hundreds of mm), zero
+   nuisance columns and dependent ones are reported as unidentifiable nuisance; the
+   kinematic columns are then projected onto the orthogonal complement of the
+   identifiable nuisance columns (what a centre shift can explain is not evidence about
+   the robot).
 3. **Zero columns ("unrecognised").** A projected column whose norm is below the rank
    tolerance times ``sqrt(m)`` (the norm of a column that moves every reading by 1 mm per
    mm-equivalent of parameter; ``||w||`` with weights w).
@@ -217,7 +220,8 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
                      considered: str = "joint parameters",
                      kinds: dict[str, int] | None = None,
                      column_ref: float | None = None,
-                     nuisance_groups=None) -> IdentifiabilityResult:
+                     nuisance_groups=None,
+                     nuisance_held=None) -> IdentifiabilityResult:
     """Identifiability from model Jacobians (see the module docstring).
 
     Parameters
@@ -248,6 +252,10 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
         Optional ``(groups, shared)`` as ``ObservationModel.nuisance_groups`` returns:
         per set-up its rows and nuisance columns, and the shared nuisance columns; the
         nuisance stage then works set-up by set-up (same result, much less work).
+    nuisance_held:
+        Optional (K,) bool: nuisance held at nominal whatever its column (the centre-ball
+        component normal to the circle plane, ``ObservationModel.plane_normal_nuisance``);
+        reported as unidentifiable nuisance.
     """
     jk = np.asarray(jk, dtype=float)
     jn = np.asarray(jn, dtype=float).reshape(jk.shape[0], -1)
@@ -277,8 +285,11 @@ def analyse_jacobian(jk: np.ndarray, jn: np.ndarray, param_names, nuisance_names
     kp = ks.copy()
     jg = jn[:, glob].copy()
     chosen: list[int] = []
+    held = (np.zeros(n_k, bool) if nuisance_held is None
+            else np.asarray(nuisance_held, dtype=bool))
     for rows, cols in groups:
         cols = np.asarray(cols, dtype=int)
+        cols = cols[~held[cols]]
         sub = jn[rows][:, cols]
         nrm = np.linalg.norm(sub, axis=0)
         nz = np.flatnonzero(nrm > rtol * ref)
@@ -431,4 +442,5 @@ def identifiability(obs, x=None, nuisance=None, *, rtol: float | None = None,
                             max_std_mm=max_std_mm,
                             considered=considered_text(obs.robot, obs.columns), kinds=kinds,
                             column_ref=float(np.linalg.norm(obs.weights)),
-                            nuisance_groups=obs.nuisance_groups())
+                            nuisance_groups=obs.nuisance_groups(),
+                            nuisance_held=obs.plane_normal_nuisance())

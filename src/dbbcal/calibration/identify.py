@@ -165,20 +165,25 @@ class CalibrationResult:
     block_names: list[str] = field(default_factory=list)
     block_rms_after_mm: dict[str, float] = field(default_factory=dict)
     block_rms_before_mm: dict[str, float] = field(default_factory=dict)
+    block_setups: dict[str, str] = field(default_factory=dict)
 
     @property
     def held(self) -> list[str]:
         """Parameters held at their nominal values (not fitted)."""
         return [n for n, f in zip(self.param_names, self.fitted, strict=True) if not f]
 
-    def centres_mm(self) -> dict[str, np.ndarray]:
-        """Identified centre-ball positions ``{set-up name: (3,) mm}`` of the dbb set-ups."""
+    def centres_mm(self, by: str = "circle") -> dict[str, np.ndarray]:
+        """Identified centre-ball positions ``{name: (3,) mm}`` of the dbb set-ups, keyed
+        by circle (``by="circle"``, default; circles of one set-up get its centre) or by
+        set-up (``by="setup"``)."""
         out: dict[str, np.ndarray] = {}
         for i, n in enumerate(self.nuisance_names):
             if ":c" in n:
                 name, comp = n.rsplit(":c", 1)
                 out.setdefault(name, np.zeros(3))["xyz".index(comp)] = self.nuisance_values[i]
-        return out
+        if by == "setup" or not self.block_setups:
+            return out
+        return {b: out[s].copy() for b, s in self.block_setups.items() if s in out}
 
     def to_json_dict(self) -> dict:
         """DESIGN.md's ``results.json`` keys plus details."""
@@ -675,6 +680,7 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
         iterations=records, identifiability=ident, converged=converged, message=message,
         block_names=names, block_rms_after_mm={n: _rms(ra[n]) for n in names},
         block_rms_before_mm={n: _rms(rb[n]) for n in names},
+        block_setups=obs.setup_of_block(),
     )
 
 

@@ -6,7 +6,8 @@ Every kind predicts what an instrument reads from the tool-ball position ``p(q; 
 * ``xy`` / ``xyz``: the position itself, ``p_x, p_y`` (``xy``) or all three (``xyz``), mm.
   No nuisance parameters (the data are taken to be in the robot base frame).
 * ``dbb``: the bar deviation ``||p - c_k|| - (L + dL)``, mm, with the centre-ball position
-  ``c_k`` of set-up k (three nuisance parameters ``NAME:cx, NAME:cy, NAME:cz``, base frame)
+  ``c_k`` of set-up k (three nuisance parameters ``SETUP:cx, SETUP:cy, SETUP:cz``, base
+  frame; circles of one set-up, e.g. the CCW and CW runs of one ball placement, share them)
   and optionally one bar-length offset ``dL`` shared by all set-ups (``bar_length_offset``).
   The component of ``c_k`` normal to the circle plane enters only at second order
   (d reading / d c_normal = -(p - c)_normal / ||p - c||, which is zero for a circle in the
@@ -126,6 +127,11 @@ class ObservationBlock:
         (3,) line origin (mm) and unit direction (``axis``).
     sigma_mm:
         Standard deviation of one reading, mm (residual weight 1/sigma).
+    plane_normal:
+        Index (0, 1, 2) of the base axis normal to the circle plane (``dbb``).
+    setup:
+        Set-up name (``dbb``): blocks of one set-up share one centre ball (nuisance
+        ``SETUP:cx, :cy, :cz``) and must give the same ``centre_mm``; "" = ``name``.
     """
 
     kind: str
@@ -138,8 +144,11 @@ class ObservationBlock:
     direction: np.ndarray | None = None
     sigma_mm: float = 1.0
     plane_normal: int = field(default=2)
+    setup: str = ""
 
     def __post_init__(self) -> None:
+        if not self.setup or self.kind != "dbb":
+            self.setup = self.name
         if self.kind not in KINDS:
             raise InputError(f"set-up {self.name!r}: kind {self.kind!r} is not one of {KINDS}.")
         self.q = np.asarray(self.q, dtype=float)
@@ -178,7 +187,7 @@ class ObservationBlock:
 
     def nuisance_names(self) -> list[str]:
         if self.kind == "dbb":
-            return [f"{self.name}:cx", f"{self.name}:cy", f"{self.name}:cz"]
+            return [f"{self.setup}:cx", f"{self.setup}:cy", f"{self.setup}:cz"]
         if self.kind == "axis":
             return [f"{self.name}:zero"]
         return []
@@ -238,27 +247,50 @@ class ObservationModel:
 
         self.q = np.ascontiguousarray(as_joint_array(
             robot, np.concatenate([b.q for b in self.blocks]))[0])
+        bnames = [b.name for b in self.blocks]
+        dup = sorted({n for n in bnames if bnames.count(n) > 1})
+        if dup:
+            raise InputError(f"set-up names must be unique; repeated: {dup}.")
         self._pose_slices = []
         self._row_slices = []
         self._nuis_slices = []
         names: list[str] = []
         start: list[np.ndarray] = []
+        # set-ups: name -> (nuisance slice, first block, [block indices])
+        setups: dict[str, tuple[slice, ObservationBlock, list[int]]] = {}
         pose = row = 0
-        for b in self.blocks:
+        for i, b in enumerate(self.blocks):
             self._pose_slices.append(slice(pose, pose + b.n_samples))
             self._row_slices.append(slice(row, row + b.n_rows))
             nn = b.nuisance_names()
-            self._nuis_slices.append(slice(len(names), len(names) + len(nn)))
-            names += nn
-            start.append(b.nuisance_start())
+            if nn and b.setup in setups:
+                ns, first, members = setups[b.setup]
+                if first.kind != b.kind or not np.allclose(first.centre_mm, b.centre_mm,
+                                                            rtol=0.0, atol=1e-9):
+                    raise InputError(
+                        f"circles {first.name!r} and {b.name!r} share set-up {b.setup!r} but "
+                        f"have different nominal centres ({first.centre_mm.tolist()} and "
+                        f"{b.centre_mm.tolist()} mm); circles of one set-up (one placement of "
+                        "the centre ball) have one centre: fix the centre or the setup name.")
+                members.append(i)
+                self._nuis_slices.append(ns)
+            else:
+                ns = slice(len(names), len(names) + len(nn))
+                if nn:
+                    setups[b.setup] = (ns, b, [i])
+                self._nuis_slices.append(ns)
+                names += nn
+                start.append(b.nuisance_start())
             pose += b.n_samples
             row += b.n_rows
+        self._setups = [(name, ns, members) for name, (ns, _, members) in setups.items()]
         self.bar_offset = bool(bar_offset) and any(b.kind == "dbb" for b in self.blocks)
         if self.bar_offset:
             names.append("bar_length_offset")
             start.append(np.zeros(1))
         if len(set(names)) != len(names):
             raise InputError("set-up names must be unique (two share a nuisance name).")
+        self.setup_names = [name for name, _, _ in self._setups]
         self.nuisance_names = names
         self.nuisance0 = np.concatenate(start) if start else np.zeros(0)
         self.n_rows = row
@@ -364,15 +396,48 @@ class ObservationModel:
         pred, jk, jn = self._evaluate(x_cols, nuisance, want_jac=True, subset=subset)
         return (self.measured - pred) * self.weights, jk, jn
 
+    def setup_rows(self, k: int):
+        """Residual rows of set-up ``k`` (``setup_names`` order): a slice for a set-up of
+        one block, else an index array."""
+        members = self._setups[k][2]
+        if len(members) == 1:
+            return self._row_slices[members[0]]
+        return np.concatenate([np.arange(self._row_slices[i].start, self._row_slices[i].stop)
+                               for i in members])
+
+    def setup_poses(self, k: int) -> np.ndarray:
+        """Pose indices of set-up ``k`` (in the order of its rows)."""
+        return np.concatenate([np.arange(self._pose_slices[i].start, self._pose_slices[i].stop)
+                               for i in self._setups[k][2]])
+
+    def plane_normal_nuisance(self) -> np.ndarray:
+        """(K,) True for a centre-ball component normal to every circle plane of its
+        set-up: the bar sees it only at second order (about dz^2 / 2L) and through the
+        path's departure from the plane (servo lag), far below what a set-up error of a
+        few tenths of a mm would need to be fitted; the fit holds it at nominal."""
+        held = np.zeros(len(self.nuisance_names), bool)
+        for _, ns, members in self._setups:
+            if self.blocks[members[0]].kind != "dbb":
+                continue
+            normals = {self.blocks[i].plane_normal for i in members}
+            if len(normals) == 1:
+                held[ns.start + normals.pop()] = True
+        return held
+
+    def setup_of_block(self) -> dict[str, str]:
+        """``{block name: set-up name}`` (a block without nuisance is its own set-up)."""
+        return {b.name: b.setup for b in self.blocks}
+
     def nuisance_groups(self) -> tuple[list[tuple[slice, np.ndarray]], np.ndarray]:
         """Block structure of the nuisance Jacobian.
 
         Returns ``(groups, global_idx)``: per set-up with nuisance parameters its residual
-        rows and its nuisance indices (those columns are zero outside these rows), and
-        the indices of the nuisance shared by several set-ups (the bar-length offset).
+        rows (a slice, or an index array when several blocks share the set-up) and its
+        nuisance indices (those columns are zero outside these rows), and the indices of
+        the nuisance shared by several set-ups (the bar-length offset).
         """
-        groups = [(rs, np.arange(ns.start, ns.stop)) for rs, ns in
-                  zip(self._row_slices, self._nuis_slices, strict=True) if ns.stop > ns.start]
+        groups = [(self.setup_rows(k), np.arange(ns.start, ns.stop))
+                  for k, (_, ns, _) in enumerate(self._setups)]
         glob = np.array([len(self.nuisance_names) - 1] if self.bar_offset else [], dtype=int)
         return groups, glob
 
@@ -409,27 +474,29 @@ class ObservationModel:
         p = self._positions(self._full_params(x_cols))
         d_l = nu[-1] if self.bar_offset else 0.0
         failed: list[tuple[str, str]] = []
-        for b, ps, rs, ns in zip(self.blocks, self._pose_slices, self._row_slices,
-                                 self._nuis_slices, strict=True):
+        for k, (sname, ns, members) in enumerate(self._setups):
             idx = np.arange(ns.start, ns.stop)[free[ns]]
             if idx.size == 0:
                 continue
+            b = self.blocks[members[0]]
+            rs = self.setup_rows(k)
             w = self.weights[rs]
             meas = self.measured[rs]
-            pb = p[:, ps]
+            pb = p[:, self.setup_poses(k)]
             if b.kind == "axis":                 # linear in its zero: one exact step
                 nu[idx] = np.mean(meas - b.direction @ (pb - b.origin_mm[:, None]))
                 continue
             local = idx - ns.start
+            bar = np.concatenate([np.full(self.blocks[i].n_rows, self.blocks[i].bar_length_mm)
+                                  for i in members])
             # rounding error of one residual: eps times the size of the reading's terms
             # (|meas| + L, weighted); of the residual norm: the norm of those
-            rnd = np.finfo(float).eps * float(np.linalg.norm((np.abs(meas) + b.bar_length_mm)
-                                                              * w))
+            rnd = np.finfo(float).eps * float(np.linalg.norm((np.abs(meas) + bar) * w))
 
-            def resid(c, pb=pb, meas=meas, w=w, b=b):
+            def resid(c, pb=pb, meas=meas, w=w, bar=bar):
                 d = pb - c[:, None]
                 r = np.sqrt(np.sum(d * d, axis=0))
-                return (meas - (r - b.bar_length_mm - d_l)) * w, d, r
+                return (meas - (r - bar - d_l)) * w, d, r
 
             c = nu[ns].copy()
             res, d, r = resid(c)
@@ -491,7 +558,7 @@ class ObservationModel:
                     break
             nu[ns] = c
             if why:
-                failed.append((b.name, why))
+                failed.append((sname, why))
         return (nu, failed) if return_status else nu
 
     def block_residuals(self, r: np.ndarray) -> dict[str, np.ndarray]:
@@ -499,9 +566,22 @@ class ObservationModel:
         return {b.name: r[rs] for b, rs in zip(self.blocks, self._row_slices, strict=True)}
 
     def nuisance_of(self, nuisance: np.ndarray) -> dict[str, np.ndarray]:
-        """``{set-up name: its nuisance values}`` (centres (3,) mm, zeros (1,) mm)."""
+        """``{block name: its set-up's nuisance values}`` (centres (3,) mm, zeros (1,) mm)."""
         return {b.name: nuisance[ns] for b, ns in zip(self.blocks, self._nuis_slices,
                                                       strict=True) if ns.stop > ns.start}
+
+    def nuisance_from(self, by_name: dict, bar_offset_mm: float = 0.0) -> np.ndarray:
+        """(K,) nuisance vector from ``{block or set-up name: values}``; missing set-ups
+        keep their nominal values."""
+        nu = self.nuisance0.copy()
+        for b, ns in zip(self.blocks, self._nuis_slices, strict=True):
+            k = ns.stop - ns.start
+            for key in (b.setup, b.name):
+                if k and key in by_name:
+                    nu[ns] = np.asarray(by_name[key], float).reshape(k)
+        if self.bar_offset:
+            nu[-1] = bar_offset_mm
+        return nu
 
 
 def blocks_from_campaign(campaign, sigma_dbb_mm: float = 1.0, sigma_xy_mm: float = 1.0,
@@ -525,7 +605,8 @@ def blocks_from_campaign(campaign, sigma_dbb_mm: float = 1.0, sigma_xy_mm: float
             sigma = sigma_xy_mm
         blocks.append(ObservationBlock(kind=kind, name=c.name, q=c.joints_rad, measured=meas,
                                        centre_mm=c.centre_mm, bar_length_mm=camp.bar_length_mm,
-                                       sigma_mm=sigma, plane_normal=plane_axes(c.plane)[2]))
+                                       sigma_mm=sigma, plane_normal=plane_axes(c.plane)[2],
+                                       setup=getattr(c, "setup", "") or c.name))
     for ln in camp.lines:
         blocks.append(ObservationBlock(kind="axis", name=ln.name, q=ln.joints_rad,
                                        measured=ln.data.measured_mm, origin_mm=ln.origin_mm,

@@ -43,12 +43,8 @@ def _resolve_with_progress(campaign, quiet: bool):
 
 def _without_logged_joints(campaign):
     """The campaign with the CSVs' joint columns dropped (joints by nominal IK)."""
-    from dbbcal.calibration.campaign import CircleTest
-
-    circles = [CircleTest(name=c.name, centre_mm=c.centre_mm,
-                          data=replace(c.data, joints_deg=None), direction=c.direction,
-                          tool_rpy_deg=c.tool_rpy_deg, plane=c.plane, data_file=c.data_file)
-               for c in campaign.circles]
+    circles = [replace(c, data=replace(c.data, joints_deg=None), joints_rad=None,
+                       joints_source="") for c in campaign.circles]
     return replace(campaign, circles=circles)
 
 

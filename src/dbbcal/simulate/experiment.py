@@ -291,7 +291,8 @@ def _directions() -> tuple[str, str]:
 def build_campaign(runs: Sequence[tuple[str, np.ndarray, dict[str, CircleRun]]], model,
                    bar_length_mm: float, robot_ref: str, samples: int, tool_rpy_deg):
     """A :class:`~dbbcal.calibration.campaign.Campaign` of circle runs: one CircleTest per
-    plane and direction (``NAME-ccw``, ``NAME-cw``), ``samples`` readings each."""
+    plane and direction (``NAME-ccw``, ``NAME-cw``), ``samples`` readings each; both
+    directions of a plane are one set-up ``NAME`` (one ball placement: one centre)."""
     from dbbcal.calibration.campaign import Campaign, CircleTest
 
     circles = []
@@ -300,7 +301,8 @@ def build_campaign(runs: Sequence[tuple[str, np.ndarray, dict[str, CircleRun]]],
             data = _decimate(run.data, samples)
             circles.append(CircleTest(name=f"{name}-{d}", centre_mm=np.asarray(centre, float),
                                       data=data, direction=d,
-                                      tool_rpy_deg=np.asarray(tool_rpy_deg, float)))
+                                      tool_rpy_deg=np.asarray(tool_rpy_deg, float),
+                                      setup=name))
     return Campaign(robot=model, bar_length_mm=bar_length_mm, circles=circles,
                     robot_ref=robot_ref)
 
