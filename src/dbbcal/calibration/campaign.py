@@ -16,6 +16,13 @@ File format
     direction = "ccw"               # optional, "ccw" (default) or "cw"
     tool_rpy = [180.0, 0.0, 0.0]    # optional, tool orientation on the circle, deg (default)
     plane = "xy"                    # optional, "xy" (default), "yz" or "zx"
+    setup = "S1"                    # optional: circles of one set-up share the centre ball
+    bar_length = 300.0              # optional: this circle's bar (extension bars), mm
+    normal = [1.0, 1.0, 0.0]        # optional instead of plane: any plane by its normal
+    zero_direction = [0.0, 0.0, 1.0]  # optional with normal: where the bar angle is 0
+    start_deg = -20.0               # optional: planned arc start (bar angle), deg
+    span_deg = 220.0                # optional: planned arc length (0, 360], deg
+    program = "S1-C1.csv"           # optional: the joint program the circle was run with
     [[line]]                        # optional: laser-interferometer lines
     name = "X"
     origin = [0.0, 600.0, 120.0]    # position of target 0 on the line, base frame, mm
@@ -24,10 +31,18 @@ File format
     tool_rpy = [180.0, 0.0, 0.0]    # optional, deg
 
 Bar angle convention: at bar angle ``a`` the commanded tool-ball centre is
-``centre + L (cos a, sin a)`` in the circle plane (``xy``: measured from +x towards +y);
-the paper starts at -y, ``a = -90 deg``. The joints of each sample are the CSV's
-``q1..qN`` (degrees) when present, otherwise the nominal inverse kinematics of the
-commanded point with the circle's tool orientation (``joints_source`` says which). A line's
+``centre + L (cos a u + sin a v)`` in the circle plane with axes ``u, v`` (``xy``: measured
+from +x towards +y; a ``normal`` plane: ``u`` is ``zero_direction`` projected on the plane,
+default the base x axis, and ``v = normal x u``); the paper starts at -y, ``a = -90 deg``.
+``L`` is the circle's ``bar_length`` (default ``[ballbar] length``). A ``setup`` is one
+placement of the centre pivot: its circles must give the same ``centre`` and share one
+unknown centre in the observation model (default: every circle its own set-up, named
+after it). ``start_deg``/``span_deg`` describe the arc that was planned (the data's
+angles are what was measured). Full reference: docs/formats.md.
+
+The joints of each sample are the CSV's ``q1..qN`` (degrees) when present, otherwise the
+nominal inverse kinematics of the commanded point with the circle's tool orientation
+(``joints_source`` says which). A line's
 commanded points are ``origin + target_mm * direction`` and its joints always come from
 the nominal inverse kinematics.
 
@@ -42,6 +57,7 @@ import difflib
 import math
 import os
 import tomllib
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -53,8 +69,11 @@ __all__ = [
     "Campaign",
     "CircleTest",
     "LineTest",
+    "check_setups",
+    "circle_geometry_lines",
     "circle_joints",
     "line_joints",
+    "parse_circle_table",
     "read_campaign",
     "write_campaign",
 ]
@@ -62,7 +81,8 @@ __all__ = [
 DEFAULT_TOOL_RPY_DEG = (180.0, 0.0, 0.0)
 _TOP_KEYS = ("robot", "name", "ik_seed_deg", "ballbar", "circle", "line")
 _BALLBAR_KEYS = ("length",)
-_CIRCLE_KEYS = ("name", "centre", "data", "direction", "tool_rpy", "plane")
+_CIRCLE_KEYS = ("name", "centre", "data", "direction", "tool_rpy", "plane", "setup",
+                "bar_length", "normal", "zero_direction", "start_deg", "span_deg", "program")
 _LINE_KEYS = ("name", "origin", "direction", "data", "tool_rpy")
 _PLANES = {"xy": (0, 1, 2), "yz": (1, 2, 0), "zx": (2, 0, 1)}
 
@@ -74,7 +94,7 @@ class CircleTest:
     Attributes
     ----------
     name:
-        Set-up name (unique in the campaign).
+        Circle name (unique in the campaign).
     centre_mm:
         (3,) nominal centre-ball position, base frame, mm.
     data:
@@ -85,7 +105,8 @@ class CircleTest:
     tool_rpy_deg:
         (3,) tool orientation held on the circle, ``[roll, pitch, yaw]`` deg.
     plane:
-        Circle plane ``"xy"``, ``"yz"`` or ``"zx"``.
+        Circle plane ``"xy"``, ``"yz"`` or ``"zx"``; for a plane given by ``frame`` that is
+        not a coordinate plane, the coordinate plane nearest to it (for displays only).
     data_file:
         CSV path as written in the campaign (relative to the campaign file); default
         ``NAME.csv`` when written.
@@ -93,6 +114,18 @@ class CircleTest:
         (N, n) joint commands of the samples, rad, or None until resolved.
     joints_source:
         ``"csv"`` (logged joints) or ``"ik"`` (nominal inverse kinematics), "" if unresolved.
+    setup:
+        Set-up (pivot placement) name; circles of one set-up share their centre ball.
+        Default: the circle's own name.
+    bar_length_mm:
+        This circle's bar length, mm (None: the campaign's ``[ballbar] length``).
+    frame:
+        (3, 3) plane axes, rows ``u`` (bar angle 0), ``v`` (90 deg), normal; default the
+        axes of ``plane`` (:func:`dbbcal.kinematics.paths.plane_frame`).
+    start_deg, span_deg:
+        The planned arc (bar angle where it starts, deg; its length (0, 360] deg), or None.
+    program_file:
+        The joint program CSV the circle was run with (as written in the campaign), or "".
     """
 
     name: str
@@ -104,16 +137,38 @@ class CircleTest:
     data_file: str = ""
     joints_rad: np.ndarray | None = None
     joints_source: str = ""
+    setup: str = ""
+    bar_length_mm: float | None = None
+    frame: np.ndarray | None = None
+    start_deg: float | None = None
+    span_deg: float | None = None
+    program_file: str = ""
 
     def __post_init__(self) -> None:
+        from dbbcal.kinematics.paths import nearest_plane, plane_frame, plane_name
+
         self.centre_mm = _vec3(self.centre_mm, f"circle {self.name!r}: centre")
         self.tool_rpy_deg = _vec3(self.tool_rpy_deg, f"circle {self.name!r}: tool_rpy")
         if self.direction not in ("ccw", "cw"):
             raise InputError(f"circle {self.name!r}: direction {self.direction!r} must be "
                              "'ccw' or 'cw'.")
-        if self.plane not in _PLANES:
-            raise InputError(f"circle {self.name!r}: plane {self.plane!r} must be one of "
-                             f"{sorted(_PLANES)}.")
+        if self.frame is None:
+            if self.plane not in _PLANES:
+                raise InputError(f"circle {self.name!r}: plane {self.plane!r} must be one of "
+                                 f"{sorted(_PLANES)}.")
+            self.frame = plane_frame(self.plane)
+        else:
+            try:
+                self.frame = plane_frame(np.asarray(self.frame, dtype=float))
+            except ValueError as exc:
+                raise InputError(f"circle {self.name!r}: {exc}.") from None
+            self.plane = plane_name(self.frame) or nearest_plane(self.frame)
+        self.setup = str(self.setup or self.name)
+        if self.bar_length_mm is not None:
+            self.bar_length_mm = _positive(self.bar_length_mm,
+                                           f"circle {self.name!r}: bar_length")
+        self.start_deg, self.span_deg = _arc(self.start_deg, self.span_deg,
+                                             f"circle {self.name!r}")
         if self.joints_rad is None and self.data.joints_deg is not None:
             self.joints_rad = np.radians(self.data.joints_deg)
             self.joints_source = "csv"
@@ -135,10 +190,26 @@ class CircleTest:
     def n_samples(self) -> int:
         return int(self.data.angle_deg.size)
 
-    def commanded_points(self, bar_length_mm: float) -> np.ndarray:
-        """(N, 3) commanded tool-ball centres ``centre + L (cos a, sin a)`` in the plane, mm."""
-        return _circle_points(self.centre_mm, bar_length_mm, np.radians(self.data.angle_deg),
-                              self.plane)
+    @property
+    def custom_plane(self) -> bool:
+        """True when the plane is not one of the coordinate planes."""
+        from dbbcal.kinematics.paths import plane_name
+
+        return plane_name(self.frame) is None
+
+    def length(self, campaign_length_mm: float) -> float:
+        """This circle's bar length, mm: its own, else the campaign's."""
+        return float(campaign_length_mm if self.bar_length_mm is None else self.bar_length_mm)
+
+    def commanded_points(self, bar_length_mm: float | None = None) -> np.ndarray:
+        """(N, 3) commanded tool-ball centres ``centre + L (cos a u + sin a v)``, mm.
+
+        ``L`` is the circle's own bar length when it has one, else ``bar_length_mm``.
+        """
+        if self.bar_length_mm is None and bar_length_mm is None:
+            raise ValueError(f"circle {self.name!r}: no bar length (give the campaign's)")
+        L = self.bar_length_mm if self.bar_length_mm is not None else bar_length_mm
+        return _circle_points(self.centre_mm, L, np.radians(self.data.angle_deg), self.frame)
 
 
 @dataclass
@@ -213,6 +284,14 @@ class Campaign:
         if not self.circles and not self.lines:
             raise InputError(f"{self.source}: no [[circle]] (or [[line]]) tables; a campaign "
                              "needs at least one test.")
+        check_setups(self.circles, self.source)
+
+    def setups(self) -> dict[str, list[CircleTest]]:
+        """``{set-up name: its circles}`` in the order the set-ups first appear."""
+        out: dict[str, list[CircleTest]] = {}
+        for c in self.circles:
+            out.setdefault(c.setup, []).append(c)
+        return out
 
     @property
     def n_readings(self) -> int:
@@ -231,9 +310,9 @@ class Campaign:
         circles = []
         for c in self.circles:
             if c.joints_rad is None:
-                q = circle_joints(self.robot, c.centre_mm, self.bar_length_mm,
+                q = circle_joints(self.robot, c.centre_mm, c.length(self.bar_length_mm),
                                   np.radians(c.data.angle_deg), np.radians(c.tool_rpy_deg),
-                                  plane=c.plane, seed_rad=seed, name=c.name,
+                                  plane=c.frame, seed_rad=seed, name=c.name,
                                   source=self.source)
                 c = replace(c, joints_rad=q, joints_source="ik")
             elif c.joints_rad.shape[1] != self.robot.n_joints:
@@ -252,6 +331,52 @@ class Campaign:
 
 
 # ----------------------------------------------------------------------------- helpers
+
+
+def check_setups(circles, source: str = "<memory>") -> None:
+    """Circles of one set-up must share the centre; a set-up name must not be the name of
+    a circle of another set-up. Raises InputError naming the circles."""
+    first: dict[str, object] = {}
+    names = {c.name: c.setup for c in circles}
+    for c in circles:
+        f = first.setdefault(c.setup, c)
+        if np.abs(f.centre_mm - c.centre_mm).max() > 1e-9:
+            raise InputError(
+                f"{source}: circles {f.name!r} and {c.name!r} share set-up {c.setup!r} (one "
+                f"centre-ball placement) but give different centres {f.centre_mm.tolist()} and "
+                f"{c.centre_mm.tolist()}; give them the same centre or different set-ups.")
+        if c.setup in names and names[c.setup] != c.setup:
+            raise InputError(
+                f"{source}: set-up name {c.setup!r} of circle {c.name!r} is the name of a "
+                f"circle in set-up {names[c.setup]!r}; choose another set-up name.")
+
+
+def _positive(v, what: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
+        raise InputError(f"{what} must be a positive number of mm; got {v!r}.")
+    x = float(v)
+    if not (math.isfinite(x) and x > 0):
+        raise InputError(f"{what} must be a positive number of mm; got {v!r}.")
+    return x
+
+
+def _arc(start, span, what: str) -> tuple[float | None, float | None]:
+    """Checked (start_deg, span_deg); both None or both numbers, 0 < span <= 360."""
+    out = []
+    for key, v in (("start_deg", start), ("span_deg", span)):
+        if v is None:
+            out.append(None)
+            continue
+        if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer) \
+                or not math.isfinite(float(v)):
+            raise InputError(f"{what}: {key} must be a finite number of degrees; got {v!r}.")
+        out.append(float(v))
+    if (out[0] is None) != (out[1] is None):
+        raise InputError(f"{what}: give start_deg and span_deg together (the planned arc), "
+                         "or neither.")
+    if out[1] is not None and not 0.0 < out[1] <= 360.0:
+        raise InputError(f"{what}: span_deg {out[1]:g} must lie in (0, 360] degrees.")
+    return out[0], out[1]
 
 
 def _vec3(v, what: str) -> np.ndarray:
@@ -321,13 +446,13 @@ def _ik_points(model, poses: np.ndarray, seed_rad, what: str, source: str) -> np
 
 
 def circle_joints(model, centre_mm, bar_length_mm: float, angle_rad, tool_rpy_rad,
-                  plane: str = "xy", seed_rad=None, name: str = "circle",
+                  plane="xy", seed_rad=None, name: str = "circle",
                   source: str = "<memory>") -> np.ndarray:
     """Nominal joint commands (N, n) rad for the commanded points of a circle.
 
-    Points ``centre + L (cos a, sin a)`` in ``plane`` at bar angles ``angle_rad`` (N,),
-    tool orientation ``tool_rpy_rad`` (3,). Raises InputError naming the circle if a point
-    is out of reach.
+    Points ``centre + L (cos a u + sin a v)`` in ``plane`` (a name or a (3, 3) frame) at
+    bar angles ``angle_rad`` (N,), tool orientation ``tool_rpy_rad`` (3,). Raises
+    InputError naming the circle if a point is out of reach.
     """
     from dbbcal.kinematics.paths import tool_poses
 
@@ -393,7 +518,7 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
         the campaign (centre, bar length), a centre out of reach (naming the circle).
     """
     from dbbcal.kinematics import load_robot
-    from dbbcal.metrology.circle_io import read_circle_csv
+    from dbbcal.metrology.circle_io import OpenArcWarning, read_circle_csv
     from dbbcal.metrology.interferometer import read_positioning_csv
     from dbbcal.presets import list_presets
 
@@ -441,35 +566,31 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
     if not isinstance(raw_circles, list):
         raise InputError(f"{src}: 'circle' must be an array of tables ([[circle]]).")
     for k, t in enumerate(raw_circles, start=1):
-        where = f"{src}: [[circle]] #{k}"
-        _check_keys(t, _CIRCLE_KEYS, where)
-        name = _need(t, "name", where, 'name = "P01"')
-        where = f"{src}: circle {name!r}"
-        centre = _number_list(_need(t, "centre", where, "centre = [35.0, 571.0, 120.0]"), 3,
-                              f"{where}: centre")
-        data_file = _need(t, "data", where, f'data = "{name}.csv"')
-        direction = t.get("direction", "ccw")
-        if direction not in ("ccw", "cw"):
-            raise InputError(f"{where}: direction {direction!r} must be 'ccw' or 'cw'.")
-        plane = t.get("plane", "xy")
-        if plane not in _PLANES:
-            raise InputError(f"{where}: plane {plane!r} must be one of {sorted(_PLANES)}.")
-        rpy = _number_list(t.get("tool_rpy", list(DEFAULT_TOOL_RPY_DEG)), 3,
-                           f"{where}: tool_rpy")
+        geo = parse_circle_table(t, k, src, float(length), data_required=True)
+        where = f"{src}: circle {geo['name']!r}"
+        L = geo["bar_length_mm"] if geo["bar_length_mm"] is not None else float(length)
+        data_file = geo.pop("data_file")
         csv = Path(data_file) if Path(data_file).is_absolute() else base / data_file
         if not csv.exists():
             raise InputError(f"{where}: data file {str(csv)!r} does not exist; a circle needs "
                              "its measured data (path relative to the campaign file).")
         try:
-            data = read_circle_csv(csv, range_mm=range_mm)
+            with warnings.catch_warnings():
+                if geo["span_deg"] is not None and geo["span_deg"] < 360.0:
+                    # a planned partial arc: that it does not close is no news
+                    warnings.simplefilter("ignore", OpenArcWarning)
+                data = read_circle_csv(csv, range_mm=range_mm)
         except InputError as exc:
             raise InputError(f"{where}: {exc}") from None
         meta = data.meta
+        centre = geo["centre_mm"]
         if meta is not None:
-            if meta.nominal_length_mm is not None and abs(meta.nominal_length_mm - length) > 1e-9:
+            if meta.nominal_length_mm is not None and abs(meta.nominal_length_mm - L) > 1e-9:
                 raise InputError(
                     f"{where}: {csv} says nominal_length_mm {meta.nominal_length_mm!r} but "
-                    f"[ballbar] length is {float(length)!r}; the readings are deviations from "
+                    + (f"[ballbar] length is {L!r}" if geo["bar_length_mm"] is None else
+                       f"the circle's bar_length is {L!r}")
+                    + "; the readings are deviations from "
                     "one nominal length: make the two agree.")
             if "centre_mm" in _meta_fields(csv) and np.abs(meta.centre_mm - centre).max() > 1e-9:
                 raise InputError(
@@ -480,9 +601,7 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
                 f"{where}: {csv} has {data.joints_deg.shape[1]} joint columns (q1..q"
                 f"{data.joints_deg.shape[1]}) but the robot has {robot.n_joints} joints; give "
                 f"q1..q{robot.n_joints} or no joint columns.")
-        circles.append(CircleTest(name=str(name), centre_mm=centre, data=data,
-                                  direction=direction, tool_rpy_deg=rpy, plane=plane,
-                                  data_file=str(data_file)))
+        circles.append(CircleTest(data=data, data_file=str(data_file), **geo))
 
     lines = []
     raw_lines = doc.get("line", [])
@@ -519,6 +638,73 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
     return camp.resolved() if resolve else camp
 
 
+def parse_circle_table(t, k: int, src: str, default_length_mm: float,
+                       data_required: bool = True) -> dict:
+    """Checked geometry of one ``[[circle]]`` table (number ``k``, 1-based) of ``src``.
+
+    Returns the keyword arguments of :class:`CircleTest` other than ``data``
+    (``name, centre_mm, direction, tool_rpy_deg, plane, frame, setup, bar_length_mm,
+    start_deg, span_deg, program_file``) plus ``data_file`` ("" when absent and not
+    ``data_required``). Raises InputError naming the file, the circle and the key.
+    """
+    from dbbcal.kinematics.paths import plane_frame
+
+    where = f"{src}: [[circle]] #{k}"
+    if not isinstance(t, dict):
+        raise InputError(f"{where}: must be a table ([[circle]] with keys).")
+    _check_keys(t, _CIRCLE_KEYS, where)
+    name = _need(t, "name", where, 'name = "P01"')
+    if not isinstance(name, str) or not name:
+        raise InputError(f"{where}: name must be a non-empty string; got {name!r}.")
+    where = f"{src}: circle {name!r}"
+    centre = _number_list(_need(t, "centre", where, "centre = [35.0, 571.0, 120.0]"), 3,
+                          f"{where}: centre")
+    if data_required:
+        data_file = _need(t, "data", where, f'data = "{name}.csv"')
+    else:
+        data_file = t.get("data", "")
+    if not isinstance(data_file, str):
+        raise InputError(f"{where}: data must be a file name (string); got {data_file!r}.")
+    direction = t.get("direction", "ccw")
+    if direction not in ("ccw", "cw"):
+        raise InputError(f"{where}: direction {direction!r} must be 'ccw' or 'cw'.")
+    plane = t.get("plane", "xy")
+    if plane not in _PLANES:
+        raise InputError(f"{where}: plane {plane!r} must be one of {sorted(_PLANES)} (or "
+                         "give normal = [nx, ny, nz] for any other plane).")
+    frame = None
+    if "normal" in t:
+        if "plane" in t:
+            raise InputError(f"{where}: give either plane or normal, not both.")
+        normal = _number_list(t["normal"], 3, f"{where}: normal")
+        zero = t.get("zero_direction")
+        if zero is not None:
+            zero = _number_list(zero, 3, f"{where}: zero_direction")
+        try:
+            frame = plane_frame(normal=normal, zero_direction=zero)
+        except ValueError as exc:
+            raise InputError(f"{where}: {exc}.") from None
+    elif "zero_direction" in t:
+        raise InputError(f"{where}: zero_direction needs normal (a coordinate plane has its "
+                         "own zero direction).")
+    rpy = _number_list(t.get("tool_rpy", list(DEFAULT_TOOL_RPY_DEG)), 3, f"{where}: tool_rpy")
+    setup = t.get("setup", "")
+    if not isinstance(setup, str) or ("setup" in t and not setup):
+        raise InputError(f"{where}: setup must be a non-empty string (the pivot placement "
+                         f"name); got {setup!r}.")
+    bar = t.get("bar_length")
+    if bar is not None:
+        bar = _positive(bar, f"{where}: bar_length")
+    start, span = _arc(t.get("start_deg"), t.get("span_deg"), where)
+    program = t.get("program", "")
+    if not isinstance(program, str):
+        raise InputError(f"{where}: program must be a file name (string); got {program!r}.")
+    return {"name": name, "centre_mm": centre, "direction": direction, "tool_rpy_deg": rpy,
+            "plane": plane, "frame": frame, "setup": setup, "bar_length_mm": bar,
+            "start_deg": start, "span_deg": span, "program_file": program,
+            "data_file": data_file}
+
+
 def _meta_fields(csv: Path) -> set[str]:
     """Metadata keys actually written in a circle CSV's ``#`` lines."""
     keys = set()
@@ -546,6 +732,27 @@ def _toml_value(v) -> str:
     if isinstance(v, int | float | np.floating | np.integer):
         return repr(float(v))
     return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+
+
+def circle_geometry_lines(c, campaign_length_mm: float) -> list[str]:
+    """TOML lines of a circle's geometry after name/centre/data (defaults left out)."""
+    out = [f"direction = {_toml_value(c.direction)}",
+           f"tool_rpy = {_toml_value(c.tool_rpy_deg)}"]
+    if c.custom_plane:
+        out += [f"normal = {_toml_value(c.frame[2])}",
+                f"zero_direction = {_toml_value(c.frame[0])}"]
+    elif c.plane != "xy":
+        out.append(f"plane = {_toml_value(c.plane)}")
+    if c.setup != c.name:
+        out.append(f"setup = {_toml_value(c.setup)}")
+    if c.bar_length_mm is not None and c.bar_length_mm != campaign_length_mm:
+        out.append(f"bar_length = {_toml_value(c.bar_length_mm)}")
+    if c.start_deg is not None:
+        out += [f"start_deg = {_toml_value(c.start_deg)}",
+                f"span_deg = {_toml_value(c.span_deg)}"]
+    if c.program_file:
+        out.append(f"program = {_toml_value(c.program_file)}")
+    return out
 
 
 def write_campaign(path: str | os.PathLike, campaign: Campaign, force: bool = False,
@@ -588,11 +795,8 @@ def write_campaign(path: str | os.PathLike, campaign: Campaign, force: bool = Fa
     out += ["", "[ballbar]", f"length = {_toml_value(campaign.bar_length_mm)}"]
     for c, f in zip(campaign.circles, circle_files, strict=True):
         out += ["", "[[circle]]", f"name = {_toml_value(c.name)}",
-                f"centre = {_toml_value(c.centre_mm)}", f"data = {_toml_value(f)}",
-                f"direction = {_toml_value(c.direction)}",
-                f"tool_rpy = {_toml_value(c.tool_rpy_deg)}"]
-        if c.plane != "xy":
-            out.append(f"plane = {_toml_value(c.plane)}")
+                f"centre = {_toml_value(c.centre_mm)}", f"data = {_toml_value(f)}"]
+        out += circle_geometry_lines(c, campaign.bar_length_mm)
     for ln, f in zip(campaign.lines, line_files, strict=True):
         out += ["", "[[line]]", f"name = {_toml_value(ln.name)}",
                 f"origin = {_toml_value(ln.origin_mm)}",
@@ -606,7 +810,7 @@ def write_campaign(path: str | os.PathLike, campaign: Campaign, force: bool = Fa
         if write_joints and data.joints_deg is None and c.joints_rad is not None:
             data = replace(data, joints_deg=np.degrees(c.joints_rad))
         meta = CircleMeta(name=c.name, centre_mm=c.centre_mm,
-                          nominal_length_mm=campaign.bar_length_mm, plane=c.plane,
+                          nominal_length_mm=c.length(campaign.bar_length_mm), plane=c.plane,
                           direction=c.direction)
         write_circle_csv(base / f, data, force=True, meta=meta)
     for ln, f in zip(campaign.lines, line_files, strict=True):
