@@ -32,7 +32,8 @@ def test_xy_model_puts_true_path_on_commanded_circle(epson, paper_base):
     true = epson.perturbed({n: rng.normal() * 0.02 for n in _span(epson, xy)})
     res = calibrate_campaign(campaign_from(paper_base, true, "xy"), method="lm")
     q_nom = np.vstack([c.joints_rad for c in paper_base.circles])
-    comp = compensate_program(epson, res.calibrated, q_nom)
+    # errors of 0.02 rad need corrections beyond the default 0.5 deg bound: off here
+    comp = compensate_program(epson, res.calibrated, q_nom, max_correction_deg=None)
     assert comp.ok.all() and not comp.failures
     assert comp.pos_err_mm.max() < 1e-8
     commanded = np.vstack([c.commanded_points(paper_base.bar_length_mm)
@@ -58,7 +59,7 @@ def test_dbb_model_makes_readings_constant(epson, paper_base):
         # the corrected circle is commanded about the identified centre ball
         poses = tool_poses(circle_points(centres[c.name], L, np.radians(c.data.angle_deg)),
                            rpy)
-        comp = compensate_poses(res.calibrated, poses, c.joints_rad)
+        comp = compensate_poses(res.calibrated, poses, c.joints_rad, max_correction_deg=None)
         assert comp.ok.all()
         reading = np.linalg.norm(true.fk_positions(comp.q) - (c.centre_mm + offs[k]),
                                  axis=1) - L
@@ -85,7 +86,7 @@ def test_joint_limit_is_named(epson, paper_base):
     q = paper_base.circles[0].joints_rad[:2].copy()
     lim = epson.limits[0, 1]
     q[1, 0] = lim - 1e-6                        # at the edge of joint 1
-    cal = epson.perturbed({"theta1": -0.01})    # needs +0.01 rad more on joint 1
+    cal = epson.perturbed({"theta1": -0.005})   # needs +0.005 rad more on joint 1
     comp = compensate_program(epson, cal, q)
     assert comp.ok[0] and not comp.ok[1]
     assert "limit" in comp.reasons[1]

@@ -73,7 +73,7 @@ def test_nominal_beside_the_model_json_and_details(setup, tmp_path):
 
 def test_point_beyond_a_joint_limit_is_named_and_nothing_written(tmp_path):
     nom = dbbcal.load_robot("epson-c4-a901")
-    cal = nom.perturbed({"theta1": -0.01})  # every corrected q1 is 0.57 deg larger
+    cal = nom.perturbed({"theta1": -0.005})  # every corrected q1 is 0.29 deg larger
     model = tmp_path / "cal.toml"
     cal.to_toml(model)
     q = Q_DEG.copy()

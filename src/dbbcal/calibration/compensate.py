@@ -15,42 +15,111 @@ Newton-Raphson steps ``dq = J^+ e`` with the joint Jacobian J, converging quadra
 ``tol_mm`` / ``tol_rad``. Every point that cannot be corrected is named with its reason
 (out of reach, joint limit, singular, did not converge).
 
-Joint programs (CSV)
---------------------
-A header row, then one row per point, comma separated (``#`` lines are comments):
+Joint programs are read and written by :mod:`dbbcal.calibration.program_csv`
+(:class:`JointProgram`, :func:`read_program_csv`, :func:`write_program_csv`, re-exported
+here).
 
-* ``q1 .. qN`` (required): joint commands, degrees (as controllers list them);
-* ``name`` (optional): a label of the point (text without commas);
-* ``time_s`` (optional): the time of the point, s.
-
-:func:`read_program_csv` validates it (missing or misnamed columns with the closest valid
-name, non-numbers with their line and column, ragged rows), :func:`write_program_csv`
-writes the same format atomically, refusing to overwrite without ``force``.
+Safety (docs/method.md, section 5): rows beyond the joint limits are bad input
+(:func:`check_joint_limits`); a point near a singularity (:data:`SINGULAR_TOL`), or whose
+correction exceeds :data:`MAX_CORRECTION_DEG` or :data:`CORRECTION_RATIO` times the
+minimum-norm linear estimate, is refused and named. Position-only compensation takes the
+minimum-norm joint correction; :func:`measures_orientation` says from a model's metadata
+whether its data measured orientation at all.
 """
 
 from __future__ import annotations
 
-import difflib
-import math
-import os
-import re
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
+from dbbcal.calibration.program_csv import JointProgram, read_program_csv, write_program_csv
 from dbbcal.errors import InputError
 
 __all__ = [
+    "CORRECTION_RATIO",
+    "MAX_CORRECTION_DEG",
+    "SINGULAR_TOL",
     "CompensationResult",
     "JointProgram",
+    "check_joint_limits",
     "compensate_poses",
     "compensate_program",
+    "measures_orientation",
     "read_program_csv",
     "write_program_csv",
 ]
 
-_Q_RE = re.compile(r"^q([1-9][0-9]*)$")
+SINGULAR_TOL = 0.02
+"""Smallest singular value of the scaled joint Jacobian below which a point is refused.
+
+The Jacobian's position rows are divided by the rotation weight ``w`` (half the reach
+bound, mm) and prismatic columns multiplied by ``w``, so it is dimensionless; a scaled
+pose change ``e`` then needs up to ``|e| / s_min`` rad of joint motion. At 0.02 a model
+change of 0.1 mm or 0.01 deg can need about 0.5 deg (:data:`MAX_CORRECTION_DEG`); for a
+spherical wrist ``s_min`` is about ``0.55 sin(q5)``, so full-pose compensation refuses
+``|q5|`` below about 2 deg. Position-only compensation uses the position rows only, which
+a wrist singularity does not affect."""
+
+MAX_CORRECTION_DEG = 0.5
+"""Largest joint correction accepted by default, deg (mm for a prismatic joint): a
+kinematic calibration of an industrial arm corrects joints by hundredths of a degree; a
+larger correction means a wild model, a wrong nominal robot or a branch change."""
+
+CORRECTION_RATIO = 10.0
+"""A correction larger than this many times the minimum-norm linear estimate
+``J^+ e`` (the joint motion the model's pose change at that point needs) is refused: the
+solver then went to another branch or far along a nonlinear valley."""
+
+ORIENTATION_KINDS = frozenset({"pose"})
+"""Observation kinds (model metadata ``observation_kinds``) that measured orientation."""
+
+
+def measures_orientation(model) -> bool | None:
+    """Whether the data ``model`` was identified from measured tool orientation.
+
+    From its metadata's ``observation_kinds`` (e.g. ``["dbb"]``, ``["xy", "axis"]``,
+    ``["pose"]``): True if any is in :data:`ORIENTATION_KINDS`, False if none is, None
+    when the metadata does not say (a model without a ``[calibration]`` table).
+    """
+    kinds = model.metadata.get("observation_kinds")
+    if kinds is None:
+        return None
+    if isinstance(kinds, str) or not all(isinstance(k, str) for k in kinds):
+        raise InputError(f"[calibration] observation_kinds = {kinds!r}: give an array of "
+                         'strings, e.g. ["dbb"]')
+    return any(k in ORIENTATION_KINDS for k in kinds)
+
+
+def check_joint_limits(model, q, names=None, source: str = "") -> None:
+    """InputError naming every row of ``q`` (N, n) rad with a joint outside ``model``'s
+    limits (up to 10 shown), e.g. ``row 2: q1 = 500 deg outside [-170, 170] deg``.
+
+    A command beyond a limit is not a program the controller can run, and correcting it
+    would fold it by whole turns into a different motion.
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    lim = model.limits
+    out = (q < lim[:, 0]) | (q > lim[:, 1])
+    rows = np.flatnonzero(out.any(axis=1))
+    if rows.size == 0:
+        return
+    labels = [str(n) for n in names] if names is not None else [
+        f"row {i + 1}" for i in range(q.shape[0])]
+
+    def show(j, v):
+        return f"{v:.6g} mm" if model.prismatic[j] else f"{np.degrees(v):.6g} deg"
+
+    parts = []
+    for i in rows[:10]:
+        bad = ", ".join(f"q{j + 1} = {show(j, q[i, j])} outside [{show(j, lim[j, 0])}, "
+                        f"{show(j, lim[j, 1])}]" for j in np.flatnonzero(out[i]))
+        parts.append(f"{labels[i]}: {bad}")
+    more = "" if rows.size <= 10 else f"; and {rows.size - 10} more row(s)"
+    where = f"{source}: " if source else ""
+    raise InputError(f"{where}{rows.size} of {q.shape[0]} point(s) command joints beyond "
+                     f"the robot's limits: {'; '.join(parts)}{more}. Bring them within the "
+                     "limits (the robot cannot run them as written)")
 
 
 @dataclass
@@ -69,11 +138,21 @@ class CompensationResult:
     rot_err_rad:
         (N,) remaining orientation error, rad (0 for position-only targets).
     ok:
-        (N,) True where the point was corrected to the tolerances.
+        (N,) True where the point was corrected to the tolerances and passed the safety
+        checks (:data:`SINGULAR_TOL`, ``max_correction_deg``, :data:`CORRECTION_RATIO`).
     reasons:
-        (N,) "" where ok, else why not ("out of reach", "joint limit", "singular", ...).
+        (N,) "" where ok, else why not ("out of reach", "joint limit", "near a
+        singularity", "correction ... exceeds", ...).
     names:
         (N,) point labels (given, or "#i").
+    sigma_min:
+        (N,) smallest singular value of the scaled joint Jacobian (of what was matched)
+        at the seed, dimensionless (see :data:`SINGULAR_TOL`).
+    needed_rad:
+        (N,) norm of the minimum-norm linear estimate ``J^+ e`` of the correction, rad
+        (prismatic joints counted in units of the rotation weight).
+    position_only:
+        Whether only the tool-point position was matched.
     """
 
     q: np.ndarray
@@ -83,6 +162,9 @@ class CompensationResult:
     ok: np.ndarray
     reasons: list[str]
     names: list[str]
+    sigma_min: np.ndarray | None = None
+    needed_rad: np.ndarray | None = None
+    position_only: bool = False
 
     @property
     def corrections(self) -> np.ndarray:
@@ -94,13 +176,28 @@ class CompensationResult:
         """``(index, name, reason)`` of every point that could not be corrected."""
         return [(int(i), self.names[i], self.reasons[i]) for i in np.flatnonzero(~self.ok)]
 
+    @classmethod
+    def concatenate(cls, parts: list[CompensationResult]) -> CompensationResult:
+        """One result of consecutive batches."""
+        def cat(attr):
+            vals = [getattr(p, attr) for p in parts]
+            return None if any(v is None for v in vals) else np.concatenate(vals)
+
+        return cls(q=cat("q"), q_nominal=cat("q_nominal"), pos_err_mm=cat("pos_err_mm"),
+                   rot_err_rad=cat("rot_err_rad"), ok=cat("ok"),
+                   reasons=[r for p in parts for r in p.reasons],
+                   names=[n for p in parts for n in p.names], sigma_min=cat("sigma_min"),
+                   needed_rad=cat("needed_rad"),
+                   position_only=bool(parts and parts[0].position_only))
+
     def summary(self) -> str:
         """One paragraph for a terminal."""
         n = self.ok.size
         bad = self.failures
-        corr = np.degrees(np.abs(self.corrections)).max() if n else 0.0
-        text = (f"{n - len(bad)} of {n} point(s) corrected; largest joint correction "
-                f"{corr:.6g} deg; largest remaining position error "
+        corr = np.degrees(np.abs(self.corrections[self.ok])).max() if np.any(self.ok) else 0.0
+        text = (f"{n - len(bad)} of {n} point(s) corrected"
+                f"{' (position only)' if self.position_only else ''}; largest joint "
+                f"correction {corr:.6g} deg; largest remaining position error "
                 f"{float(self.pos_err_mm[self.ok].max()) if np.any(self.ok) else 0.0:.3g} mm")
         if bad:
             shown = ", ".join(f"{nm} ({why})" for _, nm, why in bad[:10])
@@ -108,9 +205,72 @@ class CompensationResult:
         return text
 
 
+def _scaled_jacobian(model, q, position_only: bool, w: float, scale: np.ndarray):
+    """(N, 3|6, n) joint Jacobian, position rows / w, columns * scale (dimensionless)."""
+    jac = model.joint_jacobian(q).copy()
+    jac[:, :3] /= w
+    jac *= scale[None, None, :]
+    return jac[:, :3] if position_only else jac
+
+
+def _scaled_error(model, q, tgt, position_only: bool, w: float) -> np.ndarray:
+    """(N, 3|6) target minus reached, position / w, orientation as a rotation vector."""
+    from dbbcal.kinematics.transforms import rotation_log
+
+    if position_only:
+        return (tgt - model.fk_positions(q)) / w
+    fk = model.fk(q)
+    e_rot = rotation_log(tgt[:, :3, :3] @ np.swapaxes(fk[:, :3, :3], 1, 2))
+    return np.concatenate([(tgt[:, :3, 3] - fk[:, :3, 3]) / w, e_rot], axis=1)
+
+
+def _min_norm_position(model, tgt, seed, w, scale, tol_mm, max_iter):
+    """Joints nearest the seed (scaled norm) whose tool point reaches ``tgt`` (N, 3).
+
+    Iterates ``d <- J^+ (e + J d)`` on ``d = (q - seed) / scale``: each step is the
+    minimum-norm solution of the constraint linearised at the current point, and a fixed
+    point (``e = 0``, ``d = J^+ J d``) lies in the row space of J, the first-order
+    condition of ``min |d|`` subject to reaching the target. Steps that raise the error
+    are halved. Returns (q, converged).
+    """
+    q = seed.copy()
+    d = np.zeros_like(seed)
+    err = np.linalg.norm(tgt - model.fk_positions(q), axis=1)
+    done = np.zeros(len(q), bool)
+    active = np.arange(len(q))
+    for _ in range(max_iter):
+        if active.size == 0:
+            break
+        qa = q[active]
+        jac = _scaled_jacobian(model, qa, True, w, scale)
+        e = (tgt[active] - model.fk_positions(qa)) / w
+        d_new = np.einsum("nij,nj->ni", np.linalg.pinv(jac),
+                          e + np.einsum("nij,nj->ni", jac, d[active]))
+        step = d_new - d[active]
+        t = np.ones(active.size)
+        for _ in range(12):
+            q_try = seed[active] + (d[active] + t[:, None] * step) * scale
+            err_try = np.linalg.norm(tgt[active] - model.fk_positions(q_try), axis=1)
+            worse = (err_try > err[active]) & (err_try > tol_mm)
+            if not worse.any():
+                break
+            t = np.where(worse, t / 2, t)
+        d[active] += t[:, None] * step
+        q[active] = q_try
+        err[active] = err_try
+        moved_mm = w * np.linalg.norm(t[:, None] * step, axis=1)
+        finished = (err_try <= tol_mm) & (moved_mm <= tol_mm)
+        done[active[finished]] = True
+        active = active[~finished]
+    return q, err <= tol_mm
+
+
 def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False,
                      tol_mm: float = 1e-9, tol_rad: float = 1e-9, max_iter: int = 100,
-                     respect_limits: bool = True, names=None) -> CompensationResult:
+                     respect_limits: bool = True, names=None,
+                     max_correction_deg: float | None = MAX_CORRECTION_DEG,
+                     singular_tol: float = SINGULAR_TOL,
+                     correction_ratio: float | None = CORRECTION_RATIO) -> CompensationResult:
     """Joint commands with which the calibrated model reaches ``targets``.
 
     Parameters
@@ -122,14 +282,21 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
     q_seed:
         (N, n) or (n,) starting joints (the nominal commands), rad.
     position_only:
-        Match the tool-point position only (the orientation is left free; among the
-        solutions the one nearest the seed is taken).
+        Match the tool-point position only; the orientation is left free and the
+        minimum-norm joint correction is taken (joints scaled as in
+        :data:`SINGULAR_TOL`). Otherwise the full pose is matched by
+        ``solve_ik_detailed`` seeded at ``q_seed``.
     tol_mm, tol_rad, max_iter, respect_limits:
-        Passed to the inverse kinematics.
+        Solver tolerances, iteration cap, and whether corrected joints must lie within
+        the limits.
     names:
         Optional (N,) labels used in the failure list.
+    max_correction_deg, singular_tol, correction_ratio:
+        The safety checks (see :data:`MAX_CORRECTION_DEG`, :data:`SINGULAR_TOL`,
+        :data:`CORRECTION_RATIO`); a point failing one is not ok and its reason says
+        which. ``None`` (or 0 for ``singular_tol``) switches a check off.
     """
-    from dbbcal.kinematics.ik import solve_ik_detailed
+    from dbbcal.kinematics.ik import _rotation_weight, solve_ik_detailed
     from dbbcal.kinematics.transforms import rotation_log
 
     tgt = np.asarray(targets, dtype=float)
@@ -140,11 +307,38 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
     elif tgt.ndim == 2:
         tgt = tgt[None]
     n_pts = tgt.shape[0]
+    labels = [str(n) for n in names] if names is not None else [f"#{i}" for i in range(n_pts)]
+    if len(labels) != n_pts:
+        raise InputError(f"{len(labels)} names for {n_pts} targets.")
     seed = np.asarray(q_seed, dtype=float)
     seed = np.broadcast_to(seed, (n_pts, calibrated.n_joints)).copy()
-    res = solve_ik_detailed(calibrated, tgt, seed, position_only=position_only, tol_mm=tol_mm,
-                            tol_rad=tol_rad, max_iter=max_iter, respect_limits=respect_limits)
-    fk = calibrated.fk(res.q)
+    w = _rotation_weight(calibrated)
+    scale = np.where(calibrated.prismatic, w, 1.0)
+    jac0 = _scaled_jacobian(calibrated, seed, position_only, w, scale)
+    sigma = np.linalg.svd(jac0, compute_uv=False)
+    sigma_min = sigma[:, -1] if jac0.shape[1] <= jac0.shape[2] else np.zeros(n_pts)
+    e0 = _scaled_error(calibrated, seed, tgt, position_only, w)
+    needed = np.linalg.norm(np.einsum("nij,nj->ni", np.linalg.pinv(jac0), e0), axis=1)
+
+    reasons = [""] * n_pts
+    if position_only:
+        q, ok = _min_norm_position(calibrated, tgt, seed, w, scale, tol_mm, max_iter)
+        if not ok.all():   # diagnose (and try) the others with the damped solver
+            bad = np.flatnonzero(~ok)
+            r = solve_ik_detailed(calibrated, tgt[bad], seed[bad], position_only=True,
+                                  tol_mm=tol_mm, max_iter=max_iter,
+                                  respect_limits=respect_limits)
+            q[bad] = np.where(r.converged[:, None], r.q, q[bad])
+            ok[bad] = r.converged
+            for k, i in enumerate(bad):
+                reasons[i] = r.reasons[k]
+    else:
+        res = solve_ik_detailed(calibrated, tgt, seed, position_only=False, tol_mm=tol_mm,
+                                tol_rad=tol_rad, max_iter=max_iter,
+                                respect_limits=respect_limits)
+        q, ok = res.q, np.asarray(res.converged, bool).copy()
+        reasons = [r if not k else "" for r, k in zip(res.reasons, ok, strict=True)]
+    fk = calibrated.fk(q)
     if position_only:
         pos_err = np.linalg.norm(fk[:, :3, 3] - tgt, axis=1)
         rot_err = np.zeros(n_pts)
@@ -152,28 +346,51 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
         pos_err = np.linalg.norm(fk[:, :3, 3] - tgt[:, :3, 3], axis=1)
         rot_err = np.linalg.norm(
             rotation_log(tgt[:, :3, :3] @ np.swapaxes(fk[:, :3, :3], 1, 2)), axis=1)
-    ok = np.asarray(res.converged, bool).copy()
-    reasons = [r if not k else "" for r, k in zip(res.reasons, ok, strict=True)]
     lim = calibrated.limits
     if respect_limits:
-        out = np.any((res.q < lim[:, 0] - 1e-12) | (res.q > lim[:, 1] + 1e-12), axis=1)
+        out = np.any((q < lim[:, 0] - 1e-12) | (q > lim[:, 1] + 1e-12), axis=1)
         for i in np.flatnonzero(out & ok):
             ok[i] = False
             reasons[i] = "joint limit"
-    labels = [str(n) for n in names] if names is not None else [f"#{i}" for i in range(n_pts)]
-    if len(labels) != n_pts:
-        raise InputError(f"{len(labels)} names for {n_pts} targets.")
-    return CompensationResult(q=res.q, q_nominal=seed, pos_err_mm=pos_err, rot_err_rad=rot_err,
-                              ok=ok, reasons=reasons, names=labels)
+
+    # safety checks on the points the solver corrected
+    dq = q - seed
+    dz = np.linalg.norm(dq / scale, axis=1)
+    shown = np.where(calibrated.prismatic, dq, np.degrees(dq))
+    floor = 10.0 * (tol_mm / w + (0.0 if position_only else tol_rad))
+    for i in np.flatnonzero(ok):
+        why = []
+        if singular_tol and sigma_min[i] < singular_tol:
+            why.append(f"near a singularity (smallest singular value of the scaled joint "
+                       f"Jacobian {sigma_min[i]:.3g} < {singular_tol:g})")
+        j = int(np.argmax(np.abs(shown[i])))
+        if max_correction_deg is not None and abs(shown[i, j]) > max_correction_deg:
+            unit = "mm" if calibrated.prismatic[j] else "deg"
+            why.append(f"correction of joint {j + 1} {shown[i, j]:+.4g} {unit} exceeds the "
+                       f"bound {max_correction_deg:g} {unit}")
+        if correction_ratio is not None and dz[i] > correction_ratio * needed[i] + floor / max(
+                sigma_min[i], 1e-12):
+            why.append(f"correction {np.degrees(dz[i]):.4g} deg is "
+                       f"{dz[i] / max(needed[i], 1e-300):.3g} times the "
+                       f"{np.degrees(needed[i]):.3g} deg the model's change at this point "
+                       f"needs (bound {correction_ratio:g}x)")
+        if why:
+            ok[i] = False
+            reasons[i] = "; ".join(why)
+    return CompensationResult(q=q, q_nominal=seed, pos_err_mm=pos_err, rot_err_rad=rot_err,
+                              ok=ok, reasons=reasons, names=labels, sigma_min=sigma_min,
+                              needed_rad=needed, position_only=position_only)
 
 
 def compensate_program(nominal, calibrated, q_nominal, *, position_only: bool = False,
-                       names=None, **options) -> CompensationResult:
+                       names=None, check_limits: bool = True, **options
+                       ) -> CompensationResult:
     """Correct a joint program: reach with ``calibrated`` what ``nominal`` promised.
 
     ``q_nominal`` (N, n) rad are the program's commands; the targets are
-    ``nominal.fk(q_nominal)`` (full poses, or positions with ``position_only``). Options
-    as in :func:`compensate_poses`.
+    ``nominal.fk(q_nominal)`` (full poses, or positions with ``position_only``). Rows with
+    a joint beyond the nominal limits are bad input (:func:`check_joint_limits`) unless
+    ``check_limits`` is False. Options as in :func:`compensate_poses`.
     """
     q = np.asarray(q_nominal, dtype=float)
     if q.ndim == 1:
@@ -181,143 +398,10 @@ def compensate_program(nominal, calibrated, q_nominal, *, position_only: bool = 
     if q.shape[1] != nominal.n_joints or calibrated.n_joints != nominal.n_joints:
         raise InputError(f"the program has {q.shape[1]} joints; the models have "
                          f"{nominal.n_joints} and {calibrated.n_joints}.")
+    if check_limits:
+        check_joint_limits(nominal, q, names)
     targets = nominal.fk(q)
     if position_only:
         targets = targets[:, :3, 3]
     return compensate_poses(calibrated, targets, q, position_only=position_only, names=names,
                             **options)
-
-
-@dataclass
-class JointProgram:
-    """A joint program: (N, n) commands in rad, optional names and times (s)."""
-
-    q_rad: np.ndarray
-    names: list[str] | None = None
-    time_s: np.ndarray | None = None
-    source: str = "<memory>"
-
-    def __post_init__(self) -> None:
-        self.q_rad = np.asarray(self.q_rad, dtype=float)
-        if self.q_rad.ndim != 2 or self.q_rad.shape[0] == 0:
-            raise InputError(f"{self.source}: a program needs (N, n) joint values, N >= 1.")
-        n = self.q_rad.shape[0]
-        if self.names is not None and len(self.names) != n:
-            raise InputError(f"{self.source}: {len(self.names)} names for {n} points.")
-        if self.time_s is not None:
-            self.time_s = np.asarray(self.time_s, dtype=float)
-            if self.time_s.shape != (n,):
-                raise InputError(f"{self.source}: time_s must have one value per point.")
-
-    def with_joints(self, q_rad: np.ndarray) -> JointProgram:
-        """The same program (names, times) with other joint values."""
-        return JointProgram(q_rad=q_rad, names=self.names, time_s=self.time_s,
-                            source=self.source)
-
-
-def read_program_csv(path: str | os.PathLike, n_joints: int | None = None) -> JointProgram:
-    """Read a joint program CSV (format in the module docstring).
-
-    ``n_joints`` (optional) is the robot's joint count, checked against ``q1..qN``.
-    """
-    from dbbcal.fileio import read_data_lines
-
-    src, body = read_data_lines(path)
-    if not body:
-        raise InputError(f"{src}: empty; expected a header row 'q1,q2,...,qN' (degrees).")
-    hline, htext = body[0]
-    header = [h.strip() for h in htext.split(",")]
-    qcols: dict[int, int] = {}
-    name_col = time_col = None
-    for j, h in enumerate(header):
-        m = _Q_RE.match(h)
-        if m:
-            k = int(m.group(1))
-            if k in qcols:
-                raise InputError(f"{src}: line {hline}: column {h!r} appears twice.")
-            qcols[k] = j
-        elif h == "name":
-            name_col = j
-        elif h == "time_s":
-            time_col = j
-        else:
-            close = difflib.get_close_matches(h.lower(), ["name", "time_s", "q1"], n=1,
-                                              cutoff=0.5)
-            hint = f" Did you mean {close[0]!r}?" if close else ""
-            raise InputError(f"{src}: line {hline}, column {j + 1}: unknown column {h!r}.{hint}"
-                             " Valid columns: q1..qN (degrees), name, time_s.")
-    if not qcols:
-        raise InputError(f"{src}: line {hline}: no joint columns; the header must name "
-                         "q1..qN (joint commands in degrees).")
-    n = len(qcols)
-    if sorted(qcols) != list(range(1, n + 1)):
-        gap = next(k for k in range(1, n + 2) if k not in qcols)
-        raise InputError(f"{src}: line {hline}: joint columns must be q1..qN without gaps; "
-                         f"'q{gap}' is missing.")
-    if n_joints is not None and n != n_joints:
-        raise InputError(f"{src}: line {hline}: {n} joint columns for a {n_joints}-joint "
-                         f"robot; give q1..q{n_joints}.")
-    q, names, times = [], [], []
-    for lineno, s in body[1:]:
-        cells = [c.strip() for c in s.split(",")]
-        if len(cells) != len(header):
-            raise InputError(f"{src}: line {lineno}: {len(cells)} values for {len(header)} "
-                             "columns; every row needs one value per header column.")
-        row = []
-        for k in range(1, n + 1):
-            c = cells[qcols[k]]
-            try:
-                v = float(c)
-            except ValueError:
-                v = math.nan
-            if not math.isfinite(v):
-                raise InputError(f"{src}: line {lineno}, column 'q{k}': {c!r} is not a finite "
-                                 "number (degrees).")
-            row.append(v)
-        q.append(row)
-        if name_col is not None:
-            names.append(cells[name_col])
-        if time_col is not None:
-            c = cells[time_col]
-            try:
-                t = float(c)
-            except ValueError:
-                t = math.nan
-            if not math.isfinite(t):
-                raise InputError(f"{src}: line {lineno}, column 'time_s': {c!r} is not a finite "
-                                 "number (seconds).")
-            times.append(t)
-    if not q:
-        raise InputError(f"{src}: no data rows after the header.")
-    return JointProgram(q_rad=np.radians(np.array(q)), names=names if name_col is not None
-                        else None, time_s=np.array(times) if time_col is not None else None,
-                        source=src)
-
-
-def write_program_csv(path: str | os.PathLike, program: JointProgram,
-                      force: bool = False) -> Path:
-    """Write ``program`` as a joint program CSV (degrees, shortest round-trip floats),
-    atomically; an existing file is refused unless ``force``."""
-    from dbbcal.fileio import atomic_write_text
-
-    n = program.q_rad.shape[1]
-    cols = []
-    if program.names is not None:
-        cols.append("name")
-        for nm in program.names:
-            if "," in nm or "\n" in nm:
-                raise InputError(f"{path}: point name {nm!r} contains a comma or newline.")
-    if program.time_s is not None:
-        cols.append("time_s")
-    cols += [f"q{k}" for k in range(1, n + 1)]
-    out = [",".join(cols)]
-    qd = np.degrees(program.q_rad)
-    for i in range(qd.shape[0]):
-        row = []
-        if program.names is not None:
-            row.append(program.names[i])
-        if program.time_s is not None:
-            row.append(repr(float(program.time_s[i])))
-        row += [repr(float(v)) for v in qd[i]]
-        out.append(",".join(row))
-    return atomic_write_text(path, "\n".join(out) + "\n", force=force)

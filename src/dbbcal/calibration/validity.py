@@ -43,7 +43,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["PlaneCoverage", "ValidityDomain", "check_program", "validity_domain"]
+__all__ = [
+    "PlaneCoverage",
+    "ProgramCheck",
+    "ValidityDomain",
+    "check_program",
+    "check_rows",
+    "validity_domain",
+]
 
 PLANE_AXES = {"xy": (0, 1, 2), "yz": (1, 2, 0), "zx": (2, 0, 1)}  # (u, v, normal) indices
 _AXIS = "xyz"
@@ -354,6 +361,23 @@ def _fmt_rpy(t) -> str:
     return "[" + ", ".join(f"{v:g}" for v in t) + "]"
 
 
+@dataclass(frozen=True)
+class ProgramCheck:
+    """Outcome of :func:`check_rows`: ``plane`` the program-level reason ("" if none),
+    ``rows`` (row index, reasons) for every row outside, in order."""
+
+    plane: str
+    rows: tuple[tuple[int, str], ...]
+
+    @property
+    def inside(self) -> bool:
+        return not self.plane and not self.rows
+
+    def messages(self, labels: Sequence[str]) -> list[str]:
+        """The program-level reason (if any), then ``"<label>: <reasons>"`` per row."""
+        return ([self.plane] if self.plane else []) + [f"{labels[i]}: {r}" for i, r in self.rows]
+
+
 def check_program(domain: ValidityDomain, model, q, names: Sequence[str] | None = None,
                   ) -> list[str]:
     """Every row of the joint program ``q`` (N, n) rad outside ``domain``, with why.
@@ -363,13 +387,19 @@ def check_program(domain: ValidityDomain, model, q, names: Sequence[str] | None 
     per row outside (``"<name>: height ...; tool tilt ..."``, reasons ``height``,
     ``extent``, ``tool tilt``, ``joint range``) and, first, one for the program as a whole
     if it moves in a plane of another orientation (``plane orientation``); empty when
-    every row is inside.
+    every row is inside. Rows are named by ``names`` (default ``row 1``, ``row 2``, ...).
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
+    labels = list(names) if names is not None else [f"row {i + 1}" for i in range(len(q))]
+    if len(labels) != len(q):
+        raise ValueError(f"{len(labels)} names for {len(q)} rows")
+    return check_rows(domain, model, q).messages(labels)
+
+
+def check_rows(domain: ValidityDomain, model, q) -> ProgramCheck:
+    """As :func:`check_program`, structured: a :class:`ProgramCheck`."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
     n_pts = q.shape[0]
-    labels = list(names) if names is not None else [f"row {i + 1}" for i in range(n_pts)]
-    if len(labels) != n_pts:
-        raise ValueError(f"{len(labels)} names for {n_pts} rows")
     T = model.fk(q)
     p, R = T[:, :3, 3], T[:, :3, :3]
     reasons: list[list[str]] = [[] for _ in range(n_pts)]
@@ -427,12 +457,8 @@ def check_program(domain: ValidityDomain, model, q, names: Sequence[str] | None 
                      for j in np.flatnonzero(out[i])]
             reasons[i].append(f"joint range: {', '.join(parts)} (+-{m:g})")
 
-    result = []
-    plane = _plane_orientation(domain, p)
-    if plane:
-        result.append(plane)
-    result += [f"{labels[i]}: {'; '.join(r)}" for i, r in enumerate(reasons) if r]
-    return result
+    return ProgramCheck(_plane_orientation(domain, p),
+                        tuple((i, "; ".join(r)) for i, r in enumerate(reasons) if r))
 
 
 def _plane_orientation(domain: ValidityDomain, p: np.ndarray) -> str:

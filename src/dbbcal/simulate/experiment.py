@@ -401,7 +401,9 @@ def run_experiment(config: ExperimentConfig | None = None,
 
     def compensated_knots(kn: CircleKnots, centre, what: str) -> CircleKnots:
         poses = tool_poses(circle_points(centre, L, kn.angle_rad), rpy)
-        res = compensate_poses(calibrated, poses, kn.q, names=[
+        # the paper's full-pose compensation; its wrist corrections exceed the default
+        # 0.5 deg safety bound of compensate (which exists for programs), so it is off here
+        res = compensate_poses(calibrated, poses, kn.q, max_correction_deg=None, names=[
             f"{what} @ {np.degrees(a):.1f} deg" for a in kn.angle_rad])
         if not np.all(res.ok):
             from dbbcal.errors import ComputationError
