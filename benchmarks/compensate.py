@@ -120,7 +120,7 @@ def main() -> None:
             err = np.linalg.norm(reached - pts, axis=1)
             print(f"{kind:9s} {label:32s} {np.sqrt(np.mean(err ** 2)):8.3f} {err.max():8.3f} "
                   f"{_rigid_rms(reached, pts):9.3f} {dq:10.3f} {refused:7d}")
-        print(f"{kind:9s} validity domain: {len(check.rows)} of {len(q)} rows outside"
+        print(f"{kind:9s} validity domain: {len(check.outside)} of {len(q)} rows outside"
               f"{'; ' + check.plane if check.plane else ''}")
 
 

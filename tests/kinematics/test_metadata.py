@@ -13,7 +13,7 @@ from dbbcal.kinematics.metadata import freeze_metadata, thaw_metadata
 META = {
     "method": "dbb-default",
     "version": "0.1.0",
-    "observation_kinds": ["dbb_length"],
+    "observation_kinds": ["dbb"],
     "changed": ["d3", "alpha4"],
     "campaign": {"file": "campaign.toml", "sha256": "ab" * 32},
     "n_circles": 30,

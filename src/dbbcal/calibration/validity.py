@@ -363,15 +363,20 @@ def _fmt_rpy(t) -> str:
 
 @dataclass(frozen=True)
 class ProgramCheck:
-    """Outcome of :func:`check_rows`: ``plane`` the program-level reason ("" if none),
-    ``rows`` (row index, reasons) for every row outside, in order."""
+    """Outcome of :func:`check_rows`.
+
+    ``plane`` the program-level reason ("" if none); ``outside`` the indices of every row
+    outside; ``rows`` (row index, reasons) for the first ``limit`` of them (all without a
+    limit), in order.
+    """
 
     plane: str
+    outside: tuple[int, ...]
     rows: tuple[tuple[int, str], ...]
 
     @property
     def inside(self) -> bool:
-        return not self.plane and not self.rows
+        return not self.plane and not self.outside
 
     def messages(self, labels: Sequence[str]) -> list[str]:
         """The program-level reason (if any), then ``"<label>: <reasons>"`` per row."""
@@ -396,69 +401,78 @@ def check_program(domain: ValidityDomain, model, q, names: Sequence[str] | None 
     return check_rows(domain, model, q).messages(labels)
 
 
-def check_rows(domain: ValidityDomain, model, q) -> ProgramCheck:
-    """As :func:`check_program`, structured: a :class:`ProgramCheck`."""
+def check_rows(domain: ValidityDomain, model, q, limit: int | None = None) -> ProgramCheck:
+    """As :func:`check_program`, structured (a :class:`ProgramCheck`); the reasons are
+    formatted for the first ``limit`` rows outside only (all are counted)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     n_pts = q.shape[0]
     T = model.fk(q)
     p, R = T[:, :3, 3], T[:, :3, :3]
-    reasons: list[list[str]] = [[] for _ in range(n_pts)]
+    cols = np.arange(n_pts)
 
-    # position: inside if some plane kind holds it in height and extent
-    best = np.full(n_pts, np.inf)
-    why_pos = [""] * n_pts
-    for cov in domain.planes:
+    # position: inside if some plane kind holds it in height and extent; the reason names
+    # the plane kind that comes nearest
+    covs = domain.planes
+    dh = np.empty((len(covs), n_pts))
+    de = np.empty((len(covs), n_pts))
+    for k, cov in enumerate(covs):
         u, v, n = PLANE_AXES[cov.plane]
         lo, hi = cov.height_mm
-        dh = np.maximum(lo - p[:, n], 0.0) + np.maximum(p[:, n] - hi, 0.0)
-        de = _outside_hull(p[:, [u, v]], np.array(cov.hull_mm))
-        bh = np.maximum(dh - domain.height_margin_mm, 0.0)
-        be = np.maximum(de - domain.extent_margin_mm, 0.0)
-        score = bh + be
-        for i in np.flatnonzero(score < best):
-            best[i] = score[i]
-            parts = []
-            if bh[i] > 0:
-                at = f"{lo:.1f} mm" if lo == hi else f"{lo:.1f}..{hi:.1f} mm"
-                parts.append(f"height: {_AXIS[n]} = {_f1(p[i, n])} mm, the {cov.plane} circles "
-                             f"ran at {_AXIS[n]} = {at} (+-{domain.height_margin_mm:g} mm)")
-            if be[i] > 0:
-                parts.append(f"extent: ({_AXIS[u]}, {_AXIS[v]}) = ({_f1(p[i, u])}, "
-                             f"{_f1(p[i, v])}) mm is {de[i]:.1f} mm outside the area the "
-                             f"{cov.plane} circles swept (margin "
-                             f"{domain.extent_margin_mm:g} mm)")
-            why_pos[i] = "; ".join(parts)
-    for i in np.flatnonzero(best > 0):
-        reasons[i].append(why_pos[i])
+        dh[k] = np.maximum(lo - p[:, n], 0.0) + np.maximum(p[:, n] - hi, 0.0)
+        de[k] = _outside_hull(p[:, [u, v]], np.array(cov.hull_mm))
+    bh = np.maximum(dh - domain.height_margin_mm, 0.0)
+    be = np.maximum(de - domain.extent_margin_mm, 0.0)
+    near = np.argmin(bh + be, axis=0)
+    h_out, e_out, e_mm = bh[near, cols] > 0, be[near, cols] > 0, de[near, cols]
 
-    # tool orientation
+    # tool orientation: rotation angle to the nearest campaign orientation
     mats = np.array([_rpy_matrix(t) for t in domain.tool_rpy_deg])
     ang = np.degrees(_angle_between(mats[None], R[:, None]))          # (N, K)
     k_near = np.argmin(ang, axis=1)
+    a_near = ang[cols, k_near]
+    t_out = a_near > domain.tool_tolerance_deg
     tilt = np.degrees(np.arccos(np.clip(
         np.einsum("ni,ni->n", R[:, :, 2], mats[k_near][:, :, 2]), -1.0, 1.0)))
-    for i in np.flatnonzero(ang[np.arange(n_pts), k_near] > domain.tool_tolerance_deg):
-        reasons[i].append(
-            f"tool tilt: orientation {ang[i, k_near[i]]:.1f} deg (tool axis {tilt[i]:.1f} deg)"
-            f" from the nearest campaign orientation rpy "
-            f"{_fmt_rpy(domain.tool_rpy_deg[k_near[i]])} deg (tolerance "
-            f"{domain.tool_tolerance_deg:g} deg)")
 
     # joint ranges
+    j_out = np.zeros((n_pts, q.shape[1]), bool)
+    prism = list(domain.prismatic or [False] * q.shape[1])
+    shown = q
     if domain.joint_range and len(domain.joint_range) == q.shape[1]:
-        prism = np.array(domain.prismatic or [False] * q.shape[1])
-        shown = np.where(prism, q, np.degrees(q))
+        shown = np.where(np.array(prism, bool), q, np.degrees(q))
         rng = np.array(domain.joint_range)
         m = domain.joint_margin_deg
-        out = (shown < rng[:, 0] - m) | (shown > rng[:, 1] + m)
-        for i in np.flatnonzero(out.any(axis=1)):
-            parts = [f"q{j + 1} = {_f1(shown[i, j])} {'mm' if prism[j] else 'deg'}, the "
-                     f"campaign used {rng[j, 0]:.1f}..{rng[j, 1]:.1f}"
-                     for j in np.flatnonzero(out[i])]
-            reasons[i].append(f"joint range: {', '.join(parts)} (+-{m:g})")
+        j_out = (shown < rng[:, 0] - m) | (shown > rng[:, 1] + m)
 
-    return ProgramCheck(_plane_orientation(domain, p),
-                        tuple((i, "; ".join(r)) for i, r in enumerate(reasons) if r))
+    outside = np.flatnonzero(h_out | e_out | t_out | j_out.any(axis=1))
+    rows = []
+    rpys = [_fmt_rpy(t) for t in domain.tool_rpy_deg]
+    for i in (outside if limit is None else outside[:limit]).tolist():
+        parts = []
+        cov = covs[int(near[i])]
+        u, v, n = PLANE_AXES[cov.plane]
+        lo, hi = cov.height_mm
+        if h_out[i]:
+            at = f"{lo:.1f} mm" if lo == hi else f"{lo:.1f}..{hi:.1f} mm"
+            parts.append(f"height: {_AXIS[n]} = {_f1(p[i, n])} mm, the {cov.plane} circles "
+                         f"ran at {_AXIS[n]} = {at} (+-{domain.height_margin_mm:g} mm)")
+        if e_out[i]:
+            parts.append(f"extent: ({_AXIS[u]}, {_AXIS[v]}) = ({_f1(p[i, u])}, "
+                         f"{_f1(p[i, v])}) mm is {e_mm[i]:.1f} mm outside the area the "
+                         f"{cov.plane} circles swept (margin {domain.extent_margin_mm:g} mm)")
+        if t_out[i]:
+            parts.append(f"tool tilt: orientation {a_near[i]:.1f} deg (tool axis "
+                         f"{tilt[i]:.1f} deg) from the nearest campaign orientation rpy "
+                         f"{rpys[int(k_near[i])]} deg (tolerance "
+                         f"{domain.tool_tolerance_deg:g} deg)")
+        if j_out[i].any():
+            js = ", ".join(
+                f"q{j + 1} = {_f1(shown[i, j])} {'mm' if prism[j] else 'deg'}, the campaign "
+                f"used {domain.joint_range[j][0]:.1f}..{domain.joint_range[j][1]:.1f}"
+                for j in np.flatnonzero(j_out[i]).tolist())
+            parts.append(f"joint range: {js} (+-{domain.joint_margin_deg:g})")
+        rows.append((i, "; ".join(parts)))
+    return ProgramCheck(_plane_orientation(domain, p), tuple(outside.tolist()), tuple(rows))
 
 
 def _plane_orientation(domain: ValidityDomain, p: np.ndarray) -> str:

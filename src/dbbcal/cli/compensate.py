@@ -93,15 +93,16 @@ def _domain_check(calibrated, model_path, nom, program, labels, strict: bool):
         domain = ValidityDomain.from_dict(doc, "calibration.validity_domain")
     except ValueError as exc:
         raise InputError(f"--model {model_path}: [calibration]: {exc}") from None
-    check = check_rows(domain, nom, program.q_rad)
+    check = check_rows(domain, nom, program.q_rad, limit=50)
+    msgs = check.messages(labels)
     entry = {"checked": True, "domain": domain.describe(),
-             "rows_outside": len(check.rows), "program": check.plane or None,
-             "outside": check.messages(labels)[:50]}
+             "rows_outside": len(check.outside), "program": check.plane or None,
+             "outside": msgs}
     if check.inside:
         return entry
-    msgs = check.messages(labels)
-    shown = "; ".join(msgs[:5]) + (f"; and {len(msgs) - 5} more" if len(msgs) > 5 else "")
-    text = (f"{program.source}: {len(check.rows)} of {len(labels)} row(s)"
+    more = len(check.outside) + bool(check.plane) - 5
+    shown = "; ".join(msgs[:5]) + (f"; and {more} more" if more > 0 else "")
+    text = (f"{program.source}: {len(check.outside)} of {len(labels)} row(s)"
             f"{' and the program as a whole' if check.plane else ''} leave the validity "
             f"domain of {model_path} ({domain.describe()}): {shown}. The model was not "
             "tested there and may make those points worse")
