@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import warnings
 
 # The numerical work of every verb is many small matrix operations (6x6 SVDs, 4x4
 # products over blocks of poses): BLAS threads only add overhead and, on a loaded
@@ -53,10 +54,28 @@ class _LazyGroup(click.Group):
 
     def invoke(self, ctx: click.Context):
         try:
-            return super().invoke(ctx)
+            with warnings.catch_warnings():
+                warnings.showwarning = _show_warning
+                return super().invoke(ctx)
         except DbbcalError as exc:
             click.echo(f"dbbcal: error: {exc}", err=True)
             sys.exit(exc.exit_code)
+        except KeyboardInterrupt:
+            # the run folder (if any) was aborted on the way out: nothing half-written stays
+            click.echo("dbbcal: interrupted", err=True)
+            sys.exit(130)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Python warnings (an open arc, an ignored column, numpy's) as one dbbcal message on
+    stderr, without source lines; nothing with the verb's --quiet."""
+    ctx = click.get_current_context(silent=True)
+    while ctx is not None:
+        if ctx.params.get("quiet"):
+            return
+        ctx = ctx.parent
+    kind = "" if issubclass(category, UserWarning) else f" ({category.__name__})"
+    click.echo(f"dbbcal: warning{kind}: {message}", err=True)
 
 
 @click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -72,3 +91,21 @@ def main() -> None:
 
     Shell completion (bash): eval "$(_DBBCAL_COMPLETE=bash_source dbbcal)"
     """
+    _terminate_cleanly()
+
+
+def _terminate_cleanly() -> None:
+    """SIGTERM ends the process through the normal exception path (exit 143), so that a
+    run folder under way is removed instead of left behind."""
+    import signal
+    import threading
+
+    def _raise(signum, frame):
+        raise SystemExit(128 + signum)
+
+    if threading.current_thread() is threading.main_thread():
+        try:
+            if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
+                signal.signal(signal.SIGTERM, _raise)
+        except (ValueError, OSError):  # pragma: no cover
+            pass

@@ -15,8 +15,9 @@ from dataclasses import replace
 
 import click
 
-from dbbcal.cli.verify import check_out_dir, progress_wrapper
+from dbbcal.cli.verify import progress_wrapper
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.run_folder import open_run_folder
 
 _LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
 
@@ -101,13 +102,16 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Random seed, recorded in results.json (the calibration itself draws no "
               "random numbers: a run is repeatable with or without it).")
+@click.option("--allow-outside-data", is_flag=True,
+              help="Accept data files outside the campaign's folder (absolute or ../ paths).")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty --out folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
 @click.option("--quiet", is_flag=True, help="No progress; print only errors (and --json).")
 def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base_tool: bool,
               bar_offset: bool, loss: str, eps: float, iterations: int, joints: str,
               noise_mm: float | None, max_std_mm: float | None, strict: bool,
-              range_mm: float, seed: int, force: bool, as_json: bool, quiet: bool) -> None:
+              range_mm: float, seed: int, force: bool, as_json: bool, quiet: bool,
+              allow_outside_data: bool = False) -> None:
     """Calibrate the robot of a campaign from its circle tests.
 
     Reads CAMPAIGN.toml and its CSVs (every problem is reported with the file, the row or
@@ -146,7 +150,7 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
                          "combinations whose standard error at that noise exceeds --max-std")
     if out_dir is None:
         out_dir = "dbbcal-calibration-" + _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    check_out_dir(out_dir, force)
+    run = open_run_folder(out_dir, force, "calibrate")  # checked and locked before the work
     quiet_progress = quiet or as_json
 
     def say(text: str) -> None:
@@ -154,7 +158,8 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
             click.echo(text, err=True)
 
     say(f"reading {campaign_file}")
-    campaign = read_campaign(campaign_file, resolve=False, range_mm=range_mm)
+    campaign = read_campaign(campaign_file, resolve=False, range_mm=range_mm,
+                             allow_outside_data=allow_outside_data)
     if joints == "ik":
         campaign = _without_logged_joints(campaign)
     campaign = _resolve_with_progress(campaign, quiet_progress)
@@ -182,17 +187,20 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
             ident = _identifiability_only(campaign, include_base_tool, bar_offset)
         except ComputationError:
             pass
-        written = write_failure_report(out_dir, campaign, str(exc), identifiability=ident,
+        written = write_failure_report(run.path, campaign, str(exc), identifiability=ident,
                                        force=True, extra=extra)
+        run.commit()
         if as_json:
-            click.echo(written["results.json"].read_text(encoding="utf-8"), nl=False)
+            click.echo(run.final(written["results.json"]).read_text(encoding="utf-8"), nl=False)
         raise ComputationError(f"{campaign_file}: calibration failed: {exc} "
                                f"(the analysis and the report are in {out_dir})") from None
     warnings = plausibility_warnings(result, campaign)
     say("writing the report")
-    written = write_calibration_report(out_dir, result, campaign, force=True, extra=extra,
+    written = write_calibration_report(run.path, result, campaign, force=True, extra=extra,
                                        progress=progress_wrapper(quiet_progress),
                                        warnings=warnings)
+    run.commit()
+    written = {k: run.final(v) for k, v in written.items()}
     for w in warnings:
         click.echo(f"dbbcal: warning: {w}", err=True)
     if as_json:

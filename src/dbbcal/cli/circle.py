@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 
 import click
 
 from dbbcal.errors import InputError
+from dbbcal.fileio import json_text
 
 
 @click.group()
@@ -136,11 +136,13 @@ def evaluate(
     traces = [(t, r, _label(data))]
     bidir = None
     if other is not None:
+        from dbbcal.metrology.circle_io import check_same_circle
         from dbbcal.metrology.iso230_4 import (
             bidirectional_circular_deviation,
             circular_hysteresis,
         )
 
+        check_same_circle(data, other)
         t2, r2 = other.profile(nominal_length_mm=length_mm, centre_mm=centre_mm)
         if _direction(data) == _direction(other):
             raise InputError(
@@ -172,7 +174,7 @@ def evaluate(
             out["reverse"] = bidir["reverse"].to_dict()
             out["reverse"]["source"] = bidir["reverse_source"]
             out["reverse"]["direction"] = _direction(other)
-        click.echo(json.dumps(out, indent=2))
+        click.echo(json_text(out, indent=2))
         return
     click.echo(_human(result, data.source, data.coverage_deg(), plot_path))
     if bidir is not None:

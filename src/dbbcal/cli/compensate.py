@@ -6,13 +6,13 @@ CSV of :mod:`dbbcal.calibration.compensate`.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 import numpy as np
 
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.fileio import json_text
 
 CHUNK = 2000  # points per inverse-kinematics batch (one progress step each)
 
@@ -150,7 +150,7 @@ def compensate(model_path: str, program_path: str, out_path: str, nominal: str |
     if not fails:
         write_program_csv(out_path, program.with_joints(res.q), force=force)
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
+        click.echo(json_text(summary, indent=2))
     elif not quiet:
         click.echo(res.summary())
         if not fails:

@@ -18,7 +18,7 @@ def default_out() -> str:
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Output folder (default: a new dbbcal-demo-YYYYmmdd-HHMMSS).")
-@click.option("--seed", type=int, default=0, show_default=True,
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seeds the virtual robot's errors, the set-ups and the noise.")
 @click.option("--feed", "feed_mm_s", type=float, default=100.0, show_default=True,
               help="Feed rate of the circles, mm/s (servo lag grows with it).")
@@ -45,19 +45,22 @@ def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | Non
     """
     from dbbcal.cli.simulate import _plane_indices
     from dbbcal.errors import InputError
-    from dbbcal.fileio import prepare_output_dir
+    from dbbcal.run_folder import open_run_folder
     from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
     from dbbcal.simulate.outputs import write_experiment_outputs
 
     fit = _plane_indices(fit_planes, 30, "--fit-planes")
     if not 0 < feed_mm_s <= 2000:
         raise InputError(f"--feed {feed_mm_s:g}: give a feed rate in (0, 2000] mm/s.")
-    out = prepare_output_dir(out_dir or default_out(), force)
+    run = open_run_folder(out_dir or default_out(), force, "demo")
+    out = run.target
     t0 = time.perf_counter()
     cfg = ExperimentConfig(seed=seed, calibrate_on=fit, feed_mm_s=feed_mm_s, **DEMO_OFFPLANE)
     with progress_callback("virtual experiment", quiet) as cb:
         result = run_experiment(cfg, progress=cb)
-    paths = write_experiment_outputs(result, out)
+    paths = write_experiment_outputs(result, run.path)
+    run.commit()
+    paths = {k: run.final(v) for k, v in paths.items()}
     elapsed = time.perf_counter() - t0
     if as_json:
         click.echo(paths["results"].read_text(encoding="utf-8"), nl=False)

@@ -6,9 +6,9 @@ models and :func:`dbbcal.calibration.identifiability.identifiability`.
 
 from __future__ import annotations
 
-import json
-
 import click
+
+from dbbcal.fileio import json_text
 
 
 @click.command("identifiability")
@@ -63,7 +63,7 @@ def identifiability(campaign_file: str, as_json: bool, base_tool: bool, bar_offs
     result = analyse(obs, noise_mm=noise_mm, max_std_mm=max_std_mm,
                      pose_precision_mm=pose_precision_mm)
     if as_json:
-        click.echo(json.dumps(result.to_json_dict(), indent=2))
+        click.echo(json_text(result.to_json_dict(), indent=2))
     else:
         click.echo(f"campaign: {campaign_file} ({len(campaign.circles)} circle(s), "
                    f"{len(campaign.lines)} line(s)); robot {robot.name}")

@@ -8,6 +8,8 @@ import time
 
 import click
 
+from dbbcal.fileio import json_text
+
 
 def _table(headers: list[str], rows: list[list]) -> str:
     cells = [[str(h) for h in headers]] + [[f"{c:.4f}" if isinstance(c, float) else str(c)
@@ -21,7 +23,8 @@ def _table(headers: list[str], rows: list[list]) -> str:
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Output folder (default: a new dbbcal-reproduce-YYYYmmdd-HHMMSS).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the virtual cell.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the virtual cell.")
 @click.option("--samples", type=int, default=120, show_default=True,
               help="Points per circle of the Fig. 5 simulation.")
 @click.option("--draws", type=int, default=8, show_default=True,
@@ -43,8 +46,9 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
       dbbcal reproduce --out paper-vs-ours
     """
     from dbbcal.errors import InputError
-    from dbbcal.fileio import atomic_write_text, prepare_output_dir
+    from dbbcal.fileio import atomic_write_text
     from dbbcal.report import figures as F
+    from dbbcal.run_folder import open_run_folder
     from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
     from dbbcal.simulate.outputs import PAPER_TABLE5, PAPER_TABLE6, write_experiment_outputs
     from dbbcal.simulate.paper import PAPER_FIG5_START_MM, fig5_convergence
@@ -54,8 +58,9 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
         raise InputError(f"--samples {samples}: give at least 8 points per circle.")
     if draws < 1:
         raise InputError(f"--draws {draws}: give at least 1.")
-    out = prepare_output_dir(out_dir or "dbbcal-reproduce-" +
-                             _dt.datetime.now().strftime("%Y%m%d-%H%M%S"), force)
+    run = open_run_folder(out_dir or "dbbcal-reproduce-" +
+                          _dt.datetime.now().strftime("%Y%m%d-%H%M%S"), force, "reproduce")
+    out = run.path  # written there, moved to run.target when complete
     t0 = time.perf_counter()
     with progress_callback("Fig. 5 simulation", quiet) as cb:
         runs = fig5_convergence(samples=samples, progress=cb)
@@ -98,9 +103,10 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
     elapsed = time.perf_counter() - t0
     payload = json.loads(paths["results"].read_text(encoding="utf-8"))
     payload["timings_s"]["reproduce_total"] = elapsed
-    atomic_write_text(paths["results"], json.dumps(payload, indent=2) + "\n", force=True)
+    atomic_write_text(paths["results"], json_text(payload, indent=2) + "\n", force=True)
+    out = run.commit()
     if as_json:
-        click.echo(json.dumps(payload, indent=2))
+        click.echo(json_text(payload, indent=2))
     if quiet:
         return
     echo = (lambda s: click.echo(s, err=True)) if as_json else click.echo

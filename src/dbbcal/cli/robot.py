@@ -6,13 +6,13 @@ degrees, lengths in mm.
 
 from __future__ import annotations
 
-import json
 import math
 
 import click
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.fileio import json_text
 
 _ROBOT_ARG_HELP = "a preset name (see `dbbcal robot list`) or the path of a robot TOML file"
 
@@ -121,7 +121,7 @@ def list_(as_json: bool) -> None:
 
     names = list_presets()
     if as_json:
-        click.echo(json.dumps(names))
+        click.echo(json_text(names, indent=None))
         return
     for name in names:
         m = _load(name)
@@ -144,7 +144,7 @@ def show(robot_name: str, as_json: bool) -> None:
     """
     summary = model_summary(_load(robot_name))
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
+        click.echo(json_text(summary, indent=2))
     else:
         _print_summary(summary)
 
@@ -185,7 +185,7 @@ def check(robot_name: str, as_json: bool, quiet: bool) -> None:
               "n_params": len(model.param_names), "roundtrip_identical": roundtrip,
               "fk_finite": finite, "ok": roundtrip and finite}
     if as_json:
-        click.echo(json.dumps(result, indent=2))
+        click.echo(json_text(result, indent=2))
     elif not quiet:
         click.echo(f"{robot_name}: {model.name}, {model.n_joints} joints "
                    f"({', '.join(j.convention for j in model.joints)}), "
@@ -201,13 +201,15 @@ def check(robot_name: str, as_json: bool, quiet: bool) -> None:
 
 def parse_joint_vector(text: str, n: int, option: str = "--q") -> list[float]:
     """Parse ``"a,b,c,..."`` into ``n`` finite floats; InputError naming the option."""
-    try:
-        vals = [float(v) for v in text.replace(" ", "").split(",") if v != ""]
-    except ValueError:
-        vals = []
-    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+    from dbbcal.fileio import MAX_JOINT_DEG, parse_number
+
+    vals = [parse_number(v) for v in text.replace(" ", "").split(",") if v != ""]
+    if len(vals) != n or None in vals:
         raise InputError(f"{option} {text!r}: give {n} comma-separated finite numbers, one "
                          f"per joint, e.g. {option} {','.join(['0'] * n)}")
+    if max(abs(v) for v in vals) > MAX_JOINT_DEG:
+        raise InputError(f"{option} {text!r}: beyond the plausible range +-{MAX_JOINT_DEG:g} "
+                         "(degrees; mm for prismatic joints)")
     return vals
 
 
@@ -266,7 +268,7 @@ def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, program_path: str |
         names = prog.names or [f"point {i + 1}" for i in range(q.shape[0])]
         poses = model.fk(q)
         if as_json:
-            click.echo(json.dumps([{"name": nm, "xyz_mm": T[:3, 3].tolist(),
+            click.echo(json_text([{"name": nm, "xyz_mm": T[:3, 3].tolist(),
                                     "rpy_deg": np.degrees(matrix_to_rpy(T)).tolist()}
                                    for nm, T in zip(names, poses, strict=True)], indent=2))
         elif out_path is not None:
@@ -291,7 +293,7 @@ def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, program_path: str |
                     "rpy_deg": [math.degrees(v) for v in matrix_to_rpy(T)],
                     "matrix": [[float(v) for v in row] for row in T]})
     if as_json:
-        click.echo(json.dumps(out if len(out) > 1 else out[0], indent=2))
+        click.echo(json_text(out if len(out) > 1 else out[0], indent=2))
         return
     for o in out:
         click.echo(f"q = [{', '.join(f'{v:g}' for v in o['q'])}] {o['q_unit']}: "

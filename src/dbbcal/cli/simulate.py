@@ -43,7 +43,7 @@ def simulate() -> None:
 @simulate.command("campaign")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
               help="Output folder for campaign.toml and its CSVs.")
-@click.option("--seed", type=int, default=0, show_default=True,
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seeds the robot's errors, the set-ups and the noise.")
 @click.option("--planes", default=None,
               help="Table 4 planes to measure, 1-based, e.g. '1-6,9' (default all 30).")
@@ -68,6 +68,7 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
       dbbcal simulate campaign --out virtual-campaign --seed 1 --planes 1-6
     """
     from dbbcal.calibration.paper import PAPER_CENTRES_MM
+    from dbbcal.run_folder import open_run_folder
     from dbbcal.simulate.campaign import write_virtual_campaign
     from dbbcal.simulate.experiment import ExperimentConfig
     from dbbcal.simulate.progress import progress_callback
@@ -77,6 +78,7 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
     if not 0 < feed_mm_s <= 2000:
         raise InputError(f"--feed {feed_mm_s:g}: give a feed rate in (0, 2000] mm/s.")
     idx = _plane_indices(planes, PAPER_CENTRES_MM.shape[0])
+    run = open_run_folder(out_dir, force, "simulate campaign")
     names = [f"P{k + 1:02d}" for k in range(PAPER_CENTRES_MM.shape[0])]
     if idx is not None:
         cfg = ExperimentConfig(seed=seed, centres_mm=PAPER_CENTRES_MM[idx],
@@ -85,6 +87,8 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
     else:
         cfg = ExperimentConfig(seed=seed, interferometer=not no_lines, feed_mm_s=feed_mm_s)
     with progress_callback("measuring", quiet) as cb:
-        toml = write_virtual_campaign(out_dir, cfg, samples=samples, force=force, progress=cb)
+        toml = write_virtual_campaign(run.path, cfg, samples=samples, force=True, progress=cb)
+    toml = run.final(toml)
+    run.commit()
     if not quiet:
         click.echo(f"wrote {toml} (virtual cell, seed {seed})")

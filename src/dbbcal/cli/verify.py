@@ -3,12 +3,12 @@ with the same measurements before. Computation in :mod:`dbbcal.report.verificati
 
 from __future__ import annotations
 
-import json
 import sys
 
 import click
 
 from dbbcal.errors import InputError
+from dbbcal.fileio import json_text
 
 
 def progress_wrapper(quiet: bool):
@@ -26,18 +26,6 @@ def progress_wrapper(quiet: bool):
     return wrap
 
 
-def check_out_dir(out_dir: str, force: bool) -> None:
-    """The checks of :func:`dbbcal.fileio.prepare_output_dir` without creating anything:
-    InputError if ``out_dir`` is a file, or a non-empty folder and not ``force``."""
-    from pathlib import Path
-
-    p = Path(out_dir)
-    if p.exists() and (not p.is_dir() or (any(p.iterdir()) and not force)):
-        from dbbcal.fileio import prepare_output_dir
-
-        prepare_output_dir(p, force)  # raises the standard message
-
-
 @click.command("verify")
 @click.argument("after", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--before", "before", multiple=True, type=click.Path(dir_okay=False),
@@ -53,12 +41,14 @@ def check_out_dir(out_dir: str, force: bool) -> None:
 @click.option("--force", is_flag=True, help="Write into an existing non-empty --out folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @click.option("--quiet", is_flag=True, help="No progress bar; print only errors (and --json).")
+@click.option("--allow-outside-data", is_flag=True,
+              help="Accept campaign data files outside the campaign's folder.")
 @click.option("--fail-if-worse", is_flag=True,
               help="Exit 1 when the mean roundness error (or an interferometer range) "
               "after is larger than before.")
 def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | None,
            range_mm: float, out_dir: str | None, force: bool, as_json: bool, quiet: bool,
-           fail_if_worse: bool) -> None:
+           fail_if_worse: bool, allow_outside_data: bool) -> None:
     """Verify a calibration from measurements taken after compensation.
 
     AFTER is one or more circle CSVs (DBB tests: angle_deg, deviation_mm; or positions
@@ -82,18 +72,28 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
 
     _finite_positive(length_mm, "--length")
     _finite_positive(range_mm, "--range")
+    run = None
     if out_dir is not None:
-        check_out_dir(out_dir, force)  # refuse before the work, not after it
-    a_in = load_inputs(list(after), length_mm, range_mm)
-    b_in = load_inputs(list(before), length_mm, range_mm) if before else None
+        from dbbcal.run_folder import open_run_folder
+
+        run = open_run_folder(out_dir, force, "verify")  # refuse before the work
+    a_in = load_inputs(list(after), length_mm, range_mm, allow_outside_data)
+    b_in = load_inputs(list(before), length_mm, range_mm, allow_outside_data) if before else None
+    if b_in is not None and ((a_in.circles and not b_in.circles)
+                             or (a_in.lines and not b_in.lines)):
+        raise InputError("--before: " + ("no circle tests" if a_in.circles and not b_in.circles
+                                         else "no interferometer runs")
+                         + " to compare the AFTER measurements with; give the same kind of "
+                         "measurement before and after")
     wrap = progress_wrapper(quiet or as_json)
     results = evaluate_verification(a_in, b_in, progress=wrap)
     if out_dir is not None:
-        write_verification_report(out_dir, results, a_in, b_in, force=force, progress=wrap)
+        write_verification_report(run.path, results, a_in, b_in, force=True, progress=wrap)
+        run.commit()
     for w in results["warnings"]:
         click.echo(f"dbbcal: warning: {w}", err=True)
     if as_json:
-        click.echo(json.dumps(results, indent=2))
+        click.echo(json_text(results, indent=2))
     elif not quiet:
         click.echo(_human(results, out_dir))
     if fail_if_worse:
@@ -120,6 +120,8 @@ def _worse(results: dict) -> list[str]:
 
 
 def _human(results: dict, out_dir: str | None) -> str:
+    from dbbcal.report.verification import format_pct, improvement_pct
+
     lines = []
     circles = results["circles"]
     if circles:
@@ -129,8 +131,9 @@ def _human(results: dict, out_dir: str | None) -> str:
         for c in circles:
             row = f"{c['name']:<12}{1e3 * c['re_after_mm']:12.2f}{1e3 * c['G_after_mm']:12.2f}"
             if has_b:
-                ch = 100 * (c["re_after_mm"] - c["re_before_mm"]) / c["re_before_mm"]
-                row += f"{1e3 * c['re_before_mm']:14.2f}{ch:+8.1f}%"
+                ch = improvement_pct(c["re_before_mm"], c["re_after_mm"])
+                row += f"{1e3 * c['re_before_mm']:14.2f}" + (
+                    "     n/a" if ch is None else f"{-ch:+8.1f}%")
             lines.append(row)
         s = results["summary"]
         lines.append(f"mean RE after {1e3 * s['re_mean_after_mm']:.2f} um "
@@ -138,7 +141,7 @@ def _human(results: dict, out_dir: str | None) -> str:
         if "re_mean_before_mm" in s:
             lines.append(f"mean RE before {1e3 * s['re_mean_before_mm']:.2f} um "
                          f"(std {1e3 * s['re_std_before_mm']:.2f} um): improvement "
-                         f"{s['improvement_pct']:.1f} %")
+                         f"{format_pct(s['improvement_pct'])}")
     for name, e in results["interferometer"].items():
         row = (f"interferometer {name}: range {1e3 * e['range_after_mm']:.2f} um, "
                f"std {1e3 * e['std_after_mm']:.2f} um after")

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.fileio import json_text
 
 __all__ = [
     "CircleInput",
@@ -114,10 +115,12 @@ def _circle_from_csv(path: Path, length_mm: float | None, range_mm: float | None
                        str(path))
 
 
-def _from_campaign(path: Path, range_mm: float | None, out: VerificationInputs) -> None:
+def _from_campaign(path: Path, range_mm: float | None, out: VerificationInputs,
+                   allow_outside_data: bool = False) -> None:
     from dbbcal.calibration.campaign import read_campaign
 
-    camp = read_campaign(path, resolve=False, range_mm=range_mm)
+    camp = read_campaign(path, resolve=False, range_mm=range_mm,
+                         allow_outside_data=allow_outside_data)
     L = float(camp.bar_length_mm)
     for circ in camp.circles:
         t, r = circ.data.profile(nominal_length_mm=L, centre_mm=circ.centre_mm,
@@ -129,7 +132,8 @@ def _from_campaign(path: Path, range_mm: float | None, out: VerificationInputs) 
 
 
 def load_inputs(paths: list[str | os.PathLike], length_mm: float | None = None,
-                range_mm: float | None = 1.0) -> VerificationInputs:
+                range_mm: float | None = 1.0,
+                allow_outside_data: bool = False) -> VerificationInputs:
     """Read circle CSVs, interferometer CSVs and campaign TOMLs into one set of inputs.
 
     ``length_mm`` overrides the bar length of circle CSVs (campaigns carry their own).
@@ -142,7 +146,7 @@ def load_inputs(paths: list[str | os.PathLike], length_mm: float | None = None,
         if p.suffix.lower() == ".toml":
             if not p.exists():
                 raise InputError(f"{p}: no such campaign file; check the path.")
-            _from_campaign(p, range_mm, out)
+            _from_campaign(p, range_mm, out, allow_outside_data)
             continue
         kind = sniff_csv_kind(p)
         if kind == "circle":
@@ -185,13 +189,47 @@ def _pair(after: list, before: list, what: str) -> list[tuple[object, object | N
         return [(a, None) for a in after]
     bmap = {b.name: b for b in before}
     if all(a.name in bmap for a in after):
-        return [(a, bmap[a.name]) for a in after]
+        return _same_tests([(a, bmap[a.name]) for a in after], what)
     if len(before) == len(after):
-        return list(zip(after, before, strict=True))
+        return _same_tests(list(zip(after, before, strict=True)), what)
     missing = [a.name for a in after if a.name not in bmap]
     raise InputError(f"{what} {missing[0]!r} has no 'before' measurement of the same name and "
                      f"the numbers differ ({len(after)} after, {len(before)} before); give "
                      "--before files with the same names (or in the same order)")
+
+
+def _same_tests(pairs: list, what: str) -> list:
+    """``pairs`` unchanged, or InputError naming the first pair that is not the same
+    circle test (nominal centre within 0.1 mm: both runs command the same circle, so their
+    nominal centres agree to the digits written; the same bar length)."""
+    for a, b in pairs:
+        if what != "circle":
+            continue
+        if abs(a.nominal_length_mm - b.nominal_length_mm) > 1e-9:
+            raise InputError(f"circle {a.name!r} ({a.source}) has bar length "
+                             f"{a.nominal_length_mm:g} mm but its 'before' {b.name!r} "
+                             f"({b.source}) {b.nominal_length_mm:g} mm: not the same test")
+        if (a.centre_mm is not None and b.centre_mm is not None
+                and float(np.abs(a.centre_mm - b.centre_mm).max()) > 0.1):
+            raise InputError(f"circle {a.name!r} ({a.source}) is centred at "
+                             f"{a.centre_mm.tolist()} mm but its 'before' {b.name!r} "
+                             f"({b.source}) at {b.centre_mm.tolist()} mm: not the same circle; "
+                             "give the 'before' files of the same circles")
+    return pairs
+
+
+def improvement_pct(before: float, after: float) -> float | None:
+    """``100 (before - after) / before``, or None when ``before`` is 0 (a flat "before":
+    no relative change is defined)."""
+    before, after = float(before), float(after)
+    return None if before == 0 else 100.0 * (before - after) / before
+
+
+def format_pct(pct: float | None, sign: bool = False) -> str:
+    """``pct`` as ``"12.3 %"`` (``"+12.3 %"`` with ``sign``); None as ``"n/a"``."""
+    if pct is None:
+        return "n/a (before is 0)"
+    return f"{pct:+.1f} %" if sign else f"{pct:.1f} %"
 
 
 def evaluate_verification(after: VerificationInputs, before: VerificationInputs | None = None,
@@ -233,7 +271,7 @@ def evaluate_verification(after: VerificationInputs, before: VerificationInputs 
             rb = np.array([c["re_before_mm"] for c in circles])
             summary["re_mean_before_mm"] = float(rb.mean())
             summary["re_std_before_mm"] = float(rb.std(ddof=1)) if rb.size > 1 else 0.0
-            summary["improvement_pct"] = float(100.0 * (rb.mean() - ra.mean()) / rb.mean())
+            summary["improvement_pct"] = improvement_pct(rb.mean(), ra.mean())
     lines = {}
     for a, b in line_pairs:
         fa = _line_figures(a)
@@ -256,7 +294,6 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
                               force: bool = False, progress=None) -> dict[str, Path]:
     """Write ``results.json``, the figures (``figures/``) and ``report.html`` into
     ``out_dir`` (created; a non-empty existing folder only with ``force``)."""
-    import json
 
     from dbbcal.fileio import atomic_write_text, prepare_output_dir
     from dbbcal.report import figures as F
@@ -281,7 +318,7 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
         if "re_mean_before_mm" in s:
             kv.update({"mean RE before (um)": f"{1e3 * s['re_mean_before_mm']:.2f}",
                        "std RE before (um)": f"{1e3 * s['re_std_before_mm']:.2f}",
-                       "improvement of the mean": f"{s['improvement_pct']:.1f} %"})
+                       "improvement of the mean": format_pct(s["improvement_pct"])})
         rep.add_key_values(kv, caption="Summary (RE = max - min radius about the nominal "
                            "centre; std with ddof = 1)")
         has_before = "re_before_mm" in circles[0]
@@ -293,9 +330,9 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
             row = [c["name"], c["samples"], f"{1e3 * c['re_after_mm']:.2f}",
                    f"{1e3 * c['G_after_mm']:.2f}"]
             if has_before:
-                change = 100 * (c["re_after_mm"] - c["re_before_mm"]) / c["re_before_mm"]
+                change = improvement_pct(c["re_before_mm"], c["re_after_mm"])
                 row += [f"{1e3 * c['re_before_mm']:.2f}", f"{1e3 * c['G_before_mm']:.2f}",
-                        f"{change:+.1f} %"]
+                        format_pct(None if change is None else -change, sign=True)]
             rows.append(row)
         rep.add_table(headers, rows, caption="Per circle (G: ISO 230-4 circular deviation, "
                       "LSC centre)")
@@ -370,7 +407,7 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
         for w in results["warnings"]:
             rep.add_paragraph(w)
     written["results.json"] = atomic_write_text(out / "results.json",
-                                                json.dumps(results, indent=2) + "\n")
+                                                json_text(results, indent=2) + "\n")
     written["report.html"] = rep.write(out / "report.html", force=True)
     return written
 

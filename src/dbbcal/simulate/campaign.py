@@ -15,7 +15,6 @@ names the circle that cannot be reached and why.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Callable
 from dataclasses import replace
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.errors import InputError, UnreachableError
+from dbbcal.fileio import json_text
 from dbbcal.simulate.experiment import ExperimentConfig, build_campaign
 
 __all__ = ["check_reachable", "write_virtual_campaign"]
@@ -150,5 +150,5 @@ def write_virtual_campaign(
         "feed_mm_s": float(cfg.feed_mm_s),
         "samples_per_circle": int(samples),
     }
-    atomic_write_text(out / "truth.json", json.dumps(truth, indent=2) + "\n", force=True)
+    atomic_write_text(out / "truth.json", json_text(truth, indent=2) + "\n", force=True)
     return toml

@@ -7,12 +7,12 @@ Every file is written atomically into a folder prepared by the caller.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import numpy as np
 
+from dbbcal.fileio import json_text
 from dbbcal.simulate.experiment import ExperimentResult
 
 __all__ = ["PAPER_TABLE5", "PAPER_TABLE6", "experiment_figures", "write_experiment_outputs"]
@@ -89,7 +89,7 @@ def write_experiment_outputs(result: ExperimentResult, out_dir: str | os.PathLik
     if extra_json:
         payload.update(extra_json)
     paths = {"results": atomic_write_text(out / "results.json",
-                                          json.dumps(payload, indent=2) + "\n", force=True)}
+                                          json_text(payload, indent=2) + "\n", force=True)}
     figs = experiment_figures(result, out)
     paths.update(figs)
     from dbbcal.metrology.interferometer import write_positioning_csv
