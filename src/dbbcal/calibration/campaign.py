@@ -41,7 +41,6 @@ from __future__ import annotations
 import difflib
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -369,11 +368,43 @@ def _number_list(v, n: int, where: str) -> np.ndarray:
     return a
 
 
+def _need_table(t, where: str, kind: str) -> None:
+    if not isinstance(t, dict):
+        raise InputError(f"{where}: must be a table ({kind} with name = ..., data = ...); "
+                         f"got {t!r}.")
+
+
+def _need_str(table: dict, key: str, where: str, example: str) -> str:
+    v = _need(table, key, where, example)
+    if not isinstance(v, str) or not v.strip():
+        raise InputError(f"{where}: {key} must be a non-empty string; got {v!r}. Write e.g. "
+                         f"{example}.")
+    return v
+
+
+def _data_path(base: Path, data_file: str, where: str, allow_outside: bool,
+               seen: dict[Path, str]) -> Path:
+    """The data file's path; refused when outside the campaign folder (unless
+    ``allow_outside``) or already used by another circle or line."""
+    csv = Path(data_file) if Path(data_file).is_absolute() else base / data_file
+    real = csv.resolve()
+    if not allow_outside and not real.is_relative_to(base.resolve()):
+        raise InputError(f"{where}: data file {data_file!r} is outside the campaign's folder "
+                         f"{base}; move it there, or allow it explicitly "
+                         "(--allow-outside-data).")
+    if real in seen:
+        raise InputError(f"{where}: data file {data_file!r} is already the data of "
+                         f"{seen[real]}; every test needs its own measurement.")
+    seen[real] = where.split(": ", 1)[-1]
+    return csv
+
+
 # ----------------------------------------------------------------------------- reading
 
 
 def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
-                  range_mm: float | None = None) -> Campaign:
+                  range_mm: float | None = None,
+                  allow_outside_data: bool = False) -> Campaign:
     """Read a campaign TOML and its data files (format in the module docstring).
 
     Parameters
@@ -384,6 +415,9 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
         Compute the nominal-IK joints of circles without joint columns (and of lines).
     range_mm:
         DBB measuring range passed to the circle reader (None: no range check here).
+    allow_outside_data:
+        Accept data files outside the campaign's folder (absolute paths, ``..``); refused
+        by default so that a campaign cannot make dbbcal read (and quote) arbitrary files.
 
     Raises
     ------
@@ -392,6 +426,7 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
         data, joint columns that do not match the robot, a CSV whose metadata contradicts
         the campaign (centre, bar length), a centre out of reach (naming the circle).
     """
+    from dbbcal.fileio import read_toml
     from dbbcal.kinematics import load_robot
     from dbbcal.metrology.circle_io import read_circle_csv
     from dbbcal.metrology.interferometer import read_positioning_csv
@@ -399,14 +434,7 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
 
     p = Path(path)
     src = str(p)
-    try:
-        doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{src}: no such campaign file; check the path.") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{src}: not valid TOML ({exc}).") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{src}: cannot be read as UTF-8 text ({exc}).") from None
+    doc = read_toml(p, "campaign file")
     _check_keys(doc, _TOP_KEYS, src)
     base = p.parent
 
@@ -440,23 +468,25 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
     raw_circles = doc.get("circle", [])
     if not isinstance(raw_circles, list):
         raise InputError(f"{src}: 'circle' must be an array of tables ([[circle]]).")
+    seen_data: dict[Path, str] = {}
     for k, t in enumerate(raw_circles, start=1):
         where = f"{src}: [[circle]] #{k}"
+        _need_table(t, where, "[[circle]]")
         _check_keys(t, _CIRCLE_KEYS, where)
-        name = _need(t, "name", where, 'name = "P01"')
+        name = _need_str(t, "name", where, 'name = "P01"')
         where = f"{src}: circle {name!r}"
         centre = _number_list(_need(t, "centre", where, "centre = [35.0, 571.0, 120.0]"), 3,
                               f"{where}: centre")
-        data_file = _need(t, "data", where, f'data = "{name}.csv"')
+        data_file = _need_str(t, "data", where, f'data = "{name}.csv"')
         direction = t.get("direction", "ccw")
-        if direction not in ("ccw", "cw"):
+        if not isinstance(direction, str) or direction not in ("ccw", "cw"):
             raise InputError(f"{where}: direction {direction!r} must be 'ccw' or 'cw'.")
         plane = t.get("plane", "xy")
-        if plane not in _PLANES:
+        if not isinstance(plane, str) or plane not in _PLANES:
             raise InputError(f"{where}: plane {plane!r} must be one of {sorted(_PLANES)}.")
         rpy = _number_list(t.get("tool_rpy", list(DEFAULT_TOOL_RPY_DEG)), 3,
                            f"{where}: tool_rpy")
-        csv = Path(data_file) if Path(data_file).is_absolute() else base / data_file
+        csv = _data_path(base, data_file, where, allow_outside_data, seen_data)
         if not csv.exists():
             raise InputError(f"{where}: data file {str(csv)!r} does not exist; a circle needs "
                              "its measured data (path relative to the campaign file).")
@@ -471,10 +501,16 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
                     f"{where}: {csv} says nominal_length_mm {meta.nominal_length_mm!r} but "
                     f"[ballbar] length is {float(length)!r}; the readings are deviations from "
                     "one nominal length: make the two agree.")
-            if "centre_mm" in _meta_fields(csv) and np.abs(meta.centre_mm - centre).max() > 1e-9:
+            written = _meta_fields(csv)
+            if "centre_mm" in written and np.abs(meta.centre_mm - centre).max() > 1e-9:
                 raise InputError(
                     f"{where}: {csv} says centre_mm {meta.centre_mm.tolist()} but the campaign "
                     f"says centre {centre.tolist()}; make the two agree.")
+            for key, value in (("direction", direction), ("plane", plane)):
+                if key in written and getattr(meta, key) != value:
+                    raise InputError(
+                        f"{where}: {csv} says '# {key}: {getattr(meta, key)}' but the campaign "
+                        f"says {key} = {value!r}; make the two agree (is it the right file?).")
         if data.joints_deg is not None and data.joints_deg.shape[1] != robot.n_joints:
             raise InputError(
                 f"{where}: {csv} has {data.joints_deg.shape[1]} joint columns (q1..q"
@@ -490,8 +526,9 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
         raise InputError(f"{src}: 'line' must be an array of tables ([[line]]).")
     for k, t in enumerate(raw_lines, start=1):
         where = f"{src}: [[line]] #{k}"
+        _need_table(t, where, "[[line]]")
         _check_keys(t, _LINE_KEYS, where)
-        name = _need(t, "name", where, 'name = "X"')
+        name = _need_str(t, "name", where, 'name = "X"')
         where = f"{src}: line {name!r}"
         origin = _number_list(_need(t, "origin", where, "origin = [0.0, 600.0, 120.0]"), 3,
                               f"{where}: origin")
@@ -501,8 +538,8 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
             raise InputError(f"{where}: direction must be a non-zero vector.")
         rpy = _number_list(t.get("tool_rpy", list(DEFAULT_TOOL_RPY_DEG)), 3,
                            f"{where}: tool_rpy")
-        data_file = _need(t, "data", where, f'data = "{name}.csv"')
-        csv = Path(data_file) if Path(data_file).is_absolute() else base / data_file
+        data_file = _need_str(t, "data", where, f'data = "{name}.csv"')
+        csv = _data_path(base, data_file, where, allow_outside_data, seen_data)
         if not csv.exists():
             raise InputError(f"{where}: data file {str(csv)!r} does not exist (path relative "
                              "to the campaign file).")

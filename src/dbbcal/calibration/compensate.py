@@ -31,7 +31,6 @@ writes the same format atomically, refusing to overwrite without ``force``.
 from __future__ import annotations
 
 import difflib
-import math
 import os
 import re
 from dataclasses import dataclass
@@ -220,7 +219,7 @@ def read_program_csv(path: str | os.PathLike, n_joints: int | None = None) -> Jo
 
     ``n_joints`` (optional) is the robot's joint count, checked against ``q1..qN``.
     """
-    from dbbcal.fileio import read_data_lines
+    from dbbcal.fileio import MAX_JOINT_DEG, number_hint, parse_number, read_data_lines
 
     src, body = read_data_lines(path)
     if not body:
@@ -266,26 +265,24 @@ def read_program_csv(path: str | os.PathLike, n_joints: int | None = None) -> Jo
         row = []
         for k in range(1, n + 1):
             c = cells[qcols[k]]
-            try:
-                v = float(c)
-            except ValueError:
-                v = math.nan
-            if not math.isfinite(v):
+            v = parse_number(c)
+            if v is None:
                 raise InputError(f"{src}: line {lineno}, column 'q{k}': {c!r} is not a finite "
-                                 "number (degrees).")
+                                 f"number (degrees){number_hint(c)}.")
+            if abs(v) > MAX_JOINT_DEG:
+                raise InputError(f"{src}: line {lineno}, column 'q{k}': {c} deg is beyond the "
+                                 f"plausible range +-{MAX_JOINT_DEG:g} deg; joint commands are "
+                                 "in degrees.")
             row.append(v)
         q.append(row)
         if name_col is not None:
             names.append(cells[name_col])
         if time_col is not None:
             c = cells[time_col]
-            try:
-                t = float(c)
-            except ValueError:
-                t = math.nan
-            if not math.isfinite(t):
+            t = parse_number(c)
+            if t is None:
                 raise InputError(f"{src}: line {lineno}, column 'time_s': {c!r} is not a finite "
-                                 "number (seconds).")
+                                 f"number (seconds){number_hint(c)}.")
             times.append(t)
     if not q:
         raise InputError(f"{src}: no data rows after the header.")

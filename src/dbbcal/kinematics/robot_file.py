@@ -23,7 +23,6 @@ from __future__ import annotations
 import difflib
 import math
 import os
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +54,12 @@ def _number(value, where: str, src: str) -> float:
         raise InputError(f"{src}: {where} must be a number, got {value!r}; write e.g. 0.0")
     if not math.isfinite(value):
         raise InputError(f"{src}: {where} is {value!r}; it must be a finite number")
+    from dbbcal.fileio import MAX_LENGTH_MM
+
+    if abs(value) > MAX_LENGTH_MM:  # the same bound serves mm and degrees
+        raise InputError(f"{src}: {where} is {value!r}, beyond the plausible range "
+                         f"+-{MAX_LENGTH_MM:g} (mm, or degrees/radians for angles); check the "
+                         "units")
     return float(value)
 
 
@@ -139,19 +144,13 @@ def robot_from_dict(doc: dict, src: str = "<robot>") -> RobotModel:
 
 def read_robot(path: str | os.PathLike) -> RobotModel:
     """Read and validate a robot TOML file (InputError names file, joint and fix)."""
+    from dbbcal.fileio import read_toml
+
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
+    if not p.exists():
         raise InputError(f"{p}: no such robot file; give a preset name "
-                         "(see `dbbcal robot list`) or the path of a robot TOML file") from None
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read the robot file ({exc.strerror})") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{p}: not valid TOML ({exc}); fix the syntax at that line") from None
-    return robot_from_dict(doc, str(p))
+                         "(see `dbbcal robot list`) or the path of a robot TOML file")
+    return robot_from_dict(read_toml(p, "robot file"), str(p))
 
 
 def _exact_degrees(rad: float) -> float | None:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.errors import InputError
-from dbbcal.fileio import atomic_write_text
+from dbbcal.fileio import MAX_LENGTH_MM, atomic_write_text, number_hint, parse_number
 
 __all__ = [
     "DEFAULT_RANGE_MM",
@@ -40,6 +40,7 @@ __all__ = [
     "CircleMeta",
     "OpenArcWarning",
     "arc_coverage_deg",
+    "check_same_circle",
     "infer_direction",
     "plane_axes",
     "read_circle_csv",
@@ -47,7 +48,20 @@ __all__ = [
 ]
 
 DEFAULT_RANGE_MM = 1.0
-"""Default DBB measuring range, +-mm (PAPER_NOTES section 4)."""
+"""Default DBB measuring range, +-mm."""
+
+DEFAULT_MAX_ROWS = 2_000_000
+"""Default most data rows of one circle CSV: admits a raw 1 kHz record of 33 minutes
+(a ten-minute record is 600,000 rows); parsing it takes about 2 s and 3x the file's size in
+memory. Change it with the environment variable ``DBBCAL_MAX_ROWS``."""
+
+MAX_ROWS_ENV = "DBBCAL_MAX_ROWS"
+
+# plausible magnitudes per column (a larger value is a unit or column mistake)
+_PLAUSIBLE = {"time_s": (1e7, "s"), "angle_deg": (1e5, "deg"), "x_mm": (MAX_LENGTH_MM, "mm"),
+              "y_mm": (MAX_LENGTH_MM, "mm"), "z_mm": (MAX_LENGTH_MM, "mm"),
+              "deviation_mm": (MAX_LENGTH_MM, "mm")}
+_PLAUSIBLE_JOINT_DEG = 1e5
 
 _FIXED_COLUMNS = ("time_s", "angle_deg", "deviation_mm", "x_mm", "y_mm", "z_mm")
 _Q_RE = re.compile(r"^q([1-9][0-9]*)$")
@@ -81,6 +95,8 @@ class CircleMeta:
     nominal_length_mm: float | None = None
     plane: str = "xy"
     direction: str = "ccw"
+    written: frozenset = frozenset()
+    """The keys the file actually had (the others are defaults)."""
 
     def __post_init__(self) -> None:
         c = np.asarray(self.centre_mm, dtype=float).reshape(-1)
@@ -213,6 +229,23 @@ class CircleData:
         return arc_coverage_deg(self.angle_deg)
 
 
+def check_same_circle(a: CircleData, b: CircleData) -> None:
+    """InputError unless two runs can be the same circle test: the centre, plane and bar
+    length their files state (when both state them) agree. Names may differ by design
+    (``P01-ccw``, ``P01-cw``)."""
+    ma, mb = a.meta, b.meta
+    if ma is None or mb is None:
+        return
+    both = ma.written & mb.written
+    if "centre_mm" in both and float(np.abs(ma.centre_mm - mb.centre_mm).max()) > 1e-6:
+        raise InputError(f"{b.source}: centre {mb.centre_mm.tolist()} mm, but {a.source} has "
+                         f"{ma.centre_mm.tolist()} mm: not the same circle.")
+    for key in ("plane", "nominal_length_mm"):
+        if key in both and getattr(ma, key) != getattr(mb, key):
+            raise InputError(f"{b.source}: {key} {getattr(mb, key)!r}, but {a.source} has "
+                             f"{getattr(ma, key)!r}: not the same circle.")
+
+
 def infer_direction(angle_deg) -> str:
     """``"ccw"`` if the angles mostly increase in time order, else ``"cw"``.
 
@@ -265,9 +298,14 @@ def _parse_meta(key: str, value: str, path: str, lineno: int) -> object:
     if key in ("plane", "direction"):
         return value.lower()
     try:
+        nums = [parse_number(x) for x in value.replace(";", ",").split(",") if x.strip()]
+        if None in nums or not nums:
+            raise ValueError
         if key == "nominal_length_mm":
-            return float(value)
-        nums = [float(x) for x in value.replace(";", ",").split(",") if x.strip()]
+            if len(nums) != 1 or not 0 < nums[0] <= MAX_LENGTH_MM:
+                raise InputError(f"{where}: {value!r} must be one length in mm, in "
+                                 f"(0, {MAX_LENGTH_MM:g}].")
+            return nums[0]
     except ValueError:
         raise InputError(
             f"{where}: {value!r} is not a number list; "
@@ -282,6 +320,7 @@ def read_circle_csv(
     path: str | os.PathLike,
     *,
     range_mm: float | None = DEFAULT_RANGE_MM,
+    max_rows: int | None = None,
 ) -> CircleData:
     """Read and validate a circle CSV (format in the module docstring).
 
@@ -292,6 +331,9 @@ def read_circle_csv(
     range_mm:
         Instrument measuring range, +-mm: a ``deviation_mm`` beyond it is an error
         (None disables the check).
+    max_rows:
+        Most data rows accepted (default :func:`max_rows_limit`: the environment variable
+        ``DBBCAL_MAX_ROWS``, else :data:`DEFAULT_MAX_ROWS`); a longer file is refused.
 
     Returns
     -------
@@ -308,18 +350,10 @@ def read_circle_csv(
     """
     p = Path(path)
     src = str(p)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{src}: no such file; check the path.") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{src}: cannot be read as UTF-8 text ({exc}).") from None
-
-    lines = text.splitlines()
+    limit = max_rows_limit() if max_rows is None else int(max_rows)
+    lines, header_line = _read_head(p, src)
     meta_kw: dict[str, object] = {}
-    header_line = None
-    i = 0
-    for i, raw in enumerate(lines):
+    for i, raw in enumerate(lines[:header_line]):
         s = raw.strip()
         if not s:
             continue
@@ -335,14 +369,6 @@ def read_circle_csv(
                         f"{src}: line {i + 1}: unknown metadata key {key!r}; did you mean "
                         f"{best!r}? Valid keys: {', '.join(_META_KEYS)}."
                     )
-            continue
-        header_line = i
-        break
-    if header_line is None:
-        raise InputError(
-            f"{src}: no header row; the first non-comment line must name the columns, "
-            "e.g. 'angle_deg,deviation_mm'."
-        )
     header = [h.strip() for h in lines[header_line].split(",")]
     if len(header) == 1 and (";" in header[0] or "\t" in header[0]):
         raise InputError(
@@ -395,40 +421,21 @@ def read_circle_csv(
             f"'q{gap}' is missing."
         )
 
-    ncol = len(header)
-    rows: list[list[float]] = []
-    linenos: list[int] = []
-    for k in range(header_line + 1, len(lines)):
-        s = lines[k].strip()
-        if not s or s.startswith("#"):
-            continue
-        cells = [c.strip() for c in s.split(",")]
-        if len(cells) != ncol:
-            raise InputError(
-                f"{src}: line {k + 1}: {len(cells)} values for {ncol} columns; every row needs "
-                "one value per header column."
-            )
-        vals = []
-        for j, c in enumerate(cells):
-            try:
-                v = float(c)
-            except ValueError:
-                v = None
-            if v is None or not math.isfinite(v):
-                raise InputError(
-                    f"{src}: line {k + 1}, column {header[j]!r}: {c!r} is not a finite number; "
-                    "fix or delete that row."
-                )
-            vals.append(v)
-        rows.append(vals)
-        linenos.append(k + 1)
-    if len(rows) < 3:
+    arr = _parse_rows(p, src, header_line, header, limit)
+    if arr.shape[0] < 3:
         raise InputError(
-            f"{src}: {len(rows)} data row(s); a circle test needs at least 3 samples "
+            f"{src}: {arr.shape[0]} data row(s); a circle test needs at least 3 samples "
             "(normally hundreds or thousands)."
         )
-    arr = np.array(rows)
-    lines_arr = np.array(linenos)
+    lines_arr = _LineNumbers(p, header_line)
+    for name, j in [*col.items(), *((f"q{k}", j) for k, j in qcols.items())]:
+        bound, unit = _PLAUSIBLE.get(name, (_PLAUSIBLE_JOINT_DEG, "deg"))
+        big = np.flatnonzero(np.abs(arr[:, j]) > bound)
+        if big.size:
+            k = int(big[0])
+            raise InputError(
+                f"{src}: line {lines_arr[k]}, column {name!r}: {arr[k, j]:g} {unit} is beyond "
+                f"the plausible range +-{bound:g} {unit}; check the units and the columns.")
 
     def get(name):
         return arr[:, col[name]].copy() if name in col else None
@@ -462,7 +469,7 @@ def read_circle_csv(
     meta = None
     if meta_kw:
         try:
-            meta = CircleMeta(**meta_kw)
+            meta = CircleMeta(**meta_kw, written=frozenset(meta_kw))
         except InputError as exc:
             raise InputError(f"{src}: {exc}") from None
     data = CircleData(
@@ -476,6 +483,123 @@ def read_circle_csv(
     )
     _check_closure(data.angle_deg, src)
     return data
+
+
+def max_rows_limit() -> int:
+    """The row limit of a circle CSV: ``DBBCAL_MAX_ROWS`` if set, else
+    :data:`DEFAULT_MAX_ROWS`."""
+    text = os.environ.get(MAX_ROWS_ENV, "").strip()
+    if not text:
+        return DEFAULT_MAX_ROWS
+    if not text.isdigit() or int(text) < 3:
+        raise InputError(f"{MAX_ROWS_ENV}={text!r}: give a whole number of rows, at least 3 "
+                         f"(default {DEFAULT_MAX_ROWS}).")
+    return int(text)
+
+
+def _read_head(p: Path, src: str) -> tuple[list[str], int]:
+    """The lines up to and including the header row, and the header's 0-based index."""
+    lines: list[str] = []
+    try:
+        with open(p, encoding="utf-8-sig", newline=None) as fh:
+            for raw in fh:
+                lines.append(raw.rstrip("\r\n"))
+                s = raw.strip()
+                if s and not s.startswith("#"):
+                    return lines, len(lines) - 1
+                if len(lines) > 100_000:
+                    break
+    except FileNotFoundError:
+        raise InputError(f"{src}: no such file; check the path.") from None
+    except IsADirectoryError:
+        raise InputError(f"{src}: is a folder, not a circle CSV.") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{src}: cannot be read as UTF-8 text ({exc}).") from None
+    raise InputError(
+        f"{src}: no header row; the first non-comment line must name the columns, "
+        "e.g. 'angle_deg,deviation_mm'."
+    )
+
+
+def _data_lines(p: Path, header_line: int):
+    """(1-based line number, stripped text) of the data rows after the header."""
+    with open(p, encoding="utf-8-sig", errors="replace") as fh:
+        for k, raw in enumerate(fh):
+            if k <= header_line:
+                continue
+            s = raw.strip()
+            if s and not s.startswith("#"):
+                yield k + 1, s
+
+
+class _LineNumbers:
+    """Row index -> 1-based line number, computed only when a message needs one."""
+
+    def __init__(self, p: Path, header_line: int):
+        self.p, self.header_line = p, header_line
+
+    def __getitem__(self, row: int) -> int:
+        for r, (lineno, _) in enumerate(_data_lines(self.p, self.header_line)):
+            if r == row:
+                return lineno
+        return -1
+
+
+def _locate_bad_row(p: Path, src: str, header_line: int, header: list[str]) -> None:
+    """Raise the InputError for the first row numpy could not read: its line, column,
+    value and a hint (decimal comma, other separators)."""
+    ncol = len(header)
+    for lineno, s in _data_lines(p, header_line):
+        cells = [c.strip() for c in s.split(",")]
+        if len(cells) != ncol:
+            hint = ""
+            if len(cells) > ncol:
+                hint = (" If the numbers use a decimal comma (0,5), write them with a decimal "
+                        "point (0.5).")
+            elif ";" in s or "\t" in s:
+                hint = " The separator is ',' (found ';' or tabs)."
+            raise InputError(
+                f"{src}: line {lineno}: {len(cells)} values for {ncol} columns; every row needs "
+                f"one value per header column.{hint}"
+            )
+        for j, c in enumerate(cells):
+            if parse_number(c) is None:
+                hint = number_hint(c)
+                raise InputError(
+                    f"{src}: line {lineno}, column {header[j]!r}: {c!r} is not a finite "
+                    f"number{hint}; fix or delete that row."
+                )
+
+
+def _parse_rows(p: Path, src: str, header_line: int, header: list[str],
+                limit: int) -> np.ndarray:
+    """The data rows as an (N, len(header)) float array, parsed by numpy's C reader
+    (1 M rows in about a second); any problem is located by :func:`_locate_bad_row`."""
+    ncol = len(header)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data": counted below
+            arr = np.loadtxt(p, delimiter=",", comments="#", skiprows=header_line + 1,
+                             encoding="utf-8-sig", ndmin=2, max_rows=limit + 1, dtype=float)
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{src}: cannot be read as UTF-8 text ({exc}).") from None
+    except MemoryError:
+        raise InputError(f"{src}: too large to read into memory; split the record or "
+                         f"decimate it (at most {limit} rows).") from None
+    except ValueError as exc:
+        _locate_bad_row(p, src, header_line, header)
+        raise InputError(f"{src}: cannot be read as numbers ({exc}); check the rows after "
+                         f"line {header_line + 1}.") from None
+    if arr.shape[0] > limit:
+        raise InputError(
+            f"{src}: more than {limit} data rows (the limit of one circle CSV); decimate the "
+            f"record or raise the limit with the environment variable {MAX_ROWS_ENV}.")
+    if arr.size and (arr.shape[1] != ncol or not np.all(np.isfinite(arr))):
+        _locate_bad_row(p, src, header_line, header)
+        raise InputError(f"{src}: rows do not match the header's {ncol} columns.")
+    if not arr.size:
+        arr = np.zeros((0, ncol))
+    return arr
 
 
 # ------------------------------------------------------------------------------- writing

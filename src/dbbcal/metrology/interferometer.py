@@ -29,7 +29,6 @@ A_up/A_down and A = max(mean + 2s) - min(mean - 2s) over both directions.
 
 from __future__ import annotations
 
-import math
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -112,7 +111,7 @@ def read_positioning_csv(path: str | os.PathLike) -> PositioningData:
     """
     import difflib
 
-    from dbbcal.fileio import read_data_lines
+    from dbbcal.fileio import MAX_LENGTH_MM, number_hint, parse_number, read_data_lines
 
     src, body = read_data_lines(path)
     if not body:
@@ -143,13 +142,16 @@ def read_positioning_csv(path: str | os.PathLike) -> PositioningData:
             )
         for name, out in (("target_mm", tgt), ("measured_mm", mea)):
             c = cells[col[name]]
-            try:
-                v = float(c)
-            except ValueError:
-                v = math.nan
-            if not math.isfinite(v):
+            v = parse_number(c)
+            if v is None:
                 raise InputError(
-                    f"{src}: line {lineno}, column {name!r}: {c!r} is not a finite number (mm)."
+                    f"{src}: line {lineno}, column {name!r}: {c!r} is not a finite number "
+                    f"(mm){number_hint(c)}."
+                )
+            if abs(v) > MAX_LENGTH_MM:
+                raise InputError(
+                    f"{src}: line {lineno}, column {name!r}: {c} mm is beyond the plausible "
+                    f"range +-{MAX_LENGTH_MM:g} mm; check the units (mm) and the columns."
                 )
             out.append(v)
         d = cells[col["direction"]].lower()
@@ -162,6 +164,8 @@ def read_positioning_csv(path: str | os.PathLike) -> PositioningData:
         dirn.append(_DIRECTIONS[d])
         c = cells[col["run"]]
         try:
+            if not c.isascii() or "_" in c:
+                raise ValueError
             run.append(int(c))
         except ValueError:
             raise InputError(
