@@ -191,3 +191,36 @@ def test_warnings_are_dbbcal_messages_and_silent_with_quiet(tmp_path, camp):
     assert "UserWarning" not in r.output and "warnings.warn" not in r.output
     r = invoke("calibrate", t, "--out", tmp_path / "o", "--quiet")
     assert "does not close" not in r.output, r.output
+
+
+# ---------------------------------------------------------------- 3: report text
+
+NASTY = ["P 1", "P_1", "$$", r"$\foo$", "x" * 300, "a$b"]
+
+
+def test_verify_report_with_mathtext_and_long_names(tmp_path):
+    files = []
+    for k, nm in enumerate(NASTY):
+        rows = "\n".join(f"{a},{0.001 * (a % 7) / 7:.6f}" for a in range(0, 360, 10))
+        f = tmp_path / f"c{k}.csv"
+        f.write_text(f"# name: {nm}\n# nominal_length_mm: 150\nangle_deg,deviation_mm\n{rows}\n")
+        files.append(f)
+    r = invoke("verify", *files, "--out", tmp_path / "v", "--quiet")
+    assert r.exit_code == 0, r.output
+    polar = sorted((tmp_path / "v" / "figures").glob("polar_*.png"))
+    assert len(polar) == len(NASTY)  # P 1 and P_1 do not share a file
+    assert max(len(p.name) for p in polar) <= 80
+
+
+def test_calibrate_report_with_mathtext_and_long_names(tmp_path, camp):
+    def edit(s):
+        for old, new in (('name = "P01-ccw"', 'name = "$$"'),
+                         ('name = "P01-cw"', 'name = "$\\\\foo$"'),
+                         ('name = "P30-ccw"', f'name = "{"y" * 300}"')):
+            s = s.replace(old, new)
+        return s
+
+    t = _campaign_copy(camp, tmp_path, edit)
+    r = invoke("calibrate", t, "--out", tmp_path / "o", "--quiet")
+    assert r.exit_code in (0, 1), r.output
+    assert len(list((tmp_path / "o" / "figures").glob("polar_*.png"))) == 4

@@ -143,6 +143,9 @@ def plot_polar_deviation(
     ax.set_ylabel(f"radial deviation (um), {step:g} um per ring", labelpad=28)
     ax.set_title(title or f"Radial deviation, nominal radius {R:g} mm (magnified)")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.06), fontsize="small", ncol=1)
+    from dbbcal.safe_names import literal_text
+
+    literal_text(fig)  # a '$' in a circle's name is text, not mathtext
     fig.tight_layout()
     import matplotlib
 

@@ -158,8 +158,9 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
 
 
 def _safe(name: str) -> str:
-    keep = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
-    return keep or "unnamed"
+    from dbbcal.safe_names import safe_file_stem
+
+    return safe_file_stem(name)
 
 
 def _fmt_um(v: float | None) -> str:

@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.safe_names import literal_text
+
 __all__ = [
     "convergence_figure",
     "figure_png_bytes",
@@ -74,6 +76,7 @@ def _vector(values, name: str, n: int | None = None) -> np.ndarray:
 def figure_png_bytes(fig, dpi: int = 110) -> bytes:
     """The figure as PNG bytes."""
     buf = io.BytesIO()
+    literal_text(fig)
     fig.savefig(buf, format="png", dpi=dpi)
     return buf.getvalue()
 
@@ -90,6 +93,7 @@ def save_figure(fig, path: str | os.PathLike, force: bool = False, dpi: int = 11
         raise InputError(f"{p}: a figure is written as .png or .svg; change the suffix")
     check_writable(p, force)
     buf = io.BytesIO()
+    literal_text(fig)
     fig.savefig(buf, format=fmt, dpi=dpi)
     return atomic_write_bytes(p, buf.getvalue(), force=force)
 

@@ -101,6 +101,9 @@ class Report:
             mime = "image/svg+xml" if path.suffix.lower() == ".svg" else "image/png"
         else:
             buf = io.BytesIO()
+            from dbbcal.safe_names import literal_text
+
+            literal_text(figure)
             figure.savefig(buf, format="png", dpi=110, bbox_inches="tight")
             data, mime = buf.getvalue(), "image/png"
         b64 = base64.b64encode(data).decode("ascii")
