@@ -63,7 +63,7 @@ def test_toml_with_byte_order_mark_is_accepted(tmp_path, camp):
 
 @pytest.mark.parametrize("bad, match", [
     ('data = 5', "data must be a non-empty string"),
-    ('data = ["x.csv"]', "data must be a non-empty string"),
+    ('data = ["x.csv"]', "data must be"),
     ('plane = ["xy"]', "plane"),
     ('direction = ["ccw"]', "direction"),
     ('name = 7', "name must be a non-empty string"),

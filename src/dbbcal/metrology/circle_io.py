@@ -1,4 +1,4 @@
-"""Circle-test data (the circle CSV of DESIGN.md): read, validate, write.
+"""Circle-test data (the circle CSV of docs/formats.md): read, validate, write.
 
 File format
 -----------
@@ -48,7 +48,7 @@ __all__ = [
 ]
 
 DEFAULT_RANGE_MM = 1.0
-"""Default DBB measuring range, +-mm."""
+"""Default DBB measuring range, +-mm (docs/paper.md section 4)."""
 
 DEFAULT_MAX_ROWS = 2_000_000
 """Default most data rows of one circle CSV: admits a raw 1 kHz record of 33 minutes
