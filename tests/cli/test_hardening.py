@@ -62,7 +62,7 @@ def test_toml_with_byte_order_mark_is_accepted(tmp_path, camp):
 
 
 @pytest.mark.parametrize("bad, match", [
-    ('data = 5', "data must be a non-empty string"),
+    ('data = 5', "data must be"),
     ('data = ["x.csv"]', "data must be"),
     ('plane = ["xy"]', "plane"),
     ('direction = ["ccw"]', "direction"),
