@@ -224,3 +224,42 @@ def test_calibrate_report_with_mathtext_and_long_names(tmp_path, camp):
     r = invoke("calibrate", t, "--out", tmp_path / "o", "--quiet")
     assert r.exit_code in (0, 1), r.output
     assert len(list((tmp_path / "o" / "figures").glob("polar_*.png"))) == 4
+
+
+# ---------------------------------------------------------------- 7: coercion
+
+def test_program_csv_numbers_are_strict(tmp_path):
+    from dbbcal.calibration.compensate import read_program_csv
+    from dbbcal.errors import InputError
+
+    f = tmp_path / "p.csv"
+    for row, match in (("0_1,0,0,0,0,0", "digit separators"),
+                       ("0,5,0,0,0,0,0", "decimal comma"),
+                       ("1e308,0,0,0,0,0", "plausible range")):
+        f.write_text(f"q1,q2,q3,q4,q5,q6\n{row}\n")
+        with pytest.raises(InputError, match=match):
+            read_program_csv(f)
+
+
+def test_interferometer_numbers_are_strict(tmp_path):
+    from dbbcal.errors import InputError
+    from dbbcal.metrology.interferometer import read_positioning_csv
+
+    f = tmp_path / "x.csv"
+    for row, match in (("9_0,0,+,1", "digit separators"), ("0,1e9,+,1", "plausible range"),
+                       ("0,0,+,1_0", "integer run"), ("0,0,5,+,1", "decimal comma")):
+        f.write_text(f"target_mm,measured_mm,direction,run\n{row}\n")
+        with pytest.raises(InputError, match=match):
+            read_positioning_csv(f)
+
+
+def test_absurd_robot_lengths_and_fk_angles(tmp_path):
+    f = tmp_path / "r.toml"
+    f.write_text('angle_unit = "deg"\n[[joints]]\nconvention = "dh"\ntheta = 0.0\n'
+                 'd = 0.0\na = 1e308\nalpha = 0.0\n')
+    r = invoke("robot", "check", f)
+    assert r.exit_code == 2 and "plausible range" in r.output, r.output
+    r = invoke("robot", "fk", "epson-c4-a901", "--q", "1e308,0,0,0,0,0")
+    assert r.exit_code == 2 and "plausible range" in r.output, r.output
+    r = invoke("robot", "fk", "epson-c4-a901", "--q", "0_1,0,0,0,0,0")
+    assert r.exit_code == 2, r.output

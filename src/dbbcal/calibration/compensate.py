@@ -261,7 +261,9 @@ def read_program_csv(path: str | os.PathLike, n_joints: int | None = None) -> Jo
         cells = [c.strip() for c in s.split(",")]
         if len(cells) != len(header):
             raise InputError(f"{src}: line {lineno}: {len(cells)} values for {len(header)} "
-                             "columns; every row needs one value per header column.")
+                             "columns; every row needs one value per header column."
+                             + (" If the numbers use a decimal comma (0,5), write them with a "
+                                "decimal point (0.5)." if len(cells) > len(header) else ""))
         row = []
         for k in range(1, n + 1):
             c = cells[qcols[k]]

@@ -139,6 +139,8 @@ def read_positioning_csv(path: str | os.PathLike) -> PositioningData:
         if len(cells) != len(header):
             raise InputError(
                 f"{src}: line {lineno}: {len(cells)} values for {len(header)} columns."
+                + (" If the numbers use a decimal comma (0,5), write them with a decimal "
+                   "point (0.5)." if len(cells) > len(header) else "")
             )
         for name, out in (("target_mm", tgt), ("measured_mm", mea)):
             c = cells[col[name]]
