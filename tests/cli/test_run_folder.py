@@ -233,9 +233,10 @@ def test_sigint_calibrate_leaves_absent_old_or_complete(tmp_path, campaign4, del
     assert _leftovers(tmp_path) == []
 
 
-@pytest.mark.parametrize("calls", [1, 4, 9])
+@pytest.mark.parametrize("calls", [0, 1, 4, 9])
 def test_interrupted_demo_while_writing_leaves_old_run(tmp_path, monkeypatch, calls):
-    """demo interrupted at the n-th file it writes (after the experiment, a small one)."""
+    """demo interrupted during the experiment (0) or at the n-th file it writes (after the
+    experiment, a small one)."""
     import dbbcal.fileio as fio
     import dbbcal.simulate.experiment as ex
     from dbbcal.calibration.paper import PAPER_CENTRES_MM
@@ -244,6 +245,9 @@ def test_interrupted_demo_while_writing_leaves_old_run(tmp_path, monkeypatch, ca
 
     def small(cfg, progress=None):
         from dataclasses import replace
+
+        if calls == 0:
+            raise KeyboardInterrupt
 
         return real(replace(cfg, centres_mm=PAPER_CENTRES_MM[[0, 5, 24, 29]],
                             names=["P01", "P06", "P25", "P30"], offplane_dz_mm=(),

@@ -205,7 +205,8 @@ GOOD_LINE = "target_mm,measured_mm,direction,run\n" + "\n".join(
     f"{t},{t + 0.001},{d},1" for t in range(0, 100, 20) for d in ("+", "-")) + "\n"
 CIRCLE_VALUES = st.one_of(VALUES, st.sampled_from(
     ["c.csv", "x.csv", "../c.csv", "/etc/hostname", "missing.csv", "c.csv "]),
-    st.just([35.0, 571.0, 120.0]), st.just([180.0, 0.0, 0.0]))
+    st.just([35.0, 571.0, 120.0]), st.just([180.0, 0.0, 0.0]), st.just([0.0, 0.0, 1.0]),
+    st.just([0.0, 0.0, 0.0]), st.floats(-720, 720))
 
 
 @FUZZ
@@ -213,8 +214,10 @@ CIRCLE_VALUES = st.one_of(VALUES, st.sampled_from(
        ballbar=st.one_of(st.just({"length": 150.0}), _table({"length", "lenght"}), SCALARS),
        circles=st.one_of(st.lists(st.one_of(
            st.dictionaries(st.sampled_from(["name", "centre", "data", "direction",
-                                            "tool_rpy", "plane", "nmae"]),
-                           CIRCLE_VALUES, max_size=6),
+                                            "tool_rpy", "plane", "nmae", "setup",
+                                            "bar_length", "normal", "zero_direction",
+                                            "start_deg", "span_deg", "program"]),
+                           CIRCLE_VALUES, max_size=8),
            st.just({"name": "P", "centre": [35.0, 571.0, 120.0], "data": "c.csv"}),
            SCALARS), max_size=3), SCALARS),
        lines=st.one_of(st.lists(st.one_of(
