@@ -28,9 +28,11 @@ from dbbcal.fileio import json_text
 @click.option("--pose-precision", "pose_precision_mm", type=float, default=1e-6,
               show_default=True, metavar="MM",
               help="Precision of the poses (mm) in the rank tolerance.")
+@click.option("--allow-outside-data", is_flag=True,
+              help="Accept data files outside the campaign's folder.")
 def identifiability(campaign_file: str, as_json: bool, base_tool: bool, bar_offset: bool,
                     noise_mm: float | None, max_std_mm: float | None,
-                    pose_precision_mm: float) -> None:
+                    pose_precision_mm: float, allow_outside_data: bool = False) -> None:
     """Rank, identifiable and unidentifiable parameters of a campaign, at the nominal model.
 
     The analysis removes what the set-up parameters (centre balls, interferometer zeros)
@@ -55,7 +57,7 @@ def identifiability(campaign_file: str, as_json: bool, base_tool: bool, bar_offs
                     ("--pose-precision", pose_precision_mm)):
         if v is not None and not v > 0:
             raise InputError(f"{name} must be a positive number of mm; got {v!r}.")
-    campaign = read_campaign(campaign_file)
+    campaign = read_campaign(campaign_file, allow_outside_data=allow_outside_data)
     robot = campaign.robot
     cols = range(robot.params.size) if base_tool else range(robot.n_kinematic)
     obs = ObservationModel(robot, blocks_from_campaign(campaign), columns=cols,
