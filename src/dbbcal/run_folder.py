@@ -9,7 +9,8 @@ The contract (docs/cli.md, "Output folders"):
   then absent or as it was before.
 * The last file written is ``dbbcal-manifest.json``: the run id, the verb and every file
   of the run with its size and SHA-256. A folder without a manifest is not a complete run.
-* An existing non-empty target is refused without ``--force``. With ``--force`` the files
+* An existing non-empty target is refused without ``--force``, and also with it when its
+  manifest is that of another verb. With ``--force`` the files
   listed in the target's previous manifest are removed, the new run's files are moved in
   and the new manifest comes last; the user's other files are left alone. SIGINT/SIGTERM
   during this step (a few renames) are held until it is done, so an interrupted run never
@@ -208,6 +209,12 @@ class RunFolder:
                              "Choose a new --out folder or pass --force.")
         if not os.access(t, os.W_OK | os.X_OK):
             raise InputError(f"{t}: the folder is not writable (permission denied); choose "
+                             "another --out.")
+        old = read_manifest(t) if non_empty else None
+        if old is not None and old.get("verb") != self.verb:
+            # e.g. `calibrate --out CAMPAIGN_FOLDER --force` would remove the campaign's CSVs
+            raise InputError(f"{t}: holds the output of `dbbcal {old.get('verb')}`; --force "
+                             f"only replaces an earlier `dbbcal {self.verb}` run. Choose "
                              "another --out.")
 
     def _lock(self, path: Path) -> None:

@@ -66,6 +66,17 @@ def test_force_replaces_only_the_previous_runs_files(tmp_path):
     assert check_run_folder(out) == []
 
 
+def test_force_does_not_replace_another_verbs_run(tmp_path, campaign4):
+    """calibrate --out CAMPAIGN_FOLDER --force must not remove the campaign's CSVs."""
+    folder = tmp_path / "camp"
+    import shutil
+
+    shutil.copytree(campaign4.parent, folder)
+    r = invoke("calibrate", folder / "campaign.toml", "--out", folder, "--force")
+    assert r.exit_code == 2 and "simulate campaign" in r.output, r.output
+    assert check_run_folder(folder) == []
+
+
 def test_failed_run_leaves_target_absent_or_old(tmp_path):
     out = tmp_path / "out"
     with pytest.raises(RuntimeError), RunFolder(out) as run:
@@ -73,7 +84,7 @@ def test_failed_run_leaves_target_absent_or_old(tmp_path):
         raise RuntimeError("computation failed")
     assert not out.exists() and _leftovers(tmp_path) == []
     first = _write_run(out, {"a.txt": "old"})
-    with pytest.raises(KeyboardInterrupt), RunFolder(out, force=True) as run:
+    with pytest.raises(KeyboardInterrupt), RunFolder(out, force=True, verb="test") as run:
         (run.path / "a.txt").write_text("new")
         raise KeyboardInterrupt
     assert (out / "a.txt").read_text() == "old"
