@@ -283,3 +283,31 @@ def test_interrupted_demo_while_writing_leaves_old_run(tmp_path, monkeypatch, ca
     assert _absent_old_or_complete(out, old) == "old"
     assert (out / "report.html").read_text() == "old"
     assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("calls", [1, 3, 8])
+def test_calibrate_interrupted_while_writing_the_report_keeps_the_old_run(
+        tmp_path, monkeypatch, campaign4, calls):
+    """Ctrl-C after "writing the report": at the n-th file written, over a previous run."""
+    import dbbcal.fileio as fio
+
+    out = tmp_path / "cal"
+    assert invoke("calibrate", campaign4, "--out", out, "--quiet").exit_code == 0
+    old = read_manifest(out)["run_id"]
+    before = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    real_write = fio.atomic_write_bytes
+    n = {"k": 0}
+
+    def flaky(path, data, force=True):
+        n["k"] += 1
+        if n["k"] == calls:
+            raise KeyboardInterrupt
+        return real_write(path, data, force=force)
+
+    monkeypatch.setattr(fio, "atomic_write_bytes", flaky)
+    r = invoke("calibrate", campaign4, "--out", out, "--force", "--method", "paper",
+               "--quiet")
+    assert r.exit_code == 130 and n["k"] >= calls, r.output
+    assert _absent_old_or_complete(out, old) == "old"
+    assert {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert _leftovers(tmp_path) == []
