@@ -297,3 +297,34 @@ def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, program_path: str |
         click.echo(f"q = [{', '.join(f'{v:g}' for v in o['q'])}] {o['q_unit']}: "
                    f"xyz = [{', '.join(f'{v:.4f}' for v in o['xyz_mm'])}] mm, "
                    f"rpy = [{', '.join(f'{v:.4f}' for v in o['rpy_deg'])}] deg")
+
+
+@robot.command("export")
+@click.argument("robot_name", metavar="ROBOT")
+@click.option("--urdf", "urdf_path", type=click.Path(dir_okay=False), required=True,
+              help="Write the model as a URDF file here (lengths in m, angles in rad).")
+@click.option("--force", is_flag=True, help="Replace an existing file.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+def export(robot_name: str, urdf_path: str, force: bool, as_json: bool) -> None:
+    """Export ROBOT (a preset or a robot TOML file, e.g. a calibrated one) as URDF.
+
+    Joint origins come from the model's DH / MDH / Hayati chain exactly (base frame =
+    base_link, tool point = tool0, a fixed frame); joint limits are kept; a revolute
+    joint without limits becomes 'continuous'.
+
+    \b
+    Example:
+      dbbcal robot export cal/calibrated_robot.toml --urdf robot.urdf
+    """
+    from dbbcal.fileio import check_writable
+    from dbbcal.kinematics.urdf import BASE_LINK, TOOL_LINK, write_urdf
+
+    model = _load(robot_name)
+    check_writable(urdf_path, force)
+    path = write_urdf(model, urdf_path, force=force)
+    info = {"urdf": str(path), "name": model.name, "joints": model.n_joints,
+            "base_link": BASE_LINK, "tool_link": TOOL_LINK}
+    if as_json:
+        click.echo(json.dumps(info, indent=2))
+    else:
+        click.echo(f"wrote {path} ({model.n_joints} joints, {BASE_LINK} -> {TOOL_LINK})")
