@@ -39,7 +39,7 @@ def check_out_dir(out_dir: str, force: bool) -> None:
 
 
 @click.command("verify")
-@click.argument("after", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.argument("after", nargs=-1, type=click.Path(dir_okay=False))
 @click.option("--before", "before", multiple=True, type=click.Path(dir_okay=False),
               help="The same measurement before calibration (repeatable): circle CSV, "
               "interferometer CSV or campaign TOML. Paired with AFTER by name, else by order.")
@@ -53,12 +53,16 @@ def check_out_dir(out_dir: str, force: bool) -> None:
 @click.option("--force", is_flag=True, help="Write into an existing non-empty --out folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @click.option("--quiet", is_flag=True, help="No progress bar; print only errors (and --json).")
+@click.option("--iso9283", "iso9283_path", type=click.Path(dir_okay=False), default=None,
+              help="ISO 9283 pose accuracy/repeatability AP, RP and distance accuracy/"
+              "repeatability AD, RD from a repeated-pose CSV (pose, cycle, x_cmd_mm, "
+              "y_cmd_mm, z_cmd_mm, x_mm, y_mm, z_mm).")
 @click.option("--fail-if-worse", is_flag=True,
               help="Exit 1 when the mean roundness error (or an interferometer range) "
               "after is larger than before.")
 def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | None,
            range_mm: float, out_dir: str | None, force: bool, as_json: bool, quiet: bool,
-           fail_if_worse: bool) -> None:
+           fail_if_worse: bool, iso9283_path: str | None = None) -> None:
     """Verify a calibration from measurements taken after compensation.
 
     AFTER is one or more circle CSVs (DBB tests: angle_deg, deviation_mm; or positions
@@ -72,7 +76,17 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
       dbbcal verify after/campaign.toml --before before/campaign.toml --out verify-report
       dbbcal verify P01_after.csv --before P01.csv --length 150
       dbbcal verify x_after.csv --before x_before.csv --json
+      dbbcal verify --iso9283 tracker_poses.csv --json
     """
+    if iso9283_path is not None and not after:
+        if before:
+            raise InputError("--before goes with AFTER measurements; --iso9283 alone needs "
+                             "no before file")
+        _print_iso9283(iso9283_path, as_json, quiet)
+        return
+    if not after:
+        raise InputError("give the measurements after compensation (circle CSVs, "
+                         "interferometer CSVs or campaign TOMLs) or --iso9283 FILE")
     from dbbcal.report.verification import (
         _finite_positive,
         evaluate_verification,
@@ -88,6 +102,10 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
     b_in = load_inputs(list(before), length_mm, range_mm) if before else None
     wrap = progress_wrapper(quiet or as_json)
     results = evaluate_verification(a_in, b_in, progress=wrap)
+    if iso9283_path is not None:
+        from dbbcal.metrology.iso9283 import iso9283, read_iso9283_csv
+
+        results["iso9283"] = iso9283(read_iso9283_csv(iso9283_path))
     if out_dir is not None:
         write_verification_report(out_dir, results, a_in, b_in, force=force, progress=wrap)
     for w in results["warnings"]:
@@ -96,6 +114,8 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
         click.echo(json.dumps(results, indent=2))
     elif not quiet:
         click.echo(_human(results, out_dir))
+        if "iso9283" in results:
+            click.echo(_human_iso9283(results["iso9283"]))
     if fail_if_worse:
         worse = _worse(results)
         if worse:
@@ -104,6 +124,26 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
             raise ComputationError("verification: worse after than before: " + "; ".join(worse))
     if not results["circles"] and not results["interferometer"]:
         raise InputError("nothing to verify: no circle tests or interferometer runs in the inputs")
+
+
+def _print_iso9283(path: str, as_json: bool, quiet: bool) -> None:
+    from dbbcal.metrology.iso9283 import iso9283, read_iso9283_csv
+
+    res = iso9283(read_iso9283_csv(path))
+    if as_json:
+        click.echo(json.dumps({"iso9283": res}, indent=2))
+    elif not quiet:
+        click.echo(_human_iso9283(res))
+
+
+def _human_iso9283(res: dict) -> str:
+    lines = [f"ISO 9283 {'pose':<10}{'AP um':>10}{'RP um':>10}{'cycles':>8}"]
+    lines += [f"{'':9}{p['pose']:<10}{1e3 * p['AP_mm']:10.2f}{1e3 * p['RP_mm']:10.2f}"
+              f"{p['cycles']:8d}" for p in res["poses"]]
+    lines.append(f"{'':9}{'distance':<14}{'AD um':>10}{'RD um':>10}")
+    lines += [f"{'':9}{d['from'] + '-' + d['to']:<14}{1e3 * d['AD_mm']:10.2f}"
+              f"{1e3 * d['RD_mm']:10.2f}" for d in res["distances"]]
+    return "\n".join(lines)
 
 
 def _worse(results: dict) -> list[str]:

@@ -1,0 +1,204 @@
+"""ISO 9283 pose and distance accuracy and repeatability (AP, RP, AD, RD).
+
+CSV format
+----------
+A header row, then one row per attained pose, comma separated (``#`` lines are
+comments)::
+
+    pose, cycle, x_cmd_mm, y_cmd_mm, z_cmd_mm, x_mm, y_mm, z_mm
+
+``pose`` names the commanded pose (e.g. ``P1``), ``cycle`` is the integer number of the
+measurement cycle, ``*_cmd_mm`` the commanded position (the same on every row of a pose)
+and ``x_mm, y_mm, z_mm`` the attained position measured by a laser tracker or CMM, mm.
+Commanded and attained positions must be in **one frame**: register the instrument to
+the robot's base frame beforehand (e.g. from the base-frame identification). A best-fit
+registration of the attained to the commanded points would absorb part of AP.
+
+Figures (ISO 9283:1998, sections 7.2.1, 7.2.2, 7.3.1, 7.3.2; n = cycles per pose)
+------------------------------------------------------------------------------
+Pose accuracy, per pose: the barycentre ``(x̄, ȳ, z̄)`` of the n attained positions and
+``AP = sqrt((x̄ - x_c)^2 + (ȳ - y_c)^2 + (z̄ - z_c)^2)`` with ``APx = x̄ - x_c`` etc.
+
+Pose repeatability, per pose: ``l_j = |P_j - P̄|``, ``l̄ = mean l_j``,
+``S_l = sqrt(sum (l_j - l̄)^2 / (n - 1))`` and ``RP = l̄ + 3 S_l``.
+
+Distance accuracy between two poses 1 and 2 (the same cycles at both): the commanded
+distance ``D_c = |P_c1 - P_c2|``, the attained distances ``D_j = |P_1j - P_2j|`` per
+cycle, ``AD = D̄ - D_c`` (signed: positive when the robot moves too far) and distance
+repeatability ``RD = 3 S_D`` with ``S_D = sqrt(sum (D_j - D̄)^2 / (n - 1))`` (the standard
+writes it ``RD = ±3 S_D``). Here AD and RD are given for consecutive poses in the order of
+their first row (P1-P2, P2-P3, ...).
+
+The standard asks for 30 cycles for the repeatabilities (10 for distance); dbbcal
+accepts any n >= 2 and reports n.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from dbbcal.errors import InputError
+
+__all__ = ["Iso9283Data", "iso9283", "read_iso9283_csv"]
+
+COLUMNS = ("pose", "cycle", "x_cmd_mm", "y_cmd_mm", "z_cmd_mm", "x_mm", "y_mm", "z_mm")
+_CMD_TOL_MM = 1e-9
+"""Rows of one pose must repeat its commanded position to this tolerance (text rounding)."""
+
+
+@dataclass
+class Iso9283Data:
+    """Repeated attained poses: ``pose`` (N,) names, ``cycle`` (N,) ints, ``commanded``
+    (N, 3) mm, ``attained`` (N, 3) mm, ``source`` for messages."""
+
+    pose: list[str]
+    cycle: np.ndarray
+    commanded: np.ndarray
+    attained: np.ndarray
+    source: str = "<memory>"
+
+    def pose_order(self) -> list[str]:
+        """Pose names in the order of their first row."""
+        return list(dict.fromkeys(self.pose))
+
+
+def read_iso9283_csv(path: str | os.PathLike) -> Iso9283Data:
+    """Read an ISO 9283 pose CSV (format in the module docstring).
+
+    Raises
+    ------
+    InputError
+        Missing or unknown columns, a cell that is not a finite number (its line and
+        column), a pose whose commanded position changes between rows, a pose measured
+        twice in one cycle, fewer than 2 cycles of a pose.
+    """
+    from dbbcal.fileio import read_data_lines
+
+    src, lines = read_data_lines(path)
+    if not lines:
+        raise InputError(f"{src}: empty; the first line must be the header "
+                         f"{','.join(COLUMNS)}.")
+    lineno, header_text = lines[0]
+    header = [h.strip() for h in header_text.split(",")]
+    missing = [c for c in COLUMNS if c not in header]
+    if missing:
+        import difflib
+
+        hints = [f"{m!r}" + (f" (found {close[0]!r}?)" if (close := difflib.get_close_matches(
+            m, header, n=1, cutoff=0.6)) else "") for m in missing]
+        raise InputError(f"{src}: line {lineno}: missing column(s) {', '.join(hints)}; the "
+                         f"header must be {','.join(COLUMNS)}.")
+    extra = [h for h in header if h not in COLUMNS]
+    if extra:
+        raise InputError(f"{src}: line {lineno}: unknown column {extra[0]!r}; the header must "
+                         f"be {','.join(COLUMNS)}.")
+    idx = {c: header.index(c) for c in COLUMNS}
+    poses, cycles, vals = [], [], []
+    for k, s in lines[1:]:
+        cells = [c.strip() for c in s.split(",")]
+        if len(cells) != len(header):
+            raise InputError(f"{src}: line {k}: {len(cells)} values for {len(header)} columns.")
+        name = cells[idx["pose"]]
+        if not name:
+            raise InputError(f"{src}: line {k}, column 'pose': empty; name the pose (e.g. P1).")
+        try:
+            cyc = float(cells[idx["cycle"]])
+        except ValueError:
+            cyc = math.nan
+        if not (math.isfinite(cyc) and cyc == int(cyc)):
+            raise InputError(f"{src}: line {k}, column 'cycle': {cells[idx['cycle']]!r} is not "
+                             "an integer cycle number.")
+        row = []
+        for c in COLUMNS[2:]:
+            try:
+                v = float(cells[idx[c]])
+            except ValueError:
+                v = math.nan
+            if not math.isfinite(v):
+                raise InputError(f"{src}: line {k}, column {c!r}: {cells[idx[c]]!r} is not a "
+                                 "finite number (mm).")
+            row.append(v)
+        poses.append(name)
+        cycles.append(int(cyc))
+        vals.append(row)
+    if not vals:
+        raise InputError(f"{src}: no data rows after the header.")
+    arr = np.array(vals)
+    data = Iso9283Data(poses, np.array(cycles), arr[:, :3], arr[:, 3:], src)
+    rows = [k for k, _ in lines[1:]]
+    for p in data.pose_order():
+        sel = np.flatnonzero(np.array(poses) == p)
+        dev = np.abs(data.commanded[sel] - data.commanded[sel[0]]).max(axis=1)
+        if np.any(dev > _CMD_TOL_MM):
+            bad = sel[int(np.argmax(dev > _CMD_TOL_MM))]
+            raise InputError(f"{src}: line {rows[bad]}: pose {p!r} has another commanded "
+                             f"position than on line {rows[sel[0]]}; one pose, one commanded "
+                             "position (name the other one differently).")
+        cyc = data.cycle[sel]
+        if np.unique(cyc).size != cyc.size:
+            dup = int(next(c for c in cyc if np.sum(cyc == c) > 1))
+            raise InputError(f"{src}: pose {p!r} appears twice in cycle {dup}; one row per "
+                             "pose and cycle.")
+        if sel.size < 2:
+            raise InputError(f"{src}: pose {p!r} has {sel.size} cycle; repeatability needs "
+                             "at least 2 (ISO 9283 asks for 30).")
+    return data
+
+
+def _std(x: np.ndarray) -> float:
+    return float(np.std(x, ddof=1))
+
+
+def iso9283(data: Iso9283Data) -> dict:
+    """AP, RP per pose and AD, RD per consecutive pair of poses (mm; see the module
+    docstring for the definitions).
+
+    Returns
+    -------
+    dict
+        ``{"poses": [{"pose", "cycles", "AP_mm", "APx_mm", "APy_mm", "APz_mm", "RP_mm",
+        "l_mean_mm", "S_l_mm"}], "distances": [{"from", "to", "cycles", "D_commanded_mm",
+        "D_mean_mm", "AD_mm", "RD_mm", "S_D_mm"}]}``.
+
+    Raises
+    ------
+    InputError
+        Two consecutive poses not measured in the same cycles (no distance per cycle).
+    """
+    names = np.array(data.pose)
+    poses, by_pose = [], {}
+    for p in data.pose_order():
+        sel = np.flatnonzero(names == p)
+        att = data.attained[sel]
+        cmd = data.commanded[sel[0]]
+        bary = att.mean(axis=0)
+        ap = bary - cmd
+        l_j = np.linalg.norm(att - bary, axis=1)
+        s_l = _std(l_j)
+        poses.append({"pose": p, "cycles": int(sel.size), "AP_mm": float(np.linalg.norm(ap)),
+                      "APx_mm": float(ap[0]), "APy_mm": float(ap[1]), "APz_mm": float(ap[2]),
+                      "RP_mm": float(l_j.mean() + 3.0 * s_l), "l_mean_mm": float(l_j.mean()),
+                      "S_l_mm": s_l})
+        by_pose[p] = (dict(zip(data.cycle[sel].tolist(), att, strict=True)), cmd)
+    distances = []
+    order = data.pose_order()
+    for a, b in itertools.pairwise(order):
+        (ca, pa), (cb, pb) = by_pose[a], by_pose[b]
+        if set(ca) != set(cb):
+            only = sorted(set(ca) ^ set(cb))
+            raise InputError(f"{data.source}: poses {a!r} and {b!r} are not measured in the "
+                             f"same cycles (e.g. cycle {only[0]}); a distance needs both poses "
+                             "of one cycle.")
+        cyc = sorted(ca)
+        d_j = np.array([np.linalg.norm(ca[c] - cb[c]) for c in cyc])
+        d_c = float(np.linalg.norm(pa - pb))
+        s_d = _std(d_j)
+        distances.append({"from": a, "to": b, "cycles": len(cyc), "D_commanded_mm": d_c,
+                          "D_mean_mm": float(d_j.mean()), "AD_mm": float(d_j.mean() - d_c),
+                          "RD_mm": 3.0 * s_d, "S_D_mm": s_d})
+    return {"poses": poses, "distances": distances}
