@@ -52,10 +52,23 @@ def simulate() -> None:
 @click.option("--feed", "feed_mm_s", type=float, default=100.0, show_default=True,
               help="Feed rate of the circles, mm/s.")
 @click.option("--no-lines", is_flag=True, help="Do not write the interferometer lines.")
+@click.option("--log-joints", type=click.Choice(["command", "motor"]), default="command",
+              show_default=True, help="Joint angles the controller logs: the commands, or "
+              "the motor (encoder) positions after the servo lag.")
+@click.option("--raw", is_flag=True, help="Also write each circle's raw records (raw/NAME."
+              "ballbar.csv: the bar's 1 kHz time series; raw/NAME.joints.csv: the joint log "
+              "on the controller's clock), measured with the ball-bar feed-in/feed-out moves.")
+@click.option("--clock-offset", "clock_offset_s", type=float, default=-0.3127,
+              show_default=True, help="With --raw: t_ballbar = offset + (1 + drift) t_log, s.")
+@click.option("--clock-drift-ppm", type=float, default=40.0, show_default=True,
+              help="With --raw: the controller clock's drift, ppm.")
+@click.option("--log-rate", "log_rate_hz", type=float, default=250.0, show_default=True,
+              help="With --raw: the joint log's rate, Hz.")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_s: float,
-             no_lines: bool, force: bool, quiet: bool) -> None:
+             no_lines: bool, log_joints: str, raw: bool, clock_offset_s: float,
+             clock_drift_ppm: float, log_rate_hz: float, force: bool, quiet: bool) -> None:
     """Measure the Table 4 grid on the virtual cell and write a campaign folder.
 
     The folder holds campaign.toml, one circle CSV per plane and direction
@@ -76,15 +89,23 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         raise InputError(f"--samples {samples}: give 0 (all) or at least 8 readings per circle.")
     if not 0 < feed_mm_s <= 2000:
         raise InputError(f"--feed {feed_mm_s:g}: give a feed rate in (0, 2000] mm/s.")
+    clock = None
+    if raw:
+        from dbbcal.simulate.raw_record import RawClock
+
+        clock = RawClock(offset_s=clock_offset_s, drift_ppm=clock_drift_ppm,
+                         log_rate_hz=log_rate_hz)
     idx = _plane_indices(planes, PAPER_CENTRES_MM.shape[0])
     names = [f"P{k + 1:02d}" for k in range(PAPER_CENTRES_MM.shape[0])]
     if idx is not None:
         cfg = ExperimentConfig(seed=seed, centres_mm=PAPER_CENTRES_MM[idx],
                                names=[names[i] for i in idx], interferometer=not no_lines,
-                               feed_mm_s=feed_mm_s)
+                               feed_mm_s=feed_mm_s, log_joints=log_joints)
     else:
-        cfg = ExperimentConfig(seed=seed, interferometer=not no_lines, feed_mm_s=feed_mm_s)
+        cfg = ExperimentConfig(seed=seed, interferometer=not no_lines, feed_mm_s=feed_mm_s,
+                               log_joints=log_joints)
     with progress_callback("measuring", quiet) as cb:
-        toml = write_virtual_campaign(out_dir, cfg, samples=samples, force=force, progress=cb)
+        toml = write_virtual_campaign(out_dir, cfg, samples=samples, force=force, progress=cb,
+                                      raw=clock)
     if not quiet:
         click.echo(f"wrote {toml} (virtual cell, seed {seed})")

@@ -51,6 +51,7 @@ def write_virtual_campaign(
     samples: int = 360,
     force: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
+    raw=None,
 ) -> Path:
     """Measure the grid of ``config`` on the virtual cell and write a campaign folder.
 
@@ -65,6 +66,12 @@ def write_virtual_campaign(
         keeps every sample).
     progress:
         ``progress(label, done, total)`` after each plane.
+    raw:
+        A :class:`~dbbcal.simulate.raw_record.RawClock` to also write the raw records
+        of every circle (``raw/NAME.ballbar.csv``: the bar's whole 1 kHz time series;
+        ``raw/NAME.joints.csv``: the controller's joint log on its own clock and rate);
+        the circles are then measured with the ball-bar feed-in/feed-out moves, and the
+        merged CSVs hold the same readings.
 
     Returns
     -------
@@ -85,6 +92,7 @@ def write_virtual_campaign(
         place_centre_ball,
     )
     from dbbcal.simulate.motion import CircleMotion
+    from dbbcal.simulate.raw_record import measure_circle_raw
     from dbbcal.simulate.robot import VirtualRobot
 
     cfg = replace(config) if config is not None else ExperimentConfig()
@@ -104,18 +112,23 @@ def write_virtual_campaign(
     inst = cfg.instrument or DbbInstrument()
     runs = []
     balls = {}
+    records = {}
     total = centres.shape[0] + (1 if cfg.interferometer else 0)
     for k, (c, nm) in enumerate(zip(centres, names, strict=True)):
         qt = joint_commands(nominal, c[None], cfg.tool_rpy_deg, knots[k].q[0],
                             what=f"centre of {nm}")[0]
         ball = place_centre_ball(robot, qt, cfg.setup_sigma_mm, rng_setup)
         balls[nm] = ball
-        by_dir = {d: measure_circle(robot, knots[k],
-                                    CircleMotion(tuple(c), L, d, cfg.feed_mm_s,
-                                                 tool_rpy_deg=tuple(cfg.tool_rpy_deg)),
-                                    ball, inst, rng_noise, name=f"{nm}-{d}",
-                                    log_joints=cfg.log_joints)
-                  for d in ("ccw", "cw")}
+        by_dir = {}
+        for d in ("ccw", "cw"):
+            mo = CircleMotion(tuple(c), L, d, cfg.feed_mm_s, tool_rpy_deg=tuple(cfg.tool_rpy_deg))
+            if raw is None:
+                by_dir[d] = measure_circle(robot, knots[k], mo, ball, inst, rng_noise,
+                                           name=f"{nm}-{d}", log_joints=cfg.log_joints)
+            else:
+                by_dir[d], records[f"{nm}-{d}"] = measure_circle_raw(
+                    robot, knots[k], mo, ball, raw, inst, rng_noise, name=f"{nm}-{d}",
+                    log_joints=cfg.log_joints)
         runs.append((nm, c, by_dir))
         if progress is not None:
             progress(nm, k + 1, total)
@@ -139,6 +152,15 @@ def write_virtual_campaign(
             progress("interferometer", total, total)
     campaign = replace(campaign, lines=lines)
     toml = write_campaign(out / "campaign.toml", campaign, force=True)
+    if records:
+        from dbbcal.metrology.timeseries_io import write_ballbar_series, write_joint_log
+
+        (out / "raw").mkdir(exist_ok=True)
+        for nm, rec in records.items():
+            write_ballbar_series(out / "raw" / f"{nm}.ballbar.csv", rec.bar_time_s,
+                                 rec.deviation_mm, rec.meta, force=True)
+            write_joint_log(out / "raw" / f"{nm}.joints.csv", rec.log_time_s,
+                            rec.log_joints_deg, force=True)
     robot.true.to_toml(out / "true_robot.toml", force=True)
     truth = {
         "note": "The truth of this virtual campaign, for checking a calibration; a real "
@@ -149,6 +171,13 @@ def write_virtual_campaign(
         "centre_ball_true_mm": {k: [float(x) for x in v] for k, v in balls.items()},
         "feed_mm_s": float(cfg.feed_mm_s),
         "samples_per_circle": int(samples),
+        "log_joints": cfg.log_joints,
     }
+    if raw is not None:
+        truth["raw_records"] = {
+            "clock": "t_ballbar = offset_s + (1 + drift_ppm * 1e-6) * t_log",
+            "offset_s": raw.offset_s, "drift_ppm": raw.drift_ppm,
+            "log_rate_hz": raw.log_rate_hz, "ballbar_rate_hz": 1000.0,
+            "feed_in_mm": raw.feed_in_mm, "dwell_s": raw.dwell_s}
     atomic_write_text(out / "truth.json", json.dumps(truth, indent=2) + "\n", force=True)
     return toml
