@@ -109,3 +109,93 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
                                       raw=clock)
     if not quiet:
         click.echo(f"wrote {toml} (virtual cell, seed {seed})")
+
+
+@simulate.command("measure")
+@click.option("--robot-from", "folder", type=click.Path(file_okay=False, exists=True),
+              required=True, help="A campaign folder written by `dbbcal simulate campaign`: "
+              "the virtual robot, its effects and its centre balls.")
+@click.option("--out", "out_path", type=click.Path(), required=True,
+              help="Without --program: the 'after' campaign folder; with --program: the "
+              "ISO 9283 pose CSV to write.")
+@click.option("--model", "model_path", default=None,
+              help="Circles: compensate the joint commands with this calibrated robot (e.g. "
+              "cal/calibrated_robot.toml); without it the nominal commands are run again.")
+@click.option("--program", "program_path", type=click.Path(dir_okay=False), default=None,
+              help="Measure this joint program (q1..qN deg, optional name) point to point "
+              "instead of the circles, e.g. a program from `dbbcal compensate`.")
+@click.option("--commanded-by", "commanded_by", default=None,
+              help="With --program: the robot whose forward kinematics of the program is the "
+              "commanded position (default the campaign's nominal robot; for a compensated "
+              "program its calibrated robot).")
+@click.option("--cycles", type=int, default=5, show_default=True,
+              help="With --program: how many times the program is run.")
+@click.option("--samples", type=int, default=360, show_default=True,
+              help="Circles: readings per circle written (0 keeps the 1 kHz record).")
+@click.option("--seed", type=int, default=None,
+              help="Seeds the reading noise and repeatability draws (default the campaign's).")
+@click.option("--force", is_flag=True, help="Replace an existing output.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def measure(folder: str, out_path: str, model_path: str | None, program_path: str | None,
+            commanded_by: str | None, cycles: int, samples: int, seed: int | None,
+            force: bool, as_json: bool, quiet: bool) -> None:
+    """Measure again on the virtual robot that wrote a campaign (the closed loop).
+
+    Without --program every circle (and interferometer line) of the campaign is measured
+    again, with joint commands compensated by --model, into an 'after' campaign folder
+    for `dbbcal verify OUT/campaign.toml --before FOLDER/campaign.toml`. With --program a
+    joint program is run point to point --cycles times and every point measured by a
+    tracker in the base frame: an ISO 9283 pose CSV for `dbbcal verify --iso9283`.
+
+    \b
+    Examples:
+      dbbcal simulate measure --robot-from cell --model cal/calibrated_robot.toml --out after
+      dbbcal simulate measure --robot-from cell --program weld_corrected.csv \\
+          --commanded-by cal/calibrated_robot.toml --out weld_poses.csv
+    """
+    import json
+
+    import dbbcal
+    from dbbcal.simulate.closed_loop import (
+        load_virtual_cell,
+        measure_circles_after,
+        measure_program,
+    )
+    from dbbcal.simulate.progress import progress_callback
+
+    if samples < 0 or 0 < samples < 8:
+        raise InputError(f"--samples {samples}: give 0 (all) or at least 8 readings per circle.")
+    cell = load_virtual_cell(folder)
+    if program_path is not None:
+        if model_path is not None:
+            raise InputError("--model goes with the circles; a program is measured as it is "
+                             "(compensate it first with `dbbcal compensate`)")
+        from dbbcal.calibration.compensate import read_program_csv
+        from dbbcal.fileio import atomic_write_text, check_writable
+
+        check_writable(out_path, force)
+        prog = read_program_csv(program_path, n_joints=cell.campaign.robot.n_joints)
+        ref = dbbcal.load_robot(commanded_by) if commanded_by else None
+        data = measure_program(cell, prog, ref, cycles=cycles, seed=seed)
+        rows = ["pose,cycle,x_cmd_mm,y_cmd_mm,z_cmd_mm,x_mm,y_mm,z_mm"]
+        rows += [",".join([p, str(int(c)), *(repr(float(v)) for v in (*a, *b))])
+                 for p, c, a, b in zip(data.pose, data.cycle, data.commanded, data.attained,
+                                       strict=True)]
+        atomic_write_text(out_path, "\n".join(rows) + "\n", force=force)
+        info = {"out": str(out_path), "points": len(set(data.pose)), "cycles": cycles,
+                "simulated": True}
+    else:
+        if commanded_by is not None:
+            raise InputError("--commanded-by goes with --program")
+        model = dbbcal.load_robot(model_path) if model_path else None
+        with progress_callback("measuring", quiet or as_json) as cb:
+            toml = measure_circles_after(cell, out_path, model, samples=samples, seed=seed,
+                                         force=force, progress=cb)
+        info = {"out": str(toml), "circles": len(cell.campaign.circles),
+                "lines": len(cell.campaign.lines), "compensated": model is not None,
+                "simulated": True}
+    if as_json:
+        click.echo(json.dumps(info, indent=2))
+    elif not quiet:
+        click.echo(f"wrote {info['out']} (measured on the virtual robot of {folder})")

@@ -7,7 +7,8 @@ one circle CSV per plane and direction (``angle_deg, deviation_mm, time_s, q1..q
 degrees, as a controller logs its joints) and the interferometer lines' CSVs, so a
 simulated campaign goes down the same path (``dbbcal calibrate``) as a real one. The
 truth is written beside it (``true_robot.toml``, ``truth.json``) for checking, and says
-so.
+so; ``truth.json`` also keeps the whole cell (effects, instrument, seed, the actual
+centre balls), so ``dbbcal simulate measure --robot-from`` can measure on it again.
 
 :func:`check_reachable` checks every circle of a grid before anything is measured and
 names the circle that cannot be reached and why.
@@ -82,6 +83,7 @@ def write_virtual_campaign(
     from dbbcal.calibration.campaign import LineTest, write_campaign
     from dbbcal.fileio import atomic_write_text, prepare_output_dir
     from dbbcal.metrology.ballbar import DbbInstrument
+    from dbbcal.simulate.closed_loop import cell_record
     from dbbcal.simulate.effects import default_effects
     from dbbcal.simulate.geometric import draw_geometric_errors
     from dbbcal.simulate.instruments import (
@@ -172,6 +174,9 @@ def write_virtual_campaign(
         "feed_mm_s": float(cfg.feed_mm_s),
         "samples_per_circle": int(samples),
         "log_joints": cfg.log_joints,
+        "cell": cell_record(effects, inst, setup_sigma_mm=cfg.setup_sigma_mm,
+                            feed_mm_s=cfg.feed_mm_s, log_joints=cfg.log_joints,
+                            tool_rpy_deg=cfg.tool_rpy_deg, reading_noise=cfg.reading_noise),
     }
     if raw is not None:
         truth["raw_records"] = {
