@@ -193,6 +193,9 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     written = write_calibration_report(out_dir, result, campaign, force=True, extra=extra,
                                        progress=progress_wrapper(quiet_progress),
                                        warnings=warnings)
+    from dbbcal.calibration.provenance import write_calibrated_robot
+
+    write_calibrated_robot(out_dir, result, campaign, campaign_file, options=options)
     for w in warnings:
         click.echo(f"dbbcal: warning: {w}", err=True)
     if as_json:
@@ -230,7 +233,8 @@ def _human(res: dict, out_dir: str) -> str:
                      "compensation")
     lines.append(f"status: {'converged' if res['converged'] else 'NOT converged'} "
                  f"({res['message']})")
-    lines.append(f"wrote {out_dir}/report.html, results.json, calibrated_robot.toml, figures/")
+    lines.append(f"wrote {out_dir}/report.html, results.json, calibrated_robot.toml (and .txt: "
+                 "the table and the controller corrections), figures/")
     return "\n".join(lines)
 
 
