@@ -75,6 +75,9 @@ def test_calibrate_writes_provenance(cal_dir):
     text = (cal / "calibrated_robot.toml").read_text()
     doc = tomllib.loads(text)
     assert doc["angle_unit"] == "deg" and "calibrated by dbbcal" in doc["source"]
+    meta = dbbcal.load_robot(cal / "calibrated_robot.toml").metadata_dict()
+    assert meta["provenance"]["campaign"] == json.loads(
+        (cal / "calibration_provenance.json").read_text())["campaign"]
     r = CliRunner().invoke(main, ["robot", "check", str(cal / "calibrated_robot.toml"),
                                   "--json"])
     assert json.loads(r.output)["roundtrip_identical"] is True

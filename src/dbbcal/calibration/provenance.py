@@ -233,10 +233,20 @@ def _corrections_text(c: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def _no_none(v):
+    """``v`` without None entries (TOML has no null: a missing std is left out)."""
+    if isinstance(v, dict):
+        return {k: _no_none(x) for k, x in v.items() if x is not None}
+    if isinstance(v, list):
+        return [_no_none(x) for x in v if x is not None]
+    return v
+
+
 def write_calibrated_robot(out_dir, result, campaign, campaign_file=None, *,
                            options: dict | None = None) -> dict[str, Path]:
     """Write into ``out_dir``: ``calibrated_robot.toml`` (degrees, full precision, reads
-    back identically, provenance as comment lines), ``calibration_provenance.json``,
+    back identically; the provenance in its ``[calibration.provenance]`` table, the model's
+    other metadata kept), ``calibration_provenance.json`` (the same, with nulls),
     ``calibrated_robot.txt`` (rounded table and the controller corrections) and
     ``controller_corrections.json``. Returns ``{file name: path}``."""
     import json
@@ -254,6 +264,9 @@ def write_calibrated_robot(out_dir, result, campaign, campaign_file=None, *,
            f"{prov['campaign'].get('file', 'a campaign')} ({prov['method']}); nominal: "
            f"{result.nominal.name}")
     model = replace(model, name=f"{result.nominal.name} (calibrated)", source=src)
+    meta = model.metadata_dict()
+    meta["provenance"] = _no_none(prov)
+    model = model.with_metadata(meta)
     doc = robot_to_dict(model)
     if doc["angle_unit"] != "deg":      # degree_exact guarantees it; never write otherwise
         from dbbcal.errors import ComputationError
@@ -268,7 +281,7 @@ def write_calibrated_robot(out_dir, result, campaign, campaign_file=None, *,
             f"{prov['residual_rms_mm']['after']:.6g} mm",
             "# changed: " + (", ".join(f"{c['name']} {c['change']:+.6g} {c['unit']}"
                                        for c in prov["changed"]) or "nothing"),
-            "# provenance in full: calibration_provenance.json"]
+            "# provenance in full: [calibration.provenance] below"]
     written = {}
     written["calibrated_robot.toml"] = atomic_write_text(
         out / "calibrated_robot.toml", "\n".join(head) + "\n" + tomli_w.dumps(doc), force=True)
