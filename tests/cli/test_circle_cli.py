@@ -83,9 +83,24 @@ def test_bad_input_exits_2_naming_the_file_and_the_fix(tmp_path):
     assert res.exit_code == 2 and "line 3" in res.stderr
 
 
+def test_length_from_the_header(circle_csv, tmp_path):
+    path, *_ = circle_csv
+    with_meta = tmp_path / "m.csv"
+    with_meta.write_text("# nominal_length_mm: 150\n" + "\n".join(
+        r for r in path.read_text().splitlines() if not r.startswith("# nominal_length")) + "\n")
+    a = run("circle", "evaluate", str(with_meta), "--json")
+    b = run("circle", "evaluate", str(with_meta), "--length", "150", "--json")
+    assert a.exit_code == 0 and a.stdout == b.stdout
+
+
 def test_bad_options_exit_2(circle_csv, tmp_path):
     path, *_ = circle_csv
-    assert run("circle", "evaluate", str(path)).exit_code == 2  # --length is required
+    # without --length the bar length comes from the file's header, else it is an error
+    no_meta = tmp_path / "no_meta.csv"
+    no_meta.write_text("\n".join(r for r in path.read_text().splitlines()
+                                 if not r.startswith("#")) + "\n")
+    res = run("circle", "evaluate", str(no_meta))
+    assert res.exit_code == 2 and "--length" in res.stderr
     res = run("circle", "evaluate", str(path), "--length", "-5")
     assert res.exit_code == 2 and "positive" in res.stderr
     res = run("circle", "evaluate", str(path), "--length", "150", "--plot", str(tmp_path / "x.pdf"))

@@ -231,6 +231,12 @@ def _human(res: dict, out_dir: str) -> str:
                  f"({res['message']})")
     lines.append(f"wrote {out_dir}/report.html, results.json, calibrated_robot.toml (and .txt: "
                  "the table and the controller corrections), figures/")
+    from pathlib import Path
+
+    virtual = (Path(res.get("campaign", ".")).parent / "truth.json").exists()
+    lines.append(f"open {out_dir}/report.html; " + (
+        "the campaign was written by the virtual cell (truth.json beside it): the robot is "
+        "simulated" if virtual else "the robot is the one the campaign's files measured"))
     return "\n".join(lines)
 
 

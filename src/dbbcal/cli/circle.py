@@ -37,8 +37,9 @@ def _parse_centre(text: str | None):
     "--length",
     "length_mm",
     type=float,
-    required=True,
-    help="Nominal (calibrated) bar length in mm; radius = length + deviation.",
+    default=None,
+    help="Nominal (calibrated) bar length in mm; radius = length + deviation. Default: "
+    "the file's '# nominal_length_mm' line.",
 )
 @click.option("--json", "as_json", is_flag=True,
               help="Print the figures as JSON (keys: docs/formats.md).")
@@ -75,7 +76,7 @@ def _parse_centre(text: str | None):
 )
 def evaluate(
     file: str,
-    length_mm: float,
+    length_mm: float | None,
     as_json: bool,
     plot_path: str | None,
     force: bool,
@@ -96,12 +97,19 @@ def evaluate(
     \b
     Examples:
       dbbcal circle evaluate P01.csv --length 150 --json --plot P01.png
+      dbbcal circle evaluate P01.csv          # bar length from '# nominal_length_mm'
       dbbcal circle evaluate P01_ccw.csv --length 150 --reverse P01_cw.csv --plot P01.svg
     """
     from dbbcal.fileio import check_writable
     from dbbcal.metrology.circle_io import read_circle_csv
     from dbbcal.metrology.evaluation import evaluate_circle
 
+    if length_mm is None:
+        head = read_circle_csv(file, range_mm=None)
+        length_mm = head.meta.nominal_length_mm if head.meta is not None else None
+        if length_mm is None:
+            raise InputError(f"{file}: no '# nominal_length_mm' line; give the bar length "
+                             "with --length MM.")
     if not (math.isfinite(length_mm) and length_mm > 0):
         raise InputError(f"--length {length_mm!r}: the bar length must be a positive number of mm.")
     if not (math.isfinite(range_mm) and range_mm > 0):

@@ -89,4 +89,6 @@ def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | Non
         n_png = sum(1 for p in paths.values() if p.suffix == ".png")
         lines.append(f"wrote {out}/results.json, report.html, {n_png} figures and the "
                      f"interferometer CSVs in {elapsed:.1f} s")
+        lines.append(f"open {out}/report.html; the robot is simulated (the virtual cell, "
+                     f"seed {seed})")
         click.echo("\n".join(lines), err=as_json)

@@ -65,10 +65,12 @@ def simulate() -> None:
 @click.option("--log-rate", "log_rate_hz", type=float, default=250.0, show_default=True,
               help="With --raw: the joint log's rate, Hz.")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_s: float,
              no_lines: bool, log_joints: str, raw: bool, clock_offset_s: float,
-             clock_drift_ppm: float, log_rate_hz: float, force: bool, quiet: bool) -> None:
+             clock_drift_ppm: float, log_rate_hz: float, force: bool, quiet: bool,
+             as_json: bool = False) -> None:
     """Measure the Table 4 grid on the virtual cell and write a campaign folder.
 
     The folder holds campaign.toml, one circle CSV per plane and direction
@@ -104,11 +106,19 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
     else:
         cfg = ExperimentConfig(seed=seed, interferometer=not no_lines, feed_mm_s=feed_mm_s,
                                log_joints=log_joints)
-    with progress_callback("measuring", quiet) as cb:
+    with progress_callback("measuring", quiet or as_json) as cb:
         toml = write_virtual_campaign(out_dir, cfg, samples=samples, force=force, progress=cb,
                                       raw=clock)
-    if not quiet:
-        click.echo(f"wrote {toml} (virtual cell, seed {seed})")
+    if as_json:
+        import json
+
+        n = 2 * (len(idx) if idx is not None else PAPER_CENTRES_MM.shape[0])
+        click.echo(json.dumps({"campaign": str(toml), "circles": n, "lines": not no_lines,
+                               "raw_records": raw, "seed": seed, "simulated": True},
+                              indent=2))
+    elif not quiet:
+        click.echo(f"wrote {toml} (virtual cell, seed {seed}; the robot is simulated, "
+                   f"its truth is in {toml.parent / 'truth.json'})")
 
 
 @simulate.command("measure")
