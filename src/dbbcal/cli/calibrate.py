@@ -195,6 +195,9 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     written = write_calibration_report(run.path, result, campaign, force=True, extra=extra,
                                        progress=progress_wrapper(quiet_progress),
                                        warnings=warnings)
+    from dbbcal.calibration.provenance import write_calibrated_robot
+
+    write_calibrated_robot(run.path, result, campaign, campaign_file, options=options)
     run.commit()
     written = {k: run.final(v) for k, v in written.items()}
     for w in warnings:
@@ -234,7 +237,14 @@ def _human(res: dict, out_dir: str) -> str:
                      "compensation")
     lines.append(f"status: {'converged' if res['converged'] else 'NOT converged'} "
                  f"({res['message']})")
-    lines.append(f"wrote {out_dir}/report.html, results.json, calibrated_robot.toml, figures/")
+    lines.append(f"wrote {out_dir}/report.html, results.json, calibrated_robot.toml (and .txt: "
+                 "the table and the controller corrections), figures/")
+    from pathlib import Path
+
+    virtual = (Path(res.get("campaign", ".")).parent / "truth.json").exists()
+    lines.append(f"open {out_dir}/report.html; " + (
+        "the campaign was written by the virtual cell (truth.json beside it): the robot is "
+        "simulated" if virtual else "the robot is the one the campaign's files measured"))
     return "\n".join(lines)
 
 
