@@ -35,6 +35,7 @@ _VERBS: dict[str, str] = {
     "demo": "dbbcal.cli.demo:demo",
     "reproduce": "dbbcal.cli.reproduce:reproduce",
     "simulate": "dbbcal.cli.simulate:simulate",
+    "design": "dbbcal.cli.design:design",
 }
 
 

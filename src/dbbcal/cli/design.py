@@ -1,0 +1,137 @@
+"""``dbbcal design``: plan the ball-bar set-ups that identify the most of a robot.
+
+Only wiring: :func:`dbbcal.calibration.design.design_campaign` and
+:func:`dbbcal.calibration.design_io.write_design`.
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from dbbcal.errors import InputError
+
+
+def _numbers(text: str | None, n: int | None, option: str) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        vals = [float(x) for x in text.replace(" ", "").split(",") if x != ""]
+    except ValueError:
+        raise InputError(f"{option} {text!r}: give numbers separated by commas.") from None
+    if n is not None and len(vals) != n:
+        raise InputError(f"{option} {text!r}: give {n} numbers separated by commas.")
+    if not vals or not all(abs(v) < float("inf") for v in vals):
+        raise InputError(f"{option} {text!r}: give finite numbers.")
+    return vals
+
+
+@click.command("design")
+@click.argument("robot_ref", metavar="ROBOT")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
+              help="Output folder: campaign.toml, programs/*.csv, design.json, report.md.")
+@click.option("--json", "as_json", is_flag=True, help="Print design.json on stdout.")
+@click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
+@click.option("--bar-lengths", default="150", show_default=True, metavar="MM,...",
+              help="Bar lengths available (extension bars), mm, e.g. 100,150,300.")
+@click.option("--setups", "max_setups", type=int, default=4, show_default=True,
+              help="Largest number of pivot placements.")
+@click.option("--circles", "max_circles", type=int, default=16, show_default=True,
+              help="Largest number of circles.")
+@click.option("--pivot-cost", type=float, default=5.0, show_default=True,
+              help="Cost of placing the pivot, in circles (changing plane or tool at one "
+                   "pivot costs 1).")
+@click.option("--tool-offset", default=None, metavar="X,Y,Z",
+              help="Tool-ball centre in the flange frame, mm (replaces the robot file's "
+                   "[tool] xyz).")
+@click.option("--volume", default=None, metavar="XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX",
+              help="Validation volume (base frame, mm): pivots are placed on a 3x3x3 grid "
+                   "in it and the predicted error is taken there (default: a box in front "
+                   "of the robot).")
+@click.option("--floor", "floor_z_mm", type=float, default=0.0, show_default=True,
+              help="Height of the floor/table plane, mm (base frame).")
+@click.option("--noise", "noise_mm", type=float, default=0.35e-3, show_default=True,
+              help="Bar reading noise, mm (1 sigma).")
+@click.option("--max-std", "max_std_mm", type=float, default=0.01, show_default=True,
+              help="Noise rule: largest acceptable standard error of a combination, mm.")
+@click.option("--consider", type=click.Choice(["joint", "joint+tool"]), default="joint",
+              show_default=True, help="Parameters considered.")
+@click.option("--step", "step_deg", type=float, default=5.0, show_default=True,
+              help="Bar-angle step of the candidates' checks and Jacobian, deg.")
+@click.option("--program-step", "program_step_deg", type=float, default=1.0,
+              show_default=True, help="Bar-angle step of the joint programs, deg.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seeds the generic rank and the validation poses.")
+def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths: str,
+           max_setups: int, max_circles: int, pivot_cost: float, tool_offset: str | None,
+           volume: str | None, floor_z_mm: float, noise_mm: float, max_std_mm: float,
+           consider: str, step_deg: float, program_step_deg: float, seed: int) -> None:
+    """Plan a ball-bar campaign for ROBOT (a preset name or a robot TOML file).
+
+    Candidate circles (pivots on a grid of the validation volume; xy, yz, zx planes;
+    tool vertical and tilted; the bar lengths given) are kept if the robot can run them
+    (reach, joint limits, singularity margin, floor, bar clearance from the links, bar
+    stroke); set-ups and circles are then chosen by the D-criterion on the ball bar's
+    Jacobian with the centre of each set-up unknown, a pivot placement costing
+    --pivot-cost circles.
+
+    \b
+    Examples:
+      dbbcal design epson-c4-a901 --out plan
+      dbbcal design my_robot.toml --out plan --tool-offset 30,0,0 --setups 6 --json
+    """
+    import dbbcal
+    from dbbcal.calibration.design import design_campaign
+    from dbbcal.calibration.design_candidates import DesignOptions
+    from dbbcal.calibration.design_geometry import Volume
+    from dbbcal.calibration.design_io import check_output_dir, design_json, write_design
+    from dbbcal.presets import list_presets
+
+    lengths = _numbers(bar_lengths, None, "--bar-lengths")
+    if any(v <= 0 for v in lengths):
+        raise InputError(f"--bar-lengths {bar_lengths!r}: lengths must be positive (mm).")
+    for name, v in (("--setups", max_setups), ("--circles", max_circles)):
+        if v < 1:
+            raise InputError(f"{name} {v}: give at least 1.")
+    for name, v in (("--noise", noise_mm), ("--max-std", max_std_mm), ("--step", step_deg),
+                    ("--program-step", program_step_deg)):
+        if not v > 0:
+            raise InputError(f"{name} {v!r}: give a positive number.")
+    if pivot_cost < 0:
+        raise InputError(f"--pivot-cost {pivot_cost!r}: give a number >= 0.")
+    if step_deg > 30 or program_step_deg > step_deg:
+        raise InputError("--step must be at most 30 deg and --program-step at most --step.")
+    check_output_dir(out_dir, force)
+    model = dbbcal.load_robot(robot_ref)
+    ref = robot_ref if robot_ref in list_presets() else ""
+    if tool_offset is not None:
+        xyz = _numbers(tool_offset, 3, "--tool-offset")
+        model = model.with_tool([*xyz, *model.tool[3:]])
+        ref = ""
+    vol = None
+    if volume is not None:
+        b = _numbers(volume, 6, "--volume")
+        try:
+            vol = Volume((b[0], b[2], b[4]), (b[1], b[3], b[5]))
+        except ValueError as exc:
+            raise InputError(f"--volume {volume!r}: {exc}.") from None
+    opts = DesignOptions(bar_lengths_mm=tuple(lengths), max_setups=max_setups,
+                         max_circles=max_circles, pivot_cost=pivot_cost, volume=vol,
+                         floor_z_mm=floor_z_mm, noise_mm=noise_mm, max_std_mm=max_std_mm,
+                         consider=consider, step_deg=step_deg, seed=seed)
+    result = design_campaign(model, opts, robot_ref=ref, program_step_deg=program_step_deg)
+    out = write_design(result, out_dir, force=force)
+    doc = design_json(result)
+    if as_json:
+        click.echo(json.dumps(doc, indent=2))
+    else:
+        click.echo(f"rank {doc['rank']} of max_rank {doc['max_rank']} ({doc['rank_at_noise']} "
+                   f"at noise {noise_mm:g} mm); paper's campaign: "
+                   f"{doc['paper_campaign_rank']}")
+        click.echo(f"{doc['pivot_placements']} pivot placements, {doc['circles']} circles; "
+                   f"predicted held-out error after rigid fit "
+                   f"{doc['predicted']['before_rigid_mm']:.4f} -> "
+                   f"{doc['predicted']['after_rigid_mm']:.4f} mm (first order)")
+        click.echo(f"wrote {out}/campaign.toml, {doc['circles']} programs, design.json, "
+                   "report.md")
