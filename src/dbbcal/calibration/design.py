@@ -189,7 +189,8 @@ def predict_linear(model, columns, groups, reach_mm: float, identifiable_idx,
 def _program(model, cand: Candidate, step_deg: float):
     """Joint program of a chosen circle: bar angles (deg) and joints (rad) every
     ``step_deg``, by IK seeded at the nearest candidate pose; checked to 1e-6 mm, inside
-    the limits and continuous (no joint step above 5 deg)."""
+    the limits and continuous (no joint step above 4 times the bar-angle step, at least
+    5 deg: the candidates' rule)."""
     from dbbcal.calibration.design_geometry import arc_angles_deg
     from dbbcal.kinematics.ik import solve_ik_detailed
     from dbbcal.kinematics.paths import circle_points, tool_poses
@@ -204,7 +205,9 @@ def _program(model, cand: Candidate, step_deg: float):
     lim = model.limits
     inside = np.all((res.q >= lim[:, 0]) & (res.q <= lim[:, 1]))
     jump = np.abs(np.diff(res.q, axis=0)).max() if len(ang) > 1 else 0.0
-    if not res.converged.all() or reach > 1e-6 or not inside or jump > np.radians(5.0):
+    # the candidate check allows 20 deg per 5 deg of bar angle (no branch change)
+    if not res.converged.all() or reach > 1e-6 or not inside or \
+            jump > np.radians(max(5.0, 4.0 * step_deg)):
         raise ComputationError(
             f"the joint program of a chosen circle (pivot {cand.centre_mm.tolist()}, plane "
             f"{cand.plane}, tool {cand.tool_rpy_deg.tolist()}) failed its check at "

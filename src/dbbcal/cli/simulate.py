@@ -52,10 +52,13 @@ def simulate() -> None:
 @click.option("--feed", "feed_mm_s", type=float, default=100.0, show_default=True,
               help="Feed rate of the circles, mm/s.")
 @click.option("--no-lines", is_flag=True, help="Do not write the interferometer lines.")
+@click.option("--design", "design_dir", type=click.Path(), default=None,
+              help="Run a designed campaign (a `dbbcal design` folder) instead of the "
+                   "Table 4 grid: its set-ups, circles and joint programs.")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_s: float,
-             no_lines: bool, force: bool, quiet: bool) -> None:
+             no_lines: bool, design_dir: str | None, force: bool, quiet: bool) -> None:
     """Measure the Table 4 grid on the virtual cell and write a campaign folder.
 
     The folder holds campaign.toml, one circle CSV per plane and direction
@@ -63,9 +66,15 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
     and Y.csv, and the truth for checking (true_robot.toml, truth.json). Calibrate it
     as a real campaign: dbbcal calibrate OUT/campaign.toml --out cal.
 
+    With --design DIR the virtual cell runs that designed campaign instead: each
+    set-up's centre ball is placed once, every circle follows its joint program at
+    --feed, and the folder holds the plan's set-ups, planes, arcs and programs with the
+    measured CSVs (--samples then counts readings per full turn).
+
     \b
-    Example:
+    Examples:
       dbbcal simulate campaign --out virtual-campaign --seed 1 --planes 1-6
+      dbbcal simulate campaign --design plan --out measured --seed 1
     """
     from dbbcal.calibration.paper import PAPER_CENTRES_MM
     from dbbcal.simulate.campaign import write_virtual_campaign
@@ -76,6 +85,18 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         raise InputError(f"--samples {samples}: give 0 (all) or at least 8 readings per circle.")
     if not 0 < feed_mm_s <= 2000:
         raise InputError(f"--feed {feed_mm_s:g}: give a feed rate in (0, 2000] mm/s.")
+    if design_dir is not None:
+        from dbbcal.simulate.designed import DesignedCellConfig, write_measured_campaign
+
+        if planes is not None:
+            raise InputError("--planes selects Table 4 planes; it does not go with --design.")
+        cfg = DesignedCellConfig(seed=seed, feed_mm_s=feed_mm_s,
+                                 readings_per_deg=(samples or 1000 * 360) / 360.0)
+        toml = write_measured_campaign(design_dir, out_dir, cfg, force=force)
+        if not quiet:
+            click.echo(f"wrote {toml} (designed campaign {design_dir} on the virtual cell, "
+                       f"seed {seed})")
+        return
     idx = _plane_indices(planes, PAPER_CENTRES_MM.shape[0])
     names = [f"P{k + 1:02d}" for k in range(PAPER_CENTRES_MM.shape[0])]
     if idx is not None:
