@@ -128,8 +128,28 @@ def _report_md(doc: dict) -> str:
         "| | absolute, mm | after rigid fit, mm |", "|---|---|---|",
         f"| before | {p['before_abs_mm']:.4f} | {p['before_rigid_mm']:.4f} |",
         f"| after | {p['after_abs_mm']:.4f} | {p['after_rigid_mm']:.4f} |", "",
-        f"{p['validation_poses']} validation poses; {p['method']}.", "",
-        "## Set-ups", ""]
+        f"{p['validation_poses']} validation poses; {p['method']}.", ""]
+    mc = p.get("monte_carlo")
+    if mc:
+        lines += [f"## Monte Carlo on the virtual cell ({mc['draws']} draws, {mc['effects']})",
+                  "", "RMS held-out position error, mean over the draws, mm (absolute / "
+                  "after rigid fit):", "",
+                  "| campaign | model | tilted tool | vertical planes |", "|---|---|---|---|"]
+        for camp in ("designed", "paper"):
+            if camp not in mc:
+                continue
+            for model in ("nominal", "calibrated", "oracle"):
+                if model not in mc[camp]:
+                    continue
+                row = mc[camp][model]
+                cells = " | ".join(f"{row[c]['abs_mean_mm']:.4f} / {row[c]['rigid_mean_mm']:.4f}"
+                                   for c in ("tilted", "vertical") if c in row)
+                lines.append(f"| {camp} | {model} | {cells} |")
+        lines += ["", f"Fitted ranks: designed {mc['designed']['rank']}"
+                  + (f", paper {mc['paper']['rank']}" if "paper" in mc else "")
+                  + f"; CPU per draw {mc['designed']['cpu_s_per_draw']['mean']:.2f} s (mean).",
+                  ""]
+    lines += ["## Set-ups", ""]
     for s in doc["setups"]:
         lines.append(f"### {s['name']}: pivot at {s['centre_mm']} mm")
         lines.append("")

@@ -62,11 +62,21 @@ def _numbers(text: str | None, n: int | None, option: str) -> list[float] | None
 @click.option("--program-step", "program_step_deg", type=float, default=1.0,
               show_default=True, help="Bar-angle step of the joint programs, deg.")
 @click.option("--seed", type=int, default=0, show_default=True,
-              help="Seeds the generic rank and the validation poses.")
+              help="Seeds the generic rank, the validation poses and the Monte Carlo.")
+@click.option("--draws", type=int, default=0, show_default=True,
+              help="Monte Carlo draws on the virtual cell (0: first-order prediction only); "
+                   "the paper's campaign is run beside the design when the robot reaches it.")
+@click.option("--geometric-only", is_flag=True,
+              help="Monte Carlo with the geometric errors only (non-geometric effects off).")
+@click.option("--workers", type=int, default=None,
+              help="Local worker processes of the Monte Carlo (default: the CPU count).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Run the Monte Carlo on this Dask distributed scheduler instead.")
 def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths: str,
            max_setups: int, max_circles: int, pivot_cost: float, tool_offset: str | None,
            volume: str | None, floor_z_mm: float, noise_mm: float, max_std_mm: float,
-           consider: str, step_deg: float, program_step_deg: float, seed: int) -> None:
+           consider: str, step_deg: float, program_step_deg: float, seed: int, draws: int,
+           geometric_only: bool, workers: int | None, scheduler: str | None) -> None:
     """Plan a ball-bar campaign for ROBOT (a preset name or a robot TOML file).
 
     Candidate circles (pivots on a grid of the validation volume; xy, yz, zx planes;
@@ -80,6 +90,7 @@ def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths
     Examples:
       dbbcal design epson-c4-a901 --out plan
       dbbcal design my_robot.toml --out plan --tool-offset 30,0,0 --setups 6 --json
+      dbbcal design epson-c4-a901 --out plan --draws 50 --scheduler tcp://host:8786
     """
     import dbbcal
     from dbbcal.calibration.design import design_campaign
@@ -120,7 +131,12 @@ def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths
                          max_circles=max_circles, pivot_cost=pivot_cost, volume=vol,
                          floor_z_mm=floor_z_mm, noise_mm=noise_mm, max_std_mm=max_std_mm,
                          consider=consider, step_deg=step_deg, seed=seed)
+    if draws < 0 or (workers is not None and workers < 1):
+        raise InputError("--draws must be >= 0 and --workers >= 1.")
     result = design_campaign(model, opts, robot_ref=ref, program_step_deg=program_step_deg)
+    if draws:
+        result.predicted["monte_carlo"] = _monte_carlo(model, result, draws, seed,
+                                                       not geometric_only, workers, scheduler)
     out = write_design(result, out_dir, force=force)
     doc = design_json(result)
     if as_json:
@@ -135,3 +151,33 @@ def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths
                    f"{doc['predicted']['after_rigid_mm']:.4f} mm (first order)")
         click.echo(f"wrote {out}/campaign.toml, {doc['circles']} programs, design.json, "
                    "report.md")
+
+
+def _monte_carlo(model, result, draws: int, seed: int, effects: bool, workers, scheduler
+                 ) -> dict:
+    """Monte Carlo of the design and, where the robot reaches it, the paper's campaign."""
+    from dbbcal.errors import DbbcalError
+    from dbbcal.simulate.design_mc import (
+        MCConfig,
+        held_out_poses,
+        paper_plan,
+        plan_of_design,
+        run_monte_carlo,
+        summarise,
+    )
+
+    cfg = MCConfig(draws=draws, seed=seed, effects=effects)
+    held = held_out_poses(model, result.options.volume, seed)
+    out = {"draws": draws, "effects": "all on" if effects else "geometric errors only",
+           "readings_per_deg": cfg.readings_per_deg,
+           "held_out_poses": {k: int(v.shape[0]) for k, v in held.items()},
+           "designed": summarise(run_monte_carlo(model, plan_of_design(result), held, cfg,
+                                                 workers=workers, scheduler=scheduler))}
+    try:
+        paper = paper_plan(model)
+    except DbbcalError:
+        paper = None
+    if paper is not None:
+        out["paper"] = summarise(run_monte_carlo(model, paper, held, cfg, workers=workers,
+                                                 scheduler=scheduler))
+    return out

@@ -1,0 +1,248 @@
+"""Predicted accuracy of a campaign by Monte Carlo on the virtual cell.
+
+Each draw ``k`` is a pure function of ``(seed, k)``: a virtual robot (geometric errors at
+the virtual cell's default levels, the non-geometric effects on or off), set-up errors and
+reading noise from generators seeded by ``[seed, k, ...]``; the plan is measured
+(:func:`~dbbcal.simulate.designed.measure_plan`, decimated to ``readings_per_deg``),
+calibrated with the same identification as ``dbbcal calibrate``
+(:func:`~dbbcal.calibration.identify.calibrate_campaign`, LM, the experiment's noise
+rule, 0.02 mm / 0.01 mm, its noise scaled by ``sqrt(readings_per_deg)`` so the rule
+decides as on one reading per degree), and scored on held-out poses that were not measured:
+
+* ``tilted``: random points of the validation volume, the tool tilted up to 30 deg from
+  vertical in any direction;
+* ``vertical``: poses on circles in vertical planes (yz and zx, 220 deg arcs, tool
+  vertical) about points of the validation volume.
+
+The score of a model is the RMS over a class of ``|p_model(q) - p_true(q)|`` where
+``p_true`` is where the virtual robot's tool ball is at rest at the joints ``q`` (its
+true geometry and the static effects: transmission error, backlash, compliance): absolute,
+and after the best rigid motion of the class's points (Kabsch). ``nominal`` (before) and
+``calibrated`` (after) are scored alike; the *oracle* is the same robot calibrated from
+the same plan without effects, noise or set-up error (and so without the noise rule),
+scored against its true geometry.
+Draws run on a local process pool or a Dask cluster; results come back in draw order and
+every aggregate is computed in that order, so the numbers are bitwise the same whatever
+the number of workers.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+__all__ = ["MCConfig", "held_out_poses", "one_draw", "paper_plan", "plan_of_design",
+           "run_monte_carlo", "summarise"]
+
+
+@dataclass(frozen=True)
+class MCConfig:
+    """Monte Carlo settings (mm, deg)."""
+
+    draws: int = 50
+    seed: int = 0
+    effects: bool = True
+    readings_per_deg: float = 0.25
+    oracle: bool = True
+    calibrate_options: dict = field(default_factory=lambda: {"noise_mm": 0.02,
+                                                             "max_std_mm": 0.01})
+
+
+def plan_of_design(result) -> list:
+    """The planned circles of a :class:`~dbbcal.calibration.design.DesignResult`, as
+    :func:`~dbbcal.calibration.design_io.read_plan` gives them from its folder."""
+    from dbbcal.calibration.design_io import PlannedCircle
+
+    out = []
+    for k, (g, progs) in enumerate(zip(result.setups, result.programs, strict=True)):
+        for j, (c, (ang, q)) in enumerate(zip(g, progs, strict=True)):
+            geo = {"name": f"S{k + 1}-C{j + 1}", "centre_mm": c.centre_mm,
+                   "direction": c.direction, "tool_rpy_deg": c.tool_rpy_deg,
+                   "plane": c.plane, "frame": None, "setup": f"S{k + 1}",
+                   "bar_length_mm": c.bar_length_mm, "start_deg": c.start_deg,
+                   "span_deg": c.span_deg, "program_file": "", "data_file": ""}
+            out.append(PlannedCircle(geo, ang, q))
+    return out
+
+
+def paper_plan(model, step_deg: float = 2.0) -> list:
+    """The paper's campaign as a plan: the 30 Table 4 circles (z = 120 mm, 150 mm bar,
+    tool vertical, CCW, one set-up each), joints by the nominal IK on the paper's branch."""
+    from dbbcal.calibration.campaign import circle_joints
+    from dbbcal.calibration.design_candidates import design_seeds
+    from dbbcal.calibration.design_io import PlannedCircle
+    from dbbcal.calibration.paper import PAPER_CENTRES_MM
+
+    ang = np.arange(0.0, 360.0, step_deg)
+    out = []
+    for k, c in enumerate(PAPER_CENTRES_MM):
+        q = circle_joints(model, c, 150.0, np.radians(ang), np.radians([180.0, 0.0, 0.0]),
+                          seed_rad=design_seeds(model)[0])
+        name = f"P{k + 1:02d}"
+        geo = {"name": name, "centre_mm": np.asarray(c, float), "direction": "ccw",
+               "tool_rpy_deg": np.array([180.0, 0.0, 0.0]), "plane": "xy", "frame": None,
+               "setup": name, "bar_length_mm": 150.0, "start_deg": 0.0, "span_deg": 360.0,
+               "program_file": "", "data_file": ""}
+        out.append(PlannedCircle(geo, ang, q))
+    return out
+
+
+def held_out_poses(model, volume, seed: int = 0, n_tilted: int = 100,
+                   n_vertical_centres: int = 4) -> dict[str, np.ndarray]:
+    """``{"tilted": q (M, n), "vertical": q (M', n)}`` rad (module docstring)."""
+    from dbbcal.calibration.design import validation_poses
+    from dbbcal.calibration.design_candidates import design_seeds
+    from dbbcal.calibration.design_geometry import arc_angles_deg, planned_arc
+    from dbbcal.kinematics.ik import solve_ik_detailed
+    from dbbcal.kinematics.paths import circle_points, plane_frame, tool_poses
+
+    q_t, _ = validation_poses(model, volume, n_tilted, 30.0, seed + 101)
+    rng = np.random.default_rng([int(seed), 0x5E])
+    lo, hi = np.asarray(volume.lo), np.asarray(volume.hi)
+    mid = 0.5 * (lo + hi)
+    q_v = []
+    for c in mid + (rng.uniform(-0.3, 0.3, (n_vertical_centres, 3)) * (hi - lo)):
+        for plane in ("yz", "zx"):
+            f = plane_frame(plane)
+            start, span = planned_arc(f, 220.0)
+            pts = circle_points(c, 150.0, np.radians(arc_angles_deg(start, span, "ccw",
+                                                                    20.0)), f)
+            poses = tool_poses(pts, np.radians([180.0, 0.0, 0.0]))
+            for s in design_seeds(model):
+                r = solve_ik_detailed(model, poses, s[None], restarts=0)
+                if r.converged.all():
+                    q_v.append(r.q)
+                    break
+    return {"tilted": q_t, "vertical": np.vstack(q_v) if q_v else np.zeros((0, 6))}
+
+
+def _scores(p_model: np.ndarray, p_true: np.ndarray) -> tuple[float, float]:
+    """(absolute RMS, RMS after the best rigid motion) of the position errors, mm."""
+    err = p_model - p_true
+    absolute = float(np.sqrt(np.mean(np.sum(err * err, axis=1))))
+    a = p_model - p_model.mean(axis=0)
+    b = p_true - p_true.mean(axis=0)
+    u, _, vt = np.linalg.svd(a.T @ b)
+    d = np.sign(np.linalg.det(u @ vt))
+    rot = u @ np.diag([1.0, 1.0, d]) @ vt                     # a @ rot ~ b (Kabsch)
+    e = a @ rot - b
+    return absolute, float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
+
+
+def _calibrate(nominal, plan, cell, options):
+    from dbbcal.calibration.campaign import Campaign
+    from dbbcal.calibration.identify import calibrate_campaign
+    from dbbcal.simulate.designed import measure_plan, virtual_robot_for
+
+    robot, _, rng_s, rng_n = virtual_robot_for(nominal, cell)
+    circles, _ = measure_plan(robot, plan, cell, rng_s, rng_n)
+    camp = Campaign(robot=nominal, bar_length_mm=float(plan[0].geometry["bar_length_mm"]),
+                    circles=circles)
+    cal = calibrate_campaign(camp, **options)
+    return robot, cal
+
+
+def _rule_for(cfg: MCConfig) -> dict:
+    """The calibration options for decimated data: the noise rule's noise scaled by
+    sqrt(readings_per_deg / 1 per deg), so that ``noise / s_i`` is what it is on a full
+    record of one reading per degree (singular values grow as the square root of the
+    number of readings taken on the same path)."""
+    opts = dict(cfg.calibrate_options)
+    if "noise_mm" in opts and opts["noise_mm"] is not None:
+        opts["noise_mm"] = float(opts["noise_mm"]) * float(np.sqrt(cfg.readings_per_deg))
+    return opts
+
+
+def one_draw(task) -> dict:
+    """One Monte Carlo draw; ``task = (robot document, plan, held, config, k)`` (the
+    nominal robot as its TOML dictionary, which pickles for the workers). Returns the
+    scores ``{model: {class: (abs, rigid)}}``, the fitted rank and the CPU seconds."""
+    from dbbcal.kinematics.robot_file import robot_from_dict
+    from dbbcal.simulate.designed import DesignedCellConfig
+    from dbbcal.simulate.effects import default_effects
+
+    robot_doc, plan, held, cfg, k = task
+    t0 = time.process_time()
+    nominal = robot_from_dict(robot_doc, "Monte Carlo task")
+    seed = int(np.random.SeedSequence([cfg.seed, k]).generate_state(1)[0])
+    eff = default_effects() if cfg.effects else default_effects().off()
+    cell = DesignedCellConfig(seed=seed, effects=eff, readings_per_deg=cfg.readings_per_deg)
+    robot, cal = _calibrate(nominal, plan, cell, _rule_for(cfg))
+    out = {"draw": int(k), "rank": int(cal.identifiability.rank), "scores": {}}
+    models = {"nominal": nominal, "calibrated": cal.calibrated}
+    if cfg.oracle:
+        from dbbcal.metrology.ballbar import DbbInstrument
+
+        clean = replace(cell, effects=default_effects().off(), reading_noise=False,
+                        setup_sigma_mm=0.0, instrument=DbbInstrument(resolution_mm=0.0))
+        _, cal_o = _calibrate(nominal, plan, clean, {})
+        models["oracle"] = cal_o.calibrated
+    for cls, q in held.items():
+        p_true = robot.static_position(q)
+        p_geo = robot.true.fk_positions(q)
+        for name, m in models.items():
+            # the oracle's robot has no effects: its truth is the true geometry
+            ref = p_geo if name == "oracle" else p_true
+            out["scores"].setdefault(name, {})[cls] = _scores(m.fk_positions(q), ref)
+    out["cpu_s"] = time.process_time() - t0
+    return out
+
+
+def _init_worker() -> None:
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+
+
+def run_monte_carlo(nominal, plan, held, cfg: MCConfig, *, workers: int | None = None,
+                    scheduler: str | None = None, client=None) -> list[dict]:
+    """All draws, in draw order: ``workers`` local processes (default: the CPU count;
+    1 runs in this process), or the Dask cluster at ``scheduler`` (an address) or a
+    ``client`` (``dask.distributed.Client``)."""
+    from dbbcal.kinematics.robot_file import robot_to_dict
+
+    doc = robot_to_dict(nominal)
+    tasks = [(doc, plan, held, cfg, k) for k in range(int(cfg.draws))]
+    if client is not None or scheduler is not None:
+        try:
+            from dask.distributed import Client
+        except ImportError:  # pragma: no cover - the optional extra
+            from dbbcal.errors import InputError
+
+            raise InputError("--scheduler needs dask.distributed: pip install "
+                             "'dbbcal[dask]'.") from None
+        own = client is None
+        client = client or Client(scheduler)
+        try:
+            futures = client.map(one_draw, tasks, pure=False)
+            return client.gather(futures)
+        finally:
+            if own:
+                client.close()
+    n = workers or os.cpu_count() or 1
+    if n <= 1:
+        return [one_draw(t) for t in tasks]
+    with ProcessPoolExecutor(max_workers=n, initializer=_init_worker) as pool:
+        return list(pool.map(one_draw, tasks))
+
+
+def summarise(draws: list[dict]) -> dict:
+    """Mean and 90th percentile over the draws of every score, in draw order, mm; the
+    ranks seen and the CPU seconds per draw (mean, max)."""
+    out: dict = {"draws": len(draws)}
+    models = draws[0]["scores"]
+    for name, classes in models.items():
+        for cls in classes:
+            a = np.array([d["scores"][name][cls] for d in draws])      # (D, 2)
+            out.setdefault(name, {})[cls] = {
+                "abs_mean_mm": float(np.mean(a[:, 0])), "abs_p90_mm": float(
+                    np.percentile(a[:, 0], 90)),
+                "rigid_mean_mm": float(np.mean(a[:, 1])), "rigid_p90_mm": float(
+                    np.percentile(a[:, 1], 90))}
+    cpu = np.array([d["cpu_s"] for d in draws])
+    out["rank"] = sorted({int(d["rank"]) for d in draws})
+    out["cpu_s_per_draw"] = {"mean": float(cpu.mean()), "max": float(cpu.max())}
+    return out
