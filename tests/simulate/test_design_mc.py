@@ -59,3 +59,12 @@ def test_one_draw_costs_at_most_3_s_and_calibration_helps(setting):
         assert s["calibrated"][cls]["rigid_mean_mm"] < s["nominal"][cls]["rigid_mean_mm"]
         # the oracle (no effects, no noise) fits every combination: far better
         assert s["oracle"][cls]["rigid_mean_mm"] < 0.1 * s["nominal"][cls]["rigid_mean_mm"]
+
+
+def test_laser_tracker_reference(setting):
+    model, plan, held = setting
+    d = run_monte_carlo(model, plan, held, MCConfig(draws=1, seed=2, oracle=False,
+                                                    tracker=True), workers=1)[0]
+    assert d["tracker_rank"] >= 1
+    for cls in ("tilted", "vertical"):
+        assert d["scores"]["tracker"][cls][1] < d["scores"]["nominal"][cls][1]

@@ -50,6 +50,12 @@ class MCConfig:
     oracle: bool = True
     calibrate_options: dict = field(default_factory=lambda: {"noise_mm": 0.02,
                                                              "max_std_mm": 0.01})
+    tracker: bool = False
+    tracker_position_mm: tuple[float, float, float] = (1500.0, 500.0, 500.0)
+    tracker_noise_mm: float = 0.015
+    tracker_noise_per_m: float = 0.006
+    tracker_registration_mm: float = 1.0
+    tracker_registration_deg: float = 0.2
 
 
 def plan_of_design(result) -> list:
@@ -143,7 +149,43 @@ def _calibrate(nominal, plan, cell, options):
     camp = Campaign(robot=nominal, bar_length_mm=float(plan[0].geometry["bar_length_mm"]),
                     circles=circles)
     cal = calibrate_campaign(camp, **options)
-    return robot, cal
+    return robot, cal, circles
+
+
+def _tracker_calibration(nominal, circles, cfg: MCConfig, seed: int, options: dict):
+    """Calibrate from a laser tracker instead of the bar (module docstring of
+    :func:`one_draw`): the true tool-ball positions of the same samples, seen in the
+    tracker's frame, with noise ``tracker_noise_mm + tracker_noise_per_m * distance``
+    (1 sigma per axis, distance from the tracker in m), and the six registration
+    parameters (tracker frame to robot base, off by up to ``tracker_registration_mm`` /
+    ``_deg`` per axis from the nominal registration) fitted as the base parameters."""
+    from dataclasses import replace as dc_replace
+
+    from dbbcal.calibration.campaign import Campaign
+    from dbbcal.calibration.identify import calibrate_campaign
+    from dbbcal.kinematics.transforms import xyz_rpy_to_matrix
+
+    rng = np.random.default_rng([seed, 0x7C])
+    t = rng.uniform(-1.0, 1.0, 3) * cfg.tracker_registration_mm
+    rpy = np.radians(rng.uniform(-1.0, 1.0, 3) * cfg.tracker_registration_deg)
+    reg = xyz_rpy_to_matrix(t, rpy)                         # tracker frame in the base
+    tracker = np.asarray(cfg.tracker_position_mm, float)
+    out = []
+    for c in circles:
+        p = c.data.xyz_mm
+        dist_m = np.linalg.norm(p - tracker, axis=1) / 1000.0
+        sd = cfg.tracker_noise_mm + cfg.tracker_noise_per_m * dist_m
+        seen = (p - reg[:3, 3]) @ reg[:3, :3] + rng.normal(size=p.shape) * sd[:, None]
+        out.append(dc_replace(c, data=dc_replace(c.data, deviation_mm=None, xyz_mm=seen)))
+    camp = Campaign(robot=nominal, bar_length_mm=150.0, circles=out)
+    cols = nominal.param_names[:nominal.n_kinematic] + [
+        f"base_{k}" for k in ("x", "y", "z", "rx", "ry", "rz")]
+    opts = dict(options)
+    if "noise_mm" in opts:
+        # the rule at the tracker's own noise level (at 1.5 m), per reading of one axis
+        opts["noise_mm"] = max(float(opts["noise_mm"]), cfg.tracker_noise_mm
+                               + 1.5 * cfg.tracker_noise_per_m)
+    return calibrate_campaign(camp, columns=cols, **opts), reg
 
 
 def _rule_for(cfg: MCConfig) -> dict:
@@ -171,15 +213,22 @@ def one_draw(task) -> dict:
     seed = int(np.random.SeedSequence([cfg.seed, k]).generate_state(1)[0])
     eff = default_effects() if cfg.effects else default_effects().off()
     cell = DesignedCellConfig(seed=seed, effects=eff, readings_per_deg=cfg.readings_per_deg)
-    robot, cal = _calibrate(nominal, plan, cell, _rule_for(cfg))
+    robot, cal, circles = _calibrate(nominal, plan, cell, _rule_for(cfg))
     out = {"draw": int(k), "rank": int(cal.identifiability.rank), "scores": {}}
     models = {"nominal": nominal, "calibrated": cal.calibrated}
+    if cfg.tracker:
+        cal_t, _ = _tracker_calibration(nominal, circles, cfg, seed, _rule_for(cfg))
+        # the base parameters carry the registration: score the robot without it
+        p = cal_t.calibrated.params.copy()
+        p[nominal.n_kinematic:nominal.n_kinematic + 6] = nominal.base
+        models["tracker"] = cal_t.calibrated.with_params(p)
+        out["tracker_rank"] = int(cal_t.identifiability.rank)
     if cfg.oracle:
         from dbbcal.metrology.ballbar import DbbInstrument
 
         clean = replace(cell, effects=default_effects().off(), reading_noise=False,
                         setup_sigma_mm=0.0, instrument=DbbInstrument(resolution_mm=0.0))
-        _, cal_o = _calibrate(nominal, plan, clean, {})
+        _, cal_o, _ = _calibrate(nominal, plan, clean, {})
         models["oracle"] = cal_o.calibrated
     for cls, q in held.items():
         p_true = robot.static_position(q)

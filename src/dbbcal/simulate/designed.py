@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -97,7 +97,9 @@ def measure_plan(robot, plan, cfg: DesignedCellConfig, rng_setup, rng_noise):
     """Run the planned circles on ``robot``: ``(circles [CircleTest], true balls {setup:
     (3,)})``. ``plan`` is the list of :class:`~dbbcal.calibration.design_io.PlannedCircle`
     (the geometry carries bar length, plane, arc, set-up); each circle's data are on its
-    data arc, decimated to ``cfg.readings_per_deg``."""
+    data arc, decimated to ``cfg.readings_per_deg``; ``data.xyz_mm`` holds the true tool-ball
+    positions of the samples (for reference, and for other instruments: a campaign file
+    keeps only the bar's readings)."""
     from dbbcal.calibration.campaign import CircleTest
     from dbbcal.kinematics.ik import solve_ik_detailed
     from dbbcal.kinematics.paths import bar_angle_rad, plane_frame, tool_poses
@@ -139,7 +141,8 @@ def measure_plan(robot, plan, cfg: DesignedCellConfig, rng_setup, rng_noise):
         ang = np.degrees(np.unwrap(bar_angle_rad(pos, ball, frame)))
         joints = resp.motor[sel] if cfg.log_joints == "motor" else q_cmd[sel]
         data = CircleData(angle_deg=ang, deviation_mm=dev, time_s=t[sel] - t[sel[0]],
-                          joints_deg=np.degrees(joints), source=f"<virtual {pc.name}>")
+                          joints_deg=np.degrees(joints), xyz_mm=pos,
+                          source=f"<virtual {pc.name}>")
         circles.append(CircleTest(
             name=g["name"], centre_mm=centre, data=data, direction=g["direction"],
             tool_rpy_deg=g["tool_rpy_deg"], plane=g["plane"], frame=g["frame"], setup=setup,
@@ -191,6 +194,8 @@ def write_measured_campaign(design_dir: str | os.PathLike, out_dir: str | os.Pat
         dest = out / pc.geometry["program_file"]
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(src_dir / pc.geometry["program_file"], dest)
+    # the files hold what a real cell gives: the bar's readings and the logged joints
+    circles = [replace(c, data=replace(c.data, xyz_mm=None)) for c in circles]
     camp = Campaign(robot=nominal, bar_length_mm=length, circles=circles, robot_ref=ref_out,
                     name=f"designed campaign on the virtual cell, seed {cfg.seed}")
     toml = write_campaign(out / "campaign.toml", camp, force=True)
