@@ -37,6 +37,7 @@ _VERBS: dict[str, str] = {
     "reproduce": "dbbcal.cli.reproduce:reproduce",
     "simulate": "dbbcal.cli.simulate:simulate",
     "import": "dbbcal.cli.import_:import_group",
+    "design": "dbbcal.cli.design:design",
 }
 
 
