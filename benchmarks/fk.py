@@ -1,14 +1,19 @@
 """Forward-kinematics throughput: dbbcal against the peers installed here, one run.
 
-Run: ``python3 benchmarks/fk.py [--poses N]``. Prints poses per second (single core,
-best of several runs) and the ratio of ours to each peer. Targets (issue 2): at least
-5 million poses/s for the EPSON model and at least 3x pinocchio driven from a Python loop.
+Run: ``python3 benchmarks/fk.py [--poses N] [--batch N]``. Prints poses per second
+(single core, best of several runs) and the ratio of ours to each peer. Targets (issue 2):
+at least 5 million poses/s for the EPSON model; (issue 12) the full 4x4 transforms at
+least 3x pinocchio's ``framesForwardKinematics`` driven from a Python loop, both at the
+same batch of 10^5 poses, measured as CPU time of this process (``time.process_time``,
+best of several alternating runs, so that other processes on a shared machine count
+against neither), with the time per pose printed.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -20,12 +25,50 @@ import dbbcal
 from _peers import best_of, pinocchio_model, toolbox_model
 
 
+def cpu_best(fn, repeat: int) -> float:
+    """Smallest CPU time of ``repeat`` calls (s, this process only)."""
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def frames_vs_pinocchio(model, pin, pm, batch: int, rounds: int = 3) -> float:
+    """Full 4x4 transforms of ``batch`` poses: dbbcal's batched ``fk`` against pinocchio's
+    ``framesForwardKinematics`` in a Python loop, CPU time, alternating the two so that
+    both see the same machine; prints the time per pose and returns the ratio."""
+    q = np.random.default_rng(1).uniform(-np.pi, np.pi, (batch, model.n_joints))
+    data = pm.createData()
+    fid = pm.getFrameId("tool")
+
+    def pin_loop():
+        for k in range(batch):
+            pin.framesForwardKinematics(pm, data, q[k])
+
+    pin_loop()
+    assert np.allclose(data.oMf[fid].homogeneous, model.fk(q[-1]), atol=1e-9)
+    ours = theirs = np.inf
+    for _ in range(rounds):
+        ours = min(ours, cpu_best(lambda: model.fk(q), 3))
+        theirs = min(theirs, cpu_best(pin_loop, 1))
+    ratio = theirs / ours
+    print(f"\nFull 4x4 FK, {batch:,} poses, CPU time per pose (best of {rounds} alternating "
+          f"rounds):\n  dbbcal fk (batched)                          {1e9 * ours / batch:8.1f} ns"
+          f"\n  pinocchio framesForwardKinematics (loop)     {1e9 * theirs / batch:8.1f} ns"
+          f"\n  ratio {ratio:.2f}x (target >= 3x)")
+    return ratio
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--poses", type=int, default=1_000_000)
     ap.add_argument("--peer-poses", type=int, default=20_000,
                     help="poses for the per-pose Python loops of the peers")
     ap.add_argument("--robot", default="epson-c4-a901")
+    ap.add_argument("--batch", type=int, default=100_000,
+                    help="poses of the CPU-time comparison with framesForwardKinematics")
     args = ap.parse_args()
 
     model = dbbcal.load_robot(args.robot)
@@ -58,6 +101,7 @@ def main() -> None:
             ref.append(data.oMf[fid].homogeneous.copy())
         assert np.allclose(np.array(ref), model.fk(qp[:5]), atol=1e-9)
         peers.append((f"pinocchio {pin.__version__} (Python loop)", len(qp) / best_of(pin_loop, 3)))
+        frames_vs_pinocchio(model, pin, pm, args.batch)
     else:
         print("pinocchio: not installed")
     robot = toolbox_model(model)

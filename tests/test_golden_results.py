@@ -8,11 +8,17 @@ readings per circle, and two interferometer lines; see its README). Golden outpu
 ``tests/data/golden-results.json``, the run's ``results.json`` without the keys that name
 files or carry solver message text (:data:`VOLATILE`).
 
-Tolerance: the run is deterministic (the calibration draws no random numbers), so on one
-machine it reproduces bit for bit. :data:`RTOL` / :data:`ATOL` absorb only rounding-level
-differences between BLAS/LAPACK builds (summation order in the Jacobian products and
-SVDs), amplified by the conditioning of the fit: a genuine change of a result (another
-default, another rank, a different solution) moves the numbers by far more.
+Tolerance: the run is deterministic (the calibration draws no random numbers) and
+reproduces bit for bit on one machine, but not across changes that only reorder floating
+point operations: an FK kernel that differs from the old one by 1e-16 relative moved the
+LM solution along its weakly determined directions by up to 1e-4 mm (d3, whose standard
+error on this campaign is 47 mm), the standard errors by 2e-5 relative and the residual
+figures by 3e-7 relative (measured when the FK kernel was rewritten; the solver stops at
+its tolerances, so where in the flat valley it stops moves with the rounding). The
+tolerances (:func:`tolerance`) therefore scale an estimate with its own standard error and
+give the other figures a relative tolerance some 10x above that measured rounding
+spread; a genuine change (another default, another rank, another solution) moves them
+by far more.
 
 **Regenerating** (when a change of the results is deliberate, e.g. new defaults)::
 
@@ -25,8 +31,8 @@ commit the new file together with the change and say in the commit why the resul
 from __future__ import annotations
 
 import json
-import math
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -39,30 +45,62 @@ CAMPAIGN = DATA / "golden-campaign" / "campaign.toml"
 GOLDEN = DATA / "golden-results.json"
 REGEN = os.environ.get("DBBCAL_REGEN_GOLDEN") == "1"
 
-RTOL = 1e-7
-"""Relative tolerance on every number: rounding differences (~1e-16) times the condition
-number of the scaled fit (~1e3 here) times the solver's iterations leave well under 1e-9;
-1e-7 keeps the check robust across BLAS builds and still catches any real change (a
-changed default moves the identified values by 1e-4 relative or more)."""
+STD_FRACTION = 1e-4
+"""An identified value (parameter, centre ball, interferometer zero) may move by this
+fraction of its standard error (plus 1e-9 mm or rad)."""
+RTOL_STD = 1e-3
+"""Relative tolerance of standard errors and of the condition number."""
+ATOL_CORRELATION = 1e-4
+"""Absolute tolerance of correlation coefficients."""
+RTOL = 1e-5
+"""Relative tolerance of every other number (residual RMS, RE, G, per-set-up figures)."""
 ATOL = 1e-12
-"""Absolute floor (mm, rad or dimensionless) for numbers that are zero up to rounding
-(e.g. correlations of decoupled parameters, the zero residual of a nominal set-up)."""
+"""Absolute floor (mm, rad or dimensionless) for numbers that are zero up to rounding."""
 
 VOLATILE = {"files", "campaign", "message"}
-"""Keys left out of the comparison: file names and paths (where the run was written) and
-solver message text (scipy's wording); ``converged`` and ``status.ok`` are compared."""
+"""Keys left out of the comparison at any depth: file names and paths (where the run was
+written) and solver message text (scipy's wording); ``converged`` and ``status.ok`` are
+compared."""
+VOLATILE_TOP = {"iterations"}
+"""Top-level keys left out: the iteration history (the path of the solver, whose length
+may change by one with the rounding; its end point is what the other keys hold)."""
 
 
-def _strip(o):
+def _strip(o, top: bool = True):
     if isinstance(o, dict):
-        return {k: _strip(v) for k, v in o.items() if k not in VOLATILE}
+        return {k: _strip(v, False) for k, v in o.items()
+                if k not in VOLATILE and not (top and k in VOLATILE_TOP)}
     if isinstance(o, list):
-        return [_strip(v) for v in o]
+        return [_strip(v, False) for v in o]
     return o
 
 
-def _diff(golden, got, where: str, out: list[str]) -> None:
+def tolerance(where: str, golden_value: float, golden: dict) -> float:
+    """Absolute tolerance of the number at ``where`` (a path like
+    ``results.params.d3.identified``) in the golden results ``golden``."""
+    parts = re.split(r"[.\[\]]+", where.strip("]"))[1:]
+    std = None
+    if len(parts) == 3 and parts[0] == "params" and parts[2] == "identified":
+        std = golden["params"][parts[1]]["std"]
+    elif len(parts) == 3 and parts[0] == "nuisance" and parts[2] == "value":
+        std = golden["nuisance"][parts[1]]["std"]
+    elif len(parts) == 4 and parts[0] == "circles" and parts[2] == "identified_centre_mm":
+        name = golden["circles"][int(parts[1])]["name"]
+        std = golden["nuisance"].get(f"{name}:c{'xyz'[int(parts[3])]}", {}).get("std")
+    if std is not None:
+        return STD_FRACTION * std + 1e-9
+    if parts[:2] == ["identifiability", "singular_values"]:
+        return 1e-12 * max(golden["identifiability"]["singular_values"])
+    if parts and parts[0] == "correlation":
+        return ATOL_CORRELATION
+    if parts and parts[-1] in ("std", "condition_number"):
+        return RTOL_STD * abs(golden_value) + ATOL
+    return RTOL * abs(golden_value) + ATOL
+
+
+def _diff(golden, got, where: str, out: list[str], root: dict | None = None) -> None:
     """Append to ``out`` one line per difference of ``got`` from ``golden``."""
+    root = golden if root is None else root
     if isinstance(golden, dict):
         if not isinstance(got, dict):
             out.append(f"{where}: expected an object, got {type(got).__name__}")
@@ -71,21 +109,26 @@ def _diff(golden, got, where: str, out: list[str]) -> None:
             if k not in got:
                 out.append(f"{where}.{k}: missing")
             else:
-                _diff(v, got[k], f"{where}.{k}", out)
+                _diff(v, got[k], f"{where}.{k}", out, root)
     elif isinstance(golden, list):
         if not isinstance(got, list) or len(got) != len(golden):
             n = len(got) if isinstance(got, list) else type(got).__name__
             out.append(f"{where}: expected a list of {len(golden)}, got {n}")
             return
         for i, (a, b) in enumerate(zip(golden, got, strict=True)):
-            _diff(a, b, f"{where}[{i}]", out)
+            _diff(a, b, f"{where}[{i}]", out, root)
     elif isinstance(golden, bool) or golden is None or isinstance(golden, str):
         if got != golden:
             out.append(f"{where}: expected {golden!r}, got {got!r}")
     elif isinstance(golden, int | float):
-        if (isinstance(got, bool) or not isinstance(got, int | float)
-                or not math.isclose(got, golden, rel_tol=RTOL, abs_tol=ATOL)):
+        if isinstance(got, bool) or not isinstance(got, int | float):
             out.append(f"{where}: expected {golden!r}, got {got!r}")
+        elif isinstance(golden, int) and not isinstance(golden, bool):
+            if got != golden:  # counts and ranks are exact
+                out.append(f"{where}: expected {golden!r}, got {got!r}")
+        elif abs(got - golden) > tolerance(where, golden, root):
+            out.append(f"{where}: expected {golden!r}, got {got!r} "
+                       f"(tolerance {tolerance(where, golden, root):.3g})")
     else:  # pragma: no cover - JSON has no other types
         out.append(f"{where}: unexpected golden value {golden!r}")
 
@@ -103,7 +146,7 @@ def test_golden_results_json(results):
     if REGEN:
         GOLDEN.write_text(json.dumps(got, indent=1, sort_keys=True) + "\n", encoding="utf-8")
         pytest.skip(f"DBBCAL_REGEN_GOLDEN=1: rewrote {GOLDEN.name}; commit it with the reason")
-    golden = json.loads(GOLDEN.read_text(encoding="utf-8"))
+    golden = _strip(json.loads(GOLDEN.read_text(encoding="utf-8")))
     out: list[str] = []
     _diff(golden, got, "results", out)
     assert not out, (f"{len(out)} difference(s) from {GOLDEN.name} (if the change is "
@@ -128,13 +171,17 @@ def test_golden_covers_the_headline_figures():
 def test_diff_reports_a_changed_number():
     """The comparison itself fails on a change beyond the tolerance, on a missing key and
     on a changed rank."""
-    golden = {"a": {"x": 1.0, "rank": 3}, "b": [0.0, 2.0]}
+    golden = {"a": {"x": 1.0, "rank": 3}, "b": [0.0, 2.0],
+              "params": {"d3": {"identified": 1.0, "std": 10.0}}}
     out: list[str] = []
-    _diff(golden, {"a": {"x": 1.0 + 1e-9, "rank": 3}, "b": [1e-13, 2.0]}, "r", out)
+    _diff(golden, {"a": {"x": 1.0 + 1e-6, "rank": 3}, "b": [1e-13, 2.0],
+                   "params": {"d3": {"identified": 1.0009, "std": 10.0}}}, "results", out)
     assert out == []
-    _diff(golden, {"a": {"x": 1.0 + 1e-6, "rank": 4}, "b": [0.0]}, "r", out)
-    assert out == ["r.a.x: expected 1.0, got 1.000001", "r.a.rank: expected 3, got 4",
-                   "r.b: expected a list of 2, got 1"]
+    _diff(golden, {"a": {"x": 1.0 + 1e-4, "rank": 4}, "b": [0.0],
+                   "params": {"d3": {"identified": 1.0011, "std": 10.0}}}, "results", out)
+    assert [o.split(":")[0] for o in out] == ["results.a.x", "results.a.rank", "results.b",
+                                              "results.params.d3.identified"]
     out = []
-    _diff(golden, {"a": {"rank": 3}, "b": [0.0, 2.0]}, "r", out)
-    assert out == ["r.a.x: missing"]
+    _diff(golden, {"a": {"rank": 3}, "b": [0.0, 2.0], "params": golden["params"]},
+          "results", out)
+    assert out == ["results.a.x: missing"]

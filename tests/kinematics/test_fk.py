@@ -82,3 +82,31 @@ def test_half_angle_cos_sin_accuracy():
     c, s = half_angle_cos_sin(x)
     assert np.max(np.abs(c - np.cos(x))) < 1e-15
     assert np.max(np.abs(s - np.sin(x))) < 1e-15
+
+
+def test_tabled_cos_sin_accuracy():
+    """The kernels' cos/sin (table of 2 pi / 256 plus polynomials) is within a few ulp of
+    numpy's, over the joint range, at the table's own angles and far outside."""
+    from dbbcal.kinematics.fk import CosSinWork, cos_sin_into
+
+    x = np.concatenate([np.linspace(-20, 20, 200001), np.arange(-512, 513) * (np.pi / 128),
+                        np.random.default_rng(3).uniform(-4e4, 4e4, 10000),
+                        [np.pi, -np.pi, np.pi / 2, 0.0, -0.0, 1e-300, 5e-324]])
+    c, s = np.empty_like(x), np.empty_like(x)
+    cos_sin_into(x, c, s, CosSinWork(x.shape))
+    scale = np.maximum(1.0, np.abs(x) / 20.0)  # numpy's own reduction error grows with |x|
+    assert np.max(np.abs(c - np.cos(x)) / scale) < 1e-15
+    assert np.max(np.abs(s - np.sin(x)) / scale) < 1e-15
+
+
+@pytest.mark.parametrize("model", all_models()[:3], ids=lambda m: m.name)
+def test_fk_kernels_agree_with_the_reference_to_rounding(model):
+    """Both kernels equal the factor-by-factor product to 1e-12 relative to the arm's
+    size (a few ulp of the largest coordinate), over several blocks and a short last one."""
+    from dbbcal.kinematics import fk as F
+
+    q = random_q(model, 2 * F.CHUNK + 17, np.random.default_rng(8))
+    ref = reference_fk(model, q)
+    size = max(1.0, float(np.abs(ref[:, :3, 3]).max()))
+    assert np.abs(model.fk(q) - ref).max() < 1e-12 * size
+    assert np.abs(model.fk_positions(q) - ref[:, :3, 3]).max() < 1e-12 * size

@@ -12,6 +12,10 @@ from dbbcal.kinematics.transforms import rotation_log
 
 TOL_MM = 1e-9
 TOL_RAD = 1e-9
+ROUNDING = 1e-12
+"""The solver stops at TOL_MM by its own frames (``fk_frames``); :func:`reached` measures
+with ``fk``, another kernel that agrees with it to ~1e-13 mm, so a point the solver
+stopped at exactly TOL_MM may read up to this much more (mm or rad)."""
 
 
 def reached(model, q, targets):
@@ -37,7 +41,7 @@ def test_ten_thousand_random_reachable_targets(name):
     assert all(r for _, r in failures)  # every failure is reported with a reason
     ok = res.converged
     pos, rot = reached(model, res.q[ok], targets[ok])
-    assert pos.max() <= TOL_MM and rot.max() <= TOL_RAD
+    assert pos.max() <= TOL_MM + ROUNDING and rot.max() <= TOL_RAD + ROUNDING
     assert np.all(res.q >= model.limits[:, 0]) and np.all(res.q <= model.limits[:, 1])
 
 

@@ -2,21 +2,47 @@
 
 Two kernels:
 
-* :func:`fk_transforms` builds the full (N, 4, 4) tool transforms. The product with a
-  constant segment is one BLAS matrix product over all poses; the product with a joint
-  rotation touches two columns.
+* :func:`fk_transforms` builds the full (N, 4, 4) tool transforms. A block of poses is held
+  column-major, (4 columns, 3 rows, poses), so the product with a constant segment is one
+  BLAS matrix product ``C^T @ X`` of shape (4, 4) @ (4, 3 m) per joint, and the joint
+  rotation touches two contiguous column blocks.
 * :func:`fk_positions` is the fast path for the tool point only: it carries one point
   from the tool back to the base (a 3-vector per pose instead of a 3x4 matrix).
 
-Both work in chunks that stay in the CPU cache, and take cos/sin from a single
-vectorised half-angle tangent (see ``transforms.half_angle_cos_sin``).
+Both work in blocks of :data:`CHUNK` poses that stay in the CPU cache. The transforms
+kernel takes the cos and sin of every joint of a block at once from :func:`cos_sin_into`
+(a table of 256 angles plus short polynomials: numpy's float64 ``cos``/``sin`` call the
+scalar libm, about 17 ns an element each here, ``tan`` 23 ns; the table form about 15 ns
+for both; it agrees with ``np.cos``/``np.sin`` to a few ulp, checked in
+``tests/kinematics/test_fk.py``). The positions kernel and :func:`fk_frames_t` (the
+Jacobians, the inverse kinematics and so the identification) keep the half-angle tangent
+(``transforms.half_angle_cos_sin``): switching them too moves results by rounding only,
+but that was enough to flip which of two exactly related parameters the identifiability
+analysis names (a tie its column pivoting breaks by rounding), so it waits for a
+tie-break that does not depend on rounding.
 """
 
 from __future__ import annotations
 
+import math
+from decimal import Decimal
+
 import numpy as np
 
+from dbbcal.kinematics.transforms import half_angle_cos_sin
+
 CHUNK = 8192  # poses per block: 64 KB per float64 array, the working set stays in L2
+
+_TABLE_SIZE = 256
+_STEP = 2.0 * math.pi / _TABLE_SIZE
+# Cody-Waite split of the table step: _STEP_HI has 32 significant bits, so k * _STEP_HI
+# is exact for |k| < 2**21 (|q| < 5e4 rad); _STEP_LO is the rest of 2 pi / 256 to double
+# precision (from the 60-digit value of pi).
+_STEP_HI = math.ldexp(round(math.ldexp(_STEP, 32)), -32)
+_PI = Decimal("3.14159265358979323846264338327950288419716939937510582097494")
+_STEP_LO = float(2 * _PI / _TABLE_SIZE - Decimal(_STEP_HI))
+_COS_TABLE = np.cos(np.arange(_TABLE_SIZE) * _STEP)
+_SIN_TABLE = np.sin(np.arange(_TABLE_SIZE) * _STEP)
 
 
 def as_joint_array(model, q, name: str = "q") -> tuple[np.ndarray, bool]:
@@ -43,14 +69,8 @@ def as_joint_array(model, q, name: str = "q") -> tuple[np.ndarray, bool]:
     return arr, single
 
 
-def _cos_sin(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from dbbcal.kinematics.transforms import half_angle_cos_sin
-
-    return half_angle_cos_sin(x)
-
-
-def _cos_sin_into(q: np.ndarray, c: np.ndarray, s: np.ndarray, t: np.ndarray,
-                  u: np.ndarray) -> None:
+def half_angle_cos_sin_into(q: np.ndarray, c: np.ndarray, s: np.ndarray, t: np.ndarray,
+                            u: np.ndarray) -> None:
     """cos q -> c, sin q -> s from tan(q/2) (see ``transforms.half_angle_cos_sin``),
     writing only into the given buffers (t, u are scratch)."""
     np.multiply(q, 0.5, out=t)
@@ -61,6 +81,64 @@ def _cos_sin_into(q: np.ndarray, c: np.ndarray, s: np.ndarray, t: np.ndarray,
     np.divide(c, u, out=c)
     np.add(t, t, out=s)
     np.divide(s, u, out=s)
+
+
+class CosSinWork:
+    """Scratch buffers of :func:`cos_sin_into` for angle arrays of one shape."""
+
+    def __init__(self, shape: tuple[int, ...]):
+        self.k, self.d, self.d2, self.p, self.t, self.ck, self.sk = (
+            np.empty(shape) for _ in range(7))
+        self.i = np.empty(shape, dtype=np.intp)
+
+
+def cos_sin_into(q: np.ndarray, c: np.ndarray, s: np.ndarray, w: CosSinWork) -> None:
+    """cos q -> c, sin q -> s (any shape, float64), writing only into given buffers.
+
+    ``q = k h + d`` with ``h = 2 pi / 256``, ``k`` an integer and ``0 <= d < h``
+    (Cody-Waite reduction, exact for |q| < 5e4 rad); then
+    ``cos q = C_k cos d - S_k sin d`` and ``sin q = S_k cos d + C_k sin d`` with the tabled
+    ``C_k, S_k`` and the Taylor polynomials of ``sin d`` (to d^7) and ``cos d - 1`` (to
+    d^8), whose truncation errors (< 1e-19 at d = h) are far below double rounding.
+    Result: within a few ulp of ``np.cos`` / ``np.sin``.
+    """
+    k, d, d2, p, t, ck, sk, i = w.k, w.d, w.d2, w.p, w.t, w.ck, w.sk, w.i
+    np.multiply(q, 1.0 / _STEP, out=k)
+    np.floor(k, out=k)
+    np.multiply(k, _STEP_HI, out=d)
+    np.subtract(q, d, out=d)
+    np.multiply(k, _STEP_LO, out=t)
+    np.subtract(d, t, out=d)
+    np.copyto(i, k, casting="unsafe")
+    np.bitwise_and(i, _TABLE_SIZE - 1, out=i)
+    np.multiply(d, d, out=d2)
+    # p = sin d = d (1 - d2/6 + d2^2/120 - d2^3/5040)
+    np.multiply(d2, -1.0 / 5040.0, out=p)
+    np.add(p, 1.0 / 120.0, out=p)
+    np.multiply(p, d2, out=p)
+    np.add(p, -1.0 / 6.0, out=p)
+    np.multiply(p, d2, out=p)
+    np.multiply(p, d, out=p)
+    np.add(p, d, out=p)
+    # t = cos d - 1 = d2 (-1/2 + d2/24 - d2^2/720 + d2^3/40320)
+    np.multiply(d2, 1.0 / 40320.0, out=t)
+    np.add(t, -1.0 / 720.0, out=t)
+    np.multiply(t, d2, out=t)
+    np.add(t, 1.0 / 24.0, out=t)
+    np.multiply(t, d2, out=t)
+    np.add(t, -0.5, out=t)
+    np.multiply(t, d2, out=t)
+    np.take(_COS_TABLE, i, out=ck)
+    np.take(_SIN_TABLE, i, out=sk)
+    # c = C_k + C_k t - S_k p ; s = S_k + S_k t + C_k p
+    np.multiply(ck, t, out=c)
+    np.add(c, ck, out=c)
+    np.multiply(sk, p, out=d2)
+    np.subtract(c, d2, out=c)
+    np.multiply(sk, t, out=s)
+    np.add(s, sk, out=s)
+    np.multiply(ck, p, out=d2)
+    np.add(s, d2, out=s)
 
 
 def segments_for(model, params=None) -> list[np.ndarray]:
@@ -87,7 +165,7 @@ def fk_frames_t(model, q: np.ndarray, params=None) -> tuple[np.ndarray, np.ndarr
         if model.prismatic[j]:
             m[:, 3] += qj * m[:, 2]
         else:
-            c, s = _cos_sin(qj)
+            c, s = half_angle_cos_sin(qj)
             col0 = m[:, 0].copy()
             m[:, 0] = c * col0 + s * m[:, 1]
             m[:, 1] = c * m[:, 1] - s * col0
@@ -113,42 +191,51 @@ def transforms_kernel(segs: list[np.ndarray], prismatic: np.ndarray,
                       qa: np.ndarray) -> np.ndarray:
     """Full tool transforms for validated qa (N, n): (N, 4, 4).
 
-    A block of poses is held as ``M`` of shape (3, 4, m) (rows 0-2 of each transform,
-    poses last), so the product with a constant segment is ``C^T @ M[i]`` for the three
-    rows: one batched BLAS call; the joint rotation mixes columns 0 and 1.
+    A block of m poses is held column-major as ``X`` of shape (4, 3, m): ``X[k, i, p]`` is
+    row i, column k of pose p's transform so far (rows 0-2; row 3 is (0, 0, 0, 1)). The
+    product with a constant segment is then one BLAS call ``C^T @ X`` of shape
+    (4, 4) @ (4, 3 m); the joint rotation mixes the contiguous blocks ``X[0]`` and ``X[1]``;
+    the last segment is applied as ``X^T C``, which gives the rows pose by pose.
     """
     n_pose, n_joint = qa.shape
-    out = np.zeros((n_pose, 4, 4))
+    out = np.empty((n_pose, 4, 4))
+    out[:, 3, :3] = 0.0
     out[:, 3, 3] = 1.0
-    blk = min(CHUNK, n_pose)
-    mbuf, wbuf = np.empty((3, 4, blk)), np.empty((3, 4, blk))
-    c, s, t, u = (np.empty(blk) for _ in range(4))
     tr = [np.ascontiguousarray(sg.T) for sg in segs]
-    qt = np.ascontiguousarray(qa.T)
+    first = np.ascontiguousarray(segs[0][:3, :].T)[:, :, None]  # (4, 3, 1)
+    last = np.ascontiguousarray(segs[-1])
+    qt = np.ascontiguousarray(qa.T)  # (n, N): each joint's values contiguous
+    blk = min(CHUNK, n_pose)
+    buffers: dict[int, tuple] = {}
     for start in range(0, n_pose, blk):
         stop = min(start + blk, n_pose)
         m = stop - start
-        bm, bw = mbuf[:, :, :m], wbuf[:, :, :m]
-        bc, bs, bt, bu = c[:m], s[:m], t[:m], u[:m]
-        bm[:] = segs[0][:3, :, None]
+        if m not in buffers:  # the full block size, and once the shorter last block
+            buffers[m] = (np.empty((4, 3, m)), np.empty((4, 3, m)), np.empty((n_joint, m)),
+                          np.empty((n_joint, m)), CosSinWork((n_joint, m)),
+                          np.empty((3, m)), np.empty((3 * m, 4)))
+        x, w, cos, sin, work, tmp, rows = buffers[m]
+        cos_sin_into(qt[:, start:stop], cos, sin, work)
+        x[:] = first
         for j in range(n_joint):
-            qj = qt[j, start:stop]
+            x0, x1 = x[0], x[1]
             if prismatic[j]:
-                np.multiply(bm[:, 2], qj, out=bw[:, 0])
-                np.add(bm[:, 3], bw[:, 0], out=bm[:, 3])
+                np.multiply(x[2], qt[j, start:stop], out=tmp)
+                np.add(x[3], tmp, out=x[3])
             else:
-                _cos_sin_into(qj, bc, bs, bt, bu)
+                c, s = cos[j], sin[j]
                 # columns (0, 1) <- (c col0 + s col1, c col1 - s col0)
-                np.multiply(bm[:, 0], bc, out=bw[:, 0])
-                np.multiply(bm[:, 1], bs, out=bw[:, 1])
-                np.add(bw[:, 0], bw[:, 1], out=bw[:, 0])
-                np.multiply(bm[:, 0], bs, out=bw[:, 1])
-                np.multiply(bm[:, 1], bc, out=bm[:, 1])
-                np.subtract(bm[:, 1], bw[:, 1], out=bm[:, 1])
-                bm[:, 0] = bw[:, 0]
-            np.matmul(tr[j + 1], bm, out=bw)
-            bm, bw = bw, bm
-        out[start:stop, :3] = bm.transpose(2, 0, 1)
+                np.multiply(x0, s, out=tmp)
+                np.multiply(x0, c, out=x0)
+                np.multiply(x1, s, out=w[0])
+                np.add(x0, w[0], out=x0)
+                np.multiply(x1, c, out=x1)
+                np.subtract(x1, tmp, out=x1)
+            if j < n_joint - 1:
+                np.matmul(tr[j + 1], x.reshape(4, 3 * m), out=w.reshape(4, 3 * m))
+                x, w = w, x
+        np.matmul(x.reshape(4, 3 * m).T, last, out=rows)
+        out[start:stop, :3] = rows.reshape(3, m, 4).transpose(1, 0, 2)
     return out
 
 
@@ -185,7 +272,7 @@ def positions_kernel(segs: list[np.ndarray], prismatic: np.ndarray, qa: np.ndarr
             if prismatic[j]:
                 np.add(bv[2], qj, out=bv[2])
             else:
-                _cos_sin_into(qj, bc, bs, bt, bu)
+                half_angle_cos_sin_into(qj, bc, bs, bt, bu)
                 # (x, y) <- Rz(q) (x, y), via rows of w as scratch
                 np.multiply(bc, bv[0], out=bw[0])
                 np.multiply(bs, bv[1], out=bw[1])
