@@ -20,6 +20,18 @@ _PUBLIC = {
     "RobotModel": "dbbcal.kinematics",
     "load_robot": "dbbcal.kinematics",
     "list_presets": "dbbcal.presets",
+    # the front door (docs/api.md)
+    "read_campaign": "dbbcal.workflow",
+    "analyse": "dbbcal.workflow",
+    "calibrate": "dbbcal.workflow",
+    "compensate": "dbbcal.workflow",
+    "verify": "dbbcal.workflow",
+    "CalibrationConfig": "dbbcal.workflow",
+    "Calibration": "dbbcal.workflow",
+    "CompensatedProgram": "dbbcal.workflow",
+    "Identifiability": "dbbcal.workflow",
+    "SetupOutcome": "dbbcal.workflow",
+    "Verification": "dbbcal.workflow",
 }
 __all__ = sorted(_PUBLIC)
 

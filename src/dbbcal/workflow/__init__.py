@@ -1,0 +1,32 @@
+"""The workflow layer: read, analyse, calibrate, compensate, verify (docs/api.md).
+
+It sits between the computations (:mod:`dbbcal.calibration`, :mod:`dbbcal.metrology`,
+:mod:`dbbcal.kinematics`) and their users (the command line, the virtual cell, a
+notebook): :mod:`~dbbcal.workflow.front` holds the functions, :mod:`~dbbcal.workflow.config`
+the frozen :class:`CalibrationConfig`, :mod:`~dbbcal.workflow.results` the result objects.
+The same names are exported by the package itself (``dbbcal.calibrate``, ...).
+"""
+
+from dbbcal.workflow.config import CalibrationConfig
+from dbbcal.workflow.front import analyse, calibrate, compensate, read_campaign, verify
+from dbbcal.workflow.results import (
+    Calibration,
+    CompensatedProgram,
+    Identifiability,
+    SetupOutcome,
+    Verification,
+)
+
+__all__ = [
+    "Calibration",
+    "CalibrationConfig",
+    "CompensatedProgram",
+    "Identifiability",
+    "SetupOutcome",
+    "Verification",
+    "analyse",
+    "calibrate",
+    "compensate",
+    "read_campaign",
+    "verify",
+]

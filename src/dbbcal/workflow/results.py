@@ -1,0 +1,459 @@
+"""Result objects of the front door (:mod:`dbbcal.workflow.front`), in the manner of
+scipy's ``OptimizeResult``: a repr that fits on a line, ``summary()`` (plain text, a
+screenful), ``to_json_dict()`` (strict JSON: no NaN), ``write(folder)`` and plotting
+helpers that return matplotlib figures (the caller shows or saves them).
+
+They wrap today's library results (``CalibrationResult``, ``IdentifiabilityResult``,
+``CompensationResult`` and the verification figures) without copying their numbers, so
+``.result`` always gives the underlying object.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dbbcal.errors import ComputationError
+
+__all__ = ["Calibration", "CompensatedProgram", "Identifiability", "SetupOutcome",
+           "Verification"]
+
+
+def _um(v: float | None) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{1e3 * v:.2f} um"
+
+
+def _names(names, n: int = 6) -> str:
+    names = list(names)
+    return ", ".join(names[:n]) + (f" (+{len(names) - n})" if len(names) > n else "") or "-"
+
+
+def _clean(o):
+    """JSON-safe copy: numpy to Python, non-finite floats to None."""
+    if isinstance(o, dict):
+        return {str(k): _clean(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_clean(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _clean(o.tolist())
+    if isinstance(o, np.bool_ | bool):
+        return bool(o)
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, float | np.floating):
+        return float(o) if math.isfinite(o) else None
+    return o
+
+
+def _write_json(folder: str | os.PathLike, name: str, data: dict, force: bool) -> Path:
+    import json
+
+    from dbbcal.fileio import atomic_write_text, prepare_output_dir
+
+    out = prepare_output_dir(folder, force)
+    return atomic_write_text(out / name, json.dumps(_clean(data), indent=2, allow_nan=False)
+                             + "\n", force=True)
+
+
+@dataclass(frozen=True, repr=False)
+class Identifiability:
+    """Which parameters a campaign determines, at the nominal model (:func:`dbbcal.analyse`).
+
+    ``result`` is the :class:`~dbbcal.calibration.identifiability.IdentifiabilityResult`;
+    its fields (``rank``, ``identifiable``, ``unidentifiable``, ``relations``,
+    ``singular_values``, ...) are also readable here.
+    """
+
+    result: object
+    config: object
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self.result, name)
+
+    def __repr__(self) -> str:
+        r = self.result
+        return (f"Identifiability(rank {r.rank} of {len(r.param_names)}: identifiable "
+                f"{_names(r.identifiable)}; condition {r.condition_number:.3g})")
+
+    def summary(self) -> str:
+        return self.result.summary()
+
+    def to_json_dict(self) -> dict:
+        return _clean({**self.result.to_json_dict(), "config": self.config.to_json_dict()})
+
+    def write(self, folder: str | os.PathLike, force: bool = False) -> Path:
+        """Write ``identifiability.json`` into ``folder``; returns its path."""
+        return _write_json(folder, "identifiability.json", self.to_json_dict(), force)
+
+    def plot(self):
+        """Singular values with the rank tolerance and the identifiable parameters."""
+        from dbbcal.report import figures as F
+
+        r = self.result
+        return F.identifiability_figure(r.param_names,
+                                        [n in r.identifiable for n in r.param_names],
+                                        r.singular_values, r.tolerance.get("rtol"))
+
+
+@dataclass(frozen=True, repr=False)
+class SetupOutcome:
+    """Before and after of one set-up: a circle test (``kind`` dbb / xy / xyz) or an
+    interferometer line (``kind`` line). Lengths mm, angles rad.
+
+    *before* is measured (nominal robot, set-up as written in the campaign); *after* is
+    the calibrated model's prediction of a re-measurement with compensated commands
+    (``dbbcal.verify`` measures it). RE = max - min radius about the nominal centre;
+    G = ISO 230-4 circular deviation about the least-squares centre. The profiles
+    (``angle_rad``, ``radius_before_mm``, ``radius_after_mm``) are None for a line.
+    """
+
+    name: str
+    kind: str
+    residual_rms_before_mm: float
+    residual_rms_after_mm: float
+    centre_mm: np.ndarray | None = None
+    identified_centre_mm: np.ndarray | None = None
+    re_before_mm: float | None = None
+    re_after_predicted_mm: float | None = None
+    g_before_mm: float | None = None
+    g_after_predicted_mm: float | None = None
+    angle_rad: np.ndarray | None = field(default=None, repr=False)
+    radius_before_mm: np.ndarray | None = field(default=None, repr=False)
+    radius_after_mm: np.ndarray | None = field(default=None, repr=False)
+
+    def __repr__(self) -> str:
+        rms = (f"residual RMS {_um(self.residual_rms_before_mm)} -> "
+               f"{_um(self.residual_rms_after_mm)}")
+        if self.re_before_mm is None:
+            return f"SetupOutcome({self.name!r}, {self.kind}, {rms})"
+        return (f"SetupOutcome({self.name!r}, {self.kind}, RE {_um(self.re_before_mm)} -> "
+                f"{_um(self.re_after_predicted_mm)} predicted, {rms})")
+
+    def to_json_dict(self) -> dict:
+        """The entry of ``results.json`` ``circles`` (a line: name, kind, residuals)."""
+        out = {"name": self.name, "kind": self.kind}
+        if self.kind != "line":
+            out.update({
+                "centre_mm": self.centre_mm, "identified_centre_mm": self.identified_centre_mm,
+                "re_before_mm": self.re_before_mm,
+                "re_after_predicted_mm": self.re_after_predicted_mm,
+                "G_before_mm": self.g_before_mm, "G_after_predicted_mm": self.g_after_predicted_mm})
+        out.update({"residual_rms_before_mm": self.residual_rms_before_mm,
+                    "residual_rms_after_mm": self.residual_rms_after_mm})
+        return _clean(out)
+
+
+@dataclass(frozen=True, repr=False)
+class Calibration:
+    """An identified robot (:func:`dbbcal.calibrate`) with what it was learned from.
+
+    ``result`` is the :class:`~dbbcal.calibration.identify.CalibrationResult` (all numbers);
+    ``calibrated`` the identified :class:`~dbbcal.RobotModel`; ``setups`` the per-set-up
+    outcomes (:class:`SetupOutcome`, campaign order: circles, then lines); ``warnings``
+    the plausibility warnings. ``applied`` says whether the model may be used for
+    compensation: the solver converged, the residuals did not get worse and nothing is
+    implausible (:func:`dbbcal.compensate` refuses otherwise).
+    """
+
+    result: object
+    campaign: object
+    config: object
+    identifiability: Identifiability
+    setups: tuple[SetupOutcome, ...]
+    warnings: tuple[str, ...] = ()
+    residuals_before_mm: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def calibrated(self):
+        return self.result.calibrated
+
+    @property
+    def nominal(self):
+        return self.result.nominal
+
+    @property
+    def converged(self) -> bool:
+        return bool(self.result.converged)
+
+    @property
+    def worse(self) -> bool:
+        r = self.result
+        return bool(r.residual_rms_after_mm > r.residual_rms_before_mm * (1 + 1e-9))
+
+    @property
+    def applied(self) -> bool:
+        return self.converged and not self.worse and not self.warnings
+
+    def setup(self, name: str) -> SetupOutcome:
+        """The outcome of the set-up (circle or line) called ``name``."""
+        for s in self.setups:
+            if s.name == name:
+                return s
+        raise KeyError(f"no set-up {name!r}; set-ups: {_names(s.name for s in self.setups)}")
+
+    def _circles(self) -> list[SetupOutcome]:
+        return [s for s in self.setups if s.kind != "line"]
+
+    def __repr__(self) -> str:
+        r = self.result
+        state = "converged" if self.converged else "NOT converged"
+        if not self.applied:
+            state += ", not applied"
+        text = (f"Calibration({r.method}, {state}, rank {r.identifiability.rank}, residual "
+                f"RMS {_um(r.residual_rms_before_mm)} -> {_um(r.residual_rms_after_mm)}, "
+                f"{len(self.setups)} set-ups")
+        circles = self._circles()
+        if circles:
+            rb = np.mean([s.re_before_mm for s in circles])
+            ra = np.mean([s.re_after_predicted_mm for s in circles])
+            text += f", mean RE {_um(rb)} -> {_um(ra)} predicted"
+        return text + ")"
+
+    def summary(self) -> str:
+        """What was identified, how well, and per set-up before/after (a screenful)."""
+        r = self.result
+        ident = r.identifiability
+        lines = [repr(self),
+                 f"robot {self.nominal.name}; {self.campaign.n_readings} readings; config "
+                 f"{self.config!r}",
+                 f"identifiable ({ident.rank}): {', '.join(ident.identifiable) or '-'}",
+                 f"held at nominal: {', '.join(r.held) or '-'}",
+                 f"solver: {r.message}"]
+        for w in self.warnings:
+            lines.append(f"warning: {w}")
+        lines.append("parameter      change          std")
+        for i, n in enumerate(r.param_names):
+            if not r.fitted[i]:
+                continue
+            d = r.identified_values[i] - r.nominal_values[i]
+            if self.nominal.is_length[self.nominal.param_index[n]]:
+                lines.append(f"  {n:10s} {d:+11.5f} mm  {r.std[i]:10.5f} mm")
+            else:
+                sd = math.degrees(r.std[i])
+                lines.append(f"  {n:10s} {math.degrees(d):+11.6f} deg {sd:10.6f} deg")
+        lines.append("set-up       RE before   RE after (pred.)   residual RMS before -> after")
+        shown = self.setups[:20]
+        for s in shown:
+            lines.append(f"  {s.name:10s} {_um(s.re_before_mm):>11s} "
+                         f"{_um(s.re_after_predicted_mm):>14s}     "
+                         f"{_um(s.residual_rms_before_mm)} -> {_um(s.residual_rms_after_mm)}")
+        if len(self.setups) > len(shown):
+            lines.append(f"  ... and {len(self.setups) - len(shown)} more (see .setups)")
+        return "\n".join(lines)
+
+    def to_json_dict(self) -> dict:
+        """The ``results.json`` of ``dbbcal calibrate`` (docs/formats.md) without ``files``
+        and the command's ``campaign`` / ``options``, plus ``config`` and ``setups``."""
+        r = self.result
+        out = r.to_json_dict()
+        out["status"] = {"ok": self.converged and not self.worse, "converged": self.converged,
+                         "message": r.message, "warnings": list(self.warnings)}
+        circles = self._circles()
+        out["circles"] = [s.to_json_dict() for s in circles]
+        if circles:
+            rb = np.array([s.re_before_mm for s in circles])
+            ra = np.array([s.re_after_predicted_mm for s in circles])
+            out["summary"] = {
+                "re_mean_before_mm": float(rb.mean()),
+                "re_std_before_mm": float(rb.std(ddof=1)) if rb.size > 1 else 0.0,
+                "re_mean_after_predicted_mm": float(ra.mean()),
+                "re_std_after_predicted_mm": float(ra.std(ddof=1)) if ra.size > 1 else 0.0,
+                "G_mean_before_mm": float(np.mean([s.g_before_mm for s in circles])),
+                "G_mean_after_predicted_mm": float(np.mean([s.g_after_predicted_mm
+                                                            for s in circles]))}
+        out["setups"] = [s.to_json_dict() for s in self.setups]
+        out["robot"] = self.nominal.name
+        out["config"] = self.config.to_json_dict()
+        return _clean(out)
+
+    def write(self, folder: str | os.PathLike, force: bool = False,
+              progress=None) -> dict[str, Path]:
+        """Write what ``dbbcal calibrate`` writes into ``folder``: ``results.json``,
+        ``calibrated_robot.toml``, ``nominal_robot.toml``, ``report.html`` and
+        ``figures/``. Refuses a non-empty folder unless ``force``. Returns
+        ``{label: path}``."""
+        from dbbcal.report.calibration_report import write_calibration_report
+
+        extra = {"campaign": str(self.campaign.source), "robot": self.nominal.name,
+                 "config": self.config.to_json_dict()}
+        return write_calibration_report(folder, self.result, self.campaign, force=force,
+                                        extra=extra, warnings=list(self.warnings),
+                                        progress=progress)
+
+    def plot_parameters(self):
+        """Identified minus nominal per parameter, +-2 std (matplotlib figure)."""
+        from dbbcal.report import figures as F
+        from dbbcal.report.calibration_report import param_table
+
+        pt = param_table(self.result)
+        return F.parameter_figure(pt["names"], pt["nominal"], pt["identified"], pt["std"],
+                                  pt["identifiable"], pt["is_length"])
+
+    def plot_setups(self):
+        """RE per circle, measured before and predicted after (matplotlib figure)."""
+        from dbbcal.report import figures as F
+
+        c = self._circles()
+        return F.plane_bars([s.name for s in c], [s.re_before_mm for s in c],
+                            [s.re_after_predicted_mm for s in c],
+                            title="Roundness error per circle (before: measured; after: "
+                                  "predicted)")
+
+    def plot_residuals(self):
+        """Histogram of the residuals before and after (matplotlib figure)."""
+        from dbbcal.report import figures as F
+
+        before = (np.zeros(0) if self.residuals_before_mm is None
+                  else np.asarray(self.residuals_before_mm))
+        return F.residual_histogram(before, np.asarray(self.result.residuals_after))
+
+    def plot_circle(self, name: str):
+        """Radial deviation of one circle against the bar angle, measured before and
+        predicted after, um (matplotlib figure)."""
+        import matplotlib.figure
+
+        s = self.setup(name)
+        if s.angle_rad is None:
+            raise KeyError(f"{name!r} is an interferometer line, not a circle")
+        L = float(self.campaign.bar_length_mm)
+        fig = matplotlib.figure.Figure(figsize=(6.4, 3.6))
+        ax = fig.add_subplot()
+        t = np.degrees(s.angle_rad)
+        ax.plot(t, 1e3 * (s.radius_before_mm - L), label=f"before, measured: RE "
+                f"{_um(s.re_before_mm)}")
+        ax.plot(t, 1e3 * (s.radius_after_mm - L), label=f"after, predicted: RE "
+                f"{_um(s.re_after_predicted_mm)}")
+        ax.set_xlabel("bar angle (deg)")
+        ax.set_ylabel("radius - bar length (um)")
+        ax.set_title(name)
+        ax.legend()
+        return fig
+
+
+@dataclass(frozen=True, repr=False)
+class CompensatedProgram:
+    """Corrected joint commands (:func:`dbbcal.compensate`).
+
+    ``program`` is the corrected :class:`~dbbcal.calibration.compensate.JointProgram`
+    (rad; names and times of the input), ``result`` the
+    :class:`~dbbcal.calibration.compensate.CompensationResult` (per point: correction,
+    remaining error, ok, reason). ``ok`` is True when every point was corrected.
+    """
+
+    program: object
+    result: object
+
+    @property
+    def ok(self) -> bool:
+        return bool(np.all(self.result.ok))
+
+    @property
+    def failures(self) -> list[tuple[int, str, str]]:
+        return self.result.failures
+
+    @property
+    def corrections_rad(self) -> np.ndarray:
+        return self.result.corrections
+
+    def __repr__(self) -> str:
+        r = self.result
+        n = r.ok.size
+        worst = float(np.abs(np.degrees(r.corrections)).max()) if n else 0.0
+        return (f"CompensatedProgram({int(r.ok.sum())} of {n} points corrected, largest "
+                f"correction {worst:.4g} deg)")
+
+    def summary(self) -> str:
+        return self.result.summary()
+
+    def to_json_dict(self) -> dict:
+        r = self.result
+        corr = np.degrees(np.abs(r.corrections))
+        return _clean({
+            "points": int(r.ok.size), "corrected": int(r.ok.sum()),
+            "max_correction_deg": corr.max(axis=0) if r.ok.size else [],
+            "max_pos_err_mm": float(r.pos_err_mm[r.ok].max()) if r.ok.any() else None,
+            "max_rot_err_rad": float(r.rot_err_rad[r.ok].max()) if r.ok.any() else None,
+            "failures": [{"index": i, "name": nm, "reason": why} for i, nm, why in r.failures]})
+
+    def write(self, path: str | os.PathLike, force: bool = False) -> Path:
+        """Write the corrected program CSV (degrees; docs/formats.md). Refuses when a point
+        could not be corrected (a partly corrected program must not run) and an existing
+        file unless ``force``."""
+        from dbbcal.calibration.compensate import write_program_csv
+
+        if not self.ok:
+            shown = ", ".join(f"{nm} ({why})" for _, nm, why in self.failures[:10])
+            raise ComputationError(f"{path}: not written: {len(self.failures)} point(s) "
+                                   f"cannot be corrected: {shown}")
+        return write_program_csv(path, self.program, force=force)
+
+
+@dataclass(frozen=True, repr=False)
+class Verification:
+    """Figures of measurements taken after compensation, against before (:func:`dbbcal.verify`).
+
+    ``results`` holds the figures as ``dbbcal verify --json`` prints them (docs/formats.md):
+    ``circles``, ``summary``, ``interferometer``, ``warnings``.
+    """
+
+    results: dict
+    after: object = field(default=None)
+    before: object = field(default=None)
+
+    @property
+    def circles(self) -> list[dict]:
+        return list(self.results["circles"])
+
+    @property
+    def improvement_pct(self) -> float | None:
+        return self.results["summary"].get("improvement_pct")
+
+    def __repr__(self) -> str:
+        s = self.results["summary"]
+        text = f"Verification({len(self.results['circles'])} circle(s)"
+        if "re_mean_after_mm" in s:
+            text += f", mean RE after {_um(s['re_mean_after_mm'])}"
+        if "re_mean_before_mm" in s:
+            text += f" (before {_um(s['re_mean_before_mm'])}, {s['improvement_pct']:+.1f} %)"
+        if self.results["interferometer"]:
+            text += f", {len(self.results['interferometer'])} interferometer axis/axes"
+        return text + ")"
+
+    def summary(self) -> str:
+        lines = [repr(self)]
+        for c in self.results["circles"][:20]:
+            before = (f" (before {_um(c['re_before_mm'])})" if "re_before_mm" in c else "")
+            lines.append(f"  {c['name']:12s} RE {_um(c['re_after_mm'])}{before}, G "
+                         f"{_um(c['G_after_mm'])}")
+        for ax, e in self.results["interferometer"].items():
+            before = (f" (before {_um(e['range_before_mm'])})" if "range_before_mm" in e
+                      else "")
+            lines.append(f"  axis {ax}: range {_um(e['range_after_mm'])}{before}, std "
+                         f"{_um(e['std_after_mm'])}")
+        lines += [f"warning: {w}" for w in self.results.get("warnings", [])]
+        return "\n".join(lines)
+
+    def to_json_dict(self) -> dict:
+        return _clean(self.results)
+
+    def write(self, folder: str | os.PathLike, force: bool = False) -> dict[str, Path]:
+        """Write what ``dbbcal verify --out`` writes: results.json, figures/, report.html."""
+        from dbbcal.report.verification import write_verification_report
+
+        return write_verification_report(folder, self.results, self.after, self.before,
+                                         force=force)
+
+    def plot(self):
+        """RE per circle after (and before, when given), matplotlib figure."""
+        from dbbcal.report import figures as F
+
+        c = self.results["circles"]
+        before = [x.get("re_before_mm", math.nan) for x in c]
+        return F.plane_bars([x["name"] for x in c], before, [x["re_after_mm"] for x in c],
+                            title="Roundness error per circle (verification)")
