@@ -160,7 +160,10 @@ def evaluate(
 
         plot_polar_deviation(plot_path, [PolarTrace(*tr) for tr in traces], length_mm, force=force)
     if as_json:
+        from dbbcal.metrology.diagnostics import diagnose
+
         out = result.to_dict()
+        out["diagnostics"] = diagnose(t, r, length_mm, joints_deg=data.joints_deg).to_dict()
         out["source"] = data.source
         out["direction"] = _direction(data)
         out["coverage_deg"] = data.coverage_deg()
@@ -170,11 +173,20 @@ def evaluate(
             out["iso230_4"]["G_b_mm"] = bidir["G_b_mm"]
             out["iso230_4"]["G_b_mzc_mm"] = bidir["G_b_mzc_mm"]
             out["reverse"] = bidir["reverse"].to_dict()
+            out["reverse"]["diagnostics"] = diagnose(t2, r2, length_mm,
+                                                     joints_deg=other.joints_deg).to_dict()
             out["reverse"]["source"] = bidir["reverse_source"]
             out["reverse"]["direction"] = _direction(other)
         click.echo(json.dumps(out, indent=2))
         return
+    from dbbcal.metrology.diagnostics import diagnose
+
+    diag = diagnose(t, r, length_mm, joints_deg=data.joints_deg)
     click.echo(_human(result, data.source, data.coverage_deg(), plot_path))
+    h = ", ".join(f"{x.order}: {x.amplitude_mm * 1e3:.2f} um @ {x.phase_deg:.0f} deg"
+                  for x in diag.harmonics[:4] if x.amplitude_mm is not None)
+    click.echo(f"  harmonics (order: amplitude @ phase) {h}; "
+               f"{len(diag.reversals)} joint reversal(s)")
     if bidir is not None:
         click.echo(
             f"  with reverse run {bidir['reverse_source']} ({_direction(other)}):\n"
