@@ -104,11 +104,12 @@ def test_report_and_figures_exist(calibrated):
         assert (out / rel).exists(), rel
     figs = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert html.count("<img ") == len(figs)
-    standard = ["convergence.png", "identifiability.png", "parameters.png", "plane_bars.png",
-                "residual_histogram.png", "roundness_map.png"]
-    polar = [f"polar_P{k + 1:02d}.png" for k in range(len(IDX))]
-    assert figs == sorted(standard + polar)
-    for text in ("Identifiability", "Parameters", "Convergence", "Residuals", "Circles"):
+    standard = ["convergence.png", "identifiability.png", "map_G.png", "map_RE.png",
+                "residual_histogram.png", "workspace_change.png"]
+    pages = [f"setup_P{k + 1:02d}.png" for k in range(len(IDX))]  # one circle per set-up
+    assert figs == sorted(standard + pages)
+    for text in ("Headline", "Overview", "Set-up P01", "Identifiability", "Parameters",
+                 "Convergence", "Residuals", "Circles"):
         assert text in html
 
 
@@ -284,7 +285,10 @@ def test_example_campaign_end_to_end(tmp_path):
     assert rms["after"] < 0.6 * rms["before"]
     assert res["summary"]["re_mean_after_predicted_mm"] < res["summary"]["re_mean_before_mm"]
     html = (out / "report.html").read_text()
-    assert html.count("<img ") == len(list((out / "figures").glob("*.png"))) == 60 + 6 + 2
+    # one page per set-up (CCW and CW together), 6 overview/detail figures, 2 lines
+    assert html.count("<img ") == len(list((out / "figures").glob("*.png"))) == 30 + 6 + 2
+    assert len(res["setups"]) == 30 and all(len(s["circles"]) == 2 for s in res["setups"])
+    assert len((out / "report.html").read_bytes()) <= 2_000_000
     assert "Laser interferometer" in html
     cal = dbbcal.load_robot(out / "calibrated_robot.toml")
     assert cal.param_names == dbbcal.load_robot("epson-c4-a901").param_names

@@ -134,7 +134,7 @@ def test_reverse_run_adds_hysteresis_and_bidirectional_g(tmp_path):
     assert out["direction"] == "ccw" and out["reverse"]["direction"] == "cw"
     assert out["reverse"]["samples"] == N
     text = svg.read_text()
-    assert "CCW: RE 16.0 um" in text and "CW: RE 16.0 um" in text
+    assert "CCW: RE 16.0 µm" in text and "CW: RE 16.0 µm" in text
     human = run(*args)
     assert human.exit_code == 0 and "hysteresis H" in human.stdout
     same = run("circle", "evaluate", str(p_ccw), "--length", "150", "--reverse", str(p_ccw))

@@ -31,8 +31,8 @@ def test_svg_is_valid_xml_with_the_values_in_the_legend(tmp_path):
     root = ET.parse(p).getroot()
     assert root.tag.endswith("svg")
     text = p.read_text()
-    assert "before: RE 40.0 um, G 40.0 um" in text
-    assert "after: RE 10.0 um, G 10.0 um" in text
+    assert "before: RE 40.0 µm, G 40.0 µm" in text
+    assert "after: RE 10.0 µm, G 10.0 µm" in text
 
 
 def test_legend_label_values():
@@ -41,7 +41,7 @@ def test_legend_label_values():
     t = np.linspace(0, 2 * np.pi, 360, endpoint=False)
     x, y = 150 * np.cos(t) + e, 150 * np.sin(t)
     tr = PolarTrace(np.arctan2(y, x), np.hypot(x, y), "offset")
-    assert legend_label(tr) == "offset: RE 20.0 um, G 0.0 um"
+    assert legend_label(tr) == "offset: RE 20.0 µm, G 0.0 µm"
 
 
 @pytest.mark.parametrize(

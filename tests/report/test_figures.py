@@ -79,8 +79,8 @@ def test_roundness_map_shared_scale_and_means():
     after = before * 0.8
     fig = F.roundness_map(c, before, after, [f"P{i}" for i in range(6)])
     axb, axa = fig.axes[:2]
-    assert axb.get_title() == f"before: mean {before.mean() * 1e3:.1f} um"
-    assert axa.get_title() == f"after: mean {after.mean() * 1e3:.1f} um"
+    assert axb.get_title() == f"before: mean {before.mean() * 1e3:.1f} µm"
+    assert axa.get_title() == f"after: mean {after.mean() * 1e3:.1f} µm"
     sb = axb.collections[-1]
     assert sb.norm.vmin == pytest.approx(after.min() * 1e3)
     assert sb.norm.vmax == pytest.approx(before.max() * 1e3)
@@ -94,7 +94,7 @@ def test_plane_bars_heights():
     fig = F.plane_bars(["P1", "P2"], [0.5, 0.4], [0.3, 0.2])
     ax = fig.axes[0]
     assert [p.get_height() for p in ax.patches] == pytest.approx([500.0, 400.0, 300.0, 200.0])
-    assert "mean 450.0 um" in ax.get_legend().get_texts()[0].get_text()
+    assert "mean 450.0 µm" in ax.get_legend().get_texts()[0].get_text()
 
 
 def test_residual_histogram_counts_and_rms():
@@ -104,7 +104,7 @@ def test_residual_histogram_counts_and_rms():
     counts = sum(p.get_height() for p in ax.patches)
     assert counts == 6
     rms = math.sqrt(np.mean((r * 1e3) ** 2))
-    assert f"RMS {rms:.3g} um" in ax.get_legend().get_texts()[0].get_text()
+    assert f"RMS {rms:.3g} µm" in ax.get_legend().get_texts()[0].get_text()
     with pytest.raises(ValueError):
         F.residual_histogram([])
 
@@ -131,7 +131,7 @@ def test_iso230_2_rows_from_result():
     dev = 0.01 * d + rng.normal(scale=0.003, size=tg.size)
     res = iso230_2(PositioningData(tg, tg + dev, d, run))
     headers, rows = F.iso230_2_rows({"X before": res, "X (dict)": res.to_dict()})
-    assert headers == ["figure (um)", "X before", "X (dict)"]
+    assert headers == ["figure (µm)", "X before", "X (dict)"]
     accuracy = rows[0]
     assert accuracy[0].startswith("A") and accuracy[1] == f"{res.A_mm * 1e3:.2f}"
     assert accuracy[1] == accuracy[2]

@@ -22,7 +22,15 @@ import numpy as np
 from dbbcal.errors import InputError
 from dbbcal.fileio import atomic_write_bytes, check_writable
 
-__all__ = ["PolarTrace", "legend_label", "plot_polar_deviation"]
+__all__ = [
+    "STYLE",
+    "PolarTrace",
+    "deviation_limits_um",
+    "legend_label",
+    "plot_polar_deviation",
+    "polar_deviation_figure",
+    "update_polar_figure",
+]
 
 _FORMATS = {".png": "png", ".svg": "svg"}
 
@@ -44,7 +52,161 @@ def legend_label(trace: PolarTrace) -> str:
     re_um = float(r.max() - r.min()) * 1e3
     g_um = lsc(trace.angle_rad, r).roundness_mm * 1e3
     head = f"{trace.label}: " if trace.label else ""
-    return f"{head}RE {re_um:.1f} um, G {g_um:.1f} um"
+    return f"{head}RE {re_um:.1f} µm, G {g_um:.1f} µm"
+
+
+STYLE = {"ccw": ("#1f5fa8", "-"), "cw": ("#d0641c", "-")}
+"""Colour and line style of a run by direction (CCW blue, CW orange), on every page."""
+
+
+def _prepare(traces: Sequence[PolarTrace], R: float, source: str, label_figures: bool):
+    prepared = []
+    for k, tr in enumerate(traces):
+        t = np.asarray(tr.angle_rad, dtype=float)
+        r = np.asarray(tr.radius_mm, dtype=float)
+        if t.ndim != 1 or t.shape != r.shape or t.size < 3:
+            raise InputError(
+                f"{source}: trace {k} ({tr.label or 'unnamed'}): angle and radius must be 1-D "
+                f"arrays of one length >= 3; got {t.shape} and {r.shape}."
+            )
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(r))):
+            raise InputError(
+                f"{source}: trace {k} ({tr.label or 'unnamed'}): non-finite angle or radius."
+            )
+        dev_um = (r - R) * 1e3
+        label = legend_label(tr) if label_figures else tr.label
+        order = np.argsort(np.mod(t, 2 * np.pi), kind="stable")
+        tt = np.mod(t, 2 * np.pi)[order]
+        dd = dev_um[order]
+        prepared.append((np.r_[tt, tt[0] + 2 * np.pi], np.r_[dd, dd[0]], label, tr))
+    return prepared
+
+
+def deviation_limits_um(traces: Sequence[PolarTrace], nominal_radius_mm: float
+                        ) -> tuple[float, float]:
+    """(low, high) radial deviation of ``traces`` in um, including 0 (the nominal circle)."""
+    lo, hi = 0.0, 0.0
+    for tr in traces:
+        d = (np.asarray(tr.radius_mm, float) - float(nominal_radius_mm)) * 1e3
+        lo, hi = min(lo, float(d.min())), max(hi, float(d.max()))
+    return lo, hi
+
+
+def polar_deviation_figure(
+    panels: Sequence[tuple[str | None, Sequence[PolarTrace]]],
+    nominal_radius_mm: float,
+    *,
+    limits_um: tuple[float, float] | None = None,
+    label_figures: bool = True,
+    colours: Sequence[str] | None = None,
+    width_in: float | None = None,
+    source: str = "polar plot",
+):
+    """A figure of one or more polar deviation panels side by side on one scale.
+
+    Parameters
+    ----------
+    panels:
+        ``[(panel title, traces)]``; every panel is drawn on the same radial scale.
+    nominal_radius_mm:
+        R, mm: the deviation drawn is radius - R, in um.
+    limits_um:
+        (low, high) deviation range in um shown by every panel (a fixed scale across
+        figures); default the range of the traces and 0.
+    label_figures:
+        Legend entries carry each trace's RE and G (computed here); with False the
+        traces' labels are used as given.
+    colours:
+        One colour per trace position (default matplotlib's cycle).
+
+    Returns
+    -------
+    matplotlib.figure.Figure on its own Agg canvas (pyplot is not touched).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    R = float(nominal_radius_mm)
+    if not (np.isfinite(R) and R > 0):
+        raise InputError(f"{source}: nominal radius {nominal_radius_mm!r} mm must be positive.")
+    if not panels or any(not trs for _, trs in panels):
+        raise InputError(f"{source}: nothing to plot; pass at least one trace per panel.")
+    prepared = [(title, _prepare(trs, R, source, label_figures)) for title, trs in panels]
+    if limits_um is None:
+        lo = min(min(float(d.min()) for _, d, _, _ in pr) for _, pr in prepared)
+        hi = max(max(float(d.max()) for _, d, _, _ in pr) for _, pr in prepared)
+    else:
+        lo, hi = (float(v) for v in limits_um)
+    lo, hi = min(lo, 0.0), max(hi, 0.0)
+    span = max(hi - lo, 1e-3)
+    rmin, rmax = lo - 0.1 * span, hi + 0.1 * span
+    n = len(prepared)
+    w = width_in or (6.4 if n == 1 else 4.6 * n)
+    h = 6.4 if n == 1 else 5.4
+    # a fixed layout (no constrained layout: it costs more than the drawing, and every
+    # figure of a report then has the same geometry)
+    fig = Figure(figsize=(w, h))
+    FigureCanvasAgg(fig)  # Agg, without touching pyplot's global backend
+    locator = MaxNLocator(nbins=7, steps=[1, 2, 2.5, 5, 10])
+    ticks = [v for v in locator.tick_values(rmin, rmax) if rmin <= v <= rmax]
+    step = ticks[1] - ticks[0] if len(ticks) > 1 else span
+    legend_h = 0.05 + 0.035 * max(len(pr) for _, pr in prepared)
+    bottom = legend_h + 0.07
+    # room above for the 90 deg label and the title
+    top = (h - (0.6 if any(t for t, _ in prepared) else 0.35)) / h
+    for k, (title, pr) in enumerate(prepared):
+        side = min((top - bottom) * h, 0.86 * w / n)  # inches: square polar axes
+        left = (k + 0.5) / n - side / w / 2
+        ax = fig.add_axes((left, top - side / h, side / w, side / h), projection="polar")
+        # the centre of the plot sits one span inside the inner limit: magnification about
+        # the nominal circle, with the inner part of the disc left empty as in ballbar plots
+        ax.set_rorigin(rmin - 1.0 * span)
+        ax.set_ylim(rmin, rmax)
+        ring = np.linspace(0, 2 * np.pi, 361)
+        ax.plot(ring, np.zeros_like(ring), color="black", lw=1.2, label="nominal circle (0 µm)")
+        for j, (t, d, label, _) in enumerate(pr):
+            kw = {"color": colours[j]} if colours is not None and j < len(colours) else {}
+            ax.plot(t, d, lw=0.9, label=label, **kw)
+        ax.set_yticks(ticks)
+        # ring labels on a white box, so that a trace passing under them leaves them legible
+        ax.set_yticklabels([f"{v:+g}" if v else "0" for v in ticks], fontsize=8,
+                           bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none",
+                                 "alpha": 0.8})
+        ax.set_rlabel_position(112.5)
+        ax.tick_params(axis="x", labelsize=8, pad=1)
+        ax.grid(True, lw=0.5, alpha=0.5)
+        if title:
+            ax.set_title(title, fontsize=10, pad=14)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.03), fontsize=8, ncol=1,
+                  frameon=False)
+    fig.text(0.5, 0.012, f"radial deviation, µm: {step:g} µm per ring, scale {lo:+.0f} to "
+             f"{hi:+.0f} µm, magnified about the nominal radius {R:g} mm", fontsize=8,
+             ha="center", va="bottom")
+    return fig
+
+
+def update_polar_figure(fig, panels: Sequence[tuple[str | None, Sequence[PolarTrace]]],
+                        nominal_radius_mm: float, *, source: str = "polar plot") -> bool:
+    """Redraw a figure of :func:`polar_deviation_figure` with new traces, keeping its axes,
+    scale and style (much faster than a new figure). Legend entries take the traces'
+    labels as given. Returns False (figure unchanged) when the number of panels or of
+    traces per panel differs from the figure's: build a new one then."""
+    axes = fig.axes
+    if len(axes) != len(panels):
+        return False
+    if any(len(ax.lines) != len(trs) + 1 for ax, (_, trs) in zip(axes, panels, strict=True)):
+        return False
+    for ax, (title, trs) in zip(axes, panels, strict=True):
+        pr = _prepare(trs, float(nominal_radius_mm), source, False)
+        for line, (t, d, label, _) in zip(ax.lines[1:], pr, strict=True):
+            line.set_data(t, d)
+            line.set_label(label)
+        texts = ax.get_legend().get_texts()
+        for txt, (_, _, label, _) in zip(texts[1:], pr, strict=True):
+            txt.set_text(label)
+        ax.set_title(title or "", fontsize=10, pad=14)
+    return True
 
 
 def plot_polar_deviation(
@@ -93,57 +255,9 @@ def plot_polar_deviation(
     R = float(nominal_radius_mm)
     if not (np.isfinite(R) and R > 0):
         raise InputError(f"{p}: nominal radius {nominal_radius_mm!r} mm must be positive.")
-    prepared = []
-    for k, tr in enumerate(traces):
-        t = np.asarray(tr.angle_rad, dtype=float)
-        r = np.asarray(tr.radius_mm, dtype=float)
-        if t.ndim != 1 or t.shape != r.shape or t.size < 3:
-            raise InputError(
-                f"{p}: trace {k} ({tr.label or 'unnamed'}): angle and radius must be 1-D arrays "
-                f"of one length >= 3; got {t.shape} and {r.shape}."
-            )
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(r))):
-            raise InputError(
-                f"{p}: trace {k} ({tr.label or 'unnamed'}): non-finite angle or radius."
-            )
-        dev_um = (r - R) * 1e3
-        label = legend_label(tr)
-        order = np.argsort(np.mod(t, 2 * np.pi), kind="stable")
-        tt = np.mod(t, 2 * np.pi)[order]
-        dd = dev_um[order]
-        prepared.append((np.r_[tt, tt[0] + 2 * np.pi], np.r_[dd, dd[0]], label))
-
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    lo = min(float(d.min()) for _, d, _ in prepared)
-    hi = max(float(d.max()) for _, d, _ in prepared)
-    lo, hi = min(lo, 0.0), max(hi, 0.0)
-    span = max(hi - lo, 1e-3)
-    rmin, rmax = lo - 0.1 * span, hi + 0.1 * span
-    fig = Figure(figsize=(6.4, 6.4))
-    FigureCanvasAgg(fig)  # Agg, without touching pyplot's global backend
-    ax = fig.add_subplot(projection="polar")
-    # the centre of the plot sits one span inside the inner limit: magnification about
-    # the nominal circle, with the inner part of the disc left empty as in ballbar plots
-    ax.set_rorigin(rmin - 1.0 * span)
-    ax.set_ylim(rmin, rmax)
-    ring = np.linspace(0, 2 * np.pi, 361)
-    ax.plot(ring, np.zeros_like(ring), color="black", lw=1.5, label="nominal circle (0 um)")
-    for t, d, label in prepared:
-        ax.plot(t, d, lw=1.0, label=label)
-    from matplotlib.ticker import MaxNLocator
-
-    locator = MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10])
-    ticks = [v for v in locator.tick_values(rmin, rmax) if rmin <= v <= rmax]
-    ax.set_yticks(ticks)
-    ax.set_yticklabels([f"{v:+g}" if v else "0" for v in ticks], fontsize="small")
-    ax.set_rlabel_position(100.0)  # labels up the (nearly) vertical axis, well apart
-    step = ticks[1] - ticks[0] if len(ticks) > 1 else span
-    ax.set_ylabel(f"radial deviation (um), {step:g} um per ring", labelpad=28)
-    ax.set_title(title or f"Radial deviation, nominal radius {R:g} mm (magnified)")
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.06), fontsize="small", ncol=1)
-    fig.tight_layout()
+    fig = polar_deviation_figure(
+        [(title or f"Radial deviation, nominal radius {R:g} mm (magnified)", traces)], R,
+        source=str(p))
     import matplotlib
 
     buf = io.BytesIO()

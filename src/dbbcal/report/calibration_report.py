@@ -1,34 +1,35 @@
 """The calibration report: ``report.html``, ``results.json``, ``calibrated_robot.toml`` and
 the figures, written into one output folder from a calibration result and its campaign.
 
-What "before" and "after" mean here (the report says it too):
-
-* **residuals**: measured minus predicted readings, mm; *before* with the nominal robot
-  and the nominal set-up (centre balls as written in the campaign), *after* with the
-  calibrated robot and the identified set-up;
-* **per-circle profiles**: *before* is the measured profile (bar length + reading, or the
-  measured position, about the nominal centre); *after* is the profile **predicted** for
-  a re-measurement with compensated joint commands on the circle about the identified
-  centre ball: the bar length plus what the calibrated model could not explain (the
-  residual after). For position data it is ``commanded point + residual after`` about the
-  nominal centre. A real re-measurement (``dbbcal verify``) is the check of that
-  prediction; it also carries whatever set-up error the new set-up has.
-
-Roundness error RE = max - min radius about the nominal centre (the paper's figure; it
-includes the eccentricity of a centre-ball set-up error); G = ISO 230-4 circular
-deviation about the least-squares centre (eccentricity removed). Both are reported.
+The report renders what :mod:`dbbcal.workflow` computed (per-circle and per-set-up
+outcomes, the headline, the workspace change); the definitions of "before", "after" and
+every figure are in :mod:`dbbcal.workflow.outcomes` and docs/metrology.md. Its order: the
+headline (figures that do not flatter first), the overview, one page per set-up, then the
+details (convergence, residuals, per-circle table, lines).
 """
 
 from __future__ import annotations
 
-import html
 import json
 import math
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from dbbcal.workflow.outcomes import (
+    CircleOutcome,
+    circle_outcomes,
+    convergence_series,
+    identified_setup,
+    param_table,
+)
+from dbbcal.workflow.plausibility import (
+    PLAUSIBLE_CENTRE_SHIFT_MM,
+    PLAUSIBLE_CHANGE_DEG,
+    PLAUSIBLE_CHANGE_MM,
+    plausibility_warnings,
+)
 
 __all__ = [
     "PLAUSIBLE_CENTRE_SHIFT_MM",
@@ -44,117 +45,6 @@ __all__ = [
     "write_calibration_report",
     "write_failure_report",
 ]
-
-
-@dataclass
-class CircleOutcome:
-    """Before/after of one circle test (mm, rad).
-
-    ``residual_before_mm`` / ``residual_after_mm`` are the (rows,) residuals of its block
-    (component-major for position data); ``radius_*_mm`` the (N,) profiles about the
-    nominal centre; ``re_*_mm`` their roundness errors (after: predicted).
-    """
-
-    name: str
-    kind: str
-    centre_mm: np.ndarray
-    angle_rad: np.ndarray
-    radius_before_mm: np.ndarray
-    radius_after_mm: np.ndarray
-    residual_before_mm: np.ndarray
-    residual_after_mm: np.ndarray
-    identified_centre_mm: np.ndarray | None
-
-    @property
-    def re_before_mm(self) -> float:
-        return float(self.radius_before_mm.max() - self.radius_before_mm.min())
-
-    @property
-    def re_after_mm(self) -> float:
-        return float(self.radius_after_mm.max() - self.radius_after_mm.min())
-
-    @property
-    def g_before_mm(self) -> float:
-        """ISO 230-4 circular deviation (LSC centre) of the measured profile, mm."""
-        from dbbcal.metrology.circle import lsc
-
-        return float(lsc(self.angle_rad, self.radius_before_mm).roundness_mm)
-
-    @property
-    def g_after_mm(self) -> float:
-        """ISO 230-4 circular deviation (LSC centre) of the predicted profile, mm."""
-        from dbbcal.metrology.circle import lsc
-
-        return float(lsc(self.angle_rad, self.radius_after_mm).roundness_mm)
-
-
-def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.ndarray],
-                    bar_offset_mm: float = 0.0) -> tuple[list[CircleOutcome], np.ndarray,
-                                                          np.ndarray]:
-    """Per-circle outcomes and all residuals (before, after), from the models.
-
-    Parameters
-    ----------
-    campaign:
-        The (resolved or not) :class:`~dbbcal.calibration.campaign.Campaign`; its robot is
-        the nominal model.
-    calibrated_model:
-        The calibrated :class:`~dbbcal.RobotModel` (same parameter layout).
-    nuisance_after:
-        ``{set-up name: identified nuisance}``: centre ball (3,) mm for DBB circles, the
-        reading zero (1,) mm for interferometer lines; missing entries keep the nominal.
-    bar_offset_mm:
-        Identified bar-length offset (0 when not fitted).
-
-    Returns
-    -------
-    (outcomes, residual_before (m,), residual_after (m,)): residuals in mm, unweighted.
-    """
-    from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign
-    from dbbcal.metrology.circle_io import plane_axes
-
-    camp = campaign.resolved()
-    nominal = camp.robot
-    blocks = blocks_from_campaign(camp)
-    cols = np.arange(len(nominal.params))
-    obs = ObservationModel(nominal, blocks, columns=cols, bar_offset=bar_offset_mm != 0.0)
-    nuis_after = obs.nuisance0.copy()
-    pos = 0
-    for b in obs.blocks:
-        k = len(b.nuisance_names())
-        if b.name in nuisance_after and k:
-            nuis_after[pos:pos + k] = np.asarray(nuisance_after[b.name], float).reshape(k)
-        pos += k
-    if obs.bar_offset:
-        nuis_after[-1] = bar_offset_mm
-    r_before = obs.residuals(nominal.params, obs.nuisance0) / obs.weights
-    r_after = obs.residuals(np.asarray(calibrated_model.params), nuis_after) / obs.weights
-    rb_by = obs.block_residuals(r_before)
-    ra_by = obs.block_residuals(r_after)
-    nuis_by = obs.nuisance_of(nuis_after)
-    L = camp.bar_length_mm
-    outcomes = []
-    for c in camp.circles:
-        t, radius_before = c.data.profile(nominal_length_mm=L, centre_mm=c.centre_mm,
-                                          plane=c.plane)
-        cmd = c.commanded_points(L)
-        e = ra_by[c.name]
-        iu, iv, _ = plane_axes(c.plane)
-        if c.kind == "dbb":
-            # compensated commands on the circle about the identified centre ball: the
-            # bar then reads what the calibrated model could not explain
-            radius_after = L + e
-            ident_centre = np.asarray(nuis_by.get(c.name, c.centre_mm), float)
-        else:
-            nc = 2 if c.kind == "xy" else 3
-            p_after = cmd.copy()
-            p_after[:, :nc] += e.reshape(nc, -1).T
-            d = p_after - c.centre_mm
-            radius_after = np.hypot(d[:, iu], d[:, iv])
-            ident_centre = None
-        outcomes.append(CircleOutcome(c.name, c.kind, c.centre_mm, t, radius_before,
-                                      radius_after, rb_by[c.name], e, ident_centre))
-    return outcomes, r_before, r_after
 
 
 def _safe(name: str) -> str:
@@ -238,31 +128,25 @@ def _identifiability_section(rep, ident: dict, robot, figdir: Path, written: dic
 
 
 def _lines_section(rep, campaign, figdir: Path, written: dict) -> None:
-    import warnings
-
-    from dbbcal.errors import InputError
-    from dbbcal.metrology.interferometer import iso230_2, paper_range_std
     from dbbcal.report import figures as F
+    from dbbcal.workflow.outcomes import line_figures
 
     rep.add_heading("Laser interferometer")
     iso_cols = {}
     rows = []
-    for ln in campaign.lines:
-        d = ln.data
-        rng_mm, std_mm = paper_range_std(d)
-        rows.append([ln.name, f"{1e3 * rng_mm:.2f}", f"{1e3 * std_mm:.2f}"])
+    for lf in line_figures(campaign):
+        d = lf.data
+        rows.append([lf.name, f"{1e3 * lf.range_mm:.2f}", f"{1e3 * lf.std_mm:.2f}"])
         fig = F.interferometer_figure(d.target_mm, d.deviation_mm, d.direction,
-                                      axis_name=ln.name)
-        p = F.save_figure(fig, figdir / f"interferometer_{_safe(ln.name)}.png", force=True)
-        written[f"interferometer_{ln.name}"] = p
-        rep.add_figure(p, caption=f"{ln.name}: positional deviation (measured)")
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                iso_cols[ln.name] = iso230_2(d)
-        except InputError as exc:
-            rep.add_paragraph(f"{ln.name}: no ISO 230-2 figures ({exc})")
-    rep.add_table(["line", "range (um)", "std (um)"], rows,
+                                      axis_name=lf.name)
+        p = F.save_figure(fig, figdir / f"interferometer_{_safe(lf.name)}.png", force=True)
+        written[f"interferometer_{lf.name}"] = p
+        rep.add_figure(p, caption=f"{lf.name}: positional deviation (measured)")
+        if lf.iso230_2 is not None:
+            iso_cols[lf.name] = lf.iso230_2
+        else:
+            rep.add_paragraph(f"{lf.name}: no ISO 230-2 figures ({lf.iso_note})")
+    rep.add_table(["line", "range (µm)", "std (µm)"], rows,
                   caption="Range and std (ddof = 1) of the measured deviations")
     if iso_cols:
         h, r = F.iso230_2_rows(iso_cols)
@@ -282,106 +166,6 @@ def _campaign_name(campaign) -> str:
     return campaign.name or (src.resolve().parent.name if src.exists() else src.stem)
 
 
-def convergence_series(result) -> tuple[list[float], list[bool]]:
-    """||S|| at the start, at the start of every iteration and at the end, with the
-    acceptance flags (the paper's method) or one point per Jacobian evaluation (LM), from a
-    :class:`~dbbcal.calibration.identify.CalibrationResult` (unit weights: ||S|| in mm)."""
-    recs = list(result.iterations)
-    norms = [float(r.residual_norm) for r in recs]
-    flags = [bool(r.accepted) for r in recs]
-    # the starting point (LM records its first Jacobian after the first step); with unit
-    # weights ||S|| = RMS * sqrt(m)
-    start = float(result.residual_rms_before_mm) * math.sqrt(max(result.residuals_after.size, 1))
-    if not norms or abs(norms[0] - start) > 1e-9 * max(1.0, start):
-        norms.insert(0, start)
-        flags.insert(0, True)
-    final = float(np.linalg.norm(result.residuals_after))
-    if result.method == "paper" and recs and recs[-1].accepted:
-        final = float(recs[-1].residual_norm_after)
-    if not norms or abs(norms[-1] - final) > 1e-12 * max(1.0, final):
-        norms.append(final)
-        flags.append(True)
-    return norms, flags
-
-
-def param_table(result) -> dict:
-    """Parameter table data of a CalibrationResult: names, nominal, identified, std,
-    identifiable (fitted), is_length."""
-    robot = result.nominal
-    return {"names": list(result.param_names),
-            "nominal": np.asarray(result.nominal_values, float),
-            "identified": np.asarray(result.identified_values, float),
-            "std": [None if not np.isfinite(v) else float(v) for v in result.std],
-            "identifiable": np.asarray(result.fitted, bool),
-            "is_length": [bool(robot.is_length[robot.param_index[n]])
-                          for n in result.param_names]}
-
-
-def identified_setup(result) -> tuple[dict[str, np.ndarray], float]:
-    """Identified set-up of a CalibrationResult: ``{set-up: centre (3,) or zero (1,)}``
-    and the bar-length offset (0 if not fitted)."""
-    out: dict[str, np.ndarray] = dict(result.centres_mm())
-    offset = 0.0
-    for n, v in zip(result.nuisance_names, result.nuisance_values, strict=True):
-        if n.endswith(":zero"):
-            out[n[: -len(":zero")]] = np.array([float(v)])
-        elif n == "bar_length_offset":
-            offset = float(v)
-    return out, offset
-
-
-PLAUSIBLE_CHANGE_MM = 5.0
-"""A length change beyond this (mm) is flagged: manufacturing and assembly errors of
-industrial arms are tenths of a millimetre, so a change of several millimetres means a
-degenerate fit (a weakly determined parameter ran away), not a robot error."""
-PLAUSIBLE_CHANGE_DEG = 1.0
-"""An angle change beyond this (deg) is flagged, for the same reason (real errors are
-hundredths of a degree)."""
-PLAUSIBLE_CENTRE_SHIFT_MM = 5.0
-"""An identified centre ball this far (mm) from its nominal position is flagged: the set-up
-puts it within about a millimetre."""
-
-
-def plausibility_warnings(result, campaign) -> list[str]:
-    """Warnings about a result that fits the data but is physically implausible: the fit
-    made the residuals worse, a parameter changed by more than
-    :data:`PLAUSIBLE_CHANGE_MM` / :data:`PLAUSIBLE_CHANGE_DEG`, or an identified centre ball
-    lies more than :data:`PLAUSIBLE_CENTRE_SHIFT_MM` from its nominal position (the
-    campaign's ``centre``)."""
-    out = []
-    if result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9):
-        out.append(f"the fit made the residuals worse: RMS {result.residual_rms_before_mm:.6g} "
-                   f"mm before, {result.residual_rms_after_mm:.6g} mm after")
-    robot = result.nominal
-    big = []
-    for n, v0, v in zip(result.param_names, result.nominal_values, result.identified_values,
-                        strict=True):
-        d = float(v - v0)
-        if robot.is_length[robot.param_index[n]]:
-            if abs(d) > PLAUSIBLE_CHANGE_MM:
-                big.append(f"{n} {d:+.4g} mm")
-        elif abs(math.degrees(d)) > PLAUSIBLE_CHANGE_DEG:
-            big.append(f"{n} {math.degrees(d):+.4g} deg")
-    if big:
-        out.append("implausibly large parameter changes (" + ", ".join(big) + "): the fit is "
-                   "probably degenerate (a weakly determined parameter ran away); do not "
-                   "compensate with this model. Try --joints ik, --noise/--max-std, or add "
-                   "set-ups (dbbcal identifiability)")
-    nominal = {c.name: np.asarray(c.centre_mm, float) for c in campaign.circles}
-    far = []
-    for name, c in result.centres_mm().items():
-        if name in nominal:
-            shift = float(np.linalg.norm(np.asarray(c) - nominal[name]))
-            if shift > PLAUSIBLE_CENTRE_SHIFT_MM:
-                far.append(f"{name} {shift:.4g} mm")
-    if far:
-        out.append("identified centre balls implausibly far from their nominal positions ("
-                   + ", ".join(far[:6]) + (f" and {len(far) - 6} more" if len(far) > 6 else "")
-                   + "): a set-up places them within about a millimetre; the fit is probably "
-                   "degenerate")
-    return out
-
-
 def write_calibration_report(
     out_dir: str | os.PathLike,
     result,
@@ -392,14 +176,18 @@ def write_calibration_report(
     extra: dict | None = None,
     title: str | None = None,
     warnings: list[str] | None = None,
+    held_out: dict | None = None,
+    polar_range_um: tuple[float, float] | None = None,
 ) -> dict[str, Path]:
     """Write the calibration report folder of ``result`` (a
     :class:`~dbbcal.calibration.identify.CalibrationResult`) on ``campaign``.
 
-    Files: ``results.json`` (``result.to_json_dict()``: DESIGN.md keys; plus ``circles``
-    (per circle: RE measured before, RE predicted after, residual RMS, identified centre),
+    Files: ``results.json`` (``result.to_json_dict()`` plus ``circles`` (per circle: RE,
+    G, F before and after, residual RMS, identified centre, diagnostics, what the 'after'
+    is), ``setups`` (per set-up: its runs, H before/after, test conditions), ``headline``,
     ``summary``, ``status``, ``files`` and the entries of ``extra``),
-    ``calibrated_robot.toml``, ``report.html`` and ``figures/*.png``.
+    ``calibrated_robot.toml``, ``nominal_robot.toml``, ``report.html`` and
+    ``figures/*.png``.
 
     Parameters
     ----------
@@ -413,13 +201,24 @@ def write_calibration_report(
     warnings:
         Messages shown at the top of the report and kept in ``status.warnings`` (e.g.
         :func:`plausibility_warnings`).
+    held_out:
+        ``{circle name: HeldOutPrediction}`` from a cross-validation (default: the
+        result's ``held_out`` attribute, if any): those circles' 'after' comes from the
+        fold that held them out; the others are labelled in-sample.
+    polar_range_um:
+        (low, high) radial deviation in µm of every polar plot (default: the worst
+        circle's extremes).
 
     Returns
     -------
     ``{label: path}`` of every file written.
     """
     from dbbcal.fileio import prepare_output_dir
-    from dbbcal.report import figures as F
+    from dbbcal.report.overview import add_headline, add_overview, headline_kv
+    from dbbcal.report.setup_figures import SetupPolarRenderer
+    from dbbcal.report.setup_pages import add_setup_page, polar_limits_um
+    from dbbcal.workflow.headline import headline
+    from dbbcal.workflow.outcomes import group_setups, held_out_predictions
 
     wrap = progress or (lambda it, label: it)
     out = prepare_output_dir(out_dir, force)
@@ -429,8 +228,11 @@ def write_calibration_report(
     robot = campaign.robot
     ident = result.identifiability.to_json_dict()
     nuis, bar_offset_mm = identified_setup(result)
+    held = held_out if held_out is not None else held_out_predictions(result)
     outcomes, r_before, r_after = circle_outcomes(campaign, result.calibrated, nuis,
-                                                  bar_offset_mm)
+                                                  bar_offset_mm, held_out=held)
+    setups = group_setups(campaign, outcomes)
+    head = headline(outcomes, setups)
 
     result.calibrated.to_toml(out / "calibrated_robot.toml", force=True)
     written["calibrated_robot.toml"] = out / "calibrated_robot.toml"
@@ -442,75 +244,65 @@ def write_calibration_report(
     res["status"] = {"ok": bool(result.converged) and not worse,
                      "converged": bool(result.converged),
                      "message": result.message, "warnings": list(warnings or [])}
-    res["circles"] = [{"name": o.name, "kind": o.kind,
-                       "centre_mm": [float(v) for v in o.centre_mm],
-                       "identified_centre_mm": None if o.identified_centre_mm is None
-                       else [float(v) for v in o.identified_centre_mm],
-                       "re_before_mm": o.re_before_mm,
-                       "re_after_predicted_mm": o.re_after_mm,
-                       "G_before_mm": o.g_before_mm,
-                       "G_after_predicted_mm": o.g_after_mm,
-                       "residual_rms_before_mm": _rms(o.residual_before_mm),
-                       "residual_rms_after_mm": _rms(o.residual_after_mm)}
-                      for o in outcomes]
-    res.update(extra or {})
-
-    rep = _new_report(campaign, title)
-    rep.add_heading("Summary")
-    rms = res["residual_rms_mm"]
-    n_ident = len(ident.get("identifiable", []))
-    n_all = n_ident + len(ident.get("unidentifiable", []))
-    kv = {"campaign": _campaign_name(campaign), "robot": robot.name,
-          "method": {"lm": "Levenberg-Marquardt", "paper": "the paper's iterative least "
-                     "squares"}.get(result.method, result.method),
-          "status": ("converged" if result.converged else "NOT converged")
-          + (f" ({result.message})" if result.message else ""),
-          "readings": int(r_before.size),
-          "residual RMS before (um)": _fmt_um(rms.get("before")),
-          "residual RMS after (um)": _fmt_um(rms.get("after")),
-          "identifiable parameters": f"{n_ident} of {n_all} considered"}
+    res["circles"] = [_circle_json(o) for o in outcomes]
+    res["setups"] = [{"name": s.name, "circles": [o.name for o in s.runs],
+                      "H_before_mm": s.H_before_mm, "H_after_mm": s.H_after_mm,
+                      "conditions": dict(s.conditions)} for s in setups]
+    res["headline"] = head
     if outcomes:
         rb = np.array([o.re_before_mm for o in outcomes])
         ra = np.array([o.re_after_mm for o in outcomes])
-        kv["mean RE before, measured (um)"] = f"{1e3 * rb.mean():.2f}"
-        kv["mean RE after, predicted (um)"] = f"{1e3 * ra.mean():.2f}"
         res["summary"] = {"re_mean_before_mm": float(rb.mean()),
                           "re_std_before_mm": float(rb.std(ddof=1)) if rb.size > 1 else 0.0,
                           "re_mean_after_predicted_mm": float(ra.mean()),
                           "re_std_after_predicted_mm": float(ra.std(ddof=1))
                           if ra.size > 1 else 0.0,
-                          "G_mean_before_mm": float(np.mean([o.g_before_mm for o in outcomes])),
-                          "G_mean_after_predicted_mm": float(np.mean([o.g_after_mm
-                                                                     for o in outcomes]))}
-        kv["mean G before, measured (um)"] = f"{1e3 * res['summary']['G_mean_before_mm']:.2f}"
-        kv["mean G after, predicted (um)"] = (
-            f"{1e3 * res['summary']['G_mean_after_predicted_mm']:.2f}")
-    rep.add_key_values(kv)
-    for w in warnings or []:
-        rep.add_html(f"<p class='warning'><strong>Warning:</strong> {html.escape(w)}</p>")
-    rep.add_paragraph(
-        "Residuals are measured minus predicted readings: before with the nominal robot and "
-        "the set-up as written in the campaign, after with the calibrated robot and the "
-        "identified set-up (centre balls). The 'after' circles are predictions of a "
-        "re-measurement with compensated joint commands on the circle about the identified "
-        "centre ball (bar length plus the residual after); measure them with dbbcal "
-        "compensate and dbbcal verify. RE = max - min radius about the nominal centre (the "
-        "paper's figure, which includes the eccentricity of a centre-ball set-up error); "
-        "G = ISO 230-4 circular deviation about the least-squares centre.")
+                          "G_mean_before_mm": head["all"]["G_mean_before_mm"],
+                          "G_mean_after_predicted_mm": head["all"]["G_mean_after_mm"],
+                          "after_source": head["after_source"]}
+    res.update(extra or {})
 
-    _identifiability_section(rep, ident, robot, figdir, written)
+    rep = _new_report(campaign, title)
+    kv = {"campaign": _campaign_name(campaign), "robot": robot.name,
+          "method": {"lm": "Levenberg-Marquardt", "paper": "the paper's iterative least "
+                     "squares"}.get(result.method, result.method),
+          "status": ("converged" if result.converged else "NOT converged")
+          + (f" ({result.message})" if result.message else ""),
+          "readings": int(r_before.size)}
+    kv.update(headline_kv(res["residual_rms_mm"], ident))
+    add_headline(rep, head, kv, warnings or [])
+    if outcomes:
+        add_overview(rep, result, campaign, setups, ident, figdir, written, _safe)
+    else:
+        _identifiability_section(rep, ident, robot, figdir, written)
+    if setups:
+        limits, scale_text = polar_limits_um(setups, polar_range_um)
+        renderer = SetupPolarRenderer(campaign.bar_length_mm, limits)
+        for s in wrap(setups, "drawing set-up pages"):
+            add_setup_page(rep, s, renderer, scale_text, figdir, written, _safe)
+    _details(rep, result, outcomes, r_before, r_after, figdir, written)
+    if campaign.lines:
+        _lines_section(rep, campaign, figdir, written)
+    return _finish(out, rep, res, written)
 
-    rep.add_heading("Parameters")
-    pt = param_table(result)
-    headers, rows = F.parameter_rows(pt["names"], pt["nominal"], pt["identified"], pt["std"],
-                                     pt["identifiable"], pt["is_length"])
-    rep.add_table(headers, rows, caption="Nominal and identified parameters (std: standard "
-                  "error from the covariance scaled by the residual variance; an identified "
-                  "value estimates the combination its parameter stands for)")
-    fig = F.parameter_figure(pt["names"], pt["nominal"], pt["identified"], pt["std"],
-                             pt["identifiable"], pt["is_length"])
-    written["parameters"] = F.save_figure(fig, figdir / "parameters.png", force=True)
-    rep.add_figure(written["parameters"], caption="Identified minus nominal, +-2 std")
+
+def _circle_json(o) -> dict:
+    return {"name": o.name, "kind": o.kind, "direction": o.direction,
+            "centre_mm": [float(v) for v in o.centre_mm],
+            "identified_centre_mm": None if o.identified_centre_mm is None
+            else [float(v) for v in o.identified_centre_mm],
+            "re_before_mm": o.re_before_mm,
+            "re_after_predicted_mm": o.re_after_mm,
+            "G_before_mm": o.g_before_mm,
+            "G_after_predicted_mm": o.g_after_mm,
+            "before": o.before.to_json_dict(), "after": o.after.to_json_dict(),
+            "after_source": o.after_source, "held_out": o.held_out,
+            "residual_rms_before_mm": o.residual_rms_before_mm,
+            "residual_rms_after_mm": o.residual_rms_after_mm}
+
+
+def _details(rep, result, outcomes, r_before, r_after, figdir: Path, written: dict) -> None:
+    from dbbcal.report import figures as F
 
     rep.add_heading("Convergence")
     norms, accepted = convergence_series(result)
@@ -535,52 +327,24 @@ def write_calibration_report(
     fig = F.residual_histogram(r_before, r_after)
     written["residual_histogram"] = F.save_figure(fig, figdir / "residual_histogram.png",
                                                   force=True)
-    rep.add_figure(written["residual_histogram"], caption="Residuals before and after")
-
-    if outcomes:
-        rep.add_heading("Circles")
-        names = [o.name for o in outcomes]
-        rb_l = [o.re_before_mm for o in outcomes]
-        ra_l = [o.re_after_mm for o in outcomes]
-        fig = F.plane_bars(names, rb_l, ra_l, title="Roundness error per circle (before: "
-                           "measured; after: predicted)")
-        written["plane_bars"] = F.save_figure(fig, figdir / "plane_bars.png", force=True)
-        rep.add_figure(written["plane_bars"], caption="Roundness error per circle")
-        mc, mn, mb, ma = F.merge_by_centre([o.centre_mm for o in outcomes], names, rb_l, ra_l)
-        if len(mn) >= 2:
-            fig = F.roundness_map(mc, mb, ma, mn,
-                                  title="Roundness error over the working plane (um): "
-                                  "measured before, predicted after"
-                                  + (" (mean of the runs at each centre)"
-                                     if len(mn) < len(names) else ""))
-            written["roundness_map"] = F.save_figure(fig, figdir / "roundness_map.png",
-                                                     force=True)
-            rep.add_figure(written["roundness_map"], caption="Roundness map")
-        crow = []
-        for o in outcomes:
-            shift = ("" if o.identified_centre_mm is None else
-                     ", ".join(f"{1e3 * v:+.1f}" for v in o.identified_centre_mm - o.centre_mm))
-            crow.append([o.name, o.kind, f"{1e3 * o.re_before_mm:.2f}",
-                         f"{1e3 * o.re_after_mm:.2f}", f"{1e3 * o.g_before_mm:.2f}",
-                         f"{1e3 * o.g_after_mm:.2f}", f"{1e3 * _rms(o.residual_before_mm):.3f}",
-                         f"{1e3 * _rms(o.residual_after_mm):.3f}", shift])
-        rep.add_table(["circle", "data", "RE before (um)", "RE after, predicted (um)",
-                       "G before (um)", "G after, predicted (um)",
-                       "residual RMS before (um)", "residual RMS after (um)",
-                       "centre ball: identified - nominal (um)"], crow)
-        for o in wrap(outcomes, "drawing circles"):
-            path = figdir / f"polar_{_safe(o.name)}.png"
-            F.polar_before_after(path, o.angle_rad, o.radius_before_mm, o.radius_after_mm,
-                                 campaign.bar_length_mm,
-                                 title=f"{o.name}: measured (before), predicted (after)",
-                                 force=True, dpi=90)
-            written[f"polar_{o.name}"] = path
-            rep.add_figure(path, caption=f"{o.name}: radial deviation, magnified")
-
-    if campaign.lines:
-        _lines_section(rep, campaign, figdir, written)
-
-    return _finish(out, rep, res, written)
+    rep.add_figure(written["residual_histogram"], caption="Residuals (measured - model) "
+                   "before and after, in-sample")
+    if not outcomes:
+        return
+    rep.add_heading("Circles")
+    crow = []
+    for o in outcomes:
+        shift = ("" if o.identified_centre_mm is None else
+                 ", ".join(f"{1e3 * v:+.1f}" for v in o.identified_centre_mm - o.centre_mm))
+        crow.append([o.name, o.direction.upper(), f"{1e3 * o.re_before_mm:.2f}",
+                     f"{1e3 * o.re_after_mm:.2f}", f"{1e3 * o.g_before_mm:.2f}",
+                     f"{1e3 * o.g_after_mm:.2f}", f"{1e3 * o.residual_rms_before_mm:.3f}",
+                     f"{1e3 * o.residual_rms_after_mm:.3f}", shift,
+                     "held out" if o.held_out else "in-sample"])
+    rep.add_table(["circle", "direction", "RE before (µm)", "RE after (µm)",
+                   "G before (µm)", "G after (µm)", "residual RMS before (µm)",
+                   "residual RMS after (µm)", "centre ball: identified - nominal (µm)",
+                   "after"], crow, caption="Every circle: before measured, after predicted")
 
 
 def _finish(out: Path, rep, res: dict, written: dict[str, Path]) -> dict[str, Path]:

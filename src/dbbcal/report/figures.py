@@ -11,7 +11,7 @@ Figures:
 * :func:`identifiability_figure`: singular-value spectrum with the rank tolerance, and
   which parameters are identifiable;
 * :func:`parameter_figure`: identified minus nominal with +-2 std error bars, lengths in
-  um and angles in arcsec; :func:`parameter_rows` gives the same data as a table;
+  µm and angles in arcsec; :func:`parameter_rows` gives the same data as a table;
 * :func:`convergence_figure`: ||S|| (or the residual RMS) per iteration, log scale, one
   or several runs;
 * :func:`polar_before_after`: one circle's radial deviation before/after (drawn by the
@@ -55,6 +55,14 @@ AFTER_COLOUR = "#1f77b4"
 _ARCSEC_PER_RAD = 180.0 / math.pi * 3600.0
 
 
+STYLE = {"font.size": 9.0, "axes.titlesize": 10.0, "axes.labelsize": 9.0,
+         "xtick.labelsize": 8.0, "ytick.labelsize": 8.0, "legend.fontsize": 8.0,
+         "figure.titlesize": 11.0, "axes.grid": False, "lines.linewidth": 1.0}
+"""The report's figure style: no text below 8 pt. Figures are at most 9.5 in wide and
+embedded at 100 dpi, so at the report's page width (about 1000 CSS px) they show at
+least at their natural size and 8 pt stays 8 pt or more."""
+
+
 def _new_figure(width_in: float, height_in: float):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -64,6 +72,21 @@ def _new_figure(width_in: float, height_in: float):
     return fig
 
 
+def styled(func):
+    """Build the figure under :data:`STYLE` (rc parameters are read when artists are
+    created, so the whole function runs inside the context)."""
+    import functools
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        import matplotlib
+
+        with matplotlib.rc_context(STYLE):
+            return func(*args, **kwargs)
+
+    return wrapper
+
+
 def _vector(values, name: str, n: int | None = None) -> np.ndarray:
     arr = np.asarray(values, dtype=float).reshape(-1)
     if n is not None and arr.size != n:
@@ -71,16 +94,54 @@ def _vector(values, name: str, n: int | None = None) -> np.ndarray:
     return arr
 
 
-def figure_png_bytes(fig, dpi: int = 110) -> bytes:
-    """The figure as PNG bytes."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    return buf.getvalue()
+PNG_COLOURS = 64
+"""Palette size of the report's PNGs: the figures are line art in a few colours, so a
+64-colour palette (Pillow's median cut) keeps them visually unchanged at about 1/4 of the
+RGBA size."""
 
 
-def save_figure(fig, path: str | os.PathLike, force: bool = False, dpi: int = 110) -> Path:
-    """Write ``fig`` atomically as PNG or SVG (by suffix); refuses an existing file
-    unless ``force``."""
+def _blend_palette(colours: Sequence[str]):
+    """A palette image of every colour in ``colours`` (plus black and grey) blended with
+    white in 12 steps: exactly the colours anti-aliased lines on white produce."""
+    from matplotlib.colors import to_rgb
+    from PIL import Image
+
+    bases = [to_rgb(c) for c in (*colours, "black", "0.5")]
+    alphas = np.linspace(0.0, 1.0, 12)
+    pal = [np.array(b) * a + (1 - a) for b in bases for a in alphas]
+    flat = np.clip(np.round(255 * np.array(pal)), 0, 255).astype(np.uint8).ravel().tolist()
+    img = Image.new("P", (1, 1))
+    img.putpalette(flat + [255] * (768 - len(flat)))
+    return img
+
+
+def figure_png_bytes(fig, dpi: int = 100, palette: bool = True,
+                     line_colours: Sequence[str] | None = None) -> bytes:
+    """The figure as PNG bytes; with ``palette`` rendered once on its Agg canvas and
+    quantised to :data:`PNG_COLOURS` colours (line art: 3-4x smaller, no visible change),
+    or, given ``line_colours``, mapped onto those colours blended with white (exact for a
+    line plot in those colours, and ~30x faster to quantise)."""
+    if not palette:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi)
+        return buf.getvalue()
+    from PIL import Image
+
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
+    rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
+    if line_colours is not None:
+        img = rgb.quantize(palette=_blend_palette(line_colours), dither=Image.Dither.NONE)
+    else:
+        img = rgb.quantize(colors=PNG_COLOURS, method=Image.Quantize.MEDIANCUT)
+    out = io.BytesIO()
+    img.save(out, format="png", compress_level=6)
+    return out.getvalue()
+
+
+def save_figure(fig, path: str | os.PathLike, force: bool = False, dpi: int = 100) -> Path:
+    """Write ``fig`` atomically as PNG (palette-compressed, :func:`figure_png_bytes`) or
+    SVG (text kept as text), by suffix; refuses an existing file unless ``force``."""
     from dbbcal.errors import InputError
     from dbbcal.fileio import atomic_write_bytes, check_writable
 
@@ -89,12 +150,18 @@ def save_figure(fig, path: str | os.PathLike, force: bool = False, dpi: int = 11
     if fmt is None:
         raise InputError(f"{p}: a figure is written as .png or .svg; change the suffix")
     check_writable(p, force)
+    if fmt == "png":
+        return atomic_write_bytes(p, figure_png_bytes(fig, dpi), force=force)
+    import matplotlib
+
     buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=dpi)
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "dbbcal"}):
+        fig.savefig(buf, format=fmt, metadata={"Date": None})
     return atomic_write_bytes(p, buf.getvalue(), force=force)
 
 
 # ---------------------------------------------------------------------- identifiability
+@styled
 def identifiability_figure(
     param_names: Sequence[str],
     identifiable: Sequence[bool],
@@ -121,7 +188,7 @@ def identifiability_figure(
     if ok.size != len(names):
         raise ValueError(f"identifiable: expected {len(names)} flags, got {ok.size}")
     with_sv = singular_values is not None and len(singular_values) > 0
-    fig = _new_figure(11.0 if with_sv else 7.0, max(3.2, 0.22 * len(names) + 1.0))
+    fig = _new_figure(9.5 if with_sv else 7.0, max(3.2, 0.22 * len(names) + 1.0))
     axes = fig.subplots(1, 2, width_ratios=[1.3, 1.0]) if with_sv else [fig.subplots()]
     if with_sv:
         ax = axes[0]
@@ -140,7 +207,7 @@ def identifiability_figure(
         ax.set_ylabel("singular value (scaled Jacobian)")
         ax.set_title("Singular values")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize="small")
+        ax.legend(fontsize=8)
     ax = axes[-1]
     y = np.arange(len(names))[::-1]
     colours = [AFTER_COLOUR if o else BEFORE_COLOUR for o in ok]
@@ -167,7 +234,7 @@ def parameter_rows(
     is_length: Sequence[bool],
 ) -> tuple[list[str], list[list]]:
     """Headers and rows of the parameter table: lengths in mm, angles in degrees;
-    the change and its standard error in um or arcsec.
+    the change and its standard error in µm or arcsec.
 
     ``std`` may hold ``None`` or NaN where no standard error exists (parameter held).
     """
@@ -184,7 +251,7 @@ def parameter_rows(
     rows = []
     for i, name in enumerate(names):
         if is_len[i]:
-            unit, scale, cunit = "mm", 1.0, "um"
+            unit, scale, cunit = "mm", 1.0, "µm"
             nv, iv = nom[i], ide[i]
             k = 1e3
         else:
@@ -198,6 +265,7 @@ def parameter_rows(
     return headers, rows
 
 
+@styled
 def parameter_figure(
     param_names: Sequence[str],
     nominal: Sequence[float],
@@ -207,7 +275,7 @@ def parameter_figure(
     is_length: Sequence[bool],
     title: str = "Identified parameter changes (identified - nominal), +-2 std",
 ):
-    """Bars of identified minus nominal with +-2 std error bars: lengths (um) and angles
+    """Bars of identified minus nominal with +-2 std error bars: lengths (µm) and angles
     (arcsec) in two panels; unidentifiable parameters are drawn hollow at their (zero)
     change."""
     names = list(param_names)
@@ -216,10 +284,10 @@ def parameter_figure(
     sd = np.array([np.nan if s is None else float(s) for s in std], dtype=float)
     ok = np.asarray(identifiable, dtype=bool).reshape(-1)
     is_len = np.asarray(is_length, dtype=bool).reshape(-1)
-    groups = [(is_len, 1e3, "length change (um)"),
+    groups = [(is_len, 1e3, "length change (µm)"),
               (~is_len, _ARCSEC_PER_RAD, "angle change (arcsec)")]
     groups = [g for g in groups if g[0].any()]
-    fig = _new_figure(11.0, 3.3 * len(groups))
+    fig = _new_figure(9.5, 3.3 * len(groups))
     axes = np.atleast_1d(fig.subplots(len(groups), 1, squeeze=False)[:, 0])
     for ax, (mask, k, label) in zip(axes, groups, strict=True):
         idx = np.flatnonzero(mask)
@@ -236,12 +304,13 @@ def parameter_figure(
         ax.set_xticks(x, [names[i] for i in idx], rotation=60, fontsize=8)
         ax.set_ylabel(label)
         ax.grid(True, axis="y", alpha=0.3)
-        ax.legend(fontsize="small")
+        ax.legend(fontsize=8)
     fig.suptitle(title)
     return fig
 
 
 # ---------------------------------------------------------------------- convergence
+@styled
 def convergence_figure(
     runs: Sequence[float] | Mapping[str, Sequence[float]],
     accepted: Sequence[bool] | Mapping[str, Sequence[bool]] | None = None,
@@ -290,7 +359,7 @@ def convergence_figure(
     ax.grid(True, which="both", alpha=0.3)
     ax.xaxis.get_major_locator().set_params(integer=True)
     if any(series) or reference:
-        ax.legend(fontsize="small")
+        ax.legend(fontsize=8)
     return fig
 
 
@@ -340,7 +409,7 @@ def _map_panel(ax, xy: np.ndarray, values_um: np.ndarray, norm, cmap, names, tit
                      edgecolors="black", linewidths=0.6, zorder=3)
     for (x, y), v, nm in zip(xy, values_um, names, strict=True):
         ax.annotate(f"{nm}\n{v:.0f}" if nm else f"{v:.0f}", (x, y), textcoords="offset points",
-                    xytext=(0, 7), ha="center", fontsize=6.5, zorder=4)
+                    xytext=(0, 7), ha="center", fontsize=8, zorder=4)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
@@ -388,15 +457,17 @@ def merge_by_centre(centres_mm, names: Sequence[str], *values):
     return (out_c, out_n, *means)
 
 
+@styled
 def roundness_map(
     centres_mm: Sequence[Sequence[float]],
     re_before_mm: Sequence[float],
     re_after_mm: Sequence[float] | None = None,
     names: Sequence[str] | None = None,
-    title: str = "Roundness error over the working plane (um)",
+    title: str = "Roundness error over the working plane (µm)",
+    quantity: str = "roundness error RE",
 ):
     """Roundness error at each circle centre over the working plane: before and after
-    side by side on one colour scale (um), as the paper's Fig. 8.
+    side by side on one colour scale (µm), as the paper's Fig. 8.
 
     ``centres_mm`` is (N, 2) or (N, 3) (x, y used); ``re_*_mm`` are (N,) in mm.
     """
@@ -414,57 +485,59 @@ def roundness_map(
     norm = Normalize(lo, hi if hi > lo else lo + 1.0)
     cmap = "viridis"
     panels = [("before", before)] + ([] if after is None else [("after", after)])
-    fig = _new_figure(6.0 * len(panels) + 1.0, 5.2)
+    fig = _new_figure(min(9.5, 4.4 * len(panels) + 1.0), 4.6)
     axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
     for ax, (label, vals) in zip(axes, panels, strict=True):
-        _map_panel(ax, c[:, :2], vals, norm, cmap, labels, f"{label}: mean {vals.mean():.1f} um")
+        _map_panel(ax, c[:, :2], vals, norm, cmap, labels, f"{label}: mean {vals.mean():.1f} µm")
     from matplotlib.cm import ScalarMappable
 
     # the colour bar shows the shared scale of both panels, not one panel's contours
     fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=list(axes),
-                 label="roundness error RE (um)", shrink=0.85)
+                 label=f"{quantity} (µm)", shrink=0.85)
     fig.suptitle(title)
     return fig
 
 
+@styled
 def plane_bars(
     names: Sequence[str],
     re_before_mm: Sequence[float],
     re_after_mm: Sequence[float] | None = None,
     title: str = "Roundness error per plane",
 ):
-    """Per-plane roundness error before/after (um) with the means as dashed lines, as
+    """Per-plane roundness error before/after (µm) with the means as dashed lines, as
     the paper's Fig. 9."""
     labels = list(names)
     n = len(labels)
     before = _vector(re_before_mm, "re_before_mm", n) * 1e3
     after = None if re_after_mm is None else _vector(re_after_mm, "re_after_mm", n) * 1e3
-    fig = _new_figure(max(7.0, 0.32 * n + 2.5), 4.3)
+    fig = _new_figure(min(9.5, max(7.0, 0.22 * n + 2.5)), 4.3)
     ax = fig.subplots()
     x = np.arange(n)
     w = 0.4 if after is not None else 0.7
     ax.bar(x - (w / 2 if after is not None else 0), before, w, color=BEFORE_COLOUR,
-           label=f"before (mean {before.mean():.1f} um)")
+           label=f"before (mean {before.mean():.1f} µm)")
     ax.axhline(before.mean(), color=BEFORE_COLOUR, ls="--", lw=1)
     if after is not None:
         ax.bar(x + w / 2, after, w, color=AFTER_COLOUR,
-               label=f"after (mean {after.mean():.1f} um)")
+               label=f"after (mean {after.mean():.1f} µm)")
         ax.axhline(after.mean(), color=AFTER_COLOUR, ls="--", lw=1)
     ax.set_xticks(x, labels, rotation=60 if n > 10 else 0, fontsize=8)
-    ax.set_ylabel("roundness error RE (um)")
+    ax.set_ylabel("roundness error RE (µm)")
     ax.set_title(title)
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize="small")
+    ax.legend(fontsize=8)
     return fig
 
 
+@styled
 def residual_histogram(
     residual_before_mm: Sequence[float],
     residual_after_mm: Sequence[float] | None = None,
     title: str = "Residuals of the observation model",
     bins: int = 60,
 ):
-    """Histograms of the residuals (measured minus model, um) before and after, with
+    """Histograms of the residuals (measured minus model, µm) before and after, with
     their RMS in the legend."""
     b = _vector(residual_before_mm, "residual_before_mm") * 1e3
     a = None if residual_after_mm is None else _vector(residual_after_mm,
@@ -479,16 +552,16 @@ def residual_histogram(
     fig = _new_figure(7.5, 4.3)
     ax = fig.subplots()
     rms_b = float(np.sqrt(np.mean(b**2)))
-    ax.hist(b, bins=edges, color=BEFORE_COLOUR, alpha=0.55, label=f"before, RMS {rms_b:.3g} um")
+    ax.hist(b, bins=edges, color=BEFORE_COLOUR, alpha=0.55, label=f"before, RMS {rms_b:.3g} µm")
     if a is not None and a.size:
         rms_a = float(np.sqrt(np.mean(a**2)))
         ax.hist(a, bins=edges, color=AFTER_COLOUR, alpha=0.55,
-                label=f"after, RMS {rms_a:.3g} um")
-    ax.set_xlabel("residual (um)")
+                label=f"after, RMS {rms_a:.3g} µm")
+    ax.set_xlabel("residual (µm)")
     ax.set_ylabel("count")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize="small")
+    ax.legend(fontsize=8)
     return fig
 
 
@@ -510,6 +583,7 @@ def _per_target(target: np.ndarray, dev: np.ndarray, direction: np.ndarray):
     return t, out
 
 
+@styled
 def interferometer_figure(
     target_mm: Sequence[float],
     deviation_before_mm: Sequence[float],
@@ -519,7 +593,7 @@ def interferometer_figure(
     target_after_mm: Sequence[float] | None = None,
     direction_after: Sequence[int] | None = None,
 ):
-    """Positional deviation (measured - target, um) along one axis: every reading as a
+    """Positional deviation (measured - target, µm) along one axis: every reading as a
     dot, the mean per target and direction as a line with a +-2 s band; before and
     after (optional) in two colours.
 
@@ -548,14 +622,14 @@ def interferometer_figure(
             if np.isfinite(mean).any():
                 ax.plot(tt, mean, ls, color=colour, marker="o", ms=3,
                         label=f"{label}, {word}: range {np.nanmax(mean) - np.nanmin(mean):.1f}"
-                        " um (means)")
+                        " µm (means)")
                 ax.fill_between(tt, mean - 2 * sd, mean + 2 * sd, color=colour, alpha=0.12)
     ax.axhline(0, color="0.2", lw=0.8)
     ax.set_xlabel(f"target position along {axis_name} (mm)")
-    ax.set_ylabel("positional deviation (um)")
+    ax.set_ylabel("positional deviation (µm)")
     ax.set_title(f"Laser interferometer, {axis_name} axis")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize="small")
+    ax.legend(fontsize=8)
     return fig
 
 
@@ -574,7 +648,7 @@ _ISO_ROWS = (
 
 
 def iso230_2_rows(results: Mapping[str, object]) -> tuple[list[str], list[list]]:
-    """Headers and rows of the ISO 230-2 table, in um, one column per result.
+    """Headers and rows of the ISO 230-2 table, in µm, one column per result.
 
     ``results`` maps a column label (e.g. ``"X before"``) to an
     :class:`dbbcal.metrology.interferometer.Iso230_2Result` or its ``to_dict()``.
@@ -582,7 +656,7 @@ def iso230_2_rows(results: Mapping[str, object]) -> tuple[list[str], list[list]]
     cols = {}
     for label, res in results.items():
         cols[label] = res if isinstance(res, Mapping) else res.to_dict()
-    headers = ["figure (um)", *cols]
+    headers = ["figure (µm)", *cols]
     rows = []
     for key, text in _ISO_ROWS:
         rows.append([text] + [f"{1e3 * float(c[key]):.2f}" if key in c else ""

@@ -15,7 +15,6 @@ from __future__ import annotations
 import base64
 import datetime as _dt
 import html
-import io
 import os
 from pathlib import Path
 
@@ -100,9 +99,9 @@ class Report:
             data = path.read_bytes()
             mime = "image/svg+xml" if path.suffix.lower() == ".svg" else "image/png"
         else:
-            buf = io.BytesIO()
-            figure.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-            data, mime = buf.getvalue(), "image/png"
+            from dbbcal.report.figures import figure_png_bytes
+
+            data, mime = figure_png_bytes(figure), "image/png"
         b64 = base64.b64encode(data).decode("ascii")
         alt_text = html.escape(alt or caption or "figure")
         cap = f"<figcaption>{html.escape(caption)}</figcaption>" if caption else ""

@@ -276,18 +276,18 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
     if circles:
         rep.add_heading("Roundness")
         kv = {"circles": len(circles),
-              "mean RE after (um)": f"{1e3 * s['re_mean_after_mm']:.2f}",
-              "std RE after (um)": f"{1e3 * s['re_std_after_mm']:.2f}"}
+              "mean RE after (µm)": f"{1e3 * s['re_mean_after_mm']:.2f}",
+              "std RE after (µm)": f"{1e3 * s['re_std_after_mm']:.2f}"}
         if "re_mean_before_mm" in s:
-            kv.update({"mean RE before (um)": f"{1e3 * s['re_mean_before_mm']:.2f}",
-                       "std RE before (um)": f"{1e3 * s['re_std_before_mm']:.2f}",
+            kv.update({"mean RE before (µm)": f"{1e3 * s['re_mean_before_mm']:.2f}",
+                       "std RE before (µm)": f"{1e3 * s['re_std_before_mm']:.2f}",
                        "improvement of the mean": f"{s['improvement_pct']:.1f} %"})
         rep.add_key_values(kv, caption="Summary (RE = max - min radius about the nominal "
                            "centre; std with ddof = 1)")
         has_before = "re_before_mm" in circles[0]
-        headers = ["circle", "samples", "RE after (um)", "G after (um)"]
+        headers = ["circle", "samples", "RE after (µm)", "G after (µm)"]
         if has_before:
-            headers += ["RE before (um)", "G before (um)", "change of RE"]
+            headers += ["RE before (µm)", "G before (µm)", "change of RE"]
         rows = []
         for c in circles:
             row = [c["name"], c["samples"], f"{1e3 * c['re_after_mm']:.2f}",
@@ -359,8 +359,8 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
                 iso_cols[f"{name} before"] = e["iso230_2_before"]
             if e.get("iso230_2_after"):
                 iso_cols[f"{name} after"] = e["iso230_2_after"]
-        rep.add_table(["axis", "range after (um)", "std after (um)", "range before (um)",
-                       "std before (um)"], rows,
+        rep.add_table(["axis", "range after (µm)", "std after (µm)", "range before (µm)",
+                       "std before (µm)"], rows,
                       caption="Range and std of the deviations (the paper's Table 6 figures)")
         if iso_cols:
             h, r = F.iso230_2_rows(iso_cols)

@@ -1,0 +1,167 @@
+"""The headline and the overview pages of the calibration report: render the headline of
+:func:`dbbcal.workflow.headline.headline`, the roundness maps of the set-ups, the parameter
+table, the identifiability summary and the workspace map of the predicted change."""
+
+from __future__ import annotations
+
+import html
+import math
+
+import numpy as np
+
+__all__ = ["add_headline", "add_overview", "headline_kv", "parameter_table_rows"]
+
+
+def _um(v, digits: int = 1) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{1e3 * v:.{digits}f}"
+
+
+def _pct(b, a) -> str:
+    if b is None or a is None or b == 0:
+        return "-"
+    return f"{100.0 * (a - b) / b:+.1f} %"
+
+
+def headline_kv(rms: dict, ident: dict) -> dict:
+    """Residual RMS and identifiability lines of the headline."""
+    n_ident = len(ident.get("identifiable", []))
+    n_all = n_ident + len(ident.get("unidentifiable", []))
+    return {"residual RMS before -> after, in-sample (µm)":
+            f"{_um(rms.get('before'), 2)} -> {_um(rms.get('after'), 2)}",
+            "identifiable parameters": f"{n_ident} of {n_all} considered"}
+
+
+def add_headline(rep, head: dict, kv: dict, warnings: list[str]) -> None:
+    """The first section: warnings, what got worse, G and RE per direction, held-out
+    figures (or the statement that there are none), hysteresis, re-centring."""
+    rep.add_heading("Headline")
+    for w in warnings:
+        rep.add_html(f"<p class='warning'><strong>Warning:</strong> {html.escape(w)}</p>")
+    worse = head["worse_first"]
+    if worse:
+        items = "".join(f"<li>{html.escape(w)}</li>" for w in worse)
+        rep.add_html(f"<div class='warning'><strong>What got worse</strong><ul>{items}</ul>"
+                     "</div>")
+    else:
+        rep.add_paragraph("Nothing got worse: G, RE and H decrease on every circle and "
+                          "set-up (predicted).")
+    rows = []
+    blocks = [*head["by_direction"].items(), ("all", head["all"])]
+    if head.get("held_out"):
+        blocks.append(("held out only", head["held_out"]))
+    for label, b in blocks:
+        rows.append([label.upper() if label in ("ccw", "cw") else label, b["circles"],
+                     _um(b["G_mean_before_mm"]), _um(b["G_mean_after_mm"]),
+                     _pct(b["G_mean_before_mm"], b["G_mean_after_mm"]),
+                     f"{len(b['G_worse'])} of {b['circles']}",
+                     _um(b["RE_mean_before_mm"]), _um(b["RE_mean_after_mm"]),
+                     _pct(b["RE_mean_before_mm"], b["RE_mean_after_mm"]),
+                     f"{len(b['RE_worse'])} of {b['circles']}",
+                     _um(b["recentring_share_of_RE_change_mm"])])
+    rep.add_table(["circles", "count", "mean G before (µm)", "mean G after (µm)", "G change",
+                   "G worse", "mean RE before (µm)", "mean RE after (µm)", "RE change",
+                   "RE worse", "re-centring part of the RE drop (µm)"], rows,
+                  caption="ISO 230-4 circular deviation G (least-squares centre) and the "
+                  "paper's RE (nominal centre), per direction. Before: measured; after: "
+                  f"{head['after_source']}")
+    if not head.get("held_out"):
+        rep.add_html("<p class='warning'><strong>No held-out figures.</strong> Every "
+                     "'after' above is an in-sample prediction: the model was fitted to "
+                     "these very circles, so it flatters. Cross-validated figures (each "
+                     "circle predicted by a model fitted without it) replace them where "
+                     "the calibration supplies them; a re-measurement (dbbcal compensate, "
+                     "dbbcal verify) is the real test.</p>")
+    kv = dict(kv)
+    if head.get("H_mean_before_mm") is not None:
+        kv["mean hysteresis H before -> after (µm)"] = (
+            f"{_um(head['H_mean_before_mm'])} -> {_um(head['H_mean_after_mm'])}")
+    rep.add_key_values(kv)
+    rep.add_paragraph(
+        "RE = max - min radius about the nominal centre (the paper's figure, which includes "
+        "the eccentricity of a centre-ball set-up error); G = ISO 230-4 circular deviation "
+        "about the least-squares centre. The re-centring part of the RE drop is "
+        "(RE - G) before minus (RE - G) after, averaged: the share of the RE gain that the "
+        "identified centre ball alone gives, not the robot model. The 'after' circles are "
+        "predictions of a re-measurement with compensated joint commands on the circle "
+        "about the identified centre ball (bar length plus the residual after).")
+
+
+def parameter_table_rows(pt: dict) -> tuple[list[str], list[list[str]]]:
+    """Rows of the parameter table: values in mm or deg, the change and its standard
+    error in µm or deg, and whether the change is significant (|change| > 2 standard
+    errors) or the parameter was held."""
+    headers = ["parameter", "unit", "nominal", "identified", "change", "standard error",
+               "change unit", "status"]
+    rows = []
+    for i, name in enumerate(pt["names"]):
+        is_len = pt["is_length"][i]
+        k_val = 1.0 if is_len else 180.0 / math.pi
+        k_chg = 1e3 if is_len else 180.0 / math.pi
+        nom, ide = float(pt["nominal"][i]), float(pt["identified"][i])
+        sd = pt["std"][i]
+        change = (ide - nom) * k_chg
+        if not pt["identifiable"][i]:
+            status = "held at nominal"
+        elif sd is None:
+            status = "fitted, no standard error"
+        else:
+            status = ("significant" if abs(ide - nom) > 2 * sd
+                      else "not significant (|change| <= 2 s.e.)")
+        rows.append([name, "mm" if is_len else "deg", f"{nom * k_val:.6f}", f"{ide * k_val:.6f}",
+                     f"{change:+.4g}", "" if sd is None else f"{sd * k_chg:.3g}",
+                     "µm" if is_len else "deg", status])
+    return headers, rows
+
+
+def add_overview(rep, result, campaign, setups, ident: dict, figdir, written: dict,
+                 safe) -> None:
+    """Overview: the maps, the parameter table, identifiability and the workspace map."""
+    from dbbcal.report import figures as F
+    from dbbcal.report.calibration_report import _identifiability_section
+    from dbbcal.report.setup_figures import outcome_bars, workspace_figure
+    from dbbcal.workflow.outcomes import param_table
+    from dbbcal.workflow.workspace import workspace_change
+
+    rep.add_heading("Overview")
+    names = [s.name for s in setups]
+    cents = np.array([s.runs[0].centre_mm for s in setups])
+    for key, label, get_b, get_a in (
+            ("G", "circular deviation G (ISO 230-4)", lambda o: o.g_before_mm,
+             lambda o: o.g_after_mm),
+            ("RE", "roundness error RE (paper)", lambda o: o.re_before_mm,
+             lambda o: o.re_after_mm)):
+        gb = [float(np.mean([get_b(o) for o in s.runs])) for s in setups]
+        ga = [float(np.mean([get_a(o) for o in s.runs])) for s in setups]
+        if len(setups) >= 2:
+            fig = F.roundness_map(cents, gb, ga, names, quantity=label,
+                                  title=f"{label} per set-up (mean of its runs), µm: "
+                                  "measured before, predicted after, one colour scale")
+            written[f"map_{key}"] = F.save_figure(fig, figdir / f"map_{key}.png", force=True)
+            rep.add_figure(written[f"map_{key}"], caption=f"{key} over the working plane")
+        else:
+            fig = outcome_bars(names, gb, ga, label, f"{label} per set-up")
+            written[f"bars_{key}"] = F.save_figure(fig, figdir / f"bars_{key}.png", force=True)
+            rep.add_figure(written[f"bars_{key}"], caption=f"{key} per set-up")
+    headers, rows = parameter_table_rows(param_table(result))
+    rep.add_table(headers, rows, caption="Parameters: nominal and identified (mm, deg), the "
+                  "change and its standard error (covariance scaled by the residual "
+                  "variance); an identified value estimates the combination its parameter "
+                  "stands for")
+    try:
+        ws = workspace_change(campaign, result.calibrated)
+    except Exception as exc:  # the map is an aid: a failed IK grid must not stop the report
+        from dbbcal.errors import DbbcalError
+
+        if not isinstance(exc, DbbcalError):
+            raise
+        ws = None
+        rep.add_paragraph(f"No workspace map: {exc}")
+    if ws is not None and np.isfinite(ws.magnitude_mm).any():
+        fig = workspace_figure(ws)
+        written["workspace_change"] = F.save_figure(fig, figdir / "workspace_change.png",
+                                                    force=True)
+        rep.add_figure(written["workspace_change"], caption=(
+            "Predicted change: where the calibrated model puts the tool minus where the "
+            "nominal model does, at the nominal joints of each grid point (blank: out of "
+            "reach). Right: with the mean change removed; a ball bar sees only this part."))
+    _identifiability_section(rep, ident, campaign.robot, figdir, written)

@@ -1,0 +1,129 @@
+"""Figures of the set-up pages and the overview: the CCW/CW polar pair on a fixed scale,
+per set-up bars, and the workspace map of the predicted change. Functions of given
+results only (they draw, they compute nothing but the drawing)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from dbbcal.report.figures import AFTER_COLOUR, BEFORE_COLOUR, _new_figure, styled
+
+__all__ = [
+    "DIRECTION_COLOURS",
+    "SetupPolarRenderer",
+    "outcome_bars",
+    "setup_polar_figure",
+    "workspace_figure",
+]
+
+DIRECTION_COLOURS = {"ccw": "#1f5fa8", "cw": "#d0641c"}
+"""CCW blue, CW orange on every page."""
+
+
+def _um(v_mm) -> str:
+    return "-" if v_mm is None else f"{1e3 * v_mm:.1f}"
+
+
+def _panels(setup, after_label: str):
+    from dbbcal.metrology.polar_plot import PolarTrace
+
+    runs = sorted(setup.runs, key=lambda o: o.direction != "ccw")
+
+    def traces(after: bool):
+        out = []
+        for o in runs:
+            fig = o.after if after else o.before
+            r = o.radius_after_mm if after else o.radius_before_mm
+            out.append(PolarTrace(o.angle_rad, r, f"{o.direction.upper()}: RE {_um(fig.re_mm)} "
+                                  f"µm, G {_um(fig.G_mm)} µm"))
+        return out
+
+    colours = [DIRECTION_COLOURS.get(o.direction, "0.3") for o in runs]
+    return [("before (measured)", traces(False)), (after_label, traces(True))], colours
+
+
+def setup_polar_figure(setup, nominal_radius_mm: float, limits_um: tuple[float, float],
+                       after_label: str = "after (predicted)"):
+    """Two polar panels, before (measured) and after (predicted), each with the CCW and
+    CW runs of ``setup`` (a :class:`~dbbcal.workflow.outcomes.SetupOutcome`) overlaid on the
+    same fixed radial scale ``limits_um``; legend entries give RE and G per run."""
+    from dbbcal.metrology.polar_plot import polar_deviation_figure
+
+    panels, colours = _panels(setup, after_label)
+    return polar_deviation_figure(panels, nominal_radius_mm, limits_um=limits_um,
+                                  label_figures=False, colours=colours, width_in=9.0,
+                                  source=f"set-up {setup.name}")
+
+
+class SetupPolarRenderer:
+    """Draws the polar pair of many set-ups on one fixed scale, reusing one figure (the
+    axes, rings and labels are the same on every page; only the traces change)."""
+
+    def __init__(self, nominal_radius_mm: float, limits_um: tuple[float, float]) -> None:
+        self.nominal_radius_mm = float(nominal_radius_mm)
+        self.limits_um = limits_um
+        self._fig = None
+        self._colours = None
+
+    def png(self, setup, after_label: str) -> bytes:
+        """The set-up's figure as PNG bytes (:func:`~dbbcal.report.figures.figure_png_bytes`)."""
+        from dbbcal.metrology.polar_plot import update_polar_figure
+        from dbbcal.report.figures import figure_png_bytes
+
+        panels, colours = _panels(setup, after_label)
+        if (self._fig is None or colours != self._colours
+                or not update_polar_figure(self._fig, panels, self.nominal_radius_mm)):
+            self._fig = setup_polar_figure(setup, self.nominal_radius_mm, self.limits_um,
+                                           after_label)
+            self._colours = colours
+        return figure_png_bytes(self._fig, line_colours=list(DIRECTION_COLOURS.values()))
+
+
+@styled
+def workspace_figure(ws):
+    """The predicted change over the workspace (a
+    :class:`~dbbcal.workflow.workspace.WorkspaceChange`): its length and, beside it, its
+    length with the mean change over the grid removed (a rigid shift that no ball-bar
+    reading sees), both in µm, with the circle centres marked."""
+    mag = ws.magnitude_mm * 1e3
+    ch = ws.change_mm
+    mean = np.nanmean(ch.reshape(-1, 3), axis=0)
+    rel = np.linalg.norm(ch - mean, axis=-1) * 1e3
+    fig = _new_figure(9.5, 4.2)
+    axes = fig.subplots(1, 2)
+    for ax, vals, title in ((axes[0], mag, "change |FK_cal - FK_nom| (µm)"),
+                            (axes[1], rel, "change minus its mean "
+                             f"({', '.join(f'{1e3 * v:+.0f}' for v in mean)} µm)")):
+        cs = ax.contourf(ws.u_mm, ws.v_mm, vals, levels=12, cmap="viridis")
+        fig.colorbar(cs, ax=ax, label="µm", shrink=0.9)
+        ax.plot(ws.centres_mm[:, 0], ws.centres_mm[:, 1], "o", ms=3, mfc="white",
+                mec="black", mew=0.6)
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel(f"{ws.axes[0]} (mm)")
+        ax.set_ylabel(f"{ws.axes[1]} (mm)")
+        ax.set_title(title)
+    fig.suptitle(f"Predicted change of the tool position at {ws.axes[0]}{ws.axes[1]}-plane "
+                 f"height {ws.height_mm:g} mm (dots: circle centres)")
+    return fig
+
+
+@styled
+def outcome_bars(names: Sequence[str], before_mm, after_mm, quantity: str, title: str):
+    """Per set-up bars of a figure before/after (µm)."""
+    n = len(names)
+    fig = _new_figure(9.5, 3.4)
+    ax = fig.subplots()
+    x = np.arange(n)
+    b = np.asarray(before_mm, float) * 1e3
+    a = np.asarray(after_mm, float) * 1e3
+    ax.bar(x - 0.2, b, 0.4, color=BEFORE_COLOUR, label=f"before, mean {b.mean():.1f} µm")
+    ax.bar(x + 0.2, a, 0.4, color=AFTER_COLOUR, label=f"after, mean {a.mean():.1f} µm")
+    ax.set_xticks(x, list(names), rotation=90 if n > 12 else 0)
+    ax.set_ylabel(f"{quantity} (µm)")
+    ax.set_title(title)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25 if n > 12 else -0.12), ncol=2,
+              frameon=False)
+    return fig

@@ -1,0 +1,462 @@
+"""Per-circle and per-set-up outcomes of a calibration: every figure the report shows,
+computed here so that the report only renders them.
+
+What "before" and "after" mean:
+
+* **residuals**: measured minus predicted readings, mm; *before* with the nominal robot
+  and the nominal set-up (centre balls as written in the campaign), *after* with the
+  calibrated robot and the identified set-up;
+* **per-circle profiles**: *before* is the measured profile (bar length + reading, or the
+  measured position, about the nominal centre); *after* is the profile **predicted** for a
+  re-measurement with compensated joint commands on the circle about the identified centre
+  ball: the bar length plus what the model could not explain (the residual after). For
+  position data it is ``commanded point + residual after`` about the nominal centre.
+* **held out**: where a cross-validation supplies, for a circle, the residuals predicted
+  by the model of the fold that did *not* use that circle (:class:`HeldOutPrediction`),
+  the 'after' profile is built from those instead, and ``after_source`` says so. Without
+  one it is the in-sample prediction (the model saw that circle), labelled as such.
+
+Figures per run (:class:`RunFigures`): RE = max - min radius about the nominal centre (the
+paper's figure, it includes the eccentricity of a centre-ball set-up error); ISO 230-4 G
+about the least-squares centre (eccentricity removed); F_max / F_min = radial deviation
+extremes about the nominal centre; per set-up (CCW + CW) the hysteresis H.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "CircleOutcome",
+    "HeldOutPrediction",
+    "LineFigures",
+    "RunFigures",
+    "SetupOutcome",
+    "circle_outcomes",
+    "convergence_series",
+    "group_setups",
+    "held_out_predictions",
+    "identified_setup",
+    "line_figures",
+    "param_table",
+    "run_figures",
+]
+
+AFTER_IN_SAMPLE = "predicted, in-sample (the model was fitted to this circle)"
+
+
+@dataclass(frozen=True)
+class HeldOutPrediction:
+    """A cross-validated 'after' for one circle.
+
+    ``residual_mm`` (rows,) are the circle's residuals (measured minus predicted, mm,
+    unweighted, the block layout of the observation model) under the robot identified by
+    the fold ``fold`` that held this circle out (its own set-up, e.g. the centre ball,
+    re-fitted with that robot held fixed).
+    """
+
+    residual_mm: np.ndarray
+    fold: str = ""
+
+
+def held_out_predictions(result) -> dict[str, HeldOutPrediction]:
+    """The held-out predictions a calibration result carries: its ``held_out`` attribute
+    (``{circle name: HeldOutPrediction}``, or name -> residual array); {} when it has none."""
+    raw = getattr(result, "held_out", None) or {}
+    out = {}
+    for name, v in dict(raw).items():
+        out[str(name)] = (v if isinstance(v, HeldOutPrediction)
+                          else HeldOutPrediction(np.asarray(v, dtype=float)))
+    return out
+
+
+@dataclass(frozen=True)
+class RunFigures:
+    """Figures of one run's profile (mm): paper RE, ISO 230-4 G (LSC centre), F_max, F_min,
+    and the diagnostics (:class:`~dbbcal.metrology.diagnostics.CircleDiagnostics`)."""
+
+    re_mm: float
+    G_mm: float
+    F_max_mm: float
+    F_min_mm: float
+    diagnostics: object = None
+
+    def to_json_dict(self) -> dict:
+        return {"re_mm": self.re_mm, "G_mm": self.G_mm, "F_max_mm": self.F_max_mm,
+                "F_min_mm": self.F_min_mm,
+                "diagnostics": None if self.diagnostics is None
+                else self.diagnostics.to_dict()}
+
+
+def run_figures(angle_rad, radius_mm, nominal_radius_mm: float, joints_deg=None
+                ) -> RunFigures:
+    """RE, G, F and diagnostics of one profile (time order), mm."""
+    from dbbcal.metrology.circle import lsc
+    from dbbcal.metrology.diagnostics import diagnose
+    from dbbcal.metrology.iso230_4 import radial_deviation
+
+    t = np.asarray(angle_rad, float)
+    r = np.asarray(radius_mm, float)
+    fmax, fmin = radial_deviation(r, nominal_radius_mm)
+    try:
+        diag = diagnose(t, r, nominal_radius_mm, joints_deg=joints_deg)
+    except Exception as exc:  # too few samples for the orders: figures without diagnostics
+        from dbbcal.errors import InputError
+
+        if not isinstance(exc, InputError):
+            raise
+        diag = None
+    return RunFigures(float(r.max() - r.min()), float(lsc(t, r).roundness_mm), fmax, fmin,
+                      diag)
+
+
+@dataclass
+class CircleOutcome:
+    """Before/after of one circle test (mm, rad).
+
+    ``residual_before_mm`` / ``residual_after_mm`` are the (rows,) residuals of its block
+    (component-major for position data); ``radius_*_mm`` the (N,) profiles about the
+    nominal centre, time order; ``before`` / ``after`` their figures; ``after_source`` what
+    the 'after' is (in-sample prediction or the held-out fold).
+    """
+
+    name: str
+    kind: str
+    centre_mm: np.ndarray
+    angle_rad: np.ndarray
+    radius_before_mm: np.ndarray
+    radius_after_mm: np.ndarray
+    residual_before_mm: np.ndarray
+    residual_after_mm: np.ndarray
+    identified_centre_mm: np.ndarray | None
+    before: RunFigures
+    after: RunFigures
+    direction: str = "ccw"
+    after_source: str = AFTER_IN_SAMPLE
+    held_out: bool = False
+    residual_after_in_sample_mm: np.ndarray | None = None
+
+    @property
+    def re_before_mm(self) -> float:
+        return self.before.re_mm
+
+    @property
+    def re_after_mm(self) -> float:
+        return self.after.re_mm
+
+    @property
+    def g_before_mm(self) -> float:
+        return self.before.G_mm
+
+    @property
+    def g_after_mm(self) -> float:
+        return self.after.G_mm
+
+    @property
+    def residual_rms_before_mm(self) -> float:
+        return _rms(self.residual_before_mm)
+
+    @property
+    def residual_rms_after_mm(self) -> float:
+        return _rms(self.residual_after_mm)
+
+
+@dataclass
+class SetupOutcome:
+    """The runs of one set-up (centre ball, plane, tool orientation): usually a CCW and a
+    CW circle. ``H_*_mm`` is the ISO 230-4 hysteresis of the pair (None without both
+    directions); ``conditions`` the test conditions (label -> text)."""
+
+    name: str
+    runs: list[CircleOutcome]
+    H_before_mm: float | None = None
+    H_after_mm: float | None = None
+    conditions: dict[str, str] = field(default_factory=dict)
+
+    def run(self, direction: str) -> CircleOutcome | None:
+        for o in self.runs:
+            if o.direction == direction:
+                return o
+        return None
+
+
+def _rms(v) -> float:
+    v = np.asarray(v, float)
+    return float(np.sqrt(np.mean(v**2))) if v.size else 0.0
+
+
+def identified_setup(result) -> tuple[dict[str, np.ndarray], float]:
+    """Identified set-up of a CalibrationResult: ``{set-up: centre (3,) or zero (1,)}``
+    and the bar-length offset (0 if not fitted)."""
+    out: dict[str, np.ndarray] = dict(result.centres_mm())
+    offset = 0.0
+    for n, v in zip(result.nuisance_names, result.nuisance_values, strict=True):
+        if n.endswith(":zero"):
+            out[n[: -len(":zero")]] = np.array([float(v)])
+        elif n == "bar_length_offset":
+            offset = float(v)
+    return out, offset
+
+
+def param_table(result) -> dict:
+    """Parameter table data of a CalibrationResult: names, nominal, identified, std,
+    identifiable (fitted), is_length."""
+    robot = result.nominal
+    return {"names": list(result.param_names),
+            "nominal": np.asarray(result.nominal_values, float),
+            "identified": np.asarray(result.identified_values, float),
+            "std": [None if not np.isfinite(v) else float(v) for v in result.std],
+            "identifiable": np.asarray(result.fitted, bool),
+            "is_length": [bool(robot.is_length[robot.param_index[n]])
+                          for n in result.param_names]}
+
+
+def convergence_series(result) -> tuple[list[float], list[bool]]:
+    """||S|| at the start, at the start of every iteration and at the end, with the
+    acceptance flags (the paper's method) or one point per Jacobian evaluation (LM), from a
+    :class:`~dbbcal.calibration.identify.CalibrationResult` (unit weights: ||S|| in mm)."""
+    recs = list(result.iterations)
+    norms = [float(r.residual_norm) for r in recs]
+    flags = [bool(r.accepted) for r in recs]
+    # the starting point (LM records its first Jacobian after the first step); with unit
+    # weights ||S|| = RMS * sqrt(m)
+    start = float(result.residual_rms_before_mm) * math.sqrt(max(result.residuals_after.size, 1))
+    if not norms or abs(norms[0] - start) > 1e-9 * max(1.0, start):
+        norms.insert(0, start)
+        flags.insert(0, True)
+    final = float(np.linalg.norm(result.residuals_after))
+    if result.method == "paper" and recs and recs[-1].accepted:
+        final = float(recs[-1].residual_norm_after)
+    if not norms or abs(norms[-1] - final) > 1e-12 * max(1.0, final):
+        norms.append(final)
+        flags.append(True)
+    return norms, flags
+
+
+def _after_profile(c, L: float, e: np.ndarray, cmd: np.ndarray, plane_axes) -> np.ndarray:
+    if c.kind == "dbb":
+        # compensated commands on the circle about the identified centre ball: the bar
+        # then reads what the calibrated model could not explain
+        return L + e
+    iu, iv, _ = plane_axes(c.plane)
+    nc = 2 if c.kind == "xy" else 3
+    p_after = cmd.copy()
+    p_after[:, :nc] += e.reshape(nc, -1).T
+    d = p_after - c.centre_mm
+    return np.hypot(d[:, iu], d[:, iv])
+
+
+def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.ndarray],
+                    bar_offset_mm: float = 0.0,
+                    held_out: Mapping[str, HeldOutPrediction] | None = None,
+                    ) -> tuple[list[CircleOutcome], np.ndarray, np.ndarray]:
+    """Per-circle outcomes and all residuals (before, after), from the models.
+
+    Parameters
+    ----------
+    campaign:
+        The (resolved or not) :class:`~dbbcal.calibration.campaign.Campaign`; its robot is
+        the nominal model.
+    calibrated_model:
+        The calibrated :class:`~dbbcal.RobotModel` (same parameter layout).
+    nuisance_after:
+        ``{set-up name: identified nuisance}``: centre ball (3,) mm for DBB circles, the
+        reading zero (1,) mm for interferometer lines; missing entries keep the nominal.
+    bar_offset_mm:
+        Identified bar-length offset (0 when not fitted).
+    held_out:
+        Optional ``{circle name: HeldOutPrediction}``: the 'after' of those circles comes
+        from the fold that held them out.
+
+    Returns
+    -------
+    (outcomes, residual_before (m,), residual_after (m,)): residuals in mm, unweighted,
+    in-sample (the held-out residuals are in the outcomes only).
+    """
+    from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign
+    from dbbcal.errors import InputError
+    from dbbcal.metrology.circle_io import plane_axes
+
+    held_out = dict(held_out or {})
+    camp = campaign.resolved()
+    nominal = camp.robot
+    blocks = blocks_from_campaign(camp)
+    cols = np.arange(len(nominal.params))
+    obs = ObservationModel(nominal, blocks, columns=cols, bar_offset=bar_offset_mm != 0.0)
+    nuis_after = obs.nuisance0.copy()
+    pos = 0
+    for b in obs.blocks:
+        k = len(b.nuisance_names())
+        if b.name in nuisance_after and k:
+            nuis_after[pos:pos + k] = np.asarray(nuisance_after[b.name], float).reshape(k)
+        pos += k
+    if obs.bar_offset:
+        nuis_after[-1] = bar_offset_mm
+    r_before = obs.residuals(nominal.params, obs.nuisance0) / obs.weights
+    r_after = obs.residuals(np.asarray(calibrated_model.params), nuis_after) / obs.weights
+    rb_by = obs.block_residuals(r_before)
+    ra_by = obs.block_residuals(r_after)
+    nuis_by = obs.nuisance_of(nuis_after)
+    L = camp.bar_length_mm
+    unknown = sorted(set(held_out) - {c.name for c in camp.circles})
+    if unknown:
+        raise InputError(f"held-out predictions for circles not in the campaign: "
+                         f"{', '.join(unknown)}")
+    outcomes = []
+    for c in camp.circles:
+        t, radius_before = c.data.profile(nominal_length_mm=L, centre_mm=c.centre_mm,
+                                          plane=c.plane)
+        cmd = c.commanded_points(L)
+        e_in = ra_by[c.name]
+        e, source, is_held = e_in, AFTER_IN_SAMPLE, False
+        if c.name in held_out:
+            h = held_out[c.name]
+            e = np.asarray(h.residual_mm, float).reshape(-1)
+            if e.shape != e_in.shape:
+                raise InputError(f"held-out prediction of circle {c.name!r}: {e.size} "
+                                 f"residuals for a block of {e_in.size} rows")
+            source = "predicted, held out" + (f" (fold {h.fold})" if h.fold else "")
+            is_held = True
+        radius_after = _after_profile(c, L, e, cmd, plane_axes)
+        ident_centre = (np.asarray(nuis_by.get(c.name, c.centre_mm), float)
+                        if c.kind == "dbb" else None)
+        q = None if c.joints_rad is None else np.degrees(c.joints_rad)
+        outcomes.append(CircleOutcome(
+            c.name, c.kind, np.asarray(c.centre_mm, float), t, radius_before, radius_after,
+            rb_by[c.name], e, ident_centre,
+            before=run_figures(t, radius_before, L, q),
+            after=run_figures(t, radius_after, L, q),
+            direction=getattr(c, "direction", "ccw") or "ccw",
+            after_source=source, held_out=is_held,
+            residual_after_in_sample_mm=e_in))
+    return outcomes, r_before, r_after
+
+
+_DIR_SUFFIX = re.compile(r"[-_ .]?(ccw|cw)$", re.IGNORECASE)
+
+
+def _setup_key(c) -> tuple:
+    name = getattr(c, "setup", None)
+    if name:
+        return ("setup", str(name))
+    return ("geometry", tuple(np.round(np.asarray(c.centre_mm, float), 6)),
+            getattr(c, "plane", "xy"),
+            tuple(np.round(np.asarray(getattr(c, "tool_rpy_deg", (0, 0, 0)), float), 6)))
+
+
+def _setup_name(circles) -> str:
+    s = getattr(circles[0], "setup", None)
+    if s:
+        return str(s)
+    stems = {_DIR_SUFFIX.sub("", c.name) for c in circles}
+    if len(stems) == 1 and next(iter(stems)):
+        return next(iter(stems))
+    return " / ".join(c.name for c in circles)
+
+
+def _conditions(campaign, circles) -> dict[str, str]:
+    """The test conditions of a set-up as label -> text (only what the data say)."""
+    from dbbcal.metrology.circle_io import arc_coverage_deg
+
+    c0 = circles[0]
+    L = float(campaign.bar_length_mm)
+    out = {"set-up": _setup_name(circles),
+           "runs": ", ".join(f"{c.name} ({getattr(c, 'direction', '?').upper()})"
+                             for c in circles),
+           "bar length": f"{L:g} mm",
+           "radius": f"{L:g} mm (bar length)" if c0.kind == "dbb" else f"{L:g} mm",
+           "centre ball": ", ".join(f"{v:g}" for v in c0.centre_mm) + " mm (base frame)",
+           "plane": getattr(c0, "plane", "xy"),
+           "tool orientation": "rpy " + ", ".join(f"{v:g}" for v in c0.tool_rpy_deg)
+           + " deg"}
+    starts, arcs, samples, feeds = [], [], [], []
+    for c in circles:
+        a = np.asarray(c.data.angle_deg, float)
+        starts.append(f"{a[0] % 360.0:.1f} deg")
+        arcs.append(f"{arc_coverage_deg(a):.1f} deg")
+        samples.append(str(a.size))
+        tt = c.data.time_s
+        if tt is not None and tt.size > 1 and tt[-1] > tt[0]:
+            travel = float(np.abs(np.diff(np.unwrap(np.radians(a)))).sum())  # rad
+            feeds.append(f"{travel * L / (tt[-1] - tt[0]):.1f} mm/s")
+    out["start angle"] = " / ".join(starts)
+    out["arc"] = " / ".join(arcs)
+    out["samples"] = " / ".join(samples)
+    if feeds:
+        out["mean feed (from time_s)"] = " / ".join(feeds)
+    out["joints"] = " / ".join(sorted({getattr(c, "joints_source", "") or "?"
+                                       for c in circles}))
+    for c in circles:
+        meta = c.data.meta
+        for key, text in (getattr(meta, "conditions", None) or {}).items():
+            label = key.replace("_", " ")
+            prev = out.get(label)
+            out[label] = text if prev in (None, text) else f"{prev} / {text}"
+    return out
+
+
+def group_setups(campaign, outcomes: list[CircleOutcome]) -> list[SetupOutcome]:
+    """Group the circle outcomes by set-up (the circle's ``setup`` name if it has one,
+    else the same centre ball, plane and tool orientation), in campaign order, with the
+    hysteresis H of each CCW/CW pair before and after."""
+    from dbbcal.metrology.iso230_4 import circular_hysteresis
+
+    by_name = {o.name: o for o in outcomes}
+    groups: dict[tuple, list] = {}
+    for c in campaign.circles:
+        if c.name in by_name:
+            groups.setdefault(_setup_key(c), []).append(c)
+    out = []
+    for circles in groups.values():
+        runs = [by_name[c.name] for c in circles]
+        ccw = next((o for o in runs if o.direction == "ccw"), None)
+        cw = next((o for o in runs if o.direction == "cw"), None)
+        hb = ha = None
+        if ccw is not None and cw is not None:
+            hb = circular_hysteresis(cw.angle_rad, cw.radius_before_mm, ccw.angle_rad,
+                                     ccw.radius_before_mm)
+            ha = circular_hysteresis(cw.angle_rad, cw.radius_after_mm, ccw.angle_rad,
+                                     ccw.radius_after_mm)
+        out.append(SetupOutcome(_setup_name(circles), runs, hb, ha,
+                                _conditions(campaign, circles)))
+    return out
+
+
+@dataclass
+class LineFigures:
+    """Figures of one measured interferometer line (mm): the paper's range and std (ddof
+    = 1) of every reading, the ISO 230-2 result (None with the reason when the data do not
+    allow it), and the data for the figure."""
+
+    name: str
+    range_mm: float
+    std_mm: float
+    iso230_2: object | None
+    iso_note: str
+    data: object
+
+
+def line_figures(campaign) -> list[LineFigures]:
+    """:class:`LineFigures` of every line of ``campaign`` (measured data only)."""
+    import warnings
+
+    from dbbcal.errors import InputError
+    from dbbcal.metrology.interferometer import iso230_2, paper_range_std
+
+    out = []
+    for ln in campaign.lines:
+        rng_mm, std_mm = paper_range_std(ln.data)
+        iso, note = None, ""
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                iso = iso230_2(ln.data)
+        except InputError as exc:
+            note = str(exc)
+        out.append(LineFigures(ln.name, rng_mm, std_mm, iso, note, ln.data))
+    return out
