@@ -30,7 +30,8 @@ def test_xy_model_puts_true_path_on_commanded_circle(epson, paper_base):
     xy = campaign_from(paper_base, epson, "xy")
     rng = np.random.default_rng(21)
     true = epson.perturbed({n: rng.normal() * 0.02 for n in _span(epson, xy)})
-    res = calibrate_campaign(campaign_from(paper_base, true, "xy"), method="lm")
+    res = calibrate_campaign(campaign_from(paper_base, true, "xy"), method="lm",
+                             rule="columns")
     q_nom = np.vstack([c.joints_rad for c in paper_base.circles])
     comp = compensate_program(epson, res.calibrated, q_nom)
     assert comp.ok.all() and not comp.failures
@@ -50,7 +51,7 @@ def test_dbb_model_makes_readings_constant(epson, paper_base):
     offs = rng.normal(size=(30, 3)) * 0.1
     offs[:, 2] = 0.0
     camp = campaign_from(paper_base, true, "dbb", centre_offsets_mm=offs)
-    res = calibrate_campaign(camp, method="lm")
+    res = calibrate_campaign(camp, method="lm", rule="columns")
     centres = res.centres_mm()
     rpy = np.radians(PAPER_TOOL_RPY_DEG)
     L = paper_base.bar_length_mm

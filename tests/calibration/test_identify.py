@@ -69,7 +69,8 @@ def test_lm_xy_in_identifiable_span(epson, paper_base):
         epson, blocks_from_campaign(campaign_from(paper_base, epson, "xy"))))
     rng = np.random.default_rng(11)
     true = epson.perturbed({n: rng.normal() * 0.01 for n in ident.identifiable})
-    res = calibrate_campaign(campaign_from(paper_base, true, "xy"), method="lm")
+    res = calibrate_campaign(campaign_from(paper_base, true, "xy"), method="lm",
+                             rule="columns")
     assert res.residual_rms_after_mm < 1e-9
     assert np.abs(res.calibrated.params - true.params).max() < 1e-8
     assert set(res.held) == set(ident.unidentifiable)
@@ -91,7 +92,7 @@ def test_dbb_held_out_circles(epson, paper_base, dbb_span, method):
     offs = rng.normal(size=(30, 3)) * 0.05
     offs[:, 2] = 0.0
     camp = campaign_from(paper_base, true, "dbb", centre_offsets_mm=offs)
-    opts = {} if method == "lm" else {"reselect": False}
+    opts = {"rule": "columns"} if method == "lm" else {"reselect": False}
     res = calibrate_campaign(camp, method=method, **opts)
     assert res.residual_rms_after_mm < 1e-9
     cen = res.centres_mm()
@@ -113,7 +114,7 @@ def test_dbb_centre_height_floor(epson, paper_base, dbb_span):
     offs = np.zeros((30, 3))
     offs[:, 2] = dz
     camp = campaign_from(paper_base, true, "dbb", centre_offsets_mm=offs)
-    res = calibrate_campaign(camp, method="lm")
+    res = calibrate_campaign(camp, method="lm", rule="columns")
     L = paper_base.bar_length_mm
     floor = np.sqrt(L * L + dz * dz) - L                 # per circle, mm
     assert res.converged and np.isfinite(res.residual_rms_after_mm)
@@ -134,7 +135,7 @@ def test_dbb_unobservable_kinematic_floor(epson, paper_base, dbb_span):
     a second-order trace; LM converges, reports it, and stays near the truth."""
     true = _dbb_true(epson, dbb_span).perturbed({"d1": 0.8, "alpha1": 1e-3})
     camp = campaign_from(paper_base, true, "dbb")
-    res = calibrate_campaign(camp, method="lm")
+    res = calibrate_campaign(camp, method="lm", rule="columns")
     dz = true.fk_positions(np.vstack([c.joints_rad for c in camp.circles]))[:, 2] - 120.0
     trace = dz ** 2 / (2 * paper_base.bar_length_mm)
     assert res.converged and res.residual_rms_after_mm <= res.residual_rms_before_mm
@@ -173,8 +174,9 @@ def test_robust_loss_and_bounds(epson, paper_base, dbb_span):
     camp = campaign_from(paper_base, true, "dbb")
     dev = camp.circles[3].data.deviation_mm
     dev[5] += 0.5                                        # one wild reading
-    plain = calibrate_campaign(camp, method="lm")
-    robust = calibrate_campaign(camp, method="lm", loss="soft_l1", f_scale=1e-4)
+    plain = calibrate_campaign(camp, method="lm", rule="columns")
+    robust = calibrate_campaign(camp, method="lm", loss="soft_l1", f_scale=1e-4,
+                                rule="columns")
     err = lambda r: np.abs(r.calibrated.params - true.params).max()  # noqa: E731
     assert err(robust) < 0.1 * err(plain)
     name = dbb_span.identifiable[0]
@@ -221,7 +223,7 @@ def test_standard_errors_are_honest(epson, paper_base, dbb_span):
     for t in range(trials):
         camp = campaign_from(paper_base, true, "dbb", noise_mm=noise,
                              rng=np.random.default_rng(10_000 + t))
-        res = calibrate_campaign(camp, method="lm")
+        res = calibrate_campaign(camp, method="lm", rule="columns")
         for n in combo:
             i = res.param_names.index(n)
             est = res.identified_values[i] - res.nominal_values[i]
@@ -251,7 +253,8 @@ def test_dbb_and_interferometer_together(epson, paper_base, dbb_span):
         lines.append(replace(stub, data=PositioningData(t, meas, np.ones(12), np.ones(12)),
                              joints_rad=q))
     both = replace(camp, lines=lines)
-    res = calibrate_campaign(both, method="lm", sigma_dbb_mm=0.001, sigma_axis_mm=0.002)
+    res = calibrate_campaign(both, method="lm", sigma_dbb_mm=0.001, sigma_axis_mm=0.002,
+                             rule="columns")
     assert res.residual_rms_after_mm < 1e-9
     d = res.to_json_dict()
     assert d["nuisance"]["X:zero"]["value"] == pytest.approx(0.37, abs=1e-9)

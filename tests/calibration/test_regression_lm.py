@@ -72,7 +72,7 @@ def test_lm_never_ends_worse_than_the_start(epson, paper_base, column):
     2.7 mm (beta2), each reported as converged."""
     obs = ObservationModel(epson, _tilted_short_circles(epson, paper_base),
                            columns=[epson.param_index[column]])
-    res = identify(obs, method="lm")
+    res = identify(obs, method="lm", rule="columns")
     assert res.residual_rms_after_mm <= res.residual_rms_before_mm
     # the reported "after" is the residual of the returned parameters
     assert _recomputed_rms(obs, res) == pytest.approx(res.residual_rms_after_mm, rel=1e-12)
@@ -99,7 +99,7 @@ def test_a_worse_solver_result_returns_the_start(epson, paper_base, monkeypatch)
         return OptimizeResult(x=x, status=3, message="fake: xtol", nfev=1, success=True)
 
     monkeypatch.setattr(scipy.optimize, "least_squares", worse)
-    res = calibrate_campaign(camp, method="lm")
+    res = calibrate_campaign(camp, method="lm", rule="columns")
     assert not res.converged
     assert np.array_equal(res.identified_values, res.nominal_values)
     assert res.residual_rms_after_mm == res.residual_rms_before_mm
@@ -122,10 +122,10 @@ def test_converged_only_at_a_stationary_point(epson, paper_base, monkeypatch):
         sol.x = np.asarray(x0, float) + 0.5 * (sol.x - np.asarray(x0, float))
         return sol
 
-    full = calibrate_campaign(camp, method="lm")
+    full = calibrate_campaign(camp, method="lm", rule="columns")
     assert full.converged
     monkeypatch.setattr(scipy.optimize, "least_squares", half_way)
-    res = calibrate_campaign(camp, method="lm")
+    res = calibrate_campaign(camp, method="lm", rule="columns")
     assert res.residual_rms_after_mm < res.residual_rms_before_mm
     assert res.residual_rms_after_mm > 10 * full.residual_rms_after_mm
     assert not res.converged
@@ -164,6 +164,13 @@ def test_virtual_cell_motor_joints_small(monkeypatch):
     assert res.residual_rms_after_mm <= res.residual_rms_before_mm
     assert res.converged
     assert res.residual_rms_after_mm < 0.5 * res.residual_rms_before_mm
+    # issue 9: with motor-logged joints the centre heights were admitted (the lagged path
+    # leaves the plane) and ran 495 mm with d6; the default holds them and fits only
+    # determined combinations: every change stays small
+    assert not any(n.endswith(":cz") for n in res.identifiability.nuisance_identifiable)
+    dp = np.abs(res.calibrated.params - res.nominal.params)
+    assert dp[res.nominal.is_length].max() < 2.0
+    assert np.degrees(dp[~res.nominal.is_length]).max() < 0.2
 
 
 def test_virtual_cell_motor_joints_reproduction(monkeypatch):

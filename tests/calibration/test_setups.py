@@ -47,9 +47,9 @@ def test_default_setup_is_the_circle(paper_base):
 def test_one_setup_per_circle_gives_the_old_result(pair_campaign):
     camp, _ = pair_campaign
     own = replace(camp, circles=[replace(c, setup=c.name) for c in camp.circles])
-    explicit = calibrate_campaign(own)
+    explicit = calibrate_campaign(own, rule="columns")
     default = calibrate_campaign(replace(camp, circles=[replace(c, setup="") for c in
-                                                        camp.circles]))
+                                                        camp.circles]), rule="columns")
     assert np.array_equal(explicit.identified_values, default.identified_values)
     assert np.array_equal(explicit.nuisance_values, default.nuisance_values)
 
@@ -60,7 +60,7 @@ def test_sharing_reduces_the_nuisance_and_finds_each_ball(pair_campaign, paper_b
     n_own = len(ObservationModel(camp.robot, blocks_from_campaign(own)).nuisance_names)
     obs = ObservationModel(camp.robot, blocks_from_campaign(camp))
     assert len(obs.nuisance_names) == n_own // 2 == 3 * len(paper_base.circles)
-    res = calibrate_campaign(camp)
+    res = calibrate_campaign(camp, rule="columns")
     assert res.residual_rms_after_mm < 1e-6
     by_setup = res.centres_mm(by="setup")
     by_circle = res.centres_mm()

@@ -40,7 +40,9 @@ def calibrated(tmp_path_factory):
     base = tmp_path_factory.mktemp("cal")
     toml, true, offsets = _write(base / "campaign")
     out = base / "out"
-    r = invoke("calibrate", toml, "--out", out, "--quiet")
+    # the version-1 fit (every identifiable column): these tests check the solver and the
+    # report on noise-free data; the default rule is tested in test_calibrate_trust.py
+    r = invoke("calibrate", toml, "--out", out, "--quiet", "--rule", "columns")
     return r, toml, out, true, offsets
 
 
@@ -226,7 +228,9 @@ def test_no_convergence_exits_1_and_still_writes_everything(tmp_path, monkeypatc
     assert "did not converge" in r.output and str(out) in r.output
     res = json.loads((out / "results.json").read_text())
     assert res["converged"] is False and res["status"]["ok"] is False
-    assert (out / "calibrated_robot.toml").exists() and (out / "report.html").exists()
+    # fail closed (issue 9): no model from a run that did not converge, but the report
+    assert not (out / "calibrated_robot.toml").exists() and (out / "report.html").exists()
+    assert res["status"]["model_written"] is False
     assert "NOT converged" in (out / "report.html").read_text()
 
 
@@ -251,7 +255,7 @@ def test_campaign_with_interferometer_line(tmp_path):
     camp.lines.append(line)
     toml = write_campaign(tmp_path / "c" / "campaign.toml", camp)
     out = tmp_path / "out"
-    r = invoke("calibrate", toml, "--out", out, "--quiet")
+    r = invoke("calibrate", toml, "--out", out, "--quiet", "--rule", "columns")
     assert r.exit_code == 0, r.output
     res = json.loads((out / "results.json").read_text())
     assert "X:zero" in res["nuisance"]
@@ -279,8 +283,8 @@ def test_example_campaign_end_to_end(tmp_path):
     assert res["status"]["ok"] and res["status"]["warnings"] == []
     assert len(res["circles"]) == 60
     rms = res["residual_rms_mm"]
-    # the virtual robot's non-geometric effects remain (about 64 um RMS); the geometric
-    # part of the 159 um RMS before is removed
+    # the virtual robot's non-geometric effects remain; the default fits only the
+    # combinations the data determine and cross-validation accepts
     assert rms["after"] < 0.6 * rms["before"]
     assert res["summary"]["re_mean_after_predicted_mm"] < res["summary"]["re_mean_before_mm"]
     html = (out / "report.html").read_text()
@@ -295,12 +299,17 @@ def test_warnings_and_strict(tmp_path, monkeypatch):
 
     monkeypatch.setattr(CR, "plausibility_warnings", lambda result, campaign: ["d6 ran away"])
     toml, _, _ = _write(tmp_path / "c", samples=12)
-    r = invoke("calibrate", toml, "--out", tmp_path / "a", "--quiet")
+    r = invoke("calibrate", toml, "--out", tmp_path / "a", "--quiet", "--rule", "columns")
     assert r.exit_code == 0 and "warning: d6 ran away" in r.output
-    r = invoke("calibrate", toml, "--out", tmp_path / "b", "--quiet", "--strict")
+    assert (tmp_path / "a" / "calibrated_robot.toml").exists()
+    r = invoke("calibrate", toml, "--out", tmp_path / "b", "--quiet", "--strict", "--rule",
+               "columns")
     assert r.exit_code == 1 and "implausible" in r.output and "d6 ran away" in r.output
     res = json.loads((tmp_path / "b" / "results.json").read_text())
     assert res["status"]["warnings"] == ["d6 ran away"]
+    # fail closed (issue 9): --strict rejected, so no model file
+    assert not (tmp_path / "b" / "calibrated_robot.toml").exists()
+    assert res["status"]["state"] == "refused"
 
 
 def test_joints_ik_and_noise_rule(tmp_path):

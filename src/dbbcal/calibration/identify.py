@@ -59,6 +59,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbbcal.calibration.combinations import DEFAULT_MAX_STD_MM
+from dbbcal.calibration.lm import solve_lm
 from dbbcal.errors import ComputationError, InputError
 
 __all__ = [
@@ -166,6 +168,13 @@ class CalibrationResult:
     block_rms_after_mm: dict[str, float] = field(default_factory=dict)
     block_rms_before_mm: dict[str, float] = field(default_factory=dict)
     block_setups: dict[str, str] = field(default_factory=dict)
+    trust: object = None
+
+    @property
+    def applied(self) -> bool:
+        """False when the default rule found no change worth applying (cross-validation
+        not lower than nominal, or nothing determined): the model is then the nominal."""
+        return True if self.trust is None else bool(self.trust.applied)
 
     @property
     def held(self) -> list[str]:
@@ -215,6 +224,8 @@ class CalibrationResult:
             "residual_rms_by_setup_mm": {
                 n: {"before": float(self.block_rms_before_mm[n]),
                     "after": float(self.block_rms_after_mm[n])} for n in self.block_names},
+            "applied": self.applied,
+            "trust": None if self.trust is None else self.trust.to_json_dict(),
         }
 
     def write_robot(self, path, force: bool = False) -> None:
@@ -402,30 +413,47 @@ def _paper_iterations(obs, x, nuis, *, eps, n_iter, max_halvings, rtol_fn, scale
     return x, nuis, records
 
 
-def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int = 10,
-             max_halvings: int = 10, reselect: bool = True, loss: str = "linear",
+def identify(obs, method: str = "lm", *, rule: str | None = None,
+             eps: float | None = 0.01, n_iter: int = 10,
+             max_halvings: int = 10, reselect: bool | None = None, loss: str = "linear",
              f_scale: float = 1.0,
              bounds: dict[str, tuple[float, float]] | None = None, rtol: float | None = None,
              pose_precision_mm: float = 1e-6, noise_mm: float | None = None,
              max_std_mm: float | None = None, length_scale_mm: float | None = None,
-             max_nfev: int | None = None,
+             max_nfev: int | None = None, cross_validate: bool = True,
+             gauge: bool = True, n_combinations: int | None = None,
              progress: Callable[[str], None] | None = None) -> CalibrationResult:
     """Identify the parameters of ``obs`` (an ObservationModel) by ``method``.
 
     Parameters
     ----------
     method:
-        ``"lm"`` (Levenberg-Marquardt over the identifiable parameters) or ``"paper"``.
+        ``"lm"`` (Levenberg-Marquardt) or ``"paper"``.
+    rule:
+        What is fitted. ``"auto"`` (default for LM without ``noise_mm``/``bounds``): the
+        leading combinations of the scaled, set-up-projected Jacobian whose standard error,
+        from the noise the data show (post-fit residual, correlation along each circle,
+        floored at the bar's specification), is below ``max_std_mm`` (default
+        :data:`~dbbcal.calibration.combinations.DEFAULT_MAX_STD_MM`), the free part fixed
+        by the minimum L_c-scaled norm, the truncation chosen by leave-set-ups-out
+        cross-validation (``cross_validate``), the rigid gauge fixed (``gauge``);
+        ``n_combinations`` forces the number of leading combinations (no rule, no
+        cross-validation: the oracle of ``benchmarks/trust.py``).
+        ``"columns"``: the parameters the identifiability analysis calls identifiable
+        (rank tolerance, optionally its noise rule ``noise_mm``/``max_std_mm``), the
+        version-1 behaviour and the paper's method.
     eps, n_iter, max_halvings:
         The paper's method: step bound (dimensionless, see the module docstring; None
         disables check 1), number of iterations, step halvings of check 2.
     reselect:
         The paper's method: re-determine the independent columns at every iteration (at
-        the current model; default) or keep the set identifiable at the nominal model.
+        the current model) or keep the set identifiable at the nominal model. Default:
+        fixed on data with DBB readings (re-selecting lets weak directions chase
+        second-order residuals and stall), re-selected otherwise.
     loss, f_scale, bounds:
         LM: robust loss of ``scipy.optimize.least_squares`` and its scale (in units of
         the weighted residuals), and ``{param name: (low, high)}`` bounds (mm, rad) on
-        fitted parameters.
+        fitted parameters (``rule="columns"`` only).
     rtol, pose_precision_mm, noise_mm, max_std_mm, length_scale_mm:
         Identifiability options (see ``identifiability.analyse_jacobian``).
     max_nfev:
@@ -436,18 +464,27 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
     Raises
     ------
     ComputationError
-        Nothing identifiable (rank 0), or a solver failure.
+        Nothing identifiable (rank 0, or no combination within the tolerance), or a
+        solver failure.
     """
     from dbbcal.calibration.identifiability import EPS, characteristic_length
 
     if method not in ("lm", "paper"):
         raise InputError(f"method {method!r} must be 'lm' or 'paper'.")
+    if rule is None:
+        rule = "auto" if (method == "lm" and noise_mm is None and not bounds) else "columns"
+    if rule not in ("auto", "columns"):
+        raise InputError(f"rule {rule!r} must be 'auto' or 'columns'.")
+    if rule == "auto" and (method != "lm" or bounds):
+        raise InputError("rule 'auto' fits combinations with LM; bounds on parameters and "
+                         "the paper's method need rule='columns'.")
     x0 = obs.x0()
     n0 = obs.nuisance0.copy()
     if length_scale_mm is None:
         length_scale_mm = characteristic_length(obs.robot.fk_positions(obs.q))
-    ident = _analysis(obs, x0, n0, rtol, pose_precision_mm, noise_mm, max_std_mm,
-                      length_scale_mm)
+    ident = _analysis(obs, x0, n0, rtol, pose_precision_mm,
+                      noise_mm if rule == "columns" else None,
+                      max_std_mm if rule == "columns" else None, length_scale_mm)
     if ident.rank == 0:
         raise ComputationError("nothing is identifiable from these data: every kinematic "
                                "column is zero or explained by the set-up parameters.")
@@ -466,135 +503,54 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
     records: list[IterationRecord] = []
     use_trf = False
     last_jac: dict[str, np.ndarray] = {}
-    inner_failed: list[tuple[str, str]] = []
     converged = True
     message = ""
+    trust = None
+    basis = None
     if method == "paper":
+        if reselect is None:
+            reselect = not any(b.kind == "dbb" for b in obs.blocks)
         x, nuis, records = _paper_iterations(
             obs, x0.copy(), n0.copy(), eps=eps, n_iter=n_iter, max_halvings=max_halvings,
             rtol_fn=rtol_fn, scale=scale, length_scale_mm=length_scale_mm, log=progress,
             fixed=None if reselect else (fit_k, fit_n))
-        converged = bool(records) and (records[-1].accepted or records[-1].residual_norm
-                                       <= 1e3 * EPS * max(1.0, float(np.linalg.norm(r0))))
         message = (f"{sum(r.accepted for r in records)} of {len(records)} iteration(s) "
                    "accepted")
+        basis = np.eye(x0.size)[:, fit_k]
+    elif rule == "columns":
+        lohi = None
+        if bounds:
+            nz = fit_k.size + fit_n.size
+            lo, hi = np.full(nz, -np.inf), np.full(nz, np.inf)
+            for name, (a, b) in bounds.items():
+                if name not in obs.param_names:
+                    raise InputError(f"bounds: unknown parameter {name!r}; known: "
+                                     f"{', '.join(obs.param_names)}.")
+                if name in ident.identifiable:
+                    k = ident.identifiable.index(name)
+                    v0 = x0[fit_k[k]]
+                    if not float(a) < float(b) or not float(a) <= v0 <= float(b):
+                        raise InputError(f"bounds for {name}: ({a}, {b}) must satisfy low < "
+                                         f"high and contain the nominal value {v0!r}.")
+                    lo[k], hi[k] = float(a) - v0, float(b) - v0
+            lohi = (lo, hi)
+        basis = np.eye(x0.size)[:, fit_k]
+        x, nuis, converged, message, last_jac, use_trf = solve_lm(
+            obs, x0, n0, basis, fit_n, records, record_cls=IterationRecord, rms=_rms,
+            sel=fit_k, loss=loss, f_scale=f_scale, lohi=lohi, max_nfev=max_nfev,
+            progress=progress)
     else:
-        from scipy.optimize import least_squares
+        from dbbcal.calibration.trust import fit_combinations
 
-        nk = fit_k.size
-
-        def unpack(z):
-            x = x0.copy()
-            x[fit_k] = z[:nk]
-            nu = n0.copy()
-            nu[fit_n] = z[nk:]
-            return x, nu
-
-        def fun(z):
-            x, nu = unpack(z)
-            return obs.residuals(x, nu)
-
-        def jac(z):
-            x, nu = unpack(z)
-            r, jk, jn = obs.jacobians(x, nu)
-            records.append(IterationRecord(len(records) + 1, True,
-                                           "LM outer iteration (Jacobian evaluation)",
-                                           float(np.linalg.norm(r)), float("nan"),
-                                           float("nan"), nk + fit_n.size, 1.0,
-                                           _rms(r / obs.weights)))
-            if progress:
-                progress(f"LM iteration {len(records)}: ||r|| {records[-1].residual_norm:.6g}")
-            return -np.hstack([jk[:, fit_k], jn[:, fit_n]])
-
-        z0 = np.concatenate([x0[fit_k], n0[fit_n]])
-        lo = np.full(z0.size, -np.inf)
-        hi = np.full(z0.size, np.inf)
-        for name, (a, b) in (bounds or {}).items():
-            if name not in obs.param_names:
-                raise InputError(f"bounds: unknown parameter {name!r}; known: "
-                                 f"{', '.join(obs.param_names)}.")
-            if name in ident.identifiable:
-                k = ident.identifiable.index(name)
-                lo[k], hi[k] = float(a), float(b)
-                if not lo[k] < hi[k] or not lo[k] <= z0[k] <= hi[k]:
-                    raise InputError(f"bounds for {name}: ({a}, {b}) must satisfy low < high "
-                                     f"and contain the nominal value {z0[k]!r}.")
-        use_trf = loss != "linear" or bool(np.isfinite(lo).any() or np.isfinite(hi).any())
-        groups, glob = obs.nuisance_groups()
-        free = np.zeros(n0.size, bool)
-        free[fit_n] = True
-        varpro = (not use_trf and fit_n.size > 0 and not np.any(free[glob]))
-        kw = dict(x_scale="jac", ftol=1e-15, xtol=1e-12, gtol=1e-15)
-        if max_nfev is not None:
-            kw["max_nfev"] = max_nfev
-        if varpro:
-            # variable projection: the set-up parameters are eliminated set-up by set-up
-            # (each is the least-squares fit for the current robot), and LM works on the
-            # kinematic parameters with the Jacobian projected off each set-up's nuisance
-            # columns (Kaufman); the gradient is exact, so the minimiser is the same
-            # The reduced residual must be a function of z alone for LM's acceptance
-            # test (actual against predicted reduction) to mean anything: every inner fit
-            # starts from the nominal set-up parameters n0, never from the previous
-            # evaluation (a warm start makes the value depend on the evaluation order, so
-            # the point LM accepted is not the point re-evaluated at the end), and it is
-            # monotone per set-up, so the reduced residual at z0 is at most the one at
-            # (x0, n0) that "before" reports.
-            cache: dict[str, object] = {"z": None}
-
-            def inner(z):
-                if cache["z"] is not None and np.array_equal(cache["z"], z):
-                    return cache["x"], cache["nu"]
-                x = x0.copy()
-                x[fit_k] = z
-                nu, failed = obs.fit_local_nuisance(x, n0, free, return_status=True)
-                cache.update(z=np.array(z), x=x, nu=nu, failed=failed)
-                return x, nu
-
-            def fun_vp(z):
-                x, nu = inner(z)
-                return obs.residuals(x, nu)
-
-            def jac_vp(z):
-                x, nu = inner(z)
-                r, jk, jn = obs.jacobians(x, nu, subset=fit_k)
-                last_jac.update(x=x, nu=nu, r=r, jk=jk, jn=jn)
-                a = -jk
-                for rows, cols in groups:
-                    c = cols[free[cols]]
-                    if c.size:
-                        q, _ = np.linalg.qr(jn[rows][:, c])
-                        a[rows] -= q @ (q.T @ a[rows])
-                records.append(IterationRecord(len(records) + 1, True,
-                                               "LM outer iteration (Jacobian evaluation, "
-                                               "set-up parameters eliminated)",
-                                               float(np.linalg.norm(r)), float("nan"),
-                                               float("nan"), nk + fit_n.size, 1.0,
-                                               _rms(r / obs.weights)))
-                if progress:
-                    progress(f"LM iteration {len(records)}: "
-                             f"||r|| {records[-1].residual_norm:.6g}")
-                return a
-
-            sol = least_squares(fun_vp, x0[fit_k], jac=jac_vp, method="lm", **kw)
-            x, nuis = inner(sol.x)
-            inner_failed = list(cache["failed"])
-        elif use_trf:
-            sol = least_squares(fun, z0, jac=jac, method="trf", loss=loss, f_scale=f_scale,
-                                bounds=(lo, hi), **kw)
-            x, nuis = unpack(sol.x)
-        else:
-            sol = least_squares(fun, z0, jac=jac, method="lm", **kw)
-            x, nuis = unpack(sol.x)
-        if sol.status < 0:
-            raise ComputationError(f"Levenberg-Marquardt failed: {sol.message}")
-        converged = bool(sol.status > 0)
-        message = str(sol.message)
-        if inner_failed:
-            converged = False
-            names = ", ".join(n for n, _ in inner_failed[:5])
-            more = f" and {len(inner_failed) - 5} more" if len(inner_failed) > 5 else ""
-            message += (f"; the set-up fit did not converge at the solution for {names}{more} "
-                        f"({inner_failed[0][1]})")
+        trust = fit_combinations(
+            obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn,
+            max_std_mm=DEFAULT_MAX_STD_MM if max_std_mm is None else max_std_mm,
+            records=records, record_cls=IterationRecord, rms=_rms, loss=loss,
+            f_scale=f_scale, max_nfev=max_nfev, progress=progress,
+            cross_validate=cross_validate, force_k=n_combinations)
+        x, nuis, converged, message, last_jac = (trust.x, trust.nuisance, trust.converged,
+                                                 trust.message, trust.last_jac)
+        basis = trust.basis_matrix
 
     # Never return a model worse than the start: the cost minimised is the weighted
     # residual norm, compared here with the same function at the start (x0, n0). With one
@@ -607,7 +563,7 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
                f"{norm0:.6g} (RMS {_rms(r_end / obs.weights):.6g} mm against "
                f"{before:.6g} mm); returned the start")
         records.append(IterationRecord(len(records) + 1, False, why, norm0, norm_end,
-                                       float("nan"), int(fit_k.size + fit_n.size), 0.0,
+                                       float("nan"), int(basis.shape[1] + fit_n.size), 0.0,
                                        before))
         if progress:
             progress(f"{method} iteration {len(records)}: {why}")
@@ -616,18 +572,22 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
         converged = False
         message = f"{message}; {why}" if message else why
 
-    # uncertainty at the solution, over the identifiable variables
+    # uncertainty and stationarity at the solution, over the fitted variables
+    nb = basis.shape[1]
     if last_jac and np.array_equal(last_jac["x"], x) and np.array_equal(last_jac["nu"], nuis):
         r, jk_fit, jn = last_jac["r"], last_jac["jk"], last_jac["jn"]
     else:
-        r, jk_fit, jn = obs.jacobians(x, nuis, subset=fit_k)
-    if method == "lm" and converged and not use_trf:
+        r, jk_all, jn = obs.jacobians(x, nuis)
+        jk_fit = jk_all @ basis
+    if (method == "paper" or not use_trf) and converged and nb:
         # first-order check of the least-squares problem solved (MINPACK's gtol measure):
         # at a minimum the residual is orthogonal to every fitted column, kinematic and
         # nuisance (with the set-up parameters eliminated, the nuisance part is the inner
         # fit's own condition and the kinematic part the reduced gradient, which is exact).
         # Measured at converged solutions: 1e-13 to 4e-9; a step-size stop (xtol) away
-        # from a minimum leaves far more, so 1e-6 separates the two with margin.
+        # from a minimum leaves far more, so 1e-6 separates the two with margin. The
+        # paper's method is held to the same test: its iterations say what they did, the
+        # test whether they arrived.
         cols = np.hstack([jk_fit, jn[:, fit_n]])
         nr = float(np.linalg.norm(r))
         cn = np.linalg.norm(cols, axis=0)
@@ -640,40 +600,65 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
             converged = False
             message += (f"; not a stationary point: the residual's largest cosine with a "
                         f"fitted column is {cosine:.3g} > {GTOL_CHECK:g}")
-    nk = fit_k.size
+    if method == "paper" and not records:
+        converged = False
     groups, glob = obs.nuisance_groups()
     fit_set = np.zeros(n0.size, bool)
     fit_set[fit_n] = True
     std = np.full(x0.size, np.nan)
     nstd = np.full(n0.size, np.nan)
-    if not np.any(fit_set[glob]):
-        cov, nvar = _covariance_blocked(jk_fit, jn, groups, fit_set, r,
-                                        rtol_fn((jk_fit.shape[0], nk + fit_n.size)))
-        std[fit_k] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    if trust is not None:
+        from dbbcal.calibration.uncertainty import cluster_covariance
+
+        cz, nvar = cluster_covariance(obs, jk_fit, jn, fit_set, r)
+        trust.set_covariance(cz)
+        cov = basis @ cz @ basis.T
+        dk_all = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        moved = (np.abs(basis).max(axis=1) > 1e-12 * float(np.abs(basis).max())
+                 if basis.size else np.zeros(x0.size, bool))
+        std[moved] = dk_all[moved]
         nstd[fit_set] = np.sqrt(np.clip(nvar[fit_set], 0.0, None))
+        corr_idx = np.flatnonzero(moved)
+        ck = cov[np.ix_(corr_idx, corr_idx)]
+        corr_names = [obs.param_names[i] for i in corr_idx]
+        fitted = moved
     else:
-        a = np.hstack([jk_fit, jn[:, fit_n]])
-        cov, _ = _covariance(a, r, rtol_fn(a.shape))
-        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-        std[fit_k] = sd[:nk]
-        nstd[fit_n] = sd[nk:]
-    ck = cov[:nk, :nk]
+        if not np.any(fit_set[glob]):
+            cov, nvar = _covariance_blocked(jk_fit, jn, groups, fit_set, r,
+                                            rtol_fn((jk_fit.shape[0], nb + fit_n.size)))
+            std[fit_k] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+            nstd[fit_set] = np.sqrt(np.clip(nvar[fit_set], 0.0, None))
+        else:
+            a = np.hstack([jk_fit, jn[:, fit_n]])
+            cov, _ = _covariance(a, r, rtol_fn(a.shape))
+            sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+            std[fit_k] = sd[:nb]
+            nstd[fit_n] = sd[nb:]
+        ck = cov[:nb, :nb]
+        corr_names = list(ident.identifiable)
+        fitted = np.zeros(x0.size, bool)
+        fitted[fit_k] = True
     dk = np.sqrt(np.clip(np.diag(ck), 1e-300, None))
     corr = ck / np.outer(dk, dk)
-    fitted = np.zeros(x0.size, bool)
-    fitted[fit_k] = True
     nfitted = np.zeros(n0.size, bool)
     nfitted[fit_n] = True
     res_after = r_end / obs.weights              # the same function as "before"
     res_before = r0 / obs.weights
-    calibrated = obs.robot.with_params(obs._full_params(x))
+    full = obs._full_params(x)
+    if trust is not None and gauge and trust.applied:
+        # the rigid motion the bar cannot see, removed (readings unchanged)
+        from dbbcal.calibration.gauge import fix_gauge
+
+        full, nuis, trust.gauge = fix_gauge(obs, full, nuis)
+        x = full[obs.columns].copy()
+    calibrated = obs.robot.with_params(full)
     names = [b.name for b in obs.blocks]
     rb = obs.block_residuals(res_before)
     ra = obs.block_residuals(res_after)
-    return CalibrationResult(
+    result = CalibrationResult(
         method=method, nominal=obs.robot, calibrated=calibrated,
         param_names=list(obs.param_names), nominal_values=x0, identified_values=x,
-        std=std, fitted=fitted, correlation_names=list(ident.identifiable),
+        std=std, fitted=fitted, correlation_names=corr_names,
         correlation=corr, nuisance_names=list(obs.nuisance_names), nuisance_values=nuis,
         nuisance_std=nstd, nuisance_fitted=nfitted, residual_rms_before_mm=before,
         residual_rms_after_mm=_rms(res_after), residuals_after=res_after,
@@ -681,7 +666,9 @@ def identify(obs, method: str = "lm", *, eps: float | None = 0.01, n_iter: int =
         block_names=names, block_rms_after_mm={n: _rms(ra[n]) for n in names},
         block_rms_before_mm={n: _rms(rb[n]) for n in names},
         block_setups=obs.setup_of_block(),
+        trust=trust,
     )
+    return result
 
 
 def calibrate_campaign(campaign, method: str = "lm", *, include_base_tool: bool = False,

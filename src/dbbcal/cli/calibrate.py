@@ -84,14 +84,21 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
               help="log: the CSVs' q1..qN when present, else the nominal inverse kinematics "
               "of the commanded points; ik: always the nominal inverse kinematics.")
 @click.option("--noise", "noise_mm", type=float, default=None, metavar="MM",
-              help="Reading noise (1 sigma, mm) for the identifiability noise rule; needs "
-              "--max-std.")
+              help="Version-1 rule: a fixed reading noise (1 sigma, mm) for the "
+              "identifiability noise rule on parameter columns; needs --max-std. Default: "
+              "the noise is estimated from the data.")
 @click.option("--max-std", "max_std_mm", type=float, default=None, metavar="MM",
               help="Largest acceptable standard error of a fitted combination (mm at the "
-              "arm's reach); worse ones are held at nominal.")
+              "arm's reach; default 0.01); worse ones are not fitted.")
+@click.option("--rule", type=click.Choice(["auto", "columns"]), default="auto",
+              show_default=True,
+              help="lm: auto = fit the combinations the data determine (noise from the "
+              "data), cross-validated over set-ups, rigid gauge fixed; columns = the "
+              "version-1 fit of every parameter the rank analysis calls identifiable.")
 @click.option("--strict", is_flag=True,
-              help="Exit 1 when the result is implausible (parameter changes beyond 5 mm or "
-              "1 deg, centre balls beyond 5 mm), not only warn.")
+              help="Exit 1 and write no calibrated robot when the result is implausible "
+              "(parameter changes beyond 5 mm or 1 deg, centre balls beyond 5 mm), not "
+              "only warn.")
 @click.option("--range", "range_mm", type=float, default=1.0, show_default=True,
               help="DBB measuring range, +-mm; readings beyond it are rejected as bad input.")
 @click.option("--seed", type=int, default=0, show_default=True,
@@ -102,7 +109,7 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
 @click.option("--quiet", is_flag=True, help="No progress; print only errors (and --json).")
 def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base_tool: bool,
               bar_offset: bool, loss: str, eps: float, iterations: int, joints: str,
-              noise_mm: float | None, max_std_mm: float | None, strict: bool,
+              noise_mm: float | None, max_std_mm: float | None, rule: str, strict: bool,
               range_mm: float, seed: int, force: bool, as_json: bool, quiet: bool) -> None:
     """Calibrate the robot of a campaign from its circle tests.
 
@@ -111,8 +118,16 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     parameters together with every set-up's centre ball, and writes to --out:
     report.html, results.json, calibrated_robot.toml and figures/.
 
-    Exit 1 when the calibration fails (nothing identifiable, no convergence): the
-    folder then still holds what was learned (identifiability, iterations, report).
+    By default only the combinations the data determine are fitted (noise estimated
+    from the residuals, correlation along each circle, floored at the bar's
+    specification), leave-set-ups-out cross-validation picks how many, and the rigid
+    placement the bar cannot see is left at the nominal's (docs/method.md).
+
+    Exit 1 and no calibrated_robot.toml when the calibration fails or must not be used
+    (nothing identifiable, no convergence, held-out set-ups not better than nominal:
+    status not-applied, --strict and implausible): the folder then still holds what was
+    learned (identifiability, cross-validation, report). Exit 2 when the logged joints do
+    not belong to the campaign's robot.
 
     \b
     Examples:
@@ -121,6 +136,7 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
       dbbcal calibrate campaign.toml --out cal --force --quiet --json > results.json
     """
     from dbbcal.calibration.campaign import read_campaign
+    from dbbcal.calibration.consistency import check_logged_joints
     from dbbcal.calibration.identify import calibrate_campaign
     from dbbcal.report.calibration_report import (
         plausibility_warnings,
@@ -137,9 +153,9 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     for opt, v in (("--noise", noise_mm), ("--max-std", max_std_mm)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise InputError(f"{opt} {v!r}: must be a positive number of mm")
-    if (noise_mm is None) != (max_std_mm is None):
-        raise InputError("--noise and --max-std go together: the noise rule holds the "
-                         "combinations whose standard error at that noise exceeds --max-std")
+    if noise_mm is not None and max_std_mm is None:
+        raise InputError("--noise needs --max-std: the noise rule holds the combinations "
+                         "whose standard error at that noise exceeds --max-std")
     if out_dir is None:
         out_dir = "dbbcal-calibration-" + _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     check_out_dir(out_dir, force)
@@ -154,20 +170,26 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     if joints == "ik":
         campaign = _without_logged_joints(campaign)
     campaign = _resolve_with_progress(campaign, quiet_progress)
+    joint_check = check_logged_joints(campaign)
     say(f"{len(campaign.circles)} circle(s), {len(campaign.lines)} line(s), "
         f"{campaign.n_readings} readings; identifying ({method})")
     options = {"method": method, "include_base_tool": include_base_tool,
                "bar_offset": bar_offset, "loss": loss, "eps": eps, "iterations": iterations,
                "joints": joints, "noise_mm": noise_mm, "max_std_mm": max_std_mm,
+               "rule": rule if method == "lm" and noise_mm is None else "columns",
                "strict": strict, "range_mm": range_mm, "seed": seed}
     extra = {"campaign": str(campaign_file), "robot": campaign.robot.name,
-             "options": options}
+             "options": options, "joint_check": joint_check}
     kwargs = {"include_base_tool": include_base_tool, "bar_offset": bar_offset,
               "progress": say if not quiet_progress else None}
     if noise_mm is not None:
         kwargs.update(noise_mm=noise_mm, max_std_mm=max_std_mm)
+    elif max_std_mm is not None and method == "lm":
+        kwargs.update(max_std_mm=max_std_mm)
     if method == "lm":
         kwargs["loss"] = loss
+        if noise_mm is None:
+            kwargs["rule"] = rule
     else:
         kwargs.update(eps=eps, n_iter=iterations)
     try:
@@ -185,10 +207,11 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
         raise ComputationError(f"{campaign_file}: calibration failed: {exc} "
                                f"(the analysis and the report are in {out_dir})") from None
     warnings = plausibility_warnings(result, campaign)
+    refused = refusal(result, warnings, strict, method)
     say("writing the report")
     written = write_calibration_report(out_dir, result, campaign, force=True, extra=extra,
                                        progress=progress_wrapper(quiet_progress),
-                                       warnings=warnings)
+                                       warnings=warnings, refused=refused)
     for w in warnings:
         click.echo(f"dbbcal: warning: {w}", err=True)
     if as_json:
@@ -196,27 +219,45 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     elif not quiet:
         click.echo(_human(json.loads(written["results.json"].read_text(encoding="utf-8")),
                           out_dir))
+    if refused:
+        raise ComputationError(f"{campaign_file}: {refused}; no calibrated_robot.toml was "
+                               f"written (the report is in {out_dir})")
+
+
+def refusal(result, warnings: list[str], strict: bool, method: str) -> str:
+    """Why a result must not be written as a model ("" if it may): not applied (the
+    default rule found no change that lowers the held-out error), not converged, worse
+    than the start, or implausible under ``--strict``."""
+    if not result.applied:
+        return ("not-applied: " + result.trust.reason) if result.trust is not None \
+            else "not-applied"
     if not result.converged:
-        raise ComputationError(f"{campaign_file}: the {method} solver did not converge "
-                               f"({result.message}); what it reached is in {out_dir}")
+        return f"the {method} solver did not converge ({result.message})"
     if result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9):
-        raise ComputationError(f"{campaign_file}: the fit made the residuals worse "
-                               f"({result.residual_rms_before_mm:.6g} -> "
-                               f"{result.residual_rms_after_mm:.6g} mm RMS); the result in "
-                               f"{out_dir} must not be used")
+        return (f"the fit made the residuals worse ({result.residual_rms_before_mm:.6g} -> "
+                f"{result.residual_rms_after_mm:.6g} mm RMS)")
     if strict and warnings:
-        raise ComputationError(f"{campaign_file}: implausible result (--strict): "
-                               + "; ".join(warnings))
+        return "implausible result (--strict): " + "; ".join(warnings)
+    return ""
 
 
 def _human(res: dict, out_dir: str) -> str:
     ident = res["identifiability"]
     rms = res["residual_rms_mm"]
-    lines = [
-        f"identifiable: {ident['rank']} of "
-        f"{len(ident['identifiable']) + len(ident['unidentifiable'])} parameters "
-        f"({', '.join(ident['identifiable'])})",
-        f"held at nominal: {', '.join(ident['unidentifiable']) or '-'}",
+    tr = res.get("trust") or {}
+    n_all = len(ident['identifiable']) + len(ident['unidentifiable'])
+    if tr:
+        lines = [f"identifiable span: rank {ident['rank']} of {n_all} parameters; fitted: "
+                 f"{tr['fitted_combinations']} combination(s) (standard error below "
+                 f"{1e3 * tr['max_std_mm']:g} um at the noise of the data: "
+                 f"{tr['candidates_at_noise']}; chosen by cross-validation)",
+                 f"held at nominal: {', '.join(res.get('held_at_nominal', [])) or '-'}"]
+    else:
+        lines = [
+            f"identifiable: {ident['rank']} of {n_all} parameters "
+            f"({', '.join(ident['identifiable'])})",
+            f"held at nominal: {', '.join(ident['unidentifiable']) or '-'}"]
+    lines += [
         f"residual RMS: {1e3 * rms['before']:.3f} um before, {1e3 * rms['after']:.3f} um after",
     ]
     s = res.get("summary")
@@ -224,9 +265,22 @@ def _human(res: dict, out_dir: str) -> str:
         lines.append(f"mean roundness error RE: {1e3 * s['re_mean_before_mm']:.2f} um measured, "
                      f"{1e3 * s['re_mean_after_predicted_mm']:.2f} um predicted after "
                      "compensation")
+    cv = tr.get("cross_validation") or {}
+    if cv.get("held_out_rms_mm"):
+        h = cv["held_out_rms_mm"]
+        lines.append(f"held-out set-ups (cross-validation, {len(cv['folds'])} folds): "
+                     f"{1e3 * h['before']:.3f} um nominal, {1e3 * h['after']:.3f} um "
+                     f"calibrated; {tr['fitted_combinations']} combination(s) fitted")
     lines.append(f"status: {'converged' if res['converged'] else 'NOT converged'} "
                  f"({res['message']})")
-    lines.append(f"wrote {out_dir}/report.html, results.json, calibrated_robot.toml, figures/")
+    st = res.get("status", {})
+    if st.get("model_written", True):
+        lines.append(f"wrote {out_dir}/report.html, results.json, calibrated_robot.toml, "
+                     "figures/")
+    else:
+        lines.append(f"{st.get('state', 'refused')}: {st.get('why_no_model', '')}")
+        lines.append(f"wrote {out_dir}/report.html, results.json, figures/ (no "
+                     "calibrated_robot.toml)")
     return "\n".join(lines)
 
 

@@ -384,6 +384,7 @@ def write_calibration_report(
     extra: dict | None = None,
     title: str | None = None,
     warnings: list[str] | None = None,
+    refused: str = "",
 ) -> dict[str, Path]:
     """Write the calibration report folder of ``result`` (a
     :class:`~dbbcal.calibration.identify.CalibrationResult`) on ``campaign``.
@@ -405,6 +406,10 @@ def write_calibration_report(
     warnings:
         Messages shown at the top of the report and kept in ``status.warnings`` (e.g.
         :func:`plausibility_warnings`).
+    refused:
+        Why the model must not be used (not converged, rejected by ``--strict``, not
+        better than nominal on held-out set-ups, ...): then no ``calibrated_robot.toml``
+        is written, ``status.ok`` is False and ``status.model_written`` says so.
 
     Returns
     -------
@@ -424,16 +429,23 @@ def write_calibration_report(
     outcomes, r_before, r_after = circle_outcomes(campaign, result.calibrated, nuis,
                                                   bar_offset_mm)
 
-    result.calibrated.to_toml(out / "calibrated_robot.toml", force=True)
-    written["calibrated_robot.toml"] = out / "calibrated_robot.toml"
-    # the nominal robot beside it, so that `dbbcal compensate` knows what was calibrated
-    robot.to_toml(out / "nominal_robot.toml", force=True)
-    written["nominal_robot.toml"] = out / "nominal_robot.toml"
+    if not refused:
+        result.calibrated.to_toml(out / "calibrated_robot.toml", force=True)
+        written["calibrated_robot.toml"] = out / "calibrated_robot.toml"
+        # the nominal robot beside it, so that `dbbcal compensate` knows what was calibrated
+        robot.to_toml(out / "nominal_robot.toml", force=True)
+        written["nominal_robot.toml"] = out / "nominal_robot.toml"
     res = result.to_json_dict()
     worse = result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9)
-    res["status"] = {"ok": bool(result.converged) and not worse,
+    res["status"] = {"ok": bool(result.converged) and not worse and not refused,
                      "converged": bool(result.converged),
-                     "message": result.message, "warnings": list(warnings or [])}
+                     "message": result.message, "warnings": list(warnings or []),
+                     "model_written": not refused}
+    res["status"]["state"] = ("calibrated" if not refused else
+                              "not-applied" if not getattr(result, "applied", True)
+                              else "refused")
+    if refused:
+        res["status"]["why_no_model"] = refused
     res["circles"] = [{"name": o.name, "kind": o.kind,
                        "centre_mm": [float(v) for v in o.centre_mm],
                        "identified_centre_mm": None if o.identified_centre_mm is None
@@ -478,6 +490,9 @@ def write_calibration_report(
         kv["mean G after, predicted (um)"] = (
             f"{1e3 * res['summary']['G_mean_after_predicted_mm']:.2f}")
     rep.add_key_values(kv)
+    if refused:
+        rep.add_html("<p class='warning'><strong>No calibrated robot was written:</strong> "
+                     f"{html.escape(refused)}</p>")
     for w in warnings or []:
         rep.add_html(f"<p class='warning'><strong>Warning:</strong> {html.escape(w)}</p>")
     rep.add_paragraph(

@@ -1,0 +1,249 @@
+"""Is the default calibration trustworthy? Issue 9's benchmark on the virtual cell.
+
+For every seed and both joint logs (``command``: what the controller commanded;
+``motor``: the encoder feedback after the servo lag, what a real controller logs) the
+virtual cell measures the paper's 30 Table-4 planes (CCW and CW, one set-up per plane),
+``calibrate_campaign`` runs with its defaults, and the calibrated model compensates
+held-out programs that are then replayed on the true robot (with every non-geometric
+effect on). Per held-out class it prints, nominal vs calibrated (mean over the seeds and
+worst seed):
+
+* ``in-plane``: circles at 6 centres between the Table-4 centres, z = 120 (inside the
+  validity domain: the campaign's height, plane and tool orientation);
+* ``z+110`` / ``z-110``: circles 110 mm above / below the plane (outside: other heights);
+* ``vertical``: circles in the yz and zx planes (outside: other planes);
+* ``tilted tool``: in-plane circles with the tool tilted 20 deg (outside: other tool
+  orientation);
+* ``random 3-D``: 40 random targets, tool down, x -250..250, y 450..750, z 0..300 mm:
+  absolute position error and after a best rigid fit.
+
+Circle classes give the LSC roundness (max - min radial deviation about the
+least-squares circle in the plane) and the RMS position error of the replayed points.
+Replays are static (the robot at rest at each point: gravity compliance, transmission
+error, backlash, quantisation; no servo lag), so the figures are position accuracy, not
+contouring.
+
+Beside each figure the oracle: the same robot with no effects and no reading noise,
+measured on the same campaign and fitted with the same number of combinations, replayed
+on the geometric robot: the best this campaign can do.
+
+Usage: ``python benchmarks/trust.py [--seeds 8] [--samples 60] [--json out.json]``.
+Costs about a minute of CPU per seed and log at 60 samples per circle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+RPY_DOWN = (180.0, 0.0, 0.0)
+RPY_TILT = (180.0, 20.0, 0.0)
+IN_PLANE = [(0.0, 541.0), (70.0, 601.0), (-70.0, 661.0), (140.0, 541.0), (-140.0, 601.0),
+            (210.0, 661.0)]
+
+
+def _cell(seed: int, log: str, samples: int, effects: bool):
+    """The virtual cell of ``write_virtual_campaign``, in memory."""
+    import dbbcal
+    from dbbcal.metrology.ballbar import DbbInstrument
+    from dbbcal.simulate.campaign import check_reachable
+    from dbbcal.simulate.effects import default_effects
+    from dbbcal.simulate.experiment import ExperimentConfig, build_campaign
+    from dbbcal.simulate.geometric import draw_geometric_errors
+    from dbbcal.simulate.instruments import joint_commands, measure_circle, place_centre_ball
+    from dbbcal.simulate.motion import CircleMotion
+    from dbbcal.simulate.robot import VirtualRobot
+
+    cfg = ExperimentConfig(seed=seed, log_joints=log)
+    nominal = dbbcal.load_robot(cfg.robot)
+    centres, names = cfg.resolved_centres()
+    L = float(cfg.bar_length_mm)
+    knots = check_reachable(nominal, centres, names, L, cfg.tool_rpy_deg)
+    errors = draw_geometric_errors(nominal, cfg.length_error_mm,
+                                   np.radians(cfg.angle_error_deg),
+                                   np.random.default_rng([seed, 1]),
+                                   distribution=cfg.distribution)
+    eff = default_effects() if effects else default_effects().off()
+    robot = VirtualRobot(nominal, errors, eff, seed=seed)
+    rng_setup = np.random.default_rng([seed, 2])
+    rng_noise = np.random.default_rng([seed, 3]) if effects else None
+    inst = DbbInstrument()
+    runs = []
+    for k, (c, nm) in enumerate(zip(centres, names, strict=True)):
+        qt = joint_commands(nominal, c[None], cfg.tool_rpy_deg, knots[k].q[0])[0]
+        ball = place_centre_ball(robot, qt, cfg.setup_sigma_mm, rng_setup)
+        by_dir = {d: measure_circle(robot, knots[k],
+                                    CircleMotion(tuple(c), L, d, cfg.feed_mm_s,
+                                                 tool_rpy_deg=tuple(cfg.tool_rpy_deg)),
+                                    ball, inst, rng_noise, name=f"{nm}-{d}", log_joints=log)
+                  for d in ("ccw", "cw")}
+        runs.append((nm, c, by_dir))
+    camp = build_campaign(runs, nominal, L, cfg.robot, samples, cfg.tool_rpy_deg)
+    return nominal, robot, camp, knots
+
+
+def _classes(nominal, rng):
+    """Held-out targets: {class: (list of (N, 3) point sets, tool rpy deg, plane)}."""
+    from dbbcal.kinematics.paths import circle_points
+
+    ang = np.radians(np.arange(0.0, 360.0, 10.0))
+    L = 150.0
+    out = {}
+    out["in-plane"] = ([circle_points(np.array([x, y, 120.0]), L, ang) for x, y in IN_PLANE],
+                       RPY_DOWN)
+    out["z+110"] = ([circle_points(np.array([x, y, 230.0]), L, ang)
+                     for x, y in IN_PLANE[:4]], RPY_DOWN)
+    out["z-110"] = ([circle_points(np.array([x, y, 10.0]), L, ang)
+                     for x, y in IN_PLANE[:4]], RPY_DOWN)
+    out["vertical"] = ([circle_points(np.array([0.0, 600.0, 200.0]), 100.0, ang, plane="yz"),
+                        circle_points(np.array([0.0, 600.0, 200.0]), 100.0, ang, plane="zx"),
+                        circle_points(np.array([150.0, 560.0, 200.0]), 100.0, ang,
+                                      plane="yz")], RPY_DOWN)
+    out["tilted tool"] = ([circle_points(np.array([x, y, 120.0]), 100.0, ang)
+                           for x, y in IN_PLANE[:4]], RPY_TILT)
+    pts = np.column_stack([rng.uniform(-250, 250, 40), rng.uniform(450, 750, 40),
+                           rng.uniform(0, 300, 40)])
+    out["random 3-D"] = ([pts], RPY_DOWN)
+    return out
+
+
+def _replay(robot, nominal, model, pts, rpy, plane_pts: bool):
+    """Compensated (or nominal, ``model is None``) commands of ``pts`` replayed at rest on
+    ``robot``: (errors (N, 3) mm, roundness mm or None)."""
+    from dbbcal.calibration.compensate import compensate_poses
+    from dbbcal.kinematics.paths import tool_poses
+    from dbbcal.simulate.instruments import joint_commands
+
+    poses = tool_poses(pts, np.radians(rpy))
+    q_nom = joint_commands(nominal, pts, rpy)
+    q = q_nom
+    if model is not None:
+        res = compensate_poses(model, nominal.fk(q_nom), q_nom)
+        q = res.q
+    p = robot.static_position(q)
+    del poses
+    err = p - pts
+    rnd = None
+    if plane_pts:
+        # LSC circle in the best plane of the points
+        c = pts.mean(axis=0)
+        _, _, vt = np.linalg.svd(pts - c)
+        e1, e2 = vt[0], vt[1]
+        u, v = (p - c) @ e1, (p - c) @ e2
+        a = np.column_stack([2 * u, 2 * v, np.ones_like(u)])
+        sol = np.linalg.lstsq(a, u * u + v * v, rcond=None)[0]
+        r = np.hypot(u - sol[0], v - sol[1])
+        rnd = float(r.max() - r.min())
+    return err, rnd
+
+
+def _evaluate(robot, nominal, model, classes):
+    from dbbcal.calibration.gauge import best_rigid
+
+    out = {}
+    for name, (sets, rpy) in classes.items():
+        errs, rnds = [], []
+        for pts in sets:
+            e, r = _replay(robot, nominal, model, pts, rpy, name != "random 3-D")
+            errs.append(e)
+            if r is not None:
+                rnds.append(r)
+        e = np.vstack(errs)
+        d = {"rms_mm": float(np.sqrt(np.mean(np.sum(e * e, axis=1))))}
+        if rnds:
+            d["roundness_mm"] = float(np.mean(rnds))
+        if name == "random 3-D":
+            pts = sets[0]
+            p = pts + e
+            r_, t_ = best_rigid(p.T, pts.T)
+            f = (r_ @ p.T).T + t_ - pts
+            d["after_rigid_mm"] = float(np.sqrt(np.mean(np.sum(f * f, axis=1))))
+        out[name] = d
+    return out
+
+
+def run_case(seed: int, log: str, samples: int) -> dict:
+    from dbbcal.calibration.identify import calibrate_campaign
+
+    t0 = time.process_time()
+    nominal, robot, camp, _ = _cell(seed, log, samples, effects=True)
+    res = calibrate_campaign(camp)
+    _, r_geo, camp_geo, _ = _cell(seed, log, samples, effects=False)
+    k = res.trust.k if res.applied else 0
+    oracle = calibrate_campaign(camp_geo, n_combinations=k) if k else None
+    classes = _classes(nominal, np.random.default_rng([seed, 99]))
+    model = res.calibrated if res.applied else None
+    row = {"seed": seed, "log": log, "applied": bool(res.applied), "k": int(k),
+           "reason": res.trust.reason,
+           "nominal": _evaluate(robot, nominal, None, classes),
+           "calibrated": _evaluate(robot, nominal, model, classes),
+           "oracle_nominal": _evaluate(r_geo, nominal, None, classes),
+           "oracle": _evaluate(r_geo, nominal, None if oracle is None else oracle.calibrated,
+                               classes)}
+    dp = res.calibrated.params - nominal.params
+    is_len = nominal.is_length
+    row["largest_change_mm"] = float(np.abs(dp[is_len]).max())
+    row["largest_change_deg"] = float(np.degrees(np.abs(dp[~is_len]).max()))
+    cv = res.trust.cv.get("held_out_rms_mm")
+    row["cv_held_out_um"] = None if cv is None else [1e3 * cv["before"], 1e3 * cv["after"]]
+    row["cpu_s"] = time.process_time() - t0
+    return row
+
+
+def _table(rows, log):
+    rs = [r for r in rows if r["log"] == log]
+    if not rs:
+        return
+    print(f"\n== joints logged: {log} ({len(rs)} seeds; applied in "
+          f"{sum(r['applied'] for r in rs)}; combinations fitted "
+          f"{sorted({r['k'] for r in rs})}) ==")
+    print(f"{'class':<14}{'figure':<16}{'nominal':>10}{'calibrated':>12}{'change':>9}"
+          f"{'worst seed':>12}   {'oracle: nominal -> cal':>24}")
+    for cls in rs[0]["nominal"]:
+        for fig in rs[0]["nominal"][cls]:
+            nom = np.array([r["nominal"][cls][fig] for r in rs]) * 1e3
+            cal = np.array([r["calibrated"][cls][fig] for r in rs]) * 1e3
+            on = np.mean([r["oracle_nominal"][cls][fig] for r in rs]) * 1e3
+            oc = np.mean([r["oracle"][cls][fig] for r in rs]) * 1e3
+            ch = (cal - nom) / nom * 100
+            print(f"{cls:<14}{fig.replace('_mm', ' um'):<16}{nom.mean():>10.1f}"
+                  f"{cal.mean():>12.1f}{ch.mean():>+8.0f}%{ch.max():>+11.0f}%"
+                  f"   {on:>10.1f} -> {oc:>8.1f}")
+    cv = [r["cv_held_out_um"] for r in rs if r["cv_held_out_um"]]
+    if cv:
+        print(f"cross-validated held-out set-ups (um RMS): nominal "
+              f"{np.mean([c[0] for c in cv]):.2f} -> {np.mean([c[1] for c in cv]):.2f}")
+    print(f"largest parameter change over the seeds: "
+          f"{max(r['largest_change_mm'] for r in rs):.3f} mm, "
+          f"{max(r['largest_change_deg'] for r in rs):.4f} deg; "
+          f"CPU {np.mean([r['cpu_s'] for r in rs]):.0f} s per case")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--samples", type=int, default=60)
+    ap.add_argument("--logs", default="command,motor")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    rows = []
+    for log in a.logs.split(","):
+        for seed in range(1, a.seeds + 1):
+            rows.append(run_case(seed, log, a.samples))
+            print(f"seed {seed} {log}: k {rows[-1]['k']}, applied {rows[-1]['applied']}, "
+                  f"{rows[-1]['cpu_s']:.0f} s CPU", flush=True)
+    for log in a.logs.split(","):
+        _table(rows, log)
+    if a.json:
+        with open(a.json, "w", encoding="utf-8") as fh:
+            json.dump(rows, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

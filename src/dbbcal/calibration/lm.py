@@ -1,0 +1,159 @@
+"""The Levenberg-Marquardt solver of :func:`dbbcal.calibration.identify.identify`.
+
+The robot parameters move as ``x = x0 + B z`` with ``B`` (P, k) either a column selection
+(the parameters the identifiability analysis calls identifiable) or the physical map of
+the leading combinations (:mod:`dbbcal.calibration.combinations`); ``z`` (k,) and the
+fitted nuisance are the variables. Without a robust loss and bounds MINPACK's ``lm`` runs
+on the variable-projection form (each set-up's nuisance is its own least-squares fit for
+the current robot, Kaufman's projected Jacobian), otherwise ``trf`` on the full problem.
+
+Stopping: ``xtol = 1e-12`` (relative step, parameters to 12 digits) and ``ftol = 1e-10``:
+a step that changes the sum of squares by less than 1e-10 of itself (the residual norm by
+5e-11) means the residual no longer changes; ``gtol = 1e-15`` (MINPACK's own gradient
+test is left to the stationarity check of the caller).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dbbcal.errors import ComputationError
+
+__all__ = ["FTOL", "XTOL", "solve_lm"]
+
+XTOL = 1e-12
+FTOL = 1e-10
+
+
+def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
+             loss="linear", f_scale=1.0, lohi=None, max_nfev=None, progress=None):
+    """Minimise the weighted residual over ``z`` (and the fitted nuisance ``fit_n``).
+
+    Parameters
+    ----------
+    basis:
+        (P, k) physical map ``x = x0 + basis z``.
+    sel:
+        Optional column indices when ``basis`` is a column selection (faster Jacobians).
+    records:
+        List the iteration records are appended to (``record_cls`` instances).
+    lohi:
+        Optional (lo, hi) bounds on ``[z, nuisance]`` (only with a column selection).
+
+    Returns
+    -------
+    (x, nuisance, converged, message, last_jac, use_trf): ``last_jac`` holds the residual
+    and Jacobians of the last evaluation (``x, nu, r, jk (m, k), jn``).
+    """
+    from scipy.optimize import least_squares
+
+    nk = basis.shape[1]
+    fit_n = np.asarray(fit_n, dtype=int)
+    last_jac: dict[str, np.ndarray] = {}
+
+    def to_x(zk):
+        return x0 + basis @ zk
+
+    def jk_of(x, nu):
+        if sel is not None:
+            r, jk, jn = obs.jacobians(x, nu, subset=sel)
+        else:
+            r, jk, jn = obs.jacobians(x, nu)
+            jk = jk @ basis
+        return r, jk, jn
+
+    def note(r, text):
+        records.append(record_cls(len(records) + 1, True, text, float(np.linalg.norm(r)),
+                                  float("nan"), float("nan"), nk + fit_n.size, 1.0,
+                                  rms(r / obs.weights)))
+        if progress:
+            progress(f"LM iteration {len(records)}: ||r|| {records[-1].residual_norm:.6g}")
+
+    z0 = np.concatenate([np.zeros(nk), n0[fit_n]])
+    lo, hi = lohi if lohi is not None else (np.full(z0.size, -np.inf),
+                                            np.full(z0.size, np.inf))
+    use_trf = loss != "linear" or bool(np.isfinite(lo).any() or np.isfinite(hi).any())
+    groups, glob = obs.nuisance_groups()
+    free = np.zeros(n0.size, bool)
+    free[fit_n] = True
+    varpro = not use_trf and fit_n.size > 0 and not np.any(free[glob])
+    kw = dict(x_scale="jac", ftol=FTOL, xtol=XTOL, gtol=1e-15)
+    if max_nfev is not None:
+        kw["max_nfev"] = max_nfev
+    inner_failed: list[tuple[str, str]] = []
+    if nk == 0:
+        # nothing kinematic to fit: the set-up fit alone
+        nu, inner_failed = obs.fit_local_nuisance(x0, n0, free, return_status=True)
+        x = x0.copy()
+        converged = not inner_failed
+        message = "no kinematic combination fitted (nominal model); set-ups fitted"
+        return x, nu, converged, _with_inner(message, inner_failed), last_jac, False
+    if varpro:
+        # variable projection (see docs/method.md): every inner fit starts from n0, so the
+        # reduced residual is a function of z alone and LM's acceptance test means what it
+        # says; each inner fit is monotone, so the value at z = 0 is at most "before".
+        cache: dict[str, object] = {"z": None}
+
+        def inner(z):
+            if cache["z"] is not None and np.array_equal(cache["z"], z):
+                return cache["x"], cache["nu"]
+            x = to_x(z)
+            nu, failed = obs.fit_local_nuisance(x, n0, free, return_status=True)
+            cache.update(z=np.array(z), x=x, nu=nu, failed=failed)
+            return x, nu
+
+        def fun_vp(z):
+            x, nu = inner(z)
+            return obs.residuals(x, nu)
+
+        def jac_vp(z):
+            x, nu = inner(z)
+            r, jk, jn = jk_of(x, nu)
+            last_jac.update(x=x, nu=nu, r=r, jk=jk, jn=jn)
+            a = -jk
+            for rows, cols in groups:
+                c = cols[free[cols]]
+                if c.size:
+                    q, _ = np.linalg.qr(jn[rows][:, c])
+                    a[rows] -= q @ (q.T @ a[rows])
+            note(r, "LM outer iteration (Jacobian evaluation, set-up parameters eliminated)")
+            return a
+
+        sol = least_squares(fun_vp, np.zeros(nk), jac=jac_vp, method="lm", **kw)
+        x, nuis = inner(sol.x)
+        inner_failed = list(cache["failed"])
+    else:
+        def unpack(z):
+            nu = n0.copy()
+            nu[fit_n] = z[nk:]
+            return to_x(z[:nk]), nu
+
+        def fun(z):
+            x, nu = unpack(z)
+            return obs.residuals(x, nu)
+
+        def jac(z):
+            x, nu = unpack(z)
+            r, jk, jn = jk_of(x, nu)
+            note(r, "LM outer iteration (Jacobian evaluation)")
+            return -np.hstack([jk, jn[:, fit_n]])
+
+        if use_trf:
+            sol = least_squares(fun, z0, jac=jac, method="trf", loss=loss, f_scale=f_scale,
+                                bounds=(lo, hi), **kw)
+        else:
+            sol = least_squares(fun, z0, jac=jac, method="lm", **kw)
+        x, nuis = unpack(sol.x)
+    if sol.status < 0:
+        raise ComputationError(f"Levenberg-Marquardt failed: {sol.message}")
+    converged = bool(sol.status > 0) and not inner_failed
+    return x, nuis, converged, _with_inner(str(sol.message), inner_failed), last_jac, use_trf
+
+
+def _with_inner(message: str, inner_failed) -> str:
+    if not inner_failed:
+        return message
+    names = ", ".join(n for n, _ in inner_failed[:5])
+    more = f" and {len(inner_failed) - 5} more" if len(inner_failed) > 5 else ""
+    return (f"{message}; the set-up fit did not converge at the solution for {names}{more} "
+            f"({inner_failed[0][1]})")
