@@ -10,6 +10,7 @@ details (convergence, residuals, per-circle table, lines).
 
 from __future__ import annotations
 
+import html
 import json
 import math
 import os
@@ -179,6 +180,7 @@ def write_calibration_report(
     warnings: list[str] | None = None,
     held_out: dict | None = None,
     polar_range_um: tuple[float, float] | None = None,
+    refused: str = "",
 ) -> dict[str, Path]:
     """Write the calibration report folder of ``result`` (a
     :class:`~dbbcal.calibration.identify.CalibrationResult`) on ``campaign``.
@@ -209,6 +211,10 @@ def write_calibration_report(
     polar_range_um:
         (low, high) radial deviation in µm of every polar plot (default: the worst
         circle's extremes).
+    refused:
+        Why the model must not be used (not converged, rejected by ``--strict``, not
+        better than nominal on held-out set-ups, ...): then no ``calibrated_robot.toml``
+        is written, ``status.ok`` is False and ``status.model_written`` says so.
 
     Returns
     -------
@@ -235,16 +241,23 @@ def write_calibration_report(
     setups = group_setups(campaign, outcomes)
     head = headline(outcomes, setups)
 
-    result.calibrated.to_toml(out / "calibrated_robot.toml", force=True)
-    written["calibrated_robot.toml"] = out / "calibrated_robot.toml"
-    # the nominal robot beside it, so that `dbbcal compensate` knows what was calibrated
-    robot.to_toml(out / "nominal_robot.toml", force=True)
-    written["nominal_robot.toml"] = out / "nominal_robot.toml"
+    if not refused:
+        result.calibrated.to_toml(out / "calibrated_robot.toml", force=True)
+        written["calibrated_robot.toml"] = out / "calibrated_robot.toml"
+        # the nominal robot beside it, so that `dbbcal compensate` knows what was calibrated
+        robot.to_toml(out / "nominal_robot.toml", force=True)
+        written["nominal_robot.toml"] = out / "nominal_robot.toml"
     res = result.to_json_dict()
     worse = result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9)
-    res["status"] = {"ok": bool(result.converged) and not worse,
+    res["status"] = {"ok": bool(result.converged) and not worse and not refused,
                      "converged": bool(result.converged),
-                     "message": result.message, "warnings": list(warnings or [])}
+                     "message": result.message, "warnings": list(warnings or []),
+                     "model_written": not refused}
+    res["status"]["state"] = ("calibrated" if not refused else
+                              "not-applied" if not getattr(result, "applied", True)
+                              else "refused")
+    if refused:
+        res["status"]["why_no_model"] = refused
     res["circles"] = [_circle_json(o) for o in outcomes]
     res["setups"] = [{"name": s.name, "circles": [o.name for o in s.runs],
                       "H_before_mm": s.H_before_mm, "H_after_mm": s.H_after_mm,
@@ -264,6 +277,9 @@ def write_calibration_report(
     res.update(extra or {})
 
     rep = _new_report(campaign, title)
+    if refused:
+        rep.add_html("<p class='warning'><strong>No calibrated robot was written:</strong> "
+                     f"{html.escape(refused)}</p>")
     kv = {"campaign": _campaign_name(campaign), "robot": robot.name,
           "method": {"lm": "Levenberg-Marquardt", "paper": "the paper's iterative least "
                      "squares"}.get(result.method, result.method),
