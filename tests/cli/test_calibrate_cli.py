@@ -93,7 +93,10 @@ def test_calibrated_robot_file_is_the_identified_model(calibrated):
     res = json.loads((out / "results.json").read_text())
     cal = dbbcal.load_robot(out / "calibrated_robot.toml")
     for name, p in res["params"].items():
-        assert cal.params[cal.param_index[name]] == p["identified"]
+        # the file holds angles in exact degrees (provenance.degree_exact): an angle moves by
+        # at most half an ulp of its degree value, < 4e-15 rad; lengths are bit-exact
+        tol = 0.0 if cal.is_length[cal.param_index[name]] else 4e-15
+        assert abs(cal.params[cal.param_index[name]] - p["identified"]) <= tol
         if not p["fitted"]:
             assert p["identified"] == p["nominal"]
 
