@@ -11,6 +11,7 @@ from dbbcal.calibration.validity import (
     ValidityDomain,
     _outside_hull,
     check_program,
+    observation_kinds,
     validity_domain,
 )
 
@@ -133,3 +134,12 @@ def test_from_dict_refuses_malformed(domain, change, needle):
     with pytest.raises(ValueError) as exc:
         ValidityDomain.from_dict(doc)
     assert needle in str(exc.value)
+
+
+def test_observation_kinds_of_a_campaign(paper_base):
+    from dbbcal.calibration.compensate import measures_orientation
+
+    kinds = observation_kinds(paper_base)
+    assert kinds == ["dbb"]
+    assert measures_orientation(paper_base.robot.with_metadata(
+        {"observation_kinds": kinds})) is False

@@ -9,11 +9,13 @@ the nominal command. Two ways to give the targets:
 * :func:`compensate_program`: the nominal joint commands of a program; the targets are
   what the *nominal* model promised at those commands (``nominal.fk(q)``).
 
-The solver is ``dbbcal.kinematics.ik.solve_ik_detailed`` seeded at the nominal commands:
-damped Newton whose damping vanishes near the solution, so the last iterations are plain
-Newton-Raphson steps ``dq = J^+ e`` with the joint Jacobian J, converging quadratically to
-``tol_mm`` / ``tol_rad``. Every point that cannot be corrected is named with its reason
-(out of reach, joint limit, singular, did not converge).
+Full poses are solved by ``dbbcal.kinematics.ik.solve_ik_detailed`` seeded at the
+nominal commands: damped Newton whose damping vanishes near the solution, so the last
+iterations are plain Newton-Raphson steps ``dq = J^+ e`` with the joint Jacobian J,
+converging quadratically to ``tol_mm`` / ``tol_rad``. Positions only are solved for the
+minimum-norm correction (:func:`_min_norm_position`). Every point that cannot be corrected
+is named with its reason (out of reach, joint limit, singular, did not converge, near a
+singularity, correction above a bound).
 
 Joint programs are read and written by :mod:`dbbcal.calibration.program_csv`
 (:class:`JointProgram`, :func:`read_program_csv`, :func:`write_program_csv`, re-exported

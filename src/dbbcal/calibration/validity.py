@@ -49,6 +49,7 @@ __all__ = [
     "ValidityDomain",
     "check_program",
     "check_rows",
+    "observation_kinds",
     "validity_domain",
 ]
 
@@ -331,6 +332,13 @@ def validity_domain(campaign, *, height_margin_mm: float = 10.0,
         height_margin_mm=height_margin_mm, extent_margin_mm=extent_margin_mm,
         tool_tolerance_deg=tool_tolerance_deg, plane_tolerance_deg=plane_tolerance_deg,
         joint_margin_deg=joint_margin_deg, prismatic=prismatic)
+
+
+def observation_kinds(campaign) -> list[str]:
+    """Sorted observation kinds of a campaign's tests (``dbb``, ``xy``, ``xyz``, ``axis``):
+    the model metadata's ``observation_kinds``, which tells ``compensate`` whether the
+    data measured orientation (none of these do)."""
+    return sorted({c.kind for c in campaign.circles} | {ln.kind for ln in campaign.lines})
 
 
 # ---------------------------------------------------------------------------- checking

@@ -223,9 +223,11 @@ class RobotModel:
                                 limits=j.limits, d=kw.pop("d", None), beta=kw.pop("beta", None),
                                 **kw))
         n = 4 * self.n_joints
-        return RobotModel(tuple(joints), base=v[n:n + 6].copy(), tool=v[n + 6:n + 12].copy(),
-                          name=self.name, source=self.source, angle_unit=self.angle_unit,
-                          metadata=self.metadata)
+        out = RobotModel(tuple(joints), base=v[n:n + 6].copy(), tool=v[n + 6:n + 12].copy(),
+                         name=self.name, source=self.source, angle_unit=self.angle_unit)
+        # already validated and read-only: shared, not copied (with_params runs in solver loops)
+        object.__setattr__(out, "metadata", self.metadata)
+        return out
 
     def perturbed(self, deltas: Mapping[str, float]) -> RobotModel:
         """A new model with ``deltas`` (``{name: delta}``, mm or rad) added to parameters."""
