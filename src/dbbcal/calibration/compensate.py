@@ -317,8 +317,9 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
     w = _rotation_weight(calibrated)
     scale = np.where(calibrated.prismatic, w, 1.0)
     jac0 = _scaled_jacobian(calibrated, seed, position_only, w, scale)
-    sigma = np.linalg.svd(jac0, compute_uv=False)
-    sigma_min = sigma[:, -1] if jac0.shape[1] <= jac0.shape[2] else np.zeros(n_pts)
+    # the smallest of min(rows, joints) singular values (with fewer joints than matched
+    # components it measures how independent the joints' motions are)
+    sigma_min = np.linalg.svd(jac0, compute_uv=False)[:, -1]
     e0 = _scaled_error(calibrated, seed, tgt, position_only, w)
     needed = np.linalg.norm(np.einsum("nij,nj->ni", np.linalg.pinv(jac0), e0), axis=1)
 

@@ -27,12 +27,9 @@ plane (spread along its least principal direction at most ``height_margin_mm`` r
 along the second more than ``extent_margin_mm`` rms) is also checked as a whole: its plane
 normal must lie within ``plane_tolerance_deg`` of a campaign plane normal.
 
-Default margins and why: 10 mm in height and extent, a few per cent of the arm's link
-lengths, so a program run on the calibrated plane (or a few mm off it, as a centre ball is
-placed) is inside while a plane 90 mm higher is not; 5 deg in tool and plane orientation
-(a hand-taught tool is rarely set more precisely); 10 deg in joints. These are judgments,
-not derived bounds: a point inside is where the campaign tested the model, not a
-guarantee, and a point just outside is not known to be worse.
+Default margins (10 mm in height and extent, 5 deg in tool and plane orientation, 10 deg in
+joints) are judgments, not derived bounds; docs/method.md section 5 says why. Inside means
+"where the campaign tested the model", not a guarantee.
 """
 
 from __future__ import annotations
