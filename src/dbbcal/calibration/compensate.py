@@ -9,11 +9,13 @@ the nominal command. Two ways to give the targets:
 * :func:`compensate_program`: the nominal joint commands of a program; the targets are
   what the *nominal* model promised at those commands (``nominal.fk(q)``).
 
-The solver is ``dbbcal.kinematics.ik.solve_ik_detailed`` seeded at the nominal commands:
-damped Newton whose damping vanishes near the solution, so the last iterations are plain
-Newton-Raphson steps ``dq = J^+ e`` with the joint Jacobian J, converging quadratically to
-``tol_mm`` / ``tol_rad``. Every point that cannot be corrected is named with its reason
-(out of reach, joint limit, singular, did not converge).
+Full poses are solved by ``dbbcal.kinematics.ik.solve_ik_detailed`` seeded at the
+nominal commands: damped Newton whose damping vanishes near the solution, so the last
+iterations are plain Newton-Raphson steps ``dq = J^+ e`` with the joint Jacobian J,
+converging quadratically to ``tol_mm`` / ``tol_rad``. Positions only are solved for the
+minimum-norm correction (:func:`_min_norm_position`). Every point that cannot be corrected
+is named with its reason (out of reach, joint limit, singular, did not converge, near a
+singularity, correction above a bound).
 
 Joint programs are read and written by :mod:`dbbcal.calibration.program_csv`
 (:class:`JointProgram`, :func:`read_program_csv`, :func:`write_program_csv`, re-exported
@@ -315,8 +317,9 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
     w = _rotation_weight(calibrated)
     scale = np.where(calibrated.prismatic, w, 1.0)
     jac0 = _scaled_jacobian(calibrated, seed, position_only, w, scale)
-    sigma = np.linalg.svd(jac0, compute_uv=False)
-    sigma_min = sigma[:, -1] if jac0.shape[1] <= jac0.shape[2] else np.zeros(n_pts)
+    # the smallest of min(rows, joints) singular values (with fewer joints than matched
+    # components it measures how independent the joints' motions are)
+    sigma_min = np.linalg.svd(jac0, compute_uv=False)[:, -1]
     e0 = _scaled_error(calibrated, seed, tgt, position_only, w)
     needed = np.linalg.norm(np.einsum("nij,nj->ni", np.linalg.pinv(jac0), e0), axis=1)
 
