@@ -266,6 +266,13 @@ def write_calibrated_robot(out_dir, result, campaign, campaign_file=None, *,
     model = replace(model, name=f"{result.nominal.name} (calibrated)", source=src)
     meta = model.metadata_dict()
     meta["provenance"] = _no_none(prov)
+    # what `dbbcal compensate` needs: what was measured (a DBB never measures orientation,
+    # so its models compensate position only) and where the model is valid
+    from dbbcal.calibration.validity import observation_kinds, validity_domain
+
+    meta["observation_kinds"] = observation_kinds(campaign)
+    if campaign.circles:
+        meta["validity_domain"] = validity_domain(campaign).to_dict()
     model = model.with_metadata(meta)
     doc = robot_to_dict(model)
     if doc["angle_unit"] != "deg":      # degree_exact guarantees it; never write otherwise

@@ -288,15 +288,7 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
     blocks = blocks_from_campaign(camp)
     cols = np.arange(len(nominal.params))
     obs = ObservationModel(nominal, blocks, columns=cols, bar_offset=bar_offset_mm != 0.0)
-    nuis_after = obs.nuisance0.copy()
-    pos = 0
-    for b in obs.blocks:
-        k = len(b.nuisance_names())
-        if b.name in nuisance_after and k:
-            nuis_after[pos:pos + k] = np.asarray(nuisance_after[b.name], float).reshape(k)
-        pos += k
-    if obs.bar_offset:
-        nuis_after[-1] = bar_offset_mm
+    nuis_after = obs.nuisance_from(nuisance_after, bar_offset_mm)
     r_before = obs.residuals(nominal.params, obs.nuisance0) / obs.weights
     r_after = obs.residuals(np.asarray(calibrated_model.params), nuis_after) / obs.weights
     rb_by = obs.block_residuals(r_before)
