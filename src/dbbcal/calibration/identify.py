@@ -99,9 +99,14 @@ class IterationRecord:
         }
 
 
-GTOL_CHECK = 1e-6
+GTOL_CHECK = 1e-5
 """Largest cosine between the residual and a fitted column at a solution LM reports as
-converged (see the first-order check in :func:`identify`)."""
+converged (see the first-order check in :func:`identify`). Measured: 1e-13 to 4e-9 at
+converged fits of well-determined columns; up to 1.6e-6 along a weak fitted combination
+(singular value 1 % of the largest), where a step's cost reduction (cosine^2, 2e-12
+relative) is at the precision of the set-up fits the reduced cost is made of, so neither
+LM nor a Gauss-Newton step can lower it; a solver stopped away from a minimum leaves
+1e-2 or more."""
 
 
 def _num(v):

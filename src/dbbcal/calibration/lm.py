@@ -7,10 +7,13 @@ fitted nuisance are the variables. Without a robust loss and bounds MINPACK's ``
 on the variable-projection form (each set-up's nuisance is its own least-squares fit for
 the current robot, Kaufman's projected Jacobian), otherwise ``trf`` on the full problem.
 
-Stopping: ``xtol = 1e-12`` (relative step, parameters to 12 digits) and ``ftol = 1e-10``:
-a step that changes the sum of squares by less than 1e-10 of itself (the residual norm by
-5e-11) means the residual no longer changes; ``gtol = 1e-15`` (MINPACK's own gradient
-test is left to the stationarity check of the caller).
+Stopping: ``xtol = 1e-12`` (relative step, parameters to 12 digits) and ``ftol = 1e-12``:
+a step that changes the sum of squares by less than 1e-12 of itself (the residual norm by
+5e-13) means the residual no longer changes. Near a minimum the relative reduction of a
+step is about the squared cosine between residual and Jacobian, so 1e-12 stops at a
+cosine of about 1e-6, the stationarity test of the caller (1e-10 stopped short of it on a
+noisy campaign: cosine 1.6e-6); ``gtol = 1e-15`` (MINPACK's own gradient test is left to
+that check).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from dbbcal.errors import ComputationError
 __all__ = ["FTOL", "XTOL", "solve_lm"]
 
 XTOL = 1e-12
-FTOL = 1e-10
+FTOL = 1e-12
 
 
 def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
@@ -106,7 +109,7 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
             x, nu = inner(z)
             return obs.residuals(x, nu)
 
-        def jac_vp(z):
+        def jac_vp(z, record=True):
             x, nu = inner(z)
             r, jk, jn = jk_of(x, nu)
             last_jac.update(x=x, nu=nu, r=r, jk=jk, jn=jn)
@@ -116,11 +119,37 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
                 if c.size:
                     q, _ = np.linalg.qr(jn[rows][:, c])
                     a[rows] -= q @ (q.T @ a[rows])
-            note(r, "LM outer iteration (Jacobian evaluation, set-up parameters eliminated)")
+            if record:
+                note(r, "LM outer iteration (Jacobian evaluation, set-up parameters "
+                        "eliminated)")
             return a
 
         sol = least_squares(fun_vp, np.zeros(nk), jac=jac_vp, method="lm", **kw)
-        x, nuis = inner(sol.x)
+        z = np.array(sol.x)
+        # polish: LM's scaled trust region shortens steps along weak directions, so it
+        # can stop (ftol) with their gradient at ~1e-6 of the residual; a Gauss-Newton
+        # step (least squares by SVD) on the reduced problem takes them home, kept only
+        # if it lowers the residual (at most 3), and only in that tail
+        if sol.status > 0:
+            r_z = fun_vp(z)
+            for _ in range(3):
+                a = jac_vp(z, record=False)
+                g = a.T @ r_z
+                an = np.linalg.norm(a, axis=0)
+                an[an == 0] = 1.0
+                nr = float(np.linalg.norm(r_z))
+                cos = float(np.abs(g / an).max()) / nr if nr > 0.0 else 0.0
+                # only the tail: stationary already (<= 1e-9), or LM stopped far from a
+                # minimum (> 1e-4), which is reported, not repaired
+                if not 1e-9 < cos <= 1e-4:
+                    break
+                dz = -np.linalg.lstsq(a, r_z, rcond=None)[0]
+                r_t = fun_vp(z + dz)
+                if not float(r_t @ r_t) < float(r_z @ r_z):
+                    break
+                z, r_z = z + dz, r_t
+                note(r_z, "Gauss-Newton polish step (set-up parameters eliminated)")
+        x, nuis = inner(z)
         inner_failed = list(cache["failed"])
     else:
         def unpack(z):

@@ -36,7 +36,7 @@ import numpy as np
 
 from dbbcal.errors import ComputationError
 
-__all__ = ["MIN_CV_FOLDS", "TrustFit", "fit_combinations"]
+__all__ = ["MIN_CV_FOLDS", "TrustFit", "fit_combinations", "validity_domain"]
 
 MIN_CV_FOLDS = 3
 """Fewest set-ups cross-validation needs (one held out, at least two to fit on)."""
@@ -98,6 +98,7 @@ class TrustFit:
 
     z: np.ndarray | None = None
     std_random: np.ndarray | None = None
+    domain: dict = field(default_factory=dict)
 
     def to_json_dict(self) -> dict:
         return {
@@ -118,6 +119,7 @@ class TrustFit:
             "noise_by_setup": {n.name: n.to_json_dict() for n in self.noise},
             "cross_validation": self.cv,
             "gauge": self.gauge,
+            "validity_domain": self.domain,
         }
 
 
@@ -206,6 +208,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
         tf.last_jac = {}
     if tf.k:
         tf.z = cb.v[:, :tf.k].T @ ((tf.x - x0) / scale[:n_x])
+    tf.domain = validity_domain(obs)
     tf.std_random = combination_std_random(
         cb, obs, obs.measured - obs.predict(tf.x, tf.nuisance))
     return tf
@@ -215,3 +218,32 @@ def _free(n0, fit_n):
     free = np.zeros(n0.size, bool)
     free[np.asarray(fit_n, int)] = True
     return free
+
+
+def validity_domain(obs) -> dict:
+    """What the campaign covered, so that a program can be checked against it: circle
+    planes, the centre coordinate along each plane's normal (the "height"), the tool
+    orientations (roll, pitch, yaw of the nominal model, deg, to 1 deg) and the box of the
+    tool positions (mm). A calibration is validated only inside it."""
+    from dbbcal.kinematics.transforms import matrix_to_rpy
+
+    names = {2: "xy", 0: "yz", 1: "zx"}
+    planes: dict[str, list[float]] = {}
+    for b in obs.blocks:
+        if b.kind == "dbb":
+            h = float(b.centre_mm[b.plane_normal])
+            lo_hi = planes.setdefault(names[b.plane_normal], [h, h])
+            lo_hi[0], lo_hi[1] = min(lo_hi[0], h), max(lo_hi[1], h)
+    frames = obs.robot.fk(obs.q)
+    rpy = np.degrees(np.array([matrix_to_rpy(f) for f in frames[::max(1, len(frames) // 2000)]]))
+    rpy = np.round(rpy)
+    rpy[rpy <= -180.0] += 360.0                 # -180 and 180 deg are one angle
+    uniq = np.unique(rpy, axis=0)
+    p = frames[:, :3, 3]
+    return {"planes": {k: {"normal_coordinate_mm": v} for k, v in planes.items()},
+            "tool_rpy_deg": [[float(x) for x in r] for r in uniq[:20]],
+            "tool_orientations": int(uniq.shape[0]),
+            "positions_mm": {"min": [float(x) for x in p.min(axis=0)],
+                             "max": [float(x) for x in p.max(axis=0)]},
+            "note": "the model is validated (cross-validation) only on these planes, heights "
+                    "and tool orientations; elsewhere it is an extrapolation"}
