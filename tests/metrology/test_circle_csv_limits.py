@@ -28,16 +28,18 @@ def _write(path: Path, n: int) -> Path:
     return path
 
 
+# VmHWM (this process image's peak RSS), not ru_maxrss: the latter survives exec and so
+# can report the RSS of the forking parent (a big pytest process)
 _MEASURE = r"""
-import json, os, resource, sys, time
+import json, sys, time
 from dbbcal.metrology.circle_io import read_circle_csv
-def rss():
+def status(key):
     with open("/proc/self/status") as f:
-        return next(int(l.split()[1]) * 1024 for l in f if l.startswith("VmRSS"))
-r0 = rss(); c0 = time.process_time()
+        return next(int(l.split()[1]) * 1024 for l in f if l.startswith(key))
+r0 = status("VmRSS"); c0 = time.process_time()
 d = read_circle_csv(sys.argv[1])
 cpu = time.process_time() - c0
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+peak = status("VmHWM")
 print(json.dumps({"rows": d.n_samples, "cpu_s": cpu, "peak_increase_bytes": peak - r0}))
 """
 
