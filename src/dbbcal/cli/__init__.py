@@ -36,6 +36,8 @@ _VERBS: dict[str, str] = {
     "demo": "dbbcal.cli.demo:demo",
     "reproduce": "dbbcal.cli.reproduce:reproduce",
     "simulate": "dbbcal.cli.simulate:simulate",
+    "import": "dbbcal.cli.import_:import_group",
+    "design": "dbbcal.cli.design:design",
 }
 
 
