@@ -295,6 +295,8 @@ class RunFolder:
         if self.committed:
             return self.target
         try:
+            # a writer may have replaced the staging folder by its own 0700 temporary one
+            os.chmod(self.path, self._dir_mode())
             files = self._files()
             manifest = {"format": MANIFEST_FORMAT, "version": 1, "run_id": self.run_id,
                         "verb": self.verb, "created": self.created,

@@ -6,8 +6,6 @@ Only wiring: :func:`dbbcal.calibration.design.design_campaign` and
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from dbbcal.errors import InputError
@@ -96,8 +94,10 @@ def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths
     from dbbcal.calibration.design import design_campaign
     from dbbcal.calibration.design_candidates import DesignOptions
     from dbbcal.calibration.design_geometry import Volume
-    from dbbcal.calibration.design_io import check_output_dir, design_json, write_design
+    from dbbcal.calibration.design_io import design_json, write_design
+    from dbbcal.fileio import json_text
     from dbbcal.presets import list_presets
+    from dbbcal.run_folder import open_run_folder
 
     lengths = _numbers(bar_lengths, None, "--bar-lengths")
     if any(v <= 0 for v in lengths):
@@ -113,7 +113,7 @@ def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths
         raise InputError(f"--pivot-cost {pivot_cost!r}: give a number >= 0.")
     if step_deg > 30 or program_step_deg > step_deg:
         raise InputError("--step must be at most 30 deg and --program-step at most --step.")
-    check_output_dir(out_dir, force)
+    run = open_run_folder(out_dir, force, "design")  # checked and locked before the work
     model = dbbcal.load_robot(robot_ref)
     ref = robot_ref if robot_ref in list_presets() else ""
     if tool_offset is not None:
@@ -137,10 +137,11 @@ def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths
     if draws:
         result.predicted["monte_carlo"] = _monte_carlo(model, result, draws, seed,
                                                        not geometric_only, workers, scheduler)
-    out = write_design(result, out_dir, force=force)
+    write_design(result, run.path, force=True)
+    out = run.commit()
     doc = design_json(result)
     if as_json:
-        click.echo(json.dumps(doc, indent=2))
+        click.echo(json_text(doc, indent=2))
     else:
         click.echo(f"rank {doc['rank']} of max_rank {doc['max_rank']} ({doc['rank_at_noise']} "
                    f"at noise {noise_mm:g} mm); paper's campaign: "

@@ -3,8 +3,6 @@ CSV of the campaign. Computation in :mod:`dbbcal.metrology.ballbar_import`."""
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from dbbcal.errors import InputError
@@ -64,7 +62,7 @@ def ballbar(ballbar_path: str, log_path: str, robot_name: str, out_path: str,
     from pathlib import Path
 
     import dbbcal
-    from dbbcal.fileio import atomic_write_text, check_writable
+    from dbbcal.fileio import atomic_write_text, check_writable, json_text
     from dbbcal.metrology.ballbar_import import import_ballbar
     from dbbcal.metrology.circle_io import write_circle_csv
     from dbbcal.metrology.timeseries_io import read_ballbar_series, read_joint_log
@@ -100,11 +98,11 @@ def ballbar(ballbar_path: str, log_path: str, robot_name: str, out_path: str,
                             "the actual positions if the controller can.")
     record["warnings"] = warnings
     write_circle_csv(out, data, force=force)
-    atomic_write_text(rec_path, json.dumps(record, indent=2) + "\n", force=force)
+    atomic_write_text(rec_path, json_text(record, indent=2) + "\n", force=force)
     for w in warnings:
         click.echo(f"dbbcal: warning: {w}", err=True)
     if as_json:
-        click.echo(json.dumps(record, indent=2))
+        click.echo(json_text(record, indent=2))
     elif not quiet:
         ck = record["clock"]
         click.echo(f"wrote {out} ({data.n_samples} samples, {record['cut']['direction']}) and "
