@@ -78,6 +78,9 @@ def test_refuses_non_empty_folder(epson_plan):
     out, _ = epson_plan
     r = CliRunner().invoke(main, ["design", "epson-c4-a901", "--out", str(out)])
     assert r.exit_code == 2 and "not empty" in r.output
+    from dbbcal.run_folder import check_run_folder
+
+    assert check_run_folder(out) == []  # a complete run folder with its manifest
 
 
 def test_offset_tool_reaches_21_with_at_most_6_pivots(tmp_path):
