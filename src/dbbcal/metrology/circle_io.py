@@ -52,8 +52,9 @@ DEFAULT_RANGE_MM = 1.0
 
 DEFAULT_MAX_ROWS = 2_000_000
 """Default most data rows of one circle CSV: admits a raw 1 kHz record of 33 minutes
-(a ten-minute record is 600,000 rows); parsing it takes about 2 s and 3x the file's size in
-memory. Change it with the environment variable ``DBBCAL_MAX_ROWS``."""
+(a ten-minute record is 600,000 rows); parsing 1,000,000 rows takes 0.5-1.4 s of CPU and
+at most 2.5x the file's size in memory. Change it with the environment variable
+``DBBCAL_MAX_ROWS``."""
 
 MAX_ROWS_ENV = "DBBCAL_MAX_ROWS"
 
