@@ -87,3 +87,13 @@ def test_cli_export(tmp_path):
     assert json.loads(r.output)["joints"] == 6 and out.exists()
     r = CliRunner().invoke(main, ["robot", "export", "epson-c4-a901", "--urdf", str(out)])
     assert r.exit_code == 2 and "already exists" in r.output
+
+
+def test_cli_export_toml(tmp_path):
+    out = tmp_path / "m.toml"
+    r = CliRunner().invoke(main, ["robot", "export", "puma560-mdh", "--toml", str(out)])
+    assert r.exit_code == 0, r.output
+    assert dbbcal.load_robot(out) == dbbcal.load_robot("puma560-mdh")
+    assert 'angle_unit = "deg"' in out.read_text()
+    r = CliRunner().invoke(main, ["robot", "export", "puma560-mdh"])
+    assert r.exit_code == 2 and "--urdf" in r.output

@@ -301,30 +301,51 @@ def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, program_path: str |
 
 @robot.command("export")
 @click.argument("robot_name", metavar="ROBOT")
-@click.option("--urdf", "urdf_path", type=click.Path(dir_okay=False), required=True,
+@click.option("--urdf", "urdf_path", type=click.Path(dir_okay=False), default=None,
               help="Write the model as a URDF file here (lengths in m, angles in rad).")
-@click.option("--force", is_flag=True, help="Replace an existing file.")
+@click.option("--toml", "toml_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the model as a robot TOML file here, angles in degrees at full "
+              "precision (reads back identically).")
+@click.option("--force", is_flag=True, help="Replace existing files.")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
-def export(robot_name: str, urdf_path: str, force: bool, as_json: bool) -> None:
-    """Export ROBOT (a preset or a robot TOML file, e.g. a calibrated one) as URDF.
+def export(robot_name: str, urdf_path: str | None, toml_path: str | None, force: bool,
+           as_json: bool) -> None:
+    """Export ROBOT (a preset or a robot TOML file, e.g. a calibrated one) as URDF or as
+    a robot TOML file in degrees.
 
-    Joint origins come from the model's DH / MDH / Hayati chain exactly (base frame =
-    base_link, tool point = tool0, a fixed frame); joint limits are kept; a revolute
-    joint without limits becomes 'continuous'.
+    URDF: joint origins come from the model's DH / MDH / Hayati chain exactly (base frame
+    = base_link, tool point = tool0, a fixed frame); joint limits are kept; a revolute
+    joint without limits becomes 'continuous'. TOML: every angle snapped to the nearest
+    value a degree number represents exactly (a change below 4e-15 rad).
 
     \b
-    Example:
+    Examples:
       dbbcal robot export cal/calibrated_robot.toml --urdf robot.urdf
+      dbbcal robot export epson-c4-a901 --toml my_robot.toml
     """
     from dbbcal.fileio import check_writable
-    from dbbcal.kinematics.urdf import BASE_LINK, TOOL_LINK, write_urdf
 
+    if urdf_path is None and toml_path is None:
+        raise InputError("give --urdf FILE and/or --toml FILE")
     model = _load(robot_name)
-    check_writable(urdf_path, force)
-    path = write_urdf(model, urdf_path, force=force)
-    info = {"urdf": str(path), "name": model.name, "joints": model.n_joints,
-            "base_link": BASE_LINK, "tool_link": TOOL_LINK}
+    for path in (urdf_path, toml_path):
+        if path is not None:
+            check_writable(path, force)
+    info: dict = {"name": model.name, "joints": model.n_joints}
+    lines = []
+    if urdf_path is not None:
+        from dbbcal.kinematics.urdf import BASE_LINK, TOOL_LINK, write_urdf
+
+        info.update(urdf=str(write_urdf(model, urdf_path, force=force)), base_link=BASE_LINK,
+                    tool_link=TOOL_LINK)
+        lines.append(f"wrote {urdf_path} ({model.n_joints} joints, {BASE_LINK} -> {TOOL_LINK})")
+    if toml_path is not None:
+        from dbbcal.calibration.provenance import degree_exact
+
+        degree_exact(model).to_toml(toml_path, force=force)
+        info["toml"] = str(toml_path)
+        lines.append(f"wrote {toml_path} (angles in degrees)")
     if as_json:
         click.echo(json.dumps(info, indent=2))
     else:
-        click.echo(f"wrote {path} ({model.n_joints} joints, {BASE_LINK} -> {TOOL_LINK})")
+        click.echo("\n".join(lines))

@@ -1,0 +1,121 @@
+"""Every command of README.md and docs/user-guide.md runs as written.
+
+The ```bash blocks of each document run in order, in one temporary folder, through a
+real shell (loops, redirections and `cp` included) with `dbbcal` on the PATH pointing at
+this source tree. What a document asks the *user* to bring is provided: the repository's
+`examples/` folder and, for the guide, the robot program `weld_path.csv` (a joint
+program inside the campaign's workspace). Lines that install packages (`pip install`),
+set up shell completion (`eval`, `_DBBCAL_COMPLETE`) or run the test suite are not run.
+Each block must exit 0 without a traceback.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SKIP = re.compile(r"^\s*(eval |_DBBCAL_COMPLETE=|pip install -e )")
+
+
+def bash_blocks(doc: Path) -> list[str]:
+    text = doc.read_text(encoding="utf-8")
+    blocks = []
+    for body in re.findall(r"```bash\n(.*?)```", text, re.S):
+        lines = []
+        for line in body.splitlines():
+            if SKIP.match(line):
+                continue
+            line = re.sub(r"^\s*pip install [^&#]*(&&\s*)?", "", line)
+            if line.strip().startswith("#") or not line.strip():
+                continue
+            lines.append(line)
+        if lines:
+            blocks.append("\n".join(lines))
+    return blocks
+
+
+def _shell_env(tmp: Path) -> dict:
+    import dbbcal
+
+    src = Path(dbbcal.__file__).resolve().parents[1]
+    bindir = tmp / ".bin"
+    bindir.mkdir()
+    exe = bindir / "dbbcal"
+    exe.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m dbbcal "$@"\n')
+    exe.chmod(0o755)
+    env = dict(os.environ)
+    env["PATH"] = f"{bindir}{os.pathsep}{env.get('PATH', '')}"
+    env["PYTHONPATH"] = f"{src}{os.pathsep}{env.get('PYTHONPATH', '')}"
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    return env
+
+
+def _run_document(doc: Path, work: Path) -> list[str]:
+    env = _shell_env(work)
+    ran = []
+    for block in bash_blocks(doc):
+        r = subprocess.run(["bash", "-e", "-o", "pipefail", "-c", block], cwd=work, env=env,
+                           capture_output=True, text=True, timeout=3600)
+        assert r.returncode == 0, f"{doc.name}: block failed ({r.returncode}):\n{block}\n" \
+                                  f"--- stdout\n{r.stdout[-3000:]}\n--- stderr\n{r.stderr[-3000:]}"
+        assert "Traceback" not in r.stderr, f"{doc.name}:\n{block}\n{r.stderr[-3000:]}"
+        ran.append(block)
+    return ran
+
+
+def _weld_path(path: Path) -> None:
+    """A joint program: 12 points on a 100 mm circle inside P01's circle (tool down)."""
+    import dbbcal
+    from dbbcal.calibration.campaign import circle_joints
+
+    nom = dbbcal.load_robot("epson-c4-a901")
+    ang = np.radians(np.arange(0.0, 360.0, 30.0))
+    q = np.degrees(circle_joints(nom, [35.0, 571.0, 120.0], 100.0, ang,
+                                 np.radians([180.0, 0.0, 0.0])))
+    path.write_text("name,q1,q2,q3,q4,q5,q6\n" + "".join(
+        f"W{k + 1}," + ",".join(f"{v:.6f}" for v in row) + "\n" for k, row in enumerate(q)))
+
+
+def test_blocks_are_found():
+    guide = bash_blocks(ROOT / "docs" / "user-guide.md")
+    assert any("dbbcal import ballbar" in b for b in guide)
+    assert any("dbbcal simulate measure" in b for b in guide)
+    assert not any("pip install" in b for b in guide)
+    readme = bash_blocks(ROOT / "README.md")
+    assert any(b.startswith("dbbcal demo") for b in readme)
+
+
+@pytest.mark.slow
+def test_user_guide_runs_as_written(tmp_path):
+    (tmp_path / "examples").symlink_to(ROOT / "examples")
+    _weld_path(tmp_path / "weld_path.csv")
+    _run_document(ROOT / "docs" / "user-guide.md", tmp_path)
+    # the walk-through produced what it says: imported circles, a calibrated robot in
+    # degrees with provenance, a compensated program, an after campaign, ISO 9283 figures
+    import json
+    import tomllib
+
+    rec = json.loads((tmp_path / "campaign" / "P01-ccw.import.json").read_text())
+    truth = json.loads((tmp_path / "virtual-cell" / "truth.json").read_text())
+    assert abs(rec["clock"]["offset_s"] - truth["raw_records"]["offset_s"]) < 1e-3
+    cal = tomllib.loads((tmp_path / "cal" / "calibrated_robot.toml").read_text())
+    assert cal["angle_unit"] == "deg" and "provenance" in cal["calibration"]
+    assert (tmp_path / "weld_path_corrected.csv").exists()
+    assert (tmp_path / "verify-report" / "report.html").exists()
+    after = json.loads((tmp_path / "weld_after.json").read_text())["iso9283"]
+    assert len(after["poses"]) == 12
+
+
+@pytest.mark.slow
+def test_readme_runs_as_written(tmp_path):
+    (tmp_path / "examples").symlink_to(ROOT / "examples")
+    _run_document(ROOT / "README.md", tmp_path)
+    assert (tmp_path / "demo-run" / "report.html").exists()
+    assert (tmp_path / "cal" / "report.html").exists()
