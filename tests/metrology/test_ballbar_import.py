@@ -212,6 +212,6 @@ def test_calibration_from_imported_equals_merged(tmp_path):
     da = np.asarray(a.identified_values)[fa] - np.asarray(b.identified_values)[fa]
     std = np.asarray(a.std)[fa]
     # the same model within the noise: every fitted parameter within 0.5 of its standard
-    # error (measured 0.03); the two differ in which 1 kHz samples the 360 are
+    # error (measured 0.012); the two differ in which 1 kHz samples the 360 are
     assert np.all(np.abs(da) < 0.5 * std), (da, std)
     assert abs(a.residual_rms_after_mm - b.residual_rms_after_mm) < 0.02 * a.residual_rms_after_mm
