@@ -216,7 +216,7 @@ def measure_program(cell: VirtualCell, program, commanded_by=None, *, cycles: in
     if len(set(names)) != len(names):
         names = [f"{nm} #{i + 1}" for i, nm in enumerate(names)]
     s = cell.seed if seed is None else int(seed)
-    cell.robot._rng_repeat = np.random.default_rng([s, 5])
+    cell.robot.reseed_repeatability([s, 5])
     path = np.vstack([q] * cycles)
     resp = cell.robot.static_response(path, np.arange(path.shape[0]))
     cmd = np.vstack([model.fk_positions(q)] * cycles)

@@ -78,6 +78,11 @@ class VirtualRobot:
         self._te_tables = te.tables(n, rng)
         self._rng_repeat = np.random.default_rng([int(self.seed), 0x9E])
 
+    def reseed_repeatability(self, seed) -> None:
+        """Start the repeatability draws of :meth:`static_response` from ``seed`` (an int
+        or a sequence of ints for ``numpy.random.default_rng``)."""
+        self._rng_repeat = np.random.default_rng(seed)
+
     # ------------------------------------------------------------------ joint chain
     def _downstream(self, motor: np.ndarray) -> np.ndarray:
         """Motor angles (N, n) -> link angles: transmission error, backlash, compliance."""
