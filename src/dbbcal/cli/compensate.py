@@ -61,7 +61,7 @@ def _details_csv(res, names) -> str:
 @click.option("--details", "details_path", type=click.Path(dir_okay=False), default=None,
               help="Also write per-point corrections dq1..dqN (deg), remaining errors and "
               "reasons to this CSV.")
-@click.option("--tol-mm", type=float, default=1e-9, show_default=True,
+@click.option("--tol", "--tol-mm", "tol_mm", type=float, default=1e-9, show_default=True,
               help="Position tolerance of the Newton-Raphson correction, mm.")
 @click.option("--force", is_flag=True, help="Replace existing --out / --details files.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
@@ -94,7 +94,7 @@ def compensate(model_path: str, program_path: str, out_path: str, nominal: str |
     from dbbcal.kinematics import load_robot
 
     if not (np.isfinite(tol_mm) and tol_mm > 0):
-        raise InputError(f"--tol-mm {tol_mm!r}: must be a positive number of mm")
+        raise InputError(f"--tol (--tol-mm) {tol_mm!r}: must be a positive number of mm")
     mp = Path(model_path)
     if not mp.exists():
         raise InputError(f"--model {mp}: no such file; give the calibrated_robot.toml that "

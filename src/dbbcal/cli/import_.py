@@ -39,8 +39,8 @@ def import_group() -> None:
               "suffix .import.json).")
 @click.option("--samples", type=int, default=0, show_default=True,
               help="Readings written, evenly decimated (0 keeps every ball-bar sample).")
-@click.option("--arc-deg", type=float, default=360.0, show_default=True,
-              help="Bar angle kept, the centre of the sweep between the feed moves.")
+@click.option("--arc", "arc_deg", type=float, default=360.0, show_default=True,
+              help="Bar angle kept, deg: the centre of the sweep between the feed moves.")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 @click.option("--json", "as_json", is_flag=True, help="Print the record as JSON.")
 @click.option("--quiet", is_flag=True, help="Print only errors (and --json).")
@@ -72,7 +72,7 @@ def ballbar(ballbar_path: str, log_path: str, robot_name: str, out_path: str,
     if samples < 0 or 0 < samples < 8:
         raise InputError(f"--samples {samples}: give 0 (all) or at least 8.")
     if not 0 < arc_deg <= 360:
-        raise InputError(f"--arc-deg {arc_deg:g}: give an angle in (0, 360] degrees.")
+        raise InputError(f"--arc {arc_deg:g}: give an angle in (0, 360] degrees.")
     out = Path(out_path)
     rec_path = Path(record_path) if record_path else out.with_suffix(".import.json")
     if rec_path == out:

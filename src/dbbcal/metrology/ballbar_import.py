@@ -246,7 +246,7 @@ def import_ballbar(t_bar, d_bar, meta: CircleMeta, t_log, q_log_deg, model, *,
     if abs(sweep) < arc_deg:
         raise InputError(f"{source}: the circle sweeps {abs(sweep):.1f} deg between the feed "
                          f"moves, less than the {arc_deg:g} deg to keep; record a full turn "
-                         "with overshoot arcs, or keep less (--arc-deg).")
+                         "with overshoot arcs, or keep less (--arc).")
     trim = 0.5 * (abs(sweep) - arc_deg)
     rel = np.sign(sweep) * (phi - phi[0])
     keep = np.flatnonzero((rel >= trim) & (rel <= abs(sweep) - trim))
