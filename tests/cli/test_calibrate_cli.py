@@ -40,7 +40,9 @@ def calibrated(tmp_path_factory):
     base = tmp_path_factory.mktemp("cal")
     toml, true, offsets = _write(base / "campaign")
     out = base / "out"
-    r = invoke("calibrate", toml, "--out", out, "--quiet")
+    # the version-1 fit (every identifiable column): these tests check the solver and the
+    # report on noise-free data; the default rule is tested in test_calibrate_trust.py
+    r = invoke("calibrate", toml, "--out", out, "--quiet", "--rule", "columns")
     return r, toml, out, true, offsets
 
 
@@ -91,7 +93,10 @@ def test_calibrated_robot_file_is_the_identified_model(calibrated):
     res = json.loads((out / "results.json").read_text())
     cal = dbbcal.load_robot(out / "calibrated_robot.toml")
     for name, p in res["params"].items():
-        assert cal.params[cal.param_index[name]] == p["identified"]
+        # the file holds angles in exact degrees (provenance.degree_exact): an angle moves by
+        # at most half an ulp of its degree value, < 4e-15 rad; lengths are bit-exact
+        tol = 0.0 if cal.is_length[cal.param_index[name]] else 4e-15
+        assert abs(cal.params[cal.param_index[name]] - p["identified"]) <= tol
         if not p["fitted"]:
             assert p["identified"] == p["nominal"]
 
@@ -104,11 +109,12 @@ def test_report_and_figures_exist(calibrated):
         assert (out / rel).exists(), rel
     figs = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert html.count("<img ") == len(figs)
-    standard = ["convergence.png", "identifiability.png", "parameters.png", "plane_bars.png",
-                "residual_histogram.png", "roundness_map.png"]
-    polar = [f"polar_P{k + 1:02d}.png" for k in range(len(IDX))]
-    assert figs == sorted(standard + polar)
-    for text in ("Identifiability", "Parameters", "Convergence", "Residuals", "Circles"):
+    standard = ["convergence.png", "identifiability.png", "map_G.png", "map_RE.png",
+                "residual_histogram.png", "workspace_change.png"]
+    pages = [f"setup_P{k + 1:02d}.png" for k in range(len(IDX))]  # one circle per set-up
+    assert figs == sorted(standard + pages)
+    for text in ("Headline", "Overview", "Set-up P01", "Identifiability", "Parameters",
+                 "Convergence", "Residuals", "Circles"):
         assert text in html
 
 
@@ -226,7 +232,9 @@ def test_no_convergence_exits_1_and_still_writes_everything(tmp_path, monkeypatc
     assert "did not converge" in r.output and str(out) in r.output
     res = json.loads((out / "results.json").read_text())
     assert res["converged"] is False and res["status"]["ok"] is False
-    assert (out / "calibrated_robot.toml").exists() and (out / "report.html").exists()
+    # fail closed (issue 9): no model from a run that did not converge, but the report
+    assert not (out / "calibrated_robot.toml").exists() and (out / "report.html").exists()
+    assert res["status"]["model_written"] is False
     assert "NOT converged" in (out / "report.html").read_text()
 
 
@@ -251,7 +259,7 @@ def test_campaign_with_interferometer_line(tmp_path):
     camp.lines.append(line)
     toml = write_campaign(tmp_path / "c" / "campaign.toml", camp)
     out = tmp_path / "out"
-    r = invoke("calibrate", toml, "--out", out, "--quiet")
+    r = invoke("calibrate", toml, "--out", out, "--quiet", "--rule", "columns")
     assert r.exit_code == 0, r.output
     res = json.loads((out / "results.json").read_text())
     assert "X:zero" in res["nuisance"]
@@ -279,12 +287,15 @@ def test_example_campaign_end_to_end(tmp_path):
     assert res["status"]["ok"] and res["status"]["warnings"] == []
     assert len(res["circles"]) == 60
     rms = res["residual_rms_mm"]
-    # the virtual robot's non-geometric effects remain (about 64 um RMS); the geometric
-    # part of the 159 um RMS before is removed
+    # the virtual robot's non-geometric effects remain; the default fits only the
+    # combinations the data determine and cross-validation accepts
     assert rms["after"] < 0.6 * rms["before"]
     assert res["summary"]["re_mean_after_predicted_mm"] < res["summary"]["re_mean_before_mm"]
     html = (out / "report.html").read_text()
-    assert html.count("<img ") == len(list((out / "figures").glob("*.png"))) == 60 + 6 + 2
+    # one page per set-up (CCW and CW together), 6 overview/detail figures, 2 lines
+    assert html.count("<img ") == len(list((out / "figures").glob("*.png"))) == 30 + 6 + 2
+    assert len(res["setups"]) == 30 and all(len(s["circles"]) == 2 for s in res["setups"])
+    assert len((out / "report.html").read_bytes()) <= 2_000_000
     assert "Laser interferometer" in html
     cal = dbbcal.load_robot(out / "calibrated_robot.toml")
     assert cal.param_names == dbbcal.load_robot("epson-c4-a901").param_names
@@ -295,12 +306,17 @@ def test_warnings_and_strict(tmp_path, monkeypatch):
 
     monkeypatch.setattr(CR, "plausibility_warnings", lambda result, campaign: ["d6 ran away"])
     toml, _, _ = _write(tmp_path / "c", samples=12)
-    r = invoke("calibrate", toml, "--out", tmp_path / "a", "--quiet")
+    r = invoke("calibrate", toml, "--out", tmp_path / "a", "--quiet", "--rule", "columns")
     assert r.exit_code == 0 and "warning: d6 ran away" in r.output
-    r = invoke("calibrate", toml, "--out", tmp_path / "b", "--quiet", "--strict")
+    assert (tmp_path / "a" / "calibrated_robot.toml").exists()
+    r = invoke("calibrate", toml, "--out", tmp_path / "b", "--quiet", "--strict", "--rule",
+               "columns")
     assert r.exit_code == 1 and "implausible" in r.output and "d6 ran away" in r.output
     res = json.loads((tmp_path / "b" / "results.json").read_text())
     assert res["status"]["warnings"] == ["d6 ran away"]
+    # fail closed (issue 9): --strict rejected, so no model file
+    assert not (tmp_path / "b" / "calibrated_robot.toml").exists()
+    assert res["status"]["state"] == "refused"
 
 
 def test_joints_ik_and_noise_rule(tmp_path):

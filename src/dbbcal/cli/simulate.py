@@ -43,7 +43,7 @@ def simulate() -> None:
 @simulate.command("campaign")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
               help="Output folder for campaign.toml and its CSVs.")
-@click.option("--seed", type=int, default=0, show_default=True,
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seeds the robot's errors, the set-ups and the noise.")
 @click.option("--planes", default=None,
               help="Table 4 planes to measure, 1-based, e.g. '1-6,9' (default all 30).")
@@ -64,13 +64,16 @@ def simulate() -> None:
               help="With --raw: the controller clock's drift, ppm.")
 @click.option("--log-rate", "log_rate_hz", type=float, default=250.0, show_default=True,
               help="With --raw: the joint log's rate, Hz.")
+@click.option("--design", "design_dir", type=click.Path(), default=None,
+              help="Run a designed campaign (a `dbbcal design` folder) instead of the "
+                   "Table 4 grid: its set-ups, circles and joint programs.")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_s: float,
              no_lines: bool, log_joints: str, raw: bool, clock_offset_s: float,
-             clock_drift_ppm: float, log_rate_hz: float, force: bool, quiet: bool,
-             as_json: bool = False) -> None:
+             clock_drift_ppm: float, log_rate_hz: float, design_dir: str | None, force: bool,
+             quiet: bool, as_json: bool = False) -> None:
     """Measure the Table 4 grid on the virtual cell and write a campaign folder.
 
     The folder holds campaign.toml, one circle CSV per plane and direction
@@ -78,11 +81,18 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
     and Y.csv, and the truth for checking (true_robot.toml, truth.json). Calibrate it
     as a real campaign: dbbcal calibrate OUT/campaign.toml --out cal.
 
+    With --design DIR the virtual cell runs that designed campaign instead: each
+    set-up's centre ball is placed once, every circle follows its joint program at
+    --feed, and the folder holds the plan's set-ups, planes, arcs and programs with the
+    measured CSVs (--samples then counts readings per full turn).
+
     \b
-    Example:
+    Examples:
       dbbcal simulate campaign --out virtual-campaign --seed 1 --planes 1-6
+      dbbcal simulate campaign --design plan --out measured --seed 1
     """
     from dbbcal.calibration.paper import PAPER_CENTRES_MM
+    from dbbcal.run_folder import open_run_folder
     from dbbcal.simulate.campaign import write_virtual_campaign
     from dbbcal.simulate.experiment import ExperimentConfig
     from dbbcal.simulate.progress import progress_callback
@@ -91,6 +101,20 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         raise InputError(f"--samples {samples}: give 0 (all) or at least 8 readings per circle.")
     if not 0 < feed_mm_s <= 2000:
         raise InputError(f"--feed {feed_mm_s:g}: give a feed rate in (0, 2000] mm/s.")
+    if design_dir is not None:
+        from dbbcal.simulate.designed import DesignedCellConfig, write_measured_campaign
+
+        if planes is not None:
+            raise InputError("--planes selects Table 4 planes; it does not go with --design.")
+        cfg = DesignedCellConfig(seed=seed, feed_mm_s=feed_mm_s,
+                                 readings_per_deg=(samples or 1000 * 360) / 360.0)
+        run = open_run_folder(out_dir, force, "simulate campaign")
+        toml = run.final(write_measured_campaign(design_dir, run.path, cfg, force=True))
+        run.commit()
+        if not quiet:
+            click.echo(f"wrote {toml} (designed campaign {design_dir} on the virtual cell, "
+                       f"seed {seed})")
+        return
     clock = None
     if raw:
         from dbbcal.simulate.raw_record import RawClock
@@ -98,6 +122,7 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         clock = RawClock(offset_s=clock_offset_s, drift_ppm=clock_drift_ppm,
                          log_rate_hz=log_rate_hz)
     idx = _plane_indices(planes, PAPER_CENTRES_MM.shape[0])
+    run = open_run_folder(out_dir, force, "simulate campaign")
     names = [f"P{k + 1:02d}" for k in range(PAPER_CENTRES_MM.shape[0])]
     if idx is not None:
         cfg = ExperimentConfig(seed=seed, centres_mm=PAPER_CENTRES_MM[idx],
@@ -107,8 +132,10 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         cfg = ExperimentConfig(seed=seed, interferometer=not no_lines, feed_mm_s=feed_mm_s,
                                log_joints=log_joints)
     with progress_callback("measuring", quiet or as_json) as cb:
-        toml = write_virtual_campaign(out_dir, cfg, samples=samples, force=force, progress=cb,
+        toml = write_virtual_campaign(run.path, cfg, samples=samples, force=True, progress=cb,
                                       raw=clock)
+    toml = run.final(toml)
+    run.commit()
     if as_json:
         import json
 

@@ -16,7 +16,6 @@ names the circle that cannot be reached and why.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Callable
 from dataclasses import replace
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.errors import InputError, UnreachableError
+from dbbcal.fileio import json_text
 from dbbcal.simulate.experiment import ExperimentConfig, build_campaign
 
 __all__ = ["check_reachable", "write_virtual_campaign"]
@@ -184,5 +184,5 @@ def write_virtual_campaign(
             "offset_s": raw.offset_s, "drift_ppm": raw.drift_ppm,
             "log_rate_hz": raw.log_rate_hz, "ballbar_rate_hz": 1000.0,
             "feed_in_mm": raw.feed_in_mm, "dwell_s": raw.dwell_s}
-    atomic_write_text(out / "truth.json", json.dumps(truth, indent=2) + "\n", force=True)
+    atomic_write_text(out / "truth.json", json_text(truth, indent=2) + "\n", force=True)
     return toml
