@@ -62,7 +62,7 @@ def test_controller_corrections():
 def cal_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("prov")
     r = CliRunner().invoke(main, ["simulate", "campaign", "--out", str(d / "cell"), "--planes",
-                                  "1,12", "--seed", "4", "--quiet", "--no-lines"])
+                                  "1,12,20", "--seed", "4", "--quiet", "--no-lines"])
     assert r.exit_code == 0, r.output
     r = CliRunner().invoke(main, ["calibrate", str(d / "cell" / "campaign.toml"), "--out",
                                   str(d / "cal"), "--quiet"])
