@@ -295,9 +295,9 @@ def test_example_campaign_end_to_end(tmp_path):
 
 
 def test_warnings_and_strict(tmp_path, monkeypatch):
-    import dbbcal.report.calibration_report as CR
+    import dbbcal.workflow.plausibility as P
 
-    monkeypatch.setattr(CR, "plausibility_warnings", lambda result, campaign: ["d6 ran away"])
+    monkeypatch.setattr(P, "plausibility_warnings", lambda result, campaign: ["d6 ran away"])
     toml, _, _ = _write(tmp_path / "c", samples=12)
     r = invoke("calibrate", toml, "--out", tmp_path / "a", "--quiet")
     assert r.exit_code == 0 and "warning: d6 ran away" in r.output

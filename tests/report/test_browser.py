@@ -94,12 +94,14 @@ def test_calibration_report_in_the_browser(chromium, tmp_path):
     from dbbcal.calibration.identify import calibrate_campaign
     from dbbcal.calibration.paper import PAPER_CENTRES_MM, paper_campaign, paper_error_deltas
     from dbbcal.report.calibration_report import write_calibration_report
+    from dbbcal.workflow.calibration_outcomes import calibration_outcomes
 
     nom = dbbcal.load_robot("epson-c4-a901")
     camp = paper_campaign(samples=36, true_robot=nom.perturbed(paper_error_deltas(nom, "A1-2")),
                           centres_mm=PAPER_CENTRES_MM[[0, 10, 20]])
     res = calibrate_campaign(camp, "paper", n_iter=4)
-    written = write_calibration_report(tmp_path / "cal", res, camp)
+    written = write_calibration_report(tmp_path / "cal", res, camp,
+                                       outcomes=calibration_outcomes(res, camp))
     page = written["report.html"]
     n_images = page.read_text(encoding="utf-8").count("<img ")
     assert n_images == 6 + 3

@@ -12,6 +12,9 @@ import dbbcal
 from dbbcal.calibration.identify import calibrate_campaign
 from dbbcal.calibration.paper import PAPER_CENTRES_MM, paper_campaign, paper_error_deltas
 from dbbcal.report import calibration_report as CR
+from dbbcal.workflow import outcomes as W
+from dbbcal.workflow import plausibility as P
+from dbbcal.workflow.calibration_outcomes import calibration_outcomes
 
 IDX = [0, 7, 14, 22, 29]
 
@@ -33,8 +36,8 @@ def dbb_result():
 
 def test_residuals_agree_with_the_solver(dbb_result):
     camp, res = dbb_result
-    nuis, offset = CR.identified_setup(res)
-    outcomes, r_before, r_after = CR.circle_outcomes(camp, res.calibrated, nuis, offset)
+    nuis, offset = W.identified_setup(res)
+    outcomes, r_before, r_after = W.circle_outcomes(camp, res.calibrated, nuis, offset)
     assert np.allclose(r_after, res.residuals_after, atol=1e-12)
     assert np.sqrt(np.mean(r_before**2)) == pytest.approx(res.residual_rms_before_mm, rel=1e-12)
     for o, c in zip(outcomes, camp.circles, strict=True):
@@ -49,9 +52,9 @@ def test_residuals_agree_with_the_solver(dbb_result):
 def test_xy_outcomes_use_commanded_point_plus_residual():
     camp = _campaign(kind="xy")
     res = calibrate_campaign(camp, "lm")
-    nuis, offset = CR.identified_setup(res)
+    nuis, offset = W.identified_setup(res)
     assert nuis == {} and offset == 0.0
-    outcomes, _, _ = CR.circle_outcomes(camp, res.calibrated, nuis)
+    outcomes, _, _ = W.circle_outcomes(camp, res.calibrated, nuis)
     o, c = outcomes[0], camp.circles[0]
     cmd = c.commanded_points(camp.bar_length_mm)
     e = o.residual_after_mm.reshape(2, -1).T
@@ -62,10 +65,10 @@ def test_xy_outcomes_use_commanded_point_plus_residual():
 
 def test_param_table_and_convergence_series(dbb_result):
     _, res = dbb_result
-    pt = CR.param_table(res)
+    pt = W.param_table(res)
     assert pt["names"] == res.param_names
     assert [s is None for s in pt["std"]] == [not f for f in res.fitted]
-    norms, acc = CR.convergence_series(res)
+    norms, acc = W.convergence_series(res)
     m = res.residuals_after.size
     assert norms[0] == pytest.approx(res.residual_rms_before_mm * np.sqrt(m), rel=1e-12)
     assert norms[-1] == pytest.approx(np.linalg.norm(res.residuals_after), rel=1e-9)
@@ -81,7 +84,8 @@ def test_results_json_is_strict_json():
 def test_report_folder(dbb_result, tmp_path):
     camp, res = dbb_result
     out = tmp_path / "rep"
-    written = CR.write_calibration_report(out, res, camp, extra={"options": {"x": 1}})
+    written = CR.write_calibration_report(out, res, camp, extra={"options": {"x": 1}},
+                                          outcomes=calibration_outcomes(res, camp))
     data = json.loads((out / "results.json").read_text())
     assert data["options"] == {"x": 1} and data["status"]["converged"] is True
     assert dbbcal.load_robot(out / "nominal_robot.toml") == camp.robot
@@ -89,7 +93,7 @@ def test_report_folder(dbb_result, tmp_path):
     assert set(data["summary"]) >= {"re_mean_before_mm", "re_mean_after_predicted_mm"}
     assert all(p.exists() for p in written.values())
     with pytest.raises(dbbcal.InputError, match="not empty"):
-        CR.write_calibration_report(out, res, camp)
+        CR.write_calibration_report(out, res, camp, outcomes=calibration_outcomes(res, camp))
 
 
 def test_failure_report(tmp_path):
@@ -107,27 +111,28 @@ def test_plausibility_warnings(dbb_result):
     from dataclasses import replace
 
     camp, res = dbb_result
-    assert CR.plausibility_warnings(res, camp) == []
+    assert P.plausibility_warnings(res, camp) == []
     k = res.param_names.index("d6")
     vals = res.identified_values.copy()
     vals[k] += 6.0  # beyond the 5 mm of a plausible length error
-    w = CR.plausibility_warnings(replace(res, identified_values=vals), camp)
+    w = P.plausibility_warnings(replace(res, identified_values=vals), camp)
     assert len(w) == 1 and "d6 +6" in w[0] and "degenerate" in w[0]
     j = res.param_names.index("alpha2")
     vals = res.identified_values.copy()
     vals[j] += np.radians(0.9)  # within 1 deg: no warning
-    assert CR.plausibility_warnings(replace(res, identified_values=vals), camp) == []
+    assert P.plausibility_warnings(replace(res, identified_values=vals), camp) == []
     nuis = res.nuisance_values.copy()
     nuis[res.nuisance_names.index(f"{camp.circles[1].name}:cz")] -= 400.0
-    w = CR.plausibility_warnings(replace(res, nuisance_values=nuis), camp)
+    w = P.plausibility_warnings(replace(res, nuisance_values=nuis), camp)
     assert len(w) == 1 and camp.circles[1].name in w[0]
-    w = CR.plausibility_warnings(replace(res, residual_rms_after_mm=1.0), camp)
+    w = P.plausibility_warnings(replace(res, residual_rms_after_mm=1.0), camp)
     assert w and "worse" in w[0]
 
 
 def test_warnings_shown_in_report(dbb_result, tmp_path):
     camp, res = dbb_result
-    CR.write_calibration_report(tmp_path / "w", res, camp, warnings=["look <here>"])
+    CR.write_calibration_report(tmp_path / "w", res, camp, warnings=["look <here>"],
+                                outcomes=calibration_outcomes(res, camp))
     assert "look &lt;here&gt;" in (tmp_path / "w" / "report.html").read_text()
     data = json.loads((tmp_path / "w" / "results.json").read_text())
     assert data["status"]["warnings"] == ["look <here>"]

@@ -43,12 +43,8 @@ def _resolve_with_progress(campaign, quiet: bool):
 
 def _without_logged_joints(campaign):
     """The campaign with the CSVs' joint columns dropped (joints by nominal IK)."""
-    from dbbcal.calibration.campaign import CircleTest
-
-    circles = [CircleTest(name=c.name, centre_mm=c.centre_mm,
-                          data=replace(c.data, joints_deg=None), direction=c.direction,
-                          tool_rpy_deg=c.tool_rpy_deg, plane=c.plane, data_file=c.data_file)
-               for c in campaign.circles]
+    circles = [replace(c, data=replace(c.data, joints_deg=None), joints_rad=None,
+                       joints_source="") for c in campaign.circles]
     return replace(campaign, circles=circles)
 
 
@@ -126,11 +122,10 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     """
     from dbbcal.calibration.campaign import read_campaign
     from dbbcal.calibration.identify import calibrate_campaign
-    from dbbcal.report.calibration_report import (
-        plausibility_warnings,
-        write_calibration_report,
-        write_failure_report,
-    )
+    from dbbcal.report.calibration_report import write_calibration_report, write_failure_report
+    from dbbcal.workflow.calibration_outcomes import calibration_outcomes
+    from dbbcal.workflow.outcomes import line_figures
+    from dbbcal.workflow.plausibility import plausibility_warnings
 
     if not (math.isfinite(range_mm) and range_mm > 0):
         raise InputError(f"--range {range_mm!r}: must be a positive number of mm")
@@ -183,14 +178,16 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
         except ComputationError:
             pass
         written = write_failure_report(out_dir, campaign, str(exc), identifiability=ident,
-                                       force=True, extra=extra)
+                                       lines=line_figures(campaign), force=True, extra=extra)
         if as_json:
             click.echo(written["results.json"].read_text(encoding="utf-8"), nl=False)
         raise ComputationError(f"{campaign_file}: calibration failed: {exc} "
                                f"(the analysis and the report are in {out_dir})") from None
     warnings = plausibility_warnings(result, campaign)
     say("writing the report")
-    written = write_calibration_report(out_dir, result, campaign, force=True, extra=extra,
+    outcomes = calibration_outcomes(result, campaign)
+    written = write_calibration_report(out_dir, result, campaign, outcomes=outcomes,
+                                       force=True, extra=extra,
                                        progress=progress_wrapper(quiet_progress),
                                        warnings=warnings)
     for w in warnings:
@@ -223,6 +220,10 @@ def _human(res: dict, out_dir: str) -> str:
         f"held at nominal: {', '.join(ident['unidentifiable']) or '-'}",
         f"residual RMS: {1e3 * rms['before']:.3f} um before, {1e3 * rms['after']:.3f} um after",
     ]
+    for d, b in (res.get("headline") or {}).get("by_direction", {}).items():
+        lines.append(f"mean ISO 230-4 G, {d.upper()}: {1e3 * b['G_mean_before_mm']:.2f} um "
+                     f"measured, {1e3 * b['G_mean_after_mm']:.2f} um predicted after "
+                     f"(worse on {len(b['G_worse'])} of {b['circles']})")
     s = res.get("summary")
     if s:
         lines.append(f"mean roundness error RE: {1e3 * s['re_mean_before_mm']:.2f} um measured, "

@@ -17,30 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dbbcal.workflow.outcomes import (
-    CircleOutcome,
-    circle_outcomes,
-    convergence_series,
-    identified_setup,
-    param_table,
-)
-from dbbcal.workflow.plausibility import (
-    PLAUSIBLE_CENTRE_SHIFT_MM,
-    PLAUSIBLE_CHANGE_DEG,
-    PLAUSIBLE_CHANGE_MM,
-    plausibility_warnings,
-)
+from dbbcal.workflow.calibration_outcomes import CalibrationOutcomes
 
 __all__ = [
-    "PLAUSIBLE_CENTRE_SHIFT_MM",
-    "PLAUSIBLE_CHANGE_DEG",
-    "PLAUSIBLE_CHANGE_MM",
-    "CircleOutcome",
-    "circle_outcomes",
-    "convergence_series",
-    "identified_setup",
-    "param_table",
-    "plausibility_warnings",
+    "CalibrationOutcomes",
     "results_json_text",
     "write_calibration_report",
     "write_failure_report",
@@ -127,14 +107,13 @@ def _identifiability_section(rep, ident: dict, robot, figdir: Path, written: dic
                       "combinations")
 
 
-def _lines_section(rep, campaign, figdir: Path, written: dict) -> None:
+def _lines_section(rep, lines, figdir: Path, written: dict) -> None:
     from dbbcal.report import figures as F
-    from dbbcal.workflow.outcomes import line_figures
 
     rep.add_heading("Laser interferometer")
     iso_cols = {}
     rows = []
-    for lf in line_figures(campaign):
+    for lf in lines:
         d = lf.data
         rows.append([lf.name, f"{1e3 * lf.range_mm:.2f}", f"{1e3 * lf.std_mm:.2f}"])
         fig = F.interferometer_figure(d.target_mm, d.deviation_mm, d.direction,
@@ -171,12 +150,12 @@ def write_calibration_report(
     result,
     campaign,
     *,
+    outcomes: CalibrationOutcomes,
     force: bool = False,
     progress=None,
     extra: dict | None = None,
     title: str | None = None,
     warnings: list[str] | None = None,
-    held_out: dict | None = None,
     polar_range_um: tuple[float, float] | None = None,
 ) -> dict[str, Path]:
     """Write the calibration report folder of ``result`` (a
@@ -194,17 +173,17 @@ def write_calibration_report(
     out_dir:
         Output folder (created; a non-empty existing one only with ``force``; every file
         is written atomically).
+    outcomes:
+        What the report shows, from
+        :func:`dbbcal.workflow.calibration_outcomes.calibration_outcomes` (held-out
+        predictions of a cross-validation enter there).
     progress:
         Optional ``(iterable, label) -> iterable`` (a progress bar).
     extra:
         More top-level keys for ``results.json`` (e.g. the command's options).
     warnings:
-        Messages shown at the top of the report and kept in ``status.warnings`` (e.g.
-        :func:`plausibility_warnings`).
-    held_out:
-        ``{circle name: HeldOutPrediction}`` from a cross-validation (default: the
-        result's ``held_out`` attribute, if any): those circles' 'after' comes from the
-        fold that held them out; the others are labelled in-sample.
+        Messages shown at the top of the report and kept in ``status.warnings`` (default
+        ``outcomes.warnings``, the plausibility warnings).
     polar_range_um:
         (low, high) radial deviation in µm of every polar plot (default: the worst
         circle's extremes).
@@ -217,8 +196,6 @@ def write_calibration_report(
     from dbbcal.report.overview import add_headline, add_overview, headline_kv
     from dbbcal.report.setup_figures import SetupPolarRenderer
     from dbbcal.report.setup_pages import add_setup_page, polar_limits_um
-    from dbbcal.workflow.headline import headline
-    from dbbcal.workflow.outcomes import group_setups, held_out_predictions
 
     wrap = progress or (lambda it, label: it)
     out = prepare_output_dir(out_dir, force)
@@ -227,12 +204,9 @@ def write_calibration_report(
     written: dict[str, Path] = {}
     robot = campaign.robot
     ident = result.identifiability.to_json_dict()
-    nuis, bar_offset_mm = identified_setup(result)
-    held = held_out if held_out is not None else held_out_predictions(result)
-    outcomes, r_before, r_after = circle_outcomes(campaign, result.calibrated, nuis,
-                                                  bar_offset_mm, held_out=held)
-    setups = group_setups(campaign, outcomes)
-    head = headline(outcomes, setups)
+    warnings = list(outcomes.warnings if warnings is None else warnings)
+    circles, setups, head = outcomes.circles, outcomes.setups, outcomes.headline
+    r_before = outcomes.residual_before_mm
 
     result.calibrated.to_toml(out / "calibrated_robot.toml", force=True)
     written["calibrated_robot.toml"] = out / "calibrated_robot.toml"
@@ -243,15 +217,15 @@ def write_calibration_report(
     worse = result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9)
     res["status"] = {"ok": bool(result.converged) and not worse,
                      "converged": bool(result.converged),
-                     "message": result.message, "warnings": list(warnings or [])}
-    res["circles"] = [_circle_json(o) for o in outcomes]
+                     "message": result.message, "warnings": warnings}
+    res["circles"] = [_circle_json(o) for o in circles]
     res["setups"] = [{"name": s.name, "circles": [o.name for o in s.runs],
                       "H_before_mm": s.H_before_mm, "H_after_mm": s.H_after_mm,
                       "conditions": dict(s.conditions)} for s in setups]
     res["headline"] = head
-    if outcomes:
-        rb = np.array([o.re_before_mm for o in outcomes])
-        ra = np.array([o.re_after_mm for o in outcomes])
+    if circles:
+        rb = np.array([o.re_before_mm for o in circles])
+        ra = np.array([o.re_after_mm for o in circles])
         res["summary"] = {"re_mean_before_mm": float(rb.mean()),
                           "re_std_before_mm": float(rb.std(ddof=1)) if rb.size > 1 else 0.0,
                           "re_mean_after_predicted_mm": float(ra.mean()),
@@ -270,19 +244,19 @@ def write_calibration_report(
           + (f" ({result.message})" if result.message else ""),
           "readings": int(r_before.size)}
     kv.update(headline_kv(res["residual_rms_mm"], ident))
-    add_headline(rep, head, kv, warnings or [])
-    if outcomes:
-        add_overview(rep, result, campaign, setups, ident, figdir, written, _safe)
+    add_headline(rep, head, kv, warnings)
+    if circles:
+        add_overview(rep, outcomes, campaign, ident, figdir, written)
     else:
         _identifiability_section(rep, ident, robot, figdir, written)
     if setups:
         limits, scale_text = polar_limits_um(setups, polar_range_um)
-        renderer = SetupPolarRenderer(campaign.bar_length_mm, limits)
+        renderer = SetupPolarRenderer(limits)
         for s in wrap(setups, "drawing set-up pages"):
             add_setup_page(rep, s, renderer, scale_text, figdir, written, _safe)
-    _details(rep, result, outcomes, r_before, r_after, figdir, written)
-    if campaign.lines:
-        _lines_section(rep, campaign, figdir, written)
+    _details(rep, result, outcomes, figdir, written)
+    if outcomes.lines:
+        _lines_section(rep, outcomes.lines, figdir, written)
     return _finish(out, rep, res, written)
 
 
@@ -301,11 +275,11 @@ def _circle_json(o) -> dict:
             "residual_rms_after_mm": o.residual_rms_after_mm}
 
 
-def _details(rep, result, outcomes, r_before, r_after, figdir: Path, written: dict) -> None:
+def _details(rep, result, outcomes, figdir: Path, written: dict) -> None:
     from dbbcal.report import figures as F
 
     rep.add_heading("Convergence")
-    norms, accepted = convergence_series(result)
+    norms, accepted = outcomes.convergence
     if len(norms) > 1:
         fig = F.convergence_figure(norms, accepted, ylabel="||S|| (mm)",
                                    title=f"Convergence ({result.method})")
@@ -324,16 +298,16 @@ def _details(rep, result, outcomes, r_before, r_after, figdir: Path, written: di
         rep.add_paragraph("No iteration history was recorded.")
 
     rep.add_heading("Residuals")
-    fig = F.residual_histogram(r_before, r_after)
+    fig = F.residual_histogram(outcomes.residual_before_mm, outcomes.residual_after_mm)
     written["residual_histogram"] = F.save_figure(fig, figdir / "residual_histogram.png",
                                                   force=True)
     rep.add_figure(written["residual_histogram"], caption="Residuals (measured - model) "
                    "before and after, in-sample")
-    if not outcomes:
+    if not outcomes.circles:
         return
     rep.add_heading("Circles")
     crow = []
-    for o in outcomes:
+    for o in outcomes.circles:
         shift = ("" if o.identified_centre_mm is None else
                  ", ".join(f"{1e3 * v:+.1f}" for v in o.identified_centre_mm - o.centre_mm))
         crow.append([o.name, o.direction.upper(), f"{1e3 * o.re_before_mm:.2f}",
@@ -365,13 +339,15 @@ def write_failure_report(
     reason: str,
     *,
     identifiability=None,
+    lines=None,
     force: bool = False,
     extra: dict | None = None,
     title: str | None = None,
 ) -> dict[str, Path]:
     """What a calibration that failed (nothing identifiable, solver failure) learned:
     ``results.json`` (``status`` with the reason, the ``identifiability`` analysis when
-    there is one) and ``report.html`` with the identifiability section and the reason.
+    there is one) and ``report.html`` with the identifiability section, the reason and
+    the interferometer ``lines`` (:func:`dbbcal.workflow.outcomes.line_figures`) if given.
     No calibrated robot is written."""
     from dbbcal.fileio import prepare_output_dir
 
@@ -395,6 +371,6 @@ def write_failure_report(
                       "dbbcal identifiability before measuring again.")
     if ident is not None:
         _identifiability_section(rep, ident, campaign.robot, figdir, written)
-    if campaign.lines:
-        _lines_section(rep, campaign, figdir, written)
+    if lines:
+        _lines_section(rep, lines, figdir, written)
     return _finish(out, rep, res, written)

@@ -61,11 +61,10 @@ class SetupPolarRenderer:
     """Draws the polar pair of many set-ups on one fixed scale, reusing one figure (the
     axes, rings and labels are the same on every page; only the traces change)."""
 
-    def __init__(self, nominal_radius_mm: float, limits_um: tuple[float, float]) -> None:
-        self.nominal_radius_mm = float(nominal_radius_mm)
+    def __init__(self, limits_um: tuple[float, float]) -> None:
         self.limits_um = limits_um
         self._fig = None
-        self._colours = None
+        self._key = None
 
     def png(self, setup, after_label: str) -> bytes:
         """The set-up's figure as PNG bytes (:func:`~dbbcal.report.figures.figure_png_bytes`)."""
@@ -73,11 +72,12 @@ class SetupPolarRenderer:
         from dbbcal.report.figures import figure_png_bytes
 
         panels, colours = _panels(setup, after_label)
-        if (self._fig is None or colours != self._colours
-                or not update_polar_figure(self._fig, panels, self.nominal_radius_mm)):
-            self._fig = setup_polar_figure(setup, self.nominal_radius_mm, self.limits_um,
+        key = (tuple(colours), setup.bar_length_mm)  # the caption names the bar length
+        if (self._fig is None or key != self._key
+                or not update_polar_figure(self._fig, panels, setup.bar_length_mm)):
+            self._fig = setup_polar_figure(setup, setup.bar_length_mm, self.limits_um,
                                            after_label)
-            self._colours = colours
+            self._key = key
         return figure_png_bytes(self._fig, line_colours=list(DIRECTION_COLOURS.values()))
 
 
