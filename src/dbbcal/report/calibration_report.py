@@ -90,8 +90,10 @@ def _identifiability_section(rep, ident: dict, robot, figdir: Path, written: dic
           "not identifiable (held at nominal)": ", ".join(ident.get("unidentifiable", []))
           or "-",
           "set-up (nuisance) parameters": len(ident.get("nuisance", []))}
-    if ident.get("nuisance_unidentifiable"):
-        kv["set-up parameters held at nominal"] = ", ".join(ident["nuisance_unidentifiable"])
+    held = list(ident.get("nuisance_unidentifiable") or [])
+    if held:
+        kv["set-up parameters held at nominal"] = (
+            f"{len(held)}: " + ", ".join(held[:6]) + (", ..." if len(held) > 6 else ""))
     if isinstance(tol, dict) and tol.get("reason"):
         kv["rank tolerance"] = tol["reason"]
     obs_idx = ident.get("observability") or {}

@@ -407,10 +407,20 @@ def _map_panel(ax, xy: np.ndarray, values_um: np.ndarray, norm, cmap, names, tit
                                 norm=norm, alpha=0.85, extend="both")
     pts = ax.scatter(xy[:, 0], xy[:, 1], c=values_um, cmap=cmap, norm=norm, s=70,
                      edgecolors="black", linewidths=0.6, zorder=3)
+    # the value above each centre, its name below: labels of neighbouring rows then
+    # share the gap between the rows instead of overlapping
+    box = {"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.7}
     for (x, y), v, nm in zip(xy, values_um, names, strict=True):
-        ax.annotate(f"{nm}\n{v:.0f}" if nm else f"{v:.0f}", (x, y), textcoords="offset points",
-                    xytext=(0, 7), ha="center", fontsize=8, zorder=4)
-    ax.set_aspect("equal", adjustable="datalim")
+        ax.annotate(f"{v:.0f}", (x, y), textcoords="offset points", xytext=(0, 6),
+                    ha="center", va="bottom", fontsize=8, zorder=4, bbox=box)
+        if nm:
+            ax.annotate(nm, (x, y), textcoords="offset points", xytext=(0, -6), ha="center",
+                        va="top", fontsize=8, color="0.2", zorder=4, bbox=box)
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = np.maximum(0.12 * (hi - lo).max(), 30.0)
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_title(title)
@@ -485,8 +495,14 @@ def roundness_map(
     norm = Normalize(lo, hi if hi > lo else lo + 1.0)
     cmap = "viridis"
     panels = [("before", before)] + ([] if after is None else [("after", after)])
-    fig = _new_figure(min(9.5, 4.4 * len(panels) + 1.0), 4.6)
-    axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
+    span = np.ptp(c[:, :2], axis=0) + 60.0
+    wide = span[0] > 1.5 * span[1]  # a wide field: panels one above the other
+    if wide:
+        fig = _new_figure(9.0, len(panels) * (7.2 * span[1] / span[0] + 1.0) + 0.5)
+        axes = np.atleast_1d(fig.subplots(len(panels), 1, squeeze=False)[:, 0])
+    else:
+        fig = _new_figure(min(9.5, 4.4 * len(panels) + 1.0), 4.6)
+        axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
     for ax, (label, vals) in zip(axes, panels, strict=True):
         _map_panel(ax, c[:, :2], vals, norm, cmap, labels, f"{label}: mean {vals.mean():.1f} µm")
     from matplotlib.cm import ScalarMappable
