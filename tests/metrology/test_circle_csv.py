@@ -189,3 +189,25 @@ def test_direction_and_plane_helpers():
     np.testing.assert_allclose(bar_angle_deg(p, c, "xy"), [90, 0, 0])
     np.testing.assert_allclose(bar_angle_deg(p, c, "yz"), [0, 90, 0])
     np.testing.assert_allclose(bar_angle_deg(p, c, "zx"), [0, 0, 90])
+
+
+def test_condition_keys_round_trip_and_validation(tmp_path):
+    """The optional test-condition header keys: read into meta.conditions (numbers as
+    floats), written back exactly; a bad number names the line and the key."""
+    from dbbcal.errors import InputError
+    from dbbcal.metrology.circle_io import read_circle_csv
+
+    p = tmp_path / "c.csv"
+    p.write_text("# name: P01\n# date: 2026-12-16T10:30\n# instrument: QC20-W s/n 1\n"
+                 "# feed_mm_s: 100\n# temperature_air_c: 20.5\nangle_deg,deviation_mm\n"
+                 "0,0.01\n120,0.02\n240,0.0\n")
+    d = read_circle_csv(p)
+    assert d.meta.conditions == {"date": "2026-12-16T10:30", "instrument": "QC20-W s/n 1",
+                                 "feed_mm_s": 100.0, "temperature_air_c": 20.5}
+    q = write_circle_csv(tmp_path / "back.csv", d)
+    assert read_circle_csv(q).meta.conditions == d.meta.conditions
+    p.write_text("# temperature_air_c: warm\nangle_deg,deviation_mm\n0,0\n120,0\n240,0\n")
+    with pytest.raises(InputError, match="line 1, metadata 'temperature_air_c'"):
+        read_circle_csv(p)
+    with pytest.raises(InputError, match="unknown condition"):
+        CircleMeta(conditions={"humidity": "50 %"})

@@ -59,6 +59,7 @@ def test_setups_pair_ccw_and_cw_with_hysteresis(paired):
         assert s.H_before_mm < 1e-12
         assert s.conditions["bar length"] == f"{camp.bar_length_mm:g} mm"
         assert s.conditions["samples"] == "36 / 36"
+        assert "date" in s.conditions["not recorded"]  # no condition keys in these files
         for o in s.runs:
             assert o.before.G_mm == pytest.approx(lsc(o.angle_rad, o.radius_before_mm)
                                                   .roundness_mm, abs=0)

@@ -4,8 +4,10 @@ File format
 -----------
 Optional metadata lines first, each ``# key: value`` with keys ``name``, ``centre_mm``
 (three numbers, comma separated, base frame), ``nominal_length_mm``, ``plane``
-(``xy`` | ``yz`` | ``zx``) and ``direction`` (``cw`` | ``ccw``); other ``#`` lines are
-comments. Then a header row and one row per sample, comma separated:
+(``xy`` | ``yz`` | ``zx``) and ``direction`` (``cw`` | ``ccw``), and the optional test
+conditions of :data:`CONDITION_KEYS` (``setup``, ``date``, ``instrument``, ``feed_mm_s``,
+``temperature_air_c``, ``temperature_machine_c``, ``temperature_bar_c``); other ``#``
+lines are comments. Then a header row and one row per sample, comma separated:
 
 * ``angle_deg`` (required): bar angle in the circle plane, degrees;
 * ``deviation_mm``: bar length minus nominal length, mm (DBB data), and/or
@@ -35,6 +37,7 @@ from dbbcal.errors import InputError
 from dbbcal.fileio import atomic_write_text
 
 __all__ = [
+    "CONDITION_KEYS",
     "DEFAULT_RANGE_MM",
     "CircleData",
     "CircleMeta",
@@ -53,6 +56,11 @@ _FIXED_COLUMNS = ("time_s", "angle_deg", "deviation_mm", "x_mm", "y_mm", "z_mm")
 _Q_RE = re.compile(r"^q([1-9][0-9]*)$")
 _PLANES = {"xy": (0, 1, 2), "yz": (1, 2, 0), "zx": (2, 0, 1)}
 _META_KEYS = ("name", "centre_mm", "nominal_length_mm", "plane", "direction")
+CONDITION_KEYS = {"setup": "", "date": "", "instrument": "", "feed_mm_s": "mm/s",
+                  "temperature_air_c": "°C", "temperature_machine_c": "°C",
+                  "temperature_bar_c": "°C"}
+"""Optional test-condition header keys -> unit ("" for text); kept in
+``CircleMeta.conditions`` and shown on the report's set-up pages."""
 
 
 class OpenArcWarning(UserWarning):
@@ -81,12 +89,19 @@ class CircleMeta:
     nominal_length_mm: float | None = None
     plane: str = "xy"
     direction: str = "ccw"
+    conditions: dict = field(default_factory=dict)
+    """Test conditions from the optional header keys (:data:`CONDITION_KEYS`): text, or
+    a float for the keys with a unit."""
 
     def __post_init__(self) -> None:
         c = np.asarray(self.centre_mm, dtype=float).reshape(-1)
         if c.shape != (3,) or not np.all(np.isfinite(c)):
             raise InputError(f"circle metadata: centre_mm must be 3 finite numbers; got {c!r}.")
         object.__setattr__(self, "centre_mm", c)
+        unknown = sorted(set(self.conditions) - set(CONDITION_KEYS))
+        if unknown:
+            raise InputError(f"circle metadata: unknown condition(s) {unknown}; known: "
+                             f"{', '.join(CONDITION_KEYS)}.")
         plane_axes(self.plane)
         if self.direction not in ("cw", "ccw"):
             raise InputError(
@@ -278,6 +293,24 @@ def _parse_meta(key: str, value: str, path: str, lineno: int) -> object:
     return np.array(nums)
 
 
+def _parse_condition(key: str, value: str, path: str, lineno: int) -> str | float:
+    where = f"{path}: line {lineno}, metadata {key!r}"
+    if not CONDITION_KEYS[key]:
+        if not value:
+            raise InputError(f"{where}: empty; give a value or leave the line out.")
+        return value
+    try:
+        v = float(value)
+    except ValueError:
+        v = float("nan")
+    lo, hi = (0.0, 1e4) if key == "feed_mm_s" else (-50.0, 100.0)
+    if not (math.isfinite(v) and lo <= v <= hi and (key != "feed_mm_s" or v > 0)):
+        raise InputError(f"{where}: {value!r} is not a number in ({lo:g}, {hi:g}] "
+                         f"{CONDITION_KEYS[key]}; write e.g. '# {key}: "
+                         f"{'100' if key == 'feed_mm_s' else '20.5'}'.")
+    return v
+
+
 def read_circle_csv(
     path: str | os.PathLike,
     *,
@@ -327,7 +360,10 @@ def read_circle_csv(
             body = s[1:].strip()
             if ":" in body:
                 key, value = (x.strip() for x in body.split(":", 1))
-                if key in _META_KEYS:
+                if key in CONDITION_KEYS:
+                    meta_kw.setdefault("conditions", {})[key] = _parse_condition(
+                        key, value, src, i + 1)
+                elif key in _META_KEYS:
                     meta_kw[key] = _parse_meta(key, value, src, i + 1)
                 elif difflib.get_close_matches(key, _META_KEYS, n=1, cutoff=0.8):
                     best = difflib.get_close_matches(key, _META_KEYS, n=1, cutoff=0.8)[0]
@@ -507,6 +543,8 @@ def write_circle_csv(
             out.append(f"# nominal_length_mm: {_fmt(meta.nominal_length_mm)}")
         out.append(f"# plane: {meta.plane}")
         out.append(f"# direction: {meta.direction}")
+        for key, v in meta.conditions.items():
+            out.append(f"# {key}: {_fmt(v) if CONDITION_KEYS.get(key) else v}")
     cols: list[tuple[str, np.ndarray]] = []
     if data.time_s is not None:
         cols.append(("time_s", data.time_s))

@@ -398,12 +398,24 @@ def _conditions(campaign, circles) -> dict[str, str]:
         out["mean feed (from time_s)"] = " / ".join(feeds)
     out["joints"] = " / ".join(sorted({getattr(c, "joints_source", "") or "?"
                                        for c in circles}))
-    for c in circles:
-        meta = c.data.meta
-        for key, text in (getattr(meta, "conditions", None) or {}).items():
-            label = key.replace("_", " ")
-            prev = out.get(label)
-            out[label] = text if prev in (None, text) else f"{prev} / {text}"
+    from dbbcal.metrology.circle_io import CONDITION_KEYS
+
+    labels = {"setup": "set-up (file header)", "date": "date", "instrument": "instrument",
+              "feed_mm_s": "feed (file header)", "temperature_air_c": "air temperature",
+              "temperature_machine_c": "machine temperature",
+              "temperature_bar_c": "bar temperature"}
+    for key in CONDITION_KEYS:
+        vals = []
+        for c in circles:
+            v = (getattr(c.data.meta, "conditions", None) or {}).get(key)
+            if v is not None:
+                unit = CONDITION_KEYS[key]
+                vals.append(f"{v:g} {unit}" if unit else str(v))
+        if vals:
+            out[labels.get(key, key)] = " / ".join(dict.fromkeys(vals))
+    if not any(k in out for k in ("date", "instrument", "air temperature")):
+        out["not recorded"] = ("date, instrument, temperatures (add '# date:', "
+                               "'# instrument:', '# temperature_air_c:' to the circle CSVs)")
     return out
 
 
