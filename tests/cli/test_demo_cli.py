@@ -91,3 +91,27 @@ def test_demo_bad_options_exit_2(tmp_path, args):
                                              "--quiet"])
     assert r.exit_code == 2 and args[0] in r.output
     assert not (tmp_path / "d").exists()      # refused before anything is written
+
+
+@pytest.mark.slow
+def test_demo_says_where_its_seed_lies_among_the_documented_draws(demo_run):
+    """The statement is there (stderr, results.json, report), and the documented table is
+    still what this code computes for seed 0 (a changed experiment must redo the table)."""
+    from dbbcal.simulate.draws import DOCUMENTED_DRAWS
+
+    out, text = demo_run
+    d = json.loads((out / "results.json").read_text())
+    where = d["seed_among_draws"]
+    assert "documented draws" in where["text"] and where["text"] in text
+    assert where["rank"] == 1 and where["of"] == 8   # seed 0 is the largest gain
+    assert "Seed 0: mean RE" in (out / "report.html").read_text()
+    (seed, before, after, pct, improved) = DOCUMENTED_DRAWS[0]
+    s = d["summary"]
+    assert seed == 0 and improved == s["planes_improved"]
+    assert abs(s["improvement_pct"] - pct) < 0.05
+    assert abs(s["re_mean_before_mm"] - before) < 5e-4
+    assert abs(s["re_mean_after_mm"] - after) < 5e-4
+    mean = sum(r[3] for r in DOCUMENTED_DRAWS) / len(DOCUMENTED_DRAWS)
+    assert abs(where["mean_pct"] - mean) < 1e-12 and abs(mean - 16.9) < 0.05
+    # docs/virtual-cell.md: averaged over the eight draws the mean RE goes -20.2 %
+    assert abs(where["pooled_pct"] - 20.2) < 0.05

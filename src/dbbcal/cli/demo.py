@@ -64,11 +64,14 @@ def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | Non
     if not quiet:
         s = result.summary
         isum = result.interferometer_summary()
+        from dbbcal.simulate.draws import seed_among_draws
+
         lines = [
             f"roundness error over {s['planes']} planes: mean {s['re_mean_before_mm']:.4f} -> "
             f"{s['re_mean_after_mm']:.4f} mm ({s['improvement_pct']:.1f} %), std "
             f"{s['re_std_before_mm']:.4f} -> {s['re_std_after_mm']:.4f} mm "
             "(paper: 0.4637 -> 0.3644 mm, -21.4 %; 0.0720 -> 0.0656 mm)",
+            seed_among_draws(seed, s["improvement_pct"])["text"],
         ]
         for ax in ("x", "y"):
             if ax in isum:

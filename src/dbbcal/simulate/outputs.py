@@ -7,6 +7,7 @@ Every file is written atomically into a folder prepared by the caller.
 
 from __future__ import annotations
 
+import html
 import json
 import os
 from pathlib import Path
@@ -85,7 +86,11 @@ def write_experiment_outputs(result: ExperimentResult, out_dir: str | os.PathLik
     from dbbcal.report.html import Report
 
     out = Path(out_dir)
+    from dbbcal.simulate.draws import seed_among_draws
+
     payload = result.to_json_dict()
+    where = seed_among_draws(result.config.seed, result.summary["improvement_pct"])
+    payload["seed_among_draws"] = where
     if extra_json:
         payload.update(extra_json)
     paths = {"results": atomic_write_text(out / "results.json",
@@ -113,6 +118,8 @@ def write_experiment_outputs(result: ExperimentResult, out_dir: str | os.PathLik
         caption="RE = max - min of the DBB readings (the paper's definition), per plane the "
                 "mean of its CCW and CW runs; std with ddof = 1.")
     rep.add_paragraph(f"{s['planes_improved']} of {s['planes']} planes improved.")
+    rep.add_html("<p class='warning'>" + html.escape(where["text"][0].upper()
+                                                     + where["text"][1:]) + ".</p>")
     rep.add_figure(figs["roundness_map"], caption="Fig. 8: roundness error over the working "
                                                   "plane, before and after.")
     rep.add_figure(figs["plane_bars"], caption="Fig. 9: roundness error per plane.")

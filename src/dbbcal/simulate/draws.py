@@ -1,0 +1,58 @@
+"""Where one seed of the virtual experiment lies among the documented draws.
+
+The gain of a calibration on the virtual cell depends on the drawn robot errors, so one
+seed says little. :data:`DOCUMENTED_DRAWS` is the table of eight draws (seeds 0-7) that
+``dbbcal reproduce --draws 8`` printed for this version (docs/virtual-cell.md, "What the
+gain depends on"); the demo test checks that seed 0 of the current code still gives its
+row, so a change of the experiment that moves the figures fails until the table is redone.
+"""
+
+from __future__ import annotations
+
+__all__ = ["DOCUMENTED_DRAWS", "DRAWS_SOURCE", "seed_among_draws"]
+
+DOCUMENTED_DRAWS: tuple[tuple[int, float, float, float, int], ...] = (
+    # seed, mean RE before (mm), mean RE after (mm), improvement of the mean (%), planes
+    # improved (of 30)
+    (0, 0.658, 0.357, 45.7, 30),
+    (1, 0.360, 0.356, 1.1, 16),
+    (2, 0.451, 0.366, 18.8, 30),
+    (3, 0.545, 0.347, 36.4, 30),
+    (4, 0.376, 0.352, 6.2, 30),
+    (5, 0.428, 0.346, 19.3, 30),
+    (6, 0.379, 0.364, 3.8, 28),
+    (7, 0.377, 0.363, 3.9, 22),
+)
+DRAWS_SOURCE = ("dbbcal reproduce --draws 8, default experiment (docs/virtual-cell.md, "
+                "'What the gain depends on')")
+
+
+def seed_among_draws(seed: int, improvement_pct: float) -> dict:
+    """Where ``improvement_pct`` (this run's improvement of the mean RE, %) lies among the
+    documented draws: ``{"text", "rank", "of", "mean_pct" (mean of the per-draw gains),
+    "pooled_pct" (gain of the mean RE over the draws), "min_pct", "max_pct", "documented":
+    bool (the seed is one of them), "source"}``; rank 1 = the largest gain. A seed
+    of the table counts with this run's value."""
+    others = [d[3] for d in DOCUMENTED_DRAWS if d[0] != seed]
+    values = [*others, float(improvement_pct)]
+    rank = 1 + sum(v > improvement_pct for v in others)
+    n = len(values)
+    mean = sum(d[3] for d in DOCUMENTED_DRAWS) / len(DOCUMENTED_DRAWS)
+    # the gain of the RE averaged over the draws (the paper-like figure) differs from the
+    # mean of the per-draw gains: draws with a large RE before weigh more
+    pooled = 100.0 * (1.0 - sum(d[2] for d in DOCUMENTED_DRAWS)
+                      / sum(d[1] for d in DOCUMENTED_DRAWS))
+    lo = min(d[3] for d in DOCUMENTED_DRAWS)
+    hi = max(d[3] for d in DOCUMENTED_DRAWS)
+    documented = any(d[0] == seed for d in DOCUMENTED_DRAWS)
+    seeds = f"seeds {DOCUMENTED_DRAWS[0][0]}-{DOCUMENTED_DRAWS[-1][0]}"
+    where = ("the largest gain" if rank == 1 else "the smallest gain" if rank == n
+             else f"rank {rank} of {n} by gain")
+    text = (f"seed {seed}: mean RE -{improvement_pct:.1f} %, {where} among "
+            f"{'the' if documented else 'it and the'} {len(DOCUMENTED_DRAWS)} documented "
+            f"draws ({seeds}: per-draw gains mean -{mean:.1f} %, range -{lo:.1f} to "
+            f"-{hi:.1f} %; mean RE over the draws -{pooled:.1f} %); the gain "
+            "depends on the drawn errors, so compare several seeds, not one")
+    return {"text": text, "rank": rank, "of": n, "mean_pct": mean,
+            "pooled_pct": pooled, "min_pct": lo,
+            "max_pct": hi, "documented": documented, "source": DRAWS_SOURCE}
