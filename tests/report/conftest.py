@@ -56,11 +56,24 @@ window.__dbbcalErrors = [];
       return {ok: i.complete && i.naturalWidth > 0, w: i.naturalWidth, h: i.naturalHeight,
               alt: i.alt};
     });
+    const sections = Array.from(document.querySelectorAll('section')).map(function (s) {
+      const h = s.querySelector('h2');
+      const r = s.getBoundingClientRect();
+      const im = Array.from(s.querySelectorAll('img'));
+      return {heading: h ? h.textContent : '', top: r.top + window.scrollY,
+              height: r.height, width: r.width, images: im.length,
+              images_ok: im.filter(function (i) {
+                return i.complete && i.naturalWidth > 0; }).length,
+              widest_image: Math.max(0, ...im.map(function (i) {
+                return i.getBoundingClientRect().width; }))};
+    });
     const p = document.createElement('pre');
     p.id = 'dbbcal-probe';
     p.textContent = JSON.stringify({images: imgs, errors: window.__dbbcalErrors,
                                     title: document.title,
-                                    headings: document.querySelectorAll('h2').length});
+                                    headings: document.querySelectorAll('h2').length,
+                                    sections: sections,
+                                    height: document.documentElement.scrollHeight});
     document.body.appendChild(p);
   });
 })();
@@ -86,7 +99,7 @@ class Chromium:
         assert proc.returncode == 0, proc.stderr[-2000:]
         return [ln for ln in proc.stderr.splitlines() if ":CONSOLE" in ln]
 
-    def probe(self, page: Path, workdir: Path) -> dict:
+    def probe(self, page: Path, workdir: Path, size: str = "1280,2000") -> dict:
         """Load a copy of ``page`` with :data:`PROBE` injected; return its JSON report."""
         html = page.read_text(encoding="utf-8")
         # the report forbids scripts (CSP); the copy allows the inline probe only
@@ -96,7 +109,8 @@ class Chromium:
         html = html.replace("<head>", "<head>" + PROBE, 1)
         copy = workdir / f"probe-{page.name}"
         copy.write_text(html, encoding="utf-8")
-        proc = self.run(copy, "--virtual-time-budget=5000", "--dump-dom")
+        proc = self.run(copy, "--virtual-time-budget=5000", f"--window-size={size}",
+                        "--dump-dom")
         assert proc.returncode == 0, proc.stderr[-2000:]
         m = re.search(r'<pre id="dbbcal-probe">(.*?)</pre>', proc.stdout, re.S)
         assert m, "the probe did not run: no result in the dumped DOM"

@@ -3,6 +3,8 @@ console error, every embedded image decodes, and a screenshot is not blank."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -87,31 +89,63 @@ def test_probe_detects_a_broken_image(chromium, tmp_path):
 
 
 def test_calibration_report_in_the_browser(chromium, tmp_path):
-    """The real calibration report (every section, a circle per polar plot)."""
+    """The real calibration report of three CCW/CW set-ups: every page (section) renders
+    with its images decoded and at a readable width, and a screenshot of each page is
+    not blank (the screenshots stay in the test's folder, or in $DBBCAL_SCREENSHOTS)."""
+    import os
+
     import matplotlib.image as mpimg
 
     import dbbcal
+    from dbbcal.calibration.campaign import Campaign, CircleTest
     from dbbcal.calibration.identify import calibrate_campaign
     from dbbcal.calibration.paper import PAPER_CENTRES_MM, paper_campaign, paper_error_deltas
     from dbbcal.report.calibration_report import write_calibration_report
     from dbbcal.workflow.calibration_outcomes import calibration_outcomes
 
     nom = dbbcal.load_robot("epson-c4-a901")
-    camp = paper_campaign(samples=36, true_robot=nom.perturbed(paper_error_deltas(nom, "A1-2")),
+    base = paper_campaign(samples=36, true_robot=nom.perturbed(paper_error_deltas(nom, "A1-2")),
                           centres_mm=PAPER_CENTRES_MM[[0, 10, 20]])
+    circles = []
+    for c in base.circles:
+        d = c.data
+        rev = type(d)(angle_deg=d.angle_deg[::-1], deviation_mm=d.deviation_mm[::-1] + 0.002,
+                      source=d.source, meta=d.meta)
+        circles += [CircleTest(f"{c.name}-ccw", c.centre_mm, d, direction="ccw"),
+                    CircleTest(f"{c.name}-cw", c.centre_mm, rev, direction="cw")]
+    camp = Campaign(base.robot, base.bar_length_mm, circles, source="browser test")
     res = calibrate_campaign(camp, "paper", n_iter=4)
     written = write_calibration_report(tmp_path / "cal", res, camp,
                                        outcomes=calibration_outcomes(res, camp))
     page = written["report.html"]
     n_images = page.read_text(encoding="utf-8").count("<img ")
-    assert n_images == 6 + 3
+    assert n_images == 6 + 3  # overview and details 6, one polar pair per set-up
     assert chromium.console_lines(page) == []
     probe = chromium.probe(page, tmp_path)
     assert probe["errors"] == []
     assert [im["ok"] for im in probe["images"]] == [True] * n_images
-    assert probe["headings"] >= 5
-    img = mpimg.imread(chromium.screenshot(page, tmp_path / "cal.png"))
-    assert float(img[..., :3].var()) > 1e-3
+    pages = {s["heading"]: s for s in probe["sections"] if s["heading"]}
+    assert {"Headline", "Overview", "Identifiability", "Set-up P01", "Set-up P02",
+            "Set-up P03", "Convergence", "Residuals", "Circles"} <= set(pages)
+    for name, s in pages.items():
+        assert s["height"] > 50, name
+        assert s["images_ok"] == s["images"], name
+        if name.startswith("Set-up"):
+            # one polar pair, shown at least at its natural width (8 pt text stays 8 pt)
+            assert s["images"] == 1 and s["widest_image"] >= 880, (name, s)
+    keep = Path(os.environ.get("DBBCAL_SCREENSHOTS", tmp_path / "shots"))
+    keep.mkdir(parents=True, exist_ok=True)
+    height = min(int(probe["height"]) + 50, 16000)
+    shot = mpimg.imread(chromium.screenshot(page, keep / "calibration-report.png",
+                                            size=f"1280,{height}"))
+    assert shot.shape[0] == height
+    for name, s in pages.items():
+        top, bottom = int(s["top"]), int(min(s["top"] + s["height"], height))
+        if bottom - top < 20:
+            continue
+        crop = shot[top:bottom, :, :3]
+        mpimg.imsave(keep / f"page-{name.replace(' ', '_')}.png", crop)
+        assert float(crop.var()) > 1e-3, f"page {name} is blank in the screenshot"
 
 
 def test_verification_report_in_the_browser(chromium, tmp_path):

@@ -89,7 +89,8 @@ def add_headline(rep, head: dict, kv: dict, warnings: list[str]) -> None:
 def parameter_table_rows(pt: dict) -> tuple[list[str], list[list[str]]]:
     """Rows of the parameter table: values in mm or deg, the change and its standard
     error in µm or deg, and whether the change is significant (|change| > 2 standard
-    errors) or the parameter was held."""
+    errors), or the parameter is not identifiable (held, or moved by a method that updates
+    every parameter)."""
     headers = ["parameter", "unit", "nominal", "identified", "change", "standard error",
                "change unit", "status"]
     rows = []
@@ -101,7 +102,8 @@ def parameter_table_rows(pt: dict) -> tuple[list[str], list[list[str]]]:
         sd = pt["std"][i]
         change = (ide - nom) * k_chg
         if not pt["identifiable"][i]:
-            status = "held at nominal"
+            status = ("held at nominal" if ide == nom else
+                      "not identifiable, yet changed by the method (not determined by the data)")
         elif sd is None:
             status = "fitted, no standard error"
         else:
