@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "canvas_png_bytes",
     "convergence_figure",
     "figure_png_bytes",
     "identifiability_figure",
@@ -125,10 +126,16 @@ def figure_png_bytes(fig, dpi: int = 100, palette: bool = True,
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=dpi)
         return buf.getvalue()
-    from PIL import Image
-
     fig.set_dpi(dpi)
     fig.canvas.draw()
+    return canvas_png_bytes(fig, line_colours)
+
+
+def canvas_png_bytes(fig, line_colours: Sequence[str] | None = None) -> bytes:
+    """What the figure's Agg canvas holds now, as palette PNG bytes (no redraw: for a
+    canvas updated by blitting); palette as in :func:`figure_png_bytes`."""
+    from PIL import Image
+
     rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
     if line_colours is not None:
         img = rgb.quantize(palette=_blend_palette(line_colours), dither=Image.Dither.NONE)

@@ -58,27 +58,48 @@ def setup_polar_figure(setup, nominal_radius_mm: float, limits_um: tuple[float, 
 
 
 class SetupPolarRenderer:
-    """Draws the polar pair of many set-ups on one fixed scale, reusing one figure (the
-    axes, rings and labels are the same on every page; only the traces change)."""
+    """Draws the polar pair of many set-ups on one fixed scale with one figure: the axes,
+    rings, labels and titles are drawn once as a background, and each page blits only its
+    traces and legends onto it (the same pixels as a full redraw, at a fraction of the
+    time)."""
 
-    def __init__(self, limits_um: tuple[float, float]) -> None:
+    def __init__(self, limits_um: tuple[float, float], dpi: int = 100) -> None:
         self.limits_um = limits_um
+        self.dpi = dpi
         self._fig = None
         self._key = None
+        self._background = None
+
+    def _dynamic(self):
+        for ax in self._fig.axes:
+            yield from ax.lines[1:]
+            yield ax.get_legend()
 
     def png(self, setup, after_label: str) -> bytes:
-        """The set-up's figure as PNG bytes (:func:`~dbbcal.report.figures.figure_png_bytes`)."""
+        """The set-up's figure as PNG bytes (palette as
+        :func:`~dbbcal.report.figures.figure_png_bytes`)."""
         from dbbcal.metrology.polar_plot import update_polar_figure
-        from dbbcal.report.figures import figure_png_bytes
+        from dbbcal.report.figures import canvas_png_bytes
 
         panels, colours = _panels(setup, after_label)
-        key = (tuple(colours), setup.bar_length_mm)  # the caption names the bar length
+        # the caption names the bar length; titles are part of the background
+        key = (tuple(colours), setup.bar_length_mm, after_label)
         if (self._fig is None or key != self._key
                 or not update_polar_figure(self._fig, panels, setup.bar_length_mm)):
             self._fig = setup_polar_figure(setup, setup.bar_length_mm, self.limits_um,
                                            after_label)
             self._key = key
-        return figure_png_bytes(self._fig, line_colours=list(DIRECTION_COLOURS.values()))
+            self._fig.set_dpi(self.dpi)
+            for artist in self._dynamic():
+                artist.set_animated(True)
+            self._fig.canvas.draw()  # everything but the animated artists
+            self._background = self._fig.canvas.copy_from_bbox(self._fig.bbox)
+        canvas = self._fig.canvas
+        canvas.restore_region(self._background)
+        for ax in self._fig.axes:
+            for artist in (*ax.lines[1:], ax.get_legend()):
+                ax.draw_artist(artist)
+        return canvas_png_bytes(self._fig, line_colours=list(DIRECTION_COLOURS.values()))
 
 
 @styled

@@ -1,0 +1,62 @@
+"""The set-up pages' polar pair: one fixed scale on every page, blitting gives the pixels
+of a full redraw, and the scale is the worst circle's unless the user gives one."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dbbcal.report.figures import figure_png_bytes
+from dbbcal.report.setup_figures import SetupPolarRenderer, setup_polar_figure
+from dbbcal.report.setup_pages import polar_limits_um
+from dbbcal.workflow.outcomes import CircleOutcome, SetupOutcome, run_figures
+
+L = 150.0
+
+
+def _setup(name, amp_mm, phase):
+    t = np.linspace(0, 2 * np.pi, 180, endpoint=False)
+    runs = []
+    for d, lag in (("ccw", 0.0), ("cw", 0.004)):
+        rb = L + amp_mm * np.cos(2 * t - phase) + lag
+        ra = L + 0.3 * amp_mm * np.cos(3 * t) + lag
+        runs.append(CircleOutcome(f"{name}-{d}", "dbb", np.zeros(3), t, rb, ra, rb - L, ra - L,
+                                  np.zeros(3), run_figures(t, rb, L), run_figures(t, ra, L),
+                                  direction=d))
+    return SetupOutcome(name, runs, L, 0.004, 0.004, {})
+
+
+def _rgb(png: bytes) -> np.ndarray:
+    import io
+
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+
+
+def test_blitted_pages_equal_full_redraws_on_one_scale():
+    setups = [_setup("A", 0.05, 0.3), _setup("B", 0.02, 1.2), _setup("C", 0.08, 2.0)]
+    limits, text = polar_limits_um(setups)
+    # the worst circle: F extremes over all runs, before and after
+    f = [v for s in setups for o in s.runs for v in (o.before.F_min_mm, o.before.F_max_mm,
+                                                      o.after.F_min_mm, o.after.F_max_mm)]
+    assert limits == (1e3 * min(min(f), 0), 1e3 * max(max(f), 0)) and "worst" in text
+    r = SetupPolarRenderer(limits)
+    for s in setups:
+        fast = _rgb(r.png(s, "after (predicted, in-sample)"))
+        full = setup_polar_figure(s, L, limits, "after (predicted, in-sample)")
+        slow = _rgb(figure_png_bytes(full, line_colours=["#1f5fa8", "#d0641c"]))
+        assert fast.shape == slow.shape and np.array_equal(fast, slow), s.name
+    (lo, hi), text = polar_limits_um(setups, (-100.0, 120.0))
+    assert (lo, hi) == (-100.0, 120.0) and "user" in text
+
+
+def test_the_scale_is_the_same_on_every_page():
+    setups = [_setup("A", 0.05, 0.3), _setup("B", 0.01, 1.2)]
+    limits, _ = polar_limits_um(setups)
+    ylims = set()
+    for s in setups:
+        fig = setup_polar_figure(s, L, limits)
+        for ax in fig.axes:
+            ylims.add(tuple(np.round(ax.get_ylim(), 9)))
+            ylims.add(tuple(np.round(ax.get_yticks(), 9)))
+    assert len(ylims) == 2  # one radial range and one set of rings on every panel
