@@ -317,3 +317,14 @@ def test_joints_ik_and_noise_rule(tmp_path):
     assert res["identifiability"]["tolerance"]["noise_mm"] == 0.001
     r = invoke("calibrate", toml, "--out", tmp_path / "p", "--noise", "0.001")
     assert r.exit_code == 2 and "--max-std" in r.output
+
+
+def test_polar_range_option(tmp_path):
+    toml, _, _ = _write(tmp_path / "c", samples=12)
+    r = invoke("calibrate", toml, "--out", tmp_path / "a", "--quiet", "--polar-range",
+               "-250,300")
+    assert r.exit_code == 0, r.output
+    assert "-250 to +300 µm, chosen by the user" in (tmp_path / "a" / "report.html").read_text()
+    for bad in ("5,10", "-5", "a,b", "-5,inf"):
+        r = invoke("calibrate", toml, "--out", tmp_path / "b", "--quiet", "--polar-range", bad)
+        assert r.exit_code == 2 and "--polar-range" in r.output, (bad, r.output)

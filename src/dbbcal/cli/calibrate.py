@@ -97,13 +97,17 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Random seed, recorded in results.json (the calibration itself draws no "
               "random numbers: a run is repeatable with or without it).")
+@click.option("--polar-range", "polar_range", default=None, metavar="LO,HI",
+              help="Radial scale of every polar plot of the report, um (e.g. -200,200); "
+              "default the extremes of the worst circle.")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty --out folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
 @click.option("--quiet", is_flag=True, help="No progress; print only errors (and --json).")
 def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base_tool: bool,
               bar_offset: bool, loss: str, eps: float, iterations: int, joints: str,
               noise_mm: float | None, max_std_mm: float | None, strict: bool,
-              range_mm: float, seed: int, force: bool, as_json: bool, quiet: bool) -> None:
+              range_mm: float, seed: int, polar_range: str | None, force: bool,
+              as_json: bool, quiet: bool) -> None:
     """Calibrate the robot of a campaign from its circle tests.
 
     Reads CAMPAIGN.toml and its CSVs (every problem is reported with the file, the row or
@@ -136,6 +140,7 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     for opt, v in (("--noise", noise_mm), ("--max-std", max_std_mm)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise InputError(f"{opt} {v!r}: must be a positive number of mm")
+    polar_range_um = _polar_range(polar_range)
     if (noise_mm is None) != (max_std_mm is None):
         raise InputError("--noise and --max-std go together: the noise rule holds the "
                          "combinations whose standard error at that noise exceeds --max-std")
@@ -189,7 +194,7 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     written = write_calibration_report(out_dir, result, campaign, outcomes=outcomes,
                                        force=True, extra=extra,
                                        progress=progress_wrapper(quiet_progress),
-                                       warnings=warnings)
+                                       warnings=warnings, polar_range_um=polar_range_um)
     for w in warnings:
         click.echo(f"dbbcal: warning: {w}", err=True)
     if as_json:
@@ -208,6 +213,19 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     if strict and warnings:
         raise ComputationError(f"{campaign_file}: implausible result (--strict): "
                                + "; ".join(warnings))
+
+
+def _polar_range(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        lo = hi = math.nan
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < 0 < hi):
+        raise InputError(f"--polar-range {text!r}: give LO,HI in um with LO < 0 < HI, "
+                         "e.g. --polar-range -200,200")
+    return lo, hi
 
 
 def _human(res: dict, out_dir: str) -> str:
