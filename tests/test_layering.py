@@ -36,14 +36,7 @@ CLI_SHARED = {"dbbcal.cli", "dbbcal.cli.common", "dbbcal.cli._common", "dbbcal.c
               "dbbcal.cli.output"}
 """The cli modules every verb may import (shared wiring); a verb imports no other verb."""
 
-KNOWN_REPORT_COMPUTES = {
-    ("dbbcal.report.verification", "dbbcal.calibration.campaign.read_campaign"),
-    ("dbbcal.report.verification", "dbbcal.metrology.circle_io.read_circle_csv"),
-    ("dbbcal.report.verification", "dbbcal.metrology.evaluation.evaluate_circle"),
-    ("dbbcal.report.verification", "dbbcal.metrology.interferometer.iso230_2"),
-    ("dbbcal.report.verification", "dbbcal.metrology.interferometer.paper_range_std"),
-    ("dbbcal.report.verification", "dbbcal.metrology.interferometer.read_positioning_csv"),
-}
+KNOWN_REPORT_COMPUTES: set = set()
 """report/ computing (residuals, circle fits, ISO 230-2) or reading files itself, as of
 the first version: issue 13's report work moves it to the workflow."""
 KNOWN_SIMULATE_REPORT = {("dbbcal.simulate.outputs", "dbbcal.report"),
@@ -53,7 +46,7 @@ KNOWN_CLI_SIBLINGS = {("dbbcal.cli.calibrate", "dbbcal.cli.verify"),
                       ("dbbcal.cli.demo", "dbbcal.cli.simulate")}
 KNOWN_LONG = {"dbbcal/calibration/campaign.py", "dbbcal/calibration/identify.py",
               "dbbcal/calibration/observations.py", "dbbcal/metrology/circle.py",
-              "dbbcal/metrology/circle_io.py", "dbbcal/report/figures.py"}
+              "dbbcal/metrology/circle_io.py"}
 
 
 def _module_name(path: Path, src: Path = SRC) -> str:

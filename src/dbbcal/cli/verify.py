@@ -1,5 +1,6 @@
 """``dbbcal verify``: circle tests and interferometer runs after compensation, compared
-with the same measurements before. Computation in :mod:`dbbcal.report.verification`."""
+with the same measurements before. Computation in :mod:`dbbcal.workflow.verification`, the report in
+:mod:`dbbcal.report.verification`."""
 
 from __future__ import annotations
 
@@ -73,15 +74,11 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
       dbbcal verify P01_after.csv --before P01.csv --length 150
       dbbcal verify x_after.csv --before x_before.csv --json
     """
-    from dbbcal.report.verification import (
-        _finite_positive,
-        evaluate_verification,
-        load_inputs,
-        write_verification_report,
-    )
+    from dbbcal.report.verification import write_verification_report
+    from dbbcal.workflow.verification import evaluate_verification, finite_positive, load_inputs
 
-    _finite_positive(length_mm, "--length")
-    _finite_positive(range_mm, "--range")
+    finite_positive(length_mm, "--length")
+    finite_positive(range_mm, "--range")
     if out_dir is not None:
         check_out_dir(out_dir, force)  # refuse before the work, not after it
     a_in = load_inputs(list(after), length_mm, range_mm)

@@ -26,7 +26,6 @@ Figures:
 
 from __future__ import annotations
 
-import io
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -34,7 +33,24 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.report.line_figures import interferometer_figure, iso230_2_rows
+from dbbcal.report.style import (
+    _ARCSEC_PER_RAD,
+    AFTER_COLOUR,
+    BEFORE_COLOUR,
+    STYLE,
+    _new_figure,
+    _vector,
+    canvas_png_bytes,
+    figure_png_bytes,
+    save_figure,
+    styled,
+)
+
 __all__ = [
+    "AFTER_COLOUR",
+    "BEFORE_COLOUR",
+    "STYLE",
     "canvas_png_bytes",
     "convergence_figure",
     "figure_png_bytes",
@@ -49,123 +65,8 @@ __all__ = [
     "residual_histogram",
     "roundness_map",
     "save_figure",
+    "styled",
 ]
-
-BEFORE_COLOUR = "#c0392b"
-AFTER_COLOUR = "#1f77b4"
-_ARCSEC_PER_RAD = 180.0 / math.pi * 3600.0
-
-
-STYLE = {"font.size": 9.0, "axes.titlesize": 10.0, "axes.labelsize": 9.0,
-         "xtick.labelsize": 8.0, "ytick.labelsize": 8.0, "legend.fontsize": 8.0,
-         "figure.titlesize": 11.0, "axes.grid": False, "lines.linewidth": 1.0}
-"""The report's figure style: no text below 8 pt. Figures are at most 9.5 in wide and
-embedded at 100 dpi, so at the report's page width (about 1000 CSS px) they show at
-least at their natural size and 8 pt stays 8 pt or more."""
-
-
-def _new_figure(width_in: float, height_in: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width_in, height_in), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def styled(func):
-    """Build the figure under :data:`STYLE` (rc parameters are read when artists are
-    created, so the whole function runs inside the context)."""
-    import functools
-
-    @functools.wraps(func)
-    def wrapper(*args, **kwargs):
-        import matplotlib
-
-        with matplotlib.rc_context(STYLE):
-            return func(*args, **kwargs)
-
-    return wrapper
-
-
-def _vector(values, name: str, n: int | None = None) -> np.ndarray:
-    arr = np.asarray(values, dtype=float).reshape(-1)
-    if n is not None and arr.size != n:
-        raise ValueError(f"{name}: expected {n} values, got {arr.size}")
-    return arr
-
-
-PNG_COLOURS = 64
-"""Palette size of the report's PNGs: the figures are line art in a few colours, so a
-64-colour palette (Pillow's median cut) keeps them visually unchanged at about 1/4 of the
-RGBA size."""
-
-
-def _blend_palette(colours: Sequence[str]):
-    """A palette image of every colour in ``colours`` (plus black and grey) blended with
-    white in 12 steps: exactly the colours anti-aliased lines on white produce."""
-    from matplotlib.colors import to_rgb
-    from PIL import Image
-
-    bases = [to_rgb(c) for c in (*colours, "black", "0.5")]
-    alphas = np.linspace(0.0, 1.0, 12)
-    pal = [np.array(b) * a + (1 - a) for b in bases for a in alphas]
-    flat = np.clip(np.round(255 * np.array(pal)), 0, 255).astype(np.uint8).ravel().tolist()
-    img = Image.new("P", (1, 1))
-    img.putpalette(flat + [255] * (768 - len(flat)))
-    return img
-
-
-def figure_png_bytes(fig, dpi: int = 100, palette: bool = True,
-                     line_colours: Sequence[str] | None = None) -> bytes:
-    """The figure as PNG bytes; with ``palette`` rendered once on its Agg canvas and
-    quantised to :data:`PNG_COLOURS` colours (line art: 3-4x smaller, no visible change),
-    or, given ``line_colours``, mapped onto those colours blended with white (exact for a
-    line plot in those colours, and ~30x faster to quantise)."""
-    if not palette:
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=dpi)
-        return buf.getvalue()
-    fig.set_dpi(dpi)
-    fig.canvas.draw()
-    return canvas_png_bytes(fig, line_colours)
-
-
-def canvas_png_bytes(fig, line_colours: Sequence[str] | None = None) -> bytes:
-    """What the figure's Agg canvas holds now, as palette PNG bytes (no redraw: for a
-    canvas updated by blitting); palette as in :func:`figure_png_bytes`."""
-    from PIL import Image
-
-    rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
-    if line_colours is not None:
-        img = rgb.quantize(palette=_blend_palette(line_colours), dither=Image.Dither.NONE)
-    else:
-        img = rgb.quantize(colors=PNG_COLOURS, method=Image.Quantize.MEDIANCUT)
-    out = io.BytesIO()
-    img.save(out, format="png", compress_level=6)
-    return out.getvalue()
-
-
-def save_figure(fig, path: str | os.PathLike, force: bool = False, dpi: int = 100) -> Path:
-    """Write ``fig`` atomically as PNG (palette-compressed, :func:`figure_png_bytes`) or
-    SVG (text kept as text), by suffix; refuses an existing file unless ``force``."""
-    from dbbcal.errors import InputError
-    from dbbcal.fileio import atomic_write_bytes, check_writable
-
-    p = Path(path)
-    fmt = {".png": "png", ".svg": "svg"}.get(p.suffix.lower())
-    if fmt is None:
-        raise InputError(f"{p}: a figure is written as .png or .svg; change the suffix")
-    check_writable(p, force)
-    if fmt == "png":
-        return atomic_write_bytes(p, figure_png_bytes(fig, dpi), force=force)
-    import matplotlib
-
-    buf = io.BytesIO()
-    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "dbbcal"}):
-        fig.savefig(buf, format=fmt, metadata={"Date": None})
-    return atomic_write_bytes(p, buf.getvalue(), force=force)
-
 
 # ---------------------------------------------------------------------- identifiability
 @styled
@@ -586,103 +487,3 @@ def residual_histogram(
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     return fig
-
-
-# ---------------------------------------------------------------------- interferometer
-def _per_target(target: np.ndarray, dev: np.ndarray, direction: np.ndarray):
-    key = np.round(target / 1e-6).astype(np.int64)
-    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
-    t = target[first]
-    out = {}
-    for d in (1, -1):
-        mean = np.full(t.size, np.nan)
-        sd = np.full(t.size, np.nan)
-        for j in range(t.size):
-            sel = (inv == j) & (direction == d)
-            if sel.any():
-                mean[j] = dev[sel].mean()
-                sd[j] = dev[sel].std(ddof=1) if sel.sum() > 1 else 0.0
-        out[d] = (mean, sd)
-    return t, out
-
-
-@styled
-def interferometer_figure(
-    target_mm: Sequence[float],
-    deviation_before_mm: Sequence[float],
-    direction: Sequence[int] | None = None,
-    deviation_after_mm: Sequence[float] | None = None,
-    axis_name: str = "X",
-    target_after_mm: Sequence[float] | None = None,
-    direction_after: Sequence[int] | None = None,
-):
-    """Positional deviation (measured - target, µm) along one axis: every reading as a
-    dot, the mean per target and direction as a line with a +-2 s band; before and
-    after (optional) in two colours.
-
-    ``target_mm``, ``deviation_*_mm`` and ``direction`` (+1 up, -1 down; default all +1)
-    are (M,) arrays; the after data may have its own targets/directions.
-    """
-    fig = _new_figure(8.0, 4.6)
-    ax = fig.subplots()
-    sets = [("before", target_mm, deviation_before_mm, direction, BEFORE_COLOUR)]
-    if deviation_after_mm is not None:
-        sets.append(("after", target_after_mm if target_after_mm is not None else target_mm,
-                     deviation_after_mm,
-                     direction_after if direction_after is not None else direction,
-                     AFTER_COLOUR))
-    for label, tgt, dev, dirn, colour in sets:
-        t = _vector(tgt, f"{label} target_mm")
-        x = _vector(dev, f"{label} deviation_mm", t.size) * 1e3
-        d = (np.ones(t.size, dtype=int) if dirn is None
-             else np.asarray(dirn, dtype=int).reshape(-1))
-        if d.size != t.size:
-            raise ValueError(f"{label} direction: expected {t.size} values, got {d.size}")
-        ax.plot(t, x, ".", color=colour, alpha=0.35, ms=4)
-        tt, stats = _per_target(t, x, d)
-        for dv, ls, word in ((1, "-", "up"), (-1, "--", "down")):
-            mean, sd = stats[dv]
-            if np.isfinite(mean).any():
-                ax.plot(tt, mean, ls, color=colour, marker="o", ms=3,
-                        label=f"{label}, {word}: range {np.nanmax(mean) - np.nanmin(mean):.1f}"
-                        " µm (means)")
-                ax.fill_between(tt, mean - 2 * sd, mean + 2 * sd, color=colour, alpha=0.12)
-    ax.axhline(0, color="0.2", lw=0.8)
-    ax.set_xlabel(f"target position along {axis_name} (mm)")
-    ax.set_ylabel("positional deviation (µm)")
-    ax.set_title(f"Laser interferometer, {axis_name} axis")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    return fig
-
-
-_ISO_ROWS = (
-    ("A_mm", "A, accuracy"),
-    ("A_up_mm", "A up"),
-    ("A_down_mm", "A down"),
-    ("E_mm", "E, systematic positioning error"),
-    ("M_mm", "M, mean positioning error"),
-    ("R_mm", "R, repeatability"),
-    ("R_up_mm", "R up"),
-    ("R_down_mm", "R down"),
-    ("B_mm", "B, reversal error (max |B_j|)"),
-    ("B_mean_mm", "mean reversal error"),
-)
-
-
-def iso230_2_rows(results: Mapping[str, object]) -> tuple[list[str], list[list]]:
-    """Headers and rows of the ISO 230-2 table, in µm, one column per result.
-
-    ``results`` maps a column label (e.g. ``"X before"``) to an
-    :class:`dbbcal.metrology.interferometer.Iso230_2Result` or its ``to_dict()``.
-    """
-    cols = {}
-    for label, res in results.items():
-        cols[label] = res if isinstance(res, Mapping) else res.to_dict()
-    headers = ["figure (µm)", *cols]
-    rows = []
-    for key, text in _ISO_ROWS:
-        rows.append([text] + [f"{1e3 * float(c[key]):.2f}" if key in c else ""
-                              for c in cols.values()])
-    rows.append(["runs per direction"] + [str(c.get("runs", "")) for c in cols.values()])
-    return headers, rows

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from dbbcal.report.figures import AFTER_COLOUR, BEFORE_COLOUR, _new_figure, styled
+from dbbcal.report.style import AFTER_COLOUR, BEFORE_COLOUR, _new_figure, styled
 
 __all__ = [
     "DIRECTION_COLOURS",

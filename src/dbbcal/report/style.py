@@ -1,0 +1,138 @@
+"""The report's figure style and output: colours, :data:`STYLE` (no text below 8 pt), the
+Agg figure factory, and PNG/SVG encoding (palette PNGs)."""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "AFTER_COLOUR",
+    "BEFORE_COLOUR",
+    "PNG_COLOURS",
+    "STYLE",
+    "canvas_png_bytes",
+    "figure_png_bytes",
+    "save_figure",
+    "styled",
+]
+
+BEFORE_COLOUR = "#c0392b"
+AFTER_COLOUR = "#1f77b4"
+_ARCSEC_PER_RAD = 180.0 / math.pi * 3600.0
+
+
+STYLE = {"font.size": 9.0, "axes.titlesize": 10.0, "axes.labelsize": 9.0,
+         "xtick.labelsize": 8.0, "ytick.labelsize": 8.0, "legend.fontsize": 8.0,
+         "figure.titlesize": 11.0, "axes.grid": False, "lines.linewidth": 1.0}
+"""The report's figure style: no text below 8 pt. Figures are at most 9.5 in wide and
+embedded at 100 dpi, so at the report's page width (about 1000 CSS px) they show at
+least at their natural size and 8 pt stays 8 pt or more."""
+
+
+def _new_figure(width_in: float, height_in: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def styled(func):
+    """Build the figure under :data:`STYLE` (rc parameters are read when artists are
+    created, so the whole function runs inside the context)."""
+    import functools
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        import matplotlib
+
+        with matplotlib.rc_context(STYLE):
+            return func(*args, **kwargs)
+
+    return wrapper
+
+
+def _vector(values, name: str, n: int | None = None) -> np.ndarray:
+    arr = np.asarray(values, dtype=float).reshape(-1)
+    if n is not None and arr.size != n:
+        raise ValueError(f"{name}: expected {n} values, got {arr.size}")
+    return arr
+
+
+PNG_COLOURS = 64
+"""Palette size of the report's PNGs: the figures are line art in a few colours, so a
+64-colour palette (Pillow's median cut) keeps them visually unchanged at about 1/4 of the
+RGBA size."""
+
+
+def _blend_palette(colours: Sequence[str]):
+    """A palette image of every colour in ``colours`` (plus black and grey) blended with
+    white in 12 steps: exactly the colours anti-aliased lines on white produce."""
+    from matplotlib.colors import to_rgb
+    from PIL import Image
+
+    bases = [to_rgb(c) for c in (*colours, "black", "0.5")]
+    alphas = np.linspace(0.0, 1.0, 12)
+    pal = [np.array(b) * a + (1 - a) for b in bases for a in alphas]
+    flat = np.clip(np.round(255 * np.array(pal)), 0, 255).astype(np.uint8).ravel().tolist()
+    img = Image.new("P", (1, 1))
+    img.putpalette(flat + [255] * (768 - len(flat)))
+    return img
+
+
+def figure_png_bytes(fig, dpi: int = 100, palette: bool = True,
+                     line_colours: Sequence[str] | None = None) -> bytes:
+    """The figure as PNG bytes; with ``palette`` rendered once on its Agg canvas and
+    quantised to :data:`PNG_COLOURS` colours (line art: 3-4x smaller, no visible change),
+    or, given ``line_colours``, mapped onto those colours blended with white (exact for a
+    line plot in those colours, and ~30x faster to quantise)."""
+    if not palette:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi)
+        return buf.getvalue()
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
+    return canvas_png_bytes(fig, line_colours)
+
+
+def canvas_png_bytes(fig, line_colours: Sequence[str] | None = None) -> bytes:
+    """What the figure's Agg canvas holds now, as palette PNG bytes (no redraw: for a
+    canvas updated by blitting); palette as in :func:`figure_png_bytes`."""
+    from PIL import Image
+
+    rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
+    if line_colours is not None:
+        img = rgb.quantize(palette=_blend_palette(line_colours), dither=Image.Dither.NONE)
+    else:
+        img = rgb.quantize(colors=PNG_COLOURS, method=Image.Quantize.MEDIANCUT)
+    out = io.BytesIO()
+    img.save(out, format="png", compress_level=6)
+    return out.getvalue()
+
+
+def save_figure(fig, path: str | os.PathLike, force: bool = False, dpi: int = 100) -> Path:
+    """Write ``fig`` atomically as PNG (palette-compressed, :func:`figure_png_bytes`) or
+    SVG (text kept as text), by suffix; refuses an existing file unless ``force``."""
+    from dbbcal.errors import InputError
+    from dbbcal.fileio import atomic_write_bytes, check_writable
+
+    p = Path(path)
+    fmt = {".png": "png", ".svg": "svg"}.get(p.suffix.lower())
+    if fmt is None:
+        raise InputError(f"{p}: a figure is written as .png or .svg; change the suffix")
+    check_writable(p, force)
+    if fmt == "png":
+        return atomic_write_bytes(p, figure_png_bytes(fig, dpi), force=force)
+    import matplotlib
+
+    buf = io.BytesIO()
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "dbbcal"}):
+        fig.savefig(buf, format=fmt, metadata={"Date": None})
+    return atomic_write_bytes(p, buf.getvalue(), force=force)

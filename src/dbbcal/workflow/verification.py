@@ -1,0 +1,258 @@
+"""Verification of a calibration from measurements: circle tests and interferometer runs
+before and after compensation and their figures (rendered by
+:func:`dbbcal.report.verification.write_verification_report`).
+
+Inputs are the files a cell produces: circle CSVs (docs/formats.md), interferometer CSVs
+(:mod:`dbbcal.metrology.interferometer` format) or campaign TOML files (whose circles and
+``[[line]]`` tables are expanded). The kind of a CSV is recognised from its header row
+(``angle_deg`` -> circle test, ``target_mm`` -> interferometer).
+
+Figures computed (mm): per circle the paper's roundness error RE (max - min radius about
+the nominal centre), ISO 230-4 G (about the LSC centre) and F_max/F_min; over all circles
+the mean and sample std (ddof = 1) of RE, and ``improvement_pct = 100 (mean_before -
+mean_after) / mean_before``; per interferometer axis the paper's range and std of the
+deviations (ddof = 1) and, when every target has at least two runs in both directions,
+the ISO 230-2 figures.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dbbcal.errors import InputError
+
+__all__ = [
+    "CircleInput",
+    "LineInput",
+    "VerificationInputs",
+    "evaluate_verification",
+    "finite_positive",
+    "load_inputs",
+    "sniff_csv_kind",
+]
+
+
+@dataclass
+class CircleInput:
+    """One circle test: name, profile about the nominal centre, centre, source file."""
+
+    name: str
+    angle_rad: np.ndarray
+    radius_mm: np.ndarray
+    nominal_length_mm: float
+    centre_mm: np.ndarray | None
+    source: str
+
+
+@dataclass
+class LineInput:
+    """One interferometer axis: name and its positioning data."""
+
+    name: str
+    data: object  # dbbcal.metrology.interferometer.PositioningData
+    source: str
+
+
+@dataclass
+class VerificationInputs:
+    circles: list[CircleInput] = field(default_factory=list)
+    lines: list[LineInput] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def sniff_csv_kind(path: str | os.PathLike) -> str:
+    """``"circle"`` or ``"interferometer"`` from the header row of a CSV (InputError if
+    neither)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(f"{p}: no such file; check the path.") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{p}: cannot be read as UTF-8 text ({exc}).") from None
+    for line in text.splitlines():
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        cols = [c.strip() for c in s.split(",")]
+        if "angle_deg" in cols:
+            return "circle"
+        if "target_mm" in cols:
+            return "interferometer"
+        raise InputError(
+            f"{p}: header row {s!r} is neither a circle test (needs an angle_deg column) nor "
+            "an interferometer run (needs target_mm, measured_mm, direction, run); see "
+            "docs/user-guide.md for both formats."
+        )
+    raise InputError(f"{p}: empty file; expected a header row and data rows.")
+
+
+def _circle_from_csv(path: Path, length_mm: float | None, range_mm: float | None,
+                     name: str | None = None, centre=None,
+                     notes: list[str] | None = None) -> CircleInput:
+    from dbbcal.metrology.circle_io import read_circle_csv
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        data = read_circle_csv(path, range_mm=range_mm)
+    if notes is not None:
+        notes.extend(str(w.message) for w in caught)
+    meta = data.meta
+    L = length_mm if length_mm is not None else (meta.nominal_length_mm if meta else None)
+    if L is None:
+        raise InputError(f"{path}: the nominal bar length is unknown; pass --length MM or add "
+                         "a '# nominal_length_mm: 150' line to the file.")
+    c = centre if centre is not None else (meta.centre_mm if meta is not None else None)
+    t, r = data.profile(nominal_length_mm=L, centre_mm=c)
+    nm = name or (meta.name if meta is not None and meta.name else path.stem)
+    return CircleInput(nm, t, r, float(L), None if c is None else np.asarray(c, float),
+                       str(path))
+
+
+def _from_campaign(path: Path, range_mm: float | None, out: VerificationInputs) -> None:
+    from dbbcal.calibration.campaign import read_campaign
+
+    camp = read_campaign(path, resolve=False, range_mm=range_mm)
+    L = float(camp.bar_length_mm)
+    for circ in camp.circles:
+        t, r = circ.data.profile(nominal_length_mm=L, centre_mm=circ.centre_mm,
+                                 plane=circ.plane)
+        out.circles.append(CircleInput(circ.name, t, r, L, np.asarray(circ.centre_mm, float),
+                                       circ.data.source))
+    for line in camp.lines:
+        out.lines.append(LineInput(line.name, line.data, line.data.source))
+
+
+def load_inputs(paths: list[str | os.PathLike], length_mm: float | None = None,
+                range_mm: float | None = 1.0) -> VerificationInputs:
+    """Read circle CSVs, interferometer CSVs and campaign TOMLs into one set of inputs.
+
+    ``length_mm`` overrides the bar length of circle CSVs (campaigns carry their own).
+    """
+    from dbbcal.metrology.interferometer import read_positioning_csv
+
+    out = VerificationInputs()
+    for raw in paths:
+        p = Path(raw)
+        if p.suffix.lower() == ".toml":
+            if not p.exists():
+                raise InputError(f"{p}: no such campaign file; check the path.")
+            _from_campaign(p, range_mm, out)
+            continue
+        kind = sniff_csv_kind(p)
+        if kind == "circle":
+            out.circles.append(_circle_from_csv(p, length_mm, range_mm, notes=out.warnings))
+        else:
+            out.lines.append(LineInput(p.stem, read_positioning_csv(p), str(p)))
+    names = [c.name for c in out.circles]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"circle name {dup[0]!r} appears more than once in the inputs "
+                         f"({', '.join(c.source for c in out.circles if c.name == dup[0])}); "
+                         "give each circle test its own name ('# name: ...' line) or file name")
+    return out
+
+
+def _circle_figures(c: CircleInput) -> dict:
+    from dbbcal.metrology.evaluation import evaluate_circle
+
+    ev = evaluate_circle(c.angle_rad, c.radius_mm, c.nominal_length_mm)
+    return {"re_mm": ev.re_mm, "G_mm": ev.G_lsc_mm, "F_max_mm": ev.F_max_mm,
+            "F_min_mm": ev.F_min_mm, "samples": ev.samples}
+
+
+def _line_figures(line: LineInput) -> dict:
+    from dbbcal.metrology.interferometer import iso230_2, paper_range_std
+
+    rng_mm, std_mm = paper_range_std(line.data)
+    out = {"range_mm": rng_mm, "std_mm": std_mm, "iso230_2": None, "iso230_2_note": ""}
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out["iso230_2"] = iso230_2(line.data).to_dict()
+    except InputError as exc:
+        out["iso230_2_note"] = str(exc)
+    return out
+
+
+def _pair(after: list, before: list, what: str) -> list[tuple[object, object | None]]:
+    if not before:
+        return [(a, None) for a in after]
+    bmap = {b.name: b for b in before}
+    if all(a.name in bmap for a in after):
+        return [(a, bmap[a.name]) for a in after]
+    if len(before) == len(after):
+        return list(zip(after, before, strict=True))
+    missing = [a.name for a in after if a.name not in bmap]
+    raise InputError(f"{what} {missing[0]!r} has no 'before' measurement of the same name and "
+                     f"the numbers differ ({len(after)} after, {len(before)} before); give "
+                     "--before files with the same names (or in the same order)")
+
+
+def evaluate_verification(after: VerificationInputs, before: VerificationInputs | None = None,
+                          progress=None) -> dict:
+    """The verification figures (JSON-ready) of ``after``, compared with ``before``.
+
+    Keys: ``circles`` [{name, source, centre_mm, re_after_mm, G_after_mm, F_max_after_mm,
+    F_min_after_mm, and the same with ``_before_`` when given}], ``summary`` (as the demo's:
+    ``re_mean_after_mm``, ``re_std_after_mm``, and with before data ``re_mean_before_mm``,
+    ``re_std_before_mm``, ``improvement_pct``), ``interferometer`` {axis: {range_after_mm,
+    std_after_mm, [range_before_mm, std_before_mm], iso230_2_after, [iso230_2_before]}}.
+
+    ``progress`` is an optional callable wrapping an iterable (e.g. a progress bar).
+    """
+    before = before or VerificationInputs()
+    wrap = progress or (lambda it, label: it)
+    circle_pairs = _pair(after.circles, before.circles, "circle")
+    line_pairs = _pair(after.lines, before.lines, "interferometer axis")
+    circles = []
+    for a, b in wrap(circle_pairs, "evaluating circles"):
+        fa = _circle_figures(a)
+        row = {"name": a.name, "source": a.source,
+               "centre_mm": None if a.centre_mm is None else [float(v) for v in a.centre_mm],
+               "samples": fa["samples"]}
+        for k in ("re", "G", "F_max", "F_min"):
+            row[f"{k}_after_mm"] = fa[f"{k}_mm"]
+        if b is not None:
+            fb = _circle_figures(b)
+            row["before_source"] = b.source
+            for k in ("re", "G", "F_max", "F_min"):
+                row[f"{k}_before_mm"] = fb[f"{k}_mm"]
+        circles.append(row)
+    summary: dict = {}
+    if circles:
+        ra = np.array([c["re_after_mm"] for c in circles])
+        summary["re_mean_after_mm"] = float(ra.mean())
+        summary["re_std_after_mm"] = float(ra.std(ddof=1)) if ra.size > 1 else 0.0
+        if before.circles:
+            rb = np.array([c["re_before_mm"] for c in circles])
+            summary["re_mean_before_mm"] = float(rb.mean())
+            summary["re_std_before_mm"] = float(rb.std(ddof=1)) if rb.size > 1 else 0.0
+            summary["improvement_pct"] = float(100.0 * (rb.mean() - ra.mean()) / rb.mean())
+    lines = {}
+    for a, b in line_pairs:
+        fa = _line_figures(a)
+        entry = {"source": a.source, "range_after_mm": fa["range_mm"],
+                 "std_after_mm": fa["std_mm"], "iso230_2_after": fa["iso230_2"]}
+        if fa["iso230_2_note"]:
+            entry["iso230_2_after_note"] = fa["iso230_2_note"]
+        if b is not None:
+            fb = _line_figures(b)
+            entry.update({"before_source": b.source, "range_before_mm": fb["range_mm"],
+                          "std_before_mm": fb["std_mm"], "iso230_2_before": fb["iso230_2"]})
+        lines[a.name] = entry
+    return {"circles": circles, "summary": summary, "interferometer": lines,
+            "warnings": list(after.warnings) + list(before.warnings)}
+
+
+def finite_positive(value: float | None, option: str) -> None:
+    """InputError unless ``value`` (a command-line option in mm) is None or a positive
+    finite number."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise InputError(f"{option} {value!r}: must be a positive number of mm")
