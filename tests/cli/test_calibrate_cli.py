@@ -302,9 +302,9 @@ def test_example_campaign_end_to_end(tmp_path):
 
 
 def test_warnings_and_strict(tmp_path, monkeypatch):
-    import dbbcal.report.calibration_report as CR
+    import dbbcal.workflow.plausibility as P
 
-    monkeypatch.setattr(CR, "plausibility_warnings", lambda result, campaign: ["d6 ran away"])
+    monkeypatch.setattr(P, "plausibility_warnings", lambda result, campaign: ["d6 ran away"])
     toml, _, _ = _write(tmp_path / "c", samples=12)
     r = invoke("calibrate", toml, "--out", tmp_path / "a", "--quiet", "--rule", "columns")
     assert r.exit_code == 0 and "warning: d6 ran away" in r.output
@@ -329,3 +329,14 @@ def test_joints_ik_and_noise_rule(tmp_path):
     assert res["identifiability"]["tolerance"]["noise_mm"] == 0.001
     r = invoke("calibrate", toml, "--out", tmp_path / "p", "--noise", "0.001")
     assert r.exit_code == 2 and "--max-std" in r.output
+
+
+def test_polar_range_option(tmp_path):
+    toml, _, _ = _write(tmp_path / "c", samples=12)
+    r = invoke("calibrate", toml, "--out", tmp_path / "a", "--quiet", "--polar-range",
+               "-250,300")
+    assert r.exit_code == 0, r.output
+    assert "-250 to +300 µm, chosen by the user" in (tmp_path / "a" / "report.html").read_text()
+    for bad in ("5,10", "-5", "a,b", "-5,inf"):
+        r = invoke("calibrate", toml, "--out", tmp_path / "b", "--quiet", "--polar-range", bad)
+        assert r.exit_code == 2 and "--polar-range" in r.output, (bad, r.output)

@@ -107,14 +107,17 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
               "random numbers: a run is repeatable with or without it).")
 @click.option("--allow-outside-data", is_flag=True,
               help="Accept data files outside the campaign's folder (absolute or ../ paths).")
+@click.option("--polar-range", "polar_range", default=None, metavar="LO,HI",
+              help="Radial scale of every polar plot of the report, um (e.g. -200,200); "
+              "default the extremes of the worst circle.")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty --out folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
 @click.option("--quiet", is_flag=True, help="No progress; print only errors (and --json).")
 def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base_tool: bool,
               bar_offset: bool, loss: str, eps: float, iterations: int, joints: str,
               noise_mm: float | None, max_std_mm: float | None, rule: str, strict: bool,
-              range_mm: float, seed: int, force: bool, as_json: bool, quiet: bool,
-              allow_outside_data: bool = False) -> None:
+              range_mm: float, seed: int, polar_range: str | None, force: bool,
+              as_json: bool, quiet: bool, allow_outside_data: bool = False) -> None:
     """Calibrate the robot of a campaign from its circle tests.
 
     Reads CAMPAIGN.toml and its CSVs (every problem is reported with the file, the row or
@@ -142,11 +145,10 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     from dbbcal.calibration.campaign import read_campaign
     from dbbcal.calibration.consistency import check_logged_joints
     from dbbcal.calibration.identify import calibrate_campaign
-    from dbbcal.report.calibration_report import (
-        plausibility_warnings,
-        write_calibration_report,
-        write_failure_report,
-    )
+    from dbbcal.report.calibration_report import write_calibration_report, write_failure_report
+    from dbbcal.workflow.calibration_outcomes import calibration_outcomes
+    from dbbcal.workflow.outcomes import line_figures
+    from dbbcal.workflow.plausibility import plausibility_warnings
 
     if not (math.isfinite(range_mm) and range_mm > 0):
         raise InputError(f"--range {range_mm!r}: must be a positive number of mm")
@@ -157,6 +159,7 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     for opt, v in (("--noise", noise_mm), ("--max-std", max_std_mm)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise InputError(f"{opt} {v!r}: must be a positive number of mm")
+    polar_range_um = _polar_range(polar_range)
     if noise_mm is not None and max_std_mm is None:
         raise InputError("--noise needs --max-std: the noise rule holds the combinations "
                          "whose standard error at that noise exceeds --max-std")
@@ -206,7 +209,7 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
         except ComputationError:
             pass
         written = write_failure_report(run.path, campaign, str(exc), identifiability=ident,
-                                       force=True, extra=extra)
+                                       lines=line_figures(campaign), force=True, extra=extra)
         run.commit()
         if as_json:
             click.echo(run.final(written["results.json"]).read_text(encoding="utf-8"), nl=False)
@@ -215,9 +218,12 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     warnings = plausibility_warnings(result, campaign)
     refused = refusal(result, warnings, strict, method)
     say("writing the report")
-    written = write_calibration_report(run.path, result, campaign, force=True, extra=extra,
+    outcomes = calibration_outcomes(result, campaign)
+    written = write_calibration_report(run.path, result, campaign, outcomes=outcomes,
+                                       force=True, extra=extra,
                                        progress=progress_wrapper(quiet_progress),
-                                       warnings=warnings, refused=refused)
+                                       warnings=warnings, polar_range_um=polar_range_um,
+                                       refused=refused)
     if not refused:
         from dbbcal.calibration.provenance import write_calibrated_robot
 
@@ -253,6 +259,19 @@ def refusal(result, warnings: list[str], strict: bool, method: str) -> str:
     return ""
 
 
+def _polar_range(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        lo = hi = math.nan
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < 0 < hi):
+        raise InputError(f"--polar-range {text!r}: give LO,HI in um with LO < 0 < HI, "
+                         "e.g. --polar-range -200,200")
+    return lo, hi
+
+
 def _human(res: dict, out_dir: str) -> str:
     ident = res["identifiability"]
     rms = res["residual_rms_mm"]
@@ -272,6 +291,10 @@ def _human(res: dict, out_dir: str) -> str:
     lines += [
         f"residual RMS: {1e3 * rms['before']:.3f} um before, {1e3 * rms['after']:.3f} um after",
     ]
+    for d, b in (res.get("headline") or {}).get("by_direction", {}).items():
+        lines.append(f"mean ISO 230-4 G, {d.upper()}: {1e3 * b['G_mean_before_mm']:.2f} um "
+                     f"measured, {1e3 * b['G_mean_after_mm']:.2f} um predicted after "
+                     f"(worse on {len(b['G_worse'])} of {b['circles']})")
     s = res.get("summary")
     if s:
         lines.append(f"mean roundness error RE: {1e3 * s['re_mean_before_mm']:.2f} um measured, "

@@ -1,5 +1,6 @@
 """``dbbcal verify``: circle tests and interferometer runs after compensation, compared
-with the same measurements before. Computation in :mod:`dbbcal.report.verification`."""
+with the same measurements before. Computation in :mod:`dbbcal.workflow.verification`, the report in
+:mod:`dbbcal.report.verification`."""
 
 from __future__ import annotations
 
@@ -78,15 +79,11 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
     if not after:
         raise InputError("give the measurements after compensation (circle CSVs, "
                          "interferometer CSVs or campaign TOMLs) or --iso9283 FILE")
-    from dbbcal.report.verification import (
-        _finite_positive,
-        evaluate_verification,
-        load_inputs,
-        write_verification_report,
-    )
+    from dbbcal.report.verification import write_verification_report
+    from dbbcal.workflow.verification import evaluate_verification, finite_positive, load_inputs
 
-    _finite_positive(length_mm, "--length")
-    _finite_positive(range_mm, "--range")
+    finite_positive(length_mm, "--length")
+    finite_positive(range_mm, "--range")
     run = None
     if out_dir is not None:
         from dbbcal.run_folder import open_run_folder

@@ -260,6 +260,9 @@ def plot_polar_deviation(
         source=str(p))
     import matplotlib
 
+    from dbbcal.safe_names import literal_text
+
+    literal_text(fig)  # a '$' in a circle's name is text, not mathtext
     buf = io.BytesIO()
     with matplotlib.rc_context({"svg.fonttype": "none"}):  # SVG text stays text
         fig.savefig(buf, format=fmt, dpi=dpi)

@@ -89,7 +89,8 @@ def add_headline(rep, head: dict, kv: dict, warnings: list[str]) -> None:
 def parameter_table_rows(pt: dict) -> tuple[list[str], list[list[str]]]:
     """Rows of the parameter table: values in mm or deg, the change and its standard
     error in µm or deg, and whether the change is significant (|change| > 2 standard
-    errors) or the parameter was held."""
+    errors), or the parameter is not identifiable (held, or moved by a method that updates
+    every parameter)."""
     headers = ["parameter", "unit", "nominal", "identified", "change", "standard error",
                "change unit", "status"]
     rows = []
@@ -101,7 +102,8 @@ def parameter_table_rows(pt: dict) -> tuple[list[str], list[list[str]]]:
         sd = pt["std"][i]
         change = (ide - nom) * k_chg
         if not pt["identifiable"][i]:
-            status = "held at nominal"
+            status = ("held at nominal" if ide == nom else
+                      "not identifiable, yet changed by the method (not determined by the data)")
         elif sd is None:
             status = "fitted, no standard error"
         else:
@@ -113,16 +115,14 @@ def parameter_table_rows(pt: dict) -> tuple[list[str], list[list[str]]]:
     return headers, rows
 
 
-def add_overview(rep, result, campaign, setups, ident: dict, figdir, written: dict,
-                 safe) -> None:
-    """Overview: the maps, the parameter table, identifiability and the workspace map."""
+def add_overview(rep, outcomes, campaign, ident: dict, figdir, written: dict) -> None:
+    """Overview: the maps, the parameter table, the workspace map and identifiability."""
     from dbbcal.report import figures as F
     from dbbcal.report.calibration_report import _identifiability_section
     from dbbcal.report.setup_figures import outcome_bars, workspace_figure
-    from dbbcal.workflow.outcomes import param_table
-    from dbbcal.workflow.workspace import workspace_change
 
     rep.add_heading("Overview")
+    setups = outcomes.setups
     names = [s.name for s in setups]
     cents = np.array([s.runs[0].centre_mm for s in setups])
     for key, label, get_b, get_a in (
@@ -142,20 +142,12 @@ def add_overview(rep, result, campaign, setups, ident: dict, figdir, written: di
             fig = outcome_bars(names, gb, ga, label, f"{label} per set-up")
             written[f"bars_{key}"] = F.save_figure(fig, figdir / f"bars_{key}.png", force=True)
             rep.add_figure(written[f"bars_{key}"], caption=f"{key} per set-up")
-    headers, rows = parameter_table_rows(param_table(result))
+    headers, rows = parameter_table_rows(outcomes.params)
     rep.add_table(headers, rows, caption="Parameters: nominal and identified (mm, deg), the "
                   "change and its standard error (covariance scaled by the residual "
                   "variance); an identified value estimates the combination its parameter "
                   "stands for")
-    try:
-        ws = workspace_change(campaign, result.calibrated)
-    except Exception as exc:  # the map is an aid: a failed IK grid must not stop the report
-        from dbbcal.errors import DbbcalError
-
-        if not isinstance(exc, DbbcalError):
-            raise
-        ws = None
-        rep.add_paragraph(f"No workspace map: {exc}")
+    ws = outcomes.workspace
     if ws is not None and np.isfinite(ws.magnitude_mm).any():
         fig = workspace_figure(ws)
         written["workspace_change"] = F.save_figure(fig, figdir / "workspace_change.png",
@@ -163,5 +155,8 @@ def add_overview(rep, result, campaign, setups, ident: dict, figdir, written: di
         rep.add_figure(written["workspace_change"], caption=(
             "Predicted change: where the calibrated model puts the tool minus where the "
             "nominal model does, at the nominal joints of each grid point (blank: out of "
-            "reach). Right: with the mean change removed; a ball bar sees only this part."))
+            "reach). Right: with its mean removed (a rigid shift of the tool, which no ball-bar "
+            "reading can see)."))
+    elif outcomes.workspace_note:
+        rep.add_paragraph(f"No workspace map: {outcomes.workspace_note}")
     _identifiability_section(rep, ident, campaign.robot, figdir, written)

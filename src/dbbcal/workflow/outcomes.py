@@ -169,11 +169,13 @@ class CircleOutcome:
 @dataclass
 class SetupOutcome:
     """The runs of one set-up (centre ball, plane, tool orientation): usually a CCW and a
-    CW circle. ``H_*_mm`` is the ISO 230-4 hysteresis of the pair (None without both
-    directions); ``conditions`` the test conditions (label -> text)."""
+    CW circle, with one bar length ``bar_length_mm``. ``H_*_mm`` is the ISO 230-4
+    hysteresis of the pair (None without both directions); ``conditions`` the test
+    conditions (label -> text)."""
 
     name: str
     runs: list[CircleOutcome]
+    bar_length_mm: float
     H_before_mm: float | None = None
     H_after_mm: float | None = None
     conditions: dict[str, str] = field(default_factory=dict)
@@ -294,13 +296,13 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
     rb_by = obs.block_residuals(r_before)
     ra_by = obs.block_residuals(r_after)
     nuis_by = obs.nuisance_of(nuis_after)
-    L = camp.bar_length_mm
     unknown = sorted(set(held_out) - {c.name for c in camp.circles})
     if unknown:
         raise InputError(f"held-out predictions for circles not in the campaign: "
                          f"{', '.join(unknown)}")
     outcomes = []
     for c in camp.circles:
+        L = c.length(camp.bar_length_mm)
         t, radius_before = c.data.profile(nominal_length_mm=L, centre_mm=c.centre_mm,
                                           plane=c.plane)
         cmd = c.commanded_points(L)
@@ -332,19 +334,29 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
 _DIR_SUFFIX = re.compile(r"[-_ .]?(ccw|cw)$", re.IGNORECASE)
 
 
+def _explicit_setup(c) -> str:
+    """The circle's set-up name when the campaign gave one (a circle without one is its
+    own set-up by default, which says nothing about pairing)."""
+    name = str(getattr(c, "setup", "") or "")
+    return "" if name == c.name else name
+
+
 def _setup_key(c) -> tuple:
-    name = getattr(c, "setup", None)
+    name = _explicit_setup(c)
     if name:
-        return ("setup", str(name))
+        return ("setup", name)
     return ("geometry", tuple(np.round(np.asarray(c.centre_mm, float), 6)),
-            getattr(c, "plane", "xy"),
+            tuple(np.round(np.asarray(getattr(c, "frame", None)
+                                      if getattr(c, "frame", None) is not None
+                                      else [0.0], float).ravel(), 9)),
+            getattr(c, "bar_length_mm", None),
             tuple(np.round(np.asarray(getattr(c, "tool_rpy_deg", (0, 0, 0)), float), 6)))
 
 
 def _setup_name(circles) -> str:
-    s = getattr(circles[0], "setup", None)
+    s = _explicit_setup(circles[0])
     if s:
-        return str(s)
+        return s
     stems = {_DIR_SUFFIX.sub("", c.name) for c in circles}
     if len(stems) == 1 and next(iter(stems)):
         return next(iter(stems))
@@ -356,14 +368,17 @@ def _conditions(campaign, circles) -> dict[str, str]:
     from dbbcal.metrology.circle_io import arc_coverage_deg
 
     c0 = circles[0]
-    L = float(campaign.bar_length_mm)
+    L = c0.length(campaign.bar_length_mm) if hasattr(c0, "length") else float(
+        campaign.bar_length_mm)
     out = {"set-up": _setup_name(circles),
            "runs": ", ".join(f"{c.name} ({getattr(c, 'direction', '?').upper()})"
                              for c in circles),
            "bar length": f"{L:g} mm",
            "radius": f"{L:g} mm (bar length)" if c0.kind == "dbb" else f"{L:g} mm",
            "centre ball": ", ".join(f"{v:g}" for v in c0.centre_mm) + " mm (base frame)",
-           "plane": getattr(c0, "plane", "xy"),
+           "plane": (getattr(c0, "plane", "xy") if not getattr(c0, "custom_plane", False)
+                     else "normal " + ", ".join(f"{v:.4g}" for v in c0.frame[2])
+                     + f" (nearest {c0.plane})"),
            "tool orientation": "rpy " + ", ".join(f"{v:g}" for v in c0.tool_rpy_deg)
            + " deg"}
     starts, arcs, samples, feeds = [], [], [], []
@@ -383,18 +398,31 @@ def _conditions(campaign, circles) -> dict[str, str]:
         out["mean feed (from time_s)"] = " / ".join(feeds)
     out["joints"] = " / ".join(sorted({getattr(c, "joints_source", "") or "?"
                                        for c in circles}))
-    for c in circles:
-        meta = c.data.meta
-        for key, text in (getattr(meta, "conditions", None) or {}).items():
-            label = key.replace("_", " ")
-            prev = out.get(label)
-            out[label] = text if prev in (None, text) else f"{prev} / {text}"
+    from dbbcal.metrology.circle_io import CONDITION_KEYS
+
+    labels = {"setup": "set-up (file header)", "date": "date", "instrument": "instrument",
+              "feed_mm_s": "feed (file header)", "temperature_air_c": "air temperature",
+              "temperature_machine_c": "machine temperature",
+              "temperature_bar_c": "bar temperature"}
+    for key in CONDITION_KEYS:
+        vals = []
+        for c in circles:
+            v = (getattr(c.data.meta, "conditions", None) or {}).get(key)
+            if v is not None:
+                unit = CONDITION_KEYS[key]
+                vals.append(f"{v:g} {unit}" if unit else str(v))
+        if vals:
+            out[labels.get(key, key)] = " / ".join(dict.fromkeys(vals))
+    if not any(k in out for k in ("date", "instrument", "air temperature")):
+        out["not recorded"] = ("date, instrument, temperatures (add '# date:', "
+                               "'# instrument:', '# temperature_air_c:' to the circle CSVs)")
     return out
 
 
 def group_setups(campaign, outcomes: list[CircleOutcome]) -> list[SetupOutcome]:
-    """Group the circle outcomes by set-up (the circle's ``setup`` name if it has one,
-    else the same centre ball, plane and tool orientation), in campaign order, with the
+    """Group the circle outcomes by set-up (the circle's ``setup`` name if the campaign
+    gives one, else the same centre ball, plane, bar length and tool orientation), in
+    campaign order, with the
     hysteresis H of each CCW/CW pair before and after."""
     from dbbcal.metrology.iso230_4 import circular_hysteresis
 
@@ -414,7 +442,9 @@ def group_setups(campaign, outcomes: list[CircleOutcome]) -> list[SetupOutcome]:
                                      ccw.radius_before_mm)
             ha = circular_hysteresis(cw.angle_rad, cw.radius_after_mm, ccw.angle_rad,
                                      ccw.radius_after_mm)
-        out.append(SetupOutcome(_setup_name(circles), runs, hb, ha,
+        L = (circles[0].length(campaign.bar_length_mm) if hasattr(circles[0], "length")
+             else float(campaign.bar_length_mm))
+        out.append(SetupOutcome(_setup_name(circles), runs, L, hb, ha,
                                 _conditions(campaign, circles)))
     return out
 
