@@ -87,6 +87,8 @@ def main() -> None:
             print(_row(f"{name}: oracle", s, "oracle"))
             if "tracker" in s:
                 print(_row("laser tracker", s, "tracker"))
+            if s["failed"]:
+                print(f"  {s['failed']} draw(s) failed and are left out: {s['failures']}")
             print(f"  fitted rank {s['rank']}; CPU per draw {s['cpu_s_per_draw']['mean']:.2f} s "
                   f"(max {s['cpu_s_per_draw']['max']:.2f}); wall {s['wall_s']:.0f} s")
         for cls in CLASSES:

@@ -18,11 +18,13 @@ branch), and it is kept only if every pose passes every check of :class:`DesignO
   and the pivot's stand (vertical, floor to pivot) keep ``link_radius_mm + bar_radius_mm``
   from the arm's links (capsules between joint-frame origins) and
   ``tool_radius_mm + bar_radius_mm`` from the tool (wrist to ball);
-* **bar stroke**: the readings stay within ``stroke_mm`` of the nominal length: three
+* **bar stroke**: the readings stay within ``stroke_mm`` of the nominal length: four
   standard deviations of the predicted reading change round the circle under the prior
-  geometric errors (``prior_length_mm``, ``prior_angle_deg`` per parameter, first order;
-  the pivot is taught at the circle's centre pose, so the reading there is zero) plus
-  three set-up errors (``setup_sigma_mm``) must be below it.
+  geometric errors (``prior_length_mm``, ``prior_angle_deg`` per parameter, first order,
+  relative to the reading at the teach pose: the pivot is taught with the tool vertical,
+  ``TEACH_RPY_DEG``, or with the circle's own orientation where vertical is out of
+  reach) plus three set-up errors (``setup_sigma_mm``) must be below it. Four rather than
+  three: a campaign of 16 circles has 16 chances to reach the tail.
 
 Every candidate also carries its observation rows: per pose ``e^T dp/dparam`` (the bar
 direction ``e`` times the position Jacobian, the DBB reading's gradient), with angle
@@ -52,6 +54,8 @@ DEFAULT_TOOLS_DEG = ((180.0, 0.0, 0.0), (180.0, 0.0, 90.0), (180.0, 0.0, -90.0),
                      (180.0, 30.0, 0.0), (180.0, -30.0, 0.0))
 """Tool orientations tried at each pivot (roll, pitch, yaw, deg): vertical with four yaws,
 and tilted 30 deg about x and about y."""
+TEACH_RPY_DEG = (180.0, 0.0, 0.0)
+"""Tool orientation the pivot is taught with (the centre ball placed): vertical."""
 
 
 @dataclass
@@ -164,15 +168,11 @@ def generate_candidates(model, opts: DesignOptions, columns: np.ndarray, reach_m
     seeds = design_seeds(model)
     out: list[Candidate] = []
     for k, c in enumerate(pivots):
+        q_teach = _solve_one(model, tool_poses(c[None], np.radians(TEACH_RPY_DEG)), seeds)
         for rpy in opts.tools_deg:
             rpy = np.asarray(rpy, float)
             centre_pose = tool_poses(c[None], np.radians(rpy))
-            q_c = None
-            for s in seeds:
-                r = solve_ik_detailed(model, centre_pose, s[None], restarts=0)
-                if r.converged[0]:
-                    q_c = r.q[0]
-                    break
+            q_c = _solve_one(model, centre_pose, seeds)
             if q_c is None:
                 _reject(opts, "pivot pose out of reach", len(opts.planes) * len(
                     opts.bar_lengths_mm))
@@ -200,10 +200,22 @@ def generate_candidates(model, opts: DesignOptions, columns: np.ndarray, reach_m
                 i0 += len(ps)
                 cand = _check(model, opts, k, c, rpy, plane, frame, L, start, span, ang, pts,
                               res.q[sl], res.converged[sl], inv_cond[sl], starts[sl],
-                              ends[sl], lim, margin, columns, scale, prior, w, q_c)
+                              ends[sl], lim, margin, columns, scale, prior, w,
+                              q_c if q_teach is None else q_teach)
                 if cand is not None:
                     out.append(cand)
     return pivots, out
+
+
+def _solve_one(model, pose, seeds):
+    """Nominal IK of one pose (1, 4, 4) from the first seed that converges, or None."""
+    from dbbcal.kinematics.ik import solve_ik_detailed
+
+    for s in seeds:
+        r = solve_ik_detailed(model, pose, s[None], restarts=0)
+        if r.converged[0]:
+            return r.q[0]
+    return None
 
 
 def reading_gradients(model, q, q_teach, e, columns) -> tuple[np.ndarray, np.ndarray]:
@@ -247,7 +259,7 @@ def _check(model, opts, k, c, rpy, plane, frame, L, start, span, ang, pts, q, ok
     # observation rows and the stroke check
     g, g_teach = reading_gradients(model, q, q_c, e, columns)
     sd = np.sqrt(((g - g_teach) * prior) ** 2 @ np.ones(len(columns)))
-    used = 3.0 * float(sd.max()) + 3.0 * opts.setup_sigma_mm
+    used = 4.0 * float(sd.max()) + 3.0 * opts.setup_sigma_mm
     if used > opts.stroke_mm:
         return _reject(opts, "bar stroke exceeded")
     n_read = max(1, round(opts.readings_per_deg * span))

@@ -203,6 +203,7 @@ def one_draw(task) -> dict:
     """One Monte Carlo draw; ``task = (robot document, plan, held, config, k)`` (the
     nominal robot as its TOML dictionary, which pickles for the workers). Returns the
     scores ``{model: {class: (abs, rigid)}}``, the fitted rank and the CPU seconds."""
+    from dbbcal.errors import DbbcalError
     from dbbcal.kinematics.robot_file import robot_from_dict
     from dbbcal.simulate.designed import DesignedCellConfig
     from dbbcal.simulate.effects import default_effects
@@ -213,7 +214,12 @@ def one_draw(task) -> dict:
     seed = int(np.random.SeedSequence([cfg.seed, k]).generate_state(1)[0])
     eff = default_effects() if cfg.effects else default_effects().off()
     cell = DesignedCellConfig(seed=seed, effects=eff, readings_per_deg=cfg.readings_per_deg)
-    robot, cal, circles = _calibrate(nominal, plan, cell, _rule_for(cfg))
+    try:
+        robot, cal, circles = _calibrate(nominal, plan, cell, _rule_for(cfg))
+    except DbbcalError as exc:
+        # e.g. a reading out of the bar's range on this robot: the draw is reported
+        return {"draw": int(k), "failed": f"{type(exc).__name__}: {exc}"[:300],
+                "cpu_s": time.process_time() - t0}
     out = {"draw": int(k), "rank": int(cal.identifiability.rank), "scores": {}}
     models = {"nominal": nominal, "calibrated": cal.calibrated}
     if cfg.tracker:
@@ -280,8 +286,16 @@ def run_monte_carlo(nominal, plan, held, cfg: MCConfig, *, workers: int | None =
 
 def summarise(draws: list[dict]) -> dict:
     """Mean and 90th percentile over the draws of every score, in draw order, mm; the
-    ranks seen and the CPU seconds per draw (mean, max)."""
-    out: dict = {"draws": len(draws)}
+    ranks seen, the CPU seconds per draw (mean, max) and the draws that failed (with the
+    reason; they are left out of the figures, and counted)."""
+    failed = [d for d in draws if "failed" in d]
+    cpu = np.array([d["cpu_s"] for d in draws])
+    draws = [d for d in draws if "failed" not in d]
+    out: dict = {"draws": len(draws), "failed": len(failed),
+                 "failures": [f"draw {d['draw']}: {d['failed']}" for d in failed[:5]]}
+    if not draws:
+        out["cpu_s_per_draw"] = {"mean": float(cpu.mean()), "max": float(cpu.max())}
+        return out
     models = draws[0]["scores"]
     for name, classes in models.items():
         for cls in classes:
@@ -291,7 +305,8 @@ def summarise(draws: list[dict]) -> dict:
                     np.percentile(a[:, 0], 90)),
                 "rigid_mean_mm": float(np.mean(a[:, 1])), "rigid_p90_mm": float(
                     np.percentile(a[:, 1], 90))}
-    cpu = np.array([d["cpu_s"] for d in draws])
     out["rank"] = sorted({int(d["rank"]) for d in draws})
+    if "tracker_rank" in draws[0]:
+        out["tracker_rank"] = sorted({int(d["tracker_rank"]) for d in draws})
     out["cpu_s_per_draw"] = {"mean": float(cpu.mean()), "max": float(cpu.max())}
     return out

@@ -4,8 +4,9 @@
 :class:`~dbbcal.simulate.robot.VirtualRobot`:
 
 1. **Set-up.** Per set-up the operator seats the tool cup on the centre ball with the
-   robot at the pivot (nominal IK of the centre with the set-up's first tool
-   orientation, seeded by its program), so the ball sits where the *true* robot puts the
+   robot at the pivot (nominal IK of the centre with the tool vertical, as the design
+   assumes, or with the set-up's first tool orientation where vertical is out of reach;
+   seeded by its program), so the ball sits where the *true* robot puts the
    tool ball there, plus a set-up error (:func:`~dbbcal.simulate.instruments.
    place_centre_ball`). Every circle of the set-up then runs about that one ball.
 2. **Motion.** The controller follows the circle's joint program, interpolated in bar
@@ -101,6 +102,7 @@ def measure_plan(robot, plan, cfg: DesignedCellConfig, rng_setup, rng_noise):
     positions of the samples (for reference, and for other instruments: a campaign file
     keeps only the bar's readings)."""
     from dbbcal.calibration.campaign import CircleTest
+    from dbbcal.calibration.design_candidates import TEACH_RPY_DEG
     from dbbcal.kinematics.ik import solve_ik_detailed
     from dbbcal.kinematics.paths import bar_angle_rad, plane_frame, tool_poses
     from dbbcal.metrology.ballbar import DbbInstrument, dbb_readings
@@ -117,7 +119,10 @@ def measure_plan(robot, plan, cfg: DesignedCellConfig, rng_setup, rng_noise):
         centre = np.asarray(g["centre_mm"], float)
         if setup not in balls:
             r = solve_ik_detailed(nominal, tool_poses(centre[None], np.radians(
-                g["tool_rpy_deg"])), pc.q[:1], restarts=0)
+                TEACH_RPY_DEG)), pc.q[:1], restarts=0)
+            if not r.converged[0]:
+                r = solve_ik_detailed(nominal, tool_poses(centre[None], np.radians(
+                    g["tool_rpy_deg"])), pc.q[:1], restarts=0)
             if not r.converged[0]:
                 raise InputError(f"circle {pc.name!r}: the pivot {centre.tolist()} cannot be "
                                  f"taught with its tool orientation ({r.reasons[0]}).")
