@@ -35,7 +35,8 @@ def _design(args):
 @pytest.fixture(scope="module")
 def epson_plan(tmp_path_factory):
     out = tmp_path_factory.mktemp("plan") / "epson"
-    return out, _design(["epson-c4-a901", "--out", str(out)])
+    return out, _design(["epson-c4-a901", "--out", str(out), "--draws", "1", "--workers",
+                         "1"])
 
 
 def _check_programs(out, doc, model):
@@ -64,6 +65,10 @@ def test_epson_reaches_max_rank_18(epson_plan):
         assert key in doc["unidentifiable"]
     p = doc["predicted"]
     assert p["after_rigid_mm"] < 0.01 * p["before_rigid_mm"]
+    mc = p["monte_carlo"]
+    assert mc["designed"]["draws"] + mc["designed"]["failed"] == 1
+    assert set(mc["paper"]["calibrated"]) == {"tilted", "vertical"}
+    assert "Monte Carlo" in (out / "report.md").read_text()
     for s in doc["setups"]:
         assert len(s["centre_mm"]) == 3
         for c in s["circles"]:
