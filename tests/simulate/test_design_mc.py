@@ -39,10 +39,13 @@ def test_same_numbers_with_1_and_2_workers_and_a_local_cluster(setting):
     two = run_monte_carlo(model, plan, held, cfg, workers=2)
     assert _numbers(one) == _numbers(two)                 # bitwise: floats compared with ==
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
-        dask = run_monte_carlo(model, plan, held, cfg, client=client)
-    assert _numbers(one) == _numbers(dask)
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            dask = run_monte_carlo(model, plan, held, cfg, client=client)
+        # what --scheduler ADDRESS does: a client of its own on the address
+        by_address = run_monte_carlo(model, plan, held, cfg,
+                                     scheduler=cluster.scheduler_address)
+    assert _numbers(one) == _numbers(dask) == _numbers(by_address)
     # different draws differ, and a different seed gives different robots
     assert one[0]["scores"] != one[1]["scores"]
     other = run_monte_carlo(model, plan, held, MCConfig(draws=1, seed=6, oracle=False,
