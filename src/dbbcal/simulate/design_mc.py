@@ -145,20 +145,26 @@ def _calibrate(nominal, plan, cell, options):
     from dbbcal.simulate.designed import measure_plan, virtual_robot_for
 
     robot, _, rng_s, rng_n = virtual_robot_for(nominal, cell)
-    circles, _ = measure_plan(robot, plan, cell, rng_s, rng_n)
+    motor: dict = {}
+    circles, _ = measure_plan(robot, plan, cell, rng_s, rng_n, motor_joints=motor)
     camp = Campaign(robot=nominal, bar_length_mm=float(plan[0].geometry["bar_length_mm"]),
                     circles=circles)
     cal = calibrate_campaign(camp, **options)
-    return robot, cal, circles
+    return robot, cal, (circles, motor)
 
 
-def _tracker_calibration(nominal, circles, cfg: MCConfig, seed: int, options: dict):
+def _tracker_calibration(nominal, circles, motor, cfg: MCConfig, seed: int, options: dict):
     """Calibrate from a laser tracker instead of the bar (module docstring of
     :func:`one_draw`): the true tool-ball positions of the same samples, seen in the
     tracker's frame, with noise ``tracker_noise_mm + tracker_noise_per_m * distance``
     (1 sigma per axis, distance from the tracker in m), and the six registration
     parameters (tracker frame to robot base, off by up to ``tracker_registration_mm`` /
-    ``_deg`` per axis from the nominal registration) fitted as the base parameters."""
+    ``_deg`` per axis from the nominal registration) fitted as the base parameters. Each
+    reading is paired with the encoder (motor) angles logged at the same instant
+    (``motor``, ``{circle name: (K, n) rad}``), as a time-synchronised tracker measurement
+    needs: with the commanded angles the servo lag, a few tenths of a millimetre along
+    the path at 100 mm/s, would be first order in xyz data (it is second order in the
+    bar's distance)."""
     from dataclasses import replace as dc_replace
 
     from dbbcal.calibration.campaign import Campaign
@@ -176,16 +182,14 @@ def _tracker_calibration(nominal, circles, cfg: MCConfig, seed: int, options: di
         dist_m = np.linalg.norm(p - tracker, axis=1) / 1000.0
         sd = cfg.tracker_noise_mm + cfg.tracker_noise_per_m * dist_m
         seen = (p - reg[:3, 3]) @ reg[:3, :3] + rng.normal(size=p.shape) * sd[:, None]
-        out.append(dc_replace(c, data=dc_replace(c.data, deviation_mm=None, xyz_mm=seen)))
+        q = motor[c.name]
+        out.append(dc_replace(c, joints_rad=q, data=dc_replace(
+            c.data, deviation_mm=None, xyz_mm=seen, joints_deg=np.degrees(q))))
     camp = Campaign(robot=nominal, bar_length_mm=150.0, circles=out)
     cols = nominal.param_names[:nominal.n_kinematic] + [
         f"base_{k}" for k in ("x", "y", "z", "rx", "ry", "rz")]
-    opts = dict(options)
-    if "noise_mm" in opts:
-        # the rule at the tracker's own noise level (at 1.5 m), per reading of one axis
-        opts["noise_mm"] = max(float(opts["noise_mm"]), cfg.tracker_noise_mm
-                               + 1.5 * cfg.tracker_noise_per_m)
-    return calibrate_campaign(camp, columns=cols, **opts), reg
+    # the same identification and noise rule as the bar's calibration
+    return calibrate_campaign(camp, columns=cols, **options), reg
 
 
 def _rule_for(cfg: MCConfig) -> dict:
@@ -223,7 +227,7 @@ def one_draw(task) -> dict:
     out = {"draw": int(k), "rank": int(cal.identifiability.rank), "scores": {}}
     models = {"nominal": nominal, "calibrated": cal.calibrated}
     if cfg.tracker:
-        cal_t, _ = _tracker_calibration(nominal, circles, cfg, seed, _rule_for(cfg))
+        cal_t, _ = _tracker_calibration(nominal, *circles, cfg, seed, _rule_for(cfg))
         # the base parameters carry the registration: score the robot without it
         p = cal_t.calibrated.params.copy()
         p[nominal.n_kinematic:nominal.n_kinematic + 6] = nominal.base

@@ -94,13 +94,15 @@ def _joint_spline(pc):
     return sp, full, float(prog[-1])
 
 
-def measure_plan(robot, plan, cfg: DesignedCellConfig, rng_setup, rng_noise):
+def measure_plan(robot, plan, cfg: DesignedCellConfig, rng_setup, rng_noise,
+                 motor_joints: dict | None = None):
     """Run the planned circles on ``robot``: ``(circles [CircleTest], true balls {setup:
     (3,)})``. ``plan`` is the list of :class:`~dbbcal.calibration.design_io.PlannedCircle`
     (the geometry carries bar length, plane, arc, set-up); each circle's data are on its
     data arc, decimated to ``cfg.readings_per_deg``; ``data.xyz_mm`` holds the true tool-ball
     positions of the samples (for reference, and for other instruments: a campaign file
-    keeps only the bar's readings)."""
+    keeps only the bar's readings). A ``motor_joints`` dict receives ``{circle name: (K, n)
+    motor angles, rad}`` of the same samples (the encoder feedback, after the servo lag)."""
     from dbbcal.calibration.campaign import CircleTest
     from dbbcal.calibration.design_candidates import TEACH_RPY_DEG
     from dbbcal.kinematics.ik import solve_ik_detailed
@@ -145,6 +147,8 @@ def measure_plan(robot, plan, cfg: DesignedCellConfig, rng_setup, rng_noise):
         dev = dbb_readings(pos, ball, L, inst, rng_noise)
         ang = np.degrees(np.unwrap(bar_angle_rad(pos, ball, frame)))
         joints = resp.motor[sel] if cfg.log_joints == "motor" else q_cmd[sel]
+        if motor_joints is not None:
+            motor_joints[g["name"]] = resp.motor[sel]
         data = CircleData(angle_deg=ang, deviation_mm=dev, time_s=t[sel] - t[sel[0]],
                           joints_deg=np.degrees(joints), xyz_mm=pos,
                           source=f"<virtual {pc.name}>")
