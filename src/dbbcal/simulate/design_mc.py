@@ -145,20 +145,26 @@ def _calibrate(nominal, plan, cell, options):
     from dbbcal.simulate.designed import measure_plan, virtual_robot_for
 
     robot, _, rng_s, rng_n = virtual_robot_for(nominal, cell)
-    circles, _ = measure_plan(robot, plan, cell, rng_s, rng_n)
+    motor: dict = {}
+    circles, _ = measure_plan(robot, plan, cell, rng_s, rng_n, motor_joints=motor)
     camp = Campaign(robot=nominal, bar_length_mm=float(plan[0].geometry["bar_length_mm"]),
                     circles=circles)
     cal = calibrate_campaign(camp, **options)
-    return robot, cal, circles
+    return robot, cal, (circles, motor)
 
 
-def _tracker_calibration(nominal, circles, cfg: MCConfig, seed: int, options: dict):
+def _tracker_calibration(nominal, circles, motor, cfg: MCConfig, seed: int, options: dict):
     """Calibrate from a laser tracker instead of the bar (module docstring of
     :func:`one_draw`): the true tool-ball positions of the same samples, seen in the
     tracker's frame, with noise ``tracker_noise_mm + tracker_noise_per_m * distance``
     (1 sigma per axis, distance from the tracker in m), and the six registration
     parameters (tracker frame to robot base, off by up to ``tracker_registration_mm`` /
-    ``_deg`` per axis from the nominal registration) fitted as the base parameters."""
+    ``_deg`` per axis from the nominal registration) fitted as the base parameters. Each
+    reading is paired with the encoder (motor) angles logged at the same instant
+    (``motor``, ``{circle name: (K, n) rad}``), as a time-synchronised tracker measurement
+    needs: with the commanded angles the servo lag, a few tenths of a millimetre along
+    the path at 100 mm/s, would be first order in xyz data (it is second order in the
+    bar's distance)."""
     from dataclasses import replace as dc_replace
 
     from dbbcal.calibration.campaign import Campaign
@@ -176,16 +182,14 @@ def _tracker_calibration(nominal, circles, cfg: MCConfig, seed: int, options: di
         dist_m = np.linalg.norm(p - tracker, axis=1) / 1000.0
         sd = cfg.tracker_noise_mm + cfg.tracker_noise_per_m * dist_m
         seen = (p - reg[:3, 3]) @ reg[:3, :3] + rng.normal(size=p.shape) * sd[:, None]
-        out.append(dc_replace(c, data=dc_replace(c.data, deviation_mm=None, xyz_mm=seen)))
+        q = motor[c.name]
+        out.append(dc_replace(c, joints_rad=q, data=dc_replace(
+            c.data, deviation_mm=None, xyz_mm=seen, joints_deg=np.degrees(q))))
     camp = Campaign(robot=nominal, bar_length_mm=150.0, circles=out)
     cols = nominal.param_names[:nominal.n_kinematic] + [
         f"base_{k}" for k in ("x", "y", "z", "rx", "ry", "rz")]
-    opts = dict(options)
-    if "noise_mm" in opts:
-        # the rule at the tracker's own noise level (at 1.5 m), per reading of one axis
-        opts["noise_mm"] = max(float(opts["noise_mm"]), cfg.tracker_noise_mm
-                               + 1.5 * cfg.tracker_noise_per_m)
-    return calibrate_campaign(camp, columns=cols, **opts), reg
+    # the same identification and noise rule as the bar's calibration
+    return calibrate_campaign(camp, columns=cols, **options), reg
 
 
 def _rule_for(cfg: MCConfig) -> dict:
@@ -203,6 +207,7 @@ def one_draw(task) -> dict:
     """One Monte Carlo draw; ``task = (robot document, plan, held, config, k)`` (the
     nominal robot as its TOML dictionary, which pickles for the workers). Returns the
     scores ``{model: {class: (abs, rigid)}}``, the fitted rank and the CPU seconds."""
+    from dbbcal.errors import DbbcalError
     from dbbcal.kinematics.robot_file import robot_from_dict
     from dbbcal.simulate.designed import DesignedCellConfig
     from dbbcal.simulate.effects import default_effects
@@ -213,11 +218,16 @@ def one_draw(task) -> dict:
     seed = int(np.random.SeedSequence([cfg.seed, k]).generate_state(1)[0])
     eff = default_effects() if cfg.effects else default_effects().off()
     cell = DesignedCellConfig(seed=seed, effects=eff, readings_per_deg=cfg.readings_per_deg)
-    robot, cal, circles = _calibrate(nominal, plan, cell, _rule_for(cfg))
+    try:
+        robot, cal, circles = _calibrate(nominal, plan, cell, _rule_for(cfg))
+    except DbbcalError as exc:
+        # e.g. a reading out of the bar's range on this robot: the draw is reported
+        return {"draw": int(k), "failed": f"{type(exc).__name__}: {exc}"[:300],
+                "cpu_s": time.process_time() - t0}
     out = {"draw": int(k), "rank": int(cal.identifiability.rank), "scores": {}}
     models = {"nominal": nominal, "calibrated": cal.calibrated}
     if cfg.tracker:
-        cal_t, _ = _tracker_calibration(nominal, circles, cfg, seed, _rule_for(cfg))
+        cal_t, _ = _tracker_calibration(nominal, *circles, cfg, seed, _rule_for(cfg))
         # the base parameters carry the registration: score the robot without it
         p = cal_t.calibrated.params.copy()
         p[nominal.n_kinematic:nominal.n_kinematic + 6] = nominal.base
@@ -280,8 +290,16 @@ def run_monte_carlo(nominal, plan, held, cfg: MCConfig, *, workers: int | None =
 
 def summarise(draws: list[dict]) -> dict:
     """Mean and 90th percentile over the draws of every score, in draw order, mm; the
-    ranks seen and the CPU seconds per draw (mean, max)."""
-    out: dict = {"draws": len(draws)}
+    ranks seen, the CPU seconds per draw (mean, max) and the draws that failed (with the
+    reason; they are left out of the figures, and counted)."""
+    failed = [d for d in draws if "failed" in d]
+    cpu = np.array([d["cpu_s"] for d in draws])
+    draws = [d for d in draws if "failed" not in d]
+    out: dict = {"draws": len(draws), "failed": len(failed),
+                 "failures": [f"draw {d['draw']}: {d['failed']}" for d in failed[:5]]}
+    if not draws:
+        out["cpu_s_per_draw"] = {"mean": float(cpu.mean()), "max": float(cpu.max())}
+        return out
     models = draws[0]["scores"]
     for name, classes in models.items():
         for cls in classes:
@@ -291,7 +309,8 @@ def summarise(draws: list[dict]) -> dict:
                     np.percentile(a[:, 0], 90)),
                 "rigid_mean_mm": float(np.mean(a[:, 1])), "rigid_p90_mm": float(
                     np.percentile(a[:, 1], 90))}
-    cpu = np.array([d["cpu_s"] for d in draws])
     out["rank"] = sorted({int(d["rank"]) for d in draws})
+    if "tracker_rank" in draws[0]:
+        out["tracker_rank"] = sorted({int(d["tracker_rank"]) for d in draws})
     out["cpu_s_per_draw"] = {"mean": float(cpu.mean()), "max": float(cpu.max())}
     return out

@@ -4,8 +4,9 @@
 :class:`~dbbcal.simulate.robot.VirtualRobot`:
 
 1. **Set-up.** Per set-up the operator seats the tool cup on the centre ball with the
-   robot at the pivot (nominal IK of the centre with the set-up's first tool
-   orientation, seeded by its program), so the ball sits where the *true* robot puts the
+   robot at the pivot (nominal IK of the centre with the tool vertical, as the design
+   assumes, or with the set-up's first tool orientation where vertical is out of reach;
+   seeded by its program), so the ball sits where the *true* robot puts the
    tool ball there, plus a set-up error (:func:`~dbbcal.simulate.instruments.
    place_centre_ball`). Every circle of the set-up then runs about that one ball.
 2. **Motion.** The controller follows the circle's joint program, interpolated in bar
@@ -93,14 +94,17 @@ def _joint_spline(pc):
     return sp, full, float(prog[-1])
 
 
-def measure_plan(robot, plan, cfg: DesignedCellConfig, rng_setup, rng_noise):
+def measure_plan(robot, plan, cfg: DesignedCellConfig, rng_setup, rng_noise,
+                 motor_joints: dict | None = None):
     """Run the planned circles on ``robot``: ``(circles [CircleTest], true balls {setup:
     (3,)})``. ``plan`` is the list of :class:`~dbbcal.calibration.design_io.PlannedCircle`
     (the geometry carries bar length, plane, arc, set-up); each circle's data are on its
     data arc, decimated to ``cfg.readings_per_deg``; ``data.xyz_mm`` holds the true tool-ball
     positions of the samples (for reference, and for other instruments: a campaign file
-    keeps only the bar's readings)."""
+    keeps only the bar's readings). A ``motor_joints`` dict receives ``{circle name: (K, n)
+    motor angles, rad}`` of the same samples (the encoder feedback, after the servo lag)."""
     from dbbcal.calibration.campaign import CircleTest
+    from dbbcal.calibration.design_candidates import TEACH_RPY_DEG
     from dbbcal.kinematics.ik import solve_ik_detailed
     from dbbcal.kinematics.paths import bar_angle_rad, plane_frame, tool_poses
     from dbbcal.metrology.ballbar import DbbInstrument, dbb_readings
@@ -117,7 +121,10 @@ def measure_plan(robot, plan, cfg: DesignedCellConfig, rng_setup, rng_noise):
         centre = np.asarray(g["centre_mm"], float)
         if setup not in balls:
             r = solve_ik_detailed(nominal, tool_poses(centre[None], np.radians(
-                g["tool_rpy_deg"])), pc.q[:1], restarts=0)
+                TEACH_RPY_DEG)), pc.q[:1], restarts=0)
+            if not r.converged[0]:
+                r = solve_ik_detailed(nominal, tool_poses(centre[None], np.radians(
+                    g["tool_rpy_deg"])), pc.q[:1], restarts=0)
             if not r.converged[0]:
                 raise InputError(f"circle {pc.name!r}: the pivot {centre.tolist()} cannot be "
                                  f"taught with its tool orientation ({r.reasons[0]}).")
@@ -140,6 +147,8 @@ def measure_plan(robot, plan, cfg: DesignedCellConfig, rng_setup, rng_noise):
         dev = dbb_readings(pos, ball, L, inst, rng_noise)
         ang = np.degrees(np.unwrap(bar_angle_rad(pos, ball, frame)))
         joints = resp.motor[sel] if cfg.log_joints == "motor" else q_cmd[sel]
+        if motor_joints is not None:
+            motor_joints[g["name"]] = resp.motor[sel]
         data = CircleData(angle_deg=ang, deviation_mm=dev, time_s=t[sel] - t[sel[0]],
                           joints_deg=np.degrees(joints), xyz_mm=pos,
                           source=f"<virtual {pc.name}>")
