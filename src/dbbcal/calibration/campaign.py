@@ -1,4 +1,4 @@
-"""Calibration campaigns: the campaign TOML of DESIGN.md and its data files.
+"""Calibration campaigns: the campaign TOML (docs/formats.md) and its data files.
 
 File format
 -----------
