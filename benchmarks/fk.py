@@ -47,18 +47,40 @@ def frames_vs_pinocchio(model, pin, pm, batch: int, rounds: int = 3) -> float:
         for k in range(batch):
             pin.framesForwardKinematics(pm, data, q[k])
 
+    from dbbcal.kinematics import fk as F
+    from dbbcal.kinematics import fk_compiled
+
     pin_loop()
     assert np.allclose(data.oMf[fid].homogeneous, model.fk(q[-1]), atol=1e-9)
-    ours = theirs = np.inf
+    segs = np.stack(model._segments)
+
+    def numpy_kernel():
+        return F.transforms_kernel(model._segments, model.prismatic, q)
+
+    def compiled_kernel():
+        return fk_compiled.transforms(segs, model.prismatic, q, F._COS_TABLE, F._SIN_TABLE,
+                                      F._STEP_HI, F._STEP_LO)
+
+    kernels = {"numpy kernel (model.fk below 10^6 poses)": numpy_kernel}
+    if fk_compiled.available():
+        compiled_kernel()  # compile (or load the cache) outside the timing
+        kernels["numba kernel (model.fk from 10^6 poses)"] = compiled_kernel
+    else:
+        print("numba: not installed (pip install 'dbbcal[fast]'): compiled kernel not timed")
+    ours = dict.fromkeys(kernels, np.inf)
+    theirs = np.inf
     for _ in range(rounds):
-        ours = min(ours, cpu_best(lambda: model.fk(q), 3))
+        for name, fn in kernels.items():
+            ours[name] = min(ours[name], cpu_best(fn, 3))
         theirs = min(theirs, cpu_best(pin_loop, 1))
-    ratio = theirs / ours
     print(f"\nFull 4x4 FK, {batch:,} poses, CPU time per pose (best of {rounds} alternating "
-          f"rounds):\n  dbbcal fk (batched)                          {1e9 * ours / batch:8.1f} ns"
-          f"\n  pinocchio framesForwardKinematics (loop)     {1e9 * theirs / batch:8.1f} ns"
-          f"\n  ratio {ratio:.2f}x (target >= 3x)")
-    return ratio
+          "rounds):")
+    print(f"  {'pinocchio framesForwardKinematics (Python loop)':48s} "
+          f"{1e9 * theirs / batch:8.1f} ns")
+    for name, t in ours.items():
+        print(f"  dbbcal {name:41s} {1e9 * t / batch:8.1f} ns   {theirs / t:5.2f}x pinocchio "
+              "(target >= 3x)")
+    return theirs / min(ours.values())
 
 
 def main() -> None:

@@ -110,3 +110,22 @@ def test_fk_kernels_agree_with_the_reference_to_rounding(model):
     size = max(1.0, float(np.abs(ref[:, :3, 3]).max()))
     assert np.abs(model.fk(q) - ref).max() < 1e-12 * size
     assert np.abs(model.fk_positions(q) - ref[:, :3, 3]).max() < 1e-12 * size
+
+
+@pytest.mark.parametrize("model", all_models(), ids=lambda m: m.name)
+def test_compiled_kernel_agrees_with_the_numpy_kernel(model):
+    """The numba kernel (used for big batches when numba is installed) and the numpy
+    kernel agree to 1e-12 of the arm's size, prismatic joints included."""
+    pytest.importorskip("numba")
+    from dbbcal.kinematics import fk as F
+    from dbbcal.kinematics import fk_compiled
+
+    if not fk_compiled.available():
+        pytest.skip("compiled kernel switched off (DBBCAL_NO_NUMBA)")
+    q = random_q(model, 3000, np.random.default_rng(4))
+    ours = F.transforms_kernel(model._segments, model.prismatic, q)
+    compiled = fk_compiled.transforms(np.stack(model._segments), model.prismatic, q,
+                                      F._COS_TABLE, F._SIN_TABLE, F._STEP_HI, F._STEP_LO)
+    size = max(1.0, float(np.abs(ours[:, :3, 3]).max()))
+    assert np.abs(compiled - ours).max() < 1e-12 * size
+    np.testing.assert_array_equal(compiled[:, 3], np.broadcast_to([0, 0, 0, 1], (3000, 4)))

@@ -180,10 +180,26 @@ def fk_frames(model, q: np.ndarray, params=None) -> tuple[np.ndarray, np.ndarray
     return frames.transpose(0, 3, 1, 2), tool.transpose(2, 0, 1)
 
 
+COMPILED_MIN_POSES = 1_000_000
+"""From this many poses on, :func:`fk_transforms` uses the compiled kernel when numba is
+installed (:mod:`dbbcal.kinematics.fk_compiled`, about 2x the numpy kernel); fewer poses,
+or no numba, use :func:`transforms_kernel`. Importing numba and loading the cached
+machine code costs about 0.8 s of CPU once per process (the first compilation on a
+machine about 2 s), which only a batch of this size pays back."""
+
+
 def fk_transforms(model, q) -> np.ndarray:
     """Tool transforms for q (n,) or (N, n): (4, 4) or (N, 4, 4), mm."""
     qa, single = as_joint_array(model, q)
-    out = transforms_kernel(model._segments, model.prismatic, qa)
+    segs = model._segments
+    if qa.shape[0] >= COMPILED_MIN_POSES and segs[0].dtype == np.float64:
+        from dbbcal.kinematics import fk_compiled
+
+        if fk_compiled.available():
+            out = fk_compiled.transforms(np.stack(segs), model.prismatic, qa, _COS_TABLE,
+                                         _SIN_TABLE, _STEP_HI, _STEP_LO)
+            return out[0] if single else out
+    out = transforms_kernel(segs, model.prismatic, qa)
     return out[0] if single else out
 
 

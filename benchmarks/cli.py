@@ -1,0 +1,92 @@
+"""CPU time of the user-facing commands, one run each (issue 12's speed targets).
+
+Run: ``python3 benchmarks/cli.py [--only calibrate,demo,reproduce] [--keep DIR]``.
+
+Each command runs as a child process (``python -m dbbcal ...`` with this checkout's
+``src`` first on the path) into a fresh temporary folder; its CPU time is the user +
+system time of the child from ``resource.getrusage(RUSAGE_CHILDREN)``, so other
+processes on a shared machine do not count (wall time is printed beside it). Also
+printed: the size of the report.html written. Targets: calibrate of
+examples/epson-30-planes at most 8 s CPU (report at most 2 MB), demo at most 10 s,
+reproduce at most 60 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+COMMANDS = {
+    "calibrate": (["calibrate", str(ROOT / "examples" / "epson-30-planes" / "campaign.toml"),
+                   "--out", "{out}", "--quiet"], 8.0),
+    "demo": (["demo", "--out", "{out}", "--quiet"], 10.0),
+    "reproduce": (["reproduce", "--out", "{out}", "--quiet"], 60.0),
+}
+"""name -> (arguments of ``dbbcal``, CPU-second target)."""
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def run(name: str, work: Path) -> dict:
+    """Run one command into ``work/name``; CPU and wall seconds, exit code, report size."""
+    args, target = COMMANDS[name]
+    out = work / name
+    cmd = [sys.executable, "-m", "dbbcal", *(a.format(out=out) for a in args)]
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src") + os.pathsep
+               + os.environ.get("PYTHONPATH", ""))
+    cpu0, t0 = _children_cpu(), time.perf_counter()
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    cpu, wall = _children_cpu() - cpu0, time.perf_counter() - t0
+    report = out / "report.html"
+    return {"name": name, "cpu_s": cpu, "wall_s": wall, "exit": proc.returncode,
+            "target_s": target, "stderr": proc.stderr.strip().splitlines()[-3:],
+            "report_mb": report.stat().st_size / 1e6 if report.exists() else None}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--only", default=",".join(COMMANDS),
+                    help="comma-separated commands to run (default: all)")
+    ap.add_argument("--keep", default=None, help="write the outputs here instead of a "
+                    "temporary folder (it must not exist)")
+    args = ap.parse_args()
+    names = [n.strip() for n in args.only.split(",") if n.strip()]
+    bad = [n for n in names if n not in COMMANDS]
+    if bad:
+        ap.error(f"unknown command(s) {bad}; choose from {', '.join(COMMANDS)}")
+    with tempfile.TemporaryDirectory(prefix="dbbcal-bench-") as tmp:
+        work = Path(args.keep) if args.keep else Path(tmp)
+        work.mkdir(parents=True, exist_ok=args.keep is None)
+        rows = []
+        for n in names:
+            r = run(n, work)
+            rows.append(r)
+            print(f"{n}: {r['cpu_s']:.1f} s CPU, {r['wall_s']:.1f} s wall, exit {r['exit']}",
+                  file=sys.stderr)
+            if r["exit"] not in (0,):
+                print("\n".join(r["stderr"]), file=sys.stderr)
+    print(f"\nCPU time per command (children's rusage; {os.cpu_count()} cores, load "
+          f"{os.getloadavg()[0]:.1f})")
+    print(f"{'command':12s} {'CPU s':>8s} {'target':>8s} {'wall s':>8s} {'exit':>5s} "
+          f"{'report.html':>12s}")
+    for r in rows:
+        size = "-" if r["report_mb"] is None else f"{r['report_mb']:.2f} MB"
+        mark = "ok" if r["cpu_s"] <= r["target_s"] and r["exit"] == 0 else "MISSED"
+        print(f"{r['name']:12s} {r['cpu_s']:8.1f} {r['target_s']:8.0f} {r['wall_s']:8.1f} "
+              f"{r['exit']:5d} {size:>12s}  {mark}")
+
+
+if __name__ == "__main__":
+    main()
