@@ -99,12 +99,16 @@ def test_tabled_cos_sin_accuracy():
     assert np.max(np.abs(s - np.sin(x)) / scale) < 1e-15
 
 
+@pytest.mark.parametrize("tan_is_simd", [False, True])
 @pytest.mark.parametrize("model", all_models()[:3], ids=lambda m: m.name)
-def test_fk_kernels_agree_with_the_reference_to_rounding(model):
-    """Both kernels equal the factor-by-factor product to 1e-12 relative to the arm's
-    size (a few ulp of the largest coordinate), over several blocks and a short last one."""
+def test_fk_kernels_agree_with_the_reference_to_rounding(model, tan_is_simd, monkeypatch):
+    """Both kernels (and both cos/sin forms of the transforms kernel: the table, the
+    half-angle tangent of AVX-512 machines) equal the factor-by-factor product to 1e-12
+    relative to the arm's size, over several blocks and a short last one."""
     from dbbcal.kinematics import fk as F
 
+    monkeypatch.setattr(F, "TAN_IS_SIMD", tan_is_simd)
+    monkeypatch.setattr(F, "COMPILED_MIN_POSES", 10**9)
     q = random_q(model, 2 * F.CHUNK + 17, np.random.default_rng(8))
     ref = reference_fk(model, q)
     size = max(1.0, float(np.abs(ref[:, :3, 3]).max()))

@@ -10,13 +10,14 @@ Two kernels:
   from the tool back to the base (a 3-vector per pose instead of a 3x4 matrix).
 
 Both work in blocks of :data:`CHUNK` poses that stay in the CPU cache. The transforms
-kernel takes the cos and sin of every joint of a block at once from :func:`cos_sin_into`
-(a table of 256 angles plus short polynomials: numpy's float64 ``cos``/``sin`` call the
-scalar libm, about 17 ns an element each here, ``tan`` 23 ns; the table form about 15 ns
-for both; it agrees with ``np.cos``/``np.sin`` to a few ulp, checked in
-``tests/kinematics/test_fk.py``). The positions kernel and :func:`fk_frames_t` (the
-Jacobians, the inverse kinematics and so the identification) keep the half-angle tangent
-(``transforms.half_angle_cos_sin``): switching them too moves results by rounding only,
+kernel takes the cos and sin of every joint of a block at once, from the half-angle
+tangent where numpy's ``tan`` is SIMD (AVX-512) and otherwise from :func:`cos_sin_into`
+(a table of 256 angles plus short polynomials, about 16 ns an element for both where
+``tan`` is scalar libm at 24 ns; see :data:`TAN_IS_SIMD`); both agree with
+``np.cos``/``np.sin`` to a few ulp, checked in ``tests/kinematics/test_fk.py``.
+The positions kernel and :func:`fk_frames_t` (the Jacobians, the inverse kinematics and
+so the identification) keep the half-angle tangent (``transforms.half_angle_cos_sin``):
+switching them too moves results by rounding only,
 but that was enough to flip which of two exactly related parameters the identifiability
 analysis names (a tie its column pivoting breaks by rounding), so it waits for a
 tie-break that does not depend on rounding.
@@ -42,6 +43,13 @@ _STEP_HI = math.ldexp(round(math.ldexp(_STEP, 32)), -32)
 _PI = Decimal("3.14159265358979323846264338327950288419716939937510582097494")
 _STEP_LO = float(2 * _PI / _TABLE_SIZE - Decimal(_STEP_HI))
 _COS_TABLE = np.cos(np.arange(_TABLE_SIZE) * _STEP)
+_SIMD = set(np.__config__.CONFIG.get("SIMD Extensions", {}).get("found", []))
+TAN_IS_SIMD = bool(_SIMD & {"AVX512_SKX", "X86_V4"})
+"""numpy's float64 ``tan`` is SIMD-vectorised (SVML) on AVX-512 machines, about 1.5 ns an
+element, and scalar libm without it, about 24 ns (``sin``/``cos`` are scalar on both, about
+10-17 ns). The transforms kernel takes the half-angle tangent where it is SIMD and the
+table of :func:`cos_sin_into` (about 16 ns for both) elsewhere: a choice fixed by the
+machine's instruction set, never by a timing."""
 _SIN_TABLE = np.sin(np.arange(_TABLE_SIZE) * _STEP)
 
 
@@ -231,7 +239,10 @@ def transforms_kernel(segs: list[np.ndarray], prismatic: np.ndarray,
                           np.empty((n_joint, m)), CosSinWork((n_joint, m)),
                           np.empty((3, m)), np.empty((3 * m, 4)))
         x, w, cos, sin, work, tmp, rows = buffers[m]
-        cos_sin_into(qt[:, start:stop], cos, sin, work)
+        if TAN_IS_SIMD:
+            half_angle_cos_sin_into(qt[:, start:stop], cos, sin, work.t, work.p)
+        else:
+            cos_sin_into(qt[:, start:stop], cos, sin, work)
         x[:] = first
         for j in range(n_joint):
             x0, x1 = x[0], x[1]
