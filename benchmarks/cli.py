@@ -9,6 +9,11 @@ processes on a shared machine do not count (wall time is printed beside it). Als
 printed: the size of the report.html written. Targets: calibrate of
 examples/epson-30-planes at most 8 s CPU (report at most 2 MB), demo at most 10 s,
 reproduce at most 60 s.
+
+Measured on the api branch at 12:46 UTC, 2026-12-16 (main as merged then, before any CLI
+speed work; 2-core AMD EPYC shared by several jobs, load average 15, so the wall times
+are long; the CPU times are this process's children only): calibrate 25.7 s CPU
+(report.html 8.54 MB), demo 18.8 s, reproduce 90.9 s: all three above their targets.
 """
 
 from __future__ import annotations
