@@ -43,7 +43,7 @@ def simulate() -> None:
 @simulate.command("campaign")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
               help="Output folder for campaign.toml and its CSVs.")
-@click.option("--seed", type=int, default=0, show_default=True,
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seeds the robot's errors, the set-ups and the noise.")
 @click.option("--planes", default=None,
               help="Table 4 planes to measure, 1-based, e.g. '1-6,9' (default all 30).")
@@ -52,10 +52,28 @@ def simulate() -> None:
 @click.option("--feed", "feed_mm_s", type=float, default=100.0, show_default=True,
               help="Feed rate of the circles, mm/s.")
 @click.option("--no-lines", is_flag=True, help="Do not write the interferometer lines.")
+@click.option("--log-joints", type=click.Choice(["command", "motor"]), default="command",
+              show_default=True, help="Joint angles the controller logs: the commands, or "
+              "the motor (encoder) positions after the servo lag.")
+@click.option("--raw", is_flag=True, help="Also write each circle's raw records (raw/NAME."
+              "ballbar.csv: the bar's 1 kHz time series; raw/NAME.joints.csv: the joint log "
+              "on the controller's clock), measured with the ball-bar feed-in/feed-out moves.")
+@click.option("--clock-offset", "clock_offset_s", type=float, default=-0.3127,
+              show_default=True, help="With --raw: t_ballbar = offset + (1 + drift) t_log, s.")
+@click.option("--clock-drift-ppm", type=float, default=40.0, show_default=True,
+              help="With --raw: the controller clock's drift, ppm.")
+@click.option("--log-rate", "log_rate_hz", type=float, default=250.0, show_default=True,
+              help="With --raw: the joint log's rate, Hz.")
+@click.option("--design", "design_dir", type=click.Path(), default=None,
+              help="Run a designed campaign (a `dbbcal design` folder) instead of the "
+                   "Table 4 grid: its set-ups, circles and joint programs.")
 @click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_s: float,
-             no_lines: bool, force: bool, quiet: bool) -> None:
+             no_lines: bool, log_joints: str, raw: bool, clock_offset_s: float,
+             clock_drift_ppm: float, log_rate_hz: float, design_dir: str | None, force: bool,
+             quiet: bool, as_json: bool = False) -> None:
     """Measure the Table 4 grid on the virtual cell and write a campaign folder.
 
     The folder holds campaign.toml, one circle CSV per plane and direction
@@ -63,11 +81,18 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
     and Y.csv, and the truth for checking (true_robot.toml, truth.json). Calibrate it
     as a real campaign: dbbcal calibrate OUT/campaign.toml --out cal.
 
+    With --design DIR the virtual cell runs that designed campaign instead: each
+    set-up's centre ball is placed once, every circle follows its joint program at
+    --feed, and the folder holds the plan's set-ups, planes, arcs and programs with the
+    measured CSVs (--samples then counts readings per full turn).
+
     \b
-    Example:
+    Examples:
       dbbcal simulate campaign --out virtual-campaign --seed 1 --planes 1-6
+      dbbcal simulate campaign --design plan --out measured --seed 1
     """
     from dbbcal.calibration.paper import PAPER_CENTRES_MM
+    from dbbcal.run_folder import open_run_folder
     from dbbcal.simulate.campaign import write_virtual_campaign
     from dbbcal.simulate.experiment import ExperimentConfig
     from dbbcal.simulate.progress import progress_callback
@@ -76,15 +101,138 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         raise InputError(f"--samples {samples}: give 0 (all) or at least 8 readings per circle.")
     if not 0 < feed_mm_s <= 2000:
         raise InputError(f"--feed {feed_mm_s:g}: give a feed rate in (0, 2000] mm/s.")
+    if design_dir is not None:
+        from dbbcal.simulate.designed import DesignedCellConfig, write_measured_campaign
+
+        if planes is not None:
+            raise InputError("--planes selects Table 4 planes; it does not go with --design.")
+        cfg = DesignedCellConfig(seed=seed, feed_mm_s=feed_mm_s,
+                                 readings_per_deg=(samples or 1000 * 360) / 360.0)
+        run = open_run_folder(out_dir, force, "simulate campaign")
+        toml = run.final(write_measured_campaign(design_dir, run.path, cfg, force=True))
+        run.commit()
+        if not quiet:
+            click.echo(f"wrote {toml} (designed campaign {design_dir} on the virtual cell, "
+                       f"seed {seed})")
+        return
+    clock = None
+    if raw:
+        from dbbcal.simulate.raw_record import RawClock
+
+        clock = RawClock(offset_s=clock_offset_s, drift_ppm=clock_drift_ppm,
+                         log_rate_hz=log_rate_hz)
     idx = _plane_indices(planes, PAPER_CENTRES_MM.shape[0])
+    run = open_run_folder(out_dir, force, "simulate campaign")
     names = [f"P{k + 1:02d}" for k in range(PAPER_CENTRES_MM.shape[0])]
     if idx is not None:
         cfg = ExperimentConfig(seed=seed, centres_mm=PAPER_CENTRES_MM[idx],
                                names=[names[i] for i in idx], interferometer=not no_lines,
-                               feed_mm_s=feed_mm_s)
+                               feed_mm_s=feed_mm_s, log_joints=log_joints)
     else:
-        cfg = ExperimentConfig(seed=seed, interferometer=not no_lines, feed_mm_s=feed_mm_s)
-    with progress_callback("measuring", quiet) as cb:
-        toml = write_virtual_campaign(out_dir, cfg, samples=samples, force=force, progress=cb)
-    if not quiet:
-        click.echo(f"wrote {toml} (virtual cell, seed {seed})")
+        cfg = ExperimentConfig(seed=seed, interferometer=not no_lines, feed_mm_s=feed_mm_s,
+                               log_joints=log_joints)
+    with progress_callback("measuring", quiet or as_json) as cb:
+        toml = write_virtual_campaign(run.path, cfg, samples=samples, force=True, progress=cb,
+                                      raw=clock)
+    toml = run.final(toml)
+    run.commit()
+    if as_json:
+        import json
+
+        n = 2 * (len(idx) if idx is not None else PAPER_CENTRES_MM.shape[0])
+        click.echo(json.dumps({"campaign": str(toml), "circles": n, "lines": not no_lines,
+                               "raw_records": raw, "seed": seed, "simulated": True},
+                              indent=2))
+    elif not quiet:
+        click.echo(f"wrote {toml} (virtual cell, seed {seed}; the robot is simulated, "
+                   f"its truth is in {toml.parent / 'truth.json'})")
+
+
+@simulate.command("measure")
+@click.option("--robot-from", "folder", type=click.Path(file_okay=False, exists=True),
+              required=True, help="A campaign folder written by `dbbcal simulate campaign`: "
+              "the virtual robot, its effects and its centre balls.")
+@click.option("--out", "out_path", type=click.Path(), required=True,
+              help="Without --program: the 'after' campaign folder; with --program: the "
+              "ISO 9283 pose CSV to write.")
+@click.option("--model", "model_path", default=None,
+              help="Circles: compensate the joint commands with this calibrated robot (e.g. "
+              "cal/calibrated_robot.toml); without it the nominal commands are run again.")
+@click.option("--program", "program_path", type=click.Path(dir_okay=False), default=None,
+              help="Measure this joint program (q1..qN deg, optional name) point to point "
+              "instead of the circles, e.g. a program from `dbbcal compensate`.")
+@click.option("--commanded-by", "commanded_by", default=None,
+              help="With --program: the robot whose forward kinematics of the program is the "
+              "commanded position (default the campaign's nominal robot; for a compensated "
+              "program its calibrated robot).")
+@click.option("--cycles", type=int, default=5, show_default=True,
+              help="With --program: how many times the program is run.")
+@click.option("--samples", type=int, default=360, show_default=True,
+              help="Circles: readings per circle written (0 keeps the 1 kHz record).")
+@click.option("--seed", type=int, default=None,
+              help="Seeds the reading noise and repeatability draws (default the campaign's).")
+@click.option("--force", is_flag=True, help="Replace an existing output.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def measure(folder: str, out_path: str, model_path: str | None, program_path: str | None,
+            commanded_by: str | None, cycles: int, samples: int, seed: int | None,
+            force: bool, as_json: bool, quiet: bool) -> None:
+    """Measure again on the virtual robot that wrote a campaign (the closed loop).
+
+    Without --program every circle (and interferometer line) of the campaign is measured
+    again, with joint commands compensated by --model, into an 'after' campaign folder
+    for `dbbcal verify OUT/campaign.toml --before FOLDER/campaign.toml`. With --program a
+    joint program is run point to point --cycles times and every point measured by a
+    tracker in the base frame: an ISO 9283 pose CSV for `dbbcal verify --iso9283`.
+
+    \b
+    Examples:
+      dbbcal simulate measure --robot-from cell --model cal/calibrated_robot.toml --out after
+      dbbcal simulate measure --robot-from cell --program weld_corrected.csv \\
+          --commanded-by cal/calibrated_robot.toml --out weld_poses.csv
+    """
+    import json
+
+    import dbbcal
+    from dbbcal.simulate.closed_loop import (
+        load_virtual_cell,
+        measure_circles_after,
+        measure_program,
+    )
+    from dbbcal.simulate.progress import progress_callback
+
+    if samples < 0 or 0 < samples < 8:
+        raise InputError(f"--samples {samples}: give 0 (all) or at least 8 readings per circle.")
+    cell = load_virtual_cell(folder)
+    if program_path is not None:
+        if model_path is not None:
+            raise InputError("--model goes with the circles; a program is measured as it is "
+                             "(compensate it first with `dbbcal compensate`)")
+        from dbbcal.calibration.compensate import read_program_csv
+        from dbbcal.fileio import atomic_write_text, check_writable
+
+        check_writable(out_path, force)
+        prog = read_program_csv(program_path, n_joints=cell.campaign.robot.n_joints)
+        ref = dbbcal.load_robot(commanded_by) if commanded_by else None
+        data = measure_program(cell, prog, ref, cycles=cycles, seed=seed)
+        rows = ["pose,cycle,x_cmd_mm,y_cmd_mm,z_cmd_mm,x_mm,y_mm,z_mm"]
+        rows += [",".join([p, str(int(c)), *(repr(float(v)) for v in (*a, *b))])
+                 for p, c, a, b in zip(data.pose, data.cycle, data.commanded, data.attained,
+                                       strict=True)]
+        atomic_write_text(out_path, "\n".join(rows) + "\n", force=force)
+        info = {"out": str(out_path), "points": len(set(data.pose)), "cycles": cycles,
+                "simulated": True}
+    else:
+        if commanded_by is not None:
+            raise InputError("--commanded-by goes with --program")
+        model = dbbcal.load_robot(model_path) if model_path else None
+        with progress_callback("measuring", quiet or as_json) as cb:
+            toml = measure_circles_after(cell, out_path, model, samples=samples, seed=seed,
+                                         force=force, progress=cb)
+        info = {"out": str(toml), "circles": len(cell.campaign.circles),
+                "lines": len(cell.campaign.lines), "compensated": model is not None,
+                "simulated": True}
+    if as_json:
+        click.echo(json.dumps(info, indent=2))
+    elif not quiet:
+        click.echo(f"wrote {info['out']} (measured on the virtual robot of {folder})")

@@ -3,7 +3,9 @@
 It sits between the computations (:mod:`dbbcal.calibration`, :mod:`dbbcal.metrology`,
 :mod:`dbbcal.kinematics`) and their users (the command line, the virtual cell, a
 notebook): :mod:`~dbbcal.workflow.front` holds the functions, :mod:`~dbbcal.workflow.config`
-the frozen :class:`CalibrationConfig`, :mod:`~dbbcal.workflow.results` the result objects.
+the frozen :class:`CalibrationConfig`, :mod:`~dbbcal.workflow.results` the result objects,
+:mod:`~dbbcal.workflow.outcomes` what a calibration means for each circle and set-up
+(computed here, rendered by :mod:`dbbcal.report`).
 The same names are exported by the package itself (``dbbcal.calibrate``, ...).
 """
 

@@ -127,11 +127,8 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
         returned with ``applied`` False (compensation then refuses it).
     """
     from dbbcal.calibration.identify import calibrate_campaign
-    from dbbcal.report.calibration_report import (
-        circle_outcomes,
-        identified_setup,
-        plausibility_warnings,
-    )
+    from dbbcal.workflow.outcomes import circle_outcomes, identified_setup
+    from dbbcal.workflow.plausibility import plausibility_warnings
 
     cfg = _config(config)
     camp = _campaign(campaign, cfg)
