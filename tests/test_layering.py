@@ -37,13 +37,6 @@ CLI_SHARED = {"dbbcal.cli", "dbbcal.cli.common", "dbbcal.cli._common", "dbbcal.c
 """The cli modules every verb may import (shared wiring); a verb imports no other verb."""
 
 KNOWN_REPORT_COMPUTES = {
-    ("dbbcal.report.calibration_report", "dbbcal.calibration.observations.ObservationModel"),
-    ("dbbcal.report.calibration_report",
-     "dbbcal.calibration.observations.blocks_from_campaign"),
-    ("dbbcal.report.calibration_report", "dbbcal.metrology.circle.lsc"),
-    ("dbbcal.report.calibration_report", "dbbcal.metrology.circle_io.plane_axes"),
-    ("dbbcal.report.calibration_report", "dbbcal.metrology.interferometer.iso230_2"),
-    ("dbbcal.report.calibration_report", "dbbcal.metrology.interferometer.paper_range_std"),
     ("dbbcal.report.verification", "dbbcal.calibration.campaign.read_campaign"),
     ("dbbcal.report.verification", "dbbcal.metrology.circle_io.read_circle_csv"),
     ("dbbcal.report.verification", "dbbcal.metrology.evaluation.evaluate_circle"),
@@ -51,23 +44,18 @@ KNOWN_REPORT_COMPUTES = {
     ("dbbcal.report.verification", "dbbcal.metrology.interferometer.paper_range_std"),
     ("dbbcal.report.verification", "dbbcal.metrology.interferometer.read_positioning_csv"),
 }
-"""report/ computing (residuals, circle fits, ISO 230-2) or reading files itself, as of
-the first version: issue 13's report work moves it to the workflow."""
+"""report/ reading files and computing figures itself (the verification): issue 13's
+report work moved the calibration outcomes into workflow/outcomes.py; these remain."""
 KNOWN_UPWARD = {
-    ("dbbcal.workflow.front", "dbbcal.report.calibration_report.circle_outcomes"),
-    ("dbbcal.workflow.front", "dbbcal.report.calibration_report.identified_setup"),
-    ("dbbcal.workflow.front", "dbbcal.report.calibration_report.plausibility_warnings"),
     ("dbbcal.workflow.front", "dbbcal.report.verification.evaluate_verification"),
     ("dbbcal.workflow.front", "dbbcal.report.verification.load_inputs"),
-    ("dbbcal.workflow.results", "dbbcal.report.calibration_report.param_table"),
     ("dbbcal.workflow.results", "dbbcal.report.calibration_report.write_calibration_report"),
     ("dbbcal.workflow.results", "dbbcal.report.figures"),
     ("dbbcal.workflow.results", "dbbcal.report.verification.write_verification_report"),
 }
-"""The workflow (the front door, issue 12) takes what was first written in report/: the
-per-circle outcomes, the plausibility checks and the verification figures (computations
-that move down into the workflow with the report work, issue 13), and the report writers
-and figures for its ``write``/``plot_*`` methods (rendering on request)."""
+"""The workflow (the front door, issue 12) takes the verification figures from report/
+(a computation that moves down into the workflow with the report work, issue 13), and the
+report writers and figures for its ``write``/``plot_*`` methods (rendering on request)."""
 KNOWN_SIMULATE_REPORT = {("dbbcal.simulate.outputs", "dbbcal.report"),
                          ("dbbcal.simulate.outputs", "dbbcal.report.html")}
 KNOWN_CLI_SIBLINGS = {("dbbcal.cli.calibrate", "dbbcal.cli.verify"),
@@ -75,8 +63,7 @@ KNOWN_CLI_SIBLINGS = {("dbbcal.cli.calibrate", "dbbcal.cli.verify"),
                       ("dbbcal.cli.demo", "dbbcal.cli.simulate")}
 KNOWN_LONG = {"dbbcal/calibration/campaign.py", "dbbcal/calibration/identify.py",
               "dbbcal/calibration/observations.py", "dbbcal/metrology/circle.py",
-              "dbbcal/metrology/circle_io.py", "dbbcal/report/calibration_report.py",
-              "dbbcal/report/figures.py"}
+              "dbbcal/metrology/circle_io.py", "dbbcal/report/figures.py"}
 
 
 def _module_name(path: Path, src: Path = SRC) -> str:
@@ -156,7 +143,9 @@ def test_report_imports_no_computation():
         if _part(mod) != "report":
             continue
         for target, name in imports:
-            if _part(target) not in ("calibration", "metrology", "simulate", "workflow"):
+            # the workflow sits below report: what report takes from it (the outcomes of
+            # a result) is the layering the issue asks for
+            if _part(target) not in ("calibration", "metrology", "simulate"):
                 continue
             if target in RENDERERS:
                 continue

@@ -30,6 +30,7 @@ _PUBLIC = {
     "Calibration": "dbbcal.workflow",
     "CompensatedProgram": "dbbcal.workflow",
     "Identifiability": "dbbcal.workflow",
+    "RunOutcome": "dbbcal.workflow",
     "SetupOutcome": "dbbcal.workflow",
     "Verification": "dbbcal.workflow",
 }

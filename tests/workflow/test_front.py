@@ -112,24 +112,27 @@ def test_calibrate_gives_the_results_json_of_the_command_line(cal, golden):
     assert d["config"] == dbbcal.CalibrationConfig().to_json_dict()
 
 
-def test_per_setup_outcomes_cover_circles_and_lines(cal, golden):
-    names = [s.name for s in cal.setups]
+def test_per_run_and_per_setup_outcomes(cal, golden):
+    names = [s.name for s in cal.runs]
     assert names == list(golden["residual_rms_by_setup_mm"])
-    line = cal.setup("X")
+    line = cal.run("X")
     assert line.kind == "line" and line.re_before_mm is None
     assert line.residual_rms_after_mm == pytest.approx(
         golden["residual_rms_by_setup_mm"]["X"]["after"], rel=1e-5)
-    c = cal.setup("P01-ccw")
+    c = cal.run("P01-ccw")
     assert c.kind == "dbb" and c.angle_rad.shape == c.radius_before_mm.shape == (36,)
     # the predicted profile is the bar length plus what the model could not explain
     assert c.re_after_predicted_mm == pytest.approx(np.ptp(c.radius_after_mm), abs=1e-15)
-    with pytest.raises(KeyError, match="no set-up 'P99'"):
-        cal.setup("P99")
+    with pytest.raises(KeyError, match="no run 'P99'"):
+        cal.run("P99")
+    # set-ups: this campaign names none, so every circle is its own centre-ball set-up
+    assert [su.name for su in cal.setups] == [c["name"] for c in golden["circles"]]
 
 
 def test_result_objects_read_on_one_line_and_a_screen(cal):
     assert len(repr(cal)) < 200 and "\n" not in repr(cal)
     assert repr(cal).startswith("Calibration(lm, converged, rank 9, residual RMS ")
+    assert "12 circles in 12 set-ups" in repr(cal)
     text = cal.summary()
     assert len(text.splitlines()) < 60
     assert "d3" in text and "held at nominal" in text and "P30-cw" in text
@@ -147,8 +150,11 @@ def test_write_is_what_the_command_writes(cal, tmp_path):
     files = cal.write(tmp_path / "out")
     written = json.loads(files["results.json"].read_text(encoding="utf-8"))
     d = cal.to_json_dict()
-    for key in ("params", "residual_rms_mm", "circles", "summary", "status", "config"):
+    for key in ("params", "residual_rms_mm", "status", "config"):
         assert written[key] == d[key], key
+    assert {k: written["summary"][k] for k in d["summary"]} == d["summary"]
+    for mine, theirs in zip(d["circles"], written["circles"], strict=True):
+        assert {k: theirs[k] for k in mine} == mine     # the report adds more keys
     assert dbbcal.load_robot(files["calibrated_robot.toml"]).params == pytest.approx(
         cal.calibrated.params, abs=1e-12)
     with pytest.raises(InputError):
@@ -239,5 +245,24 @@ def test_verify_figures_and_improvement():
 def test_the_package_exports_the_front_door():
     for name in ("read_campaign", "analyse", "calibrate", "compensate", "verify",
                  "CalibrationConfig", "Calibration", "Identifiability", "CompensatedProgram",
-                 "Verification", "SetupOutcome"):
+                 "Verification", "SetupOutcome", "RunOutcome"):
         assert name in dbbcal.__all__ and getattr(dbbcal, name) is not None
+
+
+def test_shared_setups_give_one_centre_per_setup(tmp_path):
+    """Circles of one set-up (the virtual cell writes ``setup = PNN`` for both directions)
+    share their identified centre ball in the outcomes (they crashed the per-circle
+    outcomes when the set-ups shared one slice of the nuisance vector)."""
+    from dbbcal.calibration.paper import PAPER_CENTRES_MM
+    from dbbcal.simulate import ExperimentConfig
+    from dbbcal.simulate.campaign import write_virtual_campaign
+
+    cell = ExperimentConfig(seed=5, centres_mm=PAPER_CENTRES_MM[[0, 29]], names=["A", "B"],
+                            interferometer=False)
+    toml = write_virtual_campaign(tmp_path / "c", cell, samples=24)
+    cal = dbbcal.calibrate(toml)
+    assert [r.name for r in cal.runs] == ["A-ccw", "A-cw", "B-ccw", "B-cw"]
+    assert [su.name for su in cal.setups] == ["A", "B"]
+    a_ccw, a_cw = cal.run("A-ccw"), cal.run("A-cw")
+    np.testing.assert_array_equal(a_ccw.identified_centre_mm, a_cw.identified_centre_mm)
+    assert not np.array_equal(a_ccw.identified_centre_mm, cal.run("B-cw").identified_centre_mm)

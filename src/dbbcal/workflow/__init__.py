@@ -11,11 +11,12 @@ The same names are exported by the package itself (``dbbcal.calibrate``, ...).
 
 from dbbcal.workflow.config import CalibrationConfig
 from dbbcal.workflow.front import analyse, calibrate, compensate, read_campaign, verify
+from dbbcal.workflow.outcomes import SetupOutcome
 from dbbcal.workflow.results import (
     Calibration,
     CompensatedProgram,
     Identifiability,
-    SetupOutcome,
+    RunOutcome,
     Verification,
 )
 
@@ -24,6 +25,7 @@ __all__ = [
     "CalibrationConfig",
     "CompensatedProgram",
     "Identifiability",
+    "RunOutcome",
     "SetupOutcome",
     "Verification",
     "analyse",

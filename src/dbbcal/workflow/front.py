@@ -35,7 +35,7 @@ from dbbcal.workflow.results import (
     Calibration,
     CompensatedProgram,
     Identifiability,
-    SetupOutcome,
+    RunOutcome,
     Verification,
 )
 
@@ -127,7 +127,7 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
         returned with ``applied`` False (compensation then refuses it).
     """
     from dbbcal.calibration.identify import calibrate_campaign
-    from dbbcal.workflow.outcomes import circle_outcomes, identified_setup
+    from dbbcal.workflow.outcomes import circle_outcomes, group_setups, identified_setup
     from dbbcal.workflow.plausibility import plausibility_warnings
 
     cfg = _config(config)
@@ -139,22 +139,22 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
     nuis, bar_offset_mm = identified_setup(result)
     outcomes, r_before, _ = circle_outcomes(camp, result.calibrated, nuis, bar_offset_mm)
     by_name = {o.name: o for o in outcomes}
-    setups = []
+    runs = []
     for name in result.block_names:
         rb, ra = result.block_rms_before_mm[name], result.block_rms_after_mm[name]
         o = by_name.get(name)
         if o is None:
-            setups.append(SetupOutcome(name, "line", rb, ra))
+            runs.append(RunOutcome(name, "line", rb, ra))
             continue
-        setups.append(SetupOutcome(
+        runs.append(RunOutcome(
             name, o.kind, rb, ra, centre_mm=np.asarray(o.centre_mm, float),
             identified_centre_mm=o.identified_centre_mm, re_before_mm=o.re_before_mm,
             re_after_predicted_mm=o.re_after_mm, g_before_mm=o.g_before_mm,
             g_after_predicted_mm=o.g_after_mm, angle_rad=o.angle_rad,
             radius_before_mm=o.radius_before_mm, radius_after_mm=o.radius_after_mm))
     ident = Identifiability(result.identifiability, cfg)
-    return Calibration(result, camp, cfg, ident, tuple(setups), warnings,
-                       residuals_before_mm=r_before)
+    return Calibration(result, camp, cfg, ident, tuple(runs), warnings,
+                       setups=tuple(group_setups(camp, outcomes)), residuals_before_mm=r_before)
 
 
 def compensate(calibration_or_model, program, nominal=None, *,

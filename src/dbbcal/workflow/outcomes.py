@@ -289,12 +289,14 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
     cols = np.arange(len(nominal.params))
     obs = ObservationModel(nominal, blocks, columns=cols, bar_offset=bar_offset_mm != 0.0)
     nuis_after = obs.nuisance0.copy()
-    pos = 0
+    # by name: the circles of one set-up share its centre (one slice for several blocks)
+    index = {n: i for i, n in enumerate(obs.nuisance_names)}
     for b in obs.blocks:
-        k = len(b.nuisance_names())
-        if b.name in nuisance_after and k:
-            nuis_after[pos:pos + k] = np.asarray(nuisance_after[b.name], float).reshape(k)
-        pos += k
+        names = b.nuisance_names()
+        key = b.setup if b.setup in nuisance_after else b.name
+        if names and key in nuisance_after:
+            nuis_after[[index[n] for n in names]] = np.asarray(
+                nuisance_after[key], float).reshape(len(names))
     if obs.bar_offset:
         nuis_after[-1] = bar_offset_mm
     r_before = obs.residuals(nominal.params, obs.nuisance0) / obs.weights

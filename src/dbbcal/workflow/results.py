@@ -19,7 +19,7 @@ import numpy as np
 
 from dbbcal.errors import ComputationError
 
-__all__ = ["Calibration", "CompensatedProgram", "Identifiability", "SetupOutcome",
+__all__ = ["Calibration", "CompensatedProgram", "Identifiability", "RunOutcome",
            "Verification"]
 
 
@@ -102,8 +102,8 @@ class Identifiability:
 
 
 @dataclass(frozen=True, repr=False)
-class SetupOutcome:
-    """Before and after of one set-up: a circle test (``kind`` dbb / xy / xyz) or an
+class RunOutcome:
+    """Before and after of one run: a circle test (``kind`` dbb / xy / xyz) or an
     interferometer line (``kind`` line). Lengths mm, angles rad.
 
     *before* is measured (nominal robot, set-up as written in the campaign); *after* is
@@ -131,8 +131,8 @@ class SetupOutcome:
         rms = (f"residual RMS {_um(self.residual_rms_before_mm)} -> "
                f"{_um(self.residual_rms_after_mm)}")
         if self.re_before_mm is None:
-            return f"SetupOutcome({self.name!r}, {self.kind}, {rms})"
-        return (f"SetupOutcome({self.name!r}, {self.kind}, RE {_um(self.re_before_mm)} -> "
+            return f"RunOutcome({self.name!r}, {self.kind}, {rms})"
+        return (f"RunOutcome({self.name!r}, {self.kind}, RE {_um(self.re_before_mm)} -> "
                 f"{_um(self.re_after_predicted_mm)} predicted, {rms})")
 
     def to_json_dict(self) -> dict:
@@ -154,9 +154,12 @@ class Calibration:
     """An identified robot (:func:`dbbcal.calibrate`) with what it was learned from.
 
     ``result`` is the :class:`~dbbcal.calibration.identify.CalibrationResult` (all numbers);
-    ``calibrated`` the identified :class:`~dbbcal.RobotModel`; ``setups`` the per-set-up
-    outcomes (:class:`SetupOutcome`, campaign order: circles, then lines); ``warnings``
-    the plausibility warnings. ``applied`` says whether the model may be used for
+    ``calibrated`` the identified :class:`~dbbcal.RobotModel`; ``runs`` the outcome of
+    every circle test and interferometer line (:class:`RunOutcome`, campaign order:
+    circles, then lines); ``setups`` the circles grouped by set-up (one centre-ball
+    placement, usually a CCW and a CW run, with the ISO 230-4 hysteresis of the pair:
+    :class:`dbbcal.workflow.outcomes.SetupOutcome`); ``warnings`` the plausibility
+    warnings. ``applied`` says whether the model may be used for
     compensation: the solver converged, the residuals did not get worse and nothing is
     implausible (:func:`dbbcal.compensate` refuses otherwise).
     """
@@ -165,8 +168,9 @@ class Calibration:
     campaign: object
     config: object
     identifiability: Identifiability
-    setups: tuple[SetupOutcome, ...]
+    runs: tuple[RunOutcome, ...]
     warnings: tuple[str, ...] = ()
+    setups: tuple = field(default=(), repr=False)
     residuals_before_mm: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -190,15 +194,15 @@ class Calibration:
     def applied(self) -> bool:
         return self.converged and not self.worse and not self.warnings
 
-    def setup(self, name: str) -> SetupOutcome:
-        """The outcome of the set-up (circle or line) called ``name``."""
-        for s in self.setups:
+    def run(self, name: str) -> RunOutcome:
+        """The outcome of the run (circle test or interferometer line) called ``name``."""
+        for s in self.runs:
             if s.name == name:
                 return s
-        raise KeyError(f"no set-up {name!r}; set-ups: {_names(s.name for s in self.setups)}")
+        raise KeyError(f"no run {name!r}; runs: {_names(s.name for s in self.runs)}")
 
-    def _circles(self) -> list[SetupOutcome]:
-        return [s for s in self.setups if s.kind != "line"]
+    def _circles(self) -> list[RunOutcome]:
+        return [s for s in self.runs if s.kind != "line"]
 
     def __repr__(self) -> str:
         r = self.result
@@ -207,7 +211,7 @@ class Calibration:
             state += ", not applied"
         text = (f"Calibration({r.method}, {state}, rank {r.identifiability.rank}, residual "
                 f"RMS {_um(r.residual_rms_before_mm)} -> {_um(r.residual_rms_after_mm)}, "
-                f"{len(self.setups)} set-ups")
+                f"{len(self._circles())} circles in {len(self.setups)} set-ups")
         circles = self._circles()
         if circles:
             rb = np.mean([s.re_before_mm for s in circles])
@@ -237,19 +241,20 @@ class Calibration:
             else:
                 sd = math.degrees(r.std[i])
                 lines.append(f"  {n:10s} {math.degrees(d):+11.6f} deg {sd:10.6f} deg")
-        lines.append("set-up       RE before   RE after (pred.)   residual RMS before -> after")
-        shown = self.setups[:20]
+        lines.append("run          RE before   RE after (pred.)   residual RMS before -> after")
+        shown = self.runs[:20]
         for s in shown:
             lines.append(f"  {s.name:10s} {_um(s.re_before_mm):>11s} "
                          f"{_um(s.re_after_predicted_mm):>14s}     "
                          f"{_um(s.residual_rms_before_mm)} -> {_um(s.residual_rms_after_mm)}")
-        if len(self.setups) > len(shown):
-            lines.append(f"  ... and {len(self.setups) - len(shown)} more (see .setups)")
+        if len(self.runs) > len(shown):
+            lines.append(f"  ... and {len(self.runs) - len(shown)} more (see .runs)")
         return "\n".join(lines)
 
     def to_json_dict(self) -> dict:
         """The ``results.json`` of ``dbbcal calibrate`` (docs/formats.md) without ``files``
-        and the command's ``campaign`` / ``options``, plus ``config`` and ``setups``."""
+        and the command's ``campaign`` / ``options``, plus ``config``, ``runs`` and
+        ``setups``."""
         r = self.result
         out = r.to_json_dict()
         out["status"] = {"ok": self.converged and not self.worse, "converged": self.converged,
@@ -267,7 +272,10 @@ class Calibration:
                 "G_mean_before_mm": float(np.mean([s.g_before_mm for s in circles])),
                 "G_mean_after_predicted_mm": float(np.mean([s.g_after_predicted_mm
                                                             for s in circles]))}
-        out["setups"] = [s.to_json_dict() for s in self.setups]
+        out["runs"] = [s.to_json_dict() for s in self.runs]
+        out["setups"] = [{"name": su.name, "runs": [o.name for o in su.runs],
+                          "H_before_mm": su.H_before_mm, "H_after_predicted_mm": su.H_after_mm}
+                         for su in self.setups]
         out["robot"] = self.nominal.name
         out["config"] = self.config.to_json_dict()
         return _clean(out)
@@ -289,7 +297,7 @@ class Calibration:
     def plot_parameters(self):
         """Identified minus nominal per parameter, +-2 std (matplotlib figure)."""
         from dbbcal.report import figures as F
-        from dbbcal.report.calibration_report import param_table
+        from dbbcal.workflow.outcomes import param_table
 
         pt = param_table(self.result)
         return F.parameter_figure(pt["names"], pt["nominal"], pt["identified"], pt["std"],
@@ -318,7 +326,7 @@ class Calibration:
         predicted after, um (matplotlib figure)."""
         import matplotlib.figure
 
-        s = self.setup(name)
+        s = self.run(name)
         if s.angle_rad is None:
             raise KeyError(f"{name!r} is an interferometer line, not a circle")
         L = float(self.campaign.bar_length_mm)
