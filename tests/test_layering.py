@@ -40,20 +40,13 @@ KNOWN_REPORT_COMPUTES: set = set()
 """report/ computing (residuals, circle fits, ISO 230-2) or reading files itself, as of
 the first version: issue 13's report work moves it to the workflow."""
 KNOWN_UPWARD = {
-    ("dbbcal.workflow.front", "dbbcal.report.calibration_report.circle_outcomes"),
-    ("dbbcal.workflow.front", "dbbcal.report.calibration_report.identified_setup"),
-    ("dbbcal.workflow.front", "dbbcal.report.calibration_report.plausibility_warnings"),
-    ("dbbcal.workflow.front", "dbbcal.report.verification.evaluate_verification"),
-    ("dbbcal.workflow.front", "dbbcal.report.verification.load_inputs"),
-    ("dbbcal.workflow.results", "dbbcal.report.calibration_report.param_table"),
     ("dbbcal.workflow.results", "dbbcal.report.calibration_report.write_calibration_report"),
     ("dbbcal.workflow.results", "dbbcal.report.figures"),
     ("dbbcal.workflow.results", "dbbcal.report.verification.write_verification_report"),
 }
-"""The workflow (the front door, issue 12) takes what was first written in report/: the
-per-circle outcomes, the plausibility checks and the verification figures (computations
-that move down into the workflow with the report work, issue 13), and the report writers
-and figures for its ``write``/``plot_*`` methods (rendering on request)."""
+"""The workflow (the front door, issue 12) takes the verification figures from report/
+(a computation that moves down into the workflow with the report work, issue 13), and the
+report writers and figures for its ``write``/``plot_*`` methods (rendering on request)."""
 KNOWN_SIMULATE_REPORT = {("dbbcal.simulate.outputs", "dbbcal.report"),
                          ("dbbcal.simulate.outputs", "dbbcal.report.html")}
 KNOWN_CLI_SIBLINGS = {("dbbcal.cli.calibrate", "dbbcal.cli.verify"),
@@ -141,7 +134,9 @@ def test_report_imports_no_computation():
         if _part(mod) != "report":
             continue
         for target, name in imports:
-            if _part(target) not in ("calibration", "metrology", "simulate", "workflow"):
+            # the workflow sits below report: what report takes from it (the outcomes of
+            # a result) is the layering the issue asks for
+            if _part(target) not in ("calibration", "metrology", "simulate"):
                 continue
             if target in RENDERERS:
                 continue
