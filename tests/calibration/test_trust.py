@@ -118,6 +118,30 @@ def test_cross_validation_figures_and_held_out_set_ups(noisy_result):
     assert cv["chosen"] == min(cand, key=lambda k: cand[k])
 
 
+def test_held_out_residuals_per_circle_match_the_fold_figures(noisy, noisy_result):
+    """Every circle's residuals under the fold that held its set-up out: what the report's
+    'after' uses; their RMS per set-up is the cross-validation's by-set-up figure."""
+    held = noisy_result.held_out
+    assert set(held) == {c.name for c in noisy.circles}
+    cv = noisy_result.to_json_dict()["trust"]["cross_validation"]
+    for c in noisy.circles:
+        assert held[c.name].shape == (c.n_samples,) and np.all(np.isfinite(held[c.name]))
+    for setup, d in cv["by_setup"].items():
+        e = np.concatenate([held[c.name] for c in noisy.circles if c.setup == setup])
+        assert float(np.sqrt(np.mean(e * e))) == pytest.approx(d["after_mm"], rel=1e-12)
+
+    from dbbcal.workflow.outcomes import (
+        circle_outcomes,
+        held_out_predictions,
+        identified_setup,
+    )
+
+    nuis, off = identified_setup(noisy_result)
+    outcomes, _, _ = circle_outcomes(noisy, noisy_result.calibrated, nuis, off,
+                                     held_out=held_out_predictions(noisy_result))
+    assert all(o.held_out for o in outcomes)
+
+
 def test_one_set_up_is_not_applied(paper_base, true_robot):
     one = campaign_from(replace(paper_base, circles=paper_base.circles[:1]), true_robot, "dbb")
     try:

@@ -34,7 +34,9 @@ def cross_validate(obs, x0, n0, fit_n, basis, x_hat, n_hat, k_max: int) -> dict:
     Returns a dict: ``chosen`` (k), ``applied`` (bool), ``reason``, ``folds`` (set-up
     names), ``candidates`` ({k: held-out RMS mm, linearised}), and ``by_setup``
     ({set-up: {"before_mm", "after_mm", "readings"}}) plus ``held_out_rms_mm``
-    ({"before", "after"}) for the chosen k on the nonlinear model.
+    ({"before", "after"}) for the chosen k on the nonlinear model, and
+    ``held_out_residual_mm`` ((m,) every row's residual, mm, under the fold that held its
+    set-up out; not JSON: :func:`~dbbcal.calibration.trust.fit_combinations` takes it out).
     """
     from dbbcal.calibration.combinations import _setup_rows
     from dbbcal.calibration.trust import MIN_CV_FOLDS
@@ -96,6 +98,7 @@ def cross_validate(obs, x0, n0, fit_n, basis, x_hat, n_hat, k_max: int) -> dict:
     r_before = (obs.measured - obs.predict(x0, n_before))
     nuis_of = {sname: ns for sname, ns, _ in obs._setups}
     by_setup = {}
+    held = np.full(obs.n_rows, np.nan)       # held-out residual of every row, mm
     sb = sa = 0.0
     for f, (name, rows) in enumerate(folds):
         z = z_by_fold[f][k_best]
@@ -107,6 +110,7 @@ def cross_validate(obs, x0, n0, fit_n, basis, x_hat, n_hat, k_max: int) -> dict:
         nu_f = obs.fit_local_nuisance(x_f, n0, mask)
         e_a = (obs.measured - obs.predict(x_f, nu_f))[rows]
         e_b = r_before[rows]
+        held[rows] = e_a
         by_setup[name] = {"before_mm": _rms(e_b), "after_mm": _rms(e_a),
                           "readings": int(e_a.size)}
         sb += float(e_b @ e_b)
@@ -115,7 +119,7 @@ def cross_validate(obs, x0, n0, fit_n, basis, x_hat, n_hat, k_max: int) -> dict:
     after = float(np.sqrt(sa / n_rows))
     worse = [n for n, d in by_setup.items() if d["after_mm"] > d["before_mm"]]
     out.update(by_setup=by_setup, held_out_rms_mm={"before": before, "after": after},
-               setups_worse=worse)
+               setups_worse=worse, held_out_residual_mm=held)
     if after < before:
         out.update(applied=True,
                    reason=f"held-out RMS {1e3 * before:.4g} -> {1e3 * after:.4g} um with "

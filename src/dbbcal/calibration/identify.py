@@ -182,6 +182,15 @@ class CalibrationResult:
         return True if self.trust is None else bool(self.trust.applied)
 
     @property
+    def held_out(self) -> dict[str, np.ndarray]:
+        """``{circle name: (rows,) residual mm}`` under the cross-validation fold
+        that held its set-up out, for an applied default fit; {} otherwise (then the
+        report's 'after' is the in-sample prediction, and says so)."""
+        if self.trust is None or not self.trust.applied:
+            return {}
+        return dict(self.trust.held_out)
+
+    @property
     def held(self) -> list[str]:
         """Parameters held at their nominal values (not fitted)."""
         return [n for n, f in zip(self.param_names, self.fitted, strict=True) if not f]

@@ -99,6 +99,9 @@ class TrustFit:
     z: np.ndarray | None = None
     std_random: np.ndarray | None = None
     domain: dict = field(default_factory=dict)
+    held_out: dict = field(default_factory=dict)
+    """{block name: (rows,) residual mm} of every block under the cross-validation fold that
+    held its set-up out (the chosen truncation; its own set-up re-fitted)."""
 
     def to_json_dict(self) -> dict:
         return {
@@ -185,6 +188,11 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
         from dbbcal.calibration.crossval import cross_validate as cv_run
 
         cv = cv_run(obs, x0, n0, fit_n, cb, tf.x, tf.nuisance, k_noise)
+        held = cv.pop("held_out_residual_mm", None)
+        if held is not None:
+            circles = {b.name for b in obs.blocks if b.kind != "axis"}
+            tf.held_out = {name: e for name, e in obs.block_residuals(held).items()
+                           if name in circles and e.size and np.all(np.isfinite(e))}
         tf.cv = cv
         k = cv["chosen"]
         if k != tf.k:
