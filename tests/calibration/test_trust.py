@@ -191,3 +191,34 @@ def test_gauge_zero_rigid_displacement(paper_base, noisy, noisy_result):
 
 def test_fitted_centre_heights_are_held(noisy_result):
     assert not any(n.endswith(":cz") for n in noisy_result.identifiability.nuisance_identifiable)
+
+
+def test_combination_shares_add_up_and_match_the_nonlinear_change(noisy, noisy_result):
+    """The per-circle shares of the fitted combinations (workflow.shares) add to 1, and
+    the sum of the re-centred contributions is the re-centred change of the readings the
+    fitted step makes on the non-linear model, to first order."""
+    from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign
+    from dbbcal.workflow.shares import combination_shares
+
+    shares = combination_shares(noisy_result, noisy)
+    assert set(shares) == {c.name for c in noisy.circles}
+    tr = noisy_result.trust
+    for parts in shares.values():
+        assert len(parts) == tr.k
+        assert sum(p.share for p in parts) == pytest.approx(1.0, abs=1e-12)
+    camp = noisy.resolved()
+    nominal = camp.robot
+    cols = np.array([nominal.param_names.index(n) for n in tr.names])
+    obs = ObservationModel(nominal, blocks_from_campaign(camp), columns=cols)
+    x0 = obs.x0()
+    x1 = x0 + tr.basis.physical(tr.k) @ np.asarray(tr.z)[:tr.k]
+    free = np.ones(obs.nuisance0.size, bool)
+    p0 = obs.predict(x0, obs.fit_local_nuisance(x0, obs.nuisance0, free))
+    p1 = obs.predict(x1, obs.fit_local_nuisance(x1, obs.nuisance0, free))
+    change = obs.block_residuals(p1 - p0)
+    for c in camp.circles:
+        rms = float(np.sqrt(np.mean(change[c.name] ** 2)))
+        # the contributions are not orthogonal on one circle: bound the sum by its parts
+        parts = [p.rms_mm for p in shares[c.name]]
+        assert rms <= 1.05 * sum(parts)
+        assert rms >= 0.5 * max(parts) - 0.5 * sum(sorted(parts)[:-1])

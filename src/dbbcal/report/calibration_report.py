@@ -235,6 +235,9 @@ def write_calibration_report(
     if refused:
         res["status"]["why_no_model"] = refused
     res["circles"] = [_circle_json(o) for o in circles]
+    for c in res["circles"]:
+        if c["name"] in outcomes.shares:
+            c["combination_shares"] = [p.to_json_dict() for p in outcomes.shares[c["name"]]]
     res["setups"] = [{"name": s.name, "circles": [o.name for o in s.runs],
                       "H_before_mm": s.H_before_mm, "H_after_mm": s.H_after_mm,
                       "conditions": dict(s.conditions)} for s in setups]

@@ -159,4 +159,21 @@ def add_overview(rep, outcomes, campaign, ident: dict, figdir, written: dict) ->
             "reading can see)."))
     elif outcomes.workspace_note:
         rep.add_paragraph(f"No workspace map: {outcomes.workspace_note}")
+    _shares_table(rep, outcomes.shares)
     _identifiability_section(rep, ident, campaign.robot, figdir, written)
+
+
+def _shares_table(rep, shares: dict) -> None:
+    """What each fitted combination does to each circle (workflow.shares), one row a
+    circle: the share of its re-centred predicted change and the RMS of that part."""
+    if not shares:
+        return
+    k = len(next(iter(shares.values())))
+    headers = ["circle"] + [f"combination {i + 1}: share (RMS µm)" for i in range(k)]
+    rows = [[name] + [f"{100 * c.share:.0f} % ({1e3 * c.rms_mm:.1f})" for c in parts]
+            for name, parts in shares.items()]
+    rep.add_table(headers, rows, caption=(
+        "What each fitted combination does to each circle: its share of the circle's "
+        "predicted change of shape (first order, with the circle's centre ball re-fitted; "
+        "shares of the individual contributions, which add to 100 %). The combinations "
+        "are those of results.json trust.combinations, with their loadings."))

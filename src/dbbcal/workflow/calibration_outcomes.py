@@ -46,6 +46,9 @@ class CalibrationOutcomes:
         says why).
     warnings:
         :func:`~dbbcal.workflow.plausibility.plausibility_warnings` of the result.
+    shares:
+        ``{circle: [CombinationShare]}``, :func:`~dbbcal.workflow.shares.combination_shares`
+        (what each fitted combination does to each circle; {} without combinations).
     """
 
     circles: list[CircleOutcome]
@@ -59,6 +62,7 @@ class CalibrationOutcomes:
     workspace: WorkspaceChange | None = None
     workspace_note: str = ""
     warnings: list[str] = field(default_factory=list)
+    shares: dict = field(default_factory=dict)
 
 
 def calibration_outcomes(result, campaign, *,
@@ -82,6 +86,7 @@ def calibration_outcomes(result, campaign, *,
         param_table,
     )
     from dbbcal.workflow.plausibility import plausibility_warnings
+    from dbbcal.workflow.shares import combination_shares
     from dbbcal.workflow.workspace import workspace_change
 
     nuis, bar_offset_mm = identified_setup(result)
@@ -100,4 +105,5 @@ def calibration_outcomes(result, campaign, *,
     return CalibrationOutcomes(circles, setups, headline(circles, setups), r_before, r_after,
                                param_table(result), convergence_series(result),
                                line_figures(campaign), ws, note,
-                               plausibility_warnings(result, campaign))
+                               plausibility_warnings(result, campaign),
+                               combination_shares(result, campaign))
