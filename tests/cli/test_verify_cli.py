@@ -218,11 +218,12 @@ def test_workflow_calibrate_compensate_measure_verify(tmp_path):
     # their own centre) to what the identifiable span leaves, below a micrometre ...
     assert max(c["G_after_mm"] for c in out["circles"]) < 1e-3
     assert min(c["G_before_mm"] for c in out["circles"]) > 0.01
-    # ... but they may sit off the centre ball by what the centre nuisance absorbed: a bar
-    # cannot tell a shift of the robot from a shift of its centre ball, so RE (about the
-    # nominal centre) keeps a small eccentricity (here a few um of 130 um)
-    assert s["re_mean_after_mm"] < 0.1 * s["re_mean_before_mm"]
-    assert s["improvement_pct"] > 90.0
+    # ... but they sit off the centre ball by the true robot's rigid offset: a bar cannot
+    # tell a shift of the robot from a shift of its centre balls, and the default leaves
+    # that placement at the nominal's (issue 9 item 4: what the bar never measured is not
+    # applied), so RE about the nominal centre keeps that eccentricity (measured: 130 ->
+    # 123 um here) while G, about each circle's own centre, is what the calibration fixes
+    assert s["re_mean_after_mm"] < s["re_mean_before_mm"]
 
 
 def test_position_data_and_single_run_interferometer(tmp_path):

@@ -26,8 +26,12 @@ def _small(**kw):
 
 
 def test_noise_free_geometric_only_reaches_the_nanometre_level():
+    # the version-1 fit of every identifiable column: the default (issue 9) floors the
+    # noise at the bar's specification, so noise-free data do not admit the weak
+    # directions this nm-level check of the pipeline needs
     cfg = _small(errors=IDENTIFIABLE_ERRORS, reading_noise=False, setup_sigma_mm=0.0,
-                 instrument=DbbInstrument(resolution_mm=0.0, noise_mm=0.0))
+                 instrument=DbbInstrument(resolution_mm=0.0, noise_mm=0.0),
+                 calibrate_options={"rule": "columns"})
     r = run_experiment(cfg)
     before = np.array([p.re_before_mm for p in r.planes])
     after = np.array([p.re_after_mm for p in r.planes])
