@@ -167,3 +167,39 @@ def test_gauge_zero_rigid_displacement(paper_base, noisy, noisy_result):
 
 def test_fitted_centre_heights_are_held(noisy_result):
     assert not any(n.endswith(":cz") for n in noisy_result.identifiability.nuisance_identifiable)
+
+
+def test_gauge_keeps_absolute_error_of_a_3d_program_no_worse(epson, paper_base):
+    """Issue 9 item 4: compensation must not move a program by what the bar cannot see.
+    Noise-free, effect-free DBB data; a random 3-D program (tool down) compensated and run
+    on the true robot: with the gauge the absolute error is not above the nominal's, and
+    the error after a best rigid fit is the same with and without it (measured, seed 1:
+    nominal 774 um absolute / 98 um after a rigid fit; gauge 759 / 9.9 um)."""
+    from dbbcal.calibration.compensate import compensate_poses
+    from dbbcal.simulate.geometric import draw_geometric_errors
+    from dbbcal.simulate.instruments import joint_commands
+
+    true = epson.perturbed(draw_geometric_errors(epson, 0.2, np.radians(0.03),
+                                                 np.random.default_rng([1, 1])))
+    camp = campaign_from(paper_base, true, "dbb")
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(-250, 250, 40), rng.uniform(450, 750, 40),
+                           rng.uniform(0, 300, 40)])
+    qn = joint_commands(epson, pts, (180.0, 0.0, 0.0))
+
+    def errors(model):
+        q = compensate_poses(model, epson.fk(qn), qn, position_only=True).q
+        p = true.fk_positions(q)
+        r, t = best_rigid(p.T, pts.T)
+        f = (r @ p.T).T + t - pts
+        return (float(np.sqrt(np.mean(np.sum((p - pts) ** 2, axis=1)))),
+                float(np.sqrt(np.mean(np.sum(f * f, axis=1)))))
+
+    nominal = errors(epson)
+    gauged = errors(calibrate_campaign(camp).calibrated)
+    free = errors(calibrate_campaign(camp, gauge=False).calibrated)
+    assert gauged[0] <= nominal[0]
+    # the same to 1 %: the gauged program runs at slightly other joints, where the true
+    # robot's errors differ a little (measured 9.90 vs 9.89 um)
+    assert gauged[1] == pytest.approx(free[1], rel=0.01)
+    assert gauged[1] < 0.2 * nominal[1]
