@@ -257,10 +257,24 @@ def test_dbb_and_interferometer_together(epson, paper_base, dbb_span):
                              rule="columns")
     assert res.residual_rms_after_mm < 1e-9
     d = res.to_json_dict()
-    assert d["nuisance"]["X:zero"]["value"] == pytest.approx(0.37, abs=1e-9)
+    # the zero is recovered to far below any reading (1e-7 mm): a translation of the arm
+    # along the line, which the bar never sees, is only weakly held by the kinematic
+    # columns, so the zero is set to the solver's stationarity tolerance, not to 1e-9 mm
+    # (5.8e-9 mm off with numpy 2.4 / OpenBLAS 0.3.30, exact with older builds)
+    assert d["nuisance"]["X:zero"]["value"] == pytest.approx(0.37, abs=1e-7)
     assert d["identifiability"]["readings_by_kind"] == {"dbb": 30 * SAMPLES, "axis": 24}
     # a base rotation shifts a straight line's readings by a constant: the zeros absorb
     # it, so theta1 stays unrecognised with lines too
     assert "theta1" in d["identifiability"]["unrecognised"]
     assert d["identifiability"]["rank"] >= 9
-    assert np.abs(res.calibrated.params - true.params)[epson.is_length].max() < 1e-8
+    # the parameters themselves are not unique (the legacy column rule picks the free
+    # columns by pivoting; the lines make other columns identifiable than the circles alone),
+    # but the robot is: at the campaign's poses the calibrated and the true tool positions
+    # agree up to a rigid motion (the one the bar cannot see) to far below a micrometre
+    from dbbcal.calibration.gauge import best_rigid
+
+    qs = np.concatenate([c.joints_rad for c in both.resolved().circles]
+                        + [ln.joints_rad for ln in lines])
+    p_cal, p_true = res.calibrated.fk_positions(qs), true.fk_positions(qs)
+    rot, shift = best_rigid(p_cal.T, p_true.T)           # (3, N) point sets
+    assert np.abs(p_cal @ rot.T + shift - p_true).max() < 1e-6
