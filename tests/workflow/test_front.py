@@ -125,14 +125,15 @@ def test_per_run_and_per_setup_outcomes(cal, golden):
     assert c.re_after_predicted_mm == pytest.approx(np.ptp(c.radius_after_mm), abs=1e-15)
     with pytest.raises(KeyError, match="no run 'P99'"):
         cal.run("P99")
-    # set-ups: this campaign names none, so every circle is its own centre-ball set-up
-    assert [su.name for su in cal.setups] == [c["name"] for c in golden["circles"]]
+    # set-ups: this campaign names none; the two directions at one centre ball are one
+    assert [su.name for su in cal.setups] == ["P01", "P06", "P11", "P16", "P21", "P30"]
+    assert all(len(su.runs) == 2 and su.H_before_mm is not None for su in cal.setups)
 
 
 def test_result_objects_read_on_one_line_and_a_screen(cal):
     assert len(repr(cal)) < 200 and "\n" not in repr(cal)
     assert repr(cal).startswith("Calibration(lm, converged, rank 9, residual RMS ")
-    assert "12 circles in 12 set-ups" in repr(cal)
+    assert "12 circles in 6 set-ups" in repr(cal)
     text = cal.summary()
     assert len(text.splitlines()) < 60
     assert "d3" in text and "held at nominal" in text and "P30-cw" in text

@@ -342,19 +342,26 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
 _DIR_SUFFIX = re.compile(r"[-_ .]?(ccw|cw)$", re.IGNORECASE)
 
 
-def _setup_key(c) -> tuple:
+def _explicit_setup(c) -> str | None:
+    """The circle's set-up name when the campaign gave one (a circle without one now
+    carries its own name as its set-up)."""
     name = getattr(c, "setup", None)
+    return str(name) if name and name != c.name else None
+
+
+def _setup_key(c) -> tuple:
+    name = _explicit_setup(c)
     if name:
-        return ("setup", str(name))
+        return ("setup", name)
     return ("geometry", tuple(np.round(np.asarray(c.centre_mm, float), 6)),
             getattr(c, "plane", "xy"),
             tuple(np.round(np.asarray(getattr(c, "tool_rpy_deg", (0, 0, 0)), float), 6)))
 
 
 def _setup_name(circles) -> str:
-    s = getattr(circles[0], "setup", None)
+    s = _explicit_setup(circles[0])
     if s:
-        return str(s)
+        return s
     stems = {_DIR_SUFFIX.sub("", c.name) for c in circles}
     if len(stems) == 1 and next(iter(stems)):
         return next(iter(stems))
