@@ -105,10 +105,11 @@ def test_troubleshooting_table_quotes_real_messages(tmp_path):
     assert len(fragments) == 8
     for frag in fragments:
         if frag == "implausibly large parameter changes":
-            # the warning itself is tested in tests/report/test_calibration_report.py
-            from dbbcal.report import calibration_report
+            # the warning itself is tested in tests/report/test_calibration_report.py; it
+            # is written in workflow/plausibility.py since the report work
+            from dbbcal.workflow import plausibility
 
-            assert frag in Path(calibration_report.__file__).read_text()
+            assert frag in Path(plausibility.__file__).read_text()
             continue
         parts = [p for p in frag.split("...") if p.strip()]
         assert all(p.strip() in everything for p in parts), (frag, seen)
