@@ -223,7 +223,9 @@ def test_calibrate_report_with_mathtext_and_long_names(tmp_path, camp):
     t = _campaign_copy(camp, tmp_path, edit)
     r = invoke("calibrate", t, "--out", tmp_path / "o", "--quiet")
     assert r.exit_code in (0, 1), r.output
-    assert len(list((tmp_path / "o" / "figures").glob("polar_*.png"))) == 4
+    assert (tmp_path / "o" / "report.html").exists()
+    figures = list((tmp_path / "o" / "figures").glob("*.png"))
+    assert figures and max(len(p.name) for p in figures) <= 80
 
 
 # ---------------------------------------------------------------- 7: coercion

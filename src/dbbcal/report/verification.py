@@ -135,5 +135,6 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
 
 
 def _safe(name: str) -> str:
-    keep = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
-    return keep or "unnamed"
+    from dbbcal.safe_names import safe_file_stem
+
+    return safe_file_stem(name)
