@@ -36,23 +36,17 @@ CLI_SHARED = {"dbbcal.cli", "dbbcal.cli.common", "dbbcal.cli._common", "dbbcal.c
               "dbbcal.cli.output"}
 """The cli modules every verb may import (shared wiring); a verb imports no other verb."""
 
-KNOWN_REPORT_COMPUTES = {
-    ("dbbcal.report.calibration_report", "dbbcal.calibration.observations.ObservationModel"),
-    ("dbbcal.report.calibration_report",
-     "dbbcal.calibration.observations.blocks_from_campaign"),
-    ("dbbcal.report.calibration_report", "dbbcal.metrology.circle.lsc"),
-    ("dbbcal.report.calibration_report", "dbbcal.metrology.circle_io.plane_axes"),
-    ("dbbcal.report.calibration_report", "dbbcal.metrology.interferometer.iso230_2"),
-    ("dbbcal.report.calibration_report", "dbbcal.metrology.interferometer.paper_range_std"),
-    ("dbbcal.report.verification", "dbbcal.calibration.campaign.read_campaign"),
-    ("dbbcal.report.verification", "dbbcal.metrology.circle_io.read_circle_csv"),
-    ("dbbcal.report.verification", "dbbcal.metrology.evaluation.evaluate_circle"),
-    ("dbbcal.report.verification", "dbbcal.metrology.interferometer.iso230_2"),
-    ("dbbcal.report.verification", "dbbcal.metrology.interferometer.paper_range_std"),
-    ("dbbcal.report.verification", "dbbcal.metrology.interferometer.read_positioning_csv"),
-}
+KNOWN_REPORT_COMPUTES: set = set()
 """report/ computing (residuals, circle fits, ISO 230-2) or reading files itself, as of
 the first version: issue 13's report work moves it to the workflow."""
+KNOWN_UPWARD = {
+    ("dbbcal.workflow.results", "dbbcal.report.calibration_report.write_calibration_report"),
+    ("dbbcal.workflow.results", "dbbcal.report.figures"),
+    ("dbbcal.workflow.results", "dbbcal.report.verification.write_verification_report"),
+}
+"""The workflow (the front door, issue 12) takes the verification figures from report/
+(a computation that moves down into the workflow with the report work, issue 13), and the
+report writers and figures for its ``write``/``plot_*`` methods (rendering on request)."""
 KNOWN_SIMULATE_REPORT = {("dbbcal.simulate.outputs", "dbbcal.report"),
                          ("dbbcal.simulate.outputs", "dbbcal.report.html")}
 KNOWN_CLI_SIBLINGS = {("dbbcal.cli.calibrate", "dbbcal.cli.verify"),
@@ -60,8 +54,7 @@ KNOWN_CLI_SIBLINGS = {("dbbcal.cli.calibrate", "dbbcal.cli.verify"),
                       ("dbbcal.cli.demo", "dbbcal.cli.simulate")}
 KNOWN_LONG = {"dbbcal/calibration/campaign.py", "dbbcal/calibration/identify.py",
               "dbbcal/calibration/observations.py", "dbbcal/metrology/circle.py",
-              "dbbcal/metrology/circle_io.py", "dbbcal/report/calibration_report.py",
-              "dbbcal/report/figures.py"}
+              "dbbcal/metrology/circle_io.py"}
 
 
 def _module_name(path: Path, src: Path = SRC) -> str:
@@ -123,16 +116,16 @@ def _ratchet(found: set, known: set, rule: str) -> None:
 
 
 def test_lower_layers_do_not_import_higher_ones():
-    bad = []
+    found = set()
     for mod, imports in _graph().items():
         own = LAYER.get(_part(mod) or "", None)
         if own is None:
             continue
-        for target, _ in imports:
+        for target, name in imports:
             part = _part(target)
             if part is not None and LAYER.get(part, 0) > own:
-                bad.append(f"{mod} -> {target}")
-    assert not bad, "imports against the layers:\n" + "\n".join(sorted(set(bad)))
+                found.add((mod, target if name is None else f"{target}.{name}"))
+    _ratchet(found, KNOWN_UPWARD, "imports against the layers")
 
 
 def test_report_imports_no_computation():
@@ -141,7 +134,9 @@ def test_report_imports_no_computation():
         if _part(mod) != "report":
             continue
         for target, name in imports:
-            if _part(target) not in ("calibration", "metrology", "simulate", "workflow"):
+            # the workflow sits below report: what report takes from it (the outcomes of
+            # a result) is the layering the issue asks for
+            if _part(target) not in ("calibration", "metrology", "simulate"):
                 continue
             if target in RENDERERS:
                 continue

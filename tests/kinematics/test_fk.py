@@ -82,3 +82,54 @@ def test_half_angle_cos_sin_accuracy():
     c, s = half_angle_cos_sin(x)
     assert np.max(np.abs(c - np.cos(x))) < 1e-15
     assert np.max(np.abs(s - np.sin(x))) < 1e-15
+
+
+def test_tabled_cos_sin_accuracy():
+    """The kernels' cos/sin (table of 2 pi / 256 plus polynomials) is within a few ulp of
+    numpy's, over the joint range, at the table's own angles and far outside."""
+    from dbbcal.kinematics.fk import CosSinWork, cos_sin_into
+
+    x = np.concatenate([np.linspace(-20, 20, 200001), np.arange(-512, 513) * (np.pi / 128),
+                        np.random.default_rng(3).uniform(-4e4, 4e4, 10000),
+                        [np.pi, -np.pi, np.pi / 2, 0.0, -0.0, 1e-300, 5e-324]])
+    c, s = np.empty_like(x), np.empty_like(x)
+    cos_sin_into(x, c, s, CosSinWork(x.shape))
+    scale = np.maximum(1.0, np.abs(x) / 20.0)  # numpy's own reduction error grows with |x|
+    assert np.max(np.abs(c - np.cos(x)) / scale) < 1e-15
+    assert np.max(np.abs(s - np.sin(x)) / scale) < 1e-15
+
+
+@pytest.mark.parametrize("tan_is_simd", [False, True])
+@pytest.mark.parametrize("model", all_models()[:3], ids=lambda m: m.name)
+def test_fk_kernels_agree_with_the_reference_to_rounding(model, tan_is_simd, monkeypatch):
+    """Both kernels (and both cos/sin forms of the transforms kernel: the table, the
+    half-angle tangent of AVX-512 machines) equal the factor-by-factor product to 1e-12
+    relative to the arm's size, over several blocks and a short last one."""
+    from dbbcal.kinematics import fk as F
+
+    monkeypatch.setattr(F, "TAN_IS_SIMD", tan_is_simd)
+    monkeypatch.setattr(F, "COMPILED_MIN_POSES", 10**9)
+    q = random_q(model, 2 * F.CHUNK + 17, np.random.default_rng(8))
+    ref = reference_fk(model, q)
+    size = max(1.0, float(np.abs(ref[:, :3, 3]).max()))
+    assert np.abs(model.fk(q) - ref).max() < 1e-12 * size
+    assert np.abs(model.fk_positions(q) - ref[:, :3, 3]).max() < 1e-12 * size
+
+
+@pytest.mark.parametrize("model", all_models(), ids=lambda m: m.name)
+def test_compiled_kernel_agrees_with_the_numpy_kernel(model):
+    """The numba kernel (used for big batches when numba is installed) and the numpy
+    kernel agree to 1e-12 of the arm's size, prismatic joints included."""
+    pytest.importorskip("numba")
+    from dbbcal.kinematics import fk as F
+    from dbbcal.kinematics import fk_compiled
+
+    if not fk_compiled.available():
+        pytest.skip("compiled kernel switched off (DBBCAL_NO_NUMBA)")
+    q = random_q(model, 3000, np.random.default_rng(4))
+    ours = F.transforms_kernel(model._segments, model.prismatic, q)
+    compiled = fk_compiled.transforms(np.stack(model._segments), model.prismatic, q,
+                                      F._COS_TABLE, F._SIN_TABLE, F._STEP_HI, F._STEP_LO)
+    size = max(1.0, float(np.abs(ours[:, :3, 3]).max()))
+    assert np.abs(compiled - ours).max() < 1e-12 * size
+    np.testing.assert_array_equal(compiled[:, 3], np.broadcast_to([0, 0, 0, 1], (3000, 4)))

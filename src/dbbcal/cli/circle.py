@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 
 import click
 
 from dbbcal.errors import InputError
+from dbbcal.fileio import json_text
 
 
 @click.group()
@@ -37,8 +37,9 @@ def _parse_centre(text: str | None):
     "--length",
     "length_mm",
     type=float,
-    required=True,
-    help="Nominal (calibrated) bar length in mm; radius = length + deviation.",
+    default=None,
+    help="Nominal (calibrated) bar length in mm; radius = length + deviation. Default: "
+    "the file's '# nominal_length_mm' line.",
 )
 @click.option("--json", "as_json", is_flag=True,
               help="Print the figures as JSON (keys: docs/formats.md).")
@@ -75,7 +76,7 @@ def _parse_centre(text: str | None):
 )
 def evaluate(
     file: str,
-    length_mm: float,
+    length_mm: float | None,
     as_json: bool,
     plot_path: str | None,
     force: bool,
@@ -96,12 +97,19 @@ def evaluate(
     \b
     Examples:
       dbbcal circle evaluate P01.csv --length 150 --json --plot P01.png
+      dbbcal circle evaluate P01.csv          # bar length from '# nominal_length_mm'
       dbbcal circle evaluate P01_ccw.csv --length 150 --reverse P01_cw.csv --plot P01.svg
     """
     from dbbcal.fileio import check_writable
     from dbbcal.metrology.circle_io import read_circle_csv
     from dbbcal.metrology.evaluation import evaluate_circle
 
+    if length_mm is None:
+        head = read_circle_csv(file, range_mm=None)
+        length_mm = head.meta.nominal_length_mm if head.meta is not None else None
+        if length_mm is None:
+            raise InputError(f"{file}: no '# nominal_length_mm' line; give the bar length "
+                             "with --length MM.")
     if not (math.isfinite(length_mm) and length_mm > 0):
         raise InputError(f"--length {length_mm!r}: the bar length must be a positive number of mm.")
     if not (math.isfinite(range_mm) and range_mm > 0):
@@ -137,11 +145,13 @@ def evaluate(
     traces = [(t, r, _label(data))]
     bidir = None
     if other is not None:
+        from dbbcal.metrology.circle_io import check_same_circle
         from dbbcal.metrology.iso230_4 import (
             bidirectional_circular_deviation,
             circular_hysteresis,
         )
 
+        check_same_circle(data, other)
         t2, r2 = other.profile(nominal_length_mm=length_mm, centre_mm=centre_mm)
         if _direction(data) == _direction(other):
             raise InputError(
@@ -161,7 +171,10 @@ def evaluate(
 
         plot_polar_deviation(plot_path, [PolarTrace(*tr) for tr in traces], length_mm, force=force)
     if as_json:
+        from dbbcal.metrology.diagnostics import diagnose
+
         out = result.to_dict()
+        out["diagnostics"] = diagnose(t, r, length_mm, joints_deg=data.joints_deg).to_dict()
         out["source"] = data.source
         out["direction"] = _direction(data)
         out["coverage_deg"] = data.coverage_deg()
@@ -171,11 +184,20 @@ def evaluate(
             out["iso230_4"]["G_b_mm"] = bidir["G_b_mm"]
             out["iso230_4"]["G_b_mzc_mm"] = bidir["G_b_mzc_mm"]
             out["reverse"] = bidir["reverse"].to_dict()
+            out["reverse"]["diagnostics"] = diagnose(t2, r2, length_mm,
+                                                     joints_deg=other.joints_deg).to_dict()
             out["reverse"]["source"] = bidir["reverse_source"]
             out["reverse"]["direction"] = _direction(other)
-        click.echo(json.dumps(out, indent=2))
+        click.echo(json_text(out, indent=2))
         return
+    from dbbcal.metrology.diagnostics import diagnose
+
+    diag = diagnose(t, r, length_mm, joints_deg=data.joints_deg)
     click.echo(_human(result, data.source, data.coverage_deg(), plot_path))
+    h = ", ".join(f"{x.order}: {x.amplitude_mm * 1e3:.2f} um @ {x.phase_deg:.0f} deg"
+                  for x in diag.harmonics[:4] if x.amplitude_mm is not None)
+    click.echo(f"  harmonics (order: amplitude @ phase) {h}; "
+               f"{len(diag.reversals)} joint reversal(s)")
     if bidir is not None:
         click.echo(
             f"  with reverse run {bidir['reverse_source']} ({_direction(other)}):\n"

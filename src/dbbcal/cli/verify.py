@@ -1,14 +1,15 @@
 """``dbbcal verify``: circle tests and interferometer runs after compensation, compared
-with the same measurements before. Computation in :mod:`dbbcal.report.verification`."""
+with the same measurements before. Computation in :mod:`dbbcal.workflow.verification`, the report in
+:mod:`dbbcal.report.verification`."""
 
 from __future__ import annotations
 
-import json
 import sys
 
 import click
 
 from dbbcal.errors import InputError
+from dbbcal.fileio import json_text
 
 
 def progress_wrapper(quiet: bool):
@@ -26,20 +27,8 @@ def progress_wrapper(quiet: bool):
     return wrap
 
 
-def check_out_dir(out_dir: str, force: bool) -> None:
-    """The checks of :func:`dbbcal.fileio.prepare_output_dir` without creating anything:
-    InputError if ``out_dir`` is a file, or a non-empty folder and not ``force``."""
-    from pathlib import Path
-
-    p = Path(out_dir)
-    if p.exists() and (not p.is_dir() or (any(p.iterdir()) and not force)):
-        from dbbcal.fileio import prepare_output_dir
-
-        prepare_output_dir(p, force)  # raises the standard message
-
-
 @click.command("verify")
-@click.argument("after", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.argument("after", nargs=-1, type=click.Path(dir_okay=False))
 @click.option("--before", "before", multiple=True, type=click.Path(dir_okay=False),
               help="The same measurement before calibration (repeatable): circle CSV, "
               "interferometer CSV or campaign TOML. Paired with AFTER by name, else by order.")
@@ -53,12 +42,19 @@ def check_out_dir(out_dir: str, force: bool) -> None:
 @click.option("--force", is_flag=True, help="Write into an existing non-empty --out folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
 @click.option("--quiet", is_flag=True, help="No progress bar; print only errors (and --json).")
+@click.option("--allow-outside-data", is_flag=True,
+              help="Accept campaign data files outside the campaign's folder.")
+@click.option("--iso9283", "iso9283_path", type=click.Path(dir_okay=False), default=None,
+              help="ISO 9283 pose accuracy/repeatability AP, RP and distance accuracy/"
+              "repeatability AD, RD from a repeated-pose CSV (pose, cycle, x_cmd_mm, "
+              "y_cmd_mm, z_cmd_mm, x_mm, y_mm, z_mm).")
 @click.option("--fail-if-worse", is_flag=True,
               help="Exit 1 when the mean roundness error (or an interferometer range) "
               "after is larger than before.")
 def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | None,
            range_mm: float, out_dir: str | None, force: bool, as_json: bool, quiet: bool,
-           fail_if_worse: bool) -> None:
+           fail_if_worse: bool, allow_outside_data: bool,
+           iso9283_path: str | None = None) -> None:
     """Verify a calibration from measurements taken after compensation.
 
     AFTER is one or more circle CSVs (DBB tests: angle_deg, deviation_mm; or positions
@@ -72,30 +68,52 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
       dbbcal verify after/campaign.toml --before before/campaign.toml --out verify-report
       dbbcal verify P01_after.csv --before P01.csv --length 150
       dbbcal verify x_after.csv --before x_before.csv --json
+      dbbcal verify --iso9283 tracker_poses.csv --json
     """
-    from dbbcal.report.verification import (
-        _finite_positive,
-        evaluate_verification,
-        load_inputs,
-        write_verification_report,
-    )
+    if iso9283_path is not None and not after:
+        if before:
+            raise InputError("--before goes with AFTER measurements; --iso9283 alone needs "
+                             "no before file")
+        _print_iso9283(iso9283_path, as_json, quiet)
+        return
+    if not after:
+        raise InputError("give the measurements after compensation (circle CSVs, "
+                         "interferometer CSVs or campaign TOMLs) or --iso9283 FILE")
+    from dbbcal.report.verification import write_verification_report
+    from dbbcal.workflow.verification import evaluate_verification, finite_positive, load_inputs
 
-    _finite_positive(length_mm, "--length")
-    _finite_positive(range_mm, "--range")
+    finite_positive(length_mm, "--length")
+    finite_positive(range_mm, "--range")
+    run = None
     if out_dir is not None:
-        check_out_dir(out_dir, force)  # refuse before the work, not after it
-    a_in = load_inputs(list(after), length_mm, range_mm)
-    b_in = load_inputs(list(before), length_mm, range_mm) if before else None
+        from dbbcal.run_folder import open_run_folder
+
+        run = open_run_folder(out_dir, force, "verify")  # refuse before the work
+    a_in = load_inputs(list(after), length_mm, range_mm, allow_outside_data)
+    b_in = load_inputs(list(before), length_mm, range_mm, allow_outside_data) if before else None
+    if b_in is not None and ((a_in.circles and not b_in.circles)
+                             or (a_in.lines and not b_in.lines)):
+        raise InputError("--before: " + ("no circle tests" if a_in.circles and not b_in.circles
+                                         else "no interferometer runs")
+                         + " to compare the AFTER measurements with; give the same kind of "
+                         "measurement before and after")
     wrap = progress_wrapper(quiet or as_json)
     results = evaluate_verification(a_in, b_in, progress=wrap)
+    if iso9283_path is not None:
+        from dbbcal.metrology.iso9283 import iso9283, read_iso9283_csv
+
+        results["iso9283"] = iso9283(read_iso9283_csv(iso9283_path))
     if out_dir is not None:
-        write_verification_report(out_dir, results, a_in, b_in, force=force, progress=wrap)
+        write_verification_report(run.path, results, a_in, b_in, force=True, progress=wrap)
+        run.commit()
     for w in results["warnings"]:
         click.echo(f"dbbcal: warning: {w}", err=True)
     if as_json:
-        click.echo(json.dumps(results, indent=2))
+        click.echo(json_text(results, indent=2))
     elif not quiet:
         click.echo(_human(results, out_dir))
+        if "iso9283" in results:
+            click.echo(_human_iso9283(results["iso9283"]))
     if fail_if_worse:
         worse = _worse(results)
         if worse:
@@ -104,6 +122,26 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
             raise ComputationError("verification: worse after than before: " + "; ".join(worse))
     if not results["circles"] and not results["interferometer"]:
         raise InputError("nothing to verify: no circle tests or interferometer runs in the inputs")
+
+
+def _print_iso9283(path: str, as_json: bool, quiet: bool) -> None:
+    from dbbcal.metrology.iso9283 import iso9283, read_iso9283_csv
+
+    res = iso9283(read_iso9283_csv(path))
+    if as_json:
+        click.echo(json_text({"iso9283": res}, indent=2))
+    elif not quiet:
+        click.echo(_human_iso9283(res))
+
+
+def _human_iso9283(res: dict) -> str:
+    lines = [f"ISO 9283 {'pose':<10}{'AP um':>10}{'RP um':>10}{'cycles':>8}"]
+    lines += [f"{'':9}{p['pose']:<10}{1e3 * p['AP_mm']:10.2f}{1e3 * p['RP_mm']:10.2f}"
+              f"{p['cycles']:8d}" for p in res["poses"]]
+    lines.append(f"{'':9}{'distance':<14}{'AD um':>10}{'RD um':>10}")
+    lines += [f"{'':9}{d['from'] + '-' + d['to']:<14}{1e3 * d['AD_mm']:10.2f}"
+              f"{1e3 * d['RD_mm']:10.2f}" for d in res["distances"]]
+    return "\n".join(lines)
 
 
 def _worse(results: dict) -> list[str]:
@@ -120,6 +158,8 @@ def _worse(results: dict) -> list[str]:
 
 
 def _human(results: dict, out_dir: str | None) -> str:
+    from dbbcal.report.verification import format_pct, improvement_pct
+
     lines = []
     circles = results["circles"]
     if circles:
@@ -129,8 +169,9 @@ def _human(results: dict, out_dir: str | None) -> str:
         for c in circles:
             row = f"{c['name']:<12}{1e3 * c['re_after_mm']:12.2f}{1e3 * c['G_after_mm']:12.2f}"
             if has_b:
-                ch = 100 * (c["re_after_mm"] - c["re_before_mm"]) / c["re_before_mm"]
-                row += f"{1e3 * c['re_before_mm']:14.2f}{ch:+8.1f}%"
+                ch = improvement_pct(c["re_before_mm"], c["re_after_mm"])
+                row += f"{1e3 * c['re_before_mm']:14.2f}" + (
+                    "     n/a" if ch is None else f"{-ch:+8.1f}%")
             lines.append(row)
         s = results["summary"]
         lines.append(f"mean RE after {1e3 * s['re_mean_after_mm']:.2f} um "
@@ -138,7 +179,7 @@ def _human(results: dict, out_dir: str | None) -> str:
         if "re_mean_before_mm" in s:
             lines.append(f"mean RE before {1e3 * s['re_mean_before_mm']:.2f} um "
                          f"(std {1e3 * s['re_std_before_mm']:.2f} um): improvement "
-                         f"{s['improvement_pct']:.1f} %")
+                         f"{format_pct(s['improvement_pct'])}")
     for name, e in results["interferometer"].items():
         row = (f"interferometer {name}: range {1e3 * e['range_after_mm']:.2f} um, "
                f"std {1e3 * e['std_after_mm']:.2f} um after")

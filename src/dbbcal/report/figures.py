@@ -11,7 +11,7 @@ Figures:
 * :func:`identifiability_figure`: singular-value spectrum with the rank tolerance, and
   which parameters are identifiable;
 * :func:`parameter_figure`: identified minus nominal with +-2 std error bars, lengths in
-  um and angles in arcsec; :func:`parameter_rows` gives the same data as a table;
+  µm and angles in arcsec; :func:`parameter_rows` gives the same data as a table;
 * :func:`convergence_figure`: ||S|| (or the residual RMS) per iteration, log scale, one
   or several runs;
 * :func:`polar_before_after`: one circle's radial deviation before/after (drawn by the
@@ -26,7 +26,6 @@ Figures:
 
 from __future__ import annotations
 
-import io
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -34,7 +33,25 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.report.line_figures import interferometer_figure, iso230_2_rows
+from dbbcal.report.style import (
+    _ARCSEC_PER_RAD,
+    AFTER_COLOUR,
+    BEFORE_COLOUR,
+    STYLE,
+    _new_figure,
+    _vector,
+    canvas_png_bytes,
+    figure_png_bytes,
+    save_figure,
+    styled,
+)
+
 __all__ = [
+    "AFTER_COLOUR",
+    "BEFORE_COLOUR",
+    "STYLE",
+    "canvas_png_bytes",
     "convergence_figure",
     "figure_png_bytes",
     "identifiability_figure",
@@ -48,53 +65,11 @@ __all__ = [
     "residual_histogram",
     "roundness_map",
     "save_figure",
+    "styled",
 ]
 
-BEFORE_COLOUR = "#c0392b"
-AFTER_COLOUR = "#1f77b4"
-_ARCSEC_PER_RAD = 180.0 / math.pi * 3600.0
-
-
-def _new_figure(width_in: float, height_in: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width_in, height_in), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _vector(values, name: str, n: int | None = None) -> np.ndarray:
-    arr = np.asarray(values, dtype=float).reshape(-1)
-    if n is not None and arr.size != n:
-        raise ValueError(f"{name}: expected {n} values, got {arr.size}")
-    return arr
-
-
-def figure_png_bytes(fig, dpi: int = 110) -> bytes:
-    """The figure as PNG bytes."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    return buf.getvalue()
-
-
-def save_figure(fig, path: str | os.PathLike, force: bool = False, dpi: int = 110) -> Path:
-    """Write ``fig`` atomically as PNG or SVG (by suffix); refuses an existing file
-    unless ``force``."""
-    from dbbcal.errors import InputError
-    from dbbcal.fileio import atomic_write_bytes, check_writable
-
-    p = Path(path)
-    fmt = {".png": "png", ".svg": "svg"}.get(p.suffix.lower())
-    if fmt is None:
-        raise InputError(f"{p}: a figure is written as .png or .svg; change the suffix")
-    check_writable(p, force)
-    buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=dpi)
-    return atomic_write_bytes(p, buf.getvalue(), force=force)
-
-
 # ---------------------------------------------------------------------- identifiability
+@styled
 def identifiability_figure(
     param_names: Sequence[str],
     identifiable: Sequence[bool],
@@ -121,7 +96,7 @@ def identifiability_figure(
     if ok.size != len(names):
         raise ValueError(f"identifiable: expected {len(names)} flags, got {ok.size}")
     with_sv = singular_values is not None and len(singular_values) > 0
-    fig = _new_figure(11.0 if with_sv else 7.0, max(3.2, 0.22 * len(names) + 1.0))
+    fig = _new_figure(9.5 if with_sv else 7.0, max(3.2, 0.22 * len(names) + 1.0))
     axes = fig.subplots(1, 2, width_ratios=[1.3, 1.0]) if with_sv else [fig.subplots()]
     if with_sv:
         ax = axes[0]
@@ -140,7 +115,7 @@ def identifiability_figure(
         ax.set_ylabel("singular value (scaled Jacobian)")
         ax.set_title("Singular values")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize="small")
+        ax.legend(fontsize=8)
     ax = axes[-1]
     y = np.arange(len(names))[::-1]
     colours = [AFTER_COLOUR if o else BEFORE_COLOUR for o in ok]
@@ -167,7 +142,7 @@ def parameter_rows(
     is_length: Sequence[bool],
 ) -> tuple[list[str], list[list]]:
     """Headers and rows of the parameter table: lengths in mm, angles in degrees;
-    the change and its standard error in um or arcsec.
+    the change and its standard error in µm or arcsec.
 
     ``std`` may hold ``None`` or NaN where no standard error exists (parameter held).
     """
@@ -184,7 +159,7 @@ def parameter_rows(
     rows = []
     for i, name in enumerate(names):
         if is_len[i]:
-            unit, scale, cunit = "mm", 1.0, "um"
+            unit, scale, cunit = "mm", 1.0, "µm"
             nv, iv = nom[i], ide[i]
             k = 1e3
         else:
@@ -198,6 +173,7 @@ def parameter_rows(
     return headers, rows
 
 
+@styled
 def parameter_figure(
     param_names: Sequence[str],
     nominal: Sequence[float],
@@ -207,7 +183,7 @@ def parameter_figure(
     is_length: Sequence[bool],
     title: str = "Identified parameter changes (identified - nominal), +-2 std",
 ):
-    """Bars of identified minus nominal with +-2 std error bars: lengths (um) and angles
+    """Bars of identified minus nominal with +-2 std error bars: lengths (µm) and angles
     (arcsec) in two panels; unidentifiable parameters are drawn hollow at their (zero)
     change."""
     names = list(param_names)
@@ -216,10 +192,10 @@ def parameter_figure(
     sd = np.array([np.nan if s is None else float(s) for s in std], dtype=float)
     ok = np.asarray(identifiable, dtype=bool).reshape(-1)
     is_len = np.asarray(is_length, dtype=bool).reshape(-1)
-    groups = [(is_len, 1e3, "length change (um)"),
+    groups = [(is_len, 1e3, "length change (µm)"),
               (~is_len, _ARCSEC_PER_RAD, "angle change (arcsec)")]
     groups = [g for g in groups if g[0].any()]
-    fig = _new_figure(11.0, 3.3 * len(groups))
+    fig = _new_figure(9.5, 3.3 * len(groups))
     axes = np.atleast_1d(fig.subplots(len(groups), 1, squeeze=False)[:, 0])
     for ax, (mask, k, label) in zip(axes, groups, strict=True):
         idx = np.flatnonzero(mask)
@@ -236,12 +212,13 @@ def parameter_figure(
         ax.set_xticks(x, [names[i] for i in idx], rotation=60, fontsize=8)
         ax.set_ylabel(label)
         ax.grid(True, axis="y", alpha=0.3)
-        ax.legend(fontsize="small")
+        ax.legend(fontsize=8)
     fig.suptitle(title)
     return fig
 
 
 # ---------------------------------------------------------------------- convergence
+@styled
 def convergence_figure(
     runs: Sequence[float] | Mapping[str, Sequence[float]],
     accepted: Sequence[bool] | Mapping[str, Sequence[bool]] | None = None,
@@ -290,7 +267,7 @@ def convergence_figure(
     ax.grid(True, which="both", alpha=0.3)
     ax.xaxis.get_major_locator().set_params(integer=True)
     if any(series) or reference:
-        ax.legend(fontsize="small")
+        ax.legend(fontsize=8)
     return fig
 
 
@@ -338,10 +315,20 @@ def _map_panel(ax, xy: np.ndarray, values_um: np.ndarray, norm, cmap, names, tit
                                 norm=norm, alpha=0.85, extend="both")
     pts = ax.scatter(xy[:, 0], xy[:, 1], c=values_um, cmap=cmap, norm=norm, s=70,
                      edgecolors="black", linewidths=0.6, zorder=3)
+    # the value above each centre, its name below: labels of neighbouring rows then
+    # share the gap between the rows instead of overlapping
+    box = {"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.7}
     for (x, y), v, nm in zip(xy, values_um, names, strict=True):
-        ax.annotate(f"{nm}\n{v:.0f}" if nm else f"{v:.0f}", (x, y), textcoords="offset points",
-                    xytext=(0, 7), ha="center", fontsize=6.5, zorder=4)
-    ax.set_aspect("equal", adjustable="datalim")
+        ax.annotate(f"{v:.0f}", (x, y), textcoords="offset points", xytext=(0, 6),
+                    ha="center", va="bottom", fontsize=8, zorder=4, bbox=box)
+        if nm:
+            ax.annotate(nm, (x, y), textcoords="offset points", xytext=(0, -6), ha="center",
+                        va="top", fontsize=8, color="0.2", zorder=4, bbox=box)
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = np.maximum(0.12 * (hi - lo).max(), 30.0)
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_title(title)
@@ -388,15 +375,17 @@ def merge_by_centre(centres_mm, names: Sequence[str], *values):
     return (out_c, out_n, *means)
 
 
+@styled
 def roundness_map(
     centres_mm: Sequence[Sequence[float]],
     re_before_mm: Sequence[float],
     re_after_mm: Sequence[float] | None = None,
     names: Sequence[str] | None = None,
-    title: str = "Roundness error over the working plane (um)",
+    title: str = "Roundness error over the working plane (µm)",
+    quantity: str = "roundness error RE",
 ):
     """Roundness error at each circle centre over the working plane: before and after
-    side by side on one colour scale (um), as the paper's Fig. 8.
+    side by side on one colour scale (µm), as the paper's Fig. 8.
 
     ``centres_mm`` is (N, 2) or (N, 3) (x, y used); ``re_*_mm`` are (N,) in mm.
     """
@@ -414,57 +403,65 @@ def roundness_map(
     norm = Normalize(lo, hi if hi > lo else lo + 1.0)
     cmap = "viridis"
     panels = [("before", before)] + ([] if after is None else [("after", after)])
-    fig = _new_figure(6.0 * len(panels) + 1.0, 5.2)
-    axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
+    span = np.ptp(c[:, :2], axis=0) + 60.0
+    wide = span[0] > 1.5 * span[1]  # a wide field: panels one above the other
+    if wide:
+        fig = _new_figure(9.0, len(panels) * (7.2 * span[1] / span[0] + 1.0) + 0.5)
+        axes = np.atleast_1d(fig.subplots(len(panels), 1, squeeze=False)[:, 0])
+    else:
+        fig = _new_figure(min(9.5, 4.4 * len(panels) + 1.0), 4.6)
+        axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
     for ax, (label, vals) in zip(axes, panels, strict=True):
-        _map_panel(ax, c[:, :2], vals, norm, cmap, labels, f"{label}: mean {vals.mean():.1f} um")
+        _map_panel(ax, c[:, :2], vals, norm, cmap, labels, f"{label}: mean {vals.mean():.1f} µm")
     from matplotlib.cm import ScalarMappable
 
     # the colour bar shows the shared scale of both panels, not one panel's contours
     fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=list(axes),
-                 label="roundness error RE (um)", shrink=0.85)
+                 label=f"{quantity} (µm)", shrink=0.85)
     fig.suptitle(title)
     return fig
 
 
+@styled
 def plane_bars(
     names: Sequence[str],
     re_before_mm: Sequence[float],
     re_after_mm: Sequence[float] | None = None,
     title: str = "Roundness error per plane",
 ):
-    """Per-plane roundness error before/after (um) with the means as dashed lines, as
+    """Per-plane roundness error before/after (µm) with the means as dashed lines, as
     the paper's Fig. 9."""
     labels = list(names)
     n = len(labels)
     before = _vector(re_before_mm, "re_before_mm", n) * 1e3
     after = None if re_after_mm is None else _vector(re_after_mm, "re_after_mm", n) * 1e3
-    fig = _new_figure(max(7.0, 0.32 * n + 2.5), 4.3)
+    fig = _new_figure(min(9.5, max(7.0, 0.22 * n + 2.5)), 4.3)
     ax = fig.subplots()
     x = np.arange(n)
     w = 0.4 if after is not None else 0.7
     ax.bar(x - (w / 2 if after is not None else 0), before, w, color=BEFORE_COLOUR,
-           label=f"before (mean {before.mean():.1f} um)")
+           label=f"before (mean {before.mean():.1f} µm)")
     ax.axhline(before.mean(), color=BEFORE_COLOUR, ls="--", lw=1)
     if after is not None:
         ax.bar(x + w / 2, after, w, color=AFTER_COLOUR,
-               label=f"after (mean {after.mean():.1f} um)")
+               label=f"after (mean {after.mean():.1f} µm)")
         ax.axhline(after.mean(), color=AFTER_COLOUR, ls="--", lw=1)
     ax.set_xticks(x, labels, rotation=60 if n > 10 else 0, fontsize=8)
-    ax.set_ylabel("roundness error RE (um)")
+    ax.set_ylabel("roundness error RE (µm)")
     ax.set_title(title)
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize="small")
+    ax.legend(fontsize=8)
     return fig
 
 
+@styled
 def residual_histogram(
     residual_before_mm: Sequence[float],
     residual_after_mm: Sequence[float] | None = None,
     title: str = "Residuals of the observation model",
     bins: int = 60,
 ):
-    """Histograms of the residuals (measured minus model, um) before and after, with
+    """Histograms of the residuals (measured minus model, µm) before and after, with
     their RMS in the legend."""
     b = _vector(residual_before_mm, "residual_before_mm") * 1e3
     a = None if residual_after_mm is None else _vector(residual_after_mm,
@@ -479,113 +476,14 @@ def residual_histogram(
     fig = _new_figure(7.5, 4.3)
     ax = fig.subplots()
     rms_b = float(np.sqrt(np.mean(b**2)))
-    ax.hist(b, bins=edges, color=BEFORE_COLOUR, alpha=0.55, label=f"before, RMS {rms_b:.3g} um")
+    ax.hist(b, bins=edges, color=BEFORE_COLOUR, alpha=0.55, label=f"before, RMS {rms_b:.3g} µm")
     if a is not None and a.size:
         rms_a = float(np.sqrt(np.mean(a**2)))
         ax.hist(a, bins=edges, color=AFTER_COLOUR, alpha=0.55,
-                label=f"after, RMS {rms_a:.3g} um")
-    ax.set_xlabel("residual (um)")
+                label=f"after, RMS {rms_a:.3g} µm")
+    ax.set_xlabel("residual (µm)")
     ax.set_ylabel("count")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize="small")
+    ax.legend(fontsize=8)
     return fig
-
-
-# ---------------------------------------------------------------------- interferometer
-def _per_target(target: np.ndarray, dev: np.ndarray, direction: np.ndarray):
-    key = np.round(target / 1e-6).astype(np.int64)
-    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
-    t = target[first]
-    out = {}
-    for d in (1, -1):
-        mean = np.full(t.size, np.nan)
-        sd = np.full(t.size, np.nan)
-        for j in range(t.size):
-            sel = (inv == j) & (direction == d)
-            if sel.any():
-                mean[j] = dev[sel].mean()
-                sd[j] = dev[sel].std(ddof=1) if sel.sum() > 1 else 0.0
-        out[d] = (mean, sd)
-    return t, out
-
-
-def interferometer_figure(
-    target_mm: Sequence[float],
-    deviation_before_mm: Sequence[float],
-    direction: Sequence[int] | None = None,
-    deviation_after_mm: Sequence[float] | None = None,
-    axis_name: str = "X",
-    target_after_mm: Sequence[float] | None = None,
-    direction_after: Sequence[int] | None = None,
-):
-    """Positional deviation (measured - target, um) along one axis: every reading as a
-    dot, the mean per target and direction as a line with a +-2 s band; before and
-    after (optional) in two colours.
-
-    ``target_mm``, ``deviation_*_mm`` and ``direction`` (+1 up, -1 down; default all +1)
-    are (M,) arrays; the after data may have its own targets/directions.
-    """
-    fig = _new_figure(8.0, 4.6)
-    ax = fig.subplots()
-    sets = [("before", target_mm, deviation_before_mm, direction, BEFORE_COLOUR)]
-    if deviation_after_mm is not None:
-        sets.append(("after", target_after_mm if target_after_mm is not None else target_mm,
-                     deviation_after_mm,
-                     direction_after if direction_after is not None else direction,
-                     AFTER_COLOUR))
-    for label, tgt, dev, dirn, colour in sets:
-        t = _vector(tgt, f"{label} target_mm")
-        x = _vector(dev, f"{label} deviation_mm", t.size) * 1e3
-        d = (np.ones(t.size, dtype=int) if dirn is None
-             else np.asarray(dirn, dtype=int).reshape(-1))
-        if d.size != t.size:
-            raise ValueError(f"{label} direction: expected {t.size} values, got {d.size}")
-        ax.plot(t, x, ".", color=colour, alpha=0.35, ms=4)
-        tt, stats = _per_target(t, x, d)
-        for dv, ls, word in ((1, "-", "up"), (-1, "--", "down")):
-            mean, sd = stats[dv]
-            if np.isfinite(mean).any():
-                ax.plot(tt, mean, ls, color=colour, marker="o", ms=3,
-                        label=f"{label}, {word}: range {np.nanmax(mean) - np.nanmin(mean):.1f}"
-                        " um (means)")
-                ax.fill_between(tt, mean - 2 * sd, mean + 2 * sd, color=colour, alpha=0.12)
-    ax.axhline(0, color="0.2", lw=0.8)
-    ax.set_xlabel(f"target position along {axis_name} (mm)")
-    ax.set_ylabel("positional deviation (um)")
-    ax.set_title(f"Laser interferometer, {axis_name} axis")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize="small")
-    return fig
-
-
-_ISO_ROWS = (
-    ("A_mm", "A, accuracy"),
-    ("A_up_mm", "A up"),
-    ("A_down_mm", "A down"),
-    ("E_mm", "E, systematic positioning error"),
-    ("M_mm", "M, mean positioning error"),
-    ("R_mm", "R, repeatability"),
-    ("R_up_mm", "R up"),
-    ("R_down_mm", "R down"),
-    ("B_mm", "B, reversal error (max |B_j|)"),
-    ("B_mean_mm", "mean reversal error"),
-)
-
-
-def iso230_2_rows(results: Mapping[str, object]) -> tuple[list[str], list[list]]:
-    """Headers and rows of the ISO 230-2 table, in um, one column per result.
-
-    ``results`` maps a column label (e.g. ``"X before"``) to an
-    :class:`dbbcal.metrology.interferometer.Iso230_2Result` or its ``to_dict()``.
-    """
-    cols = {}
-    for label, res in results.items():
-        cols[label] = res if isinstance(res, Mapping) else res.to_dict()
-    headers = ["figure (um)", *cols]
-    rows = []
-    for key, text in _ISO_ROWS:
-        rows.append([text] + [f"{1e3 * float(c[key]):.2f}" if key in c else ""
-                              for c in cols.values()])
-    rows.append(["runs per direction"] + [str(c.get("runs", "")) for c in cols.values()])
-    return headers, rows

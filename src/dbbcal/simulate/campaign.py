@@ -7,7 +7,8 @@ one circle CSV per plane and direction (``angle_deg, deviation_mm, time_s, q1..q
 degrees, as a controller logs its joints) and the interferometer lines' CSVs, so a
 simulated campaign goes down the same path (``dbbcal calibrate``) as a real one. The
 truth is written beside it (``true_robot.toml``, ``truth.json``) for checking, and says
-so.
+so; ``truth.json`` also keeps the whole cell (effects, instrument, seed, the actual
+centre balls), so ``dbbcal simulate measure --robot-from`` can measure on it again.
 
 :func:`check_reachable` checks every circle of a grid before anything is measured and
 names the circle that cannot be reached and why.
@@ -15,7 +16,6 @@ names the circle that cannot be reached and why.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Callable
 from dataclasses import replace
@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.errors import InputError, UnreachableError
+from dbbcal.fileio import json_text
 from dbbcal.simulate.experiment import ExperimentConfig, build_campaign
 
 __all__ = ["check_reachable", "write_virtual_campaign"]
@@ -51,6 +52,7 @@ def write_virtual_campaign(
     samples: int = 360,
     force: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
+    raw=None,
 ) -> Path:
     """Measure the grid of ``config`` on the virtual cell and write a campaign folder.
 
@@ -65,6 +67,12 @@ def write_virtual_campaign(
         keeps every sample).
     progress:
         ``progress(label, done, total)`` after each plane.
+    raw:
+        A :class:`~dbbcal.simulate.raw_record.RawClock` to also write the raw records
+        of every circle (``raw/NAME.ballbar.csv``: the bar's whole 1 kHz time series;
+        ``raw/NAME.joints.csv``: the controller's joint log on its own clock and rate);
+        the circles are then measured with the ball-bar feed-in/feed-out moves, and the
+        merged CSVs hold the same readings.
 
     Returns
     -------
@@ -75,6 +83,7 @@ def write_virtual_campaign(
     from dbbcal.calibration.campaign import LineTest, write_campaign
     from dbbcal.fileio import atomic_write_text, prepare_output_dir
     from dbbcal.metrology.ballbar import DbbInstrument
+    from dbbcal.simulate.closed_loop import cell_record
     from dbbcal.simulate.effects import default_effects
     from dbbcal.simulate.geometric import draw_geometric_errors
     from dbbcal.simulate.instruments import (
@@ -85,6 +94,7 @@ def write_virtual_campaign(
         place_centre_ball,
     )
     from dbbcal.simulate.motion import CircleMotion
+    from dbbcal.simulate.raw_record import measure_circle_raw
     from dbbcal.simulate.robot import VirtualRobot
 
     cfg = replace(config) if config is not None else ExperimentConfig()
@@ -104,18 +114,23 @@ def write_virtual_campaign(
     inst = cfg.instrument or DbbInstrument()
     runs = []
     balls = {}
+    records = {}
     total = centres.shape[0] + (1 if cfg.interferometer else 0)
     for k, (c, nm) in enumerate(zip(centres, names, strict=True)):
         qt = joint_commands(nominal, c[None], cfg.tool_rpy_deg, knots[k].q[0],
                             what=f"centre of {nm}")[0]
         ball = place_centre_ball(robot, qt, cfg.setup_sigma_mm, rng_setup)
         balls[nm] = ball
-        by_dir = {d: measure_circle(robot, knots[k],
-                                    CircleMotion(tuple(c), L, d, cfg.feed_mm_s,
-                                                 tool_rpy_deg=tuple(cfg.tool_rpy_deg)),
-                                    ball, inst, rng_noise, name=f"{nm}-{d}",
-                                    log_joints=cfg.log_joints)
-                  for d in ("ccw", "cw")}
+        by_dir = {}
+        for d in ("ccw", "cw"):
+            mo = CircleMotion(tuple(c), L, d, cfg.feed_mm_s, tool_rpy_deg=tuple(cfg.tool_rpy_deg))
+            if raw is None:
+                by_dir[d] = measure_circle(robot, knots[k], mo, ball, inst, rng_noise,
+                                           name=f"{nm}-{d}", log_joints=cfg.log_joints)
+            else:
+                by_dir[d], records[f"{nm}-{d}"] = measure_circle_raw(
+                    robot, knots[k], mo, ball, raw, inst, rng_noise, name=f"{nm}-{d}",
+                    log_joints=cfg.log_joints)
         runs.append((nm, c, by_dir))
         if progress is not None:
             progress(nm, k + 1, total)
@@ -139,6 +154,15 @@ def write_virtual_campaign(
             progress("interferometer", total, total)
     campaign = replace(campaign, lines=lines)
     toml = write_campaign(out / "campaign.toml", campaign, force=True)
+    if records:
+        from dbbcal.metrology.timeseries_io import write_ballbar_series, write_joint_log
+
+        (out / "raw").mkdir(exist_ok=True)
+        for nm, rec in records.items():
+            write_ballbar_series(out / "raw" / f"{nm}.ballbar.csv", rec.bar_time_s,
+                                 rec.deviation_mm, rec.meta, force=True)
+            write_joint_log(out / "raw" / f"{nm}.joints.csv", rec.log_time_s,
+                            rec.log_joints_deg, force=True)
     robot.true.to_toml(out / "true_robot.toml", force=True)
     truth = {
         "note": "The truth of this virtual campaign, for checking a calibration; a real "
@@ -149,6 +173,16 @@ def write_virtual_campaign(
         "centre_ball_true_mm": {k: [float(x) for x in v] for k, v in balls.items()},
         "feed_mm_s": float(cfg.feed_mm_s),
         "samples_per_circle": int(samples),
+        "log_joints": cfg.log_joints,
+        "cell": cell_record(effects, inst, setup_sigma_mm=cfg.setup_sigma_mm,
+                            feed_mm_s=cfg.feed_mm_s, log_joints=cfg.log_joints,
+                            tool_rpy_deg=cfg.tool_rpy_deg, reading_noise=cfg.reading_noise),
     }
-    atomic_write_text(out / "truth.json", json.dumps(truth, indent=2) + "\n", force=True)
+    if raw is not None:
+        truth["raw_records"] = {
+            "clock": "t_ballbar = offset_s + (1 + drift_ppm * 1e-6) * t_log",
+            "offset_s": raw.offset_s, "drift_ppm": raw.drift_ppm,
+            "log_rate_hz": raw.log_rate_hz, "ballbar_rate_hz": 1000.0,
+            "feed_in_mm": raw.feed_in_mm, "dwell_s": raw.dwell_s}
+    atomic_write_text(out / "truth.json", json_text(truth, indent=2) + "\n", force=True)
     return toml

@@ -7,12 +7,13 @@ Every file is written atomically into a folder prepared by the caller.
 
 from __future__ import annotations
 
-import json
+import html
 import os
 from pathlib import Path
 
 import numpy as np
 
+from dbbcal.fileio import json_text
 from dbbcal.simulate.experiment import ExperimentResult
 
 __all__ = ["PAPER_TABLE5", "PAPER_TABLE6", "experiment_figures", "write_experiment_outputs"]
@@ -85,11 +86,15 @@ def write_experiment_outputs(result: ExperimentResult, out_dir: str | os.PathLik
     from dbbcal.report.html import Report
 
     out = Path(out_dir)
+    from dbbcal.simulate.draws import seed_among_draws
+
     payload = result.to_json_dict()
+    where = seed_among_draws(result.config.seed, result.summary["improvement_pct"])
+    payload["seed_among_draws"] = where
     if extra_json:
         payload.update(extra_json)
     paths = {"results": atomic_write_text(out / "results.json",
-                                          json.dumps(payload, indent=2) + "\n", force=True)}
+                                          json_text(payload, indent=2) + "\n", force=True)}
     figs = experiment_figures(result, out)
     paths.update(figs)
     from dbbcal.metrology.interferometer import write_positioning_csv
@@ -113,6 +118,8 @@ def write_experiment_outputs(result: ExperimentResult, out_dir: str | os.PathLik
         caption="RE = max - min of the DBB readings (the paper's definition), per plane the "
                 "mean of its CCW and CW runs; std with ddof = 1.")
     rep.add_paragraph(f"{s['planes_improved']} of {s['planes']} planes improved.")
+    rep.add_html("<p class='warning'>" + html.escape(where["text"][0].upper()
+                                                     + where["text"][1:]) + ".</p>")
     rep.add_figure(figs["roundness_map"], caption="Fig. 8: roundness error over the working "
                                                   "plane, before and after.")
     rep.add_figure(figs["plane_bars"], caption="Fig. 9: roundness error per plane.")

@@ -1,0 +1,103 @@
+"""Everything the calibration report shows, computed in one call: the per-circle and
+per-set-up outcomes, the headline, the parameter table, the convergence series, the
+interferometer figures, the workspace change and the plausibility warnings. The report
+(:func:`dbbcal.report.calibration_report.write_calibration_report`) renders a
+:class:`CalibrationOutcomes` and computes nothing."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dbbcal.workflow.outcomes import (
+    CircleOutcome,
+    HeldOutPrediction,
+    LineFigures,
+    SetupOutcome,
+)
+from dbbcal.workflow.workspace import WorkspaceChange
+
+__all__ = ["CalibrationOutcomes", "calibration_outcomes"]
+
+
+@dataclass
+class CalibrationOutcomes:
+    """What a calibration means for its campaign (mm, rad).
+
+    Attributes
+    ----------
+    circles, setups:
+        :class:`~dbbcal.workflow.outcomes.CircleOutcome` per circle and
+        :class:`~dbbcal.workflow.outcomes.SetupOutcome` per set-up (CCW + CW).
+    headline:
+        :func:`~dbbcal.workflow.headline.headline` of them.
+    residual_before_mm, residual_after_mm:
+        (m,) all residuals, unweighted, in-sample.
+    params:
+        :func:`~dbbcal.workflow.outcomes.param_table` of the result.
+    convergence:
+        (||S|| series, accepted flags), :func:`~dbbcal.workflow.outcomes.convergence_series`.
+    lines:
+        :class:`~dbbcal.workflow.outcomes.LineFigures` per interferometer line.
+    workspace:
+        :class:`~dbbcal.workflow.workspace.WorkspaceChange` or None (``workspace_note``
+        says why).
+    warnings:
+        :func:`~dbbcal.workflow.plausibility.plausibility_warnings` of the result.
+    """
+
+    circles: list[CircleOutcome]
+    setups: list[SetupOutcome]
+    headline: dict
+    residual_before_mm: np.ndarray
+    residual_after_mm: np.ndarray
+    params: dict
+    convergence: tuple[list[float], list[bool]]
+    lines: list[LineFigures] = field(default_factory=list)
+    workspace: WorkspaceChange | None = None
+    workspace_note: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+
+def calibration_outcomes(result, campaign, *,
+                         held_out: Mapping[str, HeldOutPrediction] | None = None,
+                         workspace: bool = True) -> CalibrationOutcomes:
+    """The :class:`CalibrationOutcomes` of ``result`` (a
+    :class:`~dbbcal.calibration.identify.CalibrationResult`) on ``campaign``.
+
+    ``held_out``: ``{circle name: HeldOutPrediction}`` of a cross-validation (default the
+    result's ``held_out`` attribute, if any); ``workspace``: compute the workspace map.
+    """
+    from dbbcal.errors import DbbcalError
+    from dbbcal.workflow.headline import headline
+    from dbbcal.workflow.outcomes import (
+        circle_outcomes,
+        convergence_series,
+        group_setups,
+        held_out_predictions,
+        identified_setup,
+        line_figures,
+        param_table,
+    )
+    from dbbcal.workflow.plausibility import plausibility_warnings
+    from dbbcal.workflow.workspace import workspace_change
+
+    nuis, bar_offset_mm = identified_setup(result)
+    held = dict(held_out) if held_out is not None else held_out_predictions(result)
+    circles, r_before, r_after = circle_outcomes(campaign, result.calibrated, nuis,
+                                                 bar_offset_mm, held_out=held)
+    setups = group_setups(campaign, circles)
+    ws, note = None, ""
+    if workspace and circles:
+        try:
+            ws = workspace_change(campaign, result.calibrated)
+            if ws is None:
+                note = "the circles do not share one plane"
+        except DbbcalError as exc:  # an aid only: an IK grid failure must not stop it
+            note = str(exc)
+    return CalibrationOutcomes(circles, setups, headline(circles, setups), r_before, r_after,
+                               param_table(result), convergence_series(result),
+                               line_figures(campaign), ws, note,
+                               plausibility_warnings(result, campaign))
