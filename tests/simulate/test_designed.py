@@ -48,7 +48,8 @@ def test_geometric_only_calibration_recovers_the_robot(small_plan):
         # the readings are the true distance: the data arc is the planned arc less ramps
         assert c.data.deviation_mm.size >= 8
         assert np.abs(c.data.deviation_mm).max() < 1.0
-    cal = calibrate_campaign(camp)
+    # the rank rule (no cross-validation: this plan has only a few set-ups to hold out)
+    cal = calibrate_campaign(camp, rule="columns")
     assert cal.identifiability.rank == 18
     # the readings are exact (no effects, noise, quantisation or set-up error); the LM
     # stops on its step tolerance some 1e-5 mm short of zero (measured 1.4e-5 to 3e-5 mm

@@ -20,7 +20,8 @@ true geometry and the static effects: transmission error, backlash, compliance):
 and after the best rigid motion of the class's points (Kabsch). ``nominal`` (before) and
 ``calibrated`` (after) are scored alike; the *oracle* is the same robot calibrated from
 the same plan without effects, noise or set-up error (and so without the noise rule),
-scored against its true geometry.
+scored against its true geometry; it is fitted at the numerical rank (``rule="columns"``
+without a noise rule: every combination the clean data determine).
 Draws run on a local process pool or a Dask cluster; results come back in draw order and
 every aggregate is computed in that order, so the numbers are bitwise the same whatever
 the number of workers.
@@ -238,7 +239,7 @@ def one_draw(task) -> dict:
 
         clean = replace(cell, effects=default_effects().off(), reading_noise=False,
                         setup_sigma_mm=0.0, instrument=DbbInstrument(resolution_mm=0.0))
-        _, cal_o, _ = _calibrate(nominal, plan, clean, {})
+        _, cal_o, _ = _calibrate(nominal, plan, clean, {"rule": "columns"})
         models["oracle"] = cal_o.calibrated
     for cls, q in held.items():
         p_true = robot.static_position(q)
