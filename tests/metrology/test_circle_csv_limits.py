@@ -46,15 +46,15 @@ print(json.dumps({"rows": d.n_samples, "cpu_s": cpu, "peak_increase_bytes": peak
 
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs /proc (Linux)")
-def test_one_million_rows_in_2_s_and_3x_the_file(tmp_path):
-    """CPU time, not wall time: the CI machine is shared (wall time varies with its load)."""
+def test_one_million_rows_within_3x_the_file(tmp_path):
+    """Peak memory of reading 1 M rows at most 3x the file. The 2 s CPU target is measured
+    by benchmarks/csv_read.py (a benchmark, not a timed test: CI machines are shared)."""
     f = _write(tmp_path / "big.csv", 1_000_000)
     env = {**os.environ, "PYTHONPATH": SRC, "OPENBLAS_NUM_THREADS": "1"}
     out = subprocess.run([sys.executable, "-c", _MEASURE, str(f)], env=env,
                          capture_output=True, text=True, check=True)
     m = json.loads(out.stdout)
     assert m["rows"] == 1_000_000
-    assert m["cpu_s"] <= 2.0, m
     assert m["peak_increase_bytes"] <= 3 * f.stat().st_size, m
 
 
