@@ -171,6 +171,12 @@ def test_verify_before_of_other_circles_is_refused(tmp_path, camp):
     r = invoke("verify", camp / "P01-ccw.csv", "--before", camp / "X.csv", "--fail-if-worse")
     assert r.exit_code == 2 and "no circle tests" in r.output, r.output
 
+    # the same centre and bar length in another plane is another test
+    other = tmp_path / "P01-yz.csv"
+    other.write_text((camp / "P01-ccw.csv").read_text().replace("# plane: xy", "# plane: yz"))
+    r = invoke("verify", camp / "P01-ccw.csv", "--before", other)
+    assert r.exit_code == 2 and "yz plane" in r.output, r.output
+
 
 # ---------------------------------------------------------------- 9: warnings
 

@@ -48,6 +48,8 @@ class CircleInput:
     nominal_length_mm: float
     centre_mm: np.ndarray | None
     source: str
+    plane: str | None = None
+    """The circle's plane when its file or campaign says it (None: not stated)."""
 
 
 @dataclass
@@ -111,8 +113,9 @@ def _circle_from_csv(path: Path, length_mm: float | None, range_mm: float | None
     c = centre if centre is not None else (meta.centre_mm if meta is not None else None)
     t, r = data.profile(nominal_length_mm=L, centre_mm=c)
     nm = name or (meta.name if meta is not None and meta.name else path.stem)
+    plane = meta.plane if meta is not None and "plane" in meta.written else None
     return CircleInput(nm, t, r, float(L), None if c is None else np.asarray(c, float),
-                       str(path))
+                       str(path), plane)
 
 
 def _from_campaign(path: Path, range_mm: float | None, out: VerificationInputs,
@@ -126,7 +129,7 @@ def _from_campaign(path: Path, range_mm: float | None, out: VerificationInputs,
         t, r = circ.data.profile(nominal_length_mm=L, centre_mm=circ.centre_mm,
                                  plane=circ.plane)
         out.circles.append(CircleInput(circ.name, t, r, L, np.asarray(circ.centre_mm, float),
-                                       circ.data.source))
+                                       circ.data.source, circ.plane))
     for line in camp.lines:
         out.lines.append(LineInput(line.name, line.data, line.data.source))
 
@@ -201,7 +204,8 @@ def _pair(after: list, before: list, what: str) -> list[tuple[object, object | N
 def _same_tests(pairs: list, what: str) -> list:
     """``pairs`` unchanged, or InputError naming the first pair that is not the same
     circle test (nominal centre within 0.1 mm: both runs command the same circle, so their
-    nominal centres agree to the digits written; the same bar length)."""
+    nominal centres agree to the digits written; the same bar length; the same plane where
+    both files say it)."""
     for a, b in pairs:
         if what != "circle":
             continue
@@ -209,6 +213,10 @@ def _same_tests(pairs: list, what: str) -> list:
             raise InputError(f"circle {a.name!r} ({a.source}) has bar length "
                              f"{a.nominal_length_mm:g} mm but its 'before' {b.name!r} "
                              f"({b.source}) {b.nominal_length_mm:g} mm: not the same test")
+        if a.plane is not None and b.plane is not None and a.plane != b.plane:
+            raise InputError(f"circle {a.name!r} ({a.source}) lies in the {a.plane} plane but "
+                             f"its 'before' {b.name!r} ({b.source}) in the {b.plane} plane: "
+                             "not the same test; give the 'before' files of the same circles")
         if (a.centre_mm is not None and b.centre_mm is not None
                 and float(np.abs(a.centre_mm - b.centre_mm).max()) > 0.1):
             raise InputError(f"circle {a.name!r} ({a.source}) is centred at "
