@@ -106,7 +106,7 @@ CIRCLE_B = '[[circle]]\nname = "B"\ncentre = [0.0, 650.0, 300.0]\ndata = "B.csv"
 
 
 @pytest.mark.parametrize("extra_a, extra_b, match", [
-    ('setup = "S"\n', 'setup = "S"\n', "share set-up 'S'.*different centres"),
+    ('setup = "S"\n', 'setup = "S"\n', "share set-up 'S'.*different nominal centres"),
     ('setup = "B"\n', 'setup = "X"\n', "set-up name 'B' of circle 'A' is the name of a circle"),
     ("span_deg = 400.0\nstart_deg = 0.0\n", "", r"span_deg 400 must lie in \(0, 360\]"),
     ("span_deg = 200.0\n", "", "start_deg and span_deg together"),
@@ -115,7 +115,7 @@ CIRCLE_B = '[[circle]]\nname = "B"\ncentre = [0.0, 650.0, 300.0]\ndata = "B.csv"
     ("normal = [0.0, 0.0, 0.0]\n", "", "non-zero vector"),
     ("zero_direction = [1.0, 0.0, 0.0]\n", "", "zero_direction needs normal"),
     ("normal = [0.0, 0.0, 1.0]\nzero_direction = [0.0, 0.0, 2.0]\n", "", "parallel"),
-    ('setup = ""\n', "", "setup must be a non-empty string"),
+    ('setup = ""\n', "", "setup '' must be a non-empty name"),
     ("setpu = \"S\"\n", "", "Did you mean 'setup'"),
 ])
 def test_bad_extended_keys(tmp_path, extra_a, extra_b, match):

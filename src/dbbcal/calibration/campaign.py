@@ -342,7 +342,8 @@ def check_setups(circles, source: str = "<memory>") -> None:
         if np.abs(f.centre_mm - c.centre_mm).max() > 1e-9:
             raise InputError(
                 f"{source}: circles {f.name!r} and {c.name!r} share set-up {c.setup!r} (one "
-                f"centre-ball placement) but give different centres {f.centre_mm.tolist()} and "
+                f"centre-ball placement) but give different nominal centres "
+                f"{f.centre_mm.tolist()} and "
                 f"{c.centre_mm.tolist()}; give them the same centre or different set-ups.")
         if c.setup in names and names[c.setup] != c.setup:
             raise InputError(
@@ -730,8 +731,8 @@ def parse_circle_table(t, k: int, src: str, default_length_mm: float,
     rpy = _number_list(t.get("tool_rpy", list(DEFAULT_TOOL_RPY_DEG)), 3, f"{where}: tool_rpy")
     setup = t.get("setup", "")
     if not isinstance(setup, str) or ("setup" in t and not setup):
-        raise InputError(f"{where}: setup must be a non-empty string (the pivot placement "
-                         f"name); got {setup!r}.")
+        raise InputError(f"{where}: setup {setup!r} must be a non-empty name (a string: "
+                         "the pivot placement).")
     bar = t.get("bar_length")
     if bar is not None:
         bar = _positive(bar, f"{where}: bar_length")
