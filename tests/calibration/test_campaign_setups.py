@@ -122,3 +122,13 @@ def test_bad_extended_keys(tmp_path, extra_a, extra_b, match):
     p = _write(tmp_path, CIRCLE_A + extra_a + CIRCLE_B + extra_b)
     with pytest.raises(InputError, match=match):
         read_campaign(p, resolve=False)
+
+
+def test_observation_blocks_use_each_circles_own_bar_length(epson):
+    """A circle run with an extension bar is modelled with its own length (the
+    identification reads ||p - c|| - L per circle), the others with the campaign's."""
+    from dbbcal.calibration.observations import blocks_from_campaign
+
+    blocks = {b.name: b for b in blocks_from_campaign(_campaign(epson))}
+    assert blocks["S1-tilt"].bar_length_mm == 100.0
+    assert blocks["S1-xy"].bar_length_mm == 150.0 and blocks["P2"].bar_length_mm == 150.0

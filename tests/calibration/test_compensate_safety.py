@@ -145,3 +145,15 @@ def test_measures_orientation(nom, kinds, expect):
 def test_measures_orientation_refuses_a_malformed_list(nom):
     with pytest.raises(InputError, match="observation_kinds"):
         measures_orientation(nom.with_metadata({"observation_kinds": "dbb"}))
+
+
+def test_a_designed_circle_program_reads_as_a_joint_program(tmp_path):
+    """`dbbcal design` writes programs as `angle_deg, q1..qN`: compensate reads them."""
+    from dbbcal.calibration.program_csv import read_program_csv
+
+    p = tmp_path / "S1-C1.csv"
+    p.write_text("angle_deg,q1,q2,q3,q4,q5,q6\n-20.0,12.5,-40.1,15.2,3.0,60.2,90.4\n"
+                 "-19.0,12.6,-40.0,15.1,3.0,60.3,90.3\n")
+    prog = read_program_csv(p, n_joints=6)
+    assert prog.q_rad.shape == (2, 6)
+    assert np.degrees(prog.q_rad[0, 0]) == pytest.approx(12.5)

@@ -32,12 +32,14 @@ def check_logged_joints(campaign) -> dict:
     logged joints is farther than the tolerance from its commanded circle.
     """
     robot = campaign.robot
-    L = float(campaign.bar_length_mm)
-    tol = max(JOINT_CHECK_MIN_MM, JOINT_CHECK_REL * L)
+    L0 = float(campaign.bar_length_mm)
+    tol = max(JOINT_CHECK_MIN_MM, JOINT_CHECK_REL * L0)
     offsets: dict[str, float] = {}
     for c in campaign.circles:
         if c.joints_source != "csv" or c.joints_rad is None:
             continue
+        L = c.length(L0)                     # the circle's own bar, else the campaign's
+        tol = max(JOINT_CHECK_MIN_MM, JOINT_CHECK_REL * L)
         p = robot.fk_positions(c.joints_rad)
         off = np.linalg.norm(p - c.commanded_points(L), axis=1)
         worst = int(np.argmax(off))

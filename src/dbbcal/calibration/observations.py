@@ -603,8 +603,10 @@ def blocks_from_campaign(campaign, sigma_dbb_mm: float = 1.0, sigma_xy_mm: float
         else:
             meas = c.data.xyz_mm
             sigma = sigma_xy_mm
+        # each circle's own bar (extension bars), else the campaign's
         blocks.append(ObservationBlock(kind=kind, name=c.name, q=c.joints_rad, measured=meas,
-                                       centre_mm=c.centre_mm, bar_length_mm=camp.bar_length_mm,
+                                       centre_mm=c.centre_mm,
+                                       bar_length_mm=c.length(camp.bar_length_mm),
                                        sigma_mm=sigma, plane_normal=plane_axes(c.plane)[2],
                                        setup=getattr(c, "setup", "") or c.name))
     for ln in camp.lines:

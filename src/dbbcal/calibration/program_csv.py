@@ -6,7 +6,8 @@ A header row, then one row per point, comma separated (``#`` lines are comments)
 
 * ``q1 .. qN`` (required): joint commands, degrees (as controllers list them);
 * ``name`` (optional): a label of the point (text without commas);
-* ``time_s`` (optional): the time of the point, s.
+* ``time_s`` (optional): the time of the point, s;
+* ``angle_deg`` (optional, ignored): the bar angle of a ``dbbcal design`` circle program.
 
 :func:`read_program_csv` validates it (missing or misnamed columns with the closest valid
 name, non-numbers with their line and column, ragged rows), :func:`write_program_csv`
@@ -102,12 +103,14 @@ def read_program_csv(path: str | os.PathLike, n_joints: int | None = None) -> Jo
             name_col = j
         elif h == "time_s":
             time_col = j
+        elif h == "angle_deg":
+            pass    # the bar angle of a designed circle's program (dbbcal design): not used
         else:
             close = difflib.get_close_matches(h.lower(), ["name", "time_s", "q1"], n=1,
                                               cutoff=0.5)
             hint = f" Did you mean {close[0]!r}?" if close else ""
             raise InputError(f"{src}: line {hline}, column {j + 1}: unknown column {h!r}.{hint}"
-                             " Valid columns: q1..qN (degrees), name, time_s.")
+                             " Valid columns: q1..qN (degrees), name, time_s, angle_deg.")
     if not qcols:
         raise InputError(f"{src}: line {hline}: no joint columns; the header must name "
                          "q1..qN (joint commands in degrees).")

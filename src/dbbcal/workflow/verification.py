@@ -124,8 +124,8 @@ def _from_campaign(path: Path, range_mm: float | None, out: VerificationInputs,
 
     camp = read_campaign(path, resolve=False, range_mm=range_mm,
                          allow_outside_data=allow_outside_data)
-    L = float(camp.bar_length_mm)
     for circ in camp.circles:
+        L = circ.length(camp.bar_length_mm)  # the circle's own bar, else the campaign's
         t, r = circ.data.profile(nominal_length_mm=L, centre_mm=circ.centre_mm,
                                  plane=circ.plane)
         out.circles.append(CircleInput(circ.name, t, r, L, np.asarray(circ.centre_mm, float),
