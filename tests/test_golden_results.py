@@ -162,7 +162,10 @@ def test_golden_covers_the_headline_figures():
     assert ident["rank"] == len(ident["identifiable"]) > 0
     assert len(golden["params"]) == len(ident["identifiable"]) + len(ident["unidentifiable"])
     fitted = [p for p in golden["params"].values() if p["fitted"]]
-    assert len(fitted) == ident["rank"] and all(p["std"] > 0 for p in fitted)
+    # the default rule fits combinations: the parameters they load are "fitted"
+    k = golden["trust"]["fitted_combinations"]
+    assert 0 < k <= ident["rank"] and len(fitted) >= k and all(p["std"] > 0 for p in fitted)
+    assert golden["status"]["state"] == "calibrated"
     assert golden["residual_rms_mm"]["after"] < golden["residual_rms_mm"]["before"]
     assert len(golden["circles"]) == 12 and golden["converged"] is True
     assert set(golden["residual_rms_by_setup_mm"]) >= {"X", "Y"}

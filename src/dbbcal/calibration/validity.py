@@ -4,8 +4,7 @@ A model identified from ball-bar circles is checked only where the circles ran: 
 planes, at their heights, over the area their tool-ball points swept, with the tool
 orientations and joint configurations used. Elsewhere the identified combinations may
 extrapolate badly (a horizontal-plane campaign says little about vertical motion).
-:func:`validity_domain` summarises a campaign as a :class:`ValidityDomain`;
-:func:`check_program` names every row of a joint program that leaves it.
+:func:`validity_domain` summarises a campaign; :func:`check_program` names each row outside.
 
 What a domain holds (all from the *commanded* tool-ball points and joints of the circles;
 interferometer lines are not included)

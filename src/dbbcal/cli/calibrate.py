@@ -148,7 +148,7 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     from dbbcal.report.calibration_report import write_calibration_report, write_failure_report
     from dbbcal.workflow.calibration_outcomes import calibration_outcomes
     from dbbcal.workflow.outcomes import line_figures
-    from dbbcal.workflow.plausibility import plausibility_warnings
+    from dbbcal.workflow.plausibility import plausibility_warnings, refusal
 
     if not (math.isfinite(range_mm) and range_mm > 0):
         raise InputError(f"--range {range_mm!r}: must be a positive number of mm")
@@ -240,23 +240,6 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     if refused:
         raise ComputationError(f"{campaign_file}: {refused}; no calibrated_robot.toml was "
                                f"written (the report is in {out_dir})")
-
-
-def refusal(result, warnings: list[str], strict: bool, method: str) -> str:
-    """Why a result must not be written as a model ("" if it may): not applied (the
-    default rule found no change that lowers the held-out error), not converged, worse
-    than the start, or implausible under ``--strict``."""
-    if not result.applied:
-        return ("not-applied: " + result.trust.reason) if result.trust is not None \
-            else "not-applied"
-    if not result.converged:
-        return f"the {method} solver did not converge ({result.message})"
-    if result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9):
-        return (f"the fit made the residuals worse ({result.residual_rms_before_mm:.6g} -> "
-                f"{result.residual_rms_after_mm:.6g} mm RMS)")
-    if strict and warnings:
-        return "implausible result (--strict): " + "; ".join(warnings)
-    return ""
 
 
 def _polar_range(text: str | None) -> tuple[float, float] | None:

@@ -224,16 +224,9 @@ def write_calibration_report(
         robot.to_toml(out / "nominal_robot.toml", force=True)
         written["nominal_robot.toml"] = out / "nominal_robot.toml"
     res = result.to_json_dict()
-    worse = result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9)
-    res["status"] = {"ok": bool(result.converged) and not worse and not refused,
-                     "converged": bool(result.converged),
-                     "message": result.message, "warnings": warnings,
-                     "model_written": not refused}
-    res["status"]["state"] = ("calibrated" if not refused else
-                              "not-applied" if not getattr(result, "applied", True)
-                              else "refused")
-    if refused:
-        res["status"]["why_no_model"] = refused
+    from dbbcal.workflow.plausibility import run_status
+
+    res["status"] = run_status(result, warnings, refused)
     res["circles"] = [_circle_json(o) for o in circles]
     for c in res["circles"]:
         if c["name"] in outcomes.shares:

@@ -127,7 +127,12 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
         returned with ``applied`` False (compensation then refuses it).
     """
     from dbbcal.calibration.identify import calibrate_campaign
-    from dbbcal.workflow.outcomes import circle_outcomes, group_setups, identified_setup
+    from dbbcal.workflow.outcomes import (
+        circle_outcomes,
+        group_setups,
+        held_out_predictions,
+        identified_setup,
+    )
     from dbbcal.workflow.plausibility import plausibility_warnings
 
     cfg = _config(config)
@@ -137,7 +142,10 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
     if cfg.strict and warnings:
         raise ComputationError("implausible result (strict): " + "; ".join(warnings))
     nuis, bar_offset_mm = identified_setup(result)
-    outcomes, r_before, _ = circle_outcomes(camp, result.calibrated, nuis, bar_offset_mm)
+    # the 'after' of each circle from the cross-validation fold that held it out, as the
+    # command's results.json
+    outcomes, r_before, _ = circle_outcomes(camp, result.calibrated, nuis, bar_offset_mm,
+                                            held_out=held_out_predictions(result))
     by_name = {o.name: o for o in outcomes}
     runs = []
     for name in result.block_names:
@@ -146,8 +154,10 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
         if o is None:
             runs.append(RunOutcome(name, "line", rb, ra))
             continue
+        # a circle's 'after' as the report's: held out where the fold exists
         runs.append(RunOutcome(
-            name, o.kind, rb, ra, centre_mm=np.asarray(o.centre_mm, float),
+            name, o.kind, o.residual_rms_before_mm, o.residual_rms_after_mm,
+            centre_mm=np.asarray(o.centre_mm, float),
             identified_centre_mm=o.identified_centre_mm, re_before_mm=o.re_before_mm,
             re_after_predicted_mm=o.re_after_mm, g_before_mm=o.g_before_mm,
             g_after_predicted_mm=o.g_after_mm, angle_rad=o.angle_rad,

@@ -65,3 +65,35 @@ def plausibility_warnings(result, campaign) -> list[str]:
                    + "): a set-up places them within about a millimetre; the fit is probably "
                    "degenerate")
     return out
+
+
+def refusal(result, warnings: list[str], strict: bool, method: str) -> str:
+    """Why a result must not be written as a model ("" if it may): not applied (the
+    default rule found no change that lowers the held-out error), not converged, worse
+    than the start, or implausible under ``--strict``."""
+    if not result.applied:
+        return ("not-applied: " + result.trust.reason) if result.trust is not None \
+            else "not-applied"
+    if not result.converged:
+        return f"the {method} solver did not converge ({result.message})"
+    if result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9):
+        return (f"the fit made the residuals worse ({result.residual_rms_before_mm:.6g} -> "
+                f"{result.residual_rms_after_mm:.6g} mm RMS)")
+    if strict and warnings:
+        return "implausible result (--strict): " + "; ".join(warnings)
+    return ""
+
+
+def run_status(result, warnings: list[str], refused: str) -> dict:
+    """The ``status`` of results.json: ``ok``, ``converged``, ``message``, ``warnings``,
+    ``model_written``, ``state`` (``calibrated``, ``not-applied`` or ``refused``) and,
+    when refused, ``why_no_model`` (:func:`refusal`)."""
+    worse = result.residual_rms_after_mm > result.residual_rms_before_mm * (1 + 1e-9)
+    status = {"ok": bool(result.converged) and not worse and not refused,
+              "converged": bool(result.converged), "message": result.message,
+              "warnings": list(warnings), "model_written": not refused,
+              "state": ("calibrated" if not refused else
+                        "not-applied" if not getattr(result, "applied", True) else "refused")}
+    if refused:
+        status["why_no_model"] = refused
+    return status

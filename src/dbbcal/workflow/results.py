@@ -257,8 +257,9 @@ class Calibration:
         ``setups``."""
         r = self.result
         out = r.to_json_dict()
-        out["status"] = {"ok": self.converged and not self.worse, "converged": self.converged,
-                         "message": r.message, "warnings": list(self.warnings)}
+        from dbbcal.workflow.plausibility import run_status
+
+        out["status"] = run_status(r, list(self.warnings), self.refused)
         circles = self._circles()
         out["circles"] = [s.to_json_dict() for s in circles]
         if circles:
@@ -286,13 +287,32 @@ class Calibration:
         ``calibrated_robot.toml``, ``nominal_robot.toml``, ``report.html`` and
         ``figures/``. Refuses a non-empty folder unless ``force``. Returns
         ``{label: path}``."""
+        from dbbcal.calibration.provenance import write_calibrated_robot
         from dbbcal.report.calibration_report import write_calibration_report
+        from dbbcal.workflow.calibration_outcomes import calibration_outcomes
 
         extra = {"campaign": str(self.campaign.source), "robot": self.nominal.name,
                  "config": self.config.to_json_dict()}
-        return write_calibration_report(folder, self.result, self.campaign, force=force,
-                                        extra=extra, warnings=list(self.warnings),
-                                        progress=progress)
+        refused = self.refused
+        written = write_calibration_report(
+            folder, self.result, self.campaign,
+            outcomes=calibration_outcomes(self.result, self.campaign), force=force,
+            extra=extra, warnings=list(self.warnings), progress=progress, refused=refused)
+        if not refused:
+            src = Path(str(self.campaign.source))   # "<memory>" for a campaign built in Python
+            written.update(write_calibrated_robot(folder, self.result, self.campaign,
+                                                  src if src.is_file() else None,
+                                                  options=self.config.to_json_dict()))
+        return written
+
+    @property
+    def refused(self) -> str:
+        """Why this calibration must not be used as a model ("" if it may): as ``dbbcal
+        calibrate`` decides (:func:`dbbcal.workflow.plausibility.refusal`)."""
+        from dbbcal.workflow.plausibility import refusal
+
+        return refusal(self.result, list(self.warnings), self.config.strict,
+                       self.result.method)
 
     def plot_parameters(self):
         """Identified minus nominal per parameter, +-2 std (matplotlib figure)."""
