@@ -100,3 +100,16 @@ def test_bad_header(tmp_path):
     p.write_text(HEADER.replace("x_mm", "xmm") + ROWS)
     with pytest.raises(InputError, match=r"missing column.*'x_mm'.*found 'xmm'"):
         read_iso9283_csv(p)
+
+
+def test_verify_report_holds_the_iso9283_tables(csv, tmp_path):
+    """`verify --iso9283 FILE --out DIR`: the figures also in the HTML report."""
+    out = tmp_path / "rep"
+    r = CliRunner().invoke(main, ["verify", "--iso9283", str(csv), "--out", str(out),
+                                  "--quiet"])
+    assert r.exit_code == 0, r.output
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert "ISO 9283" in page and "AP (µm)" in page and "RD (µm)" in page
+    res = json.loads((out / "results.json").read_text(encoding="utf-8"))
+    ap = res["iso9283"]["poses"][0]["AP_mm"]
+    assert f"{1e3 * ap:.1f}" in page

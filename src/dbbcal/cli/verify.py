@@ -74,7 +74,19 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
         if before:
             raise InputError("--before goes with AFTER measurements; --iso9283 alone needs "
                              "no before file")
-        _print_iso9283(iso9283_path, as_json, quiet)
+        from dbbcal.run_folder import open_run_folder
+
+        run = open_run_folder(out_dir, force, "verify") if out_dir is not None else None
+        res = _print_iso9283(iso9283_path, as_json, quiet)
+        if run is not None:
+            from dbbcal.report.verification import write_verification_report
+            from dbbcal.workflow.verification import VerificationInputs
+
+            write_verification_report(run.path, {"circles": [], "summary": {},
+                                                 "interferometer": {}, "warnings": [],
+                                                 "iso9283": res},
+                                      VerificationInputs(), force=True)
+            run.commit()
         return
     if not after:
         raise InputError("give the measurements after compensation (circle CSVs, "
@@ -124,7 +136,7 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
         raise InputError("nothing to verify: no circle tests or interferometer runs in the inputs")
 
 
-def _print_iso9283(path: str, as_json: bool, quiet: bool) -> None:
+def _print_iso9283(path: str, as_json: bool, quiet: bool) -> dict:
     from dbbcal.metrology.iso9283 import iso9283, read_iso9283_csv
 
     res = iso9283(read_iso9283_csv(path))
@@ -132,6 +144,7 @@ def _print_iso9283(path: str, as_json: bool, quiet: bool) -> None:
         click.echo(json_text({"iso9283": res}, indent=2))
     elif not quiet:
         click.echo(_human_iso9283(res))
+    return res
 
 
 def _human_iso9283(res: dict) -> str:

@@ -124,6 +124,24 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
         if iso_cols:
             h, r = F.iso230_2_rows(iso_cols)
             rep.add_table(h, r, caption="ISO 230-2:2006 figures")
+    iso = results.get("iso9283")
+    if iso:
+        rep.add_heading("Pose accuracy and repeatability (ISO 9283)")
+        rep.add_table(["pose", "cycles", "AP (µm)", "APx (µm)", "APy (µm)", "APz (µm)",
+                       "RP (µm)"],
+                      [[p["pose"], p["cycles"], *(f"{1e3 * p[k]:.1f}" for k in (
+                          "AP_mm", "APx_mm", "APy_mm", "APz_mm", "RP_mm"))]
+                       for p in iso["poses"]],
+                      caption="AP: distance of the attained barycentre from the commanded "
+                      "position; RP = mean + 3 std of the distances to the barycentre "
+                      "(commanded and attained in one frame, no registration)")
+        if iso["distances"]:
+            rep.add_table(["from", "to", "cycles", "D commanded (mm)", "AD (µm)", "RD (µm)"],
+                          [[d["from"], d["to"], d["cycles"], f"{d['D_commanded_mm']:.3f}",
+                            f"{1e3 * d['AD_mm']:+.1f}", f"{1e3 * d['RD_mm']:.1f}"]
+                           for d in iso["distances"]],
+                          caption="Distance accuracy AD (mean attained minus commanded "
+                          "distance) and repeatability RD = 3 std, consecutive poses")
     if results.get("warnings"):
         rep.add_heading("Warnings")
         for w in results["warnings"]:
