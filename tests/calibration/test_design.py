@@ -60,7 +60,7 @@ def test_epson_reaches_max_rank_18(epson_plan):
     assert doc["max_rank"] == 18 and doc["rank"] == 18 and doc["rank_at_noise"] == 18
     assert doc["paper_campaign_rank"] == 9
     assert len(doc["considered"]) == 24
-    assert doc["pivot_placements"] <= 4 and doc["circles"] <= 16
+    assert 3 <= doc["pivot_placements"] <= 4 and doc["circles"] <= 16
     for key in ("theta1", "d1"):            # a base rotation/translation: never seen
         assert key in doc["unidentifiable"]
     p = doc["predicted"]
@@ -93,7 +93,8 @@ def test_offset_tool_reaches_21_with_at_most_6_pivots(tmp_path):
     out = tmp_path / "plan"
     doc = _design([str(robot), "--out", str(out), "--setups", "6"])
     assert doc["max_rank"] == 21 and doc["rank"] == 21
-    assert doc["pivot_placements"] <= 6
+    # at least the three set-ups calibrate's leave-one-set-up-out needs (--min-setups 3)
+    assert 3 <= doc["pivot_placements"] <= 6
     assert (out / "robot.toml").exists()
     _check_programs(out, doc, dbbcal.load_robot(robot))
 
@@ -105,6 +106,7 @@ def test_offset_tool_reaches_21_with_at_most_6_pivots(tmp_path):
     (["--volume", "0,1,2,3,4"], "give 6 numbers"),
     (["--volume", "1,0,0,1,0,1"], "upper bounds must exceed"),
     (["--setups", "0"], "at least 1"),
+    (["--setups", "2", "--min-setups", "3"], "more than --setups"),
     (["--noise", "0"], "positive"),
 ])
 def test_bad_options(tmp_path, args, match):

@@ -90,3 +90,25 @@ def test_cli_simulate_design(small_plan, tmp_path):
     r = CliRunner().invoke(main, ["simulate", "campaign", "--design", str(out), "--out",
                                   str(tmp_path / "x"), "--planes", "1-3"])
     assert r.exit_code == 2 and "does not go with --design" in r.output
+
+
+def test_a_designed_campaign_calibrates_with_the_default_rule(small_plan, tmp_path):
+    """design -> measure (all effects) -> `dbbcal calibrate` with its defaults: the plan has
+    the three set-ups the leave-one-set-up-out check needs (--min-setups), so a model is
+    applied, and it lowers the held-out error."""
+    import json
+
+    _, res, out = small_plan
+    assert len(res.setups) >= 3
+    meas = tmp_path / "measured"
+    r = CliRunner().invoke(main, ["simulate", "campaign", "--design", str(out), "--out",
+                                  str(meas), "--seed", "2", "--samples", "90"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["calibrate", str(meas / "campaign.toml"), "--out",
+                                  str(tmp_path / "cal"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "cal" / "results.json").read_text(encoding="utf-8"))
+    assert doc["status"]["state"] == "calibrated"
+    cv = doc["trust"]["cross_validation"]
+    assert len(cv["folds"]) == len(res.setups)
+    assert cv["held_out_rms_mm"]["after"] < cv["held_out_rms_mm"]["before"]

@@ -279,7 +279,8 @@ def design_campaign(model, opts: DesignOptions | None = None, *, robot_ref: str 
                                "margin, or give other bar lengths.")
     t1 = time.perf_counter()
     sel = select(cands, v, max_setups=opts.max_setups, max_circles=opts.max_circles,
-                 pivot_cost=opts.pivot_cost, circle_cost=opts.circle_cost)
+                 pivot_cost=opts.pivot_cost, circle_cost=opts.circle_cost,
+                 min_setups=opts.min_setups)
     timings["selection"] = time.perf_counter() - t1
     if progress:
         progress("selection", 2, 3)

@@ -64,6 +64,9 @@ class DesignOptions:
 
     bar_lengths_mm: tuple[float, ...] = (150.0,)
     max_setups: int = 4
+    min_setups: int = 3
+    """Fewest pivot placements: ``dbbcal calibrate`` cross-validates by leaving one set-up
+    out and needs at least three (calibration.trust.MIN_CV_FOLDS) to apply a model."""
     max_circles: int = 16
     pivot_cost: float = 5.0
     circle_cost: float = 1.0

@@ -74,7 +74,8 @@ def design_json(result) -> dict:
                      f"noise/s_i <= {o.max_std_mm:g} mm at noise {o.noise_mm:g} mm",
         "options": {
             "bar_lengths_mm": [float(v) for v in o.bar_lengths_mm],
-            "max_setups": int(o.max_setups), "max_circles": int(o.max_circles),
+            "max_setups": int(o.max_setups), "min_setups": int(o.min_setups),
+            "max_circles": int(o.max_circles),
             "pivot_cost": float(o.pivot_cost), "circle_cost": float(o.circle_cost),
             "volume_mm": o.volume.to_list(), "floor_z_mm": float(o.floor_z_mm),
             "tool_xyz_mm": [float(v) for v in result.robot.tool[:3]],

@@ -143,8 +143,11 @@ class _Plan:
 
 
 def select(cands, v: np.ndarray, *, max_setups: int, max_circles: int, pivot_cost: float,
-           circle_cost: float, exchange_passes: int = 3) -> dict:
-    """Greedy then exchange D-optimal choice (module docstring).
+           circle_cost: float, exchange_passes: int = 3, min_setups: int = 1) -> dict:
+    """Greedy then exchange D-optimal choice (module docstring). When the greedy pass ends
+    with fewer than ``min_setups`` pivots, the best circles at new pivots (by the
+    criterion, whatever their cost) are added until there are; the exchange keeps at
+    least that many.
 
     Returns ``{"chosen": [candidate indices, by pivot], "logdet": .., "history": [..]}``.
     """
@@ -154,7 +157,9 @@ def select(cands, v: np.ndarray, *, max_setups: int, max_circles: int, pivot_cos
     plan = _Plan(cands, v, 1e-9 * top)
     cur = plan.logdet(plan.m)
     history = []
-    while len(plan.chosen) < max_circles:
+    need = min(min_setups, max_setups)
+    # keep room for a circle at each pivot still missing from the fewest set-ups
+    while len(plan.chosen) + max(0, need - len(plan.by_pivot)) < max_circles:
         best, best_score, best_val = None, 1e-3, None
         taken = set(plan.chosen)
         for i, c in enumerate(cands):
@@ -173,6 +178,20 @@ def select(cands, v: np.ndarray, *, max_setups: int, max_circles: int, pivot_cos
         plan.add(best)
         cur = best_val
         history.append({"step": "add", "candidate": int(best), "logdet": cur})
+    while len(plan.by_pivot) < need and len(plan.chosen) < max_circles:
+        best, best_val = None, -np.inf
+        for i, c in enumerate(cands):
+            if c.pivot in plan.by_pivot or i in plan.chosen:
+                continue
+            val = plan.logdet(plan.with_added(i)[0])
+            if val > best_val:
+                best, best_val = i, val
+        if best is None:
+            break
+        plan.add(best)
+        cur = best_val
+        history.append({"step": "add (fewest set-ups)", "candidate": int(best), "logdet": cur})
+    floor = min(len(plan.by_pivot), min_setups)
     for _ in range(exchange_passes):
         improved = False
         for i in list(plan.chosen):
@@ -185,6 +204,8 @@ def select(cands, v: np.ndarray, *, max_setups: int, max_circles: int, pivot_cos
                     continue
                 new_pivot = c.pivot not in plan.by_pivot
                 if new_pivot and len(plan.by_pivot) >= max_setups:
+                    continue
+                if len(plan.by_pivot) + new_pivot < floor:
                     continue
                 cost = plan.cost(pivot_cost, circle_cost) + circle_cost + (
                     pivot_cost if new_pivot else 0.0)

@@ -35,6 +35,9 @@ def _numbers(text: str | None, n: int | None, option: str) -> list[float] | None
               help="Bar lengths available (extension bars), mm, e.g. 100,150,300.")
 @click.option("--setups", "max_setups", type=int, default=4, show_default=True,
               help="Largest number of pivot placements.")
+@click.option("--min-setups", "min_setups", type=int, default=3, show_default=True,
+              help="Fewest pivot placements (calibrate cross-validates by leaving one "
+                   "set-up out and needs three).")
 @click.option("--circles", "max_circles", type=int, default=16, show_default=True,
               help="Largest number of circles.")
 @click.option("--pivot-cost", type=float, default=5.0, show_default=True,
@@ -71,9 +74,10 @@ def _numbers(text: str | None, n: int | None, option: str) -> list[float] | None
 @click.option("--scheduler", default=None, metavar="ADDRESS",
               help="Run the Monte Carlo on this Dask distributed scheduler instead.")
 def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths: str,
-           max_setups: int, max_circles: int, pivot_cost: float, tool_offset: str | None,
-           volume: str | None, floor_z_mm: float, noise_mm: float, max_std_mm: float,
-           consider: str, step_deg: float, program_step_deg: float, seed: int, draws: int,
+           max_setups: int, min_setups: int, max_circles: int, pivot_cost: float,
+           tool_offset: str | None, volume: str | None, floor_z_mm: float, noise_mm: float,
+           max_std_mm: float, consider: str, step_deg: float, program_step_deg: float,
+           seed: int, draws: int,
            geometric_only: bool, workers: int | None, scheduler: str | None) -> None:
     """Plan a ball-bar campaign for ROBOT (a preset name or a robot TOML file).
 
@@ -102,9 +106,12 @@ def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths
     lengths = _numbers(bar_lengths, None, "--bar-lengths")
     if any(v <= 0 for v in lengths):
         raise InputError(f"--bar-lengths {bar_lengths!r}: lengths must be positive (mm).")
-    for name, v in (("--setups", max_setups), ("--circles", max_circles)):
+    for name, v in (("--setups", max_setups), ("--circles", max_circles),
+                    ("--min-setups", min_setups)):
         if v < 1:
             raise InputError(f"{name} {v}: give at least 1.")
+    if min_setups > max_setups:
+        raise InputError(f"--min-setups {min_setups} is more than --setups {max_setups}.")
     for name, v in (("--noise", noise_mm), ("--max-std", max_std_mm), ("--step", step_deg),
                     ("--program-step", program_step_deg)):
         if not v > 0:
@@ -128,6 +135,7 @@ def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths
         except ValueError as exc:
             raise InputError(f"--volume {volume!r}: {exc}.") from None
     opts = DesignOptions(bar_lengths_mm=tuple(lengths), max_setups=max_setups,
+                         min_setups=min_setups,
                          max_circles=max_circles, pivot_cost=pivot_cost, volume=vol,
                          floor_z_mm=floor_z_mm, noise_mm=noise_mm, max_std_mm=max_std_mm,
                          consider=consider, step_deg=step_deg, seed=seed)
