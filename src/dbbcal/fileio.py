@@ -164,18 +164,18 @@ def read_toml(path: str | os.PathLike, what: str = "TOML file") -> dict:
                          "needs at most a few levels.") from None
 
 
-def _json_safe(o):
+def json_safe(o):
     """JSON-safe copy: numpy to Python, non-finite floats to None."""
     import math
 
     import numpy as np
 
     if isinstance(o, dict):
-        return {str(k): _json_safe(v) for k, v in o.items()}
+        return {str(k): json_safe(v) for k, v in o.items()}
     if isinstance(o, list | tuple):
-        return [_json_safe(v) for v in o]
+        return [json_safe(v) for v in o]
     if isinstance(o, np.ndarray):
-        return _json_safe(o.tolist())
+        return json_safe(o.tolist())
     if isinstance(o, bool | np.bool_):
         return bool(o)
     if isinstance(o, int | np.integer):
@@ -191,7 +191,7 @@ def json_text(obj, indent: int | None = 2) -> str:
     and lists. Every JSON dbbcal prints or writes goes through here."""
     import json
 
-    return json.dumps(_json_safe(obj), indent=indent, allow_nan=False)
+    return json.dumps(json_safe(obj), indent=indent, allow_nan=False)
 
 
 # a number as data files write it: ASCII digits, optional sign, point and exponent.

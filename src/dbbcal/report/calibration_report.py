@@ -11,7 +11,6 @@ details (convergence, residuals, per-circle table, lines).
 from __future__ import annotations
 
 import html
-import json
 import math
 import os
 from pathlib import Path
@@ -42,26 +41,11 @@ def _rms(v: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.asarray(v) ** 2))) if np.size(v) else 0.0
 
 
-def _clean(o):
-    """JSON-safe copy: numpy to Python, non-finite floats to None."""
-    if isinstance(o, dict):
-        return {str(k): _clean(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_clean(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _clean(o.tolist())
-    if isinstance(o, np.bool_):
-        return bool(o)
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, float | np.floating):
-        return float(o) if math.isfinite(o) else None
-    return o
-
-
 def results_json_text(results: dict) -> str:
     """``results`` as strict JSON text (NaN and inf written as null)."""
-    return json.dumps(_clean(results), indent=2, allow_nan=False) + "\n"
+    from dbbcal.fileio import json_text
+
+    return json_text(results, indent=2) + "\n"
 
 
 def _identifiability_section(rep, ident: dict, robot, figdir: Path, written: dict) -> None:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.errors import ComputationError
+from dbbcal.fileio import json_safe
 
 __all__ = ["Calibration", "CompensatedProgram", "Identifiability", "RunOutcome",
            "Verification"]
@@ -32,21 +33,8 @@ def _names(names, n: int = 6) -> str:
     return ", ".join(names[:n]) + (f" (+{len(names) - n})" if len(names) > n else "") or "-"
 
 
-def _clean(o):
-    """JSON-safe copy: numpy to Python, non-finite floats to None."""
-    if isinstance(o, dict):
-        return {str(k): _clean(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_clean(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _clean(o.tolist())
-    if isinstance(o, np.bool_ | bool):
-        return bool(o)
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, float | np.floating):
-        return float(o) if math.isfinite(o) else None
-    return o
+_clean = json_safe
+"""JSON-safe copy: numpy to Python, non-finite floats to None (dbbcal.fileio.json_safe)."""
 
 
 def _write_json(folder: str | os.PathLike, name: str, data: dict, force: bool) -> Path:
