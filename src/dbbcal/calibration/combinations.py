@@ -156,7 +156,7 @@ def combination_std_hac(basis: CombinationBasis, obs, residual_mm: np.ndarray
     bar's specification. A pattern that varies slowly along the circle is penalised by
     the correlation, one that varies fast is not: a pattern-specific effective sample
     count. Circles (blocks) are independent of each other."""
-    from dbbcal.calibration.noise import bar_spec_mm
+    from dbbcal.calibration.noise import bar_spec_mm, positive_autocovariance
 
     r = basis.rank
     var = np.zeros(r)
@@ -173,13 +173,8 @@ def combination_std_hac(basis: CombinationBasis, obs, residual_mm: np.ndarray
             u = basis.u[sl] * w[sl, None]            # the pattern acting on the mm residual
             x = e - e.mean()
             c0 = float(x @ x) / n
-            fe = np.fft.rfft(x, 2 * n)
-            acov = np.fft.irfft(fe * np.conj(fe))[:n] / n
-            kmax = 0
-            for k in range(1, n // 2):
-                if acov[k] <= 0.0:
-                    break
-                kmax = k
+            acov = positive_autocovariance(x)
+            kmax = acov.size - 1
             fu = np.fft.rfft(u, 2 * n, axis=0)
             uac = np.fft.irfft(fu * np.conj(fu), axis=0)[:kmax + 1]   # (kmax+1, r)
             v = c0 * uac[0] + 2.0 * (acov[1:kmax + 1, None] * uac[1:]).sum(axis=0)

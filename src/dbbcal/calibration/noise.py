@@ -34,6 +34,7 @@ __all__ = [
     "autocorrelation_time",
     "bar_spec_mm",
     "difference_noise_mm",
+    "positive_autocovariance",
     "setup_noise",
 ]
 
@@ -66,14 +67,23 @@ def autocorrelation_time(e: np.ndarray) -> float:
     c0 = float(x @ x)
     if c0 <= 0.0:
         return 1.0
+    acov = positive_autocovariance(x)
+    return max(1.0, 1.0 + 2.0 * float(acov[1:].sum()) * n / c0)
+
+
+def positive_autocovariance(x: np.ndarray) -> np.ndarray:
+    """(K+1,) biased autocovariance ``c_k = sum_i x_i x_{i+k} / n`` of a centred (n,)
+    series for the lags 0..K before the first lag (below n / 2) whose autocovariance is
+    not positive, by FFT (zero-padded to 2n: no wrap-around)."""
+    n = x.size
     f = np.fft.rfft(x, 2 * n)
-    acf = np.fft.irfft(f * np.conj(f))[:n] / c0
-    tau = 1.0
+    acov = np.fft.irfft(f * np.conj(f))[:n] / n
+    kmax = 0
     for k in range(1, n // 2):
-        if acf[k] <= 0.0:
+        if acov[k] <= 0.0:
             break
-        tau += 2.0 * float(acf[k])
-    return max(1.0, tau)
+        kmax = k
+    return acov[:kmax + 1]
 
 
 def difference_noise_mm(e: np.ndarray) -> float:
