@@ -11,14 +11,14 @@ A header row, then one row per point, comma separated (``#`` lines are comments)
 
 :func:`read_program_csv` validates it (missing or misnamed columns with the closest valid
 name, non-numbers with their line and column, ragged rows), :func:`write_program_csv`
-writes the same format atomically, refusing to overwrite without ``force``.
+writes the same format atomically, refusing to overwrite without ``force``. The rules
+all dbbcal CSVs share (comments, separator, strict numbers, row limit) are those of
+:mod:`dbbcal.csv_core`.
 """
 
 from __future__ import annotations
 
-import difflib
 import os
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,8 +27,6 @@ import numpy as np
 from dbbcal.errors import InputError
 
 __all__ = ["JointProgram", "read_program_csv", "write_program_csv"]
-
-_Q_RE = re.compile(r"^q([1-9][0-9]*)$")
 
 
 @dataclass
@@ -83,76 +81,35 @@ def read_program_csv(path: str | os.PathLike, n_joints: int | None = None) -> Jo
 
     ``n_joints`` (optional) is the robot's joint count, checked against ``q1..qN``.
     """
-    from dbbcal.fileio import MAX_JOINT_DEG, number_hint, parse_number, read_data_lines
+    from dbbcal.csv_core import iter_rows, read_head
+    from dbbcal.fileio import MAX_JOINT_DEG
 
-    src, body = read_data_lines(path)
-    if not body:
-        raise InputError(f"{src}: empty; expected a header row 'q1,q2,...,qN' (degrees).")
-    hline, htext = body[0]
-    header = [h.strip() for h in htext.split(",")]
-    qcols: dict[int, int] = {}
-    name_col = time_col = None
-    for j, h in enumerate(header):
-        m = _Q_RE.match(h)
-        if m:
-            k = int(m.group(1))
-            if k in qcols:
-                raise InputError(f"{src}: line {hline}: column {h!r} appears twice.")
-            qcols[k] = j
-        elif h == "name":
-            name_col = j
-        elif h == "time_s":
-            time_col = j
-        elif h == "angle_deg":
-            pass    # the bar angle of a designed circle's program (dbbcal design): not used
-        else:
-            close = difflib.get_close_matches(h.lower(), ["name", "time_s", "q1"], n=1,
-                                              cutoff=0.5)
-            hint = f" Did you mean {close[0]!r}?" if close else ""
-            raise InputError(f"{src}: line {hline}, column {j + 1}: unknown column {h!r}.{hint}"
-                             " Valid columns: q1..qN (degrees), name, time_s, angle_deg.")
+    head = read_head(path, "joint program", "q1,q2,q3,q4,q5,q6")
+    src = head.source
+    qcols = head.joint_columns()
+    for j, h in enumerate(head.header):
+        # angle_deg: the bar angle of a designed circle's program (dbbcal design), not used
+        if j not in qcols and h not in ("name", "time_s", "angle_deg"):
+            raise head.unknown(j, "q1..qN (degrees), name, time_s, angle_deg",
+                               ["name", "time_s", "q1"])
     if not qcols:
-        raise InputError(f"{src}: line {hline}: no joint columns; the header must name "
+        raise InputError(f"{head.where()}: no joint columns; the header must name "
                          "q1..qN (joint commands in degrees).")
     n = len(qcols)
-    if sorted(qcols) != list(range(1, n + 1)):
-        gap = next(k for k in range(1, n + 2) if k not in qcols)
-        raise InputError(f"{src}: line {hline}: joint columns must be q1..qN without gaps; "
-                         f"'q{gap}' is missing.")
     if n_joints is not None and n != n_joints:
-        raise InputError(f"{src}: line {hline}: {n} joint columns for a {n_joints}-joint "
+        raise InputError(f"{head.where()}: {n} joint columns for a {n_joints}-joint "
                          f"robot; give q1..q{n_joints}.")
+    col = head.columns(("name", "time_s"))
+    name_col, time_col = col.get("name"), col.get("time_s")
     q, names, times, lines = [], [], [], []
-    for lineno, s in body[1:]:
-        cells = [c.strip() for c in s.split(",")]
-        if len(cells) != len(header):
-            raise InputError(f"{src}: line {lineno}: {len(cells)} values for {len(header)} "
-                             "columns; every row needs one value per header column."
-                             + (" If the numbers use a decimal comma (0,5), write them with a "
-                                "decimal point (0.5)." if len(cells) > len(header) else ""))
-        row = []
-        for k in range(1, n + 1):
-            c = cells[qcols[k]]
-            v = parse_number(c)
-            if v is None:
-                raise InputError(f"{src}: line {lineno}, column 'q{k}': {c!r} is not a finite "
-                                 f"number (degrees){number_hint(c)}.")
-            if abs(v) > MAX_JOINT_DEG:
-                raise InputError(f"{src}: line {lineno}, column 'q{k}': {c} deg is beyond the "
-                                 f"plausible range +-{MAX_JOINT_DEG:g} deg; joint commands are "
-                                 "in degrees.")
-            row.append(v)
-        q.append(row)
+    for lineno, cells in iter_rows(head):
+        q.append([head.number(cells[j], lineno, head.header[j], "deg", MAX_JOINT_DEG)
+                  for j in qcols])
         lines.append(lineno)
         if name_col is not None:
             names.append(cells[name_col])
         if time_col is not None:
-            c = cells[time_col]
-            t = parse_number(c)
-            if t is None:
-                raise InputError(f"{src}: line {lineno}, column 'time_s': {c!r} is not a finite "
-                                 f"number (seconds){number_hint(c)}.")
-            times.append(t)
+            times.append(head.number(cells[time_col], lineno, "time_s", "s"))
     if not q:
         raise InputError(f"{src}: no data rows after the header.")
     return JointProgram(q_rad=np.radians(np.array(q)), names=names if name_col is not None

@@ -10,8 +10,9 @@ A header row, then one row per reading, comma separated (``#`` lines are comment
   positions) or ``-`` or ``down`` (towards smaller positions), case-insensitive;
 * ``run``: integer number of the run (the i-th approach of each target).
 
-The positional deviation of a reading is ``x = measured - target`` (mm), the sign
-convention of ISO 230-2:2006 (actual minus target).
+The rules all dbbcal CSVs share (comments, separator, strict numbers, row limit) are
+those of :mod:`dbbcal.csv_core`. The positional deviation of a reading is
+``x = measured - target`` (mm), the sign convention of ISO 230-2:2006 (actual minus target).
 
 Figures
 -------
@@ -30,6 +31,7 @@ A_up/A_down and A = max(mean + 2s) - min(mean - 2s) over both directions.
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -109,70 +111,36 @@ def read_positioning_csv(path: str | os.PathLike) -> PositioningData:
         Missing or misnamed columns, a cell that is not a number / direction / integer
         run (its line and column), a ragged row, or no data.
     """
-    import difflib
+    from dbbcal.csv_core import iter_rows, read_head
+    from dbbcal.fileio import MAX_LENGTH_MM
 
-    from dbbcal.fileio import MAX_LENGTH_MM, number_hint, parse_number, read_data_lines
-
-    src, body = read_data_lines(path)
-    if not body:
-        raise InputError(f"{src}: empty; expected a header row '{','.join(_COLUMNS)}'.")
-    hline, htext = body[0]
-    header = [h.strip() for h in htext.split(",")]
-    col: dict[str, int] = {}
-    for j, h in enumerate(header):
-        if h in _COLUMNS:
-            if h in col:
-                raise InputError(f"{src}: line {hline}: column {h!r} appears twice.")
-            col[h] = j
+    head = read_head(path, "interferometer CSV", ",".join(_COLUMNS))
+    src = head.source
+    col = head.columns(_COLUMNS)
     for name in _COLUMNS:
         if name not in col:
-            extra = [h for h in header if h not in _COLUMNS]
-            near = difflib.get_close_matches(name, extra, n=1, cutoff=0.5)
-            hint = f" (found {near[0]!r}: rename it {name!r})" if near else ""
-            raise InputError(
-                f"{src}: line {hline}: required column {name!r} is missing{hint}. The "
-                f"interferometer CSV needs columns {', '.join(_COLUMNS)}."
-            )
+            raise head.missing(name, f" The interferometer CSV needs columns "
+                               f"{', '.join(_COLUMNS)}.", known=_COLUMNS)
     tgt, mea, dirn, run = [], [], [], []
-    for lineno, s in body[1:]:
-        cells = [c.strip() for c in s.split(",")]
-        if len(cells) != len(header):
-            raise InputError(
-                f"{src}: line {lineno}: {len(cells)} values for {len(header)} columns."
-                + (" If the numbers use a decimal comma (0,5), write them with a decimal "
-                   "point (0.5)." if len(cells) > len(header) else "")
-            )
-        for name, out in (("target_mm", tgt), ("measured_mm", mea)):
-            c = cells[col[name]]
-            v = parse_number(c)
-            if v is None:
-                raise InputError(
-                    f"{src}: line {lineno}, column {name!r}: {c!r} is not a finite number "
-                    f"(mm){number_hint(c)}."
-                )
-            if abs(v) > MAX_LENGTH_MM:
-                raise InputError(
-                    f"{src}: line {lineno}, column {name!r}: {c} mm is beyond the plausible "
-                    f"range +-{MAX_LENGTH_MM:g} mm; check the units (mm) and the columns."
-                )
-            out.append(v)
+    for lineno, cells in iter_rows(head):
+        tgt.append(head.number(cells[col["target_mm"]], lineno, "target_mm", "mm",
+                               MAX_LENGTH_MM))
+        mea.append(head.number(cells[col["measured_mm"]], lineno, "measured_mm", "mm",
+                               MAX_LENGTH_MM))
         d = cells[col["direction"]].lower()
         if d not in _DIRECTIONS:
             raise InputError(
-                f"{src}: line {lineno}, column 'direction': {cells[col['direction']]!r} is not "
+                f"{head.where(lineno, 'direction')}: {cells[col['direction']]!r} is not "
                 "a direction; write '+' or 'up' (approach towards larger positions), '-' or "
                 "'down' (towards smaller)."
             )
         dirn.append(_DIRECTIONS[d])
         c = cells[col["run"]]
-        try:
-            if not c.isascii() or "_" in c:
-                raise ValueError
-            run.append(int(c))
-        except ValueError:
+        if not re.fullmatch(r"[+-]?[0-9]+", c):
             raise InputError(
-                f"{src}: line {lineno}, column 'run': {c!r} is not an integer run number."
-            ) from None
+                f"{head.where(lineno, 'run')}: {c!r} is not an integer run number."
+            )
+        run.append(int(c))
     if not tgt:
         raise InputError(f"{src}: no data rows after the header.")
     return PositioningData(np.array(tgt), np.array(mea), np.array(dirn), np.array(run), src)

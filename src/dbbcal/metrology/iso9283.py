@@ -36,7 +36,6 @@ accepts any n >= 2 and reports n.
 from __future__ import annotations
 
 import itertools
-import math
 import os
 from dataclasses import dataclass
 
@@ -77,60 +76,42 @@ def read_iso9283_csv(path: str | os.PathLike) -> Iso9283Data:
         column), a pose whose commanded position changes between rows, a pose measured
         twice in one cycle, fewer than 2 cycles of a pose.
     """
-    from dbbcal.fileio import read_data_lines
+    from dbbcal.csv_core import iter_rows, read_head
+    from dbbcal.fileio import MAX_LENGTH_MM, parse_number
 
-    src, lines = read_data_lines(path)
-    if not lines:
-        raise InputError(f"{src}: empty; the first line must be the header "
-                         f"{','.join(COLUMNS)}.")
-    lineno, header_text = lines[0]
-    header = [h.strip() for h in header_text.split(",")]
+    head = read_head(path, "ISO 9283 pose CSV", ",".join(COLUMNS))
+    src, header = head.source, list(head.header)
     missing = [c for c in COLUMNS if c not in header]
     if missing:
         import difflib
 
         hints = [f"{m!r}" + (f" (found {close[0]!r}?)" if (close := difflib.get_close_matches(
             m, header, n=1, cutoff=0.6)) else "") for m in missing]
-        raise InputError(f"{src}: line {lineno}: missing column(s) {', '.join(hints)}; the "
+        raise InputError(f"{head.where()}: missing column(s) {', '.join(hints)}; the "
                          f"header must be {','.join(COLUMNS)}.")
     extra = [h for h in header if h not in COLUMNS]
     if extra:
-        raise InputError(f"{src}: line {lineno}: unknown column {extra[0]!r}; the header must "
+        raise InputError(f"{head.where()}: unknown column {extra[0]!r}; the header must "
                          f"be {','.join(COLUMNS)}.")
-    idx = {c: header.index(c) for c in COLUMNS}
-    poses, cycles, vals = [], [], []
-    for k, s in lines[1:]:
-        cells = [c.strip() for c in s.split(",")]
-        if len(cells) != len(header):
-            raise InputError(f"{src}: line {k}: {len(cells)} values for {len(header)} columns.")
+    idx = head.columns(COLUMNS)
+    poses, cycles, vals, rows = [], [], [], []
+    for k, cells in iter_rows(head):
         name = cells[idx["pose"]]
         if not name:
             raise InputError(f"{src}: line {k}, column 'pose': empty; name the pose (e.g. P1).")
-        try:
-            cyc = float(cells[idx["cycle"]])
-        except ValueError:
-            cyc = math.nan
-        if not (math.isfinite(cyc) and cyc == int(cyc)):
-            raise InputError(f"{src}: line {k}, column 'cycle': {cells[idx['cycle']]!r} is not "
-                             "an integer cycle number.")
-        row = []
-        for c in COLUMNS[2:]:
-            try:
-                v = float(cells[idx[c]])
-            except ValueError:
-                v = math.nan
-            if not math.isfinite(v):
-                raise InputError(f"{src}: line {k}, column {c!r}: {cells[idx[c]]!r} is not a "
-                                 "finite number (mm).")
-            row.append(v)
+        cyc = parse_number(cells[idx["cycle"]])
+        if cyc is None or cyc != int(cyc):
+            raise InputError(f"{src}: line {k}, column 'cycle': {cells[idx['cycle']]!r} is "
+                             "not an integer cycle number.")
         poses.append(name)
         cycles.append(int(cyc))
-        vals.append(row)
+        vals.append([head.number(cells[idx[c]], k, c, "mm", MAX_LENGTH_MM)
+                     for c in COLUMNS[2:]])
+        rows.append(k)
     if not vals:
         raise InputError(f"{src}: no data rows after the header.")
     arr = np.array(vals)
     data = Iso9283Data(poses, np.array(cycles), arr[:, :3], arr[:, 3:], src)
-    rows = [k for k, _ in lines[1:]]
     for p in data.pose_order():
         sel = np.flatnonzero(np.array(poses) == p)
         dev = np.abs(data.commanded[sel] - data.commanded[sel[0]]).max(axis=1)

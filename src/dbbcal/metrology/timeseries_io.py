@@ -5,11 +5,12 @@ a circle CSV (:mod:`dbbcal.metrology.ballbar_import`).
 Ball-bar time series
 --------------------
 Optional ``# key: value`` lines first (the keys of the circle CSV: ``name``,
-``centre_mm``, ``nominal_length_mm``, ``plane``, ``direction``; the import needs
-``centre_mm`` and ``nominal_length_mm``), then the header ``time_s,deviation_mm`` and
-one row per sample: the bar's clock in s (strictly increasing) and the reading (bar
-length minus nominal length) in mm. The whole record is wanted: the rest before the
-feed-in move, the feed-in, the arcs, the feed-out and the rest after it.
+``centre_mm``, ``nominal_length_mm``, ``plane``, ``direction`` and the test conditions;
+the import needs ``centre_mm`` and ``nominal_length_mm``), then the header
+``time_s,deviation_mm`` and one row per sample: the bar's clock in s (strictly
+increasing) and the reading (bar length minus nominal length) in mm. The whole record
+is wanted: the rest before the feed-in move, the feed-in, the arcs, the feed-out and the
+rest after it.
 
 Joint log
 ---------
@@ -20,21 +21,19 @@ positions in degrees (mm for a prismatic joint), as the controller reports them.
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from dbbcal.csv_core import check_increasing, read_head, read_numeric
 from dbbcal.errors import InputError
 from dbbcal.fileio import atomic_write_text
-from dbbcal.metrology.circle_io import CircleMeta
+from dbbcal.metrology.circle_io import CircleMeta, circle_metadata
 
 __all__ = ["BallbarSeries", "read_ballbar_series", "read_joint_log", "write_ballbar_series",
            "write_joint_log"]
-
-_META_KEYS = ("name", "centre_mm", "nominal_length_mm", "plane", "direction")
 
 
 @dataclass
@@ -49,82 +48,17 @@ class BallbarSeries:
     given: tuple[str, ...] = ()
 
 
-def _rows(src: str, lines: list[tuple[int, str]], header: list[str]) -> np.ndarray:
-    ncol = len(header)
-    out = np.empty((len(lines), ncol))
-    for r, (k, s) in enumerate(lines):
-        cells = s.split(",")
-        if len(cells) != ncol:
-            raise InputError(f"{src}: line {k}: {len(cells)} values for {ncol} columns "
-                             f"({','.join(header)}).")
-        for j, c in enumerate(cells):
-            try:
-                v = float(c)
-            except ValueError:
-                v = math.nan
-            if not math.isfinite(v):
-                raise InputError(f"{src}: line {k}, column {header[j]!r}: {c.strip()!r} is "
-                                 "not a finite number; fix or delete that row.")
-            out[r, j] = v
-    return out
-
-
-def _check_times(src: str, t: np.ndarray, lines: list[tuple[int, str]]) -> None:
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        k = int(bad[0]) + 1
-        raise InputError(f"{src}: line {lines[k][0]}, column 'time_s': {t[k]:g} s does not "
-                         f"increase (previous {t[k - 1]:g} s); times must be strictly "
-                         "increasing.")
-
-
-def _split(path) -> tuple[str, list[tuple[int, str]], list[tuple[int, str]]]:
-    """(source, meta lines, data lines incl. header) with 1-based line numbers."""
-    p = Path(path)
-    src = str(p)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{src}: no such file; check the path.") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{src}: cannot be read as UTF-8 text ({exc}).") from None
-    meta, data = [], []
-    for k, raw in enumerate(text.splitlines(), start=1):
-        s = raw.strip()
-        if not s:
-            continue
-        (meta if s.startswith("#") else data).append((k, s))
-    return src, meta, data
-
-
 def read_ballbar_series(path: str | os.PathLike) -> BallbarSeries:
-    """Read a ball-bar time series (format in the module docstring).
+    """Read a ball-bar time series (format in the module docstring; the common CSV rules
+    of :mod:`dbbcal.csv_core`).
 
     Raises InputError (file, line, column and fix) on a wrong header, a cell that is not
     a finite number, times that do not increase, missing ``centre_mm`` or
     ``nominal_length_mm`` metadata, fewer than 100 samples.
     """
-    src, meta_lines, lines = _split(path)
-    kw: dict = {}
-    for k, s in meta_lines:
-        body = s[1:].strip()
-        if ":" not in body:
-            continue
-        key, value = (x.strip() for x in body.split(":", 1))
-        if key not in _META_KEYS:
-            continue
-        where = f"{src}: line {k}, metadata {key!r}"
-        if key in ("name", "plane", "direction"):
-            kw[key] = value if key == "name" else value.lower()
-            continue
-        try:
-            nums = [float(x) for x in value.split(",") if x.strip()]
-        except ValueError:
-            raise InputError(f"{where}: {value!r} is not a number (list).") from None
-        want = 3 if key == "centre_mm" else 1
-        if len(nums) != want:
-            raise InputError(f"{where}: needs {want} number(s); got {len(nums)}.")
-        kw[key] = np.array(nums) if want == 3 else nums[0]
+    head = read_head(path, "ball-bar time series", "time_s,deviation_mm")
+    src = head.source
+    kw = circle_metadata(head)
     for key, example in (("centre_mm", "35.0, 571.0, 120.0"), ("nominal_length_mm", "150.0")):
         if key not in kw:
             raise InputError(f"{src}: missing metadata line '# {key}: ...'; add e.g. "
@@ -134,17 +68,14 @@ def read_ballbar_series(path: str | os.PathLike) -> BallbarSeries:
         meta = CircleMeta(**kw)
     except InputError as exc:
         raise InputError(f"{src}: {exc}") from None
-    if not lines:
-        raise InputError(f"{src}: no header row 'time_s,deviation_mm'.")
-    header = [h.strip() for h in lines[0][1].split(",")]
-    if header != ["time_s", "deviation_mm"]:
-        raise InputError(f"{src}: line {lines[0][0]}: header {','.join(header)!r}; a ball-bar "
+    if list(head.header) != ["time_s", "deviation_mm"]:
+        raise InputError(f"{head.where()}: header {','.join(head.header)!r}; a ball-bar "
                          "time series has the columns time_s,deviation_mm (s, mm) in that order.")
-    arr = _rows(src, lines[1:], header)
+    arr, lines = read_numeric(head, units={"time_s": "s", "deviation_mm": "mm"})
     if arr.shape[0] < 100:
         raise InputError(f"{src}: {arr.shape[0]} samples; a ball-bar record of a circle test "
                          "has thousands (the whole test at the bar's rate).")
-    _check_times(src, arr[:, 0], lines[1:])
+    check_increasing(head, arr[:, 0], lines)
     return BallbarSeries(arr[:, 0].copy(), arr[:, 1].copy(), meta, src, tuple(kw))
 
 
@@ -154,22 +85,20 @@ def read_joint_log(path: str | os.PathLike, n_joints: int | None = None
 
     ``n_joints`` (the robot's) is checked when given.
     """
-    src, _, lines = _split(path)
-    if not lines:
-        raise InputError(f"{src}: no header row 'time_s,q1,...,qN'.")
-    header = [h.strip() for h in lines[0][1].split(",")]
+    head = read_head(path, "joint log", "time_s,q1,q2,q3,q4,q5,q6")
+    src, header = head.source, list(head.header)
     n = len(header) - 1
     want = ["time_s"] + [f"q{k}" for k in range(1, n + 1)]
     if n < 1 or header != want:
-        raise InputError(f"{src}: line {lines[0][0]}: header {','.join(header)!r}; a joint "
+        raise InputError(f"{head.where()}: header {','.join(header)!r}; a joint "
                          f"log has the columns {','.join(want if n >= 1 else ['time_s', 'q1'])}"
                          " (s, then degrees) in that order.")
     if n_joints is not None and n != n_joints:
         raise InputError(f"{src}: {n} joint columns but the robot has {n_joints} joints.")
-    arr = _rows(src, lines[1:], header)
+    arr, lines = read_numeric(head, units={"time_s": "s"})
     if arr.shape[0] < 4:
         raise InputError(f"{src}: {arr.shape[0]} samples; the log must cover the whole test.")
-    _check_times(src, arr[:, 0], lines[1:])
+    check_increasing(head, arr[:, 0], lines)
     return arr[:, 0].copy(), arr[:, 1:].copy(), src
 
 

@@ -71,28 +71,18 @@ class VerificationInputs:
 def sniff_csv_kind(path: str | os.PathLike) -> str:
     """``"circle"`` or ``"interferometer"`` from the header row of a CSV (InputError if
     neither)."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"{p}: no such file; check the path.") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{p}: cannot be read as UTF-8 text ({exc}).") from None
-    for line in text.splitlines():
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        cols = [c.strip() for c in s.split(",")]
-        if "angle_deg" in cols:
-            return "circle"
-        if "target_mm" in cols:
-            return "interferometer"
-        raise InputError(
-            f"{p}: header row {s!r} is neither a circle test (needs an angle_deg column) nor "
-            "an interferometer run (needs target_mm, measured_mm, direction, run); see "
-            "docs/user-guide.md for both formats."
-        )
-    raise InputError(f"{p}: empty file; expected a header row and data rows.")
+    from dbbcal.csv_core import read_head
+
+    head = read_head(path, "CSV file", "angle_deg,deviation_mm")
+    if "angle_deg" in head.header:
+        return "circle"
+    if "target_mm" in head.header:
+        return "interferometer"
+    raise InputError(
+        f"{head.where()}: header row {','.join(head.header)!r} is neither a circle test "
+        "(needs an angle_deg column) nor an interferometer run (needs target_mm, "
+        "measured_mm, direction, run); see docs/formats.md for both formats."
+    )
 
 
 def _circle_from_csv(path: Path, length_mm: float | None, range_mm: float | None,
