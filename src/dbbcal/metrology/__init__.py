@@ -3,9 +3,11 @@
 Independent of the kinematics. Units: mm and radians (files say degrees explicitly).
 Modules (each importable on its own):
 
-* :mod:`~dbbcal.metrology.circle_io`: circle CSV read/write, :class:`CircleData`, metadata;
+* :mod:`~dbbcal.metrology.circle_data`: :class:`CircleData`, :class:`CircleMeta`, plane axes;
+* :mod:`~dbbcal.metrology.circle_io`: circle CSV read/write (on :mod:`dbbcal.csv_core`);
 * :mod:`~dbbcal.metrology.ballbar`: the DBB instrument model and trajectory sampling;
-* :mod:`~dbbcal.metrology.circle`: RE, LSC, MZC, MCC, MIC of a profile;
+* :mod:`~dbbcal.metrology.circle`: RE, LSC, MZC, MCC, MIC of a profile (fits in
+  :mod:`~dbbcal.metrology.circle_lsc` and :mod:`~dbbcal.metrology.circle_minimax`);
 * :mod:`~dbbcal.metrology.iso230_4`: G, F, H, G(b);
 * :mod:`~dbbcal.metrology.evaluation`: all figures of one profile;
 * :mod:`~dbbcal.metrology.interferometer`: positioning range/std and ISO 230-2;
