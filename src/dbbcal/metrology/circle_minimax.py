@@ -298,10 +298,14 @@ def _objective(kind: str, r: np.ndarray) -> float:
     return float(-r.min())
 
 
-def _start(t: np.ndarray, r: np.ndarray, start_mm) -> np.ndarray:
-    if start_mm is not None:
-        return np.asarray(start_mm, dtype=float).reshape(2)
-    return lsc(t, r).centre_mm
+def _profile_fit(kind: str, angle_rad, radius_mm, start_mm, tol_mm: float,
+                 max_iter: int) -> CircleFit:
+    """The ``kind`` fit of a profile from ``start_mm`` (default the LSC centre)."""
+    t, r = _check_profile(angle_rad, radius_mm)
+    xy = np.column_stack([r * np.cos(t), r * np.sin(t)])
+    start = (lsc(t, r).centre_mm if start_mm is None
+             else np.asarray(start_mm, dtype=float).reshape(2))
+    return _minimax(kind, xy, start, tol_mm, max_iter)
 
 
 def mzc(
@@ -324,9 +328,7 @@ def mzc(
         ``roundness_mm`` is the MZC roundness (zone width); ``radius_mm`` the mid-zone
         radius.
     """
-    t, r = _check_profile(angle_rad, radius_mm)
-    xy = np.column_stack([r * np.cos(t), r * np.sin(t)])
-    return _minimax("mzc", xy, _start(t, r, start_mm), tol_mm, max_iter)
+    return _profile_fit("mzc", angle_rad, radius_mm, start_mm, tol_mm, max_iter)
 
 
 def mcc(
@@ -337,9 +339,7 @@ def mcc(
     Same parameters as :func:`mzc`; ``radius_mm`` is the circle's radius (= the largest
     point distance from its centre). Convex problem, so the fixed point is global.
     """
-    t, r = _check_profile(angle_rad, radius_mm)
-    xy = np.column_stack([r * np.cos(t), r * np.sin(t)])
-    return _minimax("mcc", xy, _start(t, r, start_mm), tol_mm, max_iter)
+    return _profile_fit("mcc", angle_rad, radius_mm, start_mm, tol_mm, max_iter)
 
 
 def mic(
@@ -350,9 +350,7 @@ def mic(
     Same parameters as :func:`mzc`; ``radius_mm`` is the circle's radius (= the smallest
     point distance from its centre). The profile must surround the centre.
     """
-    t, r = _check_profile(angle_rad, radius_mm)
-    xy = np.column_stack([r * np.cos(t), r * np.sin(t)])
-    return _minimax("mic", xy, _start(t, r, start_mm), tol_mm, max_iter)
+    return _profile_fit("mic", angle_rad, radius_mm, start_mm, tol_mm, max_iter)
 
 
 def minimax_fit(kind: str, xy: np.ndarray, start_mm: np.ndarray) -> CircleFit:
