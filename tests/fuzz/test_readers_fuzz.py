@@ -1,5 +1,6 @@
 """Property-based fuzzing of every reader (issue 11, "done when"): circle CSV, joint program
-CSV, interferometer CSV, robot TOML, campaign TOML (with type confusion). Whatever the
+CSV, interferometer CSV, ball-bar time series, joint log, ISO 9283 poses, robot TOML,
+campaign TOML (with type confusion). Whatever the
 input, a reader returns or raises :class:`~dbbcal.errors.InputError`; a command exits 0, 1
 or 2 without a traceback. Derandomized (the same cases on every run) and bounded to a few
 seconds per reader so that the whole file stays well under 60 s in CI."""
@@ -150,6 +151,43 @@ def test_interferometer_reader(text):
         if data is not None:
             _only_input_errors(paper_range_std, data)
             _only_input_errors(iso230_2, data)
+
+
+# ------------------------------------------- ball-bar time series, joint log, ISO 9283 poses
+
+SERIES_META = ["# centre_mm: 35, 571, 120", "# nominal_length_mm: 150", "# centr_mm: 1,2,3",
+               "# nominal_length_mm: x", "# feed_mm_s: 100", "# plane: xy", ""]
+
+
+@FUZZ
+@given(text=st.one_of(_csv_text(["time_s", "deviation_mm", "dev", "q1", "q2"], SERIES_META),
+                      _as_bytes()))
+def test_ballbar_series_and_joint_log_readers(text):
+    from dbbcal.metrology.timeseries_io import read_ballbar_series, read_joint_log
+
+    with tempfile.TemporaryDirectory() as d:
+        f = _write(Path(d), "b.csv", text)
+        s = _only_input_errors(read_ballbar_series, f)
+        if s is not None:
+            assert np.all(np.diff(s.time_s) > 0) and np.all(np.isfinite(s.deviation_mm))
+        log = _only_input_errors(read_joint_log, f)
+        if log is not None:
+            assert np.all(np.diff(log[0]) > 0) and np.all(np.isfinite(log[1]))
+
+
+POSE_COLUMNS = ["pose", "cycle", "x_cmd_mm", "y_cmd_mm", "z_cmd_mm", "x_mm", "y_mm", "z_mm",
+                "xmm"]
+
+
+@FUZZ
+@given(text=st.one_of(_csv_text(POSE_COLUMNS, ["# tracker", ""]), _as_bytes()))
+def test_iso9283_reader(text):
+    from dbbcal.metrology.iso9283 import iso9283, read_iso9283_csv
+
+    with tempfile.TemporaryDirectory() as d:
+        data = _only_input_errors(read_iso9283_csv, _write(Path(d), "p.csv", text))
+        if data is not None:
+            _only_input_errors(iso9283, data)
 
 
 # ------------------------------------------------------------------------- TOML values
