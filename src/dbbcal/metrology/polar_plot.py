@@ -178,7 +178,9 @@ def polar_deviation_figure(
         ax.grid(True, lw=0.5, alpha=0.5)
         if title:
             ax.set_title(title, fontsize=10, pad=14)
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.03), fontsize=8, ncol=1,
+        # left-aligned under the panel: an entry's place does not depend on the length of
+        # any label (a renderer may then redraw only the labels, see update_polar_figure)
+        ax.legend(loc="upper left", bbox_to_anchor=(0.02, -0.03), fontsize=8, ncol=1,
                   frameon=False)
     fig.text(0.5, 0.012, f"radial deviation, µm: {step:g} µm per ring, scale {lo:+.0f} to "
              f"{hi:+.0f} µm, magnified about the nominal radius {R:g} mm", fontsize=8,

@@ -59,9 +59,10 @@ def setup_polar_figure(setup, nominal_radius_mm: float, limits_um: tuple[float, 
 
 class SetupPolarRenderer:
     """Draws the polar pair of many set-ups on one fixed scale with one figure: the axes,
-    rings, labels and titles are drawn once as a background, and each page blits only its
-    traces and legends onto it (the same pixels as a full redraw, at a fraction of the
-    time)."""
+    rings, titles and legend handles are drawn once as a background, and each page blits
+    only its traces and legend labels onto it (the legend is left-aligned, so a label's
+    place does not depend on the labels: the same pixels as a full redraw, at a fraction
+    of the time)."""
 
     def __init__(self, limits_um: tuple[float, float], dpi: int = 100) -> None:
         self.limits_um = limits_um
@@ -71,9 +72,10 @@ class SetupPolarRenderer:
         self._background = None
 
     def _dynamic(self):
+        """The artists of one page: the traces and their legend labels."""
         for ax in self._fig.axes:
             yield from ax.lines[1:]
-            yield ax.get_legend()
+            yield from ax.get_legend().get_texts()[1:]
 
     def png(self, setup, after_label: str) -> bytes:
         """The set-up's figure as PNG bytes (palette as
@@ -91,17 +93,26 @@ class SetupPolarRenderer:
                                            after_label)
             self._key = key
             self._fig.set_dpi(self.dpi)
+            labels = [(t, t.get_text()) for ax in self._fig.axes
+                      for t in ax.get_legend().get_texts()[1:]]
             for artist in self._dynamic():
                 artist.set_animated(True)
-            literal_text(self._fig)  # a '$' in a circle's name is text, not mathtext
-            self._fig.canvas.draw()  # everything but the animated artists
+            for t, _ in labels:  # the legend places its (empty) labels, draws the handles
+                t.set_text("")
+            self._fig.canvas.draw()  # everything but the traces and the labels
             self._background = self._fig.canvas.copy_from_bbox(self._fig.bbox)
+            for t, text in labels:
+                t.set_text(text)
         literal_text(self._fig)  # the legends were updated with this set-up's names
         canvas = self._fig.canvas
         canvas.restore_region(self._background)
+        renderer = canvas.get_renderer()
         for ax in self._fig.axes:
-            for artist in (*ax.lines[1:], ax.get_legend()):
-                ax.draw_artist(artist)
+            for line in ax.lines[1:]:
+                ax.draw_artist(line)
+        for artist in self._dynamic():
+            if not isinstance(artist, type(self._fig.axes[0].lines[0])):
+                artist.draw(renderer)
         return canvas_png_bytes(self._fig, line_colours=list(DIRECTION_COLOURS.values()))
 
 
