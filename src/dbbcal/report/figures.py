@@ -96,7 +96,8 @@ def identifiability_figure(
     if ok.size != len(names):
         raise ValueError(f"identifiable: expected {len(names)} flags, got {ok.size}")
     with_sv = singular_values is not None and len(singular_values) > 0
-    fig = _new_figure(9.5 if with_sv else 7.0, max(3.2, 0.22 * len(names) + 1.0))
+    fig = _new_figure(9.5 if with_sv else 7.0, max(3.2, 0.22 * len(names) + 1.0), left=0.85,
+                      right=0.2, top=0.75, wspace=0.15)
     axes = fig.subplots(1, 2, width_ratios=[1.3, 1.0]) if with_sv else [fig.subplots()]
     if with_sv:
         ax = axes[0]
@@ -195,7 +196,7 @@ def parameter_figure(
     groups = [(is_len, 1e3, "length change (µm)"),
               (~is_len, _ARCSEC_PER_RAD, "angle change (arcsec)")]
     groups = [g for g in groups if g[0].any()]
-    fig = _new_figure(9.5, 3.3 * len(groups))
+    fig = _new_figure(9.5, 3.3 * len(groups), bottom=0.95, top=0.55, hspace=0.9)
     axes = np.atleast_1d(fig.subplots(len(groups), 1, squeeze=False)[:, 0])
     for ax, (mask, k, label) in zip(axes, groups, strict=True):
         idx = np.flatnonzero(mask)
@@ -241,7 +242,7 @@ def convergence_figure(
     series = dict(runs) if isinstance(runs, Mapping) else {"": runs}
     flags = (dict(accepted) if isinstance(accepted, Mapping)
              else {"": accepted} if accepted is not None else {})
-    fig = _new_figure(7.5, 4.5)
+    fig = _new_figure(7.5, 4.5, left=0.9)
     ax = fig.subplots()
     tiny = np.finfo(float).tiny
     for label, values in series.items():
@@ -406,13 +407,18 @@ def roundness_map(
     span = np.ptp(c[:, :2], axis=0) + 60.0
     wide = span[0] > 1.5 * span[1]  # a wide field: panels one above the other
     if wide:
-        fig = _new_figure(9.0, len(panels) * (7.2 * span[1] / span[0] + 1.0) + 0.5)
+        fig = _new_figure(9.0, len(panels) * (7.2 * span[1] / span[0] + 1.0) + 0.5, left=0.9,
+                          right=0.2, top=0.75, hspace=0.45)
         axes = np.atleast_1d(fig.subplots(len(panels), 1, squeeze=False)[:, 0])
     else:
-        fig = _new_figure(min(9.5, 4.4 * len(panels) + 1.0), 4.6)
+        fig = _new_figure(min(9.5, 4.4 * len(panels) + 1.0), 4.6, left=0.9, right=0.2,
+                          top=0.75, wspace=0.3)
         axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
-    for ax, (label, vals) in zip(axes, panels, strict=True):
-        _map_panel(ax, c[:, :2], vals, norm, cmap, labels, f"{label}: mean {vals.mean():.1f} µm")
+    for k, (ax, (label, vals)) in enumerate(zip(axes, panels, strict=True)):
+        # the names once, on the first panel: the panels share their centres, and every
+        # text costs as much to draw as the rest of a panel
+        _map_panel(ax, c[:, :2], vals, norm, cmap, labels if k == 0 else [""] * n,
+                   f"{label}: mean {vals.mean():.1f} µm")
     from matplotlib.cm import ScalarMappable
 
     # the colour bar shows the shared scale of both panels, not one panel's contours
@@ -435,7 +441,8 @@ def plane_bars(
     n = len(labels)
     before = _vector(re_before_mm, "re_before_mm", n) * 1e3
     after = None if re_after_mm is None else _vector(re_after_mm, "re_after_mm", n) * 1e3
-    fig = _new_figure(min(9.5, max(7.0, 0.22 * n + 2.5)), 4.3)
+    fig = _new_figure(min(9.5, max(7.0, 0.22 * n + 2.5)), 4.3,
+                      bottom=0.95 if n > 10 else 0.6)
     ax = fig.subplots()
     x = np.arange(n)
     w = 0.4 if after is not None else 0.7

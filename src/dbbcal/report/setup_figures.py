@@ -126,7 +126,7 @@ def workspace_figure(ws):
     ch = ws.change_mm
     mean = np.nanmean(ch.reshape(-1, 3), axis=0)
     rel = np.linalg.norm(ch - mean, axis=-1) * 1e3
-    fig = _new_figure(9.5, 4.2)
+    fig = _new_figure(9.5, 4.2, left=0.75, right=0.1, top=0.75, wspace=0.35)
     axes = fig.subplots(1, 2)
     for ax, vals, title in ((axes[0], mag, "change |FK_cal - FK_nom| (µm)"),
                             (axes[1], rel, "change minus its mean "
@@ -148,7 +148,7 @@ def workspace_figure(ws):
 def outcome_bars(names: Sequence[str], before_mm, after_mm, quantity: str, title: str):
     """Per set-up bars of a figure before/after (µm)."""
     n = len(names)
-    fig = _new_figure(9.5, 3.4)
+    fig = _new_figure(9.5, 3.4, bottom=1.25 if n > 12 else 1.0)
     ax = fig.subplots()
     x = np.arange(n)
     b = np.asarray(before_mm, float) * 1e3

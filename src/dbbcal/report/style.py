@@ -35,12 +35,22 @@ embedded at 100 dpi, so at the report's page width (about 1000 CSS px) they show
 least at their natural size and 8 pt stays 8 pt or more."""
 
 
-def _new_figure(width_in: float, height_in: float):
+def _new_figure(width_in: float, height_in: float, *, left: float = 0.8,
+                right: float = 0.25, bottom: float = 0.6, top: float = 0.5,
+                wspace: float = 0.25, hspace: float = 0.35):
+    """A figure on its own Agg canvas with a fixed layout: margins in inches (``left``
+    room for the y tick labels and label, ``bottom`` for the x ones, ``top`` for the
+    title), ``wspace``/``hspace`` as fractions of the mean axes size. No layout engine:
+    constrained layout measured every text twice and cost more than the drawing (0.3 s
+    a figure); the report's figures have known content, so fixed margins fit them."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(width_in, height_in), layout="constrained")
+    fig = Figure(figsize=(width_in, height_in))
     FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=left / width_in, right=1.0 - right / width_in,
+                        bottom=bottom / height_in, top=1.0 - top / height_in,
+                        wspace=wspace, hspace=hspace)
     return fig
 
 
@@ -68,7 +78,7 @@ def _vector(values, name: str, n: int | None = None) -> np.ndarray:
 
 PNG_COLOURS = 64
 """Palette size of the report's PNGs: the figures are line art in a few colours, so a
-64-colour palette (Pillow's median cut) keeps them visually unchanged at about 1/4 of the
+64-colour palette (Pillow's fast octree) keeps them visually unchanged at about 1/4 of the
 RGBA size."""
 
 
@@ -114,7 +124,8 @@ def canvas_png_bytes(fig, line_colours: Sequence[str] | None = None) -> bytes:
     if line_colours is not None:
         img = rgb.quantize(palette=_blend_palette(line_colours), dither=Image.Dither.NONE)
     else:
-        img = rgb.quantize(colors=PNG_COLOURS, method=Image.Quantize.MEDIANCUT)
+        # fast octree: ~5x faster than median cut on a 900 x 900 figure, and no larger
+        img = rgb.quantize(colors=PNG_COLOURS, method=Image.Quantize.FASTOCTREE)
     out = io.BytesIO()
     img.save(out, format="png", compress_level=6)
     return out.getvalue()
