@@ -35,6 +35,9 @@ __all__ = ["controller_corrections", "degree_exact", "parameter_table", "provena
 _REG = 1e-3
 """Weight of the corrections' size against the RMS position difference (mm per mm or
 per mrad: 1 mm of correction counts as 1 um RMS)."""
+_FIT_POSES = 2000
+"""Most poses the controller corrections are fitted at (evenly spread over the given
+ones; all of them are used to report what remains)."""
 
 
 def _deg_exact(rad: float) -> float:
@@ -163,6 +166,14 @@ def controller_corrections(nominal, calibrated, q_rad: np.ndarray) -> dict:
     for k in ("tool_rx", "tool_ry", "tool_rz"):
         v[idx[k]] += delta[idx[k]]
     target = calibrated.fk_positions(q_rad)
+    # the fit at no more than _FIT_POSES poses spread evenly over the campaign's (the
+    # readings along one circle are hundreds of nearly equal poses; on the EPSON example,
+    # every 10th of its 21600 moved the corrections by at most 2 um and 1e-4 deg, along
+    # the combinations the poses barely determine, and the remaining RMS by 0.5 nm, at a
+    # seventh of the time); what remains is evaluated at every pose
+    fit = np.unique(np.linspace(0, q_rad.shape[0] - 1, min(_FIT_POSES, q_rad.shape[0]))
+                    .round().astype(int))
+    q_fit, target_fit = q_rad[fit], target[fit]
     # poses of one campaign leave combinations of these corrections barely determined
     # (e.g. base z against tool z when the tool is always vertical): regularise towards
     # the directly transferred values, a change of 1 mm (1 mrad) weighing as much as
@@ -171,8 +182,8 @@ def controller_corrections(nominal, calibrated, q_rad: np.ndarray) -> dict:
     u0 = v[cols] / scale
     for _ in range(20):
         m = nominal.with_params(v)
-        r = (m.fk_positions(q_rad) - target).reshape(-1)
-        jac = m.param_jacobian(q_rad)[:, :, cols].reshape(-1, len(cols)) * scale
+        r = (m.fk_positions(q_fit) - target_fit).reshape(-1)
+        jac = m.param_jacobian(q_fit)[:, :, cols].reshape(-1, len(cols)) * scale
         u = v[cols] / scale
         w = _REG * np.sqrt(r.size)          # per row of the position difference
         a = np.vstack([jac, w * np.eye(len(cols))])
