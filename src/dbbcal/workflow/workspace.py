@@ -68,7 +68,9 @@ def workspace_change(campaign, calibrated_model, n: int = 15) -> WorkspaceChange
     allq = np.vstack([c.joints_rad for c in circles])
     allp = fk_positions(nominal, allq)
     near = np.argmin(((pts[:, None, :] - allp[None, ::7, :]) ** 2).sum(-1), axis=1) * 7
-    res = solve_ik_detailed(nominal, tool_poses(pts, rpy), allq[near])
+    # one restart, not eight: the grid's corners beyond reach fail on every restart and
+    # cost 80 % of the time (EPSON example: the same 221 of 225 points with 8, 1 or 0)
+    res = solve_ik_detailed(nominal, tool_poses(pts, rpy), allq[near], restarts=1)
     change = np.full((U.size, 3), np.nan)
     ok = np.asarray(res.converged, bool)
     if ok.any():
