@@ -49,9 +49,7 @@ KNOWN_UPWARD = {
 report writers and figures for its ``write``/``plot_*`` methods (rendering on request)."""
 KNOWN_SIMULATE_REPORT = {("dbbcal.simulate.outputs", "dbbcal.report"),
                          ("dbbcal.simulate.outputs", "dbbcal.report.html")}
-KNOWN_CLI_SIBLINGS = {("dbbcal.cli.calibrate", "dbbcal.cli.verify"),
-                      ("dbbcal.cli.compensate", "dbbcal.cli.verify"),
-                      ("dbbcal.cli.demo", "dbbcal.cli.simulate")}
+KNOWN_CLI_SIBLINGS: set = set()
 KNOWN_LONG = {"dbbcal/calibration/campaign.py", "dbbcal/calibration/identify.py",
               "dbbcal/calibration/observations.py", "dbbcal/metrology/circle.py",
               "dbbcal/metrology/circle_io.py"}

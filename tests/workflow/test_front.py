@@ -38,7 +38,7 @@ def golden():
     ({"method": "gauss"}, "method"), ({"loss": "l2"}, "loss"), ({"joints": "both"}, "joints"),
     ({"eps": 0.0}, "eps"), ({"eps": float("nan")}, "eps"), ({"iterations": 0}, "iterations"),
     ({"iterations": 2.5}, "iterations"), ({"range_mm": -1.0}, "range_mm"),
-    ({"noise_mm": 0.001}, "noise_mm and max_std_mm"), ({"max_std_mm": 0.01}, "noise_mm and"),
+    ({"noise_mm": 0.001}, "noise_mm needs max_std_mm"), ({"rule": "cv"}, "rule"),
     ({"noise_mm": -1.0, "max_std_mm": 0.01}, "noise_mm"), ({"bar_offset": 1}, "bar_offset"),
     ({"method": "paper", "loss": "huber"}, "loss"), ({"pose_precision_mm": 0}, "pose_prec"),
 ])
@@ -60,6 +60,14 @@ def test_config_is_frozen_recorded_and_maps_to_the_library_options():
     assert noisy.identify_options() == {"include_base_tool": False, "bar_offset": False,
                                         "pose_precision_mm": 1e-6, "noise_mm": 0.02,
                                         "max_std_mm": 0.01, "loss": "soft_l1"}
+    assert noisy.effective_rule == "columns"
+    # max_std_mm alone: the threshold of the default (auto) rule, as `calibrate --max-std`
+    auto = cfg.replace(max_std_mm=0.005)
+    assert auto.identify_options() == {"include_base_tool": False, "bar_offset": False,
+                                       "pose_precision_mm": 1e-6, "max_std_mm": 0.005,
+                                       "loss": "linear", "rule": "auto"}
+    assert auto.analysis_options()["max_std_mm"] is None
+    assert paper.effective_rule == "columns" and cfg.effective_rule == "auto"
     assert json.loads(json.dumps(noisy.to_json_dict())) == noisy.to_json_dict()
     assert dbbcal.CalibrationConfig(**noisy.to_json_dict()) == noisy
     with pytest.raises(InputError, match="no option 'itertions'"):

@@ -1,70 +1,42 @@
 """``dbbcal calibrate``: campaign in, calibrated robot + report out.
 
-Only wiring: reading and validation (:mod:`dbbcal.calibration.campaign`), identification
-(:func:`dbbcal.calibration.identify.calibrate_campaign`), the report
-(:mod:`dbbcal.report.calibration_report`).
+Only wiring: the options make a :class:`~dbbcal.workflow.config.CalibrationConfig`; the
+steps (reading, joints, identification, plausibility) are
+:mod:`dbbcal.workflow.calibration_run`'s, the per-circle outcomes
+:func:`dbbcal.workflow.calibration_outcomes.calibration_outcomes`, the files the
+report's (:mod:`dbbcal.report.calibration_report`) and the calibrated robot file's
+(:func:`dbbcal.calibration.provenance.write_calibrated_robot`).
 """
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import math
 import sys
-from dataclasses import replace
 
 import click
 
-from dbbcal.cli.verify import progress_wrapper
+from dbbcal.cli.common import (
+    allow_outside_data_option,
+    force_option,
+    json_option,
+    noise_options,
+    out_option,
+    progress_wrapper,
+    quiet_option,
+    range_option,
+    seed_option,
+    timestamped,
+    warn,
+)
 from dbbcal.errors import ComputationError, InputError
 from dbbcal.run_folder import open_run_folder
-
-_LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
-
-
-def _resolve_with_progress(campaign, quiet: bool):
-    """The campaign with every circle's and line's nominal-IK joints, one set-up at a time
-    so that a progress bar can follow (the library's ``Campaign.resolved`` per set-up)."""
-    todo = [c for c in campaign.circles if c.joints_rad is None]
-    todo_lines = [ln for ln in campaign.lines if ln.joints_rad is None]
-    if not todo and not todo_lines:
-        return campaign
-    wrap = progress_wrapper(quiet)
-    circles = {c.name: c for c in campaign.circles}
-    for c in wrap(todo, "inverse kinematics of the circles"):
-        one = replace(campaign, circles=[c], lines=[])
-        circles[c.name] = one.resolved().circles[0]
-    lines = {ln.name: ln for ln in campaign.lines}
-    for ln in todo_lines:
-        one = replace(campaign, circles=[], lines=[ln])
-        lines[ln.name] = one.resolved().lines[0]
-    return replace(campaign, circles=[circles[c.name] for c in campaign.circles],
-                   lines=[lines[ln.name] for ln in campaign.lines])
-
-
-def _without_logged_joints(campaign):
-    """The campaign with the CSVs' joint columns dropped (joints by nominal IK)."""
-    circles = [replace(c, data=replace(c.data, joints_deg=None), joints_rad=None,
-                       joints_source="") for c in campaign.circles]
-    return replace(campaign, circles=circles)
-
-
-def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
-    """The identifiability analysis at the nominal model (what a failed fit still knows)."""
-    from dbbcal.calibration.identifiability import identifiability
-    from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign
-
-    robot = campaign.robot
-    cols = range(robot.params.size) if include_base_tool else range(robot.n_kinematic)
-    obs = ObservationModel(robot, blocks_from_campaign(campaign), columns=list(cols),
-                           bar_offset=bar_offset)
-    return identifiability(obs)
+from dbbcal.workflow.config import LOSSES
 
 
 @click.command("calibrate")
 @click.argument("campaign_file", metavar="CAMPAIGN.toml", type=click.Path(dir_okay=False))
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="Output folder (default: a new dbbcal-calibration-YYYYmmdd-HHMMSS).")
+@out_option("Output folder (default: a new dbbcal-calibration-YYYYmmdd-HHMMSS).")
 @click.option("--method", type=click.Choice(["lm", "paper"]), default="lm", show_default=True,
               help="lm: Levenberg-Marquardt over the identifiable parameters; paper: the "
               "paper's iterative least squares.")
@@ -73,7 +45,7 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
 @click.option("--bar-offset", is_flag=True,
               help="Fit one bar-length offset shared by all DBB set-ups (then a common "
               "scale of all lengths is not observable).")
-@click.option("--loss", type=click.Choice(_LOSSES), default="linear", show_default=True,
+@click.option("--loss", type=click.Choice(LOSSES), default="linear", show_default=True,
               help="lm: robust loss of the residuals (soft_l1, huber, ... down-weight "
               "outliers).")
 @click.option("--eps", type=float, default=0.01, show_default=True,
@@ -84,13 +56,11 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
               show_default=True,
               help="log: the CSVs' q1..qN when present, else the nominal inverse kinematics "
               "of the commanded points; ik: always the nominal inverse kinematics.")
-@click.option("--noise", "noise_mm", type=float, default=None, metavar="MM",
-              help="Version-1 rule: a fixed reading noise (1 sigma, mm) for the "
-              "identifiability noise rule on parameter columns; needs --max-std. Default: "
-              "the noise is estimated from the data.")
-@click.option("--max-std", "max_std_mm", type=float, default=None, metavar="MM",
-              help="Largest acceptable standard error of a fitted combination (mm at the "
-              "arm's reach; default 0.01); worse ones are not fitted.")
+@noise_options("Version-1 rule: a fixed reading noise (1 sigma, mm) for the "
+               "identifiability noise rule on parameter columns; needs --max-std. Default: "
+               "the noise is estimated from the data.",
+               "Largest acceptable standard error of a fitted combination (mm at the "
+               "arm's reach; default 0.01); worse ones are not fitted.")
 @click.option("--rule", type=click.Choice(["auto", "columns"]), default="auto",
               show_default=True,
               help="lm: auto = fit the combinations the data determine (noise from the "
@@ -100,19 +70,17 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
               help="Exit 1 and write no calibrated robot when the result is implausible "
               "(parameter changes beyond 5 mm or 1 deg, centre balls beyond 5 mm), not "
               "only warn.")
-@click.option("--range", "range_mm", type=float, default=1.0, show_default=True,
-              help="DBB measuring range, +-mm; readings beyond it are rejected as bad input.")
-@click.option("--seed", type=int, default=0, show_default=True,
-              help="Random seed, recorded in results.json (the calibration itself draws no "
-              "random numbers: a run is repeatable with or without it).")
-@click.option("--allow-outside-data", is_flag=True,
-              help="Accept data files outside the campaign's folder (absolute or ../ paths).")
+@range_option("DBB measuring range, +-mm; readings beyond it are rejected as bad input.")
+@seed_option("Random seed, recorded in results.json (the calibration itself draws no "
+             "random numbers: a run is repeatable with or without it).")
+@allow_outside_data_option("Accept data files outside the campaign's folder (absolute or "
+                           "../ paths).")
 @click.option("--polar-range", "polar_range", default=None, metavar="LO,HI",
               help="Radial scale of every polar plot of the report, um (e.g. -200,200); "
               "default the extremes of the worst circle.")
-@click.option("--force", is_flag=True, help="Write into an existing non-empty --out folder.")
-@click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
-@click.option("--quiet", is_flag=True, help="No progress; print only errors (and --json).")
+@force_option("Write into an existing non-empty --out folder.")
+@json_option("Print results.json to stdout.")
+@quiet_option()
 def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base_tool: bool,
               bar_offset: bool, loss: str, eps: float, iterations: int, joints: str,
               noise_mm: float | None, max_std_mm: float | None, rule: str, strict: bool,
@@ -142,13 +110,12 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
       dbbcal calibrate campaign.toml --out cal --method paper --iterations 5
       dbbcal calibrate campaign.toml --out cal --force --quiet --json > results.json
     """
-    from dbbcal.calibration.campaign import read_campaign
-    from dbbcal.calibration.consistency import check_logged_joints
-    from dbbcal.calibration.identify import calibrate_campaign
+    from dbbcal.calibration.provenance import write_calibrated_robot
     from dbbcal.report.calibration_report import write_calibration_report, write_failure_report
     from dbbcal.workflow.calibration_outcomes import calibration_outcomes
+    from dbbcal.workflow.calibration_run import attempt_calibration, prepare_campaign
+    from dbbcal.workflow.config import CalibrationConfig
     from dbbcal.workflow.outcomes import line_figures
-    from dbbcal.workflow.plausibility import plausibility_warnings, refusal
 
     if not (math.isfinite(range_mm) and range_mm > 0):
         raise InputError(f"--range {range_mm!r}: must be a positive number of mm")
@@ -163,75 +130,56 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     if noise_mm is not None and max_std_mm is None:
         raise InputError("--noise needs --max-std: the noise rule holds the combinations "
                          "whose standard error at that noise exceeds --max-std")
+    # the paper's method has no robust loss: --loss is ignored with it (and recorded)
+    config = CalibrationConfig(
+        method=method, include_base_tool=include_base_tool, bar_offset=bar_offset,
+        loss=loss if method == "lm" else "linear", eps=eps, iterations=iterations,
+        joints=joints, rule=rule, noise_mm=noise_mm, max_std_mm=max_std_mm,
+        range_mm=range_mm, strict=strict)
+    options = {"method": method, "include_base_tool": include_base_tool,
+               "bar_offset": bar_offset, "loss": loss, "eps": eps, "iterations": iterations,
+               "joints": joints, "noise_mm": noise_mm, "max_std_mm": max_std_mm,
+               "rule": config.effective_rule, "strict": strict, "range_mm": range_mm,
+               "seed": seed}
     if out_dir is None:
-        out_dir = "dbbcal-calibration-" + _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out_dir = timestamped("dbbcal-calibration")
     run = open_run_folder(out_dir, force, "calibrate")  # checked and locked before the work
     quiet_progress = quiet or as_json
 
     def say(text: str) -> None:
-        if not quiet_progress:
-            click.echo(text, err=True)
+        click.echo(text, err=True)
 
-    say(f"reading {campaign_file}")
-    campaign = read_campaign(campaign_file, resolve=False, range_mm=range_mm,
-                             allow_outside_data=allow_outside_data)
-    if joints == "ik":
-        campaign = _without_logged_joints(campaign)
-    campaign = _resolve_with_progress(campaign, quiet_progress)
-    joint_check = check_logged_joints(campaign)
-    say(f"{len(campaign.circles)} circle(s), {len(campaign.lines)} line(s), "
-        f"{campaign.n_readings} readings; identifying ({method})")
-    options = {"method": method, "include_base_tool": include_base_tool,
-               "bar_offset": bar_offset, "loss": loss, "eps": eps, "iterations": iterations,
-               "joints": joints, "noise_mm": noise_mm, "max_std_mm": max_std_mm,
-               "rule": rule if method == "lm" and noise_mm is None else "columns",
-               "strict": strict, "range_mm": range_mm, "seed": seed}
+    say_ = None if quiet_progress else say
+    wrap = progress_wrapper(quiet_progress)
+    prepared = prepare_campaign(campaign_file, config, allow_outside_data=allow_outside_data,
+                                say=say_, wrap=wrap)
+    campaign = prepared.campaign
     extra = {"campaign": str(campaign_file), "robot": campaign.robot.name,
-             "options": options, "joint_check": joint_check}
-    kwargs = {"include_base_tool": include_base_tool, "bar_offset": bar_offset,
-              "progress": say if not quiet_progress else None}
-    if noise_mm is not None:
-        kwargs.update(noise_mm=noise_mm, max_std_mm=max_std_mm)
-    elif max_std_mm is not None and method == "lm":
-        kwargs.update(max_std_mm=max_std_mm)
-    if method == "lm":
-        kwargs["loss"] = loss
-        if noise_mm is None:
-            kwargs["rule"] = rule
-    else:
-        kwargs.update(eps=eps, n_iter=iterations)
-    try:
-        result = calibrate_campaign(campaign, method, **kwargs)
-    except ComputationError as exc:
-        ident = None
-        try:
-            ident = _identifiability_only(campaign, include_base_tool, bar_offset)
-        except ComputationError:
-            pass
-        written = write_failure_report(run.path, campaign, str(exc), identifiability=ident,
+             "options": options, "joint_check": prepared.joint_check}
+    attempt = attempt_calibration(campaign, config, say=say_)
+    if attempt.error:
+        written = write_failure_report(run.path, campaign, attempt.error,
+                                       identifiability=attempt.identifiability,
                                        lines=line_figures(campaign), force=True, extra=extra)
         run.commit()
         if as_json:
             click.echo(run.final(written["results.json"]).read_text(encoding="utf-8"), nl=False)
-        raise ComputationError(f"{campaign_file}: calibration failed: {exc} "
-                               f"(the analysis and the report are in {out_dir})") from None
-    warnings = plausibility_warnings(result, campaign)
-    refused = refusal(result, warnings, strict, method)
-    say("writing the report")
-    outcomes = calibration_outcomes(result, campaign)
-    written = write_calibration_report(run.path, result, campaign, outcomes=outcomes,
-                                       force=True, extra=extra,
-                                       progress=progress_wrapper(quiet_progress),
-                                       warnings=warnings, polar_range_um=polar_range_um,
-                                       refused=refused)
+        raise ComputationError(f"{campaign_file}: calibration failed: {attempt.error} "
+                               f"(the analysis and the report are in {out_dir})")
+    result, refused = attempt.result, attempt.refused
+    if say_:
+        say_("writing the report")
+    written = write_calibration_report(run.path, result, campaign,
+                                       outcomes=calibration_outcomes(result, campaign),
+                                       force=True, extra=extra, progress=wrap,
+                                       warnings=attempt.warnings,
+                                       polar_range_um=polar_range_um, refused=refused)
     if not refused:
-        from dbbcal.calibration.provenance import write_calibrated_robot
-
         write_calibrated_robot(run.path, result, campaign, campaign_file, options=options)
     run.commit()
     written = {k: run.final(v) for k, v in written.items()}
-    for w in warnings:
-        click.echo(f"dbbcal: warning: {w}", err=True)
+    for w in attempt.warnings:
+        warn(w)
     if as_json:
         click.echo(written["results.json"].read_text(encoding="utf-8"), nl=False)
     elif not quiet:

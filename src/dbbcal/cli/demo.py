@@ -2,32 +2,38 @@
 
 from __future__ import annotations
 
-import datetime as _dt
 import time
 
 import click
 
+from dbbcal.cli.common import (
+    force_option,
+    json_option,
+    out_option,
+    plane_indices,
+    quiet_option,
+    seed_option,
+    timestamped,
+)
 from dbbcal.simulate.progress import progress_callback
 
 
 def default_out() -> str:
     """A new folder name ``dbbcal-demo-YYYYmmdd-HHMMSS`` (local time)."""
-    return "dbbcal-demo-" + _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return timestamped("dbbcal-demo")
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="Output folder (default: a new dbbcal-demo-YYYYmmdd-HHMMSS).")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Seeds the virtual robot's errors, the set-ups and the noise.")
+@out_option("Output folder (default: a new dbbcal-demo-YYYYmmdd-HHMMSS).")
+@seed_option("Seeds the virtual robot's errors, the set-ups and the noise.", non_negative=True)
 @click.option("--feed", "feed_mm_s", type=float, default=100.0, show_default=True,
               help="Feed rate of the circles, mm/s (servo lag grows with it).")
 @click.option("--fit-planes", default=None,
               help="Calibrate on these Table 4 planes only (1-based, e.g. '1-15'); the others "
                    "are reported as held out. Default: all 30, as the paper.")
-@click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
-@click.option("--quiet", is_flag=True, help="No progress bar and no summary.")
-@click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
+@force_option()
+@quiet_option("No progress bar and no summary.")
+@json_option("Print results.json to stdout.")
 def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | None, force: bool,
          quiet: bool, as_json: bool) -> None:
     """Run the paper's experiment end to end on the virtual cell.
@@ -43,13 +49,12 @@ def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | Non
       dbbcal demo --out demo-run --seed 0
       dbbcal demo --out holdout --fit-planes 1-15    # planes 16-30 held out
     """
-    from dbbcal.cli.simulate import _plane_indices
     from dbbcal.errors import InputError
     from dbbcal.run_folder import open_run_folder
     from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
     from dbbcal.simulate.outputs import write_experiment_outputs
 
-    fit = _plane_indices(fit_planes, 30, "--fit-planes")
+    fit = plane_indices(fit_planes, 30, "--fit-planes")
     if not 0 < feed_mm_s <= 2000:
         raise InputError(f"--feed {feed_mm_s:g}: give a feed rate in (0, 2000] mm/s.")
     run = open_run_folder(out_dir or default_out(), force, "demo")

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import time
 
 import click
 
+from dbbcal.cli.common import (
+    force_option,
+    json_option,
+    out_option,
+    quiet_option,
+    seed_option,
+    timestamped,
+)
 from dbbcal.fileio import json_text
 
 
@@ -21,17 +28,15 @@ def _table(headers: list[str], rows: list[list]) -> str:
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="Output folder (default: a new dbbcal-reproduce-YYYYmmdd-HHMMSS).")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Seed of the virtual cell.")
+@out_option("Output folder (default: a new dbbcal-reproduce-YYYYmmdd-HHMMSS).")
+@seed_option("Seed of the virtual cell.", non_negative=True)
 @click.option("--samples", type=int, default=120, show_default=True,
               help="Points per circle of the Fig. 5 simulation.")
 @click.option("--draws", type=int, default=8, show_default=True,
               help="Virtual robots (seeds SEED, SEED+1, ...) Table 5 is averaged over.")
-@click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
-@click.option("--quiet", is_flag=True, help="No progress bar and no tables.")
-@click.option("--json", "as_json", is_flag=True, help="Print results.json to stdout.")
+@force_option()
+@quiet_option("No progress bar and no tables.")
+@json_option("Print results.json to stdout.")
 def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: bool,
               quiet: bool, as_json: bool) -> None:
     """Recompute the paper's figures and tables and print them beside the paper's values.
@@ -58,8 +63,7 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
         raise InputError(f"--samples {samples}: give at least 8 points per circle.")
     if draws < 1:
         raise InputError(f"--draws {draws}: give at least 1.")
-    run = open_run_folder(out_dir or "dbbcal-reproduce-" +
-                          _dt.datetime.now().strftime("%Y%m%d-%H%M%S"), force, "reproduce")
+    run = open_run_folder(out_dir or timestamped("dbbcal-reproduce"), force, "reproduce")
     out = run.path  # written there, moved to run.target when complete
     t0 = time.perf_counter()
     with progress_callback("Fig. 5 simulation", quiet) as cb:

@@ -4,30 +4,8 @@ from __future__ import annotations
 
 import click
 
+from dbbcal.cli.common import plane_indices
 from dbbcal.errors import InputError
-
-
-def _plane_indices(text: str | None, count: int, option: str = "--planes"
-                   ) -> list[int] | None:
-    """Parse a plane list ("1-6,9,12": 1-based, ranges allowed) into 0-based indices."""
-    if not text:
-        return None
-    out: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        try:
-            if "-" in part:
-                lo, hi = (int(x) for x in part.split("-", 1))
-                out += list(range(lo, hi + 1))
-            else:
-                out.append(int(part))
-        except ValueError:
-            raise InputError(f"{option}: {part!r} is not a plane number or a range like 1-6; "
-                             f"give numbers 1..{count} separated by commas.") from None
-    bad = [i for i in out if not 1 <= i <= count]
-    if bad:
-        raise InputError(f"{option}: {bad} outside 1..{count} (Table 4 has {count} planes).")
-    return sorted({i - 1 for i in out})
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -121,7 +99,7 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
 
         clock = RawClock(offset_s=clock_offset_s, drift_ppm=clock_drift_ppm,
                          log_rate_hz=log_rate_hz)
-    idx = _plane_indices(planes, PAPER_CENTRES_MM.shape[0])
+    idx = plane_indices(planes, PAPER_CENTRES_MM.shape[0])
     run = open_run_folder(out_dir, force, "simulate campaign")
     names = [f"P{k + 1:02d}" for k in range(PAPER_CENTRES_MM.shape[0])]
     if idx is not None:

@@ -4,27 +4,11 @@ with the same measurements before. Computation in :mod:`dbbcal.workflow.verifica
 
 from __future__ import annotations
 
-import sys
-
 import click
 
+from dbbcal.cli.common import progress_wrapper
 from dbbcal.errors import InputError
 from dbbcal.fileio import json_text
-
-
-def progress_wrapper(quiet: bool):
-    """A callable ``(iterable, label) -> iterable`` showing a progress bar on stderr,
-    or passing the iterable through when ``quiet``."""
-
-    def wrap(items, label: str):
-        items = list(items)
-        if quiet or len(items) < 2:
-            yield from items
-            return
-        with click.progressbar(items, label=label, file=sys.stderr) as bar:
-            yield from bar
-
-    return wrap
 
 
 @click.command("verify")

@@ -52,10 +52,17 @@ class CalibrationConfig:
     joints:
         ``"log"``: the CSVs' q1..qN when present, else the nominal inverse kinematics of
         the commanded points; ``"ik"``: always the nominal inverse kinematics.
+    rule:
+        LM: ``"auto"`` fits the combinations the data determine (noise estimated from the
+        data), cross-validated over set-ups, rigid gauge fixed; ``"columns"`` the
+        version-1 fit of every parameter the rank analysis calls identifiable. The
+        paper's method and a fixed ``noise_mm`` always use ``"columns"``.
     noise_mm, max_std_mm:
-        The identifiability noise rule (both or neither): combinations whose standard
-        error at reading noise ``noise_mm`` (1 sigma) exceeds ``max_std_mm`` (at the
-        arm's reach) are held at nominal.
+        The version-1 noise rule (``noise_mm`` needs ``max_std_mm``): combinations whose
+        standard error at reading noise ``noise_mm`` (1 sigma) exceeds ``max_std_mm`` (at
+        the arm's reach) are held at nominal. ``max_std_mm`` alone (LM): the largest
+        acceptable standard error of a fitted combination at the noise of the data
+        (default 0.01 mm).
     pose_precision_mm:
         Precision of the poses in the rank tolerance.
     range_mm:
@@ -72,6 +79,7 @@ class CalibrationConfig:
     eps: float = 0.01
     iterations: int = 10
     joints: str = "log"
+    rule: str = "auto"
     noise_mm: float | None = None
     max_std_mm: float | None = None
     pose_precision_mm: float = 1e-6
@@ -91,6 +99,9 @@ class CalibrationConfig:
         if self.joints not in ("log", "ik"):
             raise InputError(f"CalibrationConfig.joints = {self.joints!r}: give 'log' "
                              "(the logged joints) or 'ik' (nominal inverse kinematics).")
+        if self.rule not in ("auto", "columns"):
+            raise InputError(f"CalibrationConfig.rule = {self.rule!r}: give 'auto' or "
+                             "'columns'.")
         for name in ("include_base_tool", "bar_offset", "strict"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"CalibrationConfig.{name} = {getattr(self, name)!r}: give "
@@ -104,10 +115,10 @@ class CalibrationConfig:
         _positive("range_mm", self.range_mm, "mm")
         _positive("noise_mm", self.noise_mm, "mm", optional=True)
         _positive("max_std_mm", self.max_std_mm, "mm", optional=True)
-        if (self.noise_mm is None) != (self.max_std_mm is None):
-            raise InputError("CalibrationConfig: noise_mm and max_std_mm go together: the "
-                             "noise rule holds the combinations whose standard error at that "
-                             "noise exceeds max_std_mm; give both or neither.")
+        if self.noise_mm is not None and self.max_std_mm is None:
+            raise InputError("CalibrationConfig: noise_mm needs max_std_mm: the noise rule "
+                             "holds the combinations whose standard error at that noise "
+                             "exceeds max_std_mm; give both, or neither.")
 
     def replace(self, **changes) -> CalibrationConfig:
         """A copy with ``changes`` (validated again)."""
@@ -129,8 +140,12 @@ class CalibrationConfig:
                     "pose_precision_mm": self.pose_precision_mm}
         if self.noise_mm is not None:
             kw.update(noise_mm=self.noise_mm, max_std_mm=self.max_std_mm)
+        elif self.max_std_mm is not None and self.method == "lm":
+            kw["max_std_mm"] = self.max_std_mm
         if self.method == "lm":
             kw["loss"] = self.loss
+            if self.noise_mm is None:
+                kw["rule"] = self.rule
         else:
             kw.update(eps=self.eps, n_iter=self.iterations)
         return kw
@@ -138,8 +153,16 @@ class CalibrationConfig:
     def analysis_options(self) -> dict:
         """Keyword arguments of
         :func:`dbbcal.calibration.identifiability.identifiability` for this config."""
-        return {"noise_mm": self.noise_mm, "max_std_mm": self.max_std_mm,
+        noise_rule = self.noise_mm is not None
+        return {"noise_mm": self.noise_mm,
+                "max_std_mm": self.max_std_mm if noise_rule else None,
                 "pose_precision_mm": self.pose_precision_mm}
+
+    @property
+    def effective_rule(self) -> str:
+        """The rule the identification uses: ``rule`` for LM without ``noise_mm``, else
+        ``"columns"``."""
+        return self.rule if self.method == "lm" and self.noise_mm is None else "columns"
 
     def __repr__(self) -> str:
         changed = [f"{f.name}={getattr(self, f.name)!r}" for f in fields(self)

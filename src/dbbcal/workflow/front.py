@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import replace
 
 import numpy as np
 
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.workflow.calibration_run import nominal_identifiability, without_logged_joints
 from dbbcal.workflow.config import CalibrationConfig
 from dbbcal.workflow.results import (
     Calibration,
@@ -44,12 +44,15 @@ __all__ = ["analyse", "calibrate", "compensate", "read_campaign", "verify"]
 PathLike = str | os.PathLike
 
 
-def read_campaign(path: PathLike, config: CalibrationConfig | None = None):
+def read_campaign(path: PathLike, config: CalibrationConfig | None = None, *,
+                  allow_outside_data: bool = False):
     """Read and validate a campaign TOML and its data files (docs/formats.md).
 
     The joints are not resolved yet (the nominal inverse kinematics runs when a function
     needs them). ``config`` supplies the DBB measuring range (``range_mm``) and which
     joints to use (``joints``: ``"ik"`` drops the CSVs' logged joints).
+    ``allow_outside_data`` accepts data files outside the campaign's folder (absolute or
+    ``../`` paths).
 
     Raises
     ------
@@ -59,15 +62,9 @@ def read_campaign(path: PathLike, config: CalibrationConfig | None = None):
     from dbbcal.calibration.campaign import read_campaign as _read
 
     cfg = config or CalibrationConfig()
-    campaign = _read(path, resolve=False, range_mm=cfg.range_mm)
-    return _without_logged_joints(campaign) if cfg.joints == "ik" else campaign
-
-
-def _without_logged_joints(campaign):
-    """The campaign with the CSVs' joint columns dropped (joints by nominal IK)."""
-    circles = [replace(c, data=replace(c.data, joints_deg=None), joints_rad=None)
-               for c in campaign.circles]
-    return replace(campaign, circles=circles)
+    campaign = _read(path, resolve=False, range_mm=cfg.range_mm,
+                     allow_outside_data=allow_outside_data)
+    return without_logged_joints(campaign) if cfg.joints == "ik" else campaign
 
 
 def _campaign(campaign, config: CalibrationConfig):
@@ -80,7 +77,7 @@ def _campaign(campaign, config: CalibrationConfig):
         raise InputError(f"campaign: expected a Campaign or the path of a campaign TOML, got "
                          f"{type(campaign).__name__}; read one with dbbcal.read_campaign.")
     elif config.joints == "ik":
-        campaign = _without_logged_joints(campaign)
+        campaign = without_logged_joints(campaign)
     return campaign.resolved()
 
 
@@ -97,16 +94,9 @@ def analyse(campaign, config: CalibrationConfig | None = None) -> Identifiabilit
     """Which parameters ``campaign`` can determine, at the nominal model (what
     ``dbbcal identifiability`` prints): rank, identifiable and unidentifiable parameters,
     the relations of the unidentifiable ones, conditioning."""
-    from dbbcal.calibration.identifiability import identifiability
-    from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign
-
     cfg = _config(config)
     camp = _campaign(campaign, cfg)
-    robot = camp.robot
-    cols = range(robot.params.size) if cfg.include_base_tool else range(robot.n_kinematic)
-    obs = ObservationModel(robot, blocks_from_campaign(camp), columns=list(cols),
-                           bar_offset=cfg.bar_offset)
-    return Identifiability(identifiability(obs, **cfg.analysis_options()), cfg)
+    return Identifiability(nominal_identifiability(camp, cfg, **cfg.analysis_options()), cfg)
 
 
 def calibrate(campaign, config: CalibrationConfig | None = None, *,
