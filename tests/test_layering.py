@@ -184,3 +184,59 @@ def test_the_graph_sees_lazy_and_relative_imports(tmp_path):
                                      ("dbbcal.simulate.robot", None)]
     assert not _is_result_type("dbbcal.calibration.identify", "identify")
     assert _is_result_type("dbbcal.calibration.identify", "CalibrationResult")
+
+
+CLI_API_PARTS = ("calibration", "metrology", "kinematics")
+"""The computing layers below the workflow: a cli module takes from them only types and
+file input/output (:func:`test_cli_verbs_are_wiring_only`)."""
+FILE_IO_PREFIXES = ("read_", "write_", "load_")
+
+
+def _is_wiring_name(target: str, name: str) -> bool:
+    """What a cli module may import from ``calibration``, ``metrology`` or ``kinematics``:
+    a data or result type (:func:`_is_result_type`), a constant (no callable), or a
+    reader or writer of a file format (``read_*``, ``write_*``, ``load_*``, documented in
+    docs/formats.md): parsing and formatting the documented files is wiring, computing
+    with their contents is not."""
+    obj = getattr(importlib.import_module(target), name, None)
+    if obj is None:
+        return False
+    if not callable(obj):
+        return True
+    return name.startswith(FILE_IO_PREFIXES) or _is_result_type(target, name)
+
+
+def test_cli_verbs_are_wiring_only():
+    """A cli module (verb or shared wiring) computes nothing: it parses options, builds
+    a config, calls the API and prints or writes what it returns.
+
+    The rule, on the import graph: from ``dbbcal.calibration``, ``dbbcal.metrology`` and
+    ``dbbcal.kinematics`` a cli module imports only data and result types, constants and
+    the readers/writers of the file formats (:func:`_is_wiring_name`); never a module as
+    such (``import dbbcal.calibration.identify`` or ``from dbbcal.metrology import
+    circle``) and never a function that computes (an identification, a circle fit, an
+    inverse kinematics, an ISO figure, a design): those are reached through the API, the
+    top-level ``dbbcal`` names and :mod:`dbbcal.workflow`. The virtual cell
+    (:mod:`dbbcal.simulate`) and the renderers (:mod:`dbbcal.report`,
+    :data:`RENDERERS`) sit above the workflow and are used as they are; methods of the
+    objects the API returns (``model.fk``) are not imports and not checked here.
+    """
+    found = set()
+    for mod, imports in _graph().items():
+        if _part(mod) != "cli":
+            continue
+        for target, name in imports:
+            if _part(target) not in CLI_API_PARTS or target in RENDERERS:
+                continue
+            if name is None or _is_module(target, name) or not _is_wiring_name(target, name):
+                found.add((mod, target if name is None else f"{target}.{name}"))
+    assert not found, f"cli modules import computation: {sorted(found)}"
+
+
+def test_the_wiring_rule_tells_types_io_and_computation_apart():
+    assert _is_wiring_name("dbbcal.calibration.compensate", "read_program_csv")
+    assert _is_wiring_name("dbbcal.calibration.compensate", "CompensationResult")
+    assert _is_wiring_name("dbbcal.calibration.paper", "PAPER_CENTRES_MM")
+    assert not _is_wiring_name("dbbcal.calibration.compensate", "compensate_program")
+    assert not _is_wiring_name("dbbcal.metrology.evaluation", "evaluate_circle")
+    assert not _is_wiring_name("dbbcal.calibration.identify", "calibrate_campaign")

@@ -244,11 +244,28 @@ def test_sigint_calibrate_leaves_absent_old_or_complete(tmp_path, campaign4, del
     assert _leftovers(tmp_path) == []
 
 
+def _interrupt_at_write(monkeypatch, calls: int) -> dict:
+    """Make the ``calls``-th file write raise KeyboardInterrupt (Ctrl-C); returns the
+    counter ``{"k": writes so far}``."""
+    import dbbcal.fileio as fio
+
+    real_write = fio.atomic_write_bytes
+    n = {"k": 0}
+
+    def flaky(path, data, force=True):
+        n["k"] += 1
+        if n["k"] == calls:
+            raise KeyboardInterrupt
+        return real_write(path, data, force=force)
+
+    monkeypatch.setattr(fio, "atomic_write_bytes", flaky)
+    return n
+
+
 @pytest.mark.parametrize("calls", [0, 1, 4, 9])
 def test_interrupted_demo_while_writing_leaves_old_run(tmp_path, monkeypatch, calls):
     """demo interrupted during the experiment (0) or at the n-th file it writes (after the
     experiment, a small one)."""
-    import dbbcal.fileio as fio
     import dbbcal.simulate.experiment as ex
     from dbbcal.calibration.paper import PAPER_CENTRES_MM
 
@@ -268,16 +285,7 @@ def test_interrupted_demo_while_writing_leaves_old_run(tmp_path, monkeypatch, ca
     out = tmp_path / "demo"
     _write_run(out, {"results.json": "{}", "report.html": "old"}, verb="demo")
     old = read_manifest(out)["run_id"]
-    real_write = fio.atomic_write_bytes
-    n = {"k": 0}
-
-    def flaky(path, data, force=True):
-        n["k"] += 1
-        if n["k"] == calls:
-            raise KeyboardInterrupt
-        return real_write(path, data, force=force)
-
-    monkeypatch.setattr(fio, "atomic_write_bytes", flaky)
+    _interrupt_at_write(monkeypatch, calls)
     r = invoke("demo", "--out", out, "--force", "--quiet")
     assert r.exit_code == 130, r.output
     assert _absent_old_or_complete(out, old) == "old"
@@ -289,22 +297,11 @@ def test_interrupted_demo_while_writing_leaves_old_run(tmp_path, monkeypatch, ca
 def test_calibrate_interrupted_while_writing_the_report_keeps_the_old_run(
         tmp_path, monkeypatch, campaign4, calls):
     """Ctrl-C after "writing the report": at the n-th file written, over a previous run."""
-    import dbbcal.fileio as fio
-
     out = tmp_path / "cal"
     assert invoke("calibrate", campaign4, "--out", out, "--quiet").exit_code == 0
     old = read_manifest(out)["run_id"]
     before = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    real_write = fio.atomic_write_bytes
-    n = {"k": 0}
-
-    def flaky(path, data, force=True):
-        n["k"] += 1
-        if n["k"] == calls:
-            raise KeyboardInterrupt
-        return real_write(path, data, force=force)
-
-    monkeypatch.setattr(fio, "atomic_write_bytes", flaky)
+    n = _interrupt_at_write(monkeypatch, calls)
     r = invoke("calibrate", campaign4, "--out", out, "--force", "--method", "paper",
                "--quiet")
     assert r.exit_code == 130 and n["k"] >= calls, r.output

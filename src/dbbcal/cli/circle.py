@@ -1,12 +1,16 @@
-"""``dbbcal circle``: circular-test metrology verbs (``evaluate``)."""
+"""``dbbcal circle``: circular-test metrology verbs (``evaluate``).
+
+Only wiring: the figures are :mod:`dbbcal.workflow.circle_figures`', the plot
+:func:`dbbcal.metrology.polar_plot.plot_polar_deviation`'s.
+"""
 
 from __future__ import annotations
 
 import math
-import warnings
 
 import click
 
+from dbbcal.cli.common import warn
 from dbbcal.errors import InputError
 from dbbcal.fileio import json_text
 
@@ -101,15 +105,15 @@ def evaluate(
       dbbcal circle evaluate P01_ccw.csv --length 150 --reverse P01_cw.csv --plot P01.svg
     """
     from dbbcal.fileio import check_writable
-    from dbbcal.metrology.circle_io import read_circle_csv
-    from dbbcal.metrology.evaluation import evaluate_circle
+    from dbbcal.workflow.circle_figures import (
+        circle_figures,
+        direction,
+        file_bar_length,
+        read_circle_pair,
+    )
 
     if length_mm is None:
-        head = read_circle_csv(file, range_mm=None)
-        length_mm = head.meta.nominal_length_mm if head.meta is not None else None
-        if length_mm is None:
-            raise InputError(f"{file}: no '# nominal_length_mm' line; give the bar length "
-                             "with --length MM.")
+        length_mm = file_bar_length(file)
     if not (math.isfinite(length_mm) and length_mm > 0):
         raise InputError(f"--length {length_mm!r}: the bar length must be a positive number of mm.")
     if not (math.isfinite(range_mm) and range_mm > 0):
@@ -119,105 +123,32 @@ def evaluate(
             raise InputError(f"--plot {plot_path}: use a .png or .svg file name.")
         check_writable(plot_path, force)
     centre_mm = _parse_centre(centre)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        data = read_circle_csv(file, range_mm=range_mm)
-        other = None if reverse_path is None else read_circle_csv(reverse_path, range_mm=range_mm)
-    notes = [str(w.message) for w in caught]
-    for d in (data, other):
-        if d is None:
-            continue
-        meta_len = d.meta.nominal_length_mm if d.meta is not None else None
-        if d.deviation_mm is not None and meta_len is not None and meta_len != length_mm:
-            notes.append(
-                f"{d.source}: the file says nominal_length_mm {meta_len:g} but --length is "
-                f"{length_mm:g}; radii use --length."
-            )
-        if d.deviation_mm is None and centre_mm is None and d.meta is None:
-            notes.append(
-                f"{d.source}: position data without a centre (no --centre and no "
-                "'# centre_mm' line): radii are taken about the origin."
-            )
+    data, other, notes = read_circle_pair(file, reverse_path, length_mm, range_mm, centre_mm)
     for note in notes:
-        click.echo(f"dbbcal: warning: {note}", err=True)
-    t, r = data.profile(nominal_length_mm=length_mm, centre_mm=centre_mm)
-    result = evaluate_circle(t, r, length_mm)
-    traces = [(t, r, _label(data))]
-    bidir = None
-    if other is not None:
-        from dbbcal.metrology.circle_io import check_same_circle
-        from dbbcal.metrology.iso230_4 import (
-            bidirectional_circular_deviation,
-            circular_hysteresis,
-        )
-
-        check_same_circle(data, other)
-        t2, r2 = other.profile(nominal_length_mm=length_mm, centre_mm=centre_mm)
-        if _direction(data) == _direction(other):
-            raise InputError(
-                f"{other.source}: --reverse must be the opposite-direction run, but both "
-                f"files run {_direction(data)}. Pass the other direction's file."
-            )
-        bidir = {
-            "H_mm": circular_hysteresis(t, r, t2, r2),
-            "G_b_mm": bidirectional_circular_deviation(t, r, t2, r2),
-            "G_b_mzc_mm": bidirectional_circular_deviation(t, r, t2, r2, centre="mzc"),
-            "reverse": evaluate_circle(t2, r2, length_mm),
-            "reverse_source": other.source,
-        }
-        traces.append((t2, r2, _label(other)))
+        warn(note)
+    fig = circle_figures(data, other, length_mm, centre_mm)
     if plot_path is not None:
         from dbbcal.metrology.polar_plot import PolarTrace, plot_polar_deviation
 
-        plot_polar_deviation(plot_path, [PolarTrace(*tr) for tr in traces], length_mm, force=force)
+        plot_polar_deviation(plot_path, [PolarTrace(*tr) for tr in fig.traces], length_mm,
+                             force=force)
     if as_json:
-        from dbbcal.metrology.diagnostics import diagnose
-
-        out = result.to_dict()
-        out["diagnostics"] = diagnose(t, r, length_mm, joints_deg=data.joints_deg).to_dict()
-        out["source"] = data.source
-        out["direction"] = _direction(data)
-        out["coverage_deg"] = data.coverage_deg()
-        out["warnings"] = notes
-        if bidir is not None:
-            out["iso230_4"]["H_mm"] = bidir["H_mm"]
-            out["iso230_4"]["G_b_mm"] = bidir["G_b_mm"]
-            out["iso230_4"]["G_b_mzc_mm"] = bidir["G_b_mzc_mm"]
-            out["reverse"] = bidir["reverse"].to_dict()
-            out["reverse"]["diagnostics"] = diagnose(t2, r2, length_mm,
-                                                     joints_deg=other.joints_deg).to_dict()
-            out["reverse"]["source"] = bidir["reverse_source"]
-            out["reverse"]["direction"] = _direction(other)
-        click.echo(json_text(out, indent=2))
+        click.echo(json_text(fig.to_json_dict(notes), indent=2))
         return
-    from dbbcal.metrology.diagnostics import diagnose
-
-    diag = diagnose(t, r, length_mm, joints_deg=data.joints_deg)
-    click.echo(_human(result, data.source, data.coverage_deg(), plot_path))
+    diag, bidir = fig.diagnostics, fig.bidirectional
+    click.echo(_human(fig.evaluation, data.source, data.coverage_deg(), plot_path))
     h = ", ".join(f"{x.order}: {x.amplitude_mm * 1e3:.2f} um @ {x.phase_deg:.0f} deg"
                   for x in diag.harmonics[:4] if x.amplitude_mm is not None)
     click.echo(f"  harmonics (order: amplitude @ phase) {h}; "
                f"{len(diag.reversals)} joint reversal(s)")
     if bidir is not None:
         click.echo(
-            f"  with reverse run {bidir['reverse_source']} ({_direction(other)}):\n"
+            f"  with reverse run {bidir['reverse_source']} ({direction(other)}):\n"
             f"  ISO 230-4 hysteresis H        {bidir['H_mm'] * 1e3:10.2f} um\n"
             f"  ISO 230-4 G(b) (LSC centre)   {bidir['G_b_mm'] * 1e3:10.2f} um\n"
             f"  ISO 230-4 G(b) (MZC centre)   {bidir['G_b_mzc_mm'] * 1e3:10.2f} um\n"
             f"  reverse run G (LSC centre)    {bidir['reverse'].G_lsc_mm * 1e3:10.2f} um"
         )
-
-
-def _direction(data) -> str:
-    """Direction of a run from its samples in recorded order (``cw`` or ``ccw``)."""
-    from dbbcal.metrology.circle_io import infer_direction
-
-    return infer_direction(data.angle_deg)
-
-
-def _label(data) -> str:
-    name = data.meta.name if data.meta and data.meta.name else ""
-    return f"{name} {_direction(data).upper()}".strip()
 
 
 def _human(result, source: str, coverage: float, plot_path: str | None) -> str:

@@ -1,13 +1,15 @@
 """``dbbcal design``: plan the ball-bar set-ups that identify the most of a robot.
 
-Only wiring: :func:`dbbcal.calibration.design.design_campaign` and
-:func:`dbbcal.calibration.design_io.write_design`.
+Only wiring: :func:`dbbcal.workflow.campaign_design.plan_campaign` designs,
+:func:`dbbcal.calibration.design_io.write_design` writes, and the Monte Carlo runs on
+the virtual cell (:mod:`dbbcal.simulate.design_mc`).
 """
 
 from __future__ import annotations
 
 import click
 
+from dbbcal.cli.common import force_option, json_option, noise_options, out_option, seed_option
 from dbbcal.errors import InputError
 
 
@@ -27,10 +29,10 @@ def _numbers(text: str | None, n: int | None, option: str) -> list[float] | None
 
 @click.command("design")
 @click.argument("robot_ref", metavar="ROBOT")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
-              help="Output folder: campaign.toml, programs/*.csv, design.json, report.md.")
-@click.option("--json", "as_json", is_flag=True, help="Print design.json on stdout.")
-@click.option("--force", is_flag=True, help="Write into an existing non-empty folder.")
+@out_option("Output folder: campaign.toml, programs/*.csv, design.json, report.md.",
+            required=True)
+@json_option("Print design.json on stdout.")
+@force_option()
 @click.option("--bar-lengths", default="150", show_default=True, metavar="MM,...",
               help="Bar lengths available (extension bars), mm, e.g. 100,150,300.")
 @click.option("--setups", "max_setups", type=int, default=4, show_default=True,
@@ -52,18 +54,16 @@ def _numbers(text: str | None, n: int | None, option: str) -> list[float] | None
                    "of the robot).")
 @click.option("--floor", "floor_z_mm", type=float, default=0.0, show_default=True,
               help="Height of the floor/table plane, mm (base frame).")
-@click.option("--noise", "noise_mm", type=float, default=0.35e-3, show_default=True,
-              help="Bar reading noise, mm (1 sigma).")
-@click.option("--max-std", "max_std_mm", type=float, default=0.01, show_default=True,
-              help="Noise rule: largest acceptable standard error of a combination, mm.")
+@noise_options("Bar reading noise, mm (1 sigma).",
+               "Noise rule: largest acceptable standard error of a combination, mm.",
+               noise_mm=0.35e-3, max_std_mm=0.01)
 @click.option("--consider", type=click.Choice(["joint", "joint+tool"]), default="joint",
               show_default=True, help="Parameters considered.")
 @click.option("--step", "step_deg", type=float, default=5.0, show_default=True,
               help="Bar-angle step of the candidates' checks and Jacobian, deg.")
 @click.option("--program-step", "program_step_deg", type=float, default=1.0,
               show_default=True, help="Bar-angle step of the joint programs, deg.")
-@click.option("--seed", type=int, default=0, show_default=True,
-              help="Seeds the generic rank, the validation poses and the Monte Carlo.")
+@seed_option("Seeds the generic rank, the validation poses and the Monte Carlo.")
 @click.option("--draws", type=int, default=0, show_default=True,
               help="Monte Carlo draws on the virtual cell (0: first-order prediction only); "
                    "the paper's campaign is run beside the design when the robot reaches it.")
@@ -94,14 +94,12 @@ def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths
       dbbcal design my_robot.toml --out plan --tool-offset 30,0,0 --setups 6 --json
       dbbcal design epson-c4-a901 --out plan --draws 50 --scheduler tcp://host:8786
     """
-    import dbbcal
-    from dbbcal.calibration.design import design_campaign
     from dbbcal.calibration.design_candidates import DesignOptions
     from dbbcal.calibration.design_geometry import Volume
-    from dbbcal.calibration.design_io import design_json, write_design
+    from dbbcal.calibration.design_io import write_design
     from dbbcal.fileio import json_text
-    from dbbcal.presets import list_presets
     from dbbcal.run_folder import open_run_folder
+    from dbbcal.workflow.campaign_design import plan_campaign
 
     lengths = _numbers(bar_lengths, None, "--bar-lengths")
     if any(v <= 0 for v in lengths):
@@ -121,12 +119,7 @@ def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths
     if step_deg > 30 or program_step_deg > step_deg:
         raise InputError("--step must be at most 30 deg and --program-step at most --step.")
     run = open_run_folder(out_dir, force, "design")  # checked and locked before the work
-    model = dbbcal.load_robot(robot_ref)
-    ref = robot_ref if robot_ref in list_presets() else ""
-    if tool_offset is not None:
-        xyz = _numbers(tool_offset, 3, "--tool-offset")
-        model = model.with_tool([*xyz, *model.tool[3:]])
-        ref = ""
+    xyz = None if tool_offset is None else _numbers(tool_offset, 3, "--tool-offset")
     vol = None
     if volume is not None:
         b = _numbers(volume, 6, "--volume")
@@ -141,13 +134,14 @@ def design(robot_ref: str, out_dir: str, as_json: bool, force: bool, bar_lengths
                          consider=consider, step_deg=step_deg, seed=seed)
     if draws < 0 or (workers is not None and workers < 1):
         raise InputError("--draws must be >= 0 and --workers >= 1.")
-    result = design_campaign(model, opts, robot_ref=ref, program_step_deg=program_step_deg)
+    plan = plan_campaign(robot_ref, opts, tool_xyz_mm=xyz, program_step_deg=program_step_deg)
+    result = plan.result
     if draws:
-        result.predicted["monte_carlo"] = _monte_carlo(model, result, draws, seed,
+        result.predicted["monte_carlo"] = _monte_carlo(plan.model, result, draws, seed,
                                                        not geometric_only, workers, scheduler)
     write_design(result, run.path, force=True)
     out = run.commit()
-    doc = design_json(result)
+    doc = plan.document()
     if as_json:
         click.echo(json_text(doc, indent=2))
     else:

@@ -1,7 +1,7 @@
 """``dbbcal identifiability``: which parameters a campaign can determine.
 
-Only wiring: the campaign reader (:mod:`dbbcal.calibration.campaign`), the observation
-models and :func:`dbbcal.calibration.identifiability.identifiability`.
+Only wiring: :func:`dbbcal.read_campaign` and :func:`dbbcal.analyse` with a
+:class:`~dbbcal.CalibrationConfig` of the options.
 """
 
 from __future__ import annotations
@@ -46,9 +46,7 @@ def identifiability(campaign_file: str, as_json: bool, base_tool: bool, bar_offs
       dbbcal identifiability campaign.toml --json > ident.json
       dbbcal identifiability campaign.toml --base-tool --noise 0.0005 --max-std 0.01
     """
-    from dbbcal.calibration.campaign import read_campaign
-    from dbbcal.calibration.identifiability import identifiability as analyse
-    from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign
+    import dbbcal
     from dbbcal.errors import InputError
 
     if (noise_mm is None) != (max_std_mm is None):
@@ -57,13 +55,13 @@ def identifiability(campaign_file: str, as_json: bool, base_tool: bool, bar_offs
                     ("--pose-precision", pose_precision_mm)):
         if v is not None and not v > 0:
             raise InputError(f"{name} must be a positive number of mm; got {v!r}.")
-    campaign = read_campaign(campaign_file, allow_outside_data=allow_outside_data)
+    config = dbbcal.CalibrationConfig(include_base_tool=base_tool, bar_offset=bar_offset,
+                                      noise_mm=noise_mm, max_std_mm=max_std_mm,
+                                      pose_precision_mm=pose_precision_mm)
+    campaign = dbbcal.read_campaign(campaign_file, config, range_check=False,
+                                    allow_outside_data=allow_outside_data)
+    result = dbbcal.analyse(campaign, config).result
     robot = campaign.robot
-    cols = range(robot.params.size) if base_tool else range(robot.n_kinematic)
-    obs = ObservationModel(robot, blocks_from_campaign(campaign), columns=cols,
-                           bar_offset=bar_offset)
-    result = analyse(obs, noise_mm=noise_mm, max_std_mm=max_std_mm,
-                     pose_precision_mm=pose_precision_mm)
     if as_json:
         click.echo(json_text(result.to_json_dict(), indent=2))
     else:

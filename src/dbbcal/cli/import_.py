@@ -1,15 +1,12 @@
 """``dbbcal import ballbar``: a ball-bar time series and a controller joint log -> a circle
-CSV of the campaign. Computation in :mod:`dbbcal.metrology.ballbar_import`."""
+CSV of the campaign. Only wiring: :func:`dbbcal.workflow.ballbar_files.import_ballbar_files`
+reads, synchronises and cuts; this writes the circle CSV and the record."""
 
 from __future__ import annotations
 
 import click
 
 from dbbcal.errors import InputError
-
-RESIDUAL_WARN_MM = 0.005
-"""A feed-move fit residual above this (bar noise is ~0.4 um) means the two traces do
-not have the same shape: typically a log of commanded, not actual, positions."""
 
 
 @click.group("import", context_settings={"help_option_names": ["-h", "--help"]})
@@ -61,11 +58,9 @@ def ballbar(ballbar_path: str, log_path: str, robot_name: str, out_path: str,
     """
     from pathlib import Path
 
-    import dbbcal
     from dbbcal.fileio import atomic_write_text, check_writable, json_text
-    from dbbcal.metrology.ballbar_import import import_ballbar
     from dbbcal.metrology.circle_io import write_circle_csv
-    from dbbcal.metrology.timeseries_io import read_ballbar_series, read_joint_log
+    from dbbcal.workflow.ballbar_files import import_ballbar_files
 
     if samples < 0 or 0 < samples < 8:
         raise InputError(f"--samples {samples}: give 0 (all) or at least 8.")
@@ -77,26 +72,9 @@ def ballbar(ballbar_path: str, log_path: str, robot_name: str, out_path: str,
         raise InputError("--record must differ from --out.")
     check_writable(out, force)
     check_writable(rec_path, force)
-    model = dbbcal.load_robot(robot_name)
-    series = read_ballbar_series(ballbar_path)
-    t_log, q_log, _log_src = read_joint_log(log_path, model.n_joints)
-    data, record = import_ballbar(
-        series.time_s, series.deviation_mm, series.meta, t_log, q_log, model,
-        arc_deg=arc_deg, samples=samples, source=series.source,
-        direction=series.meta.direction if "direction" in series.given else None)
-    record = {"dbbcal_version": dbbcal.__version__, "ballbar_file": _file_info(ballbar_path),
-              "joint_log_file": _file_info(log_path), "robot": robot_name,
-              "output": str(out), **record}
-    warnings = []
-    for key in ("feed_in", "feed_out"):
-        rms = record["clock"][key]["residual_rms_mm"]
-        if rms > RESIDUAL_WARN_MM:
-            warnings.append(f"{series.source}: the {key.replace('_', '-')} move of the joint "
-                            f"log does not match the ball bar's (residual {1e3 * rms:.1f} um "
-                            "RMS, the bar's noise is ~0.4 um): if the log holds commanded "
-                            "positions, the offset includes part of the servo delay; log "
-                            "the actual positions if the controller can.")
-    record["warnings"] = warnings
+    data, record = import_ballbar_files(ballbar_path, log_path, robot_name, out,
+                                        arc_deg=arc_deg, samples=samples)
+    warnings = record["warnings"]
     write_circle_csv(out, data, force=force)
     atomic_write_text(rec_path, json_text(record, indent=2) + "\n", force=force)
     for w in warnings:
@@ -109,10 +87,3 @@ def ballbar(ballbar_path: str, log_path: str, robot_name: str, out_path: str,
                    f"{rec_path}: clock offset {ck['offset_s']:+.6f} s, drift "
                    f"{ck['drift_ppm']:+.2f} ppm (log {record['joint_log']['rate_hz']:.4g} Hz, "
                    f"ball bar {record['ballbar']['rate_hz']:.4g} Hz)")
-
-
-def _file_info(path: str) -> dict:
-    import hashlib
-    from pathlib import Path
-
-    return {"path": str(path), "sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest()}

@@ -1,12 +1,10 @@
 """``dbbcal robot``: robot models (presets and TOML files): list, show, check, fk.
 
-Only wiring: every number comes from :mod:`dbbcal.kinematics`. Angles are printed in
-degrees, lengths in mm.
+Only wiring: every number comes from :mod:`dbbcal.workflow.robots` and the model's own
+methods (``fk``). Angles are printed in degrees, lengths in mm.
 """
 
 from __future__ import annotations
-
-import math
 
 import click
 import numpy as np
@@ -21,53 +19,6 @@ def _load(name_or_path: str):
     from dbbcal.kinematics import load_robot
 
     return load_robot(name_or_path)
-
-
-def _param_rows(model) -> list[dict]:
-    """One dict per parameter: name, value in file units (deg / mm), unit."""
-    rows = []
-    for name, value, is_len in zip(model.param_names, model.params, model.is_length,
-                                   strict=True):
-        rows.append({"name": name, "value": float(value) if is_len else math.degrees(value),
-                     "unit": "mm" if is_len else "deg"})
-    return rows
-
-
-def model_summary(model) -> dict:
-    """A JSON-able description of a model: joints, conventions, parameters, limits.
-
-    Angles in degrees (``*_deg`` keys), lengths in mm.
-    """
-    tool0 = model.fk(np.zeros(model.n_joints))
-    from dbbcal.kinematics.transforms import matrix_to_rpy
-
-    joints = []
-    for i, j in enumerate(model.joints, start=1):
-        jd = {"index": i, "convention": j.convention, "type": j.joint_type,
-              "theta_deg": math.degrees(j.theta), "a_mm": j.a,
-              "alpha_deg": math.degrees(j.alpha)}
-        if j.d is not None:
-            jd["d_mm"] = j.d
-        if j.beta is not None:
-            jd["beta_deg"] = math.degrees(j.beta)
-        if j.limits is not None:
-            conv = float if j.joint_type == "prismatic" else math.degrees
-            jd["limits"] = [conv(j.limits[0]), conv(j.limits[1])]
-        joints.append(jd)
-    return {
-        "name": model.name,
-        "source": model.source,
-        "n_joints": model.n_joints,
-        "n_params": len(model.param_names),
-        "joints": joints,
-        "base": {"xyz_mm": [float(v) for v in model.base[:3]],
-                 "rpy_deg": [math.degrees(v) for v in model.base[3:]]},
-        "tool": {"xyz_mm": [float(v) for v in model.tool[:3]],
-                 "rpy_deg": [math.degrees(v) for v in model.tool[3:]]},
-        "params": _param_rows(model),
-        "tool_at_zero": {"xyz_mm": [float(v) for v in tool0[:3, 3]],
-                         "rpy_deg": [math.degrees(v) for v in matrix_to_rpy(tool0)]},
-    }
 
 
 def _fmt(v: float | None, width: int = 10, prec: int = 4) -> str:
@@ -142,6 +93,8 @@ def show(robot_name: str, as_json: bool) -> None:
       dbbcal robot show epson-c4-a901
       dbbcal robot show calibrated_robot.toml --json
     """
+    from dbbcal.workflow.robots import model_summary
+
     summary = model_summary(_load(robot_name))
     if as_json:
         click.echo(json_text(summary, indent=2))
@@ -165,25 +118,11 @@ def check(robot_name: str, as_json: bool, quiet: bool) -> None:
     Example:
       dbbcal robot check my_robot.toml
     """
-    import tomllib
-
-    import tomli_w
-
-    from dbbcal.kinematics import robot_from_dict
-    from dbbcal.kinematics.robot_file import robot_to_dict
+    from dbbcal.workflow.robots import check_robot
 
     model = _load(robot_name)
-    back = robot_from_dict(tomllib.loads(tomli_w.dumps(robot_to_dict(model))), "<round trip>")
-    roundtrip = bool(back == model)
-    lim = model.limits
-    bounded = np.isfinite(lim).all(axis=1)
-    mid = np.zeros(model.n_joints)
-    mid[bounded] = lim[bounded].mean(axis=1)
-    poses = model.fk(np.stack([np.zeros(model.n_joints), mid]))
-    finite = bool(np.all(np.isfinite(poses)))
-    result = {"robot": robot_name, "name": model.name, "n_joints": model.n_joints,
-              "n_params": len(model.param_names), "roundtrip_identical": roundtrip,
-              "fk_finite": finite, "ok": roundtrip and finite}
+    result = check_robot(model, robot_name)
+    roundtrip, finite = result["roundtrip_identical"], result["fk_finite"]
     if as_json:
         click.echo(json_text(result, indent=2))
     elif not quiet:
@@ -211,16 +150,6 @@ def parse_joint_vector(text: str, n: int, option: str = "--q") -> list[float]:
         raise InputError(f"{option} {text!r}: beyond the plausible range +-{MAX_JOINT_DEG:g} "
                          "(degrees; mm for prismatic joints)")
     return vals
-
-
-def _poses_csv(names: list[str], poses: np.ndarray) -> str:
-    from dbbcal.kinematics.transforms import matrix_to_rpy
-
-    out = ["name,x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg"]
-    for nm, T in zip(names, poses, strict=True):
-        vals = [*T[:3, 3].tolist(), *np.degrees(matrix_to_rpy(T)).tolist()]
-        out.append(",".join([nm, *(repr(float(v)) for v in vals)]))
-    return "\n".join(out) + "\n"
 
 
 @robot.command("fk")
@@ -252,7 +181,7 @@ def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, program_path: str |
       dbbcal robot fk epson-c4-a901 --q 10,20,-30,0,45,0 --q 0,0,0,0,0,0 --json
       dbbcal robot fk cal/calibrated_robot.toml --program path_cal.csv --out poses.csv
     """
-    from dbbcal.kinematics.transforms import matrix_to_rpy
+    from dbbcal.workflow.robots import named_pose_rows, pose_rows, poses_csv
 
     model = _load(robot_name)
     if program_path is not None:
@@ -268,13 +197,11 @@ def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, program_path: str |
         names = prog.names or [f"point {i + 1}" for i in range(q.shape[0])]
         poses = model.fk(q)
         if as_json:
-            click.echo(json_text([{"name": nm, "xyz_mm": T[:3, 3].tolist(),
-                                    "rpy_deg": np.degrees(matrix_to_rpy(T)).tolist()}
-                                   for nm, T in zip(names, poses, strict=True)], indent=2))
+            click.echo(json_text(named_pose_rows(names, poses), indent=2))
         elif out_path is not None:
-            atomic_write_text(out_path, _poses_csv(names, poses), force=force)
+            atomic_write_text(out_path, poses_csv(names, poses), force=force)
         else:
-            click.echo(_poses_csv(names, poses), nl=False)
+            click.echo(poses_csv(names, poses), nl=False)
         return
     if not q_texts:
         raise InputError("give the joint values with --q q1,...,qN (or a program with "
@@ -286,12 +213,9 @@ def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, program_path: str |
         qs = np.where(model.prismatic, qs, np.radians(qs))
     poses = model.fk(qs)
     out = []
-    for q, T in zip(qs, poses, strict=True):
+    for q, row in zip(qs, pose_rows(poses), strict=True):
         qshow = q if rad else np.where(model.prismatic, q, np.degrees(q))
-        out.append({"q": [float(v) for v in qshow], "q_unit": "rad" if rad else "deg",
-                    "xyz_mm": [float(v) for v in T[:3, 3]],
-                    "rpy_deg": [math.degrees(v) for v in matrix_to_rpy(T)],
-                    "matrix": [[float(v) for v in row] for row in T]})
+        out.append({"q": [float(v) for v in qshow], "q_unit": "rad" if rad else "deg", **row})
     if as_json:
         click.echo(json_text(out if len(out) > 1 else out[0], indent=2))
         return
@@ -342,9 +266,9 @@ def export(robot_name: str, urdf_path: str | None, toml_path: str | None, force:
                     tool_link=TOOL_LINK)
         lines.append(f"wrote {urdf_path} ({model.n_joints} joints, {BASE_LINK} -> {TOOL_LINK})")
     if toml_path is not None:
-        from dbbcal.calibration.provenance import degree_exact
+        from dbbcal.workflow.robots import write_degree_exact_toml
 
-        degree_exact(model).to_toml(toml_path, force=force)
+        write_degree_exact_toml(model, toml_path, force=force)
         info["toml"] = str(toml_path)
         lines.append(f"wrote {toml_path} (angles in degrees)")
     if as_json:

@@ -77,6 +77,7 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
                          "interferometer CSVs or campaign TOMLs) or --iso9283 FILE")
     from dbbcal.report.verification import write_verification_report
     from dbbcal.workflow.verification import evaluate_verification, finite_positive, load_inputs
+    from dbbcal.workflow.verification_run import check_comparable, iso9283_figures, worse_after
 
     finite_positive(length_mm, "--length")
     finite_positive(range_mm, "--range")
@@ -87,18 +88,11 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
         run = open_run_folder(out_dir, force, "verify")  # refuse before the work
     a_in = load_inputs(list(after), length_mm, range_mm, allow_outside_data)
     b_in = load_inputs(list(before), length_mm, range_mm, allow_outside_data) if before else None
-    if b_in is not None and ((a_in.circles and not b_in.circles)
-                             or (a_in.lines and not b_in.lines)):
-        raise InputError("--before: " + ("no circle tests" if a_in.circles and not b_in.circles
-                                         else "no interferometer runs")
-                         + " to compare the AFTER measurements with; give the same kind of "
-                         "measurement before and after")
+    check_comparable(a_in, b_in)
     wrap = progress_wrapper(quiet or as_json)
     results = evaluate_verification(a_in, b_in, progress=wrap)
     if iso9283_path is not None:
-        from dbbcal.metrology.iso9283 import iso9283, read_iso9283_csv
-
-        results["iso9283"] = iso9283(read_iso9283_csv(iso9283_path))
+        results["iso9283"] = iso9283_figures(iso9283_path)
     if out_dir is not None:
         write_verification_report(run.path, results, a_in, b_in, force=True, progress=wrap)
         run.commit()
@@ -111,7 +105,7 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
         if "iso9283" in results:
             click.echo(_human_iso9283(results["iso9283"]))
     if fail_if_worse:
-        worse = _worse(results)
+        worse = worse_after(results)
         if worse:
             from dbbcal.errors import ComputationError
 
@@ -121,9 +115,9 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
 
 
 def _print_iso9283(path: str, as_json: bool, quiet: bool) -> dict:
-    from dbbcal.metrology.iso9283 import iso9283, read_iso9283_csv
+    from dbbcal.workflow.verification_run import iso9283_figures
 
-    res = iso9283(read_iso9283_csv(path))
+    res = iso9283_figures(path)
     if as_json:
         click.echo(json_text({"iso9283": res}, indent=2))
     elif not quiet:
@@ -139,19 +133,6 @@ def _human_iso9283(res: dict) -> str:
     lines += [f"{'':9}{d['from'] + '-' + d['to']:<14}{1e3 * d['AD_mm']:10.2f}"
               f"{1e3 * d['RD_mm']:10.2f}" for d in res["distances"]]
     return "\n".join(lines)
-
-
-def _worse(results: dict) -> list[str]:
-    out = []
-    s = results["summary"]
-    if "re_mean_before_mm" in s and s["re_mean_after_mm"] > s["re_mean_before_mm"]:
-        out.append(f"mean RE {1e3 * s['re_mean_after_mm']:.2f} um after > "
-                   f"{1e3 * s['re_mean_before_mm']:.2f} um before")
-    for name, e in results["interferometer"].items():
-        if "range_before_mm" in e and e["range_after_mm"] > e["range_before_mm"]:
-            out.append(f"{name} range {1e3 * e['range_after_mm']:.2f} um after > "
-                       f"{1e3 * e['range_before_mm']:.2f} um before")
-    return out
 
 
 def _human(results: dict, out_dir: str | None) -> str:

@@ -45,14 +45,15 @@ PathLike = str | os.PathLike
 
 
 def read_campaign(path: PathLike, config: CalibrationConfig | None = None, *,
-                  allow_outside_data: bool = False):
+                  allow_outside_data: bool = False, range_check: bool = True):
     """Read and validate a campaign TOML and its data files (docs/formats.md).
 
     The joints are not resolved yet (the nominal inverse kinematics runs when a function
     needs them). ``config`` supplies the DBB measuring range (``range_mm``) and which
     joints to use (``joints``: ``"ik"`` drops the CSVs' logged joints).
     ``allow_outside_data`` accepts data files outside the campaign's folder (absolute or
-    ``../`` paths).
+    ``../`` paths); ``range_check=False`` skips the measuring-range check of the readings
+    (an analysis of the commanded geometry, as ``dbbcal identifiability``, needs none).
 
     Raises
     ------
@@ -62,7 +63,7 @@ def read_campaign(path: PathLike, config: CalibrationConfig | None = None, *,
     from dbbcal.calibration.campaign import read_campaign as _read
 
     cfg = config or CalibrationConfig()
-    campaign = _read(path, resolve=False, range_mm=cfg.range_mm,
+    campaign = _read(path, resolve=False, range_mm=cfg.range_mm if range_check else None,
                      allow_outside_data=allow_outside_data)
     return without_logged_joints(campaign) if cfg.joints == "ik" else campaign
 
