@@ -3,6 +3,10 @@
     errors, fileio, presets -> kinematics, metrology -> calibration -> workflow
         -> report (renders given results), simulate (uses the workflow) -> cli (wiring)
 
+The cli is wiring only: no verb imports another (shared wiring is ``dbbcal.cli.common``),
+and from the computing layers a cli module takes only types, constants and file
+readers/writers (:func:`test_cli_verbs_are_wiring_only`).
+
 Every import counts, also the lazy ones inside functions (read with :mod:`ast`, nothing is
 imported). Rules whose code does not obey them yet keep the list of today's offenders:
 a rule then fails on any *new* offender and is marked xfail (non-strict) while known ones

@@ -1,8 +1,12 @@
 """The ``dbbcal`` command line.
 
-The CLI only wires: every verb lives in its own module of this package and calls the
-library. Verbs are imported lazily (only the one that runs), so a slow import in one
-verb does not slow the others down, and ``dbbcal --help`` stays fast.
+The CLI only wires: every verb lives in its own module of this package, parses its
+options, calls the Python API (:mod:`dbbcal.workflow`, the virtual cell
+:mod:`dbbcal.simulate`) and prints or writes what it returns; what verbs share (the
+progress bar, option decorators) is :mod:`dbbcal.cli.common`, and no verb imports
+another (``tests/test_layering.py``). Verbs are imported lazily (only the one that
+runs), so a slow import in one verb does not slow the others down, and ``dbbcal --help``
+stays fast.
 
 Exit codes (docs/formats.md): 0 success, 1 the computation failed, 2 bad input.
 """

@@ -78,8 +78,9 @@ def out_option(help: str, *, required: bool = False, folder: bool = True,
                dest: str = "out_dir") -> Decorator:
     """``--out``: the output folder (``folder``) or file of a verb."""
     kind = click.Path(file_okay=False) if folder else click.Path(dir_okay=False)
-    return click.option("--out", dest, type=kind, required=required,
-                        default=None, help=help)
+    # no default=None: click 8.4 takes an explicit None as a default and then no
+    # longer enforces required=True
+    return click.option("--out", dest, type=kind, required=required, help=help)
 
 
 def force_option(help: str = "Write into an existing non-empty folder.") -> Decorator:
@@ -117,7 +118,7 @@ def noise_options(noise_help: str, max_std_help: str, *, noise_mm: float | None 
 
     def one(flag: str, dest: str, default: float | None, help: str) -> Decorator:
         if default is None:
-            return click.option(flag, dest, type=float, default=None, metavar="MM", help=help)
+            return click.option(flag, dest, type=float, metavar="MM", help=help)
         return click.option(flag, dest, type=float, default=default, show_default=True,
                             help=help)
 

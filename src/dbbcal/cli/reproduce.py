@@ -1,4 +1,10 @@
-"""``dbbcal reproduce``: the paper's figures and tables side by side with ours."""
+"""``dbbcal reproduce``: the paper's figures and tables side by side with ours.
+
+Only wiring: the runs are :func:`dbbcal.simulate.reproduction.reproduce_paper`'s, the
+figures :mod:`dbbcal.report.figures`', the folder
+:func:`dbbcal.simulate.outputs.write_experiment_outputs`'; this adds the Fig. 5 section
+to the report and prints the tables.
+"""
 
 from __future__ import annotations
 
@@ -16,6 +22,7 @@ from dbbcal.cli.common import (
     timestamped,
 )
 from dbbcal.fileio import json_text
+from dbbcal.simulate.reproduction import fig5_label as _label
 
 
 def _table(headers: list[str], rows: list[list]) -> str:
@@ -54,10 +61,10 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
     from dbbcal.fileio import atomic_write_text
     from dbbcal.report import figures as F
     from dbbcal.run_folder import open_run_folder
-    from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
     from dbbcal.simulate.outputs import PAPER_TABLE5, PAPER_TABLE6, write_experiment_outputs
-    from dbbcal.simulate.paper import PAPER_FIG5_START_MM, fig5_convergence
+    from dbbcal.simulate.paper import PAPER_FIG5_START_MM
     from dbbcal.simulate.progress import progress_callback
+    from dbbcal.simulate.reproduction import reproduce_paper
 
     if samples < 8:
         raise InputError(f"--samples {samples}: give at least 8 points per circle.")
@@ -66,24 +73,10 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
     run = open_run_folder(out_dir or timestamped("dbbcal-reproduce"), force, "reproduce")
     out = run.path  # written there, moved to run.target when complete
     t0 = time.perf_counter()
-    with progress_callback("Fig. 5 simulation", quiet) as cb:
-        runs = fig5_convergence(samples=samples, progress=cb)
-        # the step bound eps = 0.01 (dimensionless) slows the largest level down; without
-        # it the paper's 3-4 iterations are reached (docs/virtual-cell.md)
-        runs += fig5_convergence(samples=samples, eps=None, units=("rad",), levels=("A2-3",))
-    with progress_callback("virtual experiment", quiet) as cb:
-        result = run_experiment(ExperimentConfig(seed=seed, **DEMO_OFFPLANE), progress=cb)
-    # the gain depends on the drawn errors: Table 5 also over several virtual robots
-    table5_draws = [{"seed": seed, **result.summary}]
-    with progress_callback("other draws", quiet) as cb:
-        for k in range(1, draws):
-            r = run_experiment(ExperimentConfig(seed=seed + k, interferometer=False))
-            table5_draws.append({"seed": seed + k, **r.summary})
-            cb(f"seed {seed + k}", k, draws - 1)
-    mean_b = sum(d["re_mean_before_mm"] for d in table5_draws) / len(table5_draws)
-    mean_a = sum(d["re_mean_after_mm"] for d in table5_draws) / len(table5_draws)
-    draws_avg = {"draws": len(table5_draws), "re_mean_before_mm": mean_b,
-                 "re_mean_after_mm": mean_a, "improvement_pct": 100.0 * (1.0 - mean_a / mean_b)}
+    rep = reproduce_paper(seed=seed, samples=samples, draws=draws,
+                          phase=lambda label: progress_callback(label, quiet))
+    runs, result = rep.fig5, rep.experiment
+    table5_draws, draws_avg = rep.table5_draws, rep.draws_average
 
     fig5 = {}
     for unit in ("rad", "deg"):
@@ -149,10 +142,6 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
     echo("\nTable 6: interferometer positioning error (mm)")
     echo(_table(["axis", "", "paper", "ours"], rows6))
     echo(f"\nFigs. 5, 8, 9, 12 and report.html in {out} ({elapsed:.1f} s)")
-
-
-def _label(run) -> str:
-    return run.level if run.eps is not None else f"{run.level} (no step bound)"
 
 
 def _add_fig5_section(report_path, runs, fig5_paths, draws=(), draws_avg=None) -> None:

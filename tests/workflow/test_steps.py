@@ -1,0 +1,59 @@
+"""The workflow steps behind the verbs (calibration_run, compensation_run,
+verification_run): what the command line relies on, checked without it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import dbbcal
+from dbbcal.errors import InputError
+from dbbcal.workflow.calibration_run import resolve_joints, without_logged_joints
+from dbbcal.workflow.compensation_run import correction_mode
+from dbbcal.workflow.verification import VerificationInputs
+from dbbcal.workflow.verification_run import check_comparable, worse_after
+
+CAMPAIGN = Path(__file__).resolve().parents[1] / "data" / "golden-campaign" / "campaign.toml"
+
+
+def test_resolve_joints_gives_the_joints_of_campaign_resolved_with_progress():
+    camp = without_logged_joints(dbbcal.read_campaign(CAMPAIGN))
+    assert all(c.joints_rad is None and c.joints_source == "" for c in camp.circles)
+    seen = []
+
+    def wrap(items, label):
+        seen.append((label, len(items)))
+        yield from items
+
+    mine = resolve_joints(camp, wrap)
+    ref = camp.resolved()
+    assert seen == [("inverse kinematics of the circles", len(camp.circles))]
+    for a, b in zip(mine.circles, ref.circles, strict=True):
+        assert a.joints_source == b.joints_source == "ik"
+        assert (a.joints_rad == b.joints_rad).all()
+    assert resolve_joints(mine) is mine              # nothing left to resolve
+
+
+def test_correction_mode_from_flags_and_metadata():
+    model = dbbcal.load_robot("epson-c4-a901")
+    with pytest.raises(InputError, match="exclude each other"):
+        correction_mode(model, "m.toml", True, True)
+    assert correction_mode(model, "m.toml", True, False) == (True, "--position-only")
+    notes = []
+    use, why = correction_mode(model, "m.toml", False, False,
+                               lambda text, level: notes.append(level))
+    assert (use, notes) == (False, ["note"])         # a preset records no observation kinds
+    assert "does not record" in why
+
+
+def test_verification_judgements():
+    circles_only = VerificationInputs(circles=[object()])
+    with pytest.raises(InputError, match="no circle tests to compare"):
+        check_comparable(circles_only, VerificationInputs())
+    check_comparable(circles_only, None)
+    res = {"summary": {"re_mean_before_mm": 0.01, "re_mean_after_mm": 0.02},
+           "interferometer": {"X": {"range_before_mm": 0.03, "range_after_mm": 0.01}}}
+    assert worse_after(res) == ["mean RE 20.00 um after > 10.00 um before"]
+    res["summary"]["re_mean_after_mm"] = 0.005
+    assert worse_after(res) == []
