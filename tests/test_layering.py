@@ -52,9 +52,7 @@ KNOWN_SIMULATE_REPORT = {("dbbcal.simulate.outputs", "dbbcal.report"),
 KNOWN_CLI_SIBLINGS = {("dbbcal.cli.calibrate", "dbbcal.cli.verify"),
                       ("dbbcal.cli.compensate", "dbbcal.cli.verify"),
                       ("dbbcal.cli.demo", "dbbcal.cli.simulate")}
-KNOWN_LONG = {"dbbcal/calibration/campaign.py", "dbbcal/calibration/identify.py",
-              "dbbcal/calibration/observations.py", "dbbcal/metrology/circle.py",
-              "dbbcal/metrology/circle_io.py"}
+KNOWN_LONG = {"dbbcal/metrology/circle.py", "dbbcal/metrology/circle_io.py"}
 
 
 def _module_name(path: Path, src: Path = SRC) -> str:

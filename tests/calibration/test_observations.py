@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dbbcal.calibration.blocks import AxisBlock, DbbBlock, XYBlock
 from dbbcal.calibration.observations import (
-    ObservationBlock,
     ObservationModel,
     blocks_from_campaign,
+    observation_block,
     position_jacobian,
 )
 from dbbcal.errors import InputError
@@ -20,11 +21,11 @@ def _mixed_model(epson, paper_base):
     rng = np.random.default_rng(3)
     blocks = blocks_from_campaign(paper_base)[:3]
     q = paper_base.circles[0].joints_rad[:8]
-    blocks.append(ObservationBlock("axis", "X", q, rng.normal(size=8),
-                                   origin_mm=[0, 600, 120], direction=[1.0, 0.3, -0.1],
-                                   sigma_mm=0.002))
-    blocks.append(ObservationBlock("xy", "XY", q, rng.normal(size=(8, 2)), sigma_mm=0.5))
-    blocks.append(ObservationBlock("xyz", "XYZ", q, rng.normal(size=(8, 3))))
+    blocks.append(observation_block("axis", "X", q, rng.normal(size=8),
+                                    origin_mm=[0, 600, 120], direction=[1.0, 0.3, -0.1],
+                                    sigma_mm=0.002))
+    blocks.append(observation_block("xy", "XY", q, rng.normal(size=(8, 2)), sigma_mm=0.5))
+    blocks.append(observation_block("xyz", "XYZ", q, rng.normal(size=(8, 3))))
     return ObservationModel(epson, blocks, columns=range(epson.params.size), bar_offset=True)
 
 
@@ -79,15 +80,15 @@ def test_dbb_prediction_is_bar_deviation(epson, paper_base):
 def test_bad_blocks(epson, paper_base):
     q = paper_base.circles[0].joints_rad
     with pytest.raises(InputError, match="expected"):
-        ObservationBlock("xy", "A", q, np.zeros((q.shape[0], 3)))
+        XYBlock("A", q, np.zeros((q.shape[0], 3)))
     with pytest.raises(InputError, match="centre_mm"):
-        ObservationBlock("dbb", "A", q, np.zeros(q.shape[0]))
+        DbbBlock("A", q, np.zeros(q.shape[0]))
     with pytest.raises(InputError, match="kind"):
-        ObservationBlock("radial", "A", q, np.zeros(q.shape[0]))
+        observation_block("radial", "A", q, np.zeros(q.shape[0]))
     with pytest.raises(InputError, match="NaN"):
-        ObservationBlock("axis", "A", q, np.full(q.shape[0], np.nan), origin_mm=[0, 0, 0],
-                         direction=[1, 0, 0])
+        AxisBlock("A", q, np.full(q.shape[0], np.nan), origin_mm=[0, 0, 0],
+                  direction=[1, 0, 0])
     with pytest.raises(InputError, match="joint values"):
-        ObservationModel(epson, [ObservationBlock("xy", "A", q[:, :5], np.zeros((36, 2)))])
+        ObservationModel(epson, [XYBlock("A", q[:, :5], np.zeros((36, 2)))])
     with pytest.raises(InputError, match="no observations"):
         ObservationModel(epson, [])

@@ -16,8 +16,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dbbcal.calibration.blocks import DbbBlock
 from dbbcal.calibration.identify import calibrate_campaign, identify
-from dbbcal.calibration.observations import ObservationBlock, ObservationModel
+from dbbcal.calibration.observations import ObservationModel
 
 from .conftest import campaign_from
 
@@ -35,9 +36,8 @@ def _tilted_short_circles(epson, paper_base, n_circles=4):
         ang = np.linspace(0.0, 2.0 * np.pi, q.shape[0], endpoint=False)
         q[:, 1] += 2e-5 * np.sin(ang)
         meas = -0.03 + rng.normal(0.0, 1e-3, q.shape[0])
-        blocks.append(ObservationBlock(kind="dbb", name=c.name, q=q, measured=meas,
-                                       centre_mm=c.centre_mm,
-                                       bar_length_mm=paper_base.bar_length_mm))
+        blocks.append(DbbBlock(name=c.name, q=q, measured=meas, centre_mm=c.centre_mm,
+                               bar_length_mm=paper_base.bar_length_mm))
     return blocks
 
 

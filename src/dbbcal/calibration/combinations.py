@@ -165,7 +165,7 @@ def combination_std_hac(basis: CombinationBasis, obs, residual_mm: np.ndarray
         e_all = residual_mm[rs]
         n = b.n_samples
         nc = e_all.size // n
-        spec = bar_spec_mm(obs.measured[rs]) if b.kind in ("dbb", "axis") else \
+        spec = bar_spec_mm(obs.measured[rs]) if b.reads_along else \
             bar_spec_mm(np.zeros(1))
         for j in range(nc):
             sl = slice(rs.start + j * n, rs.start + (j + 1) * n)

@@ -25,7 +25,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["cross_validate"]
+__all__ = ["MIN_CV_FOLDS", "cross_validate"]
+
+MIN_CV_FOLDS = 3
+"""Fewest set-ups cross-validation needs (one held out, at least two to fit on)."""
 
 
 def cross_validate(obs, x0, n0, fit_n, basis, x_hat, n_hat, k_max: int) -> dict:
@@ -39,7 +42,6 @@ def cross_validate(obs, x0, n0, fit_n, basis, x_hat, n_hat, k_max: int) -> dict:
     set-up out; not JSON: :func:`~dbbcal.calibration.trust.fit_combinations` takes it out).
     """
     from dbbcal.calibration.combinations import _setup_rows
-    from dbbcal.calibration.trust import MIN_CV_FOLDS
 
     folds = _setup_rows(obs)
     names = [n for n, _ in folds]

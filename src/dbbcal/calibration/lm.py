@@ -1,5 +1,11 @@
 """The Levenberg-Marquardt solver of :func:`dbbcal.calibration.identify.identify`.
 
+``identify(obs, method="lm")`` runs it over the identifiable parameters of the analysis
+at the nominal model plus the identifiable nuisance parameters (``rule="columns"``; every
+other parameter is held at its nominal value and reported as such), or over the leading
+combinations of the default rule (:mod:`dbbcal.calibration.trust`). ``loss`` (a robust
+loss such as ``"soft_l1"``, ``"huber"``) and ``bounds`` select the ``trf`` method.
+
 The robot parameters move as ``x = x0 + B z`` with ``B`` (P, k) either a column selection
 (the parameters the identifiability analysis calls identifiable) or the physical map of
 the leading combinations (:mod:`dbbcal.calibration.combinations`); ``z`` (k,) and the
@@ -20,16 +26,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from dbbcal.errors import ComputationError
+from dbbcal.errors import ComputationError, InputError
 
-__all__ = ["FTOL", "XTOL", "solve_lm"]
+__all__ = ["FTOL", "XTOL", "column_bounds", "solve_lm"]
 
 XTOL = 1e-12
 FTOL = 1e-12
 
 
 def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
-             loss="linear", f_scale=1.0, lohi=None, max_nfev=None, progress=None):
+             loss="linear", f_scale=1.0, lohi=None, max_nfev=None, progress=None,
+             prior=None):
     """Minimise the weighted residual over ``z`` (and the fitted nuisance ``fit_n``).
 
     Parameters
@@ -42,6 +49,10 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
         List the iteration records are appended to (``record_cls`` instances).
     lohi:
         Optional (lo, hi) bounds on ``[z, nuisance]`` (only with a column selection).
+    prior:
+        Optional :class:`~dbbcal.calibration.priors.PriorRows`: the model is then
+        ``x = x0 + prior.offset + basis z`` and the prior rows are appended to the
+        residual (MAP); ``last_jac`` keeps the data rows only.
 
     Returns
     -------
@@ -54,8 +65,18 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
     fit_n = np.asarray(fit_n, dtype=int)
     last_jac: dict[str, np.ndarray] = {}
 
+    start = x0 if prior is None else x0 + prior.offset
+    jp = None if prior is None else prior.jacobian(basis)
+
     def to_x(zk):
-        return x0 + basis @ zk
+        return start + basis @ zk
+
+    def with_prior(r, x):
+        return r if prior is None else np.concatenate([r, prior.residual(x)])
+
+    def jac_with_prior(a):
+        return a if prior is None else np.vstack([a, np.hstack(
+            [jp, np.zeros((jp.shape[0], a.shape[1] - jp.shape[1]))])])
 
     def jk_of(x, nu):
         if sel is not None:
@@ -86,8 +107,8 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
     inner_failed: list[tuple[str, str]] = []
     if nk == 0:
         # nothing kinematic to fit: the set-up fit alone
-        nu, inner_failed = obs.fit_local_nuisance(x0, n0, free, return_status=True)
-        x = x0.copy()
+        x = start.copy()
+        nu, inner_failed = obs.fit_local_nuisance(x, n0, free, return_status=True)
         converged = not inner_failed
         message = "no kinematic combination fitted (nominal model); set-ups fitted"
         return x, nu, converged, _with_inner(message, inner_failed), last_jac, False
@@ -107,7 +128,7 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
 
         def fun_vp(z):
             x, nu = inner(z)
-            return obs.residuals(x, nu)
+            return with_prior(obs.residuals(x, nu), x)
 
         def jac_vp(z, record=True):
             x, nu = inner(z)
@@ -122,7 +143,7 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
             if record:
                 note(r, "LM outer iteration (Jacobian evaluation, set-up parameters "
                         "eliminated)")
-            return a
+            return jac_with_prior(a)
 
         sol = least_squares(fun_vp, np.zeros(nk), jac=jac_vp, method="lm", **kw)
         z = np.array(sol.x)
@@ -159,13 +180,13 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
 
         def fun(z):
             x, nu = unpack(z)
-            return obs.residuals(x, nu)
+            return with_prior(obs.residuals(x, nu), x)
 
         def jac(z):
             x, nu = unpack(z)
             r, jk, jn = jk_of(x, nu)
             note(r, "LM outer iteration (Jacobian evaluation)")
-            return -np.hstack([jk, jn[:, fit_n]])
+            return jac_with_prior(-np.hstack([jk, jn[:, fit_n]]))
 
         if use_trf:
             sol = least_squares(fun, z0, jac=jac, method="trf", loss=loss, f_scale=f_scale,
@@ -177,6 +198,29 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
         raise ComputationError(f"Levenberg-Marquardt failed: {sol.message}")
     converged = bool(sol.status > 0) and not inner_failed
     return x, nuis, converged, _with_inner(str(sol.message), inner_failed), last_jac, use_trf
+
+
+def column_bounds(bounds, param_names, identifiable, x0, fit_k, n_nuisance: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)`` bounds on ``[z, nuisance]`` of a column-selection fit from
+    ``{param name: (low, high)}`` (mm, rad; bounds of parameters not fitted are ignored).
+
+    Raises InputError for an unknown name, or bounds that do not contain the nominal.
+    """
+    nz = len(fit_k) + n_nuisance
+    lo, hi = np.full(nz, -np.inf), np.full(nz, np.inf)
+    for name, (a, b) in bounds.items():
+        if name not in param_names:
+            raise InputError(f"bounds: unknown parameter {name!r}; known: "
+                             f"{', '.join(param_names)}.")
+        if name in identifiable:
+            k = identifiable.index(name)
+            v0 = x0[fit_k[k]]
+            if not float(a) < float(b) or not float(a) <= v0 <= float(b):
+                raise InputError(f"bounds for {name}: ({a}, {b}) must satisfy low < "
+                                 f"high and contain the nominal value {v0!r}.")
+            lo[k], hi[k] = float(a) - v0, float(b) - v0
+    return lo, hi
 
 
 def _with_inner(message: str, inner_failed) -> str:

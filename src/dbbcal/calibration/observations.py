@@ -1,41 +1,33 @@
 """Observation models: residuals and exact Jacobians of circle and interferometer data.
 
-Every kind predicts what an instrument reads from the tool-ball position ``p(q; params)``
-(mm) at the logged/commanded joints ``q``:
-
-* ``xy`` / ``xyz``: the position itself, ``p_x, p_y`` (``xy``) or all three (``xyz``), mm.
-  No nuisance parameters (the data are taken to be in the robot base frame).
-* ``dbb``: the bar deviation ``||p - c_k|| - (L + dL)``, mm, with the centre-ball position
-  ``c_k`` of set-up k (three nuisance parameters ``SETUP:cx, SETUP:cy, SETUP:cz``, base
-  frame; circles of one set-up, e.g. the CCW and CW runs of one ball placement, share them)
-  and optionally one bar-length offset ``dL`` shared by all set-ups (``bar_length_offset``).
-  The component of ``c_k`` normal to the circle plane enters only at second order
-  (d reading / d c_normal = -(p - c)_normal / ||p - c||, which is zero for a circle in the
-  plane of its centre): it is kept as a parameter, so that the identifiability analysis
-  reports it as unrecognised and the solvers hold it at its nominal value, and the
-  second-order trace it leaves, about dz^2 / 2L, shows in the residuals (docs/method.md).
-* ``axis``: 1-D laser-interferometer reading ``u . (p - o) + z_j`` along the unit direction
-  ``u`` from the line origin ``o``, with the reading's own zero ``z_j`` as nuisance
-  (``NAME:zero``), mm.
+:class:`ObservationModel` stacks the :mod:`observation blocks <dbbcal.calibration.blocks>`
+of one robot (a bar circle, a position circle, an interferometer line: each block predicts
+its instrument's readings from the tool-ball position ``p(q; params)`` (mm) at the
+logged/commanded joints ``q`` and gives its rows of the Jacobians) into one vector.
 
 Residuals are ``(measured - predicted) / sigma`` with the block's ``sigma_mm`` (1 by
-default, so unweighted residuals are in mm); several kinds combine in one vector. Rows of
-a block are component-major: for ``xy`` first the x of every sample, then the y.
+default, so unweighted residuals are in mm); several kinds combine in one vector.
 
 The Jacobians are analytic: the position Jacobian of every parameter is ``u x (p - o)``
 (rotation about a local axis ``u`` through ``o``) or ``u`` (translation), as in
-``dbbcal.kinematics.jacobian`` but laid out with the poses last for speed, and the chain
-rule through each kind's reading. :meth:`ObservationModel.jacobians` returns
-d(predicted)/d(params) and d(predicted)/d(nuisance), both divided by sigma (the
-Jacobian of the residuals is their negative).
+``dbbcal.kinematics.jacobian`` but laid out with the poses last for speed
+(:func:`position_jacobian`), and the chain rule through each kind's reading.
+:meth:`ObservationModel.jacobians` returns d(predicted)/d(params) and
+d(predicted)/d(nuisance), both divided by sigma (the Jacobian of the residuals is their
+negative).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
+from dbbcal.calibration.blocks import (
+    KINDS,
+    AxisBlock,
+    DbbBlock,
+    ObservationBlock,
+    observation_block,
+)
 from dbbcal.errors import InputError
 
 __all__ = [
@@ -43,11 +35,9 @@ __all__ = [
     "ObservationBlock",
     "ObservationModel",
     "blocks_from_campaign",
+    "observation_block",
     "position_jacobian",
 ]
-
-KINDS = ("xy", "xyz", "dbb", "axis")
-_NCOMP = {"xy": 2, "xyz": 3, "dbb": 1, "axis": 1}
 
 
 def position_jacobian(model, q: np.ndarray, params=None, columns=None, *,
@@ -102,108 +92,6 @@ def position_jacobian(model, q: np.ndarray, params=None, columns=None, *,
             jac[1, pr] = ur[2] * d[0] - ur[0] * d[2]
             jac[2, pr] = ur[0] * d[1] - ur[1] * d[0]
     return p, jac
-
-
-@dataclass
-class ObservationBlock:
-    """The readings of one set-up (a circle or an interferometer line).
-
-    Attributes
-    ----------
-    kind:
-        ``"xy"``, ``"xyz"``, ``"dbb"`` or ``"axis"``.
-    name:
-        Set-up name, used in the nuisance names.
-    q:
-        (N, n) joint values of the samples, rad.
-    measured:
-        (N, 2) / (N, 3) positions (mm) for ``xy`` / ``xyz``; (N,) bar deviations (mm) for
-        ``dbb``; (N,) interferometer readings along the axis (mm) for ``axis``.
-    centre_mm:
-        (3,) nominal centre-ball position (``dbb``), base frame, mm.
-    bar_length_mm:
-        Nominal bar length L (``dbb``), mm.
-    origin_mm, direction:
-        (3,) line origin (mm) and unit direction (``axis``).
-    sigma_mm:
-        Standard deviation of one reading, mm (residual weight 1/sigma).
-    plane_normal:
-        Index (0, 1, 2) of the base axis normal to the circle plane (``dbb``).
-    setup:
-        Set-up name (``dbb``): blocks of one set-up share one centre ball (nuisance
-        ``SETUP:cx, :cy, :cz``) and must give the same ``centre_mm``; "" = ``name``.
-    """
-
-    kind: str
-    name: str
-    q: np.ndarray
-    measured: np.ndarray
-    centre_mm: np.ndarray | None = None
-    bar_length_mm: float | None = None
-    origin_mm: np.ndarray | None = None
-    direction: np.ndarray | None = None
-    sigma_mm: float = 1.0
-    plane_normal: int = field(default=2)
-    setup: str = ""
-
-    def __post_init__(self) -> None:
-        if not self.setup or self.kind != "dbb":
-            self.setup = self.name
-        if self.kind not in KINDS:
-            raise InputError(f"set-up {self.name!r}: kind {self.kind!r} is not one of {KINDS}.")
-        self.q = np.asarray(self.q, dtype=float)
-        self.measured = np.asarray(self.measured, dtype=float)
-        n = self.q.shape[0]
-        want = {"xy": (n, 2), "xyz": (n, 3), "dbb": (n,), "axis": (n,)}[self.kind]
-        if self.measured.shape != want:
-            raise InputError(f"set-up {self.name!r}: {self.kind} data have shape "
-                             f"{self.measured.shape}; expected {want} for {n} joint samples.")
-        if not np.all(np.isfinite(self.measured)):
-            raise InputError(f"set-up {self.name!r}: the readings contain NaN or inf; remove "
-                             "those samples.")
-        if self.kind == "dbb":
-            if self.centre_mm is None or self.bar_length_mm is None:
-                raise InputError(f"set-up {self.name!r}: dbb data need centre_mm and "
-                                 "bar_length_mm.")
-            self.centre_mm = np.asarray(self.centre_mm, dtype=float).reshape(3)
-            self.bar_length_mm = float(self.bar_length_mm)
-        if self.kind == "axis":
-            if self.origin_mm is None or self.direction is None:
-                raise InputError(f"set-up {self.name!r}: axis data need origin_mm and "
-                                 "direction.")
-            self.origin_mm = np.asarray(self.origin_mm, dtype=float).reshape(3)
-            d = np.asarray(self.direction, dtype=float).reshape(3)
-            self.direction = d / np.linalg.norm(d)
-        if not (np.isfinite(self.sigma_mm) and self.sigma_mm > 0):
-            raise InputError(f"set-up {self.name!r}: sigma_mm must be positive.")
-
-    @property
-    def n_samples(self) -> int:
-        return int(self.q.shape[0])
-
-    @property
-    def n_rows(self) -> int:
-        return self.n_samples * _NCOMP[self.kind]
-
-    def nuisance_names(self) -> list[str]:
-        if self.kind == "dbb":
-            return [f"{self.setup}:cx", f"{self.setup}:cy", f"{self.setup}:cz"]
-        if self.kind == "axis":
-            return [f"{self.name}:zero"]
-        return []
-
-    def nuisance_start(self) -> np.ndarray:
-        if self.kind == "dbb":
-            return self.centre_mm.copy()
-        if self.kind == "axis":
-            return np.zeros(1)
-        return np.zeros(0)
-
-    def measured_rows(self) -> np.ndarray:
-        """(n_rows,) measured values in residual-row order (component-major)."""
-        if self.kind in ("xy", "xyz"):
-            return self.measured.T.reshape(-1)
-        return self.measured
 
 
 class ObservationModel:
@@ -265,7 +153,7 @@ class ObservationModel:
             nn = b.nuisance_names()
             if nn and b.setup in setups:
                 ns, first, members = setups[b.setup]
-                if first.kind != b.kind or not np.allclose(first.centre_mm, b.centre_mm,
+                if type(first) is not type(b) or not np.allclose(first.centre_mm, b.centre_mm,
                                                             rtol=0.0, atol=1e-9):
                     raise InputError(
                         f"circles {first.name!r} and {b.name!r} share set-up {b.setup!r} but "
@@ -284,7 +172,7 @@ class ObservationModel:
             pose += b.n_samples
             row += b.n_rows
         self._setups = [(name, ns, members) for name, (ns, _, members) in setups.items()]
-        self.bar_offset = bool(bar_offset) and any(b.kind == "dbb" for b in self.blocks)
+        self.bar_offset = bool(bar_offset) and any(b.uses_bar_length for b in self.blocks)
         if self.bar_offset:
             names.append("bar_length_offset")
             start.append(np.zeros(1))
@@ -329,46 +217,21 @@ class ObservationModel:
             p = self._positions(None if same else params)
             jac = None
         dtype = np.result_type(p.dtype, nuisance.dtype)
-        n_pose = p.shape[1]
         pred = np.empty(self.n_rows, dtype=dtype)
-        # per pose: the direction the scalar kinds (dbb, axis) read along
-        g = np.zeros((3, n_pose), dtype=dtype)
-        scalar = np.zeros(n_pose, bool)
         d_l = nuisance[-1] if self.bar_offset else 0.0
-        jn = np.zeros((self.n_rows, len(self.nuisance_names)), dtype=dtype) if want_jac else None
+        if want_jac:
+            jk = np.empty((self.n_rows, cols.size), dtype=dtype)
+            jn = np.zeros((self.n_rows, len(self.nuisance_names)), dtype=dtype)
         for b, ps, rs, ns in zip(self.blocks, self._pose_slices, self._row_slices,
                                  self._nuis_slices, strict=True):
-            pb = p[:, ps]
-            if b.kind in ("xy", "xyz"):
-                pred[rs] = pb[:_NCOMP[b.kind]].reshape(-1)
-                continue
-            scalar[ps] = True
-            if b.kind == "dbb":
-                d = pb - nuisance[ns][:, None]
-                r = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-                pred[rs] = r - b.bar_length_mm - d_l
-                e = d / r
-                g[:, ps] = e
-                if want_jac:
-                    jn[rs, ns] = -e.T
-                    if self.bar_offset:
-                        jn[rs, -1] = -1.0
-            else:  # axis
-                pred[rs] = b.direction @ (pb - b.origin_mm[:, None]) + nuisance[ns][0]
-                g[:, ps] = b.direction[:, None]
-                if want_jac:
-                    jn[rs, ns] = 1.0
+            pred[rs], g = b.predict(p[:, ps], nuisance[ns], d_l)
+            if want_jac:
+                jk[rs] = b.kinematic_rows(jac[:, :, ps], g)
+                jn[rs, ns] = b.nuisance_rows(g)
+                if self.bar_offset and b.uses_bar_length:
+                    jn[rs, -1] = -1.0
         if not want_jac:
             return pred, None, None
-        jk = np.empty((self.n_rows, cols.size), dtype=dtype)
-        if np.any(scalar):
-            proj = (g[:, None, :] * jac).sum(axis=0).T       # (N, P): g . dp/dparam
-        for b, ps, rs in zip(self.blocks, self._pose_slices, self._row_slices, strict=True):
-            if b.kind in ("xy", "xyz"):
-                nc = _NCOMP[b.kind]
-                jk[rs] = jac[:nc, :, ps].transpose(0, 2, 1).reshape(-1, cols.size)
-            else:
-                jk[rs] = proj[ps]
         w = self.weights[:, None]
         return pred, jk * w, jn * w
 
@@ -417,7 +280,7 @@ class ObservationModel:
         few tenths of a mm would need to be fitted; the fit holds it at nominal."""
         held = np.zeros(len(self.nuisance_names), bool)
         for _, ns, members in self._setups:
-            if self.blocks[members[0]].kind != "dbb":
+            if not isinstance(self.blocks[members[0]], DbbBlock):
                 continue
             normals = {self.blocks[i].plane_normal for i in members}
             if len(normals) == 1:
@@ -444,122 +307,12 @@ class ObservationModel:
     def fit_local_nuisance(self, x_cols, nuisance, free, max_iter: int = 50,
                            tol_mm: float = 1e-12, gtol: float = 1e-10,
                            return_status: bool = False):
-        """Best set-up parameters for fixed robot parameters (Gauss-Newton per set-up).
+        """Best set-up parameters for fixed robot parameters:
+        :func:`dbbcal.calibration.setup_fit.fit_local_nuisance`."""
+        from dbbcal.calibration.setup_fit import fit_local_nuisance
 
-        Minimises each set-up's residual over its own nuisance parameters whose ``free``
-        entry is True (others, and the shared bar offset, stay as given), with the
-        positions of the robot ``x_cols`` held fixed, starting from ``nuisance``. Each step
-        is the Newton step with the exact Hessian of the set-up's cost when that is
-        positive definite, else the Gauss-Newton step, the least-squares solution of the
-        set-up's nuisance Jacobian by SVD (a nearly dependent column, such as a centre
-        height seen only through a slightly non-planar path, then gives the minimum-norm
-        step rather than an overflow); a step is only taken if it lowers that set-up's
-        residual norm: it is halved until it does (up to 40 times, then the other step).
-        The fit is therefore monotone (to the rounding of the cost, where a predicted
-        reduction is too small to be checked on it): no set-up ends with a larger residual
-        than it started with. A set-up has converged when its residual
-        is orthogonal to its nuisance columns to ``gtol`` (the cosine
-        ``||U^T r|| / ||r||``, scale-free; 1e-10 is far above the rounding level of a few
-        hundred readings, about 1e-14, and far below any reduction worth a step), when
-        that gradient or the residual is at its rounding level, or when the step is below
-        ``tol_mm`` (rounding of mm coordinates of size 1e3 is about 1e-13 mm); one that
-        stops otherwise (``max_iter`` reached, or no step lowers a residual that is not
-        stationary) is reported.
-
-        Returns the new (K,) nuisance vector, and with ``return_status`` also the list of
-        ``(set-up name, reason)`` for the set-ups that did not converge.
-        """
-        nu = np.array(nuisance, dtype=float)
-        free = np.asarray(free, dtype=bool)
-        p = self._positions(self._full_params(x_cols))
-        d_l = nu[-1] if self.bar_offset else 0.0
-        failed: list[tuple[str, str]] = []
-        for k, (sname, ns, members) in enumerate(self._setups):
-            idx = np.arange(ns.start, ns.stop)[free[ns]]
-            if idx.size == 0:
-                continue
-            b = self.blocks[members[0]]
-            rs = self.setup_rows(k)
-            w = self.weights[rs]
-            meas = self.measured[rs]
-            pb = p[:, self.setup_poses(k)]
-            if b.kind == "axis":                 # linear in its zero: one exact step
-                nu[idx] = np.mean(meas - b.direction @ (pb - b.origin_mm[:, None]))
-                continue
-            local = idx - ns.start
-            bar = np.concatenate([np.full(self.blocks[i].n_rows, self.blocks[i].bar_length_mm)
-                                  for i in members])
-            # rounding error of one residual: eps times the size of the reading's terms
-            # (|meas| + L, weighted); of the residual norm: the norm of those
-            rnd = np.finfo(float).eps * float(np.linalg.norm((np.abs(meas) + bar) * w))
-
-            def resid(c, pb=pb, meas=meas, w=w, bar=bar):
-                d = pb - c[:, None]
-                r = np.sqrt(np.sum(d * d, axis=0))
-                return (meas - (r - bar - d_l)) * w, d, r
-
-            c = nu[ns].copy()
-            res, d, r = resid(c)
-            cost = float(res @ res)
-            why = f"not converged in {max_iter} Gauss-Newton iterations"
-            for _ in range(max_iter):
-                jb = (-(d / r).T)[:, local] * w[:, None]      # d predicted / d c
-                u, s, vt = np.linalg.svd(jb, full_matrices=False)
-                g = u.T @ res
-                # stationary: residual orthogonal to the columns (cosine gtol), or a
-                # gradient U^T r at its own rounding level (||U^T dr|| <= ||dr|| ~ rnd;
-                # 10 for margin), which includes a residual zero to rounding
-                gg = float(g @ g)
-                if np.sqrt(gg) <= gtol * np.sqrt(cost) or np.sqrt(gg) <= 10.0 * rnd:
-                    why = ""
-                    break
-                keep = s > s[0] * local.size * np.finfo(float).eps
-                gn = vt[keep].T @ (g[keep] / s[keep])
-                # Newton step with the exact Hessian of the set-up's cost, in the basis V
-                # of the Jacobian's SVD: diag(s^2) + V^T S V with the second-order term
-                # S = -sum_i r_i w_i (I - e_i e_i^T) / ||p_i - c|| (the curvature of the
-                # bar length). Gauss-Newton alone drops S and crawls where it dominates:
-                # a centre height seen only at second order, where the residual, not the
-                # Jacobian, carries the curvature. Used when positive definite.
-                e = (d / r)[local]
-                sm = -(((res * w / r) * (np.eye(local.size)[:, :, None]
-                                         - e[:, None, :] * e[None, :, :])).sum(axis=2))
-                hv = np.diag(s * s) + vt @ sm @ vt.T
-                lam, ev = np.linalg.eigh(hv)
-                trials = [gn]
-                if lam[0] > lam[-1] * local.size * np.finfo(float).eps:
-                    trials.insert(0, vt.T @ (ev @ ((ev.T @ (s * g)) / lam)))
-                # a reduction the Gauss-Newton step predicts, ||U^T r||^2, below what the
-                # cost can resolve (its rounding, 2 ||r|| rnd, times 10) cannot be checked
-                # on the cost: then the full step is taken if the cost does not rise by
-                # more than that rounding (the problem is linear to that precision)
-                slack = 20.0 * np.sqrt(cost) * rnd
-                for step_l in trials:
-                    t = 1.0
-                    for _h in range(41):
-                        c_try = c.copy()
-                        c_try[local] += t * step_l
-                        res_t, d_t, r_t = resid(c_try)
-                        cost_t = float(res_t @ res_t)
-                        if cost_t < cost or (t == 1.0 and gg <= slack
-                                             and cost_t <= cost + slack):
-                            break
-                        t *= 0.5
-                    else:
-                        continue
-                    break
-                else:
-                    cosine = float(np.sqrt(gg / cost))
-                    why = f"no step lowers the residual (cosine {cosine:.3g} > gtol {gtol:g})"
-                    break
-                c, res, d, r, cost = c_try, res_t, d_t, r_t, cost_t
-                if np.abs(t * step_l).max() < tol_mm:
-                    why = ""
-                    break
-            nu[ns] = c
-            if why:
-                failed.append((sname, why))
-        return (nu, failed) if return_status else nu
+        return fit_local_nuisance(self, x_cols, nuisance, free, max_iter=max_iter,
+                                  tol_mm=tol_mm, gtol=gtol, return_status=return_status)
 
     def block_residuals(self, r: np.ndarray) -> dict[str, np.ndarray]:
         """Split a residual vector into ``{set-up name: residual rows}``."""
@@ -594,23 +347,21 @@ def blocks_from_campaign(campaign, sigma_dbb_mm: float = 1.0, sigma_xy_mm: float
     from dbbcal.metrology.circle_io import plane_axes
 
     camp = campaign.resolved()
-    blocks = []
+    blocks: list[ObservationBlock] = []
     for c in camp.circles:
-        kind = c.kind
-        if kind == "dbb":
-            meas = c.data.deviation_mm
-            sigma = sigma_dbb_mm
+        if c.kind == "dbb":
+            # each circle's own bar (extension bars), else the campaign's
+            blocks.append(DbbBlock(name=c.name, q=c.joints_rad, measured=c.data.deviation_mm,
+                                   centre_mm=c.centre_mm,
+                                   bar_length_mm=c.length(camp.bar_length_mm),
+                                   sigma_mm=sigma_dbb_mm,
+                                   plane_normal=plane_axes(c.plane)[2],
+                                   setup=getattr(c, "setup", "") or c.name))
         else:
-            meas = c.data.xyz_mm
-            sigma = sigma_xy_mm
-        # each circle's own bar (extension bars), else the campaign's
-        blocks.append(ObservationBlock(kind=kind, name=c.name, q=c.joints_rad, measured=meas,
-                                       centre_mm=c.centre_mm,
-                                       bar_length_mm=c.length(camp.bar_length_mm),
-                                       sigma_mm=sigma, plane_normal=plane_axes(c.plane)[2],
-                                       setup=getattr(c, "setup", "") or c.name))
+            blocks.append(observation_block(c.kind, c.name, c.joints_rad, c.data.xyz_mm,
+                                            sigma_mm=sigma_xy_mm))
     for ln in camp.lines:
-        blocks.append(ObservationBlock(kind="axis", name=ln.name, q=ln.joints_rad,
-                                       measured=ln.data.measured_mm, origin_mm=ln.origin_mm,
-                                       direction=ln.direction, sigma_mm=sigma_axis_mm))
+        blocks.append(AxisBlock(name=ln.name, q=ln.joints_rad, measured=ln.data.measured_mm,
+                                origin_mm=ln.origin_mm, direction=ln.direction,
+                                sigma_mm=sigma_axis_mm))
     return blocks

@@ -34,12 +34,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbbcal.calibration.blocks import AxisBlock, DbbBlock
+from dbbcal.calibration.crossval import MIN_CV_FOLDS
+from dbbcal.calibration.crossval import cross_validate as cross_validate_fit
 from dbbcal.errors import ComputationError
 
 __all__ = ["MIN_CV_FOLDS", "TrustFit", "fit_combinations", "validity_domain"]
 
-MIN_CV_FOLDS = 3
-"""Fewest set-ups cross-validation needs (one held out, at least two to fit on)."""
 
 
 @dataclass
@@ -67,6 +68,10 @@ class TrustFit:
     gauge: dict = field(default_factory=dict)
     full_params: np.ndarray | None = None
     covariance: np.ndarray | None = None
+    prior_rows: object = None
+    """The :class:`~dbbcal.calibration.priors.PriorRows` of the final fit, or None."""
+    priors: dict | None = None
+    """What the priors were (file, sigmas, the noise scale used), for results.json."""
 
     def set_covariance(self, cz: np.ndarray) -> None:
         self.covariance = np.asarray(cz, float)
@@ -123,6 +128,7 @@ class TrustFit:
             "cross_validation": self.cv,
             "gauge": self.gauge,
             "validity_domain": self.domain,
+            "priors": self.priors,
         }
 
 
@@ -133,11 +139,18 @@ def _leading(std: np.ndarray, tol: float) -> int:
 
 def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max_std_mm,
                      records, record_cls, rms, loss="linear", f_scale=1.0, max_nfev=None,
-                     progress=None, cross_validate=True, force_k=None) -> TrustFit:
+                     progress=None, cross_validate=True, force_k=None,
+                     priors=None) -> TrustFit:
     """The default fit (module docstring; the gauge is fixed by the caller after the
     covariance, :func:`dbbcal.calibration.gauge.fix_gauge`). Raises ComputationError when
     not even the bar's specification determines any combination to within
-    ``max_std_mm``."""
+    ``max_std_mm``.
+
+    ``priors`` (a :class:`~dbbcal.calibration.priors.Priors`): the fits after the noise
+    estimate are MAP fits with the prior rows, their free part fixed by the prior-weighted
+    norm (:mod:`dbbcal.calibration.priors`); the first fit (at the bar's specification,
+    which gives the noise) and the cross-validation's refits are without them.
+    """
     from dbbcal.calibration.combinations import (
         combination_basis,
         combination_std,
@@ -146,6 +159,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     )
     from dbbcal.calibration.lm import solve_lm
     from dbbcal.calibration.noise import setup_noise
+    from dbbcal.calibration.priors import PriorRows, prior_basis, prior_noise_mm
 
     n_x = x0.size
     _, jk0, jn0 = obs.jacobians(x0, n0)
@@ -165,10 +179,20 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
             f"{std_spec[0] if std_spec.size else float('inf'):.3g} mm at L_c "
             f"{length_scale_mm:.6g} mm): add set-ups (dbbcal identifiability).")
 
+    prior = {"sigma": None, "rows": None}
+
     def fit(k):
-        b = cb.physical(k)
+        pr = None
+        if prior["sigma"] is None:
+            b = cb.physical(k)
+        else:
+            b, offset = prior_basis(cb.v[:, :k], scale[:n_x], prior["sigma"], x0, prior["mu"])
+            pr = PriorRows(sigma=prior["sigma"], mu=prior["mu"], noise_mm=prior["noise"],
+                           offset=offset)
+        prior["rows"] = pr
         return b, solve_lm(obs, x0, n0, b, fit_n, records, record_cls=record_cls, rms=rms,
-                           loss=loss, f_scale=f_scale, max_nfev=max_nfev, progress=progress)
+                           loss=loss, f_scale=f_scale, max_nfev=max_nfev, progress=progress,
+                           prior=pr)
 
     b, sol = fit(k_spec)
     res = (obs.measured - obs.predict(sol[0], sol[1]))
@@ -177,20 +201,27 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     k_noise = _leading(std_noise, max_std_mm) if force_k is None else k_spec
     reason = (f"{k_spec} combination(s) below {max_std_mm:g} mm at the bar's specification, "
               f"{k_noise} at the noise of the data")
-    if k_noise != k_spec:
+    priors_json = None
+    if priors is not None:
+        sigma, delta = priors.for_model(obs.robot, obs.param_names)
+        prior.update(sigma=sigma, mu=x0 + delta, noise=prior_noise_mm(obs, noise))
+        priors_json = dict(priors.to_json_dict(), noise_mm=prior["noise"],
+                           rule="MAP: whitened prior rows noise_mm * (mu - x) / sigma; the "
+                                "free part has the minimum prior-weighted norm")
+        reason += "; MAP with the priors of " + priors.source
+    if k_noise != k_spec or priors is not None:
         b, sol = fit(k_noise)
     tf = TrustFit(x=sol[0], nuisance=sol[1], converged=sol[2], message=sol[3],
                   last_jac=sol[4], basis_matrix=b, basis=cb, names=list(obs.param_names),
                   k_spec=k_spec, k_noise=k_noise, k=k_noise, std_noise=std_noise,
                   std_spec=std_spec, noise=noise, max_std_mm=float(max_std_mm),
-                  applied=k_noise > 0, reason=reason)
+                  applied=k_noise > 0, reason=reason, prior_rows=prior["rows"],
+                  priors=priors_json)
     if cross_validate:
-        from dbbcal.calibration.crossval import cross_validate as cv_run
-
-        cv = cv_run(obs, x0, n0, fit_n, cb, tf.x, tf.nuisance, k_noise)
+        cv = cross_validate_fit(obs, x0, n0, fit_n, cb, tf.x, tf.nuisance, k_noise)
         held = cv.pop("held_out_residual_mm", None)
         if held is not None:
-            circles = {b.name for b in obs.blocks if b.kind != "axis"}
+            circles = {b.name for b in obs.blocks if not isinstance(b, AxisBlock)}
             tf.held_out = {name: e for name, e in obs.block_residuals(held).items()
                            if name in circles and e.size and np.all(np.isfinite(e))}
         tf.cv = cv
@@ -198,7 +229,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
         if k != tf.k:
             b, sol = fit(k)
             tf.x, tf.nuisance, tf.converged, tf.message, tf.last_jac = sol[:5]
-            tf.basis_matrix, tf.k = b, k
+            tf.basis_matrix, tf.k, tf.prior_rows = b, k, prior["rows"]
         tf.applied = bool(cv["applied"])
         tf.reason += "; " + cv["reason"]
     elif k_noise == 0:
@@ -214,6 +245,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
         tf.basis_matrix = cb.physical(0)
         tf.k = 0
         tf.last_jac = {}
+        tf.prior_rows = None
     if tf.k:
         tf.z = cb.v[:, :tf.k].T @ ((tf.x - x0) / scale[:n_x])
     tf.domain = validity_domain(obs)
@@ -238,7 +270,7 @@ def validity_domain(obs) -> dict:
     names = {2: "xy", 0: "yz", 1: "zx"}
     planes: dict[str, list[float]] = {}
     for b in obs.blocks:
-        if b.kind == "dbb":
+        if isinstance(b, DbbBlock):
             h = float(b.centre_mm[b.plane_normal])
             lo_hi = planes.setdefault(names[b.plane_normal], [h, h])
             lo_hi[0], lo_hi[1] = min(lo_hi[0], h), max(lo_hi[1], h)
