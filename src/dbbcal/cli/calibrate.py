@@ -100,6 +100,9 @@ def _identifiability_only(campaign, include_base_tool: bool, bar_offset: bool):
               help="Exit 1 and write no calibrated robot when the result is implausible "
               "(parameter changes beyond 5 mm or 1 deg, centre balls beyond 5 mm), not "
               "only warn.")
+@click.option("--priors", "priors_file", default=None, metavar="FILE",
+              help="Manufacturing-tolerance priors (TOML, docs/formats.md) for a MAP fit "
+              "of the default rule; recorded in results.json.")
 @click.option("--range", "range_mm", type=float, default=1.0, show_default=True,
               help="DBB measuring range, +-mm; readings beyond it are rejected as bad input.")
 @click.option("--seed", type=int, default=0, show_default=True,
@@ -117,7 +120,8 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
               bar_offset: bool, loss: str, eps: float, iterations: int, joints: str,
               noise_mm: float | None, max_std_mm: float | None, rule: str, strict: bool,
               range_mm: float, seed: int, polar_range: str | None, force: bool,
-              as_json: bool, quiet: bool, allow_outside_data: bool = False) -> None:
+              as_json: bool, quiet: bool, allow_outside_data: bool = False,
+              priors_file: str | None = None) -> None:
     """Calibrate the robot of a campaign from its circle tests.
 
     Reads CAMPAIGN.toml and its CSVs (every problem is reported with the file, the row or
@@ -163,6 +167,14 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     if noise_mm is not None and max_std_mm is None:
         raise InputError("--noise needs --max-std: the noise rule holds the combinations "
                          "whose standard error at that noise exceeds --max-std")
+    priors = None
+    if priors_file is not None:
+        from dbbcal.calibration.priors import read_priors
+
+        if method != "lm" or noise_mm is not None or rule != "auto":
+            raise InputError("--priors is used by the default rule only (--method lm "
+                             "without --noise)")
+        priors = read_priors(priors_file)
     if out_dir is None:
         out_dir = "dbbcal-calibration-" + _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     run = open_run_folder(out_dir, force, "calibrate")  # checked and locked before the work
@@ -178,6 +190,10 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     if joints == "ik":
         campaign = _without_logged_joints(campaign)
     campaign = _resolve_with_progress(campaign, quiet_progress)
+    if priors is not None:                   # every considered parameter has its sigma
+        robot = campaign.robot
+        priors.for_model(robot, robot.param_names[:robot.params.size if include_base_tool
+                                                    else robot.n_kinematic])
     joint_check = check_logged_joints(campaign)
     say(f"{len(campaign.circles)} circle(s), {len(campaign.lines)} line(s), "
         f"{campaign.n_readings} readings; identifying ({method})")
@@ -185,7 +201,8 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
                "bar_offset": bar_offset, "loss": loss, "eps": eps, "iterations": iterations,
                "joints": joints, "noise_mm": noise_mm, "max_std_mm": max_std_mm,
                "rule": rule if method == "lm" and noise_mm is None else "columns",
-               "strict": strict, "range_mm": range_mm, "seed": seed}
+               "strict": strict, "range_mm": range_mm, "seed": seed,
+               "priors": priors_file}
     extra = {"campaign": str(campaign_file), "robot": campaign.robot.name,
              "options": options, "joint_check": joint_check}
     kwargs = {"include_base_tool": include_base_tool, "bar_offset": bar_offset,
@@ -200,6 +217,8 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
             kwargs["rule"] = rule
     else:
         kwargs.update(eps=eps, n_iter=iterations)
+    if priors is not None:
+        kwargs["priors"] = priors
     try:
         result = calibrate_campaign(campaign, method, **kwargs)
     except ComputationError as exc:

@@ -63,6 +63,10 @@ class CalibrationConfig:
     strict:
         :func:`dbbcal.calibrate` raises on an implausible result (parameter changes beyond
         5 mm or 1 deg, centre balls beyond 5 mm) instead of only warning.
+    priors:
+        Path of a manufacturing-tolerance priors TOML (docs/formats.md "Priors") for a
+        MAP fit of the default rule, or None; read (and checked) when the options are
+        made (:meth:`identify_options`).
     """
 
     method: str = "lm"
@@ -77,6 +81,7 @@ class CalibrationConfig:
     pose_precision_mm: float = 1e-6
     range_mm: float = 1.0
     strict: bool = False
+    priors: str | None = None
 
     def __post_init__(self) -> None:
         if self.method not in ("lm", "paper"):
@@ -104,6 +109,9 @@ class CalibrationConfig:
         _positive("range_mm", self.range_mm, "mm")
         _positive("noise_mm", self.noise_mm, "mm", optional=True)
         _positive("max_std_mm", self.max_std_mm, "mm", optional=True)
+        if self.priors is not None and (self.method != "lm" or self.noise_mm is not None):
+            raise InputError(f"CalibrationConfig.priors = {self.priors!r}: priors are used "
+                             "by the default rule only (method 'lm' without noise_mm).")
         if (self.noise_mm is None) != (self.max_std_mm is None):
             raise InputError("CalibrationConfig: noise_mm and max_std_mm go together: the "
                              "noise rule holds the combinations whose standard error at that "
@@ -129,6 +137,10 @@ class CalibrationConfig:
                     "pose_precision_mm": self.pose_precision_mm}
         if self.noise_mm is not None:
             kw.update(noise_mm=self.noise_mm, max_std_mm=self.max_std_mm)
+        if self.priors is not None:
+            from dbbcal.calibration.priors import read_priors
+
+            kw["priors"] = read_priors(self.priors)
         if self.method == "lm":
             kw["loss"] = self.loss
         else:
