@@ -54,8 +54,7 @@ report writers and figures for its ``write``/``plot_*`` methods (rendering on re
 KNOWN_SIMULATE_REPORT = {("dbbcal.simulate.outputs", "dbbcal.report"),
                          ("dbbcal.simulate.outputs", "dbbcal.report.html")}
 KNOWN_CLI_SIBLINGS: set = set()
-KNOWN_LONG = {"dbbcal/calibration/campaign.py", "dbbcal/calibration/identify.py",
-              "dbbcal/calibration/observations.py"}
+KNOWN_LONG: set = set()
 
 
 def _module_name(path: Path, src: Path = SRC) -> str:

@@ -70,6 +70,9 @@ from dbbcal.workflow.config import LOSSES
               help="Exit 1 and write no calibrated robot when the result is implausible "
               "(parameter changes beyond 5 mm or 1 deg, centre balls beyond 5 mm), not "
               "only warn.")
+@click.option("--priors", "priors_file", default=None, metavar="FILE",
+              help="Manufacturing-tolerance priors (TOML, docs/formats.md) for a MAP fit "
+              "of the default rule; recorded in results.json.")
 @range_option("DBB measuring range, +-mm; readings beyond it are rejected as bad input.")
 @seed_option("Random seed, recorded in results.json (the calibration itself draws no "
              "random numbers: a run is repeatable with or without it).")
@@ -85,7 +88,8 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
               bar_offset: bool, loss: str, eps: float, iterations: int, joints: str,
               noise_mm: float | None, max_std_mm: float | None, rule: str, strict: bool,
               range_mm: float, seed: int, polar_range: str | None, force: bool,
-              as_json: bool, quiet: bool, allow_outside_data: bool = False) -> None:
+              as_json: bool, quiet: bool, allow_outside_data: bool = False,
+              priors_file: str | None = None) -> None:
     """Calibrate the robot of a campaign from its circle tests.
 
     Reads CAMPAIGN.toml and its CSVs (every problem is reported with the file, the row or
@@ -135,12 +139,18 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
         method=method, include_base_tool=include_base_tool, bar_offset=bar_offset,
         loss=loss if method == "lm" else "linear", eps=eps, iterations=iterations,
         joints=joints, rule=rule, noise_mm=noise_mm, max_std_mm=max_std_mm,
-        range_mm=range_mm, strict=strict)
+        range_mm=range_mm, strict=strict, priors=priors_file)
+    if priors_file is not None:              # a bad priors file is bad input before any work
+        from dbbcal.calibration.priors import read_priors
+
+        priors = read_priors(priors_file)
+    else:
+        priors = None
     options = {"method": method, "include_base_tool": include_base_tool,
                "bar_offset": bar_offset, "loss": loss, "eps": eps, "iterations": iterations,
                "joints": joints, "noise_mm": noise_mm, "max_std_mm": max_std_mm,
                "rule": config.effective_rule, "strict": strict, "range_mm": range_mm,
-               "seed": seed}
+               "seed": seed, "priors": priors_file}
     if out_dir is None:
         out_dir = timestamped("dbbcal-calibration")
     run = open_run_folder(out_dir, force, "calibrate")  # checked and locked before the work
@@ -154,6 +164,10 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     prepared = prepare_campaign(campaign_file, config, allow_outside_data=allow_outside_data,
                                 say=say_, wrap=wrap)
     campaign = prepared.campaign
+    if priors is not None:                   # every considered parameter has its sigma
+        robot = campaign.robot
+        priors.for_model(robot, robot.param_names[:robot.params.size if include_base_tool
+                                                    else robot.n_kinematic])
     extra = {"campaign": str(campaign_file), "robot": campaign.robot.name,
              "options": options, "joint_check": prepared.joint_check}
     attempt = attempt_calibration(campaign, config, say=say_)

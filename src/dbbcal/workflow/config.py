@@ -70,6 +70,10 @@ class CalibrationConfig:
     strict:
         :func:`dbbcal.calibrate` raises on an implausible result (parameter changes beyond
         5 mm or 1 deg, centre balls beyond 5 mm) instead of only warning.
+    priors:
+        Path of a manufacturing-tolerance priors TOML (docs/formats.md "Priors") for a
+        MAP fit of the default rule, or None; read (and checked) when the options are
+        made (:meth:`identify_options`).
     """
 
     method: str = "lm"
@@ -85,6 +89,7 @@ class CalibrationConfig:
     pose_precision_mm: float = 1e-6
     range_mm: float = 1.0
     strict: bool = False
+    priors: str | None = None
 
     def __post_init__(self) -> None:
         if self.method not in ("lm", "paper"):
@@ -119,6 +124,11 @@ class CalibrationConfig:
             raise InputError("CalibrationConfig: noise_mm needs max_std_mm: the noise rule "
                              "holds the combinations whose standard error at that noise "
                              "exceeds max_std_mm; give both, or neither.")
+        if self.priors is not None and (self.method != "lm" or self.noise_mm is not None
+                                        or self.rule != "auto"):
+            raise InputError(f"CalibrationConfig.priors = {self.priors!r}: priors are used "
+                             "by the default rule only (method 'lm', rule 'auto', without "
+                             "noise_mm).")
 
     def replace(self, **changes) -> CalibrationConfig:
         """A copy with ``changes`` (validated again)."""
@@ -142,6 +152,10 @@ class CalibrationConfig:
             kw.update(noise_mm=self.noise_mm, max_std_mm=self.max_std_mm)
         elif self.max_std_mm is not None and self.method == "lm":
             kw["max_std_mm"] = self.max_std_mm
+        if self.priors is not None:
+            from dbbcal.calibration.priors import read_priors
+
+            kw["priors"] = read_priors(self.priors)
         if self.method == "lm":
             kw["loss"] = self.loss
             if self.noise_mm is None:
