@@ -153,11 +153,14 @@ def combination_std_hac(basis: CombinationBasis, obs, residual_mm: np.ndarray
     ``|k|`` up to the first non-positive autocorrelation of the circle's residual (the
     window of :func:`~dbbcal.calibration.noise.autocorrelation_time`), ``gamma_k`` the
     residual's (biased) autocovariance; floored per circle at the white variance of the
+    noise measured from repeated circles where the campaign has them and of the
     bar's specification. A pattern that varies slowly along the circle is penalised by
     the correlation, one that varies fast is not: a pattern-specific effective sample
     count. Circles (blocks) are independent of each other."""
-    from dbbcal.calibration.noise import bar_spec_mm, positive_autocovariance
+    from dbbcal.calibration.noise import bar_spec_mm, positive_autocovariance, repeat_noise
 
+    rep = repeat_noise(obs)                  # measured reading noise: a floor beside spec
+    setup_of = obs.setup_of_block()
     r = basis.rank
     var = np.zeros(r)
     w = obs.weights
@@ -167,6 +170,8 @@ def combination_std_hac(basis: CombinationBasis, obs, residual_mm: np.ndarray
         nc = e_all.size // n
         spec = bar_spec_mm(obs.measured[rs]) if b.kind in ("dbb", "axis") else \
             bar_spec_mm(np.zeros(1))
+        if rep is not None and b.kind == "dbb":
+            spec = max(spec, rep.for_setup(setup_of[b.name]))
         for j in range(nc):
             sl = slice(rs.start + j * n, rs.start + (j + 1) * n)
             e = e_all[j * n:(j + 1) * n]

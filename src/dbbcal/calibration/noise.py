@@ -16,7 +16,13 @@ independent ones. This module measures that per set-up:
   gives a mean of the set-up's readings its true variance;
 * floored at the bar's specification :func:`bar_spec_mm` (0.7 um + 0.3 % of the reading,
   the usual accuracy statement of a double ball bar), so that noise-free data do not admit
-  every weak direction.
+  every weak direction;
+* and, where the campaign runs a circle twice (the same set-up, plane, direction and
+  program: :func:`repeat_pairs`), floored at the **measured** reading noise as well
+  (:func:`repeat_noise`): the difference between the two runs cancels everything that
+  repeats with the pose (geometry, compliance, gear ripple, quantisation), so what is
+  left is the random part, which no single pass can separate from a rough but
+  pose-repeatable residual.
 
 Everything here is deterministic.
 """
@@ -35,8 +41,16 @@ __all__ = [
     "bar_spec_mm",
     "difference_noise_mm",
     "positive_autocovariance",
+    "repeat_noise",
+    "repeat_pairs",
     "setup_noise",
 ]
+
+REPEAT_POSE_TOL = 0.05
+"""Two circles of one set-up are repeats when their nominal tool positions agree sample by
+sample to within this fraction of the mean spacing between neighbouring samples: the
+same program (a CCW and a CW circle, or a program shifted by one sample, are far
+outside)."""
 
 BAR_SPEC_CONSTANT_MM = 0.7e-3
 """Constant part of the bar's accuracy statement, mm (0.7 um)."""
@@ -99,14 +113,110 @@ def difference_noise_mm(e: np.ndarray) -> float:
     return float(np.sqrt(np.sum(d * d) / (2.0 * (e.size - 1))))
 
 
+def repeat_pairs(obs) -> list[tuple[int, int]]:
+    """Pairs of block indices of ``obs`` that repeat one circle: ``dbb`` blocks of one
+    set-up with the same bar length and number of samples whose nominal tool positions
+    agree sample by sample (:data:`REPEAT_POSE_TOL`). Each block is in at most one pair
+    (the first match in campaign order); a third run pairs with a later fourth."""
+    pos = obs._positions(obs.robot.params)
+    pairs: list[tuple[int, int]] = []
+    for _, _, members in obs._setups:
+        used: set[int] = set()
+        for a_i, a in enumerate(members):
+            ba = obs.blocks[a]
+            if a in used or ba.kind != "dbb" or ba.n_samples < 3:
+                continue
+            pa = pos[:, obs._pose_slices[a]]
+            spacing = float(np.mean(np.linalg.norm(np.diff(pa, axis=1), axis=0)))
+            for b in members[a_i + 1:]:
+                bb = obs.blocks[b]
+                if b in used or bb.kind != "dbb" or bb.n_samples != ba.n_samples \
+                        or bb.bar_length_mm != ba.bar_length_mm:
+                    continue
+                pb = pos[:, obs._pose_slices[b]]
+                if float(np.linalg.norm(pa - pb, axis=0).max()) <= REPEAT_POSE_TOL * spacing:
+                    pairs.append((a, b))
+                    used.update((a, b))
+                    break
+    return pairs
+
+
+@dataclass
+class RepeatNoise:
+    """The reading noise measured from repeated circles (mm).
+
+    ``pairs``: (circle, circle) names; ``sigma_by_pair``: each pair's noise;
+    ``sigma_by_setup``: pooled over a set-up's pairs; ``sigma``: pooled over all pairs,
+    from ``n_differences`` successive differences.
+    """
+
+    pairs: list[tuple[str, str]]
+    sigma_by_pair: list[float]
+    sigma_by_setup: dict[str, float]
+    sigma: float
+    n_differences: int
+
+    def for_setup(self, name: str) -> float:
+        """The set-up's own measured noise, else the campaign's pooled one (the bar and
+        the robot's repeatability are one property of the cell)."""
+        return self.sigma_by_setup.get(name, self.sigma)
+
+    def to_json_dict(self) -> dict:
+        return {"pairs": [list(p) for p in self.pairs], "sigma_by_pair_mm": self.sigma_by_pair,
+                "sigma_by_setup_mm": self.sigma_by_setup, "sigma_mm": self.sigma,
+                "n_differences": self.n_differences,
+                "method": "d = residual of run 1 - run 2 at the same sample; sigma^2 = "
+                          "sum (d_(j+1) - d_j)^2 / (4 (n - 1)) pooled (successive "
+                          "differences of d: a slow drift between the runs cancels)"}
+
+
+def repeat_noise(obs, residual_mm: np.ndarray | None = None) -> RepeatNoise | None:
+    """The random reading noise from the repeated circles of ``obs`` (None without any).
+
+    For a pair, ``d = e_1 - e_2`` is the difference of the two runs' residuals (mm; by
+    default at the nominal model and the nominal centres: what repeats with the pose
+    cancels whatever the model) sample by sample; everything that is the same function of
+    the pose in both runs cancels, the random part of both stays: ``Var d = 2 sigma^2``.
+    Successive differences of ``d`` also cancel a drift between the runs (temperature, a
+    centre ball that settled), so ``sigma^2 = sum (d_(j+1) - d_j)^2 / (4 (n - 1))``,
+    pooled over the pairs of a set-up and of the campaign."""
+    pairs = repeat_pairs(obs)
+    if not pairs:
+        return None
+    if residual_mm is None:
+        residual_mm = obs.measured - obs.predict(obs.x0(), obs.nuisance0)
+    setup_of = obs.setup_of_block()
+    names, sig, by_setup = [], [], {}
+    tot_ss = 0.0
+    tot_n = 0
+    for a, b in pairs:
+        d = residual_mm[obs._row_slices[a]] - residual_mm[obs._row_slices[b]]
+        dd = np.diff(d)
+        ss, n = float(dd @ dd), dd.size
+        na, nb = obs.blocks[a].name, obs.blocks[b].name
+        names.append((na, nb))
+        sig.append(float(np.sqrt(ss / (4.0 * n))))
+        acc = by_setup.setdefault(setup_of[na], [0.0, 0])
+        acc[0] += ss
+        acc[1] += n
+        tot_ss += ss
+        tot_n += n
+    return RepeatNoise(pairs=names, sigma_by_pair=sig,
+                       sigma_by_setup={k: float(np.sqrt(v[0] / (4.0 * v[1])))
+                                       for k, v in by_setup.items()},
+                       sigma=float(np.sqrt(tot_ss / (4.0 * tot_n))), n_differences=tot_n)
+
+
 @dataclass
 class SetupNoise:
     """Noise of one set-up (mm).
 
     ``rms``: RMS of its post-fit residual; ``tau``: autocorrelation time (readings);
     ``n``, ``n_eff``: readings and effectively independent readings; ``spec``: the bar's
-    accuracy for its readings; ``sigma_eff``: the effective per-reading standard deviation
-    ``max(rms sqrt(tau), spec)`` the standard errors use.
+    accuracy for its readings; ``repeat``: the reading noise measured from repeated
+    circles (:func:`repeat_noise`; the set-up's own, else the campaign's pooled value; 0
+    without repeats); ``sigma_eff``: the effective per-reading standard deviation
+    ``max(rms sqrt(tau), spec, repeat)`` the standard errors use.
     """
 
     name: str
@@ -114,23 +224,33 @@ class SetupNoise:
     tau: float
     n: int
     spec: float
+    repeat: float = 0.0
 
     @property
     def n_eff(self) -> float:
         return self.n / self.tau
 
     @property
+    def floor(self) -> float:
+        return max(self.spec, self.repeat)
+
+    @property
     def sigma_eff(self) -> float:
-        return max(self.rms * np.sqrt(self.tau), self.spec)
+        return max(self.rms * np.sqrt(self.tau), self.floor)
 
     @property
     def floored(self) -> bool:
-        return self.rms * np.sqrt(self.tau) < self.spec
+        return self.rms * np.sqrt(self.tau) < self.floor
 
     def to_json_dict(self) -> dict:
-        return {"rms_mm": self.rms, "tau": self.tau, "n": self.n, "n_eff": self.n_eff,
-                "spec_mm": self.spec, "sigma_eff_mm": self.sigma_eff,
-                "floored_at_spec": bool(self.floored)}
+        d = {"rms_mm": self.rms, "tau": self.tau, "n": self.n, "n_eff": self.n_eff,
+             "spec_mm": self.spec, "sigma_eff_mm": self.sigma_eff,
+             "floored_at_spec": bool(self.floored)}
+        if self.repeat > 0.0:
+            d["repeat_noise_mm"] = self.repeat
+            d["floored_at"] = ("repeats" if self.repeat > self.spec else "spec") \
+                if self.floored else "none"
+        return d
 
 
 def setup_noise(obs, residual_mm: np.ndarray) -> list[SetupNoise]:
@@ -139,9 +259,11 @@ def setup_noise(obs, residual_mm: np.ndarray) -> list[SetupNoise]:
 
     The autocorrelation time of a set-up of several circles is the readings-weighted mean
     of its circles' (each circle is a path of its own). Position data (``xy``/``xyz``) get
-    the same floor (the constant term of the bar's specification).
+    the same floor (the constant term of the bar's specification). Where the campaign has
+    repeated circles the floor is also their measured noise (:func:`repeat_noise`).
     """
     out: list[SetupNoise] = []
+    rep = repeat_noise(obs)
     meas = obs.measured
     seen: set[int] = set()
     groups = []
@@ -168,6 +290,8 @@ def setup_noise(obs, residual_mm: np.ndarray) -> list[SetupNoise]:
         e = np.concatenate(parts)
         n = int(e.size)
         tau = float(np.average(taus, weights=ns))
+        dbb = any(obs.blocks[i].kind == "dbb" for i in members)
         out.append(SetupNoise(name=name, rms=float(np.sqrt(np.mean(e * e))), tau=tau, n=n,
-                              spec=bar_spec_mm(np.concatenate(readings))))
+                              spec=bar_spec_mm(np.concatenate(readings)),
+                              repeat=rep.for_setup(name) if rep is not None and dbb else 0.0))
     return out

@@ -98,6 +98,7 @@ class TrustFit:
 
     z: np.ndarray | None = None
     std_random: np.ndarray | None = None
+    random_error: dict = field(default_factory=dict)
     domain: dict = field(default_factory=dict)
     held_out: dict = field(default_factory=dict)
     """{block name: (rows,) residual mm} of every block under the cross-validation fold that
@@ -120,6 +121,7 @@ class TrustFit:
             "reason": self.reason,
             "combinations": self.combinations(),
             "noise_by_setup": {n.name: n.to_json_dict() for n in self.noise},
+            "random_error": self.random_error,
             "cross_validation": self.cv,
             "gauge": self.gauge,
             "validity_domain": self.domain,
@@ -142,10 +144,10 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
         combination_basis,
         combination_std,
         combination_std_hac,
-        combination_std_random,
     )
     from dbbcal.calibration.lm import solve_lm
     from dbbcal.calibration.noise import setup_noise
+    from dbbcal.calibration.uncertainty import combination_std_random
 
     n_x = x0.size
     _, jk0, jn0 = obs.jacobians(x0, n0)
@@ -217,7 +219,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     if tf.k:
         tf.z = cb.v[:, :tf.k].T @ ((tf.x - x0) / scale[:n_x])
     tf.domain = validity_domain(obs)
-    tf.std_random = combination_std_random(
+    tf.std_random, tf.random_error = combination_std_random(
         cb, obs, obs.measured - obs.predict(tf.x, tf.nuisance))
     return tf
 

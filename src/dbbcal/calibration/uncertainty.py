@@ -14,16 +14,27 @@ set-up's fitted centre-ball columns, ``A_g, r_g`` its rows and residuals on set-
 the number of set-ups, m readings and k fitted combinations (the usual small-sample
 factor). With few set-ups (G close to k) it is itself uncertain; the report states G.
 
-It covers random errors only: a deterministic effect (gravity compliance acting through
-the true model) biases the effective combinations the same way in every draw, and no
-covariance covers that (docs/method.md gives the bias measured on the virtual cell).
+It treats what the model cannot explain as set-up-to-set-up scatter: on the virtual cell
+it is dominated by the deterministic misfit (lost motion, compliance, gear ripple), the
+same in every
+repeated measurement, so it is not the scatter of the estimate over repeated
+measurements (measured: 6-19 um against a true scatter of 0.04-0.07 um, docs/method.md
+section 4.1). That scatter, the **random error**, is :func:`combination_std_random`:
+the reading noise propagated through the fit, measured from repeated circles where the
+campaign has them. Neither covers a deterministic effect (gravity compliance acting
+through the true model), which biases the effective combinations the same way in every
+draw (docs/method.md gives the bias measured on the virtual cell).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["cluster_covariance"]
+__all__ = ["RANDOM_SOURCE_REPEATS", "RANDOM_SOURCE_SUCCESSIVE", "cluster_covariance",
+           "combination_std_random"]
+
+RANDOM_SOURCE_REPEATS = "repeats"
+RANDOM_SOURCE_SUCCESSIVE = "successive-differences"
 
 
 def cluster_covariance(obs, jk_fit: np.ndarray, jn: np.ndarray, fit_set: np.ndarray,
@@ -78,3 +89,62 @@ def cluster_covariance(obs, jk_fit: np.ndarray, jn: np.ndarray, fit_set: np.ndar
             cov = cov + gm @ cz @ gm.T
         var_n[c] = np.diag(cov)
     return cz, var_n
+
+
+def combination_std_random(basis, obs, residual_mm: np.ndarray) -> tuple[np.ndarray, dict]:
+    """(r,) random standard errors (mm-equivalent) of the combinations of ``basis``
+    (:class:`~dbbcal.calibration.combinations.CombinationBasis`), and what they rest on
+    (``{"source", "note", "repeats"}``, the ``results.json`` ``trust.random_error``).
+
+    The random error is the scatter of an estimate over repeated measurements of the same
+    cell (same robot, same effects, same set-ups): white reading noise ``sigma`` per
+    circle propagated through the fit, ``sqrt(sum_j sigma_j^2 u_ij^2) / s_i``. It covers
+    the *effective* combination (the noise-free limit of the pipeline on the same cell),
+    not the geometric truth. ``sigma`` comes from
+
+    * ``"repeats"``: where the campaign runs circles twice
+      (:func:`~dbbcal.calibration.noise.repeat_noise`), the set-up's measured noise, else
+      the campaign's pooled one: what repeats with the pose cancels in the difference of
+      the runs, so this is the random part alone;
+    * ``"successive-differences"`` otherwise: per circle, the successive-difference noise
+      of the post-fit residual (:func:`~dbbcal.calibration.noise.difference_noise_mm`).
+      One pass cannot tell a reading-to-reading roughness that repeats with the pose
+      (lost-motion steps at joint reversals, gear ripple sampled coarsely) from noise,
+      so this is an **upper bound** of the random error (measured: 50-80 times it on the
+      virtual cell, docs/method.md section 4.1).
+    """
+    from dbbcal.calibration.noise import difference_noise_mm, repeat_noise
+
+    rep = repeat_noise(obs)
+    setup_of = obs.setup_of_block()
+    var = np.zeros(basis.rank)
+    w = obs.weights
+    for b, rs in zip(obs.blocks, obs._row_slices, strict=True):
+        n = b.n_samples
+        nc = (rs.stop - rs.start) // n
+        for j in range(nc):
+            sl = slice(rs.start + j * n, rs.start + (j + 1) * n)
+            if rep is not None and b.kind == "dbb":
+                sig = rep.for_setup(setup_of[b.name])
+            else:
+                sig = difference_noise_mm(residual_mm[sl])
+            var += sig * sig * np.sum((basis.u[sl] * w[sl, None]) ** 2, axis=0)
+    if rep is not None:
+        info = {"source": RANDOM_SOURCE_REPEATS,
+                "note": "combinations[].std_mm is the random error: the reading noise "
+                        "measured from repeated circles, propagated through the fit; it "
+                        "covers the effective combinations (the noise-free limit on this "
+                        "cell), not the geometric truth; std_cluster_mm adds what the model "
+                        "cannot explain, set-ups as clusters",
+                "repeats": rep.to_json_dict()}
+    else:
+        info = {"source": RANDOM_SOURCE_SUCCESSIVE,
+                "note": "combinations[].std_mm is an upper bound of the random error: "
+                        "without repeated circles one pass cannot tell a reading-to-reading "
+                        "roughness that repeats with the pose (lost motion at joint "
+                        "reversals, gear ripple) "
+                        "from noise, so it is counted as noise; run circles twice to measure "
+                        "the noise; std_cluster_mm adds what the model cannot explain, "
+                        "set-ups as clusters",
+                "repeats": None}
+    return np.sqrt(var) / basis.s, info
