@@ -174,6 +174,7 @@ class CalibrationResult:
     block_rms_before_mm: dict[str, float] = field(default_factory=dict)
     block_setups: dict[str, str] = field(default_factory=dict)
     trust: object = None
+    jumps: list = field(default_factory=list)
 
     @property
     def applied(self) -> bool:
@@ -240,6 +241,7 @@ class CalibrationResult:
                     "after": float(self.block_rms_after_mm[n])} for n in self.block_names},
             "applied": self.applied,
             "trust": None if self.trust is None else self.trust.to_json_dict(),
+            "jumps": [j.to_json_dict() for j in self.jumps],
         }
 
     def write_robot(self, path, force: bool = False) -> None:
@@ -709,8 +711,10 @@ def calibrate_campaign(campaign, method: str = "lm", *, include_base_tool: bool 
         Passed to :func:`identify` (``eps``, ``n_iter``, ``loss``, ``bounds``, ``rtol``,
         ``noise_mm``, ``max_std_mm``, ``progress``, ...).
     """
+    from dbbcal.calibration.jumps import screen_jumps
     from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign
 
+    campaign, jumps = screen_jumps(campaign)       # a slipped ball is reported, not fitted
     robot = campaign.robot
     if columns is not None:
         cols = []
@@ -729,4 +733,6 @@ def calibrate_campaign(campaign, method: str = "lm", *, include_base_tool: bool 
     blocks = blocks_from_campaign(campaign, sigma_dbb_mm=sigma_dbb_mm, sigma_xy_mm=sigma_xy_mm,
                                   sigma_axis_mm=sigma_axis_mm)
     obs = ObservationModel(robot, blocks, columns=cols, bar_offset=bar_offset)
-    return identify(obs, method=method, **options)
+    result = identify(obs, method=method, **options)
+    result.jumps = jumps
+    return result
