@@ -97,3 +97,11 @@ def test_the_circle_with_a_jump_is_excluded_and_reported(clean):
 def test_screen_keeps_a_clean_campaign(clean):
     camp, jumps = screen_jumps(clean)
     assert jumps == [] and [c.name for c in camp.circles] == [c.name for c in clean.circles]
+
+
+def test_a_campaign_of_jumps_only_is_bad_input(clean):
+    from dbbcal.errors import InputError
+
+    one = _with_step(replace(clean, circles=clean.circles[4:5]), 0, 12)
+    with pytest.warns(UserWarning), pytest.raises(InputError, match="every circle has a jump"):
+        screen_jumps(one)

@@ -47,6 +47,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from dbbcal.errors import InputError
+
 __all__ = ["DETREND_HARMONICS", "JUMP_MIN_MM", "JUMP_THRESHOLD", "Jump", "find_jumps",
            "screen_jumps"]
 
@@ -200,4 +202,9 @@ def screen_jumps(campaign) -> tuple[object, list[Jump]]:
     for j in jumps:
         warnings.warn(j.message(), stacklevel=2)
     bad = {j.circle for j in jumps}
-    return replace(campaign, circles=[c for c in campaign.circles if c.name not in bad]), jumps
+    kept = [c for c in campaign.circles if c.name not in bad]
+    if not kept and not campaign.lines:
+        raise InputError(f"{campaign.source}: every circle has a jump in its readings ("
+                         + "; ".join(j.message() for j in jumps[:3])
+                         + (" ..." if len(jumps) > 3 else "") + "): nothing is left to fit.")
+    return replace(campaign, circles=kept), jumps
