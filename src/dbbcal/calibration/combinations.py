@@ -153,11 +153,14 @@ def combination_std_hac(basis: CombinationBasis, obs, residual_mm: np.ndarray
     ``|k|`` up to the first non-positive autocorrelation of the circle's residual (the
     window of :func:`~dbbcal.calibration.noise.autocorrelation_time`), ``gamma_k`` the
     residual's (biased) autocovariance; floored per circle at the white variance of the
+    noise measured from repeated circles where the campaign has them and of the
     bar's specification. A pattern that varies slowly along the circle is penalised by
     the correlation, one that varies fast is not: a pattern-specific effective sample
     count. Circles (blocks) are independent of each other."""
-    from dbbcal.calibration.noise import bar_spec_mm, positive_autocovariance
+    from dbbcal.calibration.noise import bar_spec_mm, positive_autocovariance, repeat_noise
 
+    rep = repeat_noise(obs)                  # measured reading noise: a floor beside spec
+    setup_of = obs.setup_of_block()
     r = basis.rank
     var = np.zeros(r)
     w = obs.weights
@@ -167,6 +170,8 @@ def combination_std_hac(basis: CombinationBasis, obs, residual_mm: np.ndarray
         nc = e_all.size // n
         spec = bar_spec_mm(obs.measured[rs]) if b.reads_along else \
             bar_spec_mm(np.zeros(1))
+        if rep is not None and b.kind == "dbb":
+            spec = max(spec, rep.for_setup(setup_of[b.name]))
         for j in range(nc):
             sl = slice(rs.start + j * n, rs.start + (j + 1) * n)
             e = e_all[j * n:(j + 1) * n]
@@ -180,27 +185,4 @@ def combination_std_hac(basis: CombinationBasis, obs, residual_mm: np.ndarray
             v = c0 * uac[0] + 2.0 * (acov[1:kmax + 1, None] * uac[1:]).sum(axis=0)
             floor = spec * spec * uac[0]
             var += np.maximum(v, floor)
-    return np.sqrt(var) / basis.s
-
-
-def combination_std_random(basis: CombinationBasis, obs, residual_mm: np.ndarray
-                           ) -> np.ndarray:
-    """(r,) standard errors (mm-equivalent) from the random part of the residual only:
-    per circle the successive-difference noise
-    (:func:`~dbbcal.calibration.noise.difference_noise_mm`), white. This is the scatter of
-    an estimate over repeated measurements of the same cell: it covers the *effective*
-    combination (the noise-free limit on the same robot with the same effects), not the
-    geometric truth, which the systematic misfit biases (see
-    :func:`combination_std_hac` and docs/method.md)."""
-    from dbbcal.calibration.noise import difference_noise_mm
-
-    var = np.zeros(basis.rank)
-    w = obs.weights
-    for b, rs in zip(obs.blocks, obs._row_slices, strict=True):
-        n = b.n_samples
-        nc = (rs.stop - rs.start) // n
-        for j in range(nc):
-            sl = slice(rs.start + j * n, rs.start + (j + 1) * n)
-            sig = difference_noise_mm(residual_mm[sl])
-            var += sig * sig * np.sum((basis.u[sl] * w[sl, None]) ** 2, axis=0)
     return np.sqrt(var) / basis.s

@@ -244,8 +244,10 @@ def calibrate_campaign(campaign, method: str | None = None, *,
     progress:
         Optional callable receiving one line of text per iteration.
     """
+    from dbbcal.calibration.jumps import screen_jumps
     from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign
 
+    campaign, jumps = screen_jumps(campaign)       # a slipped ball is reported, not fitted
     robot = campaign.robot
     if columns is not None:
         cols = []
@@ -264,4 +266,6 @@ def calibrate_campaign(campaign, method: str | None = None, *,
     blocks = blocks_from_campaign(campaign, sigma_dbb_mm=sigma_dbb_mm, sigma_xy_mm=sigma_xy_mm,
                                   sigma_axis_mm=sigma_axis_mm)
     obs = ObservationModel(robot, blocks, columns=cols, bar_offset=bar_offset)
-    return identify(obs, method, options=options, progress=progress, **keywords)
+    result = identify(obs, method, options=options, progress=progress, **keywords)
+    result.jumps = jumps
+    return result

@@ -114,6 +114,7 @@ class CalibrationResult:
     block_rms_before_mm: dict[str, float] = field(default_factory=dict)
     block_setups: dict[str, str] = field(default_factory=dict)
     trust: object = None
+    jumps: list = field(default_factory=list)
 
     @property
     def applied(self) -> bool:
@@ -180,6 +181,7 @@ class CalibrationResult:
                     "after": float(self.block_rms_after_mm[n])} for n in self.block_names},
             "applied": self.applied,
             "trust": None if self.trust is None else self.trust.to_json_dict(),
+            "jumps": [j.to_json_dict() for j in self.jumps],
         }
 
     def write_robot(self, path, force: bool = False) -> None:
