@@ -314,13 +314,17 @@ def gravity_torques(model, q: np.ndarray, comp: Compliance) -> np.ndarray:
         pts[:, j] = f[:, :, :3] @ local + f[:, :, 3]
     pts[:, n] = tool[:, :, 3]
     m_all = np.r_[mass, comp.payload_kg]
-    force = m_all[:, None] * g[None, :]                      # (n + 1, 3) N
+    # sum_{i >= j} (p_i - o_j) x m_i g = (S_j - M_j o_j) x g with the suffix sums
+    # S_j = sum_{i >= j} m_i p_i and M_j = sum_{i >= j} m_i (one cross product a joint,
+    # not one a mass point)
+    s_mp = np.cumsum((m_all[None, :, None] * pts)[:, ::-1], axis=1)[:, ::-1]  # (N, n+1, 3)
+    m_suffix = np.cumsum(m_all[::-1])[::-1]
     tau = np.zeros((q.shape[0], n))
     for j in range(n):
         z = frames[j + 1][:, :, 2]                           # (N, 3) axis of joint j
         o = frames[j + 1][:, :, 3]
-        r = (pts[:, j:] - o[:, None, :]) * 1e-3              # (N, k, 3) m
-        mom = np.cross(r, force[None, j:, :]).sum(axis=1)    # (N, 3) N m
+        arm = (s_mp[:, j] - m_suffix[j] * o) * 1e-3          # (N, 3) kg m
+        mom = np.cross(arm, g)                               # (N, 3) N m
         tau[:, j] = np.einsum("ni,ni->n", z, mom)
     return tau
 
