@@ -1,6 +1,6 @@
 """The import graph of ``src/dbbcal`` follows the layers of the data flow:
 
-    errors, fileio, presets -> kinematics, metrology -> calibration -> workflow
+    errors, fileio, presets -> kinematics, metrology, plots -> calibration -> workflow
         -> report (renders given results), simulate (uses the workflow) -> cli (wiring)
 
 Every import counts, also the lazy ones inside functions (read with :mod:`ast`, nothing is
@@ -24,7 +24,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 PKG = SRC / "dbbcal"
 MAX_LINES = 500
 
-LAYER = {"errors": 0, "fileio": 0, "presets": 0, "kinematics": 1, "metrology": 1,
+LAYER = {"errors": 0, "fileio": 0, "presets": 0, "kinematics": 1, "metrology": 1, "plots": 1,
          "calibration": 2, "workflow": 3, "api": 3, "report": 4, "simulate": 4, "cli": 5,
          "__main__": 6}
 """Layer of each top-level part of the package: a module may import its own layer and
@@ -41,14 +41,12 @@ KNOWN_REPORT_COMPUTES: set = set()
 the first version: issue 13's report work moves it to the workflow."""
 KNOWN_UPWARD = {
     ("dbbcal.workflow.results", "dbbcal.report.calibration_report.write_calibration_report"),
-    ("dbbcal.workflow.results", "dbbcal.report.figures"),
     ("dbbcal.workflow.results", "dbbcal.report.verification.write_verification_report"),
 }
 """The workflow (the front door, issue 12) takes the verification figures from report/
 (a computation that moves down into the workflow with the report work, issue 13), and the
 report writers and figures for its ``write``/``plot_*`` methods (rendering on request)."""
-KNOWN_SIMULATE_REPORT = {("dbbcal.simulate.outputs", "dbbcal.report"),
-                         ("dbbcal.simulate.outputs", "dbbcal.report.html")}
+KNOWN_SIMULATE_REPORT: set = set()
 KNOWN_CLI_SIBLINGS = {("dbbcal.cli.calibrate", "dbbcal.cli.verify"),
                       ("dbbcal.cli.compensate", "dbbcal.cli.verify"),
                       ("dbbcal.cli.demo", "dbbcal.cli.simulate")}
@@ -145,6 +143,18 @@ def test_report_imports_no_computation():
             elif not _is_result_type(target, name):
                 found.add((mod, f"{target}.{name}"))
     _ratchet(found, KNOWN_REPORT_COMPUTES, "report/ imports computation")
+
+
+PLOTS_MAY_USE = {"dbbcal.errors", "dbbcal.fileio", "dbbcal.safe_names"} | RENDERERS
+"""What dbbcal.plots (figures of plain arrays, used by the workflow's ``plot_*`` methods
+and by the report) may import besides itself: it only draws."""
+
+
+def test_plots_only_draw():
+    found = {(mod, target) for mod, imports in _graph().items() if _part(mod) == "plots"
+             for target, _ in imports
+             if _part(target) != "plots" and target not in PLOTS_MAY_USE}
+    assert not found, f"dbbcal.plots imports computation: {sorted(found)}"
 
 
 def test_simulate_does_not_import_report():

@@ -28,8 +28,19 @@ def test_identifiability_figure_counts_and_tolerance():
     assert names_ax.get_title() == "3 of 4 identifiable"
     labels = [t.get_text() for t in sv_ax.get_legend().get_texts()]
     assert "above tolerance (3)" in labels and "below tolerance (1)" in labels
-    texts = [t.get_text() for t in names_ax.texts]
-    assert "b: not identifiable" in texts and "a: identifiable" in texts
+    # each name on its bar (tick label at the bar's height), the verdict by the bar's
+    # colour, named by the legend
+    ticks = {t.get_text(): y for t, y in zip(names_ax.get_yticklabels(),
+                                             names_ax.get_yticks(), strict=True)}
+    assert set(ticks) == set(names)
+    from matplotlib.colors import to_rgba
+
+    colour = {round(p.get_y() + p.get_height() / 2): p.get_facecolor()
+              for p in names_ax.patches}
+    for n, ok in zip(names, [True, False, True, True], strict=True):
+        assert colour[round(ticks[n])] == to_rgba(F.AFTER_COLOUR if ok else F.BEFORE_COLOUR), n
+    assert [t.get_text() for t in names_ax.get_legend().get_texts()] == [
+        "identifiable", "not identifiable"]
     assert _png_variance(fig) > 1e-4
     with pytest.raises(ValueError, match="identifiable"):
         F.identifiability_figure(names, [True, False])

@@ -45,9 +45,10 @@ def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | Non
     """
     from dbbcal.cli.simulate import _plane_indices
     from dbbcal.errors import InputError
+    from dbbcal.report.experiment_report import write_experiment_report
     from dbbcal.run_folder import open_run_folder
     from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
-    from dbbcal.simulate.outputs import write_experiment_outputs
+    from dbbcal.simulate.outputs import write_experiment_data
 
     fit = _plane_indices(fit_planes, 30, "--fit-planes")
     if not 0 < feed_mm_s <= 2000:
@@ -58,7 +59,9 @@ def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | Non
     cfg = ExperimentConfig(seed=seed, calibrate_on=fit, feed_mm_s=feed_mm_s, **DEMO_OFFPLANE)
     with progress_callback("virtual experiment", quiet) as cb:
         result = run_experiment(cfg, progress=cb)
-    paths = write_experiment_outputs(result, run.path)
+    paths, payload = write_experiment_data(result, run.path)
+    paths.update(write_experiment_report(result, run.path,
+                                         seed_among_draws=payload["seed_among_draws"]))
     run.commit()
     paths = {k: run.final(v) for k, v in paths.items()}
     elapsed = time.perf_counter() - t0

@@ -48,9 +48,14 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
     from dbbcal.errors import InputError
     from dbbcal.fileio import atomic_write_text
     from dbbcal.report import figures as F
+    from dbbcal.report.experiment_report import (
+        PAPER_TABLE5,
+        PAPER_TABLE6,
+        write_experiment_report,
+    )
     from dbbcal.run_folder import open_run_folder
     from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
-    from dbbcal.simulate.outputs import PAPER_TABLE5, PAPER_TABLE6, write_experiment_outputs
+    from dbbcal.simulate.outputs import write_experiment_data
     from dbbcal.simulate.paper import PAPER_FIG5_START_MM, fig5_convergence
     from dbbcal.simulate.progress import progress_callback
 
@@ -95,9 +100,10 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
              "table5_draws": {"per_seed": table5_draws, "average": draws_avg},
              "paper": {"table5": PAPER_TABLE5, "table6": PAPER_TABLE6,
                        "fig5_start_mm": PAPER_FIG5_START_MM}}
-    paths = write_experiment_outputs(
-        result, out, title="dbbcal reproduce: the paper's figures and tables beside ours",
-        extra_json=extra)
+    paths, payload = write_experiment_data(result, out, extra_json=extra)
+    paths.update(write_experiment_report(
+        result, out, seed_among_draws=payload["seed_among_draws"],
+        title="dbbcal reproduce: the paper's figures and tables beside ours"))
     # add Fig. 5 to the report: rebuild it with the convergence section first
     _add_fig5_section(out / "report.html", runs, fig5, table5_draws, draws_avg)
     elapsed = time.perf_counter() - t0

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from dbbcal.report.style import AFTER_COLOUR, BEFORE_COLOUR, _new_figure, styled
+from dbbcal.plots.style import AFTER_COLOUR, BEFORE_COLOUR, _new_figure, styled
 
 __all__ = [
     "DIRECTION_COLOURS",
@@ -82,7 +82,6 @@ class SetupPolarRenderer:
         :func:`~dbbcal.report.figures.figure_png_bytes`)."""
         from dbbcal.metrology.polar_plot import update_polar_figure
         from dbbcal.report.figures import canvas_png_bytes
-        from dbbcal.safe_names import literal_text
 
         panels, colours = _panels(setup, after_label)
         # the caption names the bar length; titles are part of the background
@@ -103,7 +102,8 @@ class SetupPolarRenderer:
             self._background = self._fig.canvas.copy_from_bbox(self._fig.bbox)
             for t, text in labels:
                 t.set_text(text)
-        literal_text(self._fig)  # the legends were updated with this set-up's names
+        for t in (t for t in self._dynamic() if hasattr(t, "set_parse_math")):
+            t.set_parse_math("$" not in t.get_text())  # a '$' in a name is text
         canvas = self._fig.canvas
         canvas.restore_region(self._background)
         renderer = canvas.get_renderer()

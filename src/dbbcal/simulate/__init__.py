@@ -10,7 +10,8 @@ and the laser interferometer on it, campaign files, and the paper's experiment e
 * :mod:`~dbbcal.simulate.campaign`: a virtual campaign folder (TOML + CSVs);
 * :mod:`~dbbcal.simulate.experiment`: measure, identify, compensate, verify;
 * :mod:`~dbbcal.simulate.paper`: Fig. 5 of the paper recomputed;
-* :mod:`~dbbcal.simulate.outputs`: results.json, figures and report.html of a run;
+* :mod:`~dbbcal.simulate.outputs`: results.json and the interferometer CSVs of a run (its
+  figures and report.html: :mod:`dbbcal.report.experiment_report`);
 * :mod:`~dbbcal.simulate.progress`: the progress display of the verbs.
 
 See ``docs/virtual-cell.md``.

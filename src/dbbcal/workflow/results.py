@@ -81,7 +81,7 @@ class Identifiability:
 
     def plot(self):
         """Singular values with the rank tolerance and the identifiable parameters."""
-        from dbbcal.report import figures as F
+        from dbbcal.plots import figures as F
 
         r = self.result
         return F.identifiability_figure(r.param_names,
@@ -304,7 +304,7 @@ class Calibration:
 
     def plot_parameters(self):
         """Identified minus nominal per parameter, +-2 std (matplotlib figure)."""
-        from dbbcal.report import figures as F
+        from dbbcal.plots import figures as F
         from dbbcal.workflow.outcomes import param_table
 
         pt = param_table(self.result)
@@ -313,7 +313,7 @@ class Calibration:
 
     def plot_setups(self):
         """RE per circle, measured before and predicted after (matplotlib figure)."""
-        from dbbcal.report import figures as F
+        from dbbcal.plots import figures as F
 
         c = self._circles()
         return F.plane_bars([s.name for s in c], [s.re_before_mm for s in c],
@@ -323,7 +323,7 @@ class Calibration:
 
     def plot_residuals(self):
         """Histogram of the residuals before and after (matplotlib figure)."""
-        from dbbcal.report import figures as F
+        from dbbcal.plots import figures as F
 
         before = (np.zeros(0) if self.residuals_before_mm is None
                   else np.asarray(self.residuals_before_mm))
@@ -467,7 +467,7 @@ class Verification:
 
     def plot(self):
         """RE per circle after (and before, when given), matplotlib figure."""
-        from dbbcal.report import figures as F
+        from dbbcal.plots import figures as F
 
         c = self.results["circles"]
         before = [x.get("re_before_mm", math.nan) for x in c]

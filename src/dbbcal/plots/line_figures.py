@@ -7,7 +7,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from dbbcal.report.style import AFTER_COLOUR, BEFORE_COLOUR, _new_figure, _vector, styled
+from dbbcal.plots.style import AFTER_COLOUR, BEFORE_COLOUR, _new_figure, _vector, styled
 
 __all__ = ["interferometer_figure", "iso230_2_rows"]
 

@@ -1,0 +1,138 @@
+"""The roundness map over the working plane (the paper's Fig. 8): before and after side
+by side on one colour scale, and :func:`merge_by_centre` for runs that share a centre.
+Functions of plain arrays (mm); re-exported by :mod:`dbbcal.plots.figures`."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from dbbcal.plots.style import _new_figure, _vector, styled
+
+__all__ = ["merge_by_centre", "roundness_map"]
+
+
+def _map_panel(ax, xy: np.ndarray, values_um: np.ndarray, norm, cmap, names, title: str):
+    sc = None
+    if xy.shape[0] >= 4:
+        # a surface only where the centres span the plane (not all on one line)
+        centred = xy - xy.mean(axis=0)
+        if np.linalg.matrix_rank(centred, tol=1e-6 * max(1.0, np.abs(centred).max())) == 2:
+            # explicit levels over the shared range: tricontourf would otherwise pick
+            # levels from this panel's own data and the panels would not compare
+            levels = np.linspace(norm.vmin, norm.vmax, 15)
+            sc = ax.tricontourf(xy[:, 0], xy[:, 1], values_um, levels=levels, cmap=cmap,
+                                norm=norm, alpha=0.85, extend="both")
+    pts = ax.scatter(xy[:, 0], xy[:, 1], c=values_um, cmap=cmap, norm=norm, s=70,
+                     edgecolors="black", linewidths=0.6, zorder=3)
+    # the value above each centre, its name below: labels of neighbouring rows then
+    # share the gap between the rows instead of overlapping
+    box = {"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.7}
+    for (x, y), v, nm in zip(xy, values_um, names, strict=True):
+        ax.annotate(f"{v:.0f}", (x, y), textcoords="offset points", xytext=(0, 6),
+                    ha="center", va="bottom", fontsize=8, zorder=4, bbox=box)
+        if nm:
+            ax.annotate(nm, (x, y), textcoords="offset points", xytext=(0, -6), ha="center",
+                        va="top", fontsize=8, color="0.2", zorder=4, bbox=box)
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = np.maximum(0.12 * (hi - lo).max(), 30.0)
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    return sc if sc is not None else pts
+
+
+def merge_by_centre(centres_mm, names: Sequence[str], *values):
+    """Average the values of circles that share a centre (e.g. the CCW and CW runs of a
+    set-up), for :func:`roundness_map`.
+
+    ``centres_mm`` (N, 2|3); ``names`` (N,); each of ``values`` (N,) or None. Centres equal
+    to within 1e-6 mm are one point; its name is the common prefix of the names (trailing
+    ``-``, ``_`` and spaces removed), or the first name. Returns ``(centres (M, k),
+    names (M,), *means (M,))`` in order of first appearance (None stays None).
+    """
+    c = np.asarray(centres_mm, dtype=float)
+    keys = [tuple(np.round(row / 1e-6).astype(np.int64)) for row in c]
+    order: dict[tuple, list[int]] = {}
+    for i, k in enumerate(keys):
+        order.setdefault(k, []).append(i)
+    groups = list(order.values())
+    out_c = np.array([c[g[0]] for g in groups])
+    out_n = []
+    for g in groups:
+        members = [str(names[i]) for i in g]
+        k = 0
+        while all(len(m) > k and m[k] == members[0][k] for m in members):
+            k += 1
+        prefix = members[0][:k]
+        # cut back to a whole token: "P01-ccw", "P01-cw" -> "P01", not "P01-c"
+        if any(len(m) > k and m[k] not in "-_ " for m in members) and prefix[-1:] not in "-_ ":
+            cut = max(prefix.rfind(ch) for ch in "-_ ")
+            prefix = prefix[:cut] if cut > 0 else ""
+        prefix = prefix.rstrip("-_ ")
+        out_n.append(prefix or members[0])
+    means = []
+    for v in values:
+        if v is None:
+            means.append(None)
+            continue
+        arr = _vector(v, "values", c.shape[0])
+        means.append(np.array([arr[g].mean() for g in groups]))
+    return (out_c, out_n, *means)
+
+
+@styled
+def roundness_map(
+    centres_mm: Sequence[Sequence[float]],
+    re_before_mm: Sequence[float],
+    re_after_mm: Sequence[float] | None = None,
+    names: Sequence[str] | None = None,
+    title: str = "Roundness error over the working plane (µm)",
+    quantity: str = "roundness error RE",
+):
+    """Roundness error at each circle centre over the working plane: before and after
+    side by side on one colour scale (µm), as the paper's Fig. 8.
+
+    ``centres_mm`` is (N, 2) or (N, 3) (x, y used); ``re_*_mm`` are (N,) in mm.
+    """
+    c = np.asarray(centres_mm, dtype=float)
+    if c.ndim != 2 or c.shape[1] not in (2, 3) or c.shape[0] == 0:
+        raise ValueError(f"centres_mm must be (N, 2) or (N, 3), got {c.shape}")
+    n = c.shape[0]
+    before = _vector(re_before_mm, "re_before_mm", n) * 1e3
+    after = None if re_after_mm is None else _vector(re_after_mm, "re_after_mm", n) * 1e3
+    labels = list(names) if names is not None else [""] * n
+    from matplotlib.colors import Normalize
+
+    allv = before if after is None else np.concatenate([before, after])
+    lo, hi = float(allv.min()), float(allv.max())
+    norm = Normalize(lo, hi if hi > lo else lo + 1.0)
+    cmap = "viridis"
+    panels = [("before", before)] + ([] if after is None else [("after", after)])
+    span = np.ptp(c[:, :2], axis=0) + 60.0
+    wide = span[0] > 1.5 * span[1]  # a wide field: panels one above the other
+    if wide:
+        fig = _new_figure(9.0, len(panels) * (7.2 * span[1] / span[0] + 1.0) + 0.5, left=0.9,
+                          right=0.2, top=0.75, hspace=0.45)
+        axes = np.atleast_1d(fig.subplots(len(panels), 1, squeeze=False)[:, 0])
+    else:
+        fig = _new_figure(min(9.5, 4.4 * len(panels) + 1.0), 4.6, left=0.9, right=0.2,
+                          top=0.75, wspace=0.3)
+        axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
+    for k, (ax, (label, vals)) in enumerate(zip(axes, panels, strict=True)):
+        # the names once, on the first panel: the panels share their centres, and every
+        # text costs as much to draw as the rest of a panel
+        _map_panel(ax, c[:, :2], vals, norm, cmap, labels if k == 0 else [""] * n,
+                   f"{label}: mean {vals.mean():.1f} µm")
+    from matplotlib.cm import ScalarMappable
+
+    # the colour bar shows the shared scale of both panels, not one panel's contours
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=list(axes),
+                 label=f"{quantity} (µm)", shrink=0.85)
+    fig.suptitle(title)
+    return fig
