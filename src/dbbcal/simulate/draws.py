@@ -13,15 +13,15 @@ __all__ = ["DOCUMENTED_DRAWS", "DRAWS_SOURCE", "seed_among_draws"]
 
 DOCUMENTED_DRAWS: tuple[tuple[int, float, float, float, int], ...] = (
     # seed, mean RE before (mm), mean RE after (mm), improvement of the mean (%), planes
-    # improved (of 30)
-    (0, 0.658, 0.357, 45.7, 30),
-    (1, 0.360, 0.356, 1.1, 16),
-    (2, 0.451, 0.366, 18.8, 30),
-    (3, 0.545, 0.347, 36.4, 30),
-    (4, 0.376, 0.352, 6.2, 30),
-    (5, 0.428, 0.346, 19.3, 30),
-    (6, 0.379, 0.364, 3.8, 28),
-    (7, 0.377, 0.363, 3.9, 22),
+    # improved (of 30); the default pipeline (rule auto, cross-validated)
+    (0, 0.658, 0.347, 47.3, 30),
+    (1, 0.360, 0.357, 0.8, 15),
+    (2, 0.451, 0.366, 18.9, 30),
+    (3, 0.545, 0.342, 37.2, 30),
+    (4, 0.376, 0.345, 8.1, 30),
+    (5, 0.428, 0.366, 14.6, 30),
+    (6, 0.379, 0.371, 2.1, 24),
+    (7, 0.377, 0.380, -0.7, 11),
 )
 DRAWS_SOURCE = ("dbbcal reproduce --draws 8, default experiment (docs/virtual-cell.md, "
                 "'What the gain depends on')")

@@ -64,11 +64,10 @@ DEFAULT_ANGLE_ERROR_DEG = 0.03
 DEMO_OFFPLANE = {"offplane_dz_mm": (-50.0, 50.0), "offplane_planes": (1, 4, 8, 12, 16, 24)}
 """The off-plane check of ``dbbcal demo``: circles 50 mm below and above the plane at the
 centres P02, P05, P09, P13, P17, P25."""
-DEFAULT_CALIBRATE_OPTIONS = {"noise_mm": 0.02, "max_std_mm": 0.01}
-"""Identification options of the experiment: the noise rule of the identifiability
-analysis with the level of what the geometric model cannot explain (the non-geometric
-misfit, about 0.02 mm RMS on the default cell, not the 0.35 um of the bar), so that only
-combinations determined to 0.01 mm are fitted."""
+DEFAULT_CALIBRATE_OPTIONS: dict = {}
+"""Identification options of the experiment: none, the default pipeline of ``dbbcal
+calibrate`` (rule ``auto``, cross-validated over set-ups). The version-1 rule of earlier
+versions, ``{"noise_mm": 0.02, "max_std_mm": 0.01}``, is still accepted."""
 
 
 @dataclass
@@ -257,6 +256,8 @@ class ExperimentResult:
                 "residual_rms_mm": {"before": float(cal.residual_rms_before_mm),
                                     "after": float(cal.residual_rms_after_mm)},
                 "converged": bool(cal.converged),
+                "options": dict(self.config.calibrate_options),
+                **_trust_summary(cal),
             },
             "virtual_robot": {
                 "geometric_errors": {k: float(v) for k, v in self.errors.items()},
@@ -272,6 +273,15 @@ class ExperimentResult:
         if self.line_origin_mm is not None:
             out["interferometer_origin_mm"] = [float(v) for v in self.line_origin_mm]
         return out
+
+
+def _trust_summary(cal) -> dict:
+    """The rule used and, for ``auto``, what it decided (cross-validated)."""
+    if getattr(cal, "trust", None) is None:
+        return {"rule": "columns"}
+    d = cal.trust.to_json_dict()
+    return {"rule": "auto", **{k: d[k] for k in ("fitted_combinations", "applied", "reason")},
+            "held_out_rms_mm": (d.get("cross_validation") or {}).get("held_out_rms_mm")}
 
 
 def _decimate(data: CircleData, samples: int) -> CircleData:
