@@ -14,6 +14,16 @@ Measured on the api branch at 12:46 UTC, 2026-12-16 (main as merged then, before
 speed work; 2-core AMD EPYC shared by several jobs, load average 15, so the wall times
 are long; the CPU times are this process's children only): calibrate 25.7 s CPU
 (report.html 8.54 MB), demo 18.8 s, reproduce 90.9 s: all three above their targets.
+
+On the speed branch (same machine; CPU time on a loaded machine is itself inflated, by
+some 20-40 % at load 8-10 against load 1-3): before its work, 14:52 UTC, load 3:
+calibrate 14.2 s (1.82 MB), demo 18.2 s; after it, 15:38-15:46 UTC, load 8-10:
+calibrate 8.7 s (1.78 MB), demo 16.3 s, reproduce 95.0 s (demo and reproduce now run
+the default pipeline with cross-validation, about 1.5 s more per experiment than the
+version-1 noise rule). Still above the targets; what is left: text drawing (matplotlib
+3.11 renders glyph by glyph, ~0.2 ms a glyph: 5900 glyphs in the calibration report),
+the imports (scipy.optimize, matplotlib: about 1.5 s), the calibration itself (about 1.9 s)
+and, for demo/reproduce, the simulation at 1 kHz (IK and the servo/compliance chain).
 """
 
 from __future__ import annotations
