@@ -2,7 +2,9 @@
 
 For the EPSON preset: design a campaign (``dbbcal design`` defaults), then the same
 Monte Carlo draws (virtual robots, set-ups, noise) for the paper's 30 circles and for
-the design, calibrated with the same identification and scored on held-out poses
+the design, calibrated with the default identification of ``dbbcal calibrate`` (rule
+"auto", leave-one-set-up-out cross-validation, the gauge; fail-closed: a calibration
+that is not applied is scored as the nominal model, and counted) and scored on held-out poses
 (random tilted-tool poses of the validation volume, vertical-plane circles): RMS
 position error, absolute and after a rigid fit, mean over the draws. Two cells: the
 geometric errors only, and every effect on; the oracle (the same robots, no effects or
@@ -11,6 +13,9 @@ noise) beside. Then a laser tracker on the designed campaign's tool positions (x
 ball bar's after-rigid-fit error to the tracker's.
 
     python3 benchmarks/design.py [--draws 50] [--workers 2] [--scheduler ADDRESS]
+
+CPU time: the sum over the draws of each draw's process CPU seconds (simulate, identify,
+score; with the oracle's and the tracker's calibrations), plus this process's.
 """
 
 from __future__ import annotations
@@ -69,6 +74,8 @@ def main() -> None:
                                 "circles": res.n_circles, "predicted": p},
                      "held_out_poses": {k: int(v.shape[0]) for k, v in held.items()}}
     kw = {"workers": a.workers, "scheduler": a.scheduler}
+    cpu_draws = 0.0
+    verdicts = []
     for effects in (False, True):
         label = "all effects on" if effects else "geometric errors only"
         print(f"\n== {label}, {a.draws} draws: RMS held-out error, um "
@@ -79,8 +86,11 @@ def main() -> None:
             cfg = MCConfig(draws=a.draws, seed=a.seed, effects=effects,
                            tracker=effects and name == "designed")
             t1 = time.perf_counter()
-            s = summarise(run_monte_carlo(model, plan, held, cfg, **kw))
+            draws = run_monte_carlo(model, plan, held, cfg, **kw)
+            s = summarise(draws)
             s["wall_s"] = time.perf_counter() - t1
+            s["cpu_s_total"] = float(sum(d["cpu_s"] for d in draws))
+            cpu_draws += s["cpu_s_total"]
             out[name] = s
             print(_row(f"{name}: nominal", s, "nominal"))
             print(_row(f"{name}: calibrated", s, "calibrated"))
@@ -89,8 +99,15 @@ def main() -> None:
                 print(_row("laser tracker", s, "tracker"))
             if s["failed"]:
                 print(f"  {s['failed']} draw(s) failed and are left out: {s['failures']}")
-            print(f"  fitted rank {s['rank']}; CPU per draw {s['cpu_s_per_draw']['mean']:.2f} s "
-                  f"(max {s['cpu_s_per_draw']['max']:.2f}); wall {s['wall_s']:.0f} s")
+            print(f"  structural rank {s['rank']}; combinations fitted {{value: draws}}: "
+                  f"calibrated {s['fitted']}, oracle {s['oracle_fitted']}"
+                  + (f", tracker {s['tracker_fitted']}" if "tracker_fitted" in s else ""))
+            print(f"  not applied (scored as nominal): {s['not_applied']}"
+                  + (f"; e.g. {s['not_applied_reasons'][:2]}" if s["not_applied_reasons"]
+                     else ""))
+            print(f"  CPU per draw {s['cpu_s_per_draw']['mean']:.2f} s "
+                  f"(max {s['cpu_s_per_draw']['max']:.2f}), {s['cpu_s_total']:.0f} s in all; "
+                  f"wall {s['wall_s']:.0f} s")
         for cls in CLASSES:
             d = out["designed"]
             cut = 1 - d["calibrated"][cls]["rigid_mean_mm"] / d["nominal"][cls]["rigid_mean_mm"]
@@ -98,12 +115,30 @@ def main() -> None:
                       / out["paper"]["calibrated"][cls]["rigid_mean_mm"])
             print(f"  {cls}: designed cuts the after-rigid error by {100 * cut:.0f} % vs "
                   f"nominal, and is {100 * vs:.0f} % below the paper's campaign")
+            if effects:
+                verdicts.append((f"all effects, {cls}: >= 25 % below the paper's", vs >= 0.25))
+            else:
+                verdicts.append((f"geometric only, {cls}: >= 60 % cut vs nominal", cut >= 0.60))
+        if not effects:
+            d = out["designed"]
+            print(f"  predicted (first order, geometric, the bar's noise) after rigid fit: "
+                  f"{p['before_rigid_mm'] * 1e3:.1f} -> {p['after_rigid_mm'] * 1e3:.3f} um; "
+                  f"realised (tilted tool): {d['nominal']['tilted']['rigid_mean_mm'] * 1e3:.1f}"
+                  f" -> {d['calibrated']['tilted']['rigid_mean_mm'] * 1e3:.3f} um")
         if effects:
             d = out["designed"]
             for cls in CLASSES:
                 ratio = d["calibrated"][cls]["rigid_mean_mm"] / d["tracker"][cls]["rigid_mean_mm"]
                 print(f"  {cls}: ball bar / laser tracker after rigid fit = {ratio:.2f}")
+                verdicts.append((f"moonshot, {cls}: ball bar within 1.5x of the tracker",
+                                 ratio <= 1.5))
         figures["effects_on" if effects else "geometric_only"] = out
+    figures["cpu_s"] = {"draws": cpu_draws, "main": time.process_time()}
+    print(f"\nCPU: {cpu_draws:.0f} s in the draws, {time.process_time():.0f} s in this "
+          f"process (the design, the held-out poses); wall {time.perf_counter() - t0:.0f} s")
+    for what, ok in verdicts:
+        print(f"  {'met   ' if ok else 'MISSED'} {what}")
+    figures["verdicts"] = {what: bool(ok) for what, ok in verdicts}
     if a.json:
         with open(a.json, "w", encoding="utf-8") as fh:
             json.dump(figures, fh, indent=2)

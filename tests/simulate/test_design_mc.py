@@ -1,4 +1,5 @@
-"""Monte Carlo of a designed campaign: same numbers whatever the workers, CPU per draw."""
+"""Monte Carlo of a designed campaign: the default identification (fail-closed), same
+numbers whatever the workers, CPU per draw."""
 
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ from dbbcal.simulate.design_mc import (
 @pytest.fixture(scope="module")
 def setting():
     model = dbbcal.load_robot("epson-c4-a901")
-    opts = DesignOptions(pivot_grid=(2, 2, 2), step_deg=10.0, max_circles=6, max_setups=2,
+    # 3 pivots: the fewest with which calibrate's leave-one-set-up-out can apply a change
+    opts = DesignOptions(pivot_grid=(2, 2, 2), step_deg=10.0, max_circles=6, max_setups=3,
                          tools_deg=DEFAULT_TOOLS_DEG[:1] + DEFAULT_TOOLS_DEG[4:],
                          validation_points=20)
     res = design_campaign(model, opts, robot_ref="epson-c4-a901", program_step_deg=5.0)
@@ -28,7 +30,7 @@ def setting():
 
 
 def _numbers(draws):
-    return [(d["draw"], d["rank"], d["scores"]) for d in draws]
+    return [(d["draw"], d["rank"], d["fitted"], d["applied"], d["scores"]) for d in draws]
 
 
 def test_same_numbers_with_1_and_2_workers_and_a_local_cluster(setting):
@@ -55,11 +57,22 @@ def test_same_numbers_with_1_and_2_workers_and_a_local_cluster(setting):
 
 def test_one_draw_costs_at_most_3_s_and_calibration_helps(setting):
     model, plan, held = setting
-    draws = run_monte_carlo(model, plan, held, MCConfig(draws=1, seed=1), workers=1)
-    s = summarise(draws)
+    assert len({c.geometry["setup"] for c in plan}) == 3
+    # every effect on (the default): the CPU budget of one draw (simulate, identify, score,
+    # with the oracle's second calibration)
+    s = summarise(run_monte_carlo(model, plan, held, MCConfig(draws=1, seed=1), workers=1))
     assert s["cpu_s_per_draw"]["max"] <= 3.0
+    # geometric errors only: the default rule fits combinations (no more than the
+    # structural rank), the cross-validation applies them, and the held-out error drops
+    draws = run_monte_carlo(model, plan, held, MCConfig(draws=1, seed=1, effects=False),
+                            workers=1)
+    s = summarise(draws)
+    assert s["not_applied"] == {"calibrated": 0, "oracle": 0}
+    assert 0 < draws[0]["fitted"] <= draws[0]["rank"]
     for cls in ("tilted", "vertical"):
-        assert s["calibrated"][cls]["rigid_mean_mm"] < s["nominal"][cls]["rigid_mean_mm"]
+        # this small plan (6 circles) keeps 8 of its combinations (seed 1): a held-out
+        # error of a fifth to a quarter of the nominal's
+        assert s["calibrated"][cls]["rigid_mean_mm"] < 0.5 * s["nominal"][cls]["rigid_mean_mm"]
         # the oracle (no effects, no noise) fits every combination: far better
         assert s["oracle"][cls]["rigid_mean_mm"] < 0.1 * s["nominal"][cls]["rigid_mean_mm"]
 
@@ -71,3 +84,20 @@ def test_laser_tracker_reference(setting):
     assert d["tracker_rank"] >= 1
     for cls in ("tilted", "vertical"):
         assert d["scores"]["tracker"][cls][1] < d["scores"]["nominal"][cls][1]
+
+
+def test_not_applied_draws_count_as_nominal(setting):
+    """Fail-closed: with two set-ups calibrate's cross-validation cannot check a change,
+    so nothing is applied: the draw is scored as the nominal model, and counted."""
+    model, plan, held = setting
+    first_two = sorted({c.geometry["setup"] for c in plan})[:2]
+    two = [c for c in plan if c.geometry["setup"] in first_two]
+    draws = run_monte_carlo(model, two, held, MCConfig(draws=1, seed=1, oracle=False,
+                                                       readings_per_deg=0.1), workers=1)
+    d = draws[0]
+    assert d["applied"] == {"calibrated": False} and d["fitted"] == 0
+    assert "set-ups" in d["why_not"]["calibrated"]
+    assert d["scores"]["calibrated"] == d["scores"]["nominal"]
+    s = summarise(draws)
+    assert s["not_applied"] == {"calibrated": 1} and s["fitted"] == {0: 1}
+    assert s["calibrated"] == s["nominal"]

@@ -3,25 +3,32 @@
 Each draw ``k`` is a pure function of ``(seed, k)``: a virtual robot (geometric errors at
 the virtual cell's default levels, the non-geometric effects on or off), set-up errors and
 reading noise from generators seeded by ``[seed, k, ...]``; the plan is measured
-(:func:`~dbbcal.simulate.designed.measure_plan`, decimated to ``readings_per_deg``),
-calibrated with the same identification as ``dbbcal calibrate``
-(:func:`~dbbcal.calibration.identify.calibrate_campaign`, LM, the experiment's noise
-rule, 0.02 mm / 0.01 mm, its noise scaled by ``sqrt(readings_per_deg)`` so the rule
-decides as on one reading per degree), and scored on held-out poses that were not measured:
+(:func:`~dbbcal.simulate.designed.measure_plan`, decimated to ``readings_per_deg``: the
+light pipeline, no report), calibrated with the default identification of ``dbbcal
+calibrate`` (:func:`~dbbcal.calibration.identify.calibrate_campaign` with its defaults: LM,
+``rule="auto"``: the leading combinations whose standard error at the noise the data show
+is below the tolerance, the truncation chosen by leave-one-set-up-out cross-validation,
+the gauge fixed), and scored on held-out poses that were not measured:
 
 * ``tilted``: random points of the validation volume, the tool tilted up to 30 deg from
   vertical in any direction;
 * ``vertical``: poses on circles in vertical planes (yz and zx, 220 deg arcs, tool
   vertical) about points of the validation volume.
 
+**Fail-closed**, as ``dbbcal calibrate``: a draw whose calibration is not applied (the
+cross-validation finds no truncation that lowers the held-out error, fewer than three
+set-ups, nothing determined, the solver did not converge or made the residuals worse:
+:func:`~dbbcal.workflow.plausibility.refusal`) writes no model, so it is scored as the
+nominal model; such draws are counted (``summarise``: ``not_applied``) and kept in the
+figures.
+
 The score of a model is the RMS over a class of ``|p_model(q) - p_true(q)|`` where
 ``p_true`` is where the virtual robot's tool ball is at rest at the joints ``q`` (its
 true geometry and the static effects: transmission error, backlash, compliance): absolute,
 and after the best rigid motion of the class's points (Kabsch). ``nominal`` (before) and
 ``calibrated`` (after) are scored alike; the *oracle* is the same robot calibrated from
-the same plan without effects, noise or set-up error (and so without the noise rule),
-scored against its true geometry; it is fitted at the numerical rank (``rule="columns"``
-without a noise rule: every combination the clean data determine).
+the same plan without effects, noise or set-up error, with the same default
+identification, scored against its true geometry.
 Draws run on a local process pool or a Dask cluster; results come back in draw order and
 every aggregate is computed in that order, so the numbers are bitwise the same whatever
 the number of workers.
@@ -49,8 +56,7 @@ class MCConfig:
     effects: bool = True
     readings_per_deg: float = 0.25
     oracle: bool = True
-    calibrate_options: dict = field(default_factory=lambda: {"noise_mm": 0.02,
-                                                             "max_std_mm": 0.01})
+    calibrate_options: dict = field(default_factory=dict)
     tracker: bool = False
     tracker_position_mm: tuple[float, float, float] = (1500.0, 500.0, 500.0)
     tracker_noise_mm: float = 0.015
@@ -140,9 +146,24 @@ def _scores(p_model: np.ndarray, p_true: np.ndarray) -> tuple[float, float]:
     return absolute, float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
 
 
+def _applied_model(nominal, cal):
+    """``(model, why not)``: the calibrated model if ``dbbcal calibrate`` would write it,
+    else the nominal and the reason (fail-closed; :func:`~dbbcal.workflow.plausibility.
+    refusal`, without ``--strict``)."""
+    from dbbcal.workflow.plausibility import refusal
+
+    why = refusal(cal, [], False, cal.method)
+    return (nominal, why) if why else (cal.calibrated, "")
+
+
 def _calibrate(nominal, plan, cell, options):
+    """Measure ``plan`` on the virtual robot of ``cell`` and calibrate it (default
+    identification plus ``options``): ``(robot, result or None, why not applied,
+    (circles, motor angles))``. A calibration that raises a
+    :class:`~dbbcal.errors.ComputationError` (nothing determined) is not applied."""
     from dbbcal.calibration.campaign import Campaign
     from dbbcal.calibration.identify import calibrate_campaign
+    from dbbcal.errors import ComputationError
     from dbbcal.simulate.designed import measure_plan, virtual_robot_for
 
     robot, _, rng_s, rng_n = virtual_robot_for(nominal, cell)
@@ -150,8 +171,11 @@ def _calibrate(nominal, plan, cell, options):
     circles, _ = measure_plan(robot, plan, cell, rng_s, rng_n, motor_joints=motor)
     camp = Campaign(robot=nominal, bar_length_mm=float(plan[0].geometry["bar_length_mm"]),
                     circles=circles)
-    cal = calibrate_campaign(camp, **options)
-    return robot, cal, (circles, motor)
+    try:
+        cal = calibrate_campaign(camp, **options)
+    except ComputationError as exc:
+        return robot, None, f"calibration failed: {exc}"[:300], (circles, motor)
+    return robot, cal, "", (circles, motor)
 
 
 def _tracker_calibration(nominal, circles, motor, cfg: MCConfig, seed: int, options: dict):
@@ -189,25 +213,22 @@ def _tracker_calibration(nominal, circles, motor, cfg: MCConfig, seed: int, opti
     camp = Campaign(robot=nominal, bar_length_mm=150.0, circles=out)
     cols = nominal.param_names[:nominal.n_kinematic] + [
         f"base_{k}" for k in ("x", "y", "z", "rx", "ry", "rz")]
-    # the same identification and noise rule as the bar's calibration
+    # the same (default) identification as the bar's calibration
     return calibrate_campaign(camp, columns=cols, **options), reg
 
 
-def _rule_for(cfg: MCConfig) -> dict:
-    """The calibration options for decimated data: the noise rule's noise scaled by
-    sqrt(readings_per_deg / 1 per deg), so that ``noise / s_i`` is what it is on a full
-    record of one reading per degree (singular values grow as the square root of the
-    number of readings taken on the same path)."""
-    opts = dict(cfg.calibrate_options)
-    if "noise_mm" in opts and opts["noise_mm"] is not None:
-        opts["noise_mm"] = float(opts["noise_mm"]) * float(np.sqrt(cfg.readings_per_deg))
-    return opts
+def _fitted(cal) -> int:
+    """Combinations fitted by the default rule (0 when not applied)."""
+    if cal is None or not cal.applied:
+        return 0
+    return int(cal.trust.k) if cal.trust is not None else int(cal.fitted.sum())
 
 
 def one_draw(task) -> dict:
     """One Monte Carlo draw; ``task = (robot document, plan, held, config, k)`` (the
     nominal robot as its TOML dictionary, which pickles for the workers). Returns the
-    scores ``{model: {class: (abs, rigid)}}``, the fitted rank and the CPU seconds."""
+    scores ``{model: {class: (abs, rigid)}}``, the structural rank, the combinations
+    fitted, whether each calibration was applied (and why not) and the CPU seconds."""
     from dbbcal.errors import DbbcalError
     from dbbcal.kinematics.robot_file import robot_from_dict
     from dbbcal.simulate.designed import DesignedCellConfig
@@ -219,28 +240,50 @@ def one_draw(task) -> dict:
     seed = int(np.random.SeedSequence([cfg.seed, k]).generate_state(1)[0])
     eff = default_effects() if cfg.effects else default_effects().off()
     cell = DesignedCellConfig(seed=seed, effects=eff, readings_per_deg=cfg.readings_per_deg)
+    opts = dict(cfg.calibrate_options)
     try:
-        robot, cal, circles = _calibrate(nominal, plan, cell, _rule_for(cfg))
+        robot, cal, why, circles = _calibrate(nominal, plan, cell, opts)
     except DbbcalError as exc:
         # e.g. a reading out of the bar's range on this robot: the draw is reported
         return {"draw": int(k), "failed": f"{type(exc).__name__}: {exc}"[:300],
                 "cpu_s": time.process_time() - t0}
-    out = {"draw": int(k), "rank": int(cal.identifiability.rank), "scores": {}}
-    models = {"nominal": nominal, "calibrated": cal.calibrated}
+    if cal is not None:
+        model, why = _applied_model(nominal, cal)
+    else:
+        model = nominal
+    out = {"draw": int(k), "rank": int(cal.identifiability.rank) if cal is not None else 0,
+           "fitted": _fitted(cal) if not why else 0, "applied": {"calibrated": not why},
+           "why_not": {"calibrated": why} if why else {}, "scores": {}}
+    models = {"nominal": nominal, "calibrated": model}
     if cfg.tracker:
-        cal_t, _ = _tracker_calibration(nominal, *circles, cfg, seed, _rule_for(cfg))
-        # the base parameters carry the registration: score the robot without it
-        p = cal_t.calibrated.params.copy()
-        p[nominal.n_kinematic:nominal.n_kinematic + 6] = nominal.base
-        models["tracker"] = cal_t.calibrated.with_params(p)
+        cal_t, _ = _tracker_calibration(nominal, *circles, cfg, seed, opts)
+        m_t, why_t = _applied_model(nominal, cal_t)
+        if not why_t:
+            # the base parameters carry the registration: score the robot without it
+            p = m_t.params.copy()
+            p[nominal.n_kinematic:nominal.n_kinematic + 6] = nominal.base
+            m_t = m_t.with_params(p)
+        else:
+            out["why_not"]["tracker"] = why_t
+        models["tracker"] = m_t
+        out["applied"]["tracker"] = not why_t
         out["tracker_rank"] = int(cal_t.identifiability.rank)
+        out["tracker_fitted"] = _fitted(cal_t) if not why_t else 0
     if cfg.oracle:
         from dbbcal.metrology.ballbar import DbbInstrument
 
         clean = replace(cell, effects=default_effects().off(), reading_noise=False,
                         setup_sigma_mm=0.0, instrument=DbbInstrument(resolution_mm=0.0))
-        _, cal_o, _ = _calibrate(nominal, plan, clean, {"rule": "columns"})
-        models["oracle"] = cal_o.calibrated
+        _, cal_o, why_o, _ = _calibrate(nominal, plan, clean, opts)
+        if cal_o is not None:
+            m_o, why_o = _applied_model(nominal, cal_o)
+        else:
+            m_o = nominal
+        models["oracle"] = m_o
+        out["applied"]["oracle"] = not why_o
+        if why_o:
+            out["why_not"]["oracle"] = why_o
+        out["oracle_fitted"] = _fitted(cal_o) if not why_o else 0
     for cls, q in held.items():
         p_true = robot.static_position(q)
         p_geo = robot.true.fk_positions(q)
@@ -291,8 +334,11 @@ def run_monte_carlo(nominal, plan, held, cfg: MCConfig, *, workers: int | None =
 
 def summarise(draws: list[dict]) -> dict:
     """Mean and 90th percentile over the draws of every score, in draw order, mm; the
-    ranks seen, the CPU seconds per draw (mean, max) and the draws that failed (with the
-    reason; they are left out of the figures, and counted)."""
+    structural ranks seen, the combinations fitted (``fitted``: {value: draws}), the
+    draws whose calibration was not applied and were scored as the nominal model
+    (``not_applied``: {model: count}, with up to five reasons), the CPU seconds per draw
+    (mean, max) and the draws that failed (with the reason; they are left out of the
+    figures, and counted)."""
     failed = [d for d in draws if "failed" in d]
     cpu = np.array([d["cpu_s"] for d in draws])
     draws = [d for d in draws if "failed" not in d]
@@ -311,7 +357,15 @@ def summarise(draws: list[dict]) -> dict:
                 "rigid_mean_mm": float(np.mean(a[:, 1])), "rigid_p90_mm": float(
                     np.percentile(a[:, 1], 90))}
     out["rank"] = sorted({int(d["rank"]) for d in draws})
+    for key in ("fitted", "tracker_fitted", "oracle_fitted"):
+        if key in draws[0]:
+            vals = [int(d[key]) for d in draws]
+            out[key] = {v: vals.count(v) for v in sorted(set(vals))}
     if "tracker_rank" in draws[0]:
         out["tracker_rank"] = sorted({int(d["tracker_rank"]) for d in draws})
+    out["not_applied"] = {m: sum(not d["applied"][m] for d in draws)
+                          for m in draws[0]["applied"]}
+    out["not_applied_reasons"] = [f"draw {d['draw']} {m}: {w}" for d in draws
+                                  for m, w in d["why_not"].items()][:5]
     out["cpu_s_per_draw"] = {"mean": float(cpu.mean()), "max": float(cpu.max())}
     return out
