@@ -13,9 +13,12 @@ noise) beside. Then a laser tracker on the designed campaign's tool positions (x
 ball bar's after-rigid-fit error to the tracker's.
 
     python3 benchmarks/design.py [--draws 50] [--workers 2] [--scheduler ADDRESS]
+                                 [--min-setups 3] [--designed-only]
 
 CPU time: the sum over the draws of each draw's process CPU seconds (simulate, identify,
-score; with the oracle's and the tracker's calibrations), plus this process's.
+score; with the oracle's and the tracker's calibrations), and the CPU of this process and
+its finished local workers (with ``--scheduler`` the cluster's workers are not counted
+there).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import time
 
 for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -30,6 +34,7 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import dbbcal  # noqa: E402
 from dbbcal.calibration.design import design_campaign  # noqa: E402
+from dbbcal.calibration.design_candidates import DesignOptions  # noqa: E402
 from dbbcal.simulate.design_mc import (  # noqa: E402
     MCConfig,
     held_out_poses,
@@ -56,11 +61,16 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--scheduler", default=None)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--min-setups", type=int, default=3,
+                    help="fewest pivots of the design (dbbcal design --min-setups)")
+    ap.add_argument("--designed-only", action="store_true",
+                    help="skip the paper's campaign (its figures do not depend on the design)")
     ap.add_argument("--json", default=None, help="also write the figures to this file")
     a = ap.parse_args()
     model = dbbcal.load_robot("epson-c4-a901")
     t0 = time.perf_counter()
-    res = design_campaign(model, robot_ref="epson-c4-a901")
+    res = design_campaign(model, DesignOptions(min_setups=a.min_setups),
+                          robot_ref="epson-c4-a901")
     print(f"design: rank {res.rank} of max_rank {res.max_rank} (paper's campaign "
           f"{res.paper_rank}); {len(res.setups)} pivots, {res.n_circles} circles; "
           f"{time.perf_counter() - t0:.0f} s")
@@ -69,6 +79,8 @@ def main() -> None:
           f"{p['before_rigid_mm'] * 1e3:.1f} -> {p['after_rigid_mm'] * 1e3:.3f} um")
     held = held_out_poses(model, res.options.volume, a.seed)
     plans = {"paper": paper_plan(model), "designed": plan_of_design(res)}
+    if a.designed_only:
+        del plans["paper"]
     figures: dict = {"design": {"rank": res.rank, "max_rank": res.max_rank,
                                 "paper_rank": res.paper_rank, "pivots": len(res.setups),
                                 "circles": res.n_circles, "predicted": p},
@@ -111,10 +123,16 @@ def main() -> None:
         for cls in CLASSES:
             d = out["designed"]
             cut = 1 - d["calibrated"][cls]["rigid_mean_mm"] / d["nominal"][cls]["rigid_mean_mm"]
+            print(f"  {cls}: designed cuts the after-rigid error by {100 * cut:.1f} % vs "
+                  "nominal")
+            if "paper" not in out:
+                if not effects:
+                    verdicts.append((f"geometric only, {cls}: >= 60 % cut vs nominal",
+                                     cut >= 0.60))
+                continue
             vs = 1 - (d["calibrated"][cls]["rigid_mean_mm"]
                       / out["paper"]["calibrated"][cls]["rigid_mean_mm"])
-            print(f"  {cls}: designed cuts the after-rigid error by {100 * cut:.0f} % vs "
-                  f"nominal, and is {100 * vs:.0f} % below the paper's campaign")
+            print(f"  {cls}: designed is {100 * vs:.1f} % below the paper's campaign")
             if effects:
                 verdicts.append((f"all effects, {cls}: >= 25 % below the paper's", vs >= 0.25))
             else:
@@ -133,9 +151,12 @@ def main() -> None:
                 verdicts.append((f"moonshot, {cls}: ball bar within 1.5x of the tracker",
                                  ratio <= 1.5))
         figures["effects_on" if effects else "geometric_only"] = out
-    figures["cpu_s"] = {"draws": cpu_draws, "main": time.process_time()}
-    print(f"\nCPU: {cpu_draws:.0f} s in the draws, {time.process_time():.0f} s in this "
-          f"process (the design, the held-out poses); wall {time.perf_counter() - t0:.0f} s")
+    use = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+    total = sum(u.ru_utime + u.ru_stime for u in use)
+    figures["cpu_s"] = {"draws": cpu_draws, "total": total}
+    print(f"\nCPU: {cpu_draws:.0f} s in the draws; {total:.0f} s in all (this process and "
+          f"its finished workers: the design, the held-out poses, the draws); wall "
+          f"{time.perf_counter() - t0:.0f} s")
     for what, ok in verdicts:
         print(f"  {'met   ' if ok else 'MISSED'} {what}")
     figures["verdicts"] = {what: bool(ok) for what, ok in verdicts}

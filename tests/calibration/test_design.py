@@ -68,7 +68,11 @@ def test_epson_reaches_max_rank_18(epson_plan):
     mc = p["monte_carlo"]
     assert mc["designed"]["draws"] + mc["designed"]["failed"] == 1
     assert set(mc["paper"]["calibrated"]) == {"tilted", "vertical"}
-    assert "Monte Carlo" in (out / "report.md").read_text()
+    # the default identification, fail-closed: the draws not applied are counted
+    assert set(mc["designed"]["not_applied"]) == {"calibrated", "oracle"}
+    assert sum(mc["designed"]["fitted"].values()) == mc["designed"]["draws"]
+    report = (out / "report.md").read_text()
+    assert "Monte Carlo" in report and "not applied (scored as nominal)" in report
     for s in doc["setups"]:
         assert len(s["centre_mm"]) == 3
         for c in s["circles"]:

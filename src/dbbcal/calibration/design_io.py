@@ -146,8 +146,15 @@ def _report_md(doc: dict) -> str:
                 cells = " | ".join(f"{row[c]['abs_mean_mm']:.4f} / {row[c]['rigid_mean_mm']:.4f}"
                                    for c in ("tilted", "vertical") if c in row)
                 lines.append(f"| {camp} | {model} | {cells} |")
-        lines += ["", f"Fitted ranks: designed {mc['designed']['rank']}"
-                  + (f", paper {mc['paper']['rank']}" if "paper" in mc else "")
+        def _fit(s: dict) -> str:
+            return (f"structural rank {s.get('rank')}, combinations fitted {{value: draws}} "
+                    f"{s.get('fitted')}, not applied (scored as nominal) "
+                    f"{s.get('not_applied')}")
+
+        lines += ["", "Calibrated with the default identification of `dbbcal calibrate` "
+                  "(cross-validated; a draw whose calibration is not applied counts as the "
+                  f"nominal model). Designed: {_fit(mc['designed'])}"
+                  + (f"; paper: {_fit(mc['paper'])}" if "paper" in mc else "")
                   + f"; CPU per draw {mc['designed']['cpu_s_per_draw']['mean']:.2f} s (mean).",
                   ""]
     lines += ["## Set-ups", ""]
