@@ -2,7 +2,9 @@
 
 For the EPSON preset: design a campaign (``dbbcal design`` defaults), then the same
 Monte Carlo draws (virtual robots, set-ups, noise) for the paper's 30 circles and for
-the design, calibrated with the same identification and scored on held-out poses
+the design, calibrated with the default identification of ``dbbcal calibrate`` (rule
+"auto", leave-one-set-up-out cross-validation, the gauge; fail-closed: a calibration
+that is not applied is scored as the nominal model, and counted) and scored on held-out poses
 (random tilted-tool poses of the validation volume, vertical-plane circles): RMS
 position error, absolute and after a rigid fit, mean over the draws. Two cells: the
 geometric errors only, and every effect on; the oracle (the same robots, no effects or
@@ -11,6 +13,12 @@ noise) beside. Then a laser tracker on the designed campaign's tool positions (x
 ball bar's after-rigid-fit error to the tracker's.
 
     python3 benchmarks/design.py [--draws 50] [--workers 2] [--scheduler ADDRESS]
+                                 [--min-setups 3] [--designed-only]
+
+CPU time: the sum over the draws of each draw's process CPU seconds (simulate, identify,
+score; with the oracle's and the tracker's calibrations), and the CPU of this process and
+its finished local workers (with ``--scheduler`` the cluster's workers are not counted
+there).
 """
 
 from __future__ import annotations
@@ -18,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import time
 
 for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -25,6 +34,7 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import dbbcal  # noqa: E402
 from dbbcal.calibration.design import design_campaign  # noqa: E402
+from dbbcal.calibration.design_candidates import DesignOptions  # noqa: E402
 from dbbcal.simulate.design_mc import (  # noqa: E402
     MCConfig,
     held_out_poses,
@@ -51,11 +61,16 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--scheduler", default=None)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--min-setups", type=int, default=3,
+                    help="fewest pivots of the design (dbbcal design --min-setups)")
+    ap.add_argument("--designed-only", action="store_true",
+                    help="skip the paper's campaign (its figures do not depend on the design)")
     ap.add_argument("--json", default=None, help="also write the figures to this file")
     a = ap.parse_args()
     model = dbbcal.load_robot("epson-c4-a901")
     t0 = time.perf_counter()
-    res = design_campaign(model, robot_ref="epson-c4-a901")
+    res = design_campaign(model, DesignOptions(min_setups=a.min_setups),
+                          robot_ref="epson-c4-a901")
     print(f"design: rank {res.rank} of max_rank {res.max_rank} (paper's campaign "
           f"{res.paper_rank}); {len(res.setups)} pivots, {res.n_circles} circles; "
           f"{time.perf_counter() - t0:.0f} s")
@@ -64,11 +79,15 @@ def main() -> None:
           f"{p['before_rigid_mm'] * 1e3:.1f} -> {p['after_rigid_mm'] * 1e3:.3f} um")
     held = held_out_poses(model, res.options.volume, a.seed)
     plans = {"paper": paper_plan(model), "designed": plan_of_design(res)}
+    if a.designed_only:
+        del plans["paper"]
     figures: dict = {"design": {"rank": res.rank, "max_rank": res.max_rank,
                                 "paper_rank": res.paper_rank, "pivots": len(res.setups),
                                 "circles": res.n_circles, "predicted": p},
                      "held_out_poses": {k: int(v.shape[0]) for k, v in held.items()}}
     kw = {"workers": a.workers, "scheduler": a.scheduler}
+    cpu_draws = 0.0
+    verdicts = []
     for effects in (False, True):
         label = "all effects on" if effects else "geometric errors only"
         print(f"\n== {label}, {a.draws} draws: RMS held-out error, um "
@@ -79,8 +98,11 @@ def main() -> None:
             cfg = MCConfig(draws=a.draws, seed=a.seed, effects=effects,
                            tracker=effects and name == "designed")
             t1 = time.perf_counter()
-            s = summarise(run_monte_carlo(model, plan, held, cfg, **kw))
+            draws = run_monte_carlo(model, plan, held, cfg, **kw)
+            s = summarise(draws)
             s["wall_s"] = time.perf_counter() - t1
+            s["cpu_s_total"] = float(sum(d["cpu_s"] for d in draws))
+            cpu_draws += s["cpu_s_total"]
             out[name] = s
             print(_row(f"{name}: nominal", s, "nominal"))
             print(_row(f"{name}: calibrated", s, "calibrated"))
@@ -89,21 +111,55 @@ def main() -> None:
                 print(_row("laser tracker", s, "tracker"))
             if s["failed"]:
                 print(f"  {s['failed']} draw(s) failed and are left out: {s['failures']}")
-            print(f"  fitted rank {s['rank']}; CPU per draw {s['cpu_s_per_draw']['mean']:.2f} s "
-                  f"(max {s['cpu_s_per_draw']['max']:.2f}); wall {s['wall_s']:.0f} s")
+            print(f"  structural rank {s['rank']}; combinations fitted {{value: draws}}: "
+                  f"calibrated {s['fitted']}, oracle {s['oracle_fitted']}"
+                  + (f", tracker {s['tracker_fitted']}" if "tracker_fitted" in s else ""))
+            print(f"  not applied (scored as nominal): {s['not_applied']}"
+                  + (f"; e.g. {s['not_applied_reasons'][:2]}" if s["not_applied_reasons"]
+                     else ""))
+            print(f"  CPU per draw {s['cpu_s_per_draw']['mean']:.2f} s "
+                  f"(max {s['cpu_s_per_draw']['max']:.2f}), {s['cpu_s_total']:.0f} s in all; "
+                  f"wall {s['wall_s']:.0f} s")
         for cls in CLASSES:
             d = out["designed"]
             cut = 1 - d["calibrated"][cls]["rigid_mean_mm"] / d["nominal"][cls]["rigid_mean_mm"]
+            print(f"  {cls}: designed cuts the after-rigid error by {100 * cut:.1f} % vs "
+                  "nominal")
+            if "paper" not in out:
+                if not effects:
+                    verdicts.append((f"geometric only, {cls}: >= 60 % cut vs nominal",
+                                     cut >= 0.60))
+                continue
             vs = 1 - (d["calibrated"][cls]["rigid_mean_mm"]
                       / out["paper"]["calibrated"][cls]["rigid_mean_mm"])
-            print(f"  {cls}: designed cuts the after-rigid error by {100 * cut:.0f} % vs "
-                  f"nominal, and is {100 * vs:.0f} % below the paper's campaign")
+            print(f"  {cls}: designed is {100 * vs:.1f} % below the paper's campaign")
+            if effects:
+                verdicts.append((f"all effects, {cls}: >= 25 % below the paper's", vs >= 0.25))
+            else:
+                verdicts.append((f"geometric only, {cls}: >= 60 % cut vs nominal", cut >= 0.60))
+        if not effects:
+            d = out["designed"]
+            print(f"  predicted (first order, geometric, the bar's noise) after rigid fit: "
+                  f"{p['before_rigid_mm'] * 1e3:.1f} -> {p['after_rigid_mm'] * 1e3:.3f} um; "
+                  f"realised (tilted tool): {d['nominal']['tilted']['rigid_mean_mm'] * 1e3:.1f}"
+                  f" -> {d['calibrated']['tilted']['rigid_mean_mm'] * 1e3:.3f} um")
         if effects:
             d = out["designed"]
             for cls in CLASSES:
                 ratio = d["calibrated"][cls]["rigid_mean_mm"] / d["tracker"][cls]["rigid_mean_mm"]
                 print(f"  {cls}: ball bar / laser tracker after rigid fit = {ratio:.2f}")
+                verdicts.append((f"moonshot, {cls}: ball bar within 1.5x of the tracker",
+                                 ratio <= 1.5))
         figures["effects_on" if effects else "geometric_only"] = out
+    use = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+    total = sum(u.ru_utime + u.ru_stime for u in use)
+    figures["cpu_s"] = {"draws": cpu_draws, "total": total}
+    print(f"\nCPU: {cpu_draws:.0f} s in the draws; {total:.0f} s in all (this process and "
+          f"its finished workers: the design, the held-out poses, the draws); wall "
+          f"{time.perf_counter() - t0:.0f} s")
+    for what, ok in verdicts:
+        print(f"  {'met   ' if ok else 'MISSED'} {what}")
+    figures["verdicts"] = {what: bool(ok) for what, ok in verdicts}
     if a.json:
         with open(a.json, "w", encoding="utf-8") as fh:
             json.dump(figures, fh, indent=2)
