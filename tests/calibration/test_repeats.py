@@ -93,3 +93,25 @@ def test_without_repeats_the_random_error_is_labelled_an_upper_bound(paper_base,
     assert "upper bound" in info["note"]
     assert all("repeat_noise_mm" not in n
                for n in res.to_json_dict()["trust"]["noise_by_setup"].values())
+
+
+def test_the_same_ball_path_with_other_joints_is_not_a_repeat(paper_base, epson):
+    """A designed campaign runs one ball path about one pivot with several tool
+    orientations: the ball positions agree sample by sample, the joints do not (here the
+    wrist flipped: q4 + pi, -q5, q6 + pi give the same flange frame)."""
+    c = paper_base.circles[0]
+    q = c.joints_rad.copy()
+    q[:, 3] += np.pi
+    q[:, 4] *= -1.0
+    q[:, 5] += np.pi
+    flipped = replace(c, name=c.name + "-flip", joints_rad=q,
+                      data=replace(c.data, joints_deg=np.degrees(q)))
+    assert np.allclose(epson.fk_positions(q), epson.fk_positions(c.joints_rad), atol=1e-9)
+    two = replace(paper_base, circles=[replace(c, setup="S"), replace(flipped, setup="S")])
+    obs = ObservationModel(epson, blocks_from_campaign(campaign_from(two, epson, "dbb")))
+    assert repeat_pairs(obs) == []
+    # and the same joints again are one
+    again = replace(paper_base, circles=[replace(c, setup="S"),
+                                         replace(c, name=c.name + "-r2", setup="S")])
+    obs = ObservationModel(epson, blocks_from_campaign(campaign_from(again, epson, "dbb")))
+    assert len(repeat_pairs(obs)) == 1

@@ -48,9 +48,11 @@ __all__ = [
 
 REPEAT_POSE_TOL = 0.05
 """Two circles of one set-up are repeats when their nominal tool positions agree sample by
-sample to within this fraction of the mean spacing between neighbouring samples: the
-same program (a CCW and a CW circle, or a program shifted by one sample, are far
-outside)."""
+sample to within this fraction of the mean spacing between neighbouring samples, and so do
+their joint values (the same fraction of the mean joint step): the same program. A CCW
+and a CW circle, a program shifted by one sample, or the same ball path with another tool
+orientation (other joints: a designed campaign's circles about one pivot) are far
+outside."""
 
 BAR_SPEC_CONSTANT_MM = 0.7e-3
 """Constant part of the bar's accuracy statement, mm (0.7 um)."""
@@ -115,8 +117,8 @@ def difference_noise_mm(e: np.ndarray) -> float:
 
 def repeat_pairs(obs) -> list[tuple[int, int]]:
     """Pairs of block indices of ``obs`` that repeat one circle: ``dbb`` blocks of one
-    set-up with the same bar length and number of samples whose nominal tool positions
-    agree sample by sample (:data:`REPEAT_POSE_TOL`). Each block is in at most one pair
+    set-up with the same bar length and number of samples whose nominal tool positions and
+    joint values agree sample by sample (:data:`REPEAT_POSE_TOL`). Each block is in at most one pair
     (the first match in campaign order); a third run pairs with a later fourth."""
     pos = obs._positions(obs.robot.params)
     pairs: list[tuple[int, int]] = []
@@ -134,11 +136,20 @@ def repeat_pairs(obs) -> list[tuple[int, int]]:
                         or bb.bar_length_mm != ba.bar_length_mm:
                     continue
                 pb = pos[:, obs._pose_slices[b]]
-                if float(np.linalg.norm(pa - pb, axis=0).max()) <= REPEAT_POSE_TOL * spacing:
+                if float(np.linalg.norm(pa - pb, axis=0).max()) > REPEAT_POSE_TOL * spacing:
+                    continue
+                if _same_joints(ba.q, bb.q):
                     pairs.append((a, b))
                     used.update((a, b))
                     break
     return pairs
+
+
+def _same_joints(qa: np.ndarray, qb: np.ndarray) -> bool:
+    """True when two (N, n) joint paths (rad) agree sample by sample to within
+    :data:`REPEAT_POSE_TOL` of their mean step between neighbouring samples."""
+    step = float(np.mean(np.linalg.norm(np.diff(qa, axis=0), axis=1)))
+    return float(np.linalg.norm(qa - qb, axis=1).max()) <= REPEAT_POSE_TOL * step
 
 
 @dataclass
