@@ -20,7 +20,11 @@ some 20-40 % at load 8-10 against load 1-3): before its work, 14:52 UTC, load 3:
 calibrate 14.2 s (1.82 MB), demo 18.2 s; after it, 15:38-15:46 UTC, load 8-10:
 calibrate 8.7 s (1.78 MB), demo 16.3 s, reproduce 95.0 s (demo and reproduce now run
 the default pipeline with cross-validation, about 1.5 s more per experiment than the
-version-1 noise rule). Still above the targets; what is left: text drawing (matplotlib
+version-1 noise rule). Interleaved with the code before the speed work (a worktree at
+0ef1ffb), 16:05-16:10 UTC, load 4.5-6: calibrate 15.1, 15.0, 15.0 s before against 10.9,
+10.9, 9.7 s after (medians 15.0 -> 10.9 s; report.html 1.82 -> 1.78 MB); demo 23.1 s
+before, 19.8 s after (one run each). The spread between runs of one code on this
+machine is about +-1.5 s. Still above the targets; what is left: text drawing (matplotlib
 3.11 renders glyph by glyph, ~0.2 ms a glyph: 5900 glyphs in the calibration report),
 the imports (scipy.optimize, matplotlib: about 1.5 s), the calibration itself (about 1.9 s)
 and, for demo/reproduce, the simulation at 1 kHz (IK and the servo/compliance chain).
