@@ -256,8 +256,13 @@ def one_draw(task) -> dict:
            "why_not": {"calibrated": why} if why else {}, "scores": {}}
     models = {"nominal": nominal, "calibrated": model}
     if cfg.tracker:
-        cal_t, _ = _tracker_calibration(nominal, *circles, cfg, seed, opts)
-        m_t, why_t = _applied_model(nominal, cal_t)
+        from dbbcal.errors import ComputationError
+
+        try:
+            cal_t, _ = _tracker_calibration(nominal, *circles, cfg, seed, opts)
+            m_t, why_t = _applied_model(nominal, cal_t)
+        except ComputationError as exc:
+            cal_t, m_t, why_t = None, nominal, f"calibration failed: {exc}"[:300]
         if not why_t:
             # the base parameters carry the registration: score the robot without it
             p = m_t.params.copy()
@@ -267,7 +272,7 @@ def one_draw(task) -> dict:
             out["why_not"]["tracker"] = why_t
         models["tracker"] = m_t
         out["applied"]["tracker"] = not why_t
-        out["tracker_rank"] = int(cal_t.identifiability.rank)
+        out["tracker_rank"] = int(cal_t.identifiability.rank) if cal_t is not None else 0
         out["tracker_fitted"] = _fitted(cal_t) if not why_t else 0
     if cfg.oracle:
         from dbbcal.metrology.ballbar import DbbInstrument
