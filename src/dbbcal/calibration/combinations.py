@@ -157,6 +157,7 @@ def combination_std_hac(basis: CombinationBasis, obs, residual_mm: np.ndarray
     bar's specification. A pattern that varies slowly along the circle is penalised by
     the correlation, one that varies fast is not: a pattern-specific effective sample
     count. Circles (blocks) are independent of each other."""
+    from dbbcal.calibration.blocks import DbbBlock
     from dbbcal.calibration.noise import bar_spec_mm, positive_autocovariance, repeat_noise
 
     rep = repeat_noise(obs)                  # measured reading noise: a floor beside spec
@@ -170,7 +171,7 @@ def combination_std_hac(basis: CombinationBasis, obs, residual_mm: np.ndarray
         nc = e_all.size // n
         spec = bar_spec_mm(obs.measured[rs]) if b.reads_along else \
             bar_spec_mm(np.zeros(1))
-        if rep is not None and b.kind == "dbb":
+        if rep is not None and isinstance(b, DbbBlock):
             spec = max(spec, rep.for_setup(setup_of[b.name]))
         for j in range(nc):
             sl = slice(rs.start + j * n, rs.start + (j + 1) * n)

@@ -39,6 +39,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dbbcal.calibration.blocks import AxisBlock, DbbBlock
+
 __all__ = ["best_rigid", "fix_gauge", "free_rigid_directions"]
 
 
@@ -88,14 +90,14 @@ def free_rigid_directions(obs, positions: np.ndarray, radius: float,
     tol = DEFAULT_MAX_STD_MM if max_std_mm is None else float(max_std_mm)
     rows = []
     for b, ps in zip(obs.blocks, obs._pose_slices, strict=True):
-        if b.kind == "dbb":
+        if isinstance(b, DbbBlock):
             continue
         g = _twist_rows(positions[:, ps], radius)
-        if b.kind == "axis":
+        if isinstance(b, AxisBlock):
             a = np.einsum("k,nkj->nj", b.direction, g)
             a = a - a.mean(axis=0)                   # the line's zero absorbs a constant
         else:
-            nc = 2 if b.kind == "xy" else 3
+            nc = b.n_comp
             a = g[:, :nc].transpose(1, 0, 2).reshape(-1, 6)
         rows.append(a)
     if not rows:
@@ -176,15 +178,15 @@ def fix_gauge(obs, full_params: np.ndarray, nuisance: np.ndarray
     full[nk + 3:nk + 6] = matrix_to_rpy(tn)
     nu = np.array(nuisance, dtype=float)
     for _, ns, members in obs._setups:
-        if obs.blocks[members[0]].kind == "dbb":
+        if isinstance(obs.blocks[members[0]], DbbBlock):
             nu[ns] = r @ nu[ns] + t
     before = _predict(obs, full_params, nuisance)
     after = _predict(obs, full, nu)
     other = np.zeros(obs.n_rows, bool)
     for b, rs, ns in zip(obs.blocks, obs._row_slices, obs._nuis_slices, strict=True):
-        if b.kind == "axis":                         # its zero refitted (least squares)
+        if isinstance(b, AxisBlock):                 # its zero refitted (least squares)
             nu[ns] += float(np.mean(before[rs] - after[rs]))
-        if b.kind != "dbb":
+        if not isinstance(b, DbbBlock):
             other[rs] = True
     change = (_predict(obs, full, nu) - before)[other]
     p_g = obs._positions(full)

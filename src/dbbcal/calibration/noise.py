@@ -33,6 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dbbcal.calibration.blocks import DbbBlock
+
 __all__ = [
     "BAR_SPEC_CONSTANT_MM",
     "BAR_SPEC_RELATIVE",
@@ -126,13 +128,13 @@ def repeat_pairs(obs) -> list[tuple[int, int]]:
         used: set[int] = set()
         for a_i, a in enumerate(members):
             ba = obs.blocks[a]
-            if a in used or ba.kind != "dbb" or ba.n_samples < 3:
+            if a in used or not isinstance(ba, DbbBlock) or ba.n_samples < 3:
                 continue
             pa = pos[:, obs._pose_slices[a]]
             spacing = float(np.mean(np.linalg.norm(np.diff(pa, axis=1), axis=0)))
             for b in members[a_i + 1:]:
                 bb = obs.blocks[b]
-                if b in used or bb.kind != "dbb" or bb.n_samples != ba.n_samples \
+                if b in used or not isinstance(bb, DbbBlock) or bb.n_samples != ba.n_samples \
                         or bb.bar_length_mm != ba.bar_length_mm:
                     continue
                 pb = pos[:, obs._pose_slices[b]]
@@ -297,11 +299,11 @@ def setup_noise(obs, residual_mm: np.ndarray) -> list[SetupNoise]:
             taus.append(t)
             ns.append(e.size)
             parts.append(e)
-            readings.append(meas[rs] if b.kind in ("dbb", "axis") else np.zeros(1))
+            readings.append(meas[rs] if b.reads_along else np.zeros(1))
         e = np.concatenate(parts)
         n = int(e.size)
         tau = float(np.average(taus, weights=ns))
-        dbb = any(obs.blocks[i].kind == "dbb" for i in members)
+        dbb = any(isinstance(obs.blocks[i], DbbBlock) for i in members)
         out.append(SetupNoise(name=name, rms=float(np.sqrt(np.mean(e * e))), tau=tau, n=n,
                               spec=bar_spec_mm(np.concatenate(readings)),
                               repeat=rep.for_setup(name) if rep is not None and dbb else 0.0))

@@ -113,6 +113,7 @@ def combination_std_random(basis, obs, residual_mm: np.ndarray) -> tuple[np.ndar
       so this is an **upper bound** of the random error (measured: 50-80 times it on the
       virtual cell, docs/method.md section 4.1).
     """
+    from dbbcal.calibration.blocks import DbbBlock
     from dbbcal.calibration.noise import difference_noise_mm, repeat_noise
 
     rep = repeat_noise(obs)
@@ -124,7 +125,7 @@ def combination_std_random(basis, obs, residual_mm: np.ndarray) -> tuple[np.ndar
         nc = (rs.stop - rs.start) // n
         for j in range(nc):
             sl = slice(rs.start + j * n, rs.start + (j + 1) * n)
-            if rep is not None and b.kind == "dbb":
+            if rep is not None and isinstance(b, DbbBlock):
                 sig = rep.for_setup(setup_of[b.name])
             else:
                 sig = difference_noise_mm(residual_mm[sl])
