@@ -164,6 +164,21 @@ def read_toml(path: str | os.PathLike, what: str = "TOML file") -> dict:
                          "needs at most a few levels.") from None
 
 
+def check_keys(table: dict, allowed, where: str) -> None:
+    """Refuse a key of a TOML ``table`` that is not in ``allowed``: an
+    :class:`~dbbcal.errors.InputError` naming ``where``, the key, the closest valid key
+    (a likely misspelling) and every valid key."""
+    import difflib
+
+    allowed = tuple(allowed)
+    for key in table:
+        if key not in allowed:
+            close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.5)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            raise InputError(f"{where}: unknown key {key!r}.{hint} Valid keys: "
+                             f"{', '.join(allowed)}.")
+
+
 def json_safe(o):
     """JSON-safe copy: numpy to Python, non-finite floats to None."""
     import math

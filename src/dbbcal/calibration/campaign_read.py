@@ -3,7 +3,6 @@ test and the key (format: :mod:`dbbcal.calibration.campaign`, docs/formats.md)."
 
 from __future__ import annotations
 
-import difflib
 import os
 import warnings
 from pathlib import Path
@@ -20,6 +19,7 @@ from dbbcal.calibration.campaign_types import (
     positive_mm,
 )
 from dbbcal.errors import InputError
+from dbbcal.fileio import check_keys
 
 __all__ = ["parse_circle_table", "read_campaign"]
 
@@ -30,13 +30,7 @@ _CIRCLE_KEYS = ("name", "centre", "data", "direction", "tool_rpy", "plane", "set
 _LINE_KEYS = ("name", "origin", "direction", "data", "tool_rpy")
 
 
-def _check_keys(table: dict, allowed: tuple[str, ...], where: str) -> None:
-    for key in table:
-        if key not in allowed:
-            close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.5)
-            hint = f" Did you mean {close[0]!r}?" if close else ""
-            raise InputError(f"{where}: unknown key {key!r}.{hint} Valid keys: "
-                             f"{', '.join(allowed)}.")
+_check_keys = check_keys
 
 
 def _need(table: dict, key: str, where: str, example: str):

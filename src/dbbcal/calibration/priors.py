@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.fileio import check_keys
 
 __all__ = ["PriorRows", "Priors", "posterior_covariance", "prior_basis", "prior_noise_mm",
            "read_priors"]
@@ -53,12 +54,7 @@ def _number(v, where: str, positive: bool) -> float:
 def _keys(table, allowed, where: str) -> None:
     if not isinstance(table, dict):
         raise InputError(f"{where} must be a table; got {table!r}.")
-    for key in table:
-        if key not in allowed:
-            close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.5)
-            hint = f" Did you mean {close[0]!r}?" if close else ""
-            raise InputError(f"{where}: unknown key {key!r}.{hint} Valid keys: "
-                             f"{', '.join(allowed)}.")
+    check_keys(table, allowed, where)
 
 
 @dataclass(frozen=True)
