@@ -6,7 +6,9 @@ the design, calibrated with the default identification of ``dbbcal calibrate`` (
 "auto", leave-one-set-up-out cross-validation, the gauge; fail-closed: a calibration
 that is not applied is scored as the nominal model, and counted) and scored on held-out poses
 (random tilted-tool poses of the validation volume, vertical-plane circles): RMS
-position error, absolute and after a rigid fit, mean over the draws. Two cells: the
+position error, absolute and after a rigid fit, and the vertical circles' LSC roundness
+of the compensated path (first order: commanded point + true - model position), mean
+over the draws. Two cells: the
 geometric errors only, and every effect on; the oracle (the same robots, no effects or
 noise) beside. Then a laser tracker on the designed campaign's tool positions (xyz, 15 um
 + 6 um/m, six unknown registration parameters) with every effect on, and the ratio of the
@@ -52,6 +54,7 @@ def _row(label: str, s: dict, model: str) -> str:
     for cls in CLASSES:
         r = s[model][cls]
         cells.append(f"{r['abs_mean_mm'] * 1e3:8.1f} {r['rigid_mean_mm'] * 1e3:8.1f}")
+    cells.append(f"{s[model]['vertical']['roundness_mean_mm'] * 1e3:9.1f}")
     return f"{label:26s} {'  '.join(cells)}"
 
 
@@ -84,15 +87,16 @@ def main() -> None:
     figures: dict = {"design": {"rank": res.rank, "max_rank": res.max_rank,
                                 "paper_rank": res.paper_rank, "pivots": len(res.setups),
                                 "circles": res.n_circles, "predicted": p},
-                     "held_out_poses": {k: int(v.shape[0]) for k, v in held.items()}}
+                     "held_out_poses": {k: int(v.shape[0]) for k, v in held.items()},
+                     "held_out_circles": len(held.circles)}
     kw = {"workers": a.workers, "scheduler": a.scheduler}
     cpu_draws = 0.0
     verdicts = []
     for effects in (False, True):
         label = "all effects on" if effects else "geometric errors only"
         print(f"\n== {label}, {a.draws} draws: RMS held-out error, um "
-              f"(absolute, after rigid fit) ==")
-        print(f"{'':26s} {'tilted tool':>17s}  {'vertical planes':>17s}")
+              f"(absolute, after rigid fit); vertical circles' LSC roundness, um ==")
+        print(f"{'':26s} {'tilted tool':>17s}  {'vertical planes':>17s}  {'roundness':>9s}")
         out = {}
         for name, plan in plans.items():
             cfg = MCConfig(draws=a.draws, seed=a.seed, effects=effects,
@@ -120,6 +124,12 @@ def main() -> None:
             print(f"  CPU per draw {s['cpu_s_per_draw']['mean']:.2f} s "
                   f"(max {s['cpu_s_per_draw']['max']:.2f}), {s['cpu_s_total']:.0f} s in all; "
                   f"wall {s['wall_s']:.0f} s")
+        line = "  vertical circles' roundness, calibrated vs nominal:"
+        for name in out:
+            r0, r1 = (out[name][m]["vertical"]["roundness_mean_mm"]
+                      for m in ("nominal", "calibrated"))
+            line += f" {name} {100 * (r1 / r0 - 1):+.1f} %"
+        print(line)
         for cls in CLASSES:
             d = out["designed"]
             cut = 1 - d["calibrated"][cls]["rigid_mean_mm"] / d["nominal"][cls]["rigid_mean_mm"]

@@ -3,6 +3,7 @@ numbers whatever the workers, CPU per draw."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 import dbbcal
@@ -10,6 +11,7 @@ from dbbcal.calibration.design import design_campaign
 from dbbcal.calibration.design_candidates import DEFAULT_TOOLS_DEG, DesignOptions
 from dbbcal.simulate.design_mc import (
     MCConfig,
+    _roundness,
     held_out_poses,
     plan_of_design,
     run_monte_carlo,
@@ -101,3 +103,35 @@ def test_not_applied_draws_count_as_nominal(setting):
     s = summarise(draws)
     assert s["not_applied"] == {"calibrated": 1} and s["fitted"] == {0: 1}
     assert s["calibrated"] == s["nominal"]
+
+
+def test_roundness_of_the_compensated_vertical_circles(setting):
+    """Model == truth: the compensated path is the commanded circle, roundness ~0; an
+    injected radial ellipse on one circle gives its LSC roundness, computed here by the
+    linearised (limacon) least-squares circle, independently of dbbcal's fit."""
+    model, _, held = setting
+    q = held["vertical"]
+    assert len(held.circles) == 2 and held.circles[-1].rows.stop == len(q)
+    p_nom = model.fk_positions(q)
+    for c in held.circles:
+        # the segmentation: the rows are the nominal joints of the commanded points
+        assert np.abs(p_nom[c.rows] - c.points_mm).max() < 1e-6
+    rng = np.random.default_rng(3)
+    p_true = p_nom + rng.normal(scale=0.2, size=p_nom.shape)
+    assert _roundness(p_true, p_true, held.circles) < 1e-9     # fit round-off, 150 mm
+    # ellipse of 4 um amplitude along the radius of circle 0, plus a rigid offset of
+    # 30 um (in and out of the plane; neither changes the roundness); circle 1 exact
+    c = held.circles[0]
+    d = c.points_mm - c.centre_mm
+    theta = np.arctan2(d @ c.frame[1], d @ c.frame[0])
+    radial = d / np.linalg.norm(d, axis=1)[:, None]
+    err = np.zeros_like(p_nom)
+    err[c.rows] = 0.004 * np.cos(2 * theta)[:, None] * radial + [0.03, -0.02, 0.03]
+    r = 150.0 + 0.004 * np.cos(2 * theta)
+    design = np.column_stack([np.ones_like(theta), np.cos(theta), np.sin(theta)])
+    res = r - design @ np.linalg.lstsq(design, r, rcond=None)[0]
+    expected = (res.max() - res.min()) / 2                  # mean over the two circles
+    got = _roundness(p_nom, p_nom + err, held.circles)
+    # the limacon drops terms of (4 um)^2 / 150 mm and (30 um)^2 / 150 mm ~ 1e-8 mm
+    # a 220 deg arc sees 3.6 of the ellipse's 8 um peak-to-valley (lsc takes some up)
+    assert abs(got - expected) < 1e-7 and expected > 0.0015

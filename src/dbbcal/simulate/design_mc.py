@@ -13,7 +13,8 @@ the gauge fixed), and scored on held-out poses that were not measured:
 * ``tilted``: random points of the validation volume, the tool tilted up to 30 deg from
   vertical in any direction;
 * ``vertical``: poses on circles in vertical planes (yz and zx, 220 deg arcs, tool
-  vertical) about points of the validation volume.
+  vertical) about points of the validation volume; for these also the **roundness**
+  (below).
 
 **Fail-closed**, as ``dbbcal calibrate``: a draw whose calibration is not applied (the
 cross-validation finds no truncation that lowers the held-out error, fewer than three
@@ -25,7 +26,16 @@ figures.
 The score of a model is the RMS over a class of ``|p_model(q) - p_true(q)|`` where
 ``p_true`` is where the virtual robot's tool ball is at rest at the joints ``q`` (its
 true geometry and the static effects: transmission error, backlash, compliance): absolute,
-and after the best rigid motion of the class's points (Kabsch). ``nominal`` (before) and
+and after the best rigid motion of the class's points (Kabsch); for the vertical circles
+also the mean over the circles of the LSC roundness (peak-to-valley radial width about
+the least-squares circle, :func:`~dbbcal.metrology.circle_lsc.lsc`, in the circle's plane)
+of the tool path a controller compensating with the model would run. To first order
+that path is ``c_i + p_true(q_i) - p_model(q_i)``: ``c_i`` the commanded circle point and
+``q_i`` its nominal joints (the compensated joints ``q'_i``, with ``p_model(q'_i) = c_i``,
+differ from ``q_i`` by the model's correction, a fraction of a millimetre, so the error
+field ``p_true - p_model`` is evaluated that far off: second order, a relative error of
+about (correction / link length), 1e-3 or less). For the nominal model the path is
+exactly ``p_true(q_i)``, the uncompensated robot. ``nominal`` (before) and
 ``calibrated`` (after) are scored alike; the *oracle* is the same robot calibrated from
 the same plan without effects, noise or set-up error, with the same default
 identification, scored against its true geometry.
@@ -43,8 +53,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-__all__ = ["MCConfig", "held_out_poses", "one_draw", "paper_plan", "plan_of_design",
-           "run_monte_carlo", "summarise"]
+__all__ = ["HeldCircle", "HeldOutPoses", "MCConfig", "held_out_poses", "one_draw",
+           "paper_plan", "plan_of_design", "run_monte_carlo", "summarise"]
 
 
 @dataclass(frozen=True)
@@ -63,6 +73,27 @@ class MCConfig:
     tracker_noise_per_m: float = 0.006
     tracker_registration_mm: float = 1.0
     tracker_registration_deg: float = 0.2
+
+
+@dataclass(frozen=True)
+class HeldCircle:
+    """One held-out circle: the ``rows`` of its class's joints, its commanded points
+    ``points_mm`` (K, 3), ``centre_mm`` (3,) and plane ``frame`` (3, 3: rows u, v, n), mm."""
+
+    cls: str
+    rows: slice
+    points_mm: np.ndarray
+    centre_mm: np.ndarray
+    frame: np.ndarray
+
+
+class HeldOutPoses(dict):
+    """``{class: q (M, n) rad}`` (a plain dict for every caller that iterates it) plus
+    ``circles``: the :class:`HeldCircle` segmentation of the circle classes."""
+
+    def __init__(self, poses: dict, circles=()) -> None:
+        super().__init__(poses)
+        self.circles: tuple[HeldCircle, ...] = tuple(circles)
 
 
 def plan_of_design(result) -> list:
@@ -105,8 +136,9 @@ def paper_plan(model, step_deg: float = 2.0) -> list:
 
 
 def held_out_poses(model, volume, seed: int = 0, n_tilted: int = 100,
-                   n_vertical_centres: int = 4) -> dict[str, np.ndarray]:
-    """``{"tilted": q (M, n), "vertical": q (M', n)}`` rad (module docstring)."""
+                   n_vertical_centres: int = 4) -> HeldOutPoses:
+    """``{"tilted": q (M, n), "vertical": q (M', n)}`` rad (module docstring), with the
+    vertical circles (commanded points, centres, plane frames, rows) as ``.circles``."""
     from dbbcal.calibration.design import validation_poses
     from dbbcal.calibration.design_candidates import design_seeds
     from dbbcal.calibration.design_geometry import arc_angles_deg, planned_arc
@@ -117,7 +149,7 @@ def held_out_poses(model, volume, seed: int = 0, n_tilted: int = 100,
     rng = np.random.default_rng([int(seed), 0x5E])
     lo, hi = np.asarray(volume.lo), np.asarray(volume.hi)
     mid = 0.5 * (lo + hi)
-    q_v = []
+    q_v, circles, row = [], [], 0
     for c in mid + (rng.uniform(-0.3, 0.3, (n_vertical_centres, 3)) * (hi - lo)):
         for plane in ("yz", "zx"):
             f = plane_frame(plane)
@@ -129,8 +161,26 @@ def held_out_poses(model, volume, seed: int = 0, n_tilted: int = 100,
                 r = solve_ik_detailed(model, poses, s[None], restarts=0)
                 if r.converged.all():
                     q_v.append(r.q)
+                    circles.append(HeldCircle("vertical", slice(row, row + len(pts)), pts,
+                                              np.asarray(c, float), f))
+                    row += len(pts)
                     break
-    return {"tilted": q_t, "vertical": np.vstack(q_v) if q_v else np.zeros((0, 6))}
+    return HeldOutPoses({"tilted": q_t,
+                         "vertical": np.vstack(q_v) if q_v else np.zeros((0, 6))}, circles)
+
+
+def _roundness(p_model: np.ndarray, p_true: np.ndarray, circles) -> float:
+    """Mean over ``circles`` (:class:`HeldCircle`) of the LSC roundness, mm, of the
+    compensated path ``commanded + p_true - p_model`` (first order, module docstring) in
+    each circle's plane; ``p_model``, ``p_true`` (M, 3) the rows of the class."""
+    from dbbcal.metrology.circle_lsc import lsc, xy_to_profile
+
+    out = []
+    for c in circles:
+        path = c.points_mm + p_true[c.rows] - p_model[c.rows]
+        uv = (path - c.centre_mm) @ c.frame[:2].T
+        out.append(lsc(*xy_to_profile(uv)).roundness_mm)
+    return float(np.mean(out))
 
 
 def _scores(p_model: np.ndarray, p_true: np.ndarray) -> tuple[float, float]:
@@ -228,7 +278,8 @@ def one_draw(task) -> dict:
     """One Monte Carlo draw; ``task = (robot document, plan, held, config, k)`` (the
     nominal robot as its TOML dictionary, which pickles for the workers). Returns the
     scores ``{model: {class: (abs, rigid)}}``, the structural rank, the combinations
-    fitted, whether each calibration was applied (and why not) and the CPU seconds."""
+    fitted, whether each calibration was applied (and why not) and the CPU seconds; a class
+    with circles in ``held.circles`` scores ``(abs, rigid, mean LSC roundness)``."""
     from dbbcal.errors import DbbcalError
     from dbbcal.kinematics.robot_file import robot_from_dict
     from dbbcal.simulate.designed import DesignedCellConfig
@@ -292,10 +343,15 @@ def one_draw(task) -> dict:
     for cls, q in held.items():
         p_true = robot.static_position(q)
         p_geo = robot.true.fk_positions(q)
+        rings = [c for c in getattr(held, "circles", ()) if c.cls == cls]
         for name, m in models.items():
             # the oracle's robot has no effects: its truth is the true geometry
             ref = p_geo if name == "oracle" else p_true
-            out["scores"].setdefault(name, {})[cls] = _scores(m.fk_positions(q), ref)
+            p_m = m.fk_positions(q)
+            sc = _scores(p_m, ref)
+            if rings:
+                sc = (*sc, _roundness(p_m, ref, rings))
+            out["scores"].setdefault(name, {})[cls] = sc
     out["cpu_s"] = time.process_time() - t0
     return out
 
@@ -338,7 +394,8 @@ def run_monte_carlo(nominal, plan, held, cfg: MCConfig, *, workers: int | None =
 
 
 def summarise(draws: list[dict]) -> dict:
-    """Mean and 90th percentile over the draws of every score, in draw order, mm; the
+    """Mean and 90th percentile over the draws of every score (``abs_``, ``rigid_`` and,
+    for the circle classes, ``roundness_mean_mm`` / ``_p90_mm``), in draw order, mm; the
     structural ranks seen, the combinations fitted (``fitted``: {value: draws}), the
     draws whose calibration was not applied and were scored as the nominal model
     (``not_applied``: {model: count}, with up to five reasons), the CPU seconds per draw
@@ -355,12 +412,11 @@ def summarise(draws: list[dict]) -> dict:
     models = draws[0]["scores"]
     for name, classes in models.items():
         for cls in classes:
-            a = np.array([d["scores"][name][cls] for d in draws])      # (D, 2)
-            out.setdefault(name, {})[cls] = {
-                "abs_mean_mm": float(np.mean(a[:, 0])), "abs_p90_mm": float(
-                    np.percentile(a[:, 0], 90)),
-                "rigid_mean_mm": float(np.mean(a[:, 1])), "rigid_p90_mm": float(
-                    np.percentile(a[:, 1], 90))}
+            a = np.array([d["scores"][name][cls] for d in draws])      # (D, 2 or 3)
+            row = out.setdefault(name, {})[cls] = {}
+            for j, key in enumerate(("abs", "rigid", "roundness")[:a.shape[1]]):
+                row[f"{key}_mean_mm"] = float(np.mean(a[:, j]))
+                row[f"{key}_p90_mm"] = float(np.percentile(a[:, j], 90))
     out["rank"] = sorted({int(d["rank"]) for d in draws})
     for key in ("fitted", "tracker_fitted", "oracle_fitted"):
         if key in draws[0]:
