@@ -73,6 +73,9 @@ def test_epson_reaches_max_rank_18(epson_plan):
     assert sum(mc["designed"]["fitted"].values()) == mc["designed"]["draws"]
     report = (out / "report.md").read_text()
     assert "Monte Carlo" in report and "not applied (scored as nominal)" in report
+    # the held-out circles' roundness, in the json and the report's table
+    rd = mc["designed"]["nominal"]["vertical"]["roundness_mean_mm"]
+    assert rd > 0 and f"{rd:.4f} |" in report and "| roundness |" in report
     for s in doc["setups"]:
         assert len(s["centre_mm"]) == 3
         for c in s["circles"]:

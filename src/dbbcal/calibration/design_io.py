@@ -134,8 +134,10 @@ def _report_md(doc: dict) -> str:
     if mc:
         lines += [f"## Monte Carlo on the virtual cell ({mc['draws']} draws, {mc['effects']})",
                   "", "RMS held-out position error, mean over the draws, mm (absolute / "
-                  "after rigid fit):", "",
-                  "| campaign | model | tilted tool | vertical planes |", "|---|---|---|---|"]
+                  "after rigid fit); the vertical circles' mean LSC roundness of the "
+                  "compensated path (first order), mm:", "",
+                  "| campaign | model | tilted tool | vertical planes | roundness |",
+                  "|---|---|---|---|---|"]
         for camp in ("designed", "paper"):
             if camp not in mc:
                 continue
@@ -145,7 +147,9 @@ def _report_md(doc: dict) -> str:
                 row = mc[camp][model]
                 cells = " | ".join(f"{row[c]['abs_mean_mm']:.4f} / {row[c]['rigid_mean_mm']:.4f}"
                                    for c in ("tilted", "vertical") if c in row)
-                lines.append(f"| {camp} | {model} | {cells} |")
+                rd = row.get("vertical", {}).get("roundness_mean_mm")
+                lines.append(f"| {camp} | {model} | {cells} | "
+                             + (f"{rd:.4f} |" if rd is not None else "- |"))
         def _fit(s: dict) -> str:
             return (f"structural rank {s.get('rank')}, combinations fitted {{value: draws}} "
                     f"{s.get('fitted')}, not applied (scored as nominal) "
