@@ -135,3 +135,28 @@ def test_roundness_of_the_compensated_vertical_circles(setting):
     # the limacon drops terms of (4 um)^2 / 150 mm and (30 um)^2 / 150 mm ~ 1e-8 mm
     # a 220 deg arc sees 3.6 of the ellipse's 8 um peak-to-valley (lsc takes some up)
     assert abs(got - expected) < 1e-7 and expected > 0.0015
+
+
+def test_first_order_roundness_is_close_to_exact_compensation(setting):
+    """The score's first-order path (commanded + p_true(q) - p_model(q)) against the
+    exact one: the model's IK of the commanded poses q', the robot at p_true(q')."""
+    from dbbcal.kinematics.ik import solve_ik_detailed
+    from dbbcal.kinematics.paths import tool_poses
+    from dbbcal.simulate.design_mc import _applied_model, _calibrate
+    from dbbcal.simulate.designed import DesignedCellConfig
+    from dbbcal.simulate.effects import default_effects
+
+    model, plan, held = setting
+    robot, cal, _, _ = _calibrate(model, plan, DesignedCellConfig(
+        seed=1, effects=default_effects(), readings_per_deg=0.1), {})
+    q = held["vertical"]
+    pts = np.vstack([c.points_mm for c in held.circles])
+    for m in (_applied_model(model, cal)[0], model):
+        r = solve_ik_detailed(m, tool_poses(pts, np.radians([180.0, 0.0, 0.0])), q,
+                              restarts=0)
+        assert r.converged.all()
+        first = _roundness(m.fk_positions(q), robot.static_position(q), held.circles)
+        exact = _roundness(m.fk_positions(r.q), robot.static_position(r.q), held.circles)
+        # second order: the error field evaluated a correction (< 1 mm) off; with the
+        # transmission error, periodic in the motor angle, 1.3 % here (0.8 of 59 um)
+        assert abs(first - exact) < 0.03 * first + 1e-4

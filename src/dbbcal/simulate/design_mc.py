@@ -33,8 +33,9 @@ of the tool path a controller compensating with the model would run. To first or
 that path is ``c_i + p_true(q_i) - p_model(q_i)``: ``c_i`` the commanded circle point and
 ``q_i`` its nominal joints (the compensated joints ``q'_i``, with ``p_model(q'_i) = c_i``,
 differ from ``q_i`` by the model's correction, a fraction of a millimetre, so the error
-field ``p_true - p_model`` is evaluated that far off: second order, a relative error of
-about (correction / link length), 1e-3 or less). For the nominal model the path is
+field ``p_true - p_model`` is evaluated that far off: second order; against the exact
+compensation 0.03-0.04 um on sub-micrometre roundness, up to 1-2 % of it with the drive
+effects on, docs/design.md). For the nominal model the path is
 exactly ``p_true(q_i)``, the uncompensated robot. ``nominal`` (before) and
 ``calibrated`` (after) are scored alike; the *oracle* is the same robot calibrated from
 the same plan without effects, noise or set-up error, with the same default
