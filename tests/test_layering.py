@@ -44,13 +44,9 @@ CLI_SHARED = {"dbbcal.cli", "dbbcal.cli.common", "dbbcal.cli._common", "dbbcal.c
 KNOWN_REPORT_COMPUTES: set = set()
 """report/ computing (residuals, circle fits, ISO 230-2) or reading files itself, as of
 the first version: issue 13's report work moves it to the workflow."""
-KNOWN_UPWARD = {
-    ("dbbcal.workflow.results", "dbbcal.report.calibration_report.write_calibration_report"),
-    ("dbbcal.workflow.results", "dbbcal.report.verification.write_verification_report"),
-}
-"""The workflow (the front door, issue 12) takes the verification figures from report/
-(a computation that moves down into the workflow with the report work, issue 13), and the
-report writers and figures for its ``write``/``plot_*`` methods (rendering on request)."""
+KNOWN_UPWARD: set = set()
+"""Empty: the result objects' ``write`` methods write data only; the report folder is
+:func:`dbbcal.report.folders.write_report`'s (issue 12)."""
 KNOWN_SIMULATE_REPORT: set = set()
 KNOWN_CLI_SIBLINGS: set = set()
 KNOWN_LONG: set = set()

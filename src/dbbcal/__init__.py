@@ -33,6 +33,7 @@ _PUBLIC = {
     "RunOutcome": "dbbcal.workflow",
     "SetupOutcome": "dbbcal.workflow",
     "Verification": "dbbcal.workflow",
+    "write_report": "dbbcal.report.folders",
 }
 __all__ = sorted(_PUBLIC)
 

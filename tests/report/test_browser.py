@@ -115,8 +115,11 @@ def test_calibration_report_in_the_browser(chromium, tmp_path):
                     CircleTest(f"{c.name}-cw", c.centre_mm, rev, direction="cw")]
     camp = Campaign(base.robot, base.bar_length_mm, circles, source="browser test")
     res = calibrate_campaign(camp, "paper", n_iter=4)
-    written = write_calibration_report(tmp_path / "cal", res, camp,
-                                       outcomes=calibration_outcomes(res, camp))
+    from dbbcal.workflow.calibration_files import calibration_results
+
+    outcomes = calibration_outcomes(res, camp)
+    written = write_calibration_report(tmp_path / "cal", res, camp, outcomes=outcomes,
+                                       results=calibration_results(res, outcomes))
     page = written["report.html"]
     n_images = page.read_text(encoding="utf-8").count("<img ")
     assert n_images == 6 + 3  # overview and details 6, one polar pair per set-up

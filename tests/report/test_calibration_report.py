@@ -81,25 +81,58 @@ def test_results_json_is_strict_json():
     assert json.loads(text) == {"a": None, "b": 1.5, "c": [None], "d": [1, 2], "e": True}
 
 
+def _calibration(res, camp, warnings=None):
+    from dbbcal.workflow.calibration_run import Attempt, calibration_of
+    from dbbcal.workflow.config import CalibrationConfig
+
+    warnings = P.plausibility_warnings(res, camp) if warnings is None else warnings
+    return calibration_of(Attempt(res, list(warnings)), camp,
+                          CalibrationConfig(method=res.method))
+
+
 def test_report_folder(dbb_result, tmp_path):
+    from dbbcal.report.folders import write_report
+
     camp, res = dbb_result
     out = tmp_path / "rep"
-    written = CR.write_calibration_report(out, res, camp, extra={"options": {"x": 1}},
-                                          outcomes=calibration_outcomes(res, camp))
+    cal = _calibration(res, camp)
+    written = write_report(cal, out, extra={"options": {"x": 1}})
     data = json.loads((out / "results.json").read_text())
     assert data["options"] == {"x": 1} and data["status"]["converged"] is True
     assert dbbcal.load_robot(out / "nominal_robot.toml") == camp.robot
-    assert dbbcal.load_robot(out / "calibrated_robot.toml") == res.calibrated
+    # the written model is the identified one in exact degrees (provenance.degree_exact)
+    got = dbbcal.load_robot(out / "calibrated_robot.toml")
+    assert np.allclose(got.params, res.calibrated.params, rtol=0, atol=1e-12)
     assert set(data["summary"]) >= {"re_mean_before_mm", "re_mean_after_predicted_mm"}
     assert all(p.exists() for p in written.values())
+    assert sorted(data["files"]) == sorted(written)
     with pytest.raises(dbbcal.InputError, match="not empty"):
-        CR.write_calibration_report(out, res, camp, outcomes=calibration_outcomes(res, camp))
+        write_report(cal, out)
+
+
+def test_report_renders_only(dbb_result, tmp_path):
+    """The report writes report.html and figures, no data file; the data files are the
+    result's ``write`` (no report)."""
+    from dbbcal.workflow.calibration_files import calibration_results
+
+    camp, res = dbb_result
+    outcomes = calibration_outcomes(res, camp)
+    CR.write_calibration_report(tmp_path / "r", res, camp, outcomes=outcomes,
+                                results=calibration_results(res, outcomes))
+    names = sorted(p.name for p in (tmp_path / "r").iterdir())
+    assert names == ["figures", "report.html"]
+    _calibration(res, camp).write(tmp_path / "d")
+    names = sorted(p.name for p in (tmp_path / "d").iterdir())
+    assert "report.html" not in names and "figures" not in names
+    assert {"results.json", "calibrated_robot.toml", "nominal_robot.toml"} <= set(names)
 
 
 def test_failure_report(tmp_path):
+    from dbbcal.report.folders import write_failure_folder
+
     camp = _campaign(samples=12)
     out = tmp_path / "fail"
-    CR.write_failure_report(out, camp, "nothing is identifiable (test)")
+    write_failure_folder(out, camp, "nothing is identifiable (test)")
     data = json.loads((out / "results.json").read_text())
     assert data["status"] == {"ok": False, "converged": False,
                               "message": "nothing is identifiable (test)"}
@@ -131,8 +164,9 @@ def test_plausibility_warnings(dbb_result):
 
 def test_warnings_shown_in_report(dbb_result, tmp_path):
     camp, res = dbb_result
-    CR.write_calibration_report(tmp_path / "w", res, camp, warnings=["look <here>"],
-                                outcomes=calibration_outcomes(res, camp))
+    from dbbcal.report.folders import write_report
+
+    write_report(_calibration(res, camp, warnings=["look <here>"]), tmp_path / "w")
     assert "look &lt;here&gt;" in (tmp_path / "w" / "report.html").read_text()
     data = json.loads((tmp_path / "w" / "results.json").read_text())
     assert data["status"]["warnings"] == ["look <here>"]

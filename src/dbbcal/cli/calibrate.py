@@ -1,11 +1,10 @@
 """``dbbcal calibrate``: campaign in, calibrated robot + report out.
 
 Only wiring: the options make a :class:`~dbbcal.workflow.config.CalibrationConfig`; the
-steps (reading, joints, identification, plausibility) are
-:mod:`dbbcal.workflow.calibration_run`'s, the per-circle outcomes
-:func:`dbbcal.workflow.calibration_outcomes.calibration_outcomes`, the files the
-report's (:mod:`dbbcal.report.calibration_report`) and the calibrated robot file's
-(:func:`dbbcal.calibration.provenance.write_calibrated_robot`).
+steps (reading, joints, identification, plausibility, the per-circle outcomes) are
+:mod:`dbbcal.workflow.calibration_run`'s, the folder :func:`dbbcal.report.folders.
+write_report`'s (the report rendered by :mod:`dbbcal.report.calibration_report`, the
+data files by :mod:`dbbcal.workflow.calibration_files`).
 """
 
 from __future__ import annotations
@@ -114,10 +113,12 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
       dbbcal calibrate campaign.toml --out cal --method paper --iterations 5
       dbbcal calibrate campaign.toml --out cal --force --quiet --json > results.json
     """
-    from dbbcal.calibration.provenance import write_calibrated_robot
-    from dbbcal.report.calibration_report import write_calibration_report, write_failure_report
-    from dbbcal.workflow.calibration_outcomes import calibration_outcomes
-    from dbbcal.workflow.calibration_run import attempt_calibration, prepare_campaign
+    from dbbcal.report.folders import write_failure_folder, write_report
+    from dbbcal.workflow.calibration_run import (
+        attempt_calibration,
+        calibration_of,
+        prepare_campaign,
+    )
     from dbbcal.workflow.config import CalibrationConfig
     from dbbcal.workflow.outcomes import line_figures
 
@@ -172,7 +173,7 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
              "options": options, "joint_check": prepared.joint_check}
     attempt = attempt_calibration(campaign, config, say=say_)
     if attempt.error:
-        written = write_failure_report(run.path, campaign, attempt.error,
+        written = write_failure_folder(run.path, campaign, attempt.error,
                                        identifiability=attempt.identifiability,
                                        lines=line_figures(campaign), force=True, extra=extra)
         run.commit()
@@ -180,16 +181,12 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
             click.echo(run.final(written["results.json"]).read_text(encoding="utf-8"), nl=False)
         raise ComputationError(f"{campaign_file}: calibration failed: {attempt.error} "
                                f"(the analysis and the report are in {out_dir})")
-    result, refused = attempt.result, attempt.refused
+    cal = calibration_of(attempt, campaign, config)
     if say_:
         say_("writing the report")
-    written = write_calibration_report(run.path, result, campaign,
-                                       outcomes=calibration_outcomes(result, campaign),
-                                       force=True, extra=extra, progress=wrap,
-                                       warnings=attempt.warnings,
-                                       polar_range_um=polar_range_um, refused=refused)
-    if not refused:
-        write_calibrated_robot(run.path, result, campaign, campaign_file, options=options)
+    written = write_report(cal, run.path, force=True, progress=wrap, extra=extra,
+                           campaign_file=campaign_file, options=options,
+                           polar_range_um=polar_range_um)
     run.commit()
     written = {k: run.final(v) for k, v in written.items()}
     for w in attempt.warnings:
@@ -199,8 +196,8 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     elif not quiet:
         click.echo(_human(json.loads(written["results.json"].read_text(encoding="utf-8")),
                           out_dir))
-    if refused:
-        raise ComputationError(f"{campaign_file}: {refused}; no calibrated_robot.toml was "
+    if attempt.refused:
+        raise ComputationError(f"{campaign_file}: {attempt.refused}; no calibrated_robot.toml was "
                                f"written (the report is in {out_dir})")
 
 

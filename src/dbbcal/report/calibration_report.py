@@ -1,9 +1,13 @@
-"""The calibration report: ``report.html``, ``results.json``, ``calibrated_robot.toml`` and
-the figures, written into one output folder from a calibration result and its campaign.
+"""The calibration report: ``report.html`` and ``figures/``, rendered into an output folder
+from a calibration result, its campaign, its outcomes and its ``results.json`` contents.
 
 The report renders what :mod:`dbbcal.workflow` computed (per-circle and per-set-up
-outcomes, the headline, the workspace change); the definitions of "before", "after" and
-every figure are in :mod:`dbbcal.workflow.outcomes` and docs/metrology.md. Its order: the
+outcomes, the headline, the workspace change, the results of
+:func:`dbbcal.workflow.calibration_files.calibration_results`) and computes nothing; the
+data files (``results.json``, ``calibrated_robot.toml``) are written by
+:mod:`dbbcal.workflow.calibration_files`, and :func:`dbbcal.report.folders.write_report`
+puts both into one folder. The definitions of "before", "after" and every figure are in
+:mod:`dbbcal.workflow.outcomes` and docs/metrology.md. Its order: the
 headline (figures that do not flatter first), the overview, one page per set-up, then the
 details (convergence, residuals, per-circle table, lines).
 """
@@ -11,7 +15,6 @@ details (convergence, residuals, per-circle table, lines).
 from __future__ import annotations
 
 import html
-import math
 import os
 from pathlib import Path
 
@@ -31,14 +34,6 @@ def _safe(name: str) -> str:
     from dbbcal.safe_names import safe_file_stem
 
     return safe_file_stem(name)
-
-
-def _fmt_um(v: float | None) -> str:
-    return "" if v is None or not math.isfinite(v) else f"{1e3 * v:.3f}"
-
-
-def _rms(v: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.asarray(v) ** 2))) if np.size(v) else 0.0
 
 
 def results_json_text(results: dict) -> str:
@@ -139,23 +134,17 @@ def write_calibration_report(
     campaign,
     *,
     outcomes: CalibrationOutcomes,
+    results: dict,
     force: bool = False,
     progress=None,
-    extra: dict | None = None,
     title: str | None = None,
     warnings: list[str] | None = None,
     polar_range_um: tuple[float, float] | None = None,
     refused: str = "",
 ) -> dict[str, Path]:
-    """Write the calibration report folder of ``result`` (a
-    :class:`~dbbcal.calibration.identify.CalibrationResult`) on ``campaign``.
-
-    Files: ``results.json`` (``result.to_json_dict()`` plus ``circles`` (per circle: RE,
-    G, F before and after, residual RMS, identified centre, diagnostics, what the 'after'
-    is), ``setups`` (per set-up: its runs, H before/after, test conditions), ``headline``,
-    ``summary``, ``status``, ``files`` and the entries of ``extra``),
-    ``calibrated_robot.toml``, ``nominal_robot.toml``, ``report.html`` and
-    ``figures/*.png``.
+    """Render the calibration report of ``result`` (a
+    :class:`~dbbcal.calibration.identify.CalibrationResult`) on ``campaign`` into
+    ``out_dir``: ``report.html`` and ``figures/*.png``. Nothing is computed here.
 
     Parameters
     ----------
@@ -166,20 +155,20 @@ def write_calibration_report(
         What the report shows, from
         :func:`dbbcal.workflow.calibration_outcomes.calibration_outcomes` (held-out
         predictions of a cross-validation enter there).
+    results:
+        The run's ``results.json`` contents
+        (:func:`dbbcal.workflow.calibration_files.calibration_results`).
     progress:
         Optional ``(iterable, label) -> iterable`` (a progress bar).
-    extra:
-        More top-level keys for ``results.json`` (e.g. the command's options).
     warnings:
-        Messages shown at the top of the report and kept in ``status.warnings`` (default
-        ``outcomes.warnings``, the plausibility warnings).
+        Messages shown at the top of the report (default ``outcomes.warnings``, the
+        plausibility warnings).
     polar_range_um:
         (low, high) radial deviation in µm of every polar plot (default: the worst
         circle's extremes).
     refused:
         Why the model must not be used (not converged, rejected by ``--strict``, not
-        better than nominal on held-out set-ups, ...): then no ``calibrated_robot.toml``
-        is written, ``status.ok`` is False and ``status.model_written`` says so.
+        better than nominal on held-out set-ups, ...): said at the top of the report.
 
     Returns
     -------
@@ -201,37 +190,6 @@ def write_calibration_report(
     circles, setups, head = outcomes.circles, outcomes.setups, outcomes.headline
     r_before = outcomes.residual_before_mm
 
-    if not refused:
-        result.calibrated.to_toml(out / "calibrated_robot.toml", force=True)
-        written["calibrated_robot.toml"] = out / "calibrated_robot.toml"
-        # the nominal robot beside it, so that `dbbcal compensate` knows what was calibrated
-        robot.to_toml(out / "nominal_robot.toml", force=True)
-        written["nominal_robot.toml"] = out / "nominal_robot.toml"
-    res = result.to_json_dict()
-    from dbbcal.workflow.plausibility import run_status
-
-    res["status"] = run_status(result, warnings, refused)
-    res["circles"] = [_circle_json(o) for o in circles]
-    for c in res["circles"]:
-        if c["name"] in outcomes.shares:
-            c["combination_shares"] = [p.to_json_dict() for p in outcomes.shares[c["name"]]]
-    res["setups"] = [{"name": s.name, "circles": [o.name for o in s.runs],
-                      "H_before_mm": s.H_before_mm, "H_after_mm": s.H_after_mm,
-                      "conditions": dict(s.conditions)} for s in setups]
-    res["headline"] = head
-    if circles:
-        rb = np.array([o.re_before_mm for o in circles])
-        ra = np.array([o.re_after_mm for o in circles])
-        res["summary"] = {"re_mean_before_mm": float(rb.mean()),
-                          "re_std_before_mm": float(rb.std(ddof=1)) if rb.size > 1 else 0.0,
-                          "re_mean_after_predicted_mm": float(ra.mean()),
-                          "re_std_after_predicted_mm": float(ra.std(ddof=1))
-                          if ra.size > 1 else 0.0,
-                          "G_mean_before_mm": head["all"]["G_mean_before_mm"],
-                          "G_mean_after_predicted_mm": head["all"]["G_mean_after_mm"],
-                          "after_source": head["after_source"]}
-    res.update(extra or {})
-
     rep = _new_report(campaign, title)
     if refused:
         rep.add_html("<p class='warning'><strong>No calibrated robot was written:</strong> "
@@ -242,7 +200,7 @@ def write_calibration_report(
           "status": ("converged" if result.converged else "NOT converged")
           + (f" ({result.message})" if result.message else ""),
           "readings": int(r_before.size)}
-    kv.update(headline_kv(res["residual_rms_mm"], ident))
+    kv.update(headline_kv(results["residual_rms_mm"], ident))
     add_headline(rep, head, kv, warnings)
     if circles:
         add_overview(rep, outcomes, campaign, ident, figdir, written)
@@ -256,22 +214,8 @@ def write_calibration_report(
     _details(rep, result, outcomes, figdir, written)
     if outcomes.lines:
         _lines_section(rep, outcomes.lines, figdir, written)
-    return _finish(out, rep, res, written)
-
-
-def _circle_json(o) -> dict:
-    return {"name": o.name, "kind": o.kind, "direction": o.direction,
-            "centre_mm": [float(v) for v in o.centre_mm],
-            "identified_centre_mm": None if o.identified_centre_mm is None
-            else [float(v) for v in o.identified_centre_mm],
-            "re_before_mm": o.re_before_mm,
-            "re_after_predicted_mm": o.re_after_mm,
-            "G_before_mm": o.g_before_mm,
-            "G_after_predicted_mm": o.g_after_mm,
-            "before": o.before.to_json_dict(), "after": o.after.to_json_dict(),
-            "after_source": o.after_source, "held_out": o.held_out,
-            "residual_rms_before_mm": o.residual_rms_before_mm,
-            "residual_rms_after_mm": o.residual_rms_after_mm}
+    written["report.html"] = rep.write(out / "report.html", force=True)
+    return written
 
 
 def _details(rep, result, outcomes, figdir: Path, written: dict) -> None:
@@ -320,18 +264,6 @@ def _details(rep, result, outcomes, figdir: Path, written: dict) -> None:
                    "after"], crow, caption="Every circle: before measured, after predicted")
 
 
-def _finish(out: Path, rep, res: dict, written: dict[str, Path]) -> dict[str, Path]:
-    """List the files in ``res["files"]``, then write results.json and report.html."""
-    from dbbcal.fileio import atomic_write_text
-
-    files = {k: str(v.relative_to(out)) for k, v in written.items()}
-    files.update({"report.html": "report.html", "results.json": "results.json"})
-    res["files"] = files
-    written["results.json"] = atomic_write_text(out / "results.json", results_json_text(res))
-    written["report.html"] = rep.write(out / "report.html", force=True)
-    return written
-
-
 def write_failure_report(
     out_dir: str | os.PathLike,
     campaign,
@@ -340,14 +272,14 @@ def write_failure_report(
     identifiability=None,
     lines=None,
     force: bool = False,
-    extra: dict | None = None,
     title: str | None = None,
 ) -> dict[str, Path]:
-    """What a calibration that failed (nothing identifiable, solver failure) learned:
-    ``results.json`` (``status`` with the reason, the ``identifiability`` analysis when
-    there is one) and ``report.html`` with the identifiability section, the reason and
-    the interferometer ``lines`` (:func:`dbbcal.workflow.outcomes.line_figures`) if given.
-    No calibrated robot is written."""
+    """Render what a calibration that failed (nothing identifiable, solver failure)
+    learned into ``out_dir``: ``report.html`` with the reason, the identifiability section
+    (``identifiability``: an analysis at the nominal model or its dict) and the
+    interferometer ``lines`` (:func:`dbbcal.workflow.outcomes.line_figures`) if given, and
+    its figures. ``results.json`` is :func:`dbbcal.workflow.calibration_files.
+    failure_results`; :func:`dbbcal.report.folders.write_failure_folder` writes both."""
     from dbbcal.fileio import prepare_output_dir
 
     out = prepare_output_dir(out_dir, force)
@@ -358,9 +290,6 @@ def write_failure_report(
     if identifiability is not None:
         ident = (identifiability.to_json_dict() if hasattr(identifiability, "to_json_dict")
                  else dict(identifiability))
-    res = {"status": {"ok": False, "converged": False, "message": reason},
-           "identifiability": ident, "params": {}, "residual_rms_mm": None, "iterations": []}
-    res.update(extra or {})
     rep = _new_report(campaign, title)
     rep.add_heading("Calibration failed")
     rep.add_paragraph(reason)
@@ -372,4 +301,5 @@ def write_failure_report(
         _identifiability_section(rep, ident, campaign.robot, figdir, written)
     if lines:
         _lines_section(rep, lines, figdir, written)
-    return _finish(out, rep, res, written)
+    written["report.html"] = rep.write(out / "report.html", force=True)
+    return written

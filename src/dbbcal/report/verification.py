@@ -1,5 +1,7 @@
-"""The verification report: ``results.json``, the figures and ``report.html`` of what
-:func:`dbbcal.workflow.verification.evaluate_verification` computed (renders only)."""
+"""The verification report: the figures and ``report.html`` of what
+:func:`dbbcal.workflow.verification.evaluate_verification` computed (renders only; its
+``results.json`` is :meth:`dbbcal.workflow.results.Verification.write`'s, and
+:func:`dbbcal.report.folders.write_report` writes both)."""
 
 from __future__ import annotations
 
@@ -15,9 +17,11 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
                               after: VerificationInputs,
                               before: VerificationInputs | None = None,
                               force: bool = False, progress=None) -> dict[str, Path]:
-    """Write ``results.json``, the figures (``figures/``) and ``report.html`` into
-    ``out_dir`` (created; a non-empty existing folder only with ``force``)."""
-    from dbbcal.fileio import atomic_write_text, json_text, prepare_output_dir
+    """Render ``results`` (the figures of :func:`~dbbcal.workflow.verification.
+    evaluate_verification`) with the measurements ``after`` and ``before`` into
+    ``out_dir`` (created; a non-empty existing folder only with ``force``): the figures
+    (``figures/``) and ``report.html``. Returns ``{label: path}``."""
+    from dbbcal.fileio import prepare_output_dir
     from dbbcal.report import figures as F
     from dbbcal.report.html import Report
 
@@ -146,8 +150,6 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
         rep.add_heading("Warnings")
         for w in results["warnings"]:
             rep.add_paragraph(w)
-    written["results.json"] = atomic_write_text(out / "results.json",
-                                                json_text(results, indent=2) + "\n")
     written["report.html"] = rep.write(out / "report.html", force=True)
     return written
 

@@ -17,8 +17,9 @@ from dataclasses import dataclass, field, replace
 from dbbcal.errors import ComputationError
 from dbbcal.workflow.config import CalibrationConfig
 
-__all__ = ["Attempt", "PreparedCampaign", "attempt_calibration", "nominal_identifiability",
-           "prepare_campaign", "resolve_joints", "without_logged_joints"]
+__all__ = ["Attempt", "PreparedCampaign", "attempt_calibration", "calibration_of",
+           "nominal_identifiability", "prepare_campaign", "resolve_joints",
+           "without_logged_joints"]
 
 Say = Callable[[str], None]
 Wrap = Callable[[Iterable, str], Iterator]
@@ -107,11 +108,13 @@ class Attempt:
 
 
 def attempt_calibration(campaign, config: CalibrationConfig, *,
-                        say: Say | None = None) -> Attempt:
+                        say: Say | None = None,
+                        with_identifiability: bool = True) -> Attempt:
     """Identify a (resolved) campaign's robot with ``config`` and judge the result
     (:mod:`dbbcal.workflow.plausibility`); a :class:`~dbbcal.errors.ComputationError` of
     the solver is returned as ``error`` with what the analysis at the nominal model
-    still knows, so that a report of the failure can be written."""
+    still knows (unless ``with_identifiability`` is False), so that a report of the
+    failure can be written."""
     from dbbcal.calibration.identify import calibrate_campaign
     from dbbcal.workflow.plausibility import plausibility_warnings, refusal
 
@@ -124,9 +127,47 @@ def attempt_calibration(campaign, config: CalibrationConfig, *,
     except ComputationError as exc:
         ident = None
         try:
-            ident = nominal_identifiability(campaign, config)
+            if with_identifiability:
+                ident = nominal_identifiability(campaign, config)
         except ComputationError:
             pass
         return Attempt(error=str(exc), identifiability=ident)
     warnings = plausibility_warnings(result, campaign)
     return Attempt(result, warnings, refusal(result, warnings, config.strict, config.method))
+
+
+def calibration_of(attempt: Attempt, campaign, config: CalibrationConfig):
+    """The :class:`~dbbcal.workflow.results.Calibration` of a successful ``attempt`` on
+    the (resolved) ``campaign``: its outcomes
+    (:func:`~dbbcal.workflow.calibration_outcomes.calibration_outcomes`: each circle's
+    'after' from the cross-validation fold that held it out, where there is one), one
+    :class:`~dbbcal.workflow.results.RunOutcome` per circle and interferometer line, and
+    the attempt's warnings. What :func:`dbbcal.calibrate` returns and ``dbbcal
+    calibrate`` writes."""
+    import numpy as np
+
+    from dbbcal.workflow.calibration_outcomes import calibration_outcomes
+    from dbbcal.workflow.results import Calibration, Identifiability, RunOutcome
+
+    if attempt.result is None:
+        raise ComputationError(attempt.error or "the calibration failed")
+    result = attempt.result
+    outcomes = calibration_outcomes(result, campaign)
+    by_name = {o.name: o for o in outcomes.circles}
+    runs = []
+    for name in result.block_names:
+        rb, ra = result.block_rms_before_mm[name], result.block_rms_after_mm[name]
+        o = by_name.get(name)
+        if o is None:
+            runs.append(RunOutcome(name, "line", rb, ra))
+            continue
+        runs.append(RunOutcome(
+            name, o.kind, o.residual_rms_before_mm, o.residual_rms_after_mm,
+            centre_mm=np.asarray(o.centre_mm, float),
+            identified_centre_mm=o.identified_centre_mm, re_before_mm=o.re_before_mm,
+            re_after_predicted_mm=o.re_after_mm, g_before_mm=o.g_before_mm,
+            g_after_predicted_mm=o.g_after_mm, angle_rad=o.angle_rad,
+            radius_before_mm=o.radius_before_mm, radius_after_mm=o.radius_after_mm))
+    return Calibration(result, campaign, config, Identifiability(result.identifiability, config),
+                       tuple(runs), tuple(attempt.warnings), setups=tuple(outcomes.setups),
+                       residuals_before_mm=outcomes.residual_before_mm, outcomes=outcomes)

@@ -7,7 +7,7 @@
     config = dbbcal.CalibrationConfig(method="lm")
     print(dbbcal.analyse(campaign, config).summary())
     cal = dbbcal.calibrate(campaign, config)
-    cal.write("cal")                               # what `dbbcal calibrate` writes
+    dbbcal.write_report(cal, "cal")                # what `dbbcal calibrate` writes
     new = dbbcal.compensate(cal, "program.csv")    # corrected joint commands
     new.write("program-compensated.csv")
     ver = dbbcal.verify(["after/campaign.toml"], before=["before/campaign.toml"])
@@ -35,7 +35,6 @@ from dbbcal.workflow.results import (
     Calibration,
     CompensatedProgram,
     Identifiability,
-    RunOutcome,
     Verification,
 )
 
@@ -104,9 +103,12 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
               progress: Callable[[str], None] | None = None) -> Calibration:
     """Identify the robot of ``campaign``: the identifiable parameters with every set-up's
     centre ball (and interferometer zero), the per-set-up outcomes and the plausibility
-    warnings (what ``dbbcal calibrate`` computes; ``.write(folder)`` writes its files).
+    warnings (what ``dbbcal calibrate`` computes: :func:`attempt_calibration
+    <dbbcal.workflow.calibration_run.attempt_calibration>`, then :func:`calibration_of
+    <dbbcal.workflow.calibration_run.calibration_of>`). ``.write(folder)`` writes its data
+    files; :func:`dbbcal.write_report` the whole folder ``dbbcal calibrate`` writes.
 
-    ``progress`` receives one line of text per solver iteration.
+    ``progress`` receives one line of text per step and per solver iteration.
 
     Raises
     ------
@@ -117,45 +119,16 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
         implausible result. A fit that did not converge or made the residuals worse is
         returned with ``applied`` False (compensation then refuses it).
     """
-    from dbbcal.calibration.identify import calibrate_campaign
-    from dbbcal.workflow.outcomes import (
-        circle_outcomes,
-        group_setups,
-        held_out_predictions,
-        identified_setup,
-    )
-    from dbbcal.workflow.plausibility import plausibility_warnings
+    from dbbcal.workflow.calibration_run import attempt_calibration, calibration_of
 
     cfg = _config(config)
     camp = _campaign(campaign, cfg)
-    result = calibrate_campaign(camp, cfg.method, progress=progress, **cfg.identify_options())
-    warnings = tuple(plausibility_warnings(result, camp))
-    if cfg.strict and warnings:
-        raise ComputationError("implausible result (strict): " + "; ".join(warnings))
-    nuis, bar_offset_mm = identified_setup(result)
-    # the 'after' of each circle from the cross-validation fold that held it out, as the
-    # command's results.json
-    outcomes, r_before, _ = circle_outcomes(camp, result.calibrated, nuis, bar_offset_mm,
-                                            held_out=held_out_predictions(result))
-    by_name = {o.name: o for o in outcomes}
-    runs = []
-    for name in result.block_names:
-        rb, ra = result.block_rms_before_mm[name], result.block_rms_after_mm[name]
-        o = by_name.get(name)
-        if o is None:
-            runs.append(RunOutcome(name, "line", rb, ra))
-            continue
-        # a circle's 'after' as the report's: held out where the fold exists
-        runs.append(RunOutcome(
-            name, o.kind, o.residual_rms_before_mm, o.residual_rms_after_mm,
-            centre_mm=np.asarray(o.centre_mm, float),
-            identified_centre_mm=o.identified_centre_mm, re_before_mm=o.re_before_mm,
-            re_after_predicted_mm=o.re_after_mm, g_before_mm=o.g_before_mm,
-            g_after_predicted_mm=o.g_after_mm, angle_rad=o.angle_rad,
-            radius_before_mm=o.radius_before_mm, radius_after_mm=o.radius_after_mm))
-    ident = Identifiability(result.identifiability, cfg)
-    return Calibration(result, camp, cfg, ident, tuple(runs), warnings,
-                       setups=tuple(group_setups(camp, outcomes)), residuals_before_mm=r_before)
+    attempt = attempt_calibration(camp, cfg, say=progress, with_identifiability=False)
+    if attempt.error:
+        raise ComputationError(attempt.error)
+    if cfg.strict and attempt.warnings:
+        raise ComputationError("implausible result (strict): " + "; ".join(attempt.warnings))
+    return calibration_of(attempt, camp, cfg)
 
 
 def compensate(calibration_or_model, program, nominal=None, *,

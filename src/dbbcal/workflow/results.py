@@ -160,6 +160,9 @@ class Calibration:
     warnings: tuple[str, ...] = ()
     setups: tuple = field(default=(), repr=False)
     residuals_before_mm: np.ndarray | None = field(default=None, repr=False)
+    outcomes: object = field(default=None, repr=False)
+    """The :class:`~dbbcal.workflow.calibration_outcomes.CalibrationOutcomes` (everything
+    the report shows)."""
 
     @property
     def calibrated(self):
@@ -239,59 +242,53 @@ class Calibration:
             lines.append(f"  ... and {len(self.runs) - len(shown)} more (see .runs)")
         return "\n".join(lines)
 
-    def to_json_dict(self) -> dict:
-        """The ``results.json`` of ``dbbcal calibrate`` (docs/formats.md) without ``files``
-        and the command's ``campaign`` / ``options``, plus ``config``, ``runs`` and
-        ``setups``."""
-        r = self.result
-        out = r.to_json_dict()
-        from dbbcal.workflow.plausibility import run_status
+    def results_json_dict(self, extra: dict | None = None) -> dict:
+        """The ``results.json`` ``dbbcal calibrate`` writes (docs/formats.md) without
+        ``files``; ``extra`` adds top-level keys (the command adds ``campaign``,
+        ``robot``, ``options`` and ``joint_check``)."""
+        from dbbcal.workflow.calibration_files import calibration_results
 
-        out["status"] = run_status(r, list(self.warnings), self.refused)
-        circles = self._circles()
-        out["circles"] = [s.to_json_dict() for s in circles]
-        if circles:
-            rb = np.array([s.re_before_mm for s in circles])
-            ra = np.array([s.re_after_predicted_mm for s in circles])
-            out["summary"] = {
-                "re_mean_before_mm": float(rb.mean()),
-                "re_std_before_mm": float(rb.std(ddof=1)) if rb.size > 1 else 0.0,
-                "re_mean_after_predicted_mm": float(ra.mean()),
-                "re_std_after_predicted_mm": float(ra.std(ddof=1)) if ra.size > 1 else 0.0,
-                "G_mean_before_mm": float(np.mean([s.g_before_mm for s in circles])),
-                "G_mean_after_predicted_mm": float(np.mean([s.g_after_predicted_mm
-                                                            for s in circles]))}
+        return calibration_results(self.result, self.outcomes, warnings=list(self.warnings),
+                                   refused=self.refused, extra=extra)
+
+    def to_json_dict(self) -> dict:
+        """:meth:`results_json_dict` plus ``robot``, ``config`` (the
+        :class:`~dbbcal.workflow.config.CalibrationConfig`) and ``runs`` (every
+        :class:`RunOutcome`, lines included)."""
+        out = self.results_json_dict()
         out["runs"] = [s.to_json_dict() for s in self.runs]
-        out["setups"] = [{"name": su.name, "runs": [o.name for o in su.runs],
-                          "H_before_mm": su.H_before_mm, "H_after_predicted_mm": su.H_after_mm}
-                         for su in self.setups]
         out["robot"] = self.nominal.name
         out["config"] = self.config.to_json_dict()
         return _clean(out)
 
-    def write(self, folder: str | os.PathLike, force: bool = False,
-              progress=None) -> dict[str, Path]:
-        """Write what ``dbbcal calibrate`` writes into ``folder``: ``results.json``,
-        ``calibrated_robot.toml``, ``nominal_robot.toml``, ``report.html`` and
-        ``figures/``. Refuses a non-empty folder unless ``force``. Returns
-        ``{label: path}``."""
-        from dbbcal.calibration.provenance import write_calibrated_robot
-        from dbbcal.report.calibration_report import write_calibration_report
-        from dbbcal.workflow.calibration_outcomes import calibration_outcomes
+    def write(self, folder: str | os.PathLike, force: bool = False, *,
+              extra: dict | None = None, campaign_file: str | os.PathLike | None = None,
+              options: dict | None = None,
+              written: dict[str, Path] | None = None) -> dict[str, Path]:
+        """Write the data files of this calibration into ``folder``: ``results.json``
+        and, when the model may be used (:attr:`refused` is ""), ``calibrated_robot.toml``
+        (with its provenance), ``calibrated_robot.txt``, ``calibration_provenance.json``,
+        ``controller_corrections.json`` and ``nominal_robot.toml``. The report
+        (``report.html``, ``figures/``) is :func:`dbbcal.write_report`'s, which calls
+        this. Refuses a non-empty folder unless ``force``. ``extra``: more top-level keys
+        of results.json (default ``campaign``, ``robot`` and ``config``);
+        ``campaign_file``: the campaign TOML recorded (with its sha256) in the model's
+        provenance (default the campaign's source, when it is a file); ``options``: the
+        options recorded there (default the config's); ``written``:
+        files already in the folder, listed in results.json. Returns ``{label: path}``."""
+        from dbbcal.fileio import prepare_output_dir
+        from dbbcal.workflow.calibration_files import write_calibration_data
 
-        extra = {"campaign": str(self.campaign.source), "robot": self.nominal.name,
-                 "config": self.config.to_json_dict()}
-        refused = self.refused
-        written = write_calibration_report(
-            folder, self.result, self.campaign,
-            outcomes=calibration_outcomes(self.result, self.campaign), force=force,
-            extra=extra, warnings=list(self.warnings), progress=progress, refused=refused)
-        if not refused:
-            src = Path(str(self.campaign.source))   # "<memory>" for a campaign built in Python
-            written.update(write_calibrated_robot(folder, self.result, self.campaign,
-                                                  src if src.is_file() else None,
-                                                  options=self.config.to_json_dict()))
-        return written
+        out = prepare_output_dir(folder, force)
+        if extra is None:
+            extra = {"campaign": str(self.campaign.source), "robot": self.nominal.name,
+                     "config": self.config.to_json_dict()}
+        src = campaign_file if campaign_file is not None else str(self.campaign.source)
+        return write_calibration_data(out, self.result, self.campaign,
+                                      self.results_json_dict(extra), refused=self.refused,
+                                      campaign_file=src,
+                                      options=options or self.config.to_json_dict(),
+                                      written=dict(written or {}))
 
     @property
     def refused(self) -> str:
@@ -459,11 +456,16 @@ class Verification:
         return _clean(self.results)
 
     def write(self, folder: str | os.PathLike, force: bool = False) -> dict[str, Path]:
-        """Write what ``dbbcal verify --out`` writes: results.json, figures/, report.html."""
-        from dbbcal.report.verification import write_verification_report
+        """Write ``results.json`` (these figures, as ``dbbcal verify --json`` prints them)
+        into ``folder``; the report (``report.html``, ``figures/``) is
+        :func:`dbbcal.write_report`'s, which calls this. Refuses a non-empty folder
+        unless ``force``. Returns ``{"results.json": path}``."""
+        from dbbcal.fileio import atomic_write_text, json_text, prepare_output_dir
 
-        return write_verification_report(folder, self.results, self.after, self.before,
-                                         force=force)
+        out = prepare_output_dir(folder, force)
+        return {"results.json": atomic_write_text(out / "results.json",
+                                                  json_text(self.results, indent=2) + "\n",
+                                                  force=True)}
 
     def plot(self):
         """RE per circle after (and before, when given), matplotlib figure."""

@@ -1,0 +1,92 @@
+"""Whole output folders: the report rendered beside the data files of a result, as the
+commands write them.
+
+:func:`write_report` takes a :class:`~dbbcal.workflow.results.Calibration` (``dbbcal
+calibrate``'s folder: ``report.html``, ``figures/``, ``results.json`` and, when the model
+may be used, ``calibrated_robot.toml`` with its companions) or a
+:class:`~dbbcal.workflow.results.Verification` (``dbbcal verify --out``'s). The report
+is rendered first, then the result's own ``write`` adds the data files and lists every
+file in ``results.json``. :func:`write_failure_folder` is the folder of a calibration
+that failed. Nothing here computes a figure: the numbers come from the result objects.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["write_failure_folder", "write_report"]
+
+
+def write_report(result, folder: str | os.PathLike, force: bool = False, *,
+                 progress=None, extra: dict | None = None,
+                 campaign_file: str | os.PathLike | None = None,
+                 options: dict | None = None,
+                 polar_range_um: tuple[float, float] | None = None,
+                 title: str | None = None) -> dict[str, Path]:
+    """Write ``result``'s whole folder, report and data, into ``folder`` (created; a
+    non-empty existing one only with ``force``).
+
+    Parameters
+    ----------
+    result:
+        A :class:`~dbbcal.workflow.results.Calibration` or a
+        :class:`~dbbcal.workflow.results.Verification`.
+    progress:
+        Optional ``(iterable, label) -> iterable`` around the pages drawn (a progress
+        bar).
+    extra, campaign_file, options:
+        A calibration's: more top-level keys of results.json, the campaign TOML and the
+        options recorded in the model's provenance
+        (:meth:`~dbbcal.workflow.results.Calibration.write`).
+    polar_range_um, title:
+        A calibration's: the radial scale (low, high) of every polar plot, µm; the page
+        title.
+
+    Returns
+    -------
+    ``{label: path}`` of every file written.
+    """
+    from dbbcal.errors import InputError
+    from dbbcal.fileio import prepare_output_dir
+    from dbbcal.report.calibration_report import write_calibration_report
+    from dbbcal.report.verification import write_verification_report
+    from dbbcal.workflow.results import Calibration, Verification
+
+    if isinstance(result, Calibration):
+        out = prepare_output_dir(folder, force)
+        results = result.results_json_dict(extra)
+        written = write_calibration_report(
+            out, result.result, result.campaign, outcomes=result.outcomes, results=results,
+            force=True, progress=progress, title=title, warnings=list(result.warnings),
+            polar_range_um=polar_range_um, refused=result.refused)
+        return result.write(out, force=True, extra=extra, campaign_file=campaign_file,
+                            options=options, written=written)
+    if isinstance(result, Verification):
+        out = prepare_output_dir(folder, force)
+        written = write_verification_report(out, result.results, result.after, result.before,
+                                            force=True, progress=progress)
+        written.update(result.write(out, force=True))
+        return written
+    raise InputError(f"write_report: expected a dbbcal.Calibration or a dbbcal.Verification, "
+                     f"got {type(result).__name__}")
+
+
+def write_failure_folder(folder: str | os.PathLike, campaign, reason: str, *,
+                         identifiability=None, lines=None, force: bool = False,
+                         extra: dict | None = None,
+                         title: str | None = None) -> dict[str, Path]:
+    """The folder of a calibration that failed (nothing identifiable, solver failure):
+    ``report.html`` with the reason and what the analysis at the nominal model found
+    (:func:`~dbbcal.report.calibration_report.write_failure_report`) and
+    ``results.json`` (:func:`~dbbcal.workflow.calibration_files.failure_results`). No
+    calibrated robot. Returns ``{label: path}``."""
+    from dbbcal.fileio import prepare_output_dir
+    from dbbcal.report.calibration_report import write_failure_report
+    from dbbcal.workflow.calibration_files import failure_results, write_results_json
+
+    out = prepare_output_dir(folder, force)
+    written = write_failure_report(out, campaign, reason, identifiability=identifiability,
+                                   lines=lines, force=True, title=title)
+    write_results_json(out, failure_results(reason, identifiability, extra), written)
+    return written

@@ -1,0 +1,133 @@
+"""The data files of a calibration run: the contents of ``results.json`` (docs/formats.md)
+assembled from a result and its outcomes, and the writing of ``results.json`` and the
+calibrated robot's files into an output folder.
+
+The report (:mod:`dbbcal.report.calibration_report`) renders the same results into
+``report.html`` and ``figures/`` and computes nothing; :func:`dbbcal.write_report` puts
+both into one folder, as ``dbbcal calibrate`` does.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["calibration_results", "failure_results", "write_calibration_data",
+           "write_results_json"]
+
+
+def _circle_json(o) -> dict:
+    return {"name": o.name, "kind": o.kind, "direction": o.direction,
+            "centre_mm": [float(v) for v in o.centre_mm],
+            "identified_centre_mm": None if o.identified_centre_mm is None
+            else [float(v) for v in o.identified_centre_mm],
+            "re_before_mm": o.re_before_mm,
+            "re_after_predicted_mm": o.re_after_mm,
+            "G_before_mm": o.g_before_mm,
+            "G_after_predicted_mm": o.g_after_mm,
+            "before": o.before.to_json_dict(), "after": o.after.to_json_dict(),
+            "after_source": o.after_source, "held_out": o.held_out,
+            "residual_rms_before_mm": o.residual_rms_before_mm,
+            "residual_rms_after_mm": o.residual_rms_after_mm}
+
+
+def calibration_results(result, outcomes, *, warnings: list[str] | None = None,
+                        refused: str = "", extra: dict | None = None) -> dict:
+    """The ``results.json`` of a calibration, without ``files``.
+
+    ``result`` is the :class:`~dbbcal.calibration.identify.CalibrationResult`,
+    ``outcomes`` its :class:`~dbbcal.workflow.calibration_outcomes.CalibrationOutcomes`.
+    Keys: ``result.to_json_dict()`` plus ``status`` (:func:`~dbbcal.workflow.plausibility.
+    run_status` with ``warnings``, default the outcomes' plausibility warnings, and
+    ``refused``), ``circles`` (per circle: RE, G before and predicted after, residual
+    RMS, identified centre, what the 'after' is, combination shares), ``setups`` (runs,
+    H before/after, test conditions), ``headline``, ``summary`` (means over the circles),
+    and the entries of ``extra`` (e.g. the command's ``campaign`` and ``options``).
+    """
+    from dbbcal.workflow.plausibility import run_status
+
+    warnings = list(outcomes.warnings if warnings is None else warnings)
+    res = result.to_json_dict()
+    res["status"] = run_status(result, warnings, refused)
+    res["circles"] = [_circle_json(o) for o in outcomes.circles]
+    for c in res["circles"]:
+        if c["name"] in outcomes.shares:
+            c["combination_shares"] = [p.to_json_dict() for p in outcomes.shares[c["name"]]]
+    res["setups"] = [{"name": s.name, "circles": [o.name for o in s.runs],
+                      "H_before_mm": s.H_before_mm, "H_after_mm": s.H_after_mm,
+                      "conditions": dict(s.conditions)} for s in outcomes.setups]
+    head = outcomes.headline
+    res["headline"] = head
+    if outcomes.circles:
+        rb = np.array([o.re_before_mm for o in outcomes.circles])
+        ra = np.array([o.re_after_mm for o in outcomes.circles])
+        res["summary"] = {"re_mean_before_mm": float(rb.mean()),
+                          "re_std_before_mm": float(rb.std(ddof=1)) if rb.size > 1 else 0.0,
+                          "re_mean_after_predicted_mm": float(ra.mean()),
+                          "re_std_after_predicted_mm": float(ra.std(ddof=1))
+                          if ra.size > 1 else 0.0,
+                          "G_mean_before_mm": head["all"]["G_mean_before_mm"],
+                          "G_mean_after_predicted_mm": head["all"]["G_mean_after_mm"],
+                          "after_source": head["after_source"]}
+    res.update(extra or {})
+    return res
+
+
+def failure_results(reason: str, identifiability=None, extra: dict | None = None) -> dict:
+    """The ``results.json`` of a calibration that failed (without ``files``): ``status``
+    with the reason, the ``identifiability`` analysis at the nominal model when there is
+    one (an :class:`~dbbcal.calibration.identifiability.IdentifiabilityResult` or its
+    dict), empty ``params``, and the entries of ``extra``."""
+    ident = None
+    if identifiability is not None:
+        ident = (identifiability.to_json_dict() if hasattr(identifiability, "to_json_dict")
+                 else dict(identifiability))
+    res = {"status": {"ok": False, "converged": False, "message": reason},
+           "identifiability": ident, "params": {}, "residual_rms_mm": None, "iterations": []}
+    res.update(extra or {})
+    return res
+
+
+def write_results_json(out_dir: str | os.PathLike, results: dict,
+                       written: dict[str, Path]) -> Path:
+    """Write ``results`` as ``results.json`` into ``out_dir`` (strict JSON, atomically),
+    with ``files``: every file of ``written`` (``{label: path}``) relative to the folder,
+    and ``results.json`` itself. Adds the path to ``written`` and returns it."""
+    from dbbcal.fileio import atomic_write_text, json_text
+
+    out = Path(out_dir)
+    files = {k: str(Path(v).relative_to(out)) for k, v in written.items()}
+    files["results.json"] = "results.json"
+    results = dict(results, files=files)
+    written["results.json"] = atomic_write_text(out / "results.json",
+                                                json_text(results, indent=2) + "\n",
+                                                force=True)
+    return written["results.json"]
+
+
+def write_calibration_data(out_dir: str | os.PathLike, result, campaign, results: dict, *,
+                           refused: str = "", campaign_file: str | os.PathLike | None = None,
+                           options: dict | None = None,
+                           written: dict[str, Path] | None = None) -> dict[str, Path]:
+    """Write the data files of a calibration into the existing folder ``out_dir``:
+    unless ``refused``, ``calibrated_robot.toml`` with its provenance, the rounded table
+    and the controller corrections
+    (:func:`~dbbcal.calibration.provenance.write_calibrated_robot`) and
+    ``nominal_robot.toml`` (so that ``dbbcal compensate`` knows what was calibrated);
+    then ``results.json`` listing these files and those already in ``written`` (e.g. the
+    report's). Returns ``{label: path}`` of every file (``written`` updated)."""
+    from dbbcal.calibration.provenance import write_calibrated_robot
+
+    out = Path(out_dir)
+    written = {} if written is None else written
+    if not refused:
+        src = None if campaign_file is None else Path(campaign_file)
+        written.update(write_calibrated_robot(out, result, campaign,
+                                              src if src is not None and src.is_file()
+                                              else None, options=options))
+        campaign.robot.to_toml(out / "nominal_robot.toml", force=True)
+        written["nominal_robot.toml"] = out / "nominal_robot.toml"
+    write_results_json(out, results, written)
+    return written
