@@ -12,7 +12,7 @@ from dbbcal.cli.common import (
     noise_options,
     out_option,
     plane_indices,
-    progress_wrapper,
+    progress_reporter,
     seed_option,
 )
 from dbbcal.errors import InputError
@@ -27,10 +27,24 @@ def test_plane_indices_parses_lists_and_ranges_and_names_the_option():
         plane_indices("x", 30)
 
 
-def test_progress_wrapper_passes_every_item_through():
-    items = list(range(5))
-    assert list(progress_wrapper(True)(items, "label")) == items
-    assert list(progress_wrapper(False)(iter(items), "label")) == items
+def test_progress_reporter_in_a_log_prints_few_lines_and_every_text_line(capsys):
+    """stderr is not a terminal under pytest: a counted step prints its first unit, each
+    tenth and its end; a line of text (total None) is printed as it is; quiet prints
+    nothing."""
+    from dbbcal.progress import note, track
+
+    with progress_reporter(False, "measuring") as progress:
+        assert list(track(range(30), "circles", progress)) == list(range(30))
+        note(progress, "LM iteration 1: ||r|| 0.5")
+    err = capsys.readouterr().err.splitlines()
+    counted = [ln for ln in err if ln.startswith("measuring: [")]
+    assert [ln.split("]")[0] for ln in counted] == [
+        f"measuring: [{k}/30" for k in (1, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30)]
+    assert err[-1] == "LM iteration 1: ||r|| 0.5"
+    with progress_reporter(True) as progress:
+        list(track(range(3), "circles", progress))
+        note(progress, "text")
+    assert capsys.readouterr().err == ""
 
 
 def test_shared_options_keep_their_names_defaults_and_order():

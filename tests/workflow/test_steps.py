@@ -21,14 +21,10 @@ def test_resolve_joints_gives_the_joints_of_campaign_resolved_with_progress():
     camp = without_logged_joints(dbbcal.read_campaign(CAMPAIGN))
     assert all(c.joints_rad is None and c.joints_source == "" for c in camp.circles)
     seen = []
-
-    def wrap(items, label):
-        seen.append((label, len(items)))
-        yield from items
-
-    mine = resolve_joints(camp, wrap)
+    mine = resolve_joints(camp, lambda label, done, total: seen.append((label, done, total)))
     ref = camp.resolved()
-    assert seen == [("inverse kinematics of the circles", len(camp.circles))]
+    n = len(camp.circles)
+    assert seen == [("inverse kinematics of the circles", k, n) for k in range(1, n + 1)]
     for a, b in zip(mine.circles, ref.circles, strict=True):
         assert a.joints_source == b.joints_source == "ik"
         assert (a.joints_rad == b.joints_rad).all()

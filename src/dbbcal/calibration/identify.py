@@ -21,7 +21,6 @@ residuals ``S = measured - predicted`` and the model Jacobian ``J`` (``J eta = S
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,6 +29,7 @@ from dbbcal.calibration.options import IdentifyOptions
 from dbbcal.calibration.result import CalibrationResult, IterationRecord, rms
 from dbbcal.calibration.solution import GTOL_CHECK
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.progress import Progress
 
 __all__ = [
     "GTOL_CHECK",
@@ -63,7 +63,7 @@ def _column_scale(obs, length_scale_mm: float) -> np.ndarray:
 
 
 def identify(obs, method: str | None = None, *, options: IdentifyOptions | None = None,
-             progress: Callable[[str], None] | None = None, **keywords) -> CalibrationResult:
+             progress: Progress | None = None, **keywords) -> CalibrationResult:
     """Identify the parameters of ``obs`` (an ObservationModel).
 
     Parameters
@@ -75,7 +75,8 @@ def identify(obs, method: str | None = None, *, options: IdentifyOptions | None 
         An :class:`~dbbcal.calibration.options.IdentifyOptions` (every option, its
         documentation); default the defaults.
     progress:
-        Optional callable receiving one line of text per iteration.
+        Optional :data:`dbbcal.progress.Progress`: one line of text per iteration
+        (``total`` None).
     keywords:
         Fields of :class:`IdentifyOptions` changed from ``options`` (``rule``, ``eps``,
         ``n_iter``, ``loss``, ``bounds``, ``noise_mm``, ``max_std_mm``, ...); an unknown
@@ -219,7 +220,7 @@ def calibrate_campaign(campaign, method: str | None = None, *,
                        include_base_tool: bool = False, columns=None, bar_offset: bool = False,
                        sigma_dbb_mm: float = 1.0, sigma_xy_mm: float = 1.0,
                        sigma_axis_mm: float = 1.0, options: IdentifyOptions | None = None,
-                       progress: Callable[[str], None] | None = None,
+                       progress: Progress | None = None,
                        **keywords) -> CalibrationResult:
     """Identify a campaign's robot: the entry point of ``dbbcal calibrate``.
 
@@ -242,7 +243,8 @@ def calibrate_campaign(campaign, method: str | None = None, *,
         and fields changed from them (``eps``, ``n_iter``, ``loss``, ``bounds``,
         ``rtol``, ``noise_mm``, ``max_std_mm``, ...).
     progress:
-        Optional callable receiving one line of text per iteration.
+        Optional :data:`dbbcal.progress.Progress`: one line of text per iteration
+        (``total`` None).
     """
     from dbbcal.calibration.jumps import screen_jumps
     from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign

@@ -91,7 +91,8 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
                                   float("nan"), float("nan"), nk + fit_n.size, 1.0,
                                   rms(r / obs.weights)))
         if progress:
-            progress(f"LM iteration {len(records)}: ||r|| {records[-1].residual_norm:.6g}")
+            progress(f"LM iteration {len(records)}: ||r|| {records[-1].residual_norm:.6g}",
+                     len(records), None)
 
     z0 = np.concatenate([np.zeros(nk), n0[fit_n]])
     lo, hi = lohi if lohi is not None else (np.full(z0.size, -np.inf),

@@ -72,7 +72,8 @@ def paper_iterations(obs, x, nuis, *, eps, n_iter, max_halvings, rtol_fn, scale,
     length_scale_mm:
         L_c, mm.
     log:
-        Optional callable receiving one line per iteration.
+        Optional :data:`dbbcal.progress.Progress`, one line per iteration (``total``
+        None).
     fixed:
         Optional ``(kinematic indices, nuisance indices)``: keep this set of columns
         (``reselect=False``) instead of re-determining it at every iteration.
@@ -158,7 +159,7 @@ def paper_iterations(obs, x, nuis, *, eps, n_iter, max_halvings, rtol_fn, scale,
                                        step, rms(obs.residuals(x, nuis) / obs.weights)))
         if log:
             log(f"iteration {it}: ||S|| {norm_s:.6g} -> {norm_after:.6g}, rank {rank}, "
-                f"max|eta| {max_eta:.3g}, {reason}")
+                f"max|eta| {max_eta:.3g}, {reason}", it, None)
         if not accepted:
             break
     return x, nuis, records

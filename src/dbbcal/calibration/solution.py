@@ -52,7 +52,7 @@ def not_worse_than_start(obs, method: str, x0, n0, r0, x, nuis, records, n_fitte
     records.append(IterationRecord(len(records) + 1, False, why, norm0, norm_end,
                                    float("nan"), int(n_fitted), 0.0, before))
     if progress:
-        progress(f"{method} iteration {len(records)}: {why}")
+        progress(f"{method} iteration {len(records)}: {why}", len(records), None)
     return x0.copy(), n0.copy(), r0, why
 
 

@@ -21,7 +21,7 @@ from dbbcal.cli.common import (
     json_option,
     noise_options,
     out_option,
-    progress_wrapper,
+    progress_reporter,
     quiet_option,
     range_option,
     seed_option,
@@ -29,6 +29,7 @@ from dbbcal.cli.common import (
     warn,
 )
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.progress import note
 from dbbcal.run_folder import open_run_folder
 from dbbcal.workflow.config import LOSSES
 
@@ -113,14 +114,7 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
       dbbcal calibrate campaign.toml --out cal --method paper --iterations 5
       dbbcal calibrate campaign.toml --out cal --force --quiet --json > results.json
     """
-    from dbbcal.report.folders import write_failure_folder, write_report
-    from dbbcal.workflow.calibration_run import (
-        attempt_calibration,
-        calibration_of,
-        prepare_campaign,
-    )
     from dbbcal.workflow.config import CalibrationConfig
-    from dbbcal.workflow.outcomes import line_figures
 
     if not (math.isfinite(range_mm) and range_mm > 0):
         raise InputError(f"--range {range_mm!r}: must be a positive number of mm")
@@ -155,38 +149,10 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
     if out_dir is None:
         out_dir = timestamped("dbbcal-calibration")
     run = open_run_folder(out_dir, force, "calibrate")  # checked and locked before the work
-    quiet_progress = quiet or as_json
-
-    def say(text: str) -> None:
-        click.echo(text, err=True)
-
-    say_ = None if quiet_progress else say
-    wrap = progress_wrapper(quiet_progress)
-    prepared = prepare_campaign(campaign_file, config, allow_outside_data=allow_outside_data,
-                                say=say_, wrap=wrap)
-    campaign = prepared.campaign
-    if priors is not None:                   # every considered parameter has its sigma
-        robot = campaign.robot
-        priors.for_model(robot, robot.param_names[:robot.params.size if include_base_tool
-                                                    else robot.n_kinematic])
-    extra = {"campaign": str(campaign_file), "robot": campaign.robot.name,
-             "options": options, "joint_check": prepared.joint_check}
-    attempt = attempt_calibration(campaign, config, say=say_)
-    if attempt.error:
-        written = write_failure_folder(run.path, campaign, attempt.error,
-                                       identifiability=attempt.identifiability,
-                                       lines=line_figures(campaign), force=True, extra=extra)
-        run.commit()
-        if as_json:
-            click.echo(run.final(written["results.json"]).read_text(encoding="utf-8"), nl=False)
-        raise ComputationError(f"{campaign_file}: calibration failed: {attempt.error} "
-                               f"(the analysis and the report are in {out_dir})")
-    cal = calibration_of(attempt, campaign, config)
-    if say_:
-        say_("writing the report")
-    written = write_report(cal, run.path, force=True, progress=wrap, extra=extra,
-                           campaign_file=campaign_file, options=options,
-                           polar_range_um=polar_range_um)
+    with progress_reporter(quiet or as_json) as progress:
+        written, attempt = _run(campaign_file, config, run, priors, include_base_tool,
+                                options, allow_outside_data, polar_range_um, progress,
+                                as_json, out_dir)
     run.commit()
     written = {k: run.final(v) for k, v in written.items()}
     for w in attempt.warnings:
@@ -197,8 +163,47 @@ def calibrate(campaign_file: str, out_dir: str | None, method: str, include_base
         click.echo(_human(json.loads(written["results.json"].read_text(encoding="utf-8")),
                           out_dir))
     if attempt.refused:
-        raise ComputationError(f"{campaign_file}: {attempt.refused}; no calibrated_robot.toml was "
-                               f"written (the report is in {out_dir})")
+        raise ComputationError(f"{campaign_file}: {attempt.refused}; no calibrated_robot.toml "
+                               f"was written (the report is in {out_dir})")
+
+
+def _run(campaign_file, config, run, priors, include_base_tool, options,
+         allow_outside_data, polar_range_um, progress, as_json, out_dir):
+    """Read, calibrate and write into ``run`` (the locked output folder); a failed
+    identification writes its failure folder and raises."""
+    from dbbcal.report.folders import write_failure_folder, write_report
+    from dbbcal.workflow.calibration_run import (
+        attempt_calibration,
+        calibration_of,
+        prepare_campaign,
+    )
+    from dbbcal.workflow.outcomes import line_figures
+
+    prepared = prepare_campaign(campaign_file, config, allow_outside_data=allow_outside_data,
+                                progress=progress)
+    campaign = prepared.campaign
+    if priors is not None:                   # every considered parameter has its sigma
+        robot = campaign.robot
+        priors.for_model(robot, robot.param_names[:robot.params.size if include_base_tool
+                                                    else robot.n_kinematic])
+    extra = {"campaign": str(campaign_file), "robot": campaign.robot.name,
+             "options": options, "joint_check": prepared.joint_check}
+    attempt = attempt_calibration(campaign, config, progress=progress)
+    if attempt.error:
+        written = write_failure_folder(run.path, campaign, attempt.error,
+                                       identifiability=attempt.identifiability,
+                                       lines=line_figures(campaign), force=True, extra=extra)
+        run.commit()
+        if as_json:
+            click.echo(run.final(written["results.json"]).read_text(encoding="utf-8"), nl=False)
+        raise ComputationError(f"{campaign_file}: calibration failed: {attempt.error} "
+                               f"(the analysis and the report are in {out_dir})")
+    cal = calibration_of(attempt, campaign, config)
+    note(progress, "writing the report")
+    written = write_report(cal, run.path, force=True, progress=progress, extra=extra,
+                           campaign_file=campaign_file, options=options,
+                           polar_range_um=polar_range_um)
+    return written, attempt
 
 
 def _polar_range(text: str | None) -> tuple[float, float] | None:

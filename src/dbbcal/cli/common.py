@@ -8,35 +8,69 @@ writes what it returns.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
+import math
 import sys
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 
 import click
 
 from dbbcal.errors import InputError
+from dbbcal.progress import Progress
 
 __all__ = ["allow_outside_data_option", "force_option", "json_option", "noise_options",
-           "out_option", "plane_indices", "progress_wrapper", "quiet_option",
+           "out_option", "plane_indices", "progress_reporter", "quiet_option",
            "range_option", "seed_option", "timestamped", "warn"]
 
 Decorator = Callable[[Callable], Callable]
 
 
-def progress_wrapper(quiet: bool) -> Callable[[Iterable, str], Iterator]:
-    """The progress protocol of the library's iterating steps: a callable
-    ``(iterable, label) -> iterable`` showing a progress bar on stderr, or passing the
-    iterable through when ``quiet`` (or when there is a single item)."""
+@contextlib.contextmanager
+def progress_reporter(quiet: bool, label: str | None = None) -> Iterator[Progress]:
+    """Yield the command line's :data:`dbbcal.progress.Progress` callback, on stderr.
 
-    def wrap(items, label: str):
-        items = list(items)
-        if quiet or len(items) < 2:
-            yield from items
+    A step with a ``total`` is a click progress bar on a terminal (titled ``label``, or
+    the step's own label), and in a log (stderr not a terminal: CI, a file) a line at its
+    first unit, at every tenth of it and at its end, so logs stay short; a line of text
+    (``total`` None) is printed as it is. Silent when ``quiet``."""
+    if quiet:
+        yield lambda *_: None
+        return
+    stream = sys.stderr  # click.get_text_stream is deprecated from click 8.5
+    tty = stream.isatty()
+    state: dict = {}
+
+    def close() -> None:
+        bar = state.pop("bar", None)
+        if bar is not None:
+            bar.__exit__(None, None, None)
+
+    def report(step: str, done: int, total: int | None) -> None:
+        if total is None:
+            close()
+            click.echo(step, err=True)
             return
-        with click.progressbar(items, label=label, file=sys.stderr) as bar:
-            yield from bar
+        title = label or step
+        if not tty:
+            every = max(1, math.ceil(total / 10))
+            if done in (1, total) or done % every == 0:
+                click.echo(f"{title}: [{done}/{total}] {step}", err=True)
+            return
+        if "bar" in state and (done <= state["done"] or total != state["total"]):
+            close()
+        if "bar" not in state:
+            bar = click.progressbar(length=total, label=title, file=stream, show_pos=True,
+                                    item_show_func=lambda s: s)
+            bar.__enter__()
+            state.update(bar=bar, done=0, total=total)
+        state["bar"].update(done - state["done"], step)
+        state["done"] = done
 
-    return wrap
+    try:
+        yield report
+    finally:
+        close()
 
 
 def warn(text: str, level: str = "warning") -> None:

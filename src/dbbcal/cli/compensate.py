@@ -12,7 +12,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from dbbcal.cli.common import force_option, json_option, progress_wrapper, quiet_option, warn
+from dbbcal.cli.common import force_option, json_option, progress_reporter, quiet_option, warn
 from dbbcal.errors import ComputationError, InputError
 from dbbcal.fileio import json_text
 
@@ -97,10 +97,11 @@ def compensate(model_path: str, program_path: str, out_path: str, nominal: str |
             raise InputError(f"--details {details_path}: is --out or --program; give the "
                              "details their own file")
         check_writable(details_path, force)
-    done = compensate_file(mp, program_path, nominal=nominal, position_only=position_only,
-                           full_pose=full_pose, strict=strict,
-                           max_correction_deg=max_correction_deg, tol_mm=tol_mm,
-                           notify=warn, wrap=progress_wrapper(quiet or as_json))
+    with progress_reporter(quiet or as_json) as progress:
+        done = compensate_file(mp, program_path, nominal=nominal,
+                               position_only=position_only, full_pose=full_pose,
+                               strict=strict, max_correction_deg=max_correction_deg,
+                               tol_mm=tol_mm, notify=warn, progress=progress)
     res, names, n = done.result, done.names, done.result.ok.size
     if details_path is not None:
         atomic_write_text(details_path, details_csv(res, names), force=force)

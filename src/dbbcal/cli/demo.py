@@ -11,11 +11,11 @@ from dbbcal.cli.common import (
     json_option,
     out_option,
     plane_indices,
+    progress_reporter,
     quiet_option,
     seed_option,
     timestamped,
 )
-from dbbcal.simulate.progress import progress_callback
 
 
 def default_out() -> str:
@@ -62,7 +62,7 @@ def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | Non
     out = run.target
     t0 = time.perf_counter()
     cfg = ExperimentConfig(seed=seed, calibrate_on=fit, feed_mm_s=feed_mm_s, **DEMO_OFFPLANE)
-    with progress_callback("virtual experiment", quiet) as cb:
+    with progress_reporter(quiet, "virtual experiment") as cb:
         result = run_experiment(cfg, progress=cb)
     paths, payload = write_experiment_data(result, run.path)
     paths.update(write_experiment_report(result, run.path,

@@ -18,6 +18,7 @@ from dbbcal.cli.common import (
     force_option,
     json_option,
     out_option,
+    progress_reporter,
     quiet_option,
     seed_option,
     timestamped,
@@ -69,7 +70,6 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
     from dbbcal.run_folder import open_run_folder
     from dbbcal.simulate.outputs import write_experiment_data
     from dbbcal.simulate.paper import PAPER_FIG5_START_MM
-    from dbbcal.simulate.progress import progress_callback
     from dbbcal.simulate.reproduction import reproduce_paper
 
     if samples < 8:
@@ -80,7 +80,7 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
     out = run.path  # written there, moved to run.target when complete
     t0 = time.perf_counter()
     rep = reproduce_paper(seed=seed, samples=samples, draws=draws,
-                          phase=lambda label: progress_callback(label, quiet))
+                          phase=lambda label: progress_reporter(quiet, label))
     runs, result = rep.fig5, rep.experiment
     table5_draws, draws_avg = rep.table5_draws, rep.draws_average
 

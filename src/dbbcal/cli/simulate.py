@@ -70,10 +70,10 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
       dbbcal simulate campaign --design plan --out measured --seed 1
     """
     from dbbcal.calibration.paper import PAPER_CENTRES_MM
+    from dbbcal.cli.common import progress_reporter
     from dbbcal.run_folder import open_run_folder
     from dbbcal.simulate.campaign import write_virtual_campaign
     from dbbcal.simulate.experiment import ExperimentConfig
-    from dbbcal.simulate.progress import progress_callback
 
     if samples < 0 or 0 < samples < 8:
         raise InputError(f"--samples {samples}: give 0 (all) or at least 8 readings per circle.")
@@ -109,7 +109,7 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
     else:
         cfg = ExperimentConfig(seed=seed, interferometer=not no_lines, feed_mm_s=feed_mm_s,
                                log_joints=log_joints)
-    with progress_callback("measuring", quiet or as_json) as cb:
+    with progress_reporter(quiet or as_json, "measuring") as cb:
         toml = write_virtual_campaign(run.path, cfg, samples=samples, force=True, progress=cb,
                                       raw=clock)
     toml = run.final(toml)
@@ -172,12 +172,12 @@ def measure(folder: str, out_path: str, model_path: str | None, program_path: st
     import json
 
     import dbbcal
+    from dbbcal.cli.common import progress_reporter
     from dbbcal.simulate.closed_loop import (
         load_virtual_cell,
         measure_circles_after,
         measure_program,
     )
-    from dbbcal.simulate.progress import progress_callback
 
     if samples < 0 or 0 < samples < 8:
         raise InputError(f"--samples {samples}: give 0 (all) or at least 8 readings per circle.")
@@ -204,7 +204,7 @@ def measure(folder: str, out_path: str, model_path: str | None, program_path: st
         if commanded_by is not None:
             raise InputError("--commanded-by goes with --program")
         model = dbbcal.load_robot(model_path) if model_path else None
-        with progress_callback("measuring", quiet or as_json) as cb:
+        with progress_reporter(quiet or as_json, "measuring") as cb:
             toml = measure_circles_after(cell, out_path, model, samples=samples, seed=seed,
                                          force=force, progress=cb)
         info = {"out": str(toml), "circles": len(cell.campaign.circles),

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import click
 
-from dbbcal.cli.common import progress_wrapper
+from dbbcal.cli.common import progress_reporter
 from dbbcal.errors import InputError
 from dbbcal.fileio import json_text
 
@@ -90,12 +90,14 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
     a_in = load_inputs(list(after), length_mm, range_mm, allow_outside_data)
     b_in = load_inputs(list(before), length_mm, range_mm, allow_outside_data) if before else None
     check_comparable(a_in, b_in)
-    wrap = progress_wrapper(quiet or as_json)
-    results = evaluate_verification(a_in, b_in, progress=wrap)
-    if iso9283_path is not None:
-        results["iso9283"] = iso9283_figures(iso9283_path)
-    if out_dir is not None:
-        write_report(Verification(results, a_in, b_in), run.path, force=True, progress=wrap)
+    with progress_reporter(quiet or as_json) as progress:
+        results = evaluate_verification(a_in, b_in, progress=progress)
+        if iso9283_path is not None:
+            results["iso9283"] = iso9283_figures(iso9283_path)
+        if out_dir is not None:
+            write_report(Verification(results, a_in, b_in), run.path, force=True,
+                         progress=progress)
+    if run is not None:
         run.commit()
     for w in results["warnings"]:
         click.echo(f"dbbcal: warning: {w}", err=True)

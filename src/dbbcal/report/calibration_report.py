@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.progress import track
 from dbbcal.workflow.calibration_outcomes import CalibrationOutcomes
 
 __all__ = [
@@ -159,7 +160,7 @@ def write_calibration_report(
         The run's ``results.json`` contents
         (:func:`dbbcal.workflow.calibration_files.calibration_results`).
     progress:
-        Optional ``(iterable, label) -> iterable`` (a progress bar).
+        Optional :data:`dbbcal.progress.Progress`, a step per set-up page.
     warnings:
         Messages shown at the top of the report (default ``outcomes.warnings``, the
         plausibility warnings).
@@ -179,7 +180,6 @@ def write_calibration_report(
     from dbbcal.report.setup_figures import SetupPolarRenderer
     from dbbcal.report.setup_pages import add_setup_page, polar_limits_um
 
-    wrap = progress or (lambda it, label: it)
     out = prepare_output_dir(out_dir, force)
     figdir = out / "figures"
     figdir.mkdir(exist_ok=True)
@@ -209,7 +209,7 @@ def write_calibration_report(
     if setups:
         limits, scale_text = polar_limits_um(setups, polar_range_um)
         renderer = SetupPolarRenderer(limits)
-        for s in wrap(setups, "drawing set-up pages"):
+        for s in track(setups, "drawing set-up pages", progress):
             add_setup_page(rep, s, renderer, scale_text, figdir, written, _safe)
     _details(rep, result, outcomes, figdir, written)
     if outcomes.lines:

@@ -33,8 +33,7 @@ def write_report(result, folder: str | os.PathLike, force: bool = False, *,
         A :class:`~dbbcal.workflow.results.Calibration` or a
         :class:`~dbbcal.workflow.results.Verification`.
     progress:
-        Optional ``(iterable, label) -> iterable`` around the pages drawn (a progress
-        bar).
+        Optional :data:`dbbcal.progress.Progress`, a step per page drawn.
     extra, campaign_file, options:
         A calibration's: more top-level keys of results.json, the campaign TOML and the
         options recorded in the model's provenance

@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from dbbcal.progress import track
 from dbbcal.workflow.verification import VerificationInputs, format_pct, improvement_pct
 
 __all__ = ["write_verification_report"]
@@ -26,7 +27,6 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
     from dbbcal.report.html import Report
 
     before = before or VerificationInputs()
-    wrap = progress or (lambda it, label: it)
     out = prepare_output_dir(out_dir, force)
     figdir = out / "figures"
     figdir.mkdir(exist_ok=True)
@@ -80,7 +80,7 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
                                                      force=True)
             rep.add_figure(written["roundness_map"], caption="Roundness error over the plane")
         bmap = {b.name: b for b in before.circles}
-        for a in wrap(after.circles, "drawing circles"):
+        for a in track(after.circles, "drawing circles", progress):
             b = bmap.get(a.name)
             path = figdir / f"polar_{_safe(a.name)}.png"
             if b is not None:

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 __all__ = ["Reproduction", "fig5_label", "reproduce_paper"]
 
 Phase = Callable[[str], contextlib.AbstractContextManager]
-"""``phase(label)`` -> a context manager yielding ``callback(step, done, total)`` (the
-protocol of :func:`dbbcal.simulate.progress.progress_callback`)."""
+"""``phase(label)`` -> a context manager yielding a :data:`dbbcal.progress.Progress`
+callback for the steps of that phase (the command line's is
+:func:`dbbcal.cli.common.progress_reporter`)."""
 
 
 def _silent(label: str) -> contextlib.AbstractContextManager:
@@ -64,6 +65,7 @@ def reproduce_paper(*, seed: int = 0, samples: int = 120, draws: int = 8,
         for k in range(1, draws):
             r = run_experiment(ExperimentConfig(seed=seed + k, interferometer=False))
             table5_draws.append({"seed": seed + k, **r.summary})
+            cb(f"seed {seed + k}", k, draws - 1)
             cb(f"seed {seed + k}", k, draws - 1)
     mean_b = sum(d["re_mean_before_mm"] for d in table5_draws) / len(table5_draws)
     mean_a = sum(d["re_mean_after_mm"] for d in table5_draws) / len(table5_draws)

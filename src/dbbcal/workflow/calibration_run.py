@@ -3,26 +3,22 @@ calibrate``: the campaign made ready (joint choice, nominal inverse kinematics w
 progress bar, the logged-joint check), the identification with the config's options,
 and what a failed identification still knows (the identifiability at the nominal model).
 
-Progress protocols: ``say`` receives a line of text per step (and per solver
-iteration); ``wrap`` is ``(iterable, label) -> iterable`` around the steps that iterate
-(a progress bar, or a pass-through).
+Progress: the one protocol of :mod:`dbbcal.progress` (``progress(label, done, total)``;
+a line of text per step and per solver iteration, a count over the circles).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
 
 from dbbcal.errors import ComputationError
+from dbbcal.progress import Progress, note, track
 from dbbcal.workflow.config import CalibrationConfig
 
 __all__ = ["Attempt", "PreparedCampaign", "attempt_calibration", "calibration_of",
            "nominal_identifiability", "prepare_campaign", "resolve_joints",
            "without_logged_joints"]
-
-Say = Callable[[str], None]
-Wrap = Callable[[Iterable, str], Iterator]
 
 
 def without_logged_joints(campaign):
@@ -32,16 +28,16 @@ def without_logged_joints(campaign):
     return replace(campaign, circles=circles)
 
 
-def resolve_joints(campaign, wrap: Wrap | None = None):
+def resolve_joints(campaign, progress: Progress | None = None):
     """The campaign with every circle's and line's nominal-IK joints (where it has none),
-    one circle at a time so that ``wrap`` can show the progress: the same joints as
+    one circle at a time so that ``progress`` can count them: the same joints as
     :meth:`~dbbcal.calibration.campaign.Campaign.resolved`, which it calls per circle."""
     todo = [c for c in campaign.circles if c.joints_rad is None]
     todo_lines = [ln for ln in campaign.lines if ln.joints_rad is None]
     if not todo and not todo_lines:
         return campaign
     circles = {c.name: c for c in campaign.circles}
-    for c in (wrap(todo, "inverse kinematics of the circles") if wrap else todo):
+    for c in track(todo, "inverse kinematics of the circles", progress):
         one = replace(campaign, circles=[c], lines=[])
         circles[c.name] = one.resolved().circles[0]
     lines = {ln.name: ln for ln in campaign.lines}
@@ -77,18 +73,17 @@ class PreparedCampaign:
 
 
 def prepare_campaign(path: str | os.PathLike, config: CalibrationConfig, *,
-                     allow_outside_data: bool = False, say: Say | None = None,
-                     wrap: Wrap | None = None) -> PreparedCampaign:
+                     allow_outside_data: bool = False,
+                     progress: Progress | None = None) -> PreparedCampaign:
     """Read the campaign TOML at ``path`` (bad input: :class:`~dbbcal.errors.InputError`
     naming the file, row or key), apply ``config.joints``, resolve the joints by nominal
     inverse kinematics where needed and check the logged ones."""
     from dbbcal.calibration.consistency import check_logged_joints
     from dbbcal.workflow.front import read_campaign
 
-    if say:
-        say(f"reading {path}")
+    note(progress, f"reading {path}")
     campaign = resolve_joints(read_campaign(path, config,
-                                            allow_outside_data=allow_outside_data), wrap)
+                                            allow_outside_data=allow_outside_data), progress)
     return PreparedCampaign(campaign, check_logged_joints(campaign))
 
 
@@ -108,7 +103,7 @@ class Attempt:
 
 
 def attempt_calibration(campaign, config: CalibrationConfig, *,
-                        say: Say | None = None,
+                        progress: Progress | None = None,
                         with_identifiability: bool = True) -> Attempt:
     """Identify a (resolved) campaign's robot with ``config`` and judge the result
     (:mod:`dbbcal.workflow.plausibility`); a :class:`~dbbcal.errors.ComputationError` of
@@ -118,11 +113,10 @@ def attempt_calibration(campaign, config: CalibrationConfig, *,
     from dbbcal.calibration.identify import calibrate_campaign
     from dbbcal.workflow.plausibility import plausibility_warnings, refusal
 
-    if say:
-        say(f"{len(campaign.circles)} circle(s), {len(campaign.lines)} line(s), "
-            f"{campaign.n_readings} readings; identifying ({config.method})")
+    note(progress, f"{len(campaign.circles)} circle(s), {len(campaign.lines)} line(s), "
+         f"{campaign.n_readings} readings; identifying ({config.method})")
     try:
-        result = calibrate_campaign(campaign, config.method, progress=say,
+        result = calibrate_campaign(campaign, config.method, progress=progress,
                                     **config.identify_options())
     except ComputationError as exc:
         ident = None

@@ -8,20 +8,21 @@ robot file records (observation kinds, validity domain) and the safety checks of
 command line (docs/method.md, section 5).
 
 Messages: ``notify(text, level)`` receives the warnings (``level`` "warning") and notes
-("note") on the way, in order; ``wrap`` is the ``(iterable, label) -> iterable``
-progress protocol.
+("note") on the way, in order; ``progress`` is the :data:`dbbcal.progress.Progress`
+of the chunks.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.progress import Progress, track
 
 __all__ = ["CHUNK", "FileCompensation", "compensate_file", "correction_mode",
            "details_csv", "domain_check", "nominal_for"]
@@ -30,7 +31,6 @@ CHUNK = 2000
 """Points per inverse-kinematics batch (one progress step each)."""
 
 Notify = Callable[[str, str], None]
-Wrap = Callable[[Iterable, str], Iterator]
 
 
 def _silent(text: str, level: str = "warning") -> None:
@@ -161,7 +161,8 @@ def compensate_file(model_path: str | os.PathLike, program_path: str | os.PathLi
                     nominal: str | None = None, position_only: bool = False,
                     full_pose: bool = False, strict: bool = False,
                     max_correction_deg: float = 0.5, tol_mm: float = 1e-9,
-                    notify: Notify = _silent, wrap: Wrap | None = None) -> FileCompensation:
+                    notify: Notify = _silent,
+                    progress: Progress | None = None) -> FileCompensation:
     """Correct the joint commands of the program CSV at ``program_path`` with the
     calibrated robot TOML at ``model_path`` (degrees in the files; docs/formats.md).
 
@@ -196,7 +197,7 @@ def compensate_file(model_path: str | os.PathLike, program_path: str | os.PathLi
     names = program.names or [f"point {i + 1}" for i in range(n)]
     starts = list(range(0, n, CHUNK))
     parts = []
-    for start in (wrap(starts, "correcting joint commands") if wrap else starts):
+    for start in track(starts, "correcting joint commands", progress):
         sl = slice(start, min(n, start + CHUNK))
         parts.append(compensate_program(nom, calibrated, program.q_rad[sl],
                                         position_only=use_position, names=labels[sl],

@@ -24,11 +24,12 @@ calibrate``'s results.json). Walk-through: docs/api.md.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.progress import Progress
 from dbbcal.workflow.calibration_run import nominal_identifiability, without_logged_joints
 from dbbcal.workflow.config import CalibrationConfig
 from dbbcal.workflow.results import (
@@ -100,7 +101,7 @@ def analyse(campaign, config: CalibrationConfig | None = None) -> Identifiabilit
 
 
 def calibrate(campaign, config: CalibrationConfig | None = None, *,
-              progress: Callable[[str], None] | None = None) -> Calibration:
+              progress: Progress | None = None) -> Calibration:
     """Identify the robot of ``campaign``: the identifiable parameters with every set-up's
     centre ball (and interferometer zero), the per-set-up outcomes and the plausibility
     warnings (what ``dbbcal calibrate`` computes: :func:`attempt_calibration
@@ -108,7 +109,8 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
     <dbbcal.workflow.calibration_run.calibration_of>`). ``.write(folder)`` writes its data
     files; :func:`dbbcal.write_report` the whole folder ``dbbcal calibrate`` writes.
 
-    ``progress`` receives one line of text per step and per solver iteration.
+    ``progress``: a :data:`dbbcal.progress.Progress` (a line of text per step and per
+    solver iteration).
 
     Raises
     ------
@@ -123,7 +125,7 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
 
     cfg = _config(config)
     camp = _campaign(campaign, cfg)
-    attempt = attempt_calibration(camp, cfg, say=progress, with_identifiability=False)
+    attempt = attempt_calibration(camp, cfg, progress=progress, with_identifiability=False)
     if attempt.error:
         raise ComputationError(attempt.error)
     if cfg.strict and attempt.warnings:

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.progress import Progress, track
 
 __all__ = [
     "CircleInput",
@@ -231,7 +232,7 @@ def format_pct(pct: float | None, sign: bool = False) -> str:
 
 
 def evaluate_verification(after: VerificationInputs, before: VerificationInputs | None = None,
-                          progress=None) -> dict:
+                          progress: Progress | None = None) -> dict:
     """The verification figures (JSON-ready) of ``after``, compared with ``before``.
 
     Keys: ``circles`` [{name, source, centre_mm, re_after_mm, G_after_mm, F_max_after_mm,
@@ -240,14 +241,13 @@ def evaluate_verification(after: VerificationInputs, before: VerificationInputs 
     ``re_std_before_mm``, ``improvement_pct``), ``interferometer`` {axis: {range_after_mm,
     std_after_mm, [range_before_mm, std_before_mm], iso230_2_after, [iso230_2_before]}}.
 
-    ``progress`` is an optional callable wrapping an iterable (e.g. a progress bar).
+    ``progress``: an optional :data:`dbbcal.progress.Progress`, a step per circle.
     """
     before = before or VerificationInputs()
-    wrap = progress or (lambda it, label: it)
     circle_pairs = _pair(after.circles, before.circles, "circle")
     line_pairs = _pair(after.lines, before.lines, "interferometer axis")
     circles = []
-    for a, b in wrap(circle_pairs, "evaluating circles"):
+    for a, b in track(circle_pairs, "evaluating circles", progress):
         fa = _circle_figures(a)
         row = {"name": a.name, "source": a.source,
                "centre_mm": None if a.centre_mm is None else [float(v) for v in a.centre_mm],
