@@ -191,10 +191,13 @@ def test_robust_loss_and_bounds(epson, paper_base, dbb_span):
 def test_progress_lines(epson, paper_base, dbb_span):
     camp = campaign_from(paper_base, _dbb_true(epson, dbb_span), "dbb")
     for method in ("lm", "paper"):
-        lines: list[str] = []
-        res = calibrate_campaign(camp, method=method, progress=lines.append, n_iter=3)
-        assert len(lines) == len(res.iterations) > 0
-        assert all("iteration" in ln for ln in lines)
+        calls: list[tuple] = []
+        res = calibrate_campaign(camp, method=method, n_iter=3,
+                                 progress=lambda *a: calls.append(a))
+        assert len(calls) == len(res.iterations) > 0
+        # one line of text per iteration, counted, with no total (dbbcal.progress)
+        assert all("iteration" in text and total is None for text, _, total in calls)
+        assert [done for _, done, _ in calls] == list(range(1, len(calls) + 1))
 
 
 def test_nothing_identifiable(epson, paper_base):
