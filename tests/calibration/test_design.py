@@ -167,3 +167,28 @@ def test_volume_grid():
     v = Volume((0.0, 0.0, 0.0), (2.0, 4.0, 6.0))
     g = v.grid((3, 1, 2))
     assert g.shape == (6, 3) and set(g[:, 1]) == {2.0} and set(g[:, 0]) == {0.0, 1.0, 2.0}
+
+
+def test_bad_planned_program_names_file_and_line(epson_plan, tmp_path):
+    """The plan's program CSVs follow the common CSV rules (dbbcal.csv_core): a wrong
+    header, a bad number or too few poses name the file and the line."""
+    import shutil
+
+    out, _ = epson_plan
+    bad = tmp_path / "plan"
+    shutil.copytree(out, bad)
+    prog = sorted((bad / "programs").glob("*.csv"))[0]
+    lines = prog.read_text(encoding="utf-8").splitlines()
+    head = next(i for i, ln in enumerate(lines) if ln and not ln.startswith("#"))
+    rows = lines[:head + 1] + lines[head + 1:head + 3]
+    rows[head + 1] = rows[head + 1].replace(",", ",x", 1)
+    prog.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    with pytest.raises(dbbcal.InputError, match=rf"{prog.name}: line {head + 2}, column"):
+        read_plan(bad)
+    prog.write_text("\n".join(lines[:head + 1] + lines[head + 1:head + 3]) + "\n",
+                    encoding="utf-8")
+    with pytest.raises(dbbcal.InputError, match="at least 3 poses; got 2"):
+        read_plan(bad)
+    prog.write_text("angle_deg,q1\n0,0\n", encoding="utf-8")
+    with pytest.raises(dbbcal.InputError, match=rf"{prog.name}: line 1: the header must be "):
+        read_plan(bad)

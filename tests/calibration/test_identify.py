@@ -193,7 +193,7 @@ def test_progress_lines(epson, paper_base, dbb_span):
     for method in ("lm", "paper"):
         calls: list[tuple] = []
         res = calibrate_campaign(camp, method=method, n_iter=3,
-                                 progress=lambda *a: calls.append(a))
+                                 progress=lambda *a, c=calls: c.append(a))
         assert len(calls) == len(res.iterations) > 0
         # one line of text per iteration, counted, with no total (dbbcal.progress)
         assert all("iteration" in text and total is None for text, _, total in calls)

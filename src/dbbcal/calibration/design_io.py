@@ -241,12 +241,29 @@ class PlannedCircle:
         return self.geometry["name"]
 
 
+def _read_planned_program(path: Path, n_joints: int) -> np.ndarray:
+    """A planned circle's program CSV (header ``angle_deg,q1..qN``, degrees; the common
+    CSV rules of :mod:`dbbcal.csv_core`) as an (N, 1 + n_joints) array; InputError
+    naming the file and line for a wrong header, a bad number or fewer than 3 poses."""
+    from dbbcal.csv_core import read_head, read_numeric
+
+    want = ["angle_deg"] + [f"q{j + 1}" for j in range(n_joints)]
+    head = read_head(path, "planned program", ",".join(want))
+    if list(head.header) != want:
+        raise InputError(f"{head.where()}: the header must be {','.join(want)} (the robot "
+                         f"has {n_joints} joints); got {','.join(head.header)}.")
+    a, _ = read_numeric(head, units={"angle_deg": "deg", **{w: "deg" for w in want[1:]}})
+    if a.shape[0] < 3:
+        raise InputError(f"{head.source}: a program needs at least 3 poses; got "
+                         f"{a.shape[0]}.")
+    return a
+
+
 def read_plan(path: str | os.PathLike):
     """Read a design folder's ``campaign.toml`` (or the folder): ``(robot, robot_ref,
     bar_length_mm, [PlannedCircle])``. Every circle needs its ``program``; the program's
     joint count must match the robot. Raises InputError naming the file, circle, row."""
     from dbbcal.calibration.campaign import _TOP_KEYS, _check_keys, parse_circle_table
-    from dbbcal.fileio import read_data_lines
     from dbbcal.kinematics import load_robot
     from dbbcal.presets import list_presets
 
@@ -281,24 +298,6 @@ def read_plan(path: str | os.PathLike):
         if not geo["program_file"]:
             raise InputError(f"{where}: no program; a planned circle needs its joint "
                              'program (program = "programs/NAME.csv").')
-        prog = p.parent / geo["program_file"]
-        psrc, lines = read_data_lines(prog)
-        want = ["angle_deg"] + [f"q{j + 1}" for j in range(robot.n_joints)]
-        if not lines or [x.strip() for x in lines[0][1].split(",")] != want:
-            raise InputError(f"{psrc}: the header must be {','.join(want)} (the robot has "
-                             f"{robot.n_joints} joints).")
-        rows = []
-        for no, text in lines[1:]:
-            try:
-                vals = [float(x) for x in text.split(",")]
-            except ValueError:
-                raise InputError(f"{psrc}: line {no}: not numbers: {text!r}.") from None
-            if len(vals) != len(want) or not np.all(np.isfinite(vals)):
-                raise InputError(f"{psrc}: line {no}: need {len(want)} finite numbers; got "
-                                 f"{text!r}.")
-            rows.append(vals)
-        if len(rows) < 3:
-            raise InputError(f"{psrc}: a program needs at least 3 poses; got {len(rows)}.")
-        a = np.array(rows)
+        a = _read_planned_program(p.parent / geo["program_file"], robot.n_joints)
         out.append(PlannedCircle(geo, a[:, 0], np.radians(a[:, 1:])))
     return robot, ref, float(length), out
