@@ -106,27 +106,6 @@ def prepare_output_dir(path: str | os.PathLike, force: bool = False) -> Path:
     return p
 
 
-def read_data_lines(path: str | os.PathLike) -> tuple[str, list[tuple[int, str]]]:
-    """The non-blank, non-comment (``#``) lines of a UTF-8 text file with their 1-based
-    line numbers, and the file's name for messages.
-
-    Raises
-    ------
-    InputError
-        If the file does not exist or is not UTF-8 text (the message names the file).
-    """
-    p = Path(path)
-    src = str(p)
-    try:
-        lines = p.read_text(encoding="utf-8-sig").splitlines()
-    except FileNotFoundError:
-        raise InputError(f"{src}: no such file; check the path.") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{src}: cannot be read as UTF-8 text ({exc}).") from None
-    return src, [(k + 1, s.strip()) for k, s in enumerate(lines)
-                 if s.strip() and not s.lstrip().startswith("#")]
-
-
 def read_toml(path: str | os.PathLike, what: str = "TOML file") -> dict:
     """Parse a UTF-8 TOML file (a leading byte-order mark is accepted).
 
