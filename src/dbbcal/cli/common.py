@@ -55,7 +55,8 @@ def progress_reporter(quiet: bool, label: str | None = None) -> Iterator[Progres
         if not tty:
             every = max(1, math.ceil(total / 10))
             if done in (1, total) or done % every == 0:
-                click.echo(f"{title}: [{done}/{total}] {step}", err=True)
+                click.echo(f"{title}: [{done}/{total}]" + (f" {step}" if step != title
+                                                             else ""), err=True)
             return
         if "bar" in state and (done <= state["done"] or total != state["total"]):
             close()
