@@ -114,3 +114,40 @@ def test_full_position_data_fix_the_gauge(paper_base, true_robot):
     res = calibrate_campaign(replace(dbb, circles=dbb.circles + xyz))
     g = res.trust.gauge
     assert not g["applied"] and g["determined_directions"] == 6
+
+
+def _xy_campaign(paper_base, true_robot):
+    dbb = campaign_from(paper_base, true_robot, "dbb")
+    xy = campaign_from(replace(paper_base, circles=paper_base.circles[:6]), true_robot, "xy")
+    xy = [replace(c, name=c.name + "-xy", setup=c.name + "-xy") for c in xy.circles]
+    return replace(dbb, circles=dbb.circles + xy)
+
+
+def test_gauge_uses_the_identifications_max_std(paper_base, true_robot):
+    """The gauge counts a rigid direction as determined by the tolerance the
+    identification ran with (``max_std_mm``), not by the default: on the planar xy
+    campaign the directions the xy data see have standard errors 0.015-0.18 um, the others
+    610 and 840 um and infinite. A tolerance of 1 mm makes the two finite weak ones
+    determined (5), a tolerance of 0.1 um drops the 0.18 um one (2); any tolerance between
+    0.18 um and 610 um (0.02 mm here, 0.05 mm the default) leaves the split of the default
+    (3), and DBB data alone leave all six free whatever the tolerance."""
+    from dbbcal.calibration.gauge import fix_gauge
+
+    camp = _xy_campaign(paper_base, true_robot)
+    free_fit = calibrate_campaign(camp, gauge=False)
+    obs = ObservationModel(paper_base.robot, blocks_from_campaign(camp))
+    full = free_fit.calibrated.params
+    nu = free_fit.nuisance_values
+    determined = {tol: fix_gauge(obs, full, nu, max_std_mm=tol)[2]["determined_directions"]
+                  for tol in (1e-4, 0.02, 0.05, 1.0)}
+    assert determined == {1e-4: 2, 0.02: 3, 0.05: 3, 1.0: 5}
+    assert fix_gauge(obs, full, nu)[2]["determined_directions"] == 3      # the default
+    # threaded through identify: the option reaches the gauge and is recorded
+    for tol, n in ((1.0, 5), (0.02, 3)):
+        g = calibrate_campaign(camp, max_std_mm=tol).trust.gauge
+        assert g["max_std_mm"] == tol and g["determined_directions"] == n
+    # DBB data alone: nothing is determined, at any tolerance
+    dbb = campaign_from(paper_base, true_robot, "dbb")
+    for tol in (1e-3, 1.0):
+        g = calibrate_campaign(dbb, max_std_mm=tol).trust.gauge
+        assert g["applied"] and g["determined_directions"] == 0 and g["max_std_mm"] == tol

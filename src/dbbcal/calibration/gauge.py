@@ -26,8 +26,11 @@ move with it). The twist's columns (rotations scaled by the RMS radius of the ca
 poses about their centroid, so every column is mm at the calibrated poses) are projected
 off each block's own zero and decomposed by SVD; a direction is determined by the data
 when its standard error at the bar's constant accuracy (0.7 um per reading, the floor
-the position and line readings get) is below the tolerance of the combinations,
-:data:`~dbbcal.calibration.combinations.DEFAULT_MAX_STD_MM`. The others are free: the
+the position and line readings get) is below the tolerance of the combinations: the
+``max_std_mm`` the identification ran with (``--max-std``, ``CalibrationConfig.max_std_mm``,
+``IdentifyOptions.max_std_mm``; default
+:data:`~dbbcal.calibration.combinations.DEFAULT_MAX_STD_MM`), so that a rigid direction
+counts as determined by the same standard as a kinematic combination. The others are free: the
 best-fit rigid displacement is then minimised over the free directions only (Gauss-Newton
 on the linearised rigid motion, composed onto the base frame), centre balls moved with it
 and line zeros refitted, so that no reading changes by more than the free directions'
@@ -80,9 +83,11 @@ def free_rigid_directions(obs, positions: np.ndarray, radius: float,
     """The rigid directions the data of ``obs`` do not determine (module docstring).
 
     ``positions`` (3, N) the tool positions of the model at the campaign's poses,
-    ``radius`` the rotation scale (mm). Returns ``(free (6, f), std (6,))``: an orthonormal
-    basis of the free scaled twists (omega radius, t) and the standard errors (mm) of the
-    six SVD directions at the bar's constant accuracy (inf where the data see nothing).
+    ``radius`` the rotation scale (mm), ``max_std_mm`` the tolerance (default
+    :data:`~dbbcal.calibration.combinations.DEFAULT_MAX_STD_MM`). Returns
+    ``(free (6, f), std (6,))``: an orthonormal basis of the free scaled twists
+    (omega radius, t) and the standard errors (mm) of the six SVD
+    directions at the bar's constant accuracy (inf where the data see nothing).
     """
     from dbbcal.calibration.combinations import DEFAULT_MAX_STD_MM
     from dbbcal.calibration.noise import BAR_SPEC_CONSTANT_MM
@@ -140,12 +145,16 @@ def _predict(obs, full_params: np.ndarray, nuisance: np.ndarray) -> np.ndarray:
     return o.predict(o.x0(), nuisance)
 
 
-def fix_gauge(obs, full_params: np.ndarray, nuisance: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray, dict]:
+def fix_gauge(obs, full_params: np.ndarray, nuisance: np.ndarray,
+              max_std_mm: float | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """Map a calibrated model rigidly onto the nominal over the campaign's poses.
 
-    Returns ``(full parameter vector, nuisance, info)``; ``info`` gives the rigid motion
-    removed (rotation angle deg, translation mm) and the RMS non-rigid displacement left.
+    ``max_std_mm``: the tolerance below which a rigid direction counts as determined by
+    the position or interferometer data (default
+    :data:`~dbbcal.calibration.combinations.DEFAULT_MAX_STD_MM`; the identification passes
+    its own). Returns ``(full parameter vector, nuisance, info)``; ``info`` gives the
+    rigid motion removed (rotation angle deg, translation mm), the RMS non-rigid
+    displacement left and the tolerance used.
     """
     from dbbcal.kinematics.transforms import matrix_to_rpy, xyz_rpy_to_matrix
 
@@ -153,11 +162,14 @@ def fix_gauge(obs, full_params: np.ndarray, nuisance: np.ndarray
     p_c = obs._positions(full_params)
     centred = p_n - p_n.mean(axis=1, keepdims=True)
     radius = float(np.sqrt(np.mean(np.sum(centred * centred, axis=0)))) or 1.0
-    free, std = free_rigid_directions(obs, p_c, radius)
+    from dbbcal.calibration.combinations import DEFAULT_MAX_STD_MM
+
+    tol = DEFAULT_MAX_STD_MM if max_std_mm is None else float(max_std_mm)
+    free, std = free_rigid_directions(obs, p_c, radius, max_std_mm=tol)
     determined = 6 - free.shape[1]
     if determined == 6:
         return full_params, nuisance, {
-            "applied": False, "determined_directions": 6,
+            "applied": False, "determined_directions": 6, "max_std_mm": tol,
             "reason": "the position or interferometer data determine every rigid motion of "
                       "the base frame (standard errors " + ", ".join(
                           f"{1e3 * x:.3g}" for x in std) + " um): nothing is free"}
@@ -201,6 +213,7 @@ def fix_gauge(obs, full_params: np.ndarray, nuisance: np.ndarray
         "translation_removed_mm": float(np.linalg.norm(t)),
         "rms_displacement_vs_nominal_mm": float(np.sqrt(np.mean(disp * disp))),
         "determined_directions": determined,
+        "max_std_mm": tol,
     }
     if other.any():
         info["rule"] += ("; only over the rigid directions the position or interferometer "

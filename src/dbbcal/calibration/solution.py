@@ -105,7 +105,7 @@ def assemble_result(obs, method: str, x0, n0, r0, x, nuis, r_end, unc, fit_n, re
     if trust is not None and gauge and trust.applied:
         from dbbcal.calibration.gauge import fix_gauge
 
-        full, nuis, trust.gauge = fix_gauge(obs, full, nuis)
+        full, nuis, trust.gauge = fix_gauge(obs, full, nuis, max_std_mm=trust.max_std_mm)
         x = full[obs.columns].copy()
     names = [b.name for b in obs.blocks]
     rb = obs.block_residuals(res_before)
