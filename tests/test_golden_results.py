@@ -134,11 +134,42 @@ def _diff(golden, got, where: str, out: list[str], root: dict | None = None) -> 
 
 
 @pytest.fixture(scope="module")
-def results(tmp_path_factory) -> dict:
+def run_folder(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("golden") / "cal"
     r = CliRunner().invoke(main, ["calibrate", str(CAMPAIGN), "--out", str(out), "--quiet"])
     assert r.exit_code == 0, r.output
-    return json.loads((out / "results.json").read_text(encoding="utf-8"))
+    return out
+
+
+@pytest.fixture(scope="module")
+def results(run_folder) -> dict:
+    return json.loads((run_folder / "results.json").read_text(encoding="utf-8"))
+
+
+def test_reported_residuals_are_those_of_the_written_model(run_folder, results):
+    """The residual figures of results.json (overall and per circle and line) are those of
+    the model in calibrated_robot.toml with the reported set-up parameters (centre balls,
+    line zeros), i.e. after the gauge: recomputed from the written files to 1e-9 mm.
+    (Before, they were the fit's before the gauge: the lines' differed by up to 0.03 um.)"""
+    import numpy as np
+
+    from dbbcal.calibration.campaign import read_campaign
+    from dbbcal.calibration.observations import ObservationModel, blocks_from_campaign
+    from dbbcal.kinematics.robot_file import read_robot
+
+    robot = read_robot(run_folder / "calibrated_robot.toml")
+    camp = read_campaign(CAMPAIGN)
+    obs = ObservationModel(robot, blocks_from_campaign(camp))
+    nuis = np.array([results["nuisance"][n]["value"] for n in obs.nuisance_names])
+    e = obs.measured - obs.predict(obs.x0(), nuis)
+    assert results["trust"]["gauge"]["applied"]
+    rms = float(np.sqrt(np.mean(e * e)))
+    assert abs(rms - results["residual_rms_mm"]["after"]) < 1e-9
+    by_block = obs.block_residuals(e)
+    reported = results["residual_rms_by_setup_mm"]
+    assert set(reported) == set(by_block)
+    for name, r in by_block.items():
+        assert abs(float(np.sqrt(np.mean(r * r))) - reported[name]["after"]) < 1e-9, name
 
 
 def test_golden_results_json(results):

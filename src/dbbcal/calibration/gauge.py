@@ -44,7 +44,7 @@ import numpy as np
 
 from dbbcal.calibration.blocks import AxisBlock, DbbBlock
 
-__all__ = ["best_rigid", "fix_gauge", "free_rigid_directions"]
+__all__ = ["best_rigid", "fix_gauge", "free_rigid_directions", "predict_full"]
 
 
 def best_rigid(p_from: np.ndarray, p_to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,7 +136,7 @@ def _restricted_rigid(p_from: np.ndarray, p_to: np.ndarray, free: np.ndarray,
     return r, t
 
 
-def _predict(obs, full_params: np.ndarray, nuisance: np.ndarray) -> np.ndarray:
+def predict_full(obs, full_params: np.ndarray, nuisance: np.ndarray) -> np.ndarray:
     """(m,) readings predicted with a full parameter vector (base frame included)."""
     from dbbcal.calibration.observations import ObservationModel
 
@@ -192,15 +192,15 @@ def fix_gauge(obs, full_params: np.ndarray, nuisance: np.ndarray,
     for _, ns, members in obs._setups:
         if isinstance(obs.blocks[members[0]], DbbBlock):
             nu[ns] = r @ nu[ns] + t
-    before = _predict(obs, full_params, nuisance)
-    after = _predict(obs, full, nu)
+    before = predict_full(obs, full_params, nuisance)
+    after = predict_full(obs, full, nu)
     other = np.zeros(obs.n_rows, bool)
     for b, rs, ns in zip(obs.blocks, obs._row_slices, obs._nuis_slices, strict=True):
         if isinstance(b, AxisBlock):                 # its zero refitted (least squares)
             nu[ns] += float(np.mean(before[rs] - after[rs]))
         if not isinstance(b, DbbBlock):
             other[rs] = True
-    change = (_predict(obs, full, nu) - before)[other]
+    change = (predict_full(obs, full, nu) - before)[other]
     p_g = obs._positions(full)
     angle = float(np.degrees(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))))
     disp = np.linalg.norm(p_g - p_n, axis=0)

@@ -96,17 +96,22 @@ def assemble_result(obs, method: str, x0, n0, r0, x, nuis, r_end, unc, fit_n, re
     """The :class:`CalibrationResult` of a solution ``(x, nuis)`` with residual ``r_end``
     and uncertainty ``unc`` (:class:`~dbbcal.calibration.covariance.Uncertainty`); an
     applied default fit (``trust``) gets the rigid motion the bar cannot see removed
-    (readings unchanged) when ``gauge``."""
+    (DBB readings unchanged) when ``gauge``; the residuals reported are then those of the
+    gauged model and set-ups, the model that is written."""
     nfitted = np.zeros(n0.size, bool)
     nfitted[fit_n] = True
     res_after = r_end / obs.weights              # the same function as "before"
     res_before = r0 / obs.weights
     full = obs._full_params(x)
     if trust is not None and gauge and trust.applied:
-        from dbbcal.calibration.gauge import fix_gauge
+        from dbbcal.calibration.gauge import fix_gauge, predict_full
 
         full, nuis, trust.gauge = fix_gauge(obs, full, nuis, max_std_mm=trust.max_std_mm)
         x = full[obs.columns].copy()
+        # the residuals reported are those of the model written (base frame and set-ups
+        # after the gauge): DBB readings are unchanged to rounding, position and line
+        # readings by the free directions' own sensitivity (readings_change_rms_mm)
+        res_after = obs.measured - predict_full(obs, full, nuis)
     names = [b.name for b in obs.blocks]
     rb = obs.block_residuals(res_before)
     ra = obs.block_residuals(res_after)
