@@ -45,7 +45,14 @@ cells the standard errors are dominated by what the geometric model cannot expla
 (compliance, gear ripple: tens of um, correlated along each circle). Measured on the
 virtual cell (seed 1, 60 readings per circle): 7 combinations pass at the bar's
 specification, 3 at the noise of the data, and the held-out error is 147 um nominal,
-82 um with 1, 70 um with 3, 68 um with 6 combinations (docs/method.md)."""
+82 um with 1, 70 um with 3, 68 um with 6 combinations (docs/method.md).
+
+It is not derived from the bar's accuracy: the derivation examined (a combination's
+standard error propagated to the non-rigid tool displacement over the calibrated poses,
+or to a verification reading, below the accuracy) gives 3-9 um for every leading
+combination of the example and of 8 virtual-cell campaigns, 3-7 times the accuracy, so it
+fits nothing where cross-validation halves the held-out error, and it cannot rank the
+combinations (docs/method.md section 4.1, ``benchmarks/tolerance.py``)."""
 
 
 @dataclass
