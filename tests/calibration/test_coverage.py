@@ -18,11 +18,11 @@ TRIALS = int(__import__("os").environ.get("DBBCAL_COVERAGE_TRIALS", 200))
 NOISE_MM = 0.35e-3          # the virtual DBB's reading noise (DbbInstrument default)
 
 
-def _light_cell(seed: int = 4, repeats: int = 1):
-    """10 of the Table-4 planes, CCW and CW (one set-up each), 36 readings per circle,
-    every non-geometric effect on, no reading noise: the noise-free limit of the cell.
-    ``repeats=2`` measures every circle a second time (``NAME-ccw-r2``, ...), the same
-    program on the same set-up."""
+def _light_cell(seed: int = 4, repeats: int = 1, samples: int = 36):
+    """10 of the Table-4 planes, CCW and CW (one set-up each), ``samples`` (36) readings
+    per circle, every non-geometric effect on, no reading noise: the noise-free limit of
+    the cell. ``repeats=2`` measures every circle a second time (``NAME-ccw-r2``, ...), the
+    same program on the same set-up."""
     import dbbcal
     from dbbcal.calibration.paper import PAPER_CENTRES_MM
     from dbbcal.metrology.ballbar import DbbInstrument
@@ -52,14 +52,14 @@ def _light_cell(seed: int = 4, repeats: int = 1):
                                                  ball, DbbInstrument(), None,
                                                  name=f"{name}-{d}", log_joints="command")
                                for d in ("ccw", "cw")}))
-    camp = build_campaign(runs, nominal, 150.0, "epson-c4-a901", 36, rpy)
+    camp = build_campaign(runs, nominal, 150.0, "epson-c4-a901", samples, rpy)
     if repeats == 2:                        # the same programs run again, set-up untouched
         again = build_campaign([(n, c, {d: measure_circle(
             robot, circle_knots(nominal, c, 150.0, rpy, name=n),
             CircleMotion(tuple(c), 150.0, d, 100.0, tool_rpy_deg=rpy), ball_of[n],
             DbbInstrument(), None, name=f"{n}-{d}-r2", log_joints="command")
             for d in ("ccw", "cw")}) for n, c, _ in runs], nominal, 150.0, "epson-c4-a901",
-            36, rpy)
+            samples, rpy)
         camp = replace(camp, circles=camp.circles + [replace(x, name=x.name + "-r2")
                                                      for x in again.circles])
     return nominal, errors, camp

@@ -111,7 +111,10 @@ def combination_std_random(basis, obs, residual_mm: np.ndarray) -> tuple[np.ndar
       One pass cannot tell a reading-to-reading roughness that repeats with the pose
       (lost-motion steps at joint reversals, gear ripple sampled coarsely) from noise,
       so this is an **upper bound** of the random error (measured: 50-80 times it on the
-      virtual cell, docs/method.md section 4.1).
+      virtual cell, docs/method.md section 4.1). Higher-order and robust differences
+      were measured as alternatives (``benchmarks/one_pass_noise.py``): within 6-25 % of
+      the truth at 360-720 readings per circle, 14-39 times it at 36-180 (an aliased
+      gear ripple), with nothing in one pass to tell which, so none replaces it.
     """
     from dbbcal.calibration.blocks import DbbBlock
     from dbbcal.calibration.noise import difference_noise_mm, repeat_noise
