@@ -12,6 +12,10 @@ truth (0.35 um, ``DbbInstrument``'s default), per circle, median over the circle
   the sampling cancels to order K; white noise keeps its variance times ``C(2K, K)``);
 * ``madK``: the robust scale of the K-th differences, ``1.4826 MAD / sqrt(C(2K, K))``,
   which also ignores the few steps at joint reversals.
+* ``ccwcw``: the CCW and CW circles of one set-up run through the same poses: the
+  difference of their residuals at the same pose (nearest nominal tool position) cancels
+  what is a function of the pose; its robust scale of second differences,
+  ``1.4826 MAD / sqrt(2 C(4, 2))`` (median over the set-ups).
 
 Cells: the coverage test's light cell (10 Table-4 planes, CCW and CW, every effect on,
 ``tests/calibration/test_coverage.py``) at 36, 180, 360 and 720 readings per circle,
@@ -58,7 +62,19 @@ def circle_estimates(camp) -> dict[str, float]:
     e = obs.measured - obs.predict(obs.x0(), res.nuisance_values)
     per = [_estimates(e[rs]) for b, rs in zip(obs.blocks, obs._row_slices, strict=True)
            if isinstance(b, DbbBlock)]
-    return {k: float(np.median([p[k] for p in per])) for k in per[0]}
+    out = {k: float(np.median([p[k] for p in per])) for k in per[0]}
+    pos = obs._positions(obs.robot.params)
+    pair = []
+    for _, _, members in obs._setups:
+        circles = [i for i in members if isinstance(obs.blocks[i], DbbBlock)]
+        if len(circles) == 2:                # the set-up's CCW and CW circles
+            a, b = circles
+            pa, pb = pos[:, obs._pose_slices[a]], pos[:, obs._pose_slices[b]]
+            j = np.linalg.norm(pa[:, :, None] - pb[:, None, :], axis=0).argmin(axis=1)
+            d = np.diff(e[obs._row_slices[a]] - e[obs._row_slices[b]][j], n=2)
+            pair.append(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2 * comb(4, 2)))
+    out["ccwcw"] = float(np.median(pair)) if pair else float("nan")
+    return out
 
 
 def main() -> None:
