@@ -139,7 +139,7 @@ def _human_iso9283(res: dict) -> str:
 
 
 def _human(results: dict, out_dir: str | None) -> str:
-    from dbbcal.report.verification import format_pct, improvement_pct
+    from dbbcal.workflow.verification import format_pct
 
     lines = []
     circles = results["circles"]
@@ -150,7 +150,7 @@ def _human(results: dict, out_dir: str | None) -> str:
         for c in circles:
             row = f"{c['name']:<12}{1e3 * c['re_after_mm']:12.2f}{1e3 * c['G_after_mm']:12.2f}"
             if has_b:
-                ch = improvement_pct(c["re_before_mm"], c["re_after_mm"])
+                ch = c["improvement_pct"]
                 row += f"{1e3 * c['re_before_mm']:14.2f}" + (
                     "     n/a" if ch is None else f"{-ch:+8.1f}%")
             lines.append(row)

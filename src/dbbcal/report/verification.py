@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 
 from dbbcal.progress import track
-from dbbcal.workflow.verification import VerificationInputs, format_pct, improvement_pct
+from dbbcal.workflow.verification import VerificationInputs, format_pct
 
 __all__ = ["write_verification_report"]
 
@@ -56,7 +56,7 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
             row = [c["name"], c["samples"], f"{1e3 * c['re_after_mm']:.2f}",
                    f"{1e3 * c['G_after_mm']:.2f}"]
             if has_before:
-                change = improvement_pct(c["re_before_mm"], c["re_after_mm"])
+                change = c["improvement_pct"]
                 row += [f"{1e3 * c['re_before_mm']:.2f}", f"{1e3 * c['G_before_mm']:.2f}",
                         format_pct(None if change is None else -change, sign=True)]
             rows.append(row)

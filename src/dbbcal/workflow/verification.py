@@ -236,7 +236,8 @@ def evaluate_verification(after: VerificationInputs, before: VerificationInputs 
     """The verification figures (JSON-ready) of ``after``, compared with ``before``.
 
     Keys: ``circles`` [{name, source, centre_mm, re_after_mm, G_after_mm, F_max_after_mm,
-    F_min_after_mm, and the same with ``_before_`` when given}], ``summary`` (as the demo's:
+    F_min_after_mm, and the same with ``_before_`` when given, with the circle's
+    ``improvement_pct`` of RE}], ``summary`` (as the demo's:
     ``re_mean_after_mm``, ``re_std_after_mm``, and with before data ``re_mean_before_mm``,
     ``re_std_before_mm``, ``improvement_pct``), ``interferometer`` {axis: {range_after_mm,
     std_after_mm, [range_before_mm, std_before_mm], iso230_2_after, [iso230_2_before]}}.
@@ -259,6 +260,7 @@ def evaluate_verification(after: VerificationInputs, before: VerificationInputs 
             row["before_source"] = b.source
             for k in ("re", "G", "F_max", "F_min"):
                 row[f"{k}_before_mm"] = fb[f"{k}_mm"]
+            row["improvement_pct"] = improvement_pct(fb["re_mm"], fa["re_mm"])
         circles.append(row)
     summary: dict = {}
     if circles:
