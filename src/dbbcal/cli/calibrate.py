@@ -60,7 +60,7 @@ from dbbcal.workflow.config import LOSSES
                "identifiability noise rule on parameter columns; needs --max-std. Default: "
                "the noise is estimated from the data.",
                "Largest acceptable standard error of a fitted combination (mm at the "
-               "arm's reach; default 0.01); worse ones are not fitted.")
+               "arm's reach; default 0.05); worse ones are not fitted.")
 @click.option("--rule", type=click.Choice(["auto", "columns"]), default="auto",
               show_default=True,
               help="lm: auto = fit the combinations the data determine (noise from the "

@@ -62,7 +62,7 @@ class CalibrationConfig:
         standard error at reading noise ``noise_mm`` (1 sigma) exceeds ``max_std_mm`` (at
         the arm's reach) are held at nominal. ``max_std_mm`` alone (LM): the largest
         acceptable standard error of a fitted combination at the noise of the data
-        (default 0.01 mm).
+        (default :data:`~dbbcal.calibration.combinations.DEFAULT_MAX_STD_MM`, 0.05 mm).
     pose_precision_mm:
         Precision of the poses in the rank tolerance.
     range_mm:
