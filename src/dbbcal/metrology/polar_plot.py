@@ -123,9 +123,10 @@ def polar_deviation_figure(
     -------
     matplotlib.figure.Figure on its own Agg canvas (pyplot is not touched).
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
+
+    from dbbcal.plots.canvas import new_canvas
 
     R = float(nominal_radius_mm)
     if not (np.isfinite(R) and R > 0):
@@ -147,7 +148,7 @@ def polar_deviation_figure(
     # a fixed layout (no constrained layout: it costs more than the drawing, and every
     # figure of a report then has the same geometry)
     fig = Figure(figsize=(w, h))
-    FigureCanvasAgg(fig)  # Agg, without touching pyplot's global backend
+    new_canvas(fig)  # Agg, without touching pyplot's global backend
     locator = MaxNLocator(nbins=7, steps=[1, 2, 2.5, 5, 10])
     ticks = [v for v in locator.tick_values(rmin, rmax) if rmin <= v <= rmax]
     step = ticks[1] - ticks[0] if len(ticks) > 1 else span

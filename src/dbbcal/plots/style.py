@@ -43,11 +43,12 @@ def _new_figure(width_in: float, height_in: float, *, left: float = 0.8,
     title), ``wspace``/``hspace`` as fractions of the mean axes size. No layout engine:
     constrained layout measured every text twice and cost more than the drawing (0.3 s
     a figure); the report's figures have known content, so fixed margins fit them."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    from dbbcal.plots.canvas import new_canvas
+
     fig = Figure(figsize=(width_in, height_in))
-    FigureCanvasAgg(fig)
+    new_canvas(fig)
     fig.subplots_adjust(left=left / width_in, right=1.0 - right / width_in,
                         bottom=bottom / height_in, top=1.0 - top / height_in,
                         wspace=wspace, hspace=hspace)
@@ -80,6 +81,11 @@ PNG_COLOURS = 64
 """Palette size of the report's PNGs: the figures are line art in a few colours, so a
 64-colour palette (Pillow's fast octree) keeps them visually unchanged at about 1/4 of the
 RGBA size."""
+
+
+PNG_COMPRESS_LEVEL = 5
+"""zlib level of the report's PNGs: on a set-up page's figure level 5 is 0.7 % larger than
+6 and 30 % faster to write (level 9: 7 % smaller, 8x slower)."""
 
 
 def _blend_palette(colours: Sequence[str]):
@@ -120,14 +126,17 @@ def canvas_png_bytes(fig, line_colours: Sequence[str] | None = None) -> bytes:
     canvas updated by blitting); palette as in :func:`figure_png_bytes`."""
     from PIL import Image
 
-    rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
+    w, h = fig.canvas.get_width_height(physical=True)
+    # RGBA -> RGB in Pillow's C code (a numpy slice of the buffer would be copied twice)
+    rgb = Image.frombuffer("RGBA", (w, h), fig.canvas.buffer_rgba(), "raw", "RGBA", 0,
+                           1).convert("RGB")
     if line_colours is not None:
         img = rgb.quantize(palette=_blend_palette(line_colours), dither=Image.Dither.NONE)
     else:
         # fast octree: ~5x faster than median cut on a 900 x 900 figure, and no larger
         img = rgb.quantize(colors=PNG_COLOURS, method=Image.Quantize.FASTOCTREE)
     out = io.BytesIO()
-    img.save(out, format="png", compress_level=6)
+    img.save(out, format="png", compress_level=PNG_COMPRESS_LEVEL)
     return out.getvalue()
 
 
