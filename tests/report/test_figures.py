@@ -112,8 +112,13 @@ def test_residual_histogram_counts_and_rms():
     r = np.array([0.001, -0.001, 0.002])
     fig = F.residual_histogram(r, r / 2, bins=4)
     ax = fig.axes[0]
-    counts = sum(p.get_height() for p in ax.patches)
-    assert counts == 6
+    # one filled outline per histogram: its area over the bin width is its count
+    width = (2.0 - -1.0) / 4
+    counts = []
+    for p in ax.patches:
+        x, y = np.asarray(p.get_xy(), float).T
+        counts.append(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2 / width)
+    assert counts == pytest.approx([3.0, 3.0])
     rms = math.sqrt(np.mean((r * 1e3) ** 2))
     assert f"RMS {rms:.3g} µm" in ax.get_legend().get_texts()[0].get_text()
     with pytest.raises(ValueError):

@@ -380,10 +380,13 @@ def residual_histogram(
     fig = _new_figure(7.5, 4.3)
     ax = fig.subplots()
     rms_b = float(np.sqrt(np.mean(b**2)))
-    ax.hist(b, bins=edges, color=BEFORE_COLOUR, alpha=0.55, label=f"before, RMS {rms_b:.3g} µm")
+    # each histogram one filled outline ("stepfilled"): the same bars as 60 rectangles,
+    # without building and drawing 60 artists per histogram
+    ax.hist(b, bins=edges, color=BEFORE_COLOUR, alpha=0.55, histtype="stepfilled",
+            label=f"before, RMS {rms_b:.3g} µm")
     if a is not None and a.size:
         rms_a = float(np.sqrt(np.mean(a**2)))
-        ax.hist(a, bins=edges, color=AFTER_COLOUR, alpha=0.55,
+        ax.hist(a, bins=edges, color=AFTER_COLOUR, alpha=0.55, histtype="stepfilled",
                 label=f"after, RMS {rms_a:.3g} µm")
     ax.set_xlabel("residual (µm)")
     ax.set_ylabel("count")
