@@ -18,6 +18,7 @@ def _figure(texts: bool = True, math: bool = False):
         ax.set_title("Title: RE 378.7 µm, G 307.7 µm")
         ax.set_ylabel("deviation (µm)")           # rotated 90 degrees
         ax.text(0.5, 0.3, "P01 $10 a", parse_math=False, fontsize=8)
+        ax.text(0.5, 0.1, "P01 $10 a", parse_math=False, fontsize=13)  # same string, larger
         ax.text(1.2, 0.8, "tilted 30°", rotation=30, fontsize=9, color="#d0641c")
         ax.text(0.2, 0.8, "Wq\nsecond line", fontsize=8, ha="center", va="top")
     else:
@@ -84,3 +85,13 @@ def test_text_same_place_and_ink():
                     ca = (grid[sl] * ink_s[sl]).sum() / a
                     cb = (grid[sl] * ink_o[sl]).sum() / b
                     assert abs(ca - cb) < 2.0, (y0, x0, ca, cb)
+
+
+def test_a_string_drawn_again_is_the_same():
+    from dbbcal.plots import canvas
+
+    first = _pixels(_figure(), canvas.canvas_class())
+    canvas._STRINGS.clear()  # every string laid out afresh
+    fresh = _pixels(_figure(), canvas.canvas_class())
+    again = _pixels(_figure(), canvas.canvas_class())  # every string from the cache
+    assert np.array_equal(first, fresh) and np.array_equal(fresh, again)

@@ -3,35 +3,77 @@
 It is matplotlib's Agg canvas with one change: a plain text (no mathtext, no OpenType
 features or language set) is rasterised as one bitmap per string (FreeType lays the string
 out and draws it in C, ``FT2Font.set_text`` / ``draw_glyphs_to_bitmap``), the way
-matplotlib's Agg renderer drew text up to 3.10. matplotlib 3.11 lays each string out
-again and draws it glyph by glyph from Python (about 0.25 ms a string plus 0.1 ms a glyph,
-measured here), which on the calibration report of examples/epson-30-planes (850 texts,
-5,900 glyphs) cost 0.8 s of its 3.9 s CPU. Glyph shapes, hinting, kerning and
-anchoring are FreeType's and matplotlib's as before; a text may sit up to about one pixel
-away from 3.11's subpixel placement (``tests/plots/test_canvas.py`` compares both). Anything
-else (mathtext, features, a matplotlib without these calls) goes to the stock renderer.
+matplotlib's Agg renderer drew text up to 3.10, and that bitmap is kept (at most 2048
+strings, least recently used dropped): matplotlib measures a string before drawing it,
+and axes repeat their labels from figure to figure, so most strings are laid out once.
+matplotlib 3.11 lays each string out twice and draws it glyph by glyph from Python
+(FreeType's layout alone costs about 0.07 ms a glyph, measured here); on the calibration
+report of examples/epson-30-planes (850 texts, 5,900 glyphs) that was about 1 s of its 3.9 s
+CPU. Glyph shapes, hinting, kerning and anchoring are FreeType's and matplotlib's as
+before; a text may sit up to about one pixel away from 3.11's subpixel placement
+(``tests/plots/test_canvas.py`` compares both). Anything else (mathtext, features, a
+matplotlib without these calls) goes to the stock renderer.
 """
 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 __all__ = ["canvas_class", "new_canvas"]
 
 
+_STRINGS: OrderedDict = OrderedDict()
+"""Rasterised strings, most recently used last: key -> (bitmap, x offset, y offset,
+descent, width, height) in pixels (see :func:`_classes`)."""
+_MAX_STRINGS = 2048
+
+
 def _classes():
+    import matplotlib as mpl
+    import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg, get_hinting_flag
     from matplotlib.ft2font import FT2Font
 
     usable = (all(hasattr(FT2Font, m) for m in ("set_text", "draw_glyphs_to_bitmap",
                                                  "get_image", "get_bitmap_offset",
-                                                 "get_descent"))
+                                                 "get_descent", "get_width_height"))
               and hasattr(RendererAgg, "_prepare_font"))
     if not usable:
         return FigureCanvasAgg
 
     class _StringRenderer(RendererAgg):
-        """Agg renderer drawing each plain text as one FreeType bitmap."""
+        """Agg renderer drawing each plain text as one FreeType bitmap, laid out once:
+        measuring a string (which matplotlib does before drawing it) rasterises it, and
+        drawing it, or the same string again in any figure, reuses that bitmap (laying a
+        string out costs about 0.07 ms a glyph in FreeType, the rest is negligible)."""
+
+        def _string(self, s, prop, antialiased):
+            font = self._prepare_font(prop)  # the font of this text at its size and dpi
+            flags = get_hinting_flag()
+            key = (s, hash(prop), font.fname, self.dpi, flags, bool(antialiased),
+                   mpl.rcParams["text.hinting_factor"], mpl.rcParams["text.kerning_factor"])
+            hit = _STRINGS.get(key)
+            if hit is not None:
+                _STRINGS.move_to_end(key)
+                return hit
+            # angle 0: draw_text_image rotates the bitmap in raster space
+            font.set_text(s, 0, flags=flags)
+            font.draw_glyphs_to_bitmap(antialiased=bool(antialiased))
+            w, h = font.get_width_height()
+            xo, yo = font.get_bitmap_offset()
+            hit = (np.array(font.get_image()), xo / 64.0, yo / 64.0,
+                   font.get_descent() / 64.0, w / 64.0, h / 64.0)
+            _STRINGS[key] = hit
+            if len(_STRINGS) > _MAX_STRINGS:
+                _STRINGS.popitem(last=False)
+            return hit
+
+        def get_text_width_height_descent(self, s, prop, ismath):
+            if ismath:
+                return super().get_text_width_height_descent(s, prop, ismath)
+            _, _, _, d, w, h = self._string(s, prop, mpl.rcParams["text.antialiased"])
+            return w, h, d
 
         def draw_text(self, gc, x, y, s, prop, angle, ismath=False, mtext=None):
             special = mtext is not None and any(
@@ -39,17 +81,11 @@ def _classes():
                                                             "get_language"))
             if ismath or special:
                 return super().draw_text(gc, x, y, s, prop, angle, ismath, mtext)
-            font = self._prepare_font(prop)
-            # angle 0 here: draw_text_image rotates the bitmap in raster space
-            font.set_text(s, 0, flags=get_hinting_flag())
-            font.draw_glyphs_to_bitmap(antialiased=gc.get_antialiased())
-            d = font.get_descent() / 64.0
-            xo, yo = font.get_bitmap_offset()
-            xo, yo = xo / 64.0, yo / 64.0
+            image, xo, yo, d, _, _ = self._string(s, prop, gc.get_antialiased())
             xd = d * math.sin(math.radians(angle))
             yd = d * math.cos(math.radians(angle))
-            self._renderer.draw_text_image(font.get_image(), round(x + xo + xd),
-                                           round(y + yo + yd) + 1, angle, gc)
+            self._renderer.draw_text_image(image, round(x + xo + xd), round(y + yo + yd) + 1,
+                                           angle, gc)
 
     class _StringCanvas(FigureCanvasAgg):
         """Agg canvas whose renderer is :class:`_StringRenderer`."""
