@@ -27,6 +27,8 @@ _STRINGS: OrderedDict = OrderedDict()
 """Rasterised strings, most recently used last: key -> (bitmap, x offset, y offset,
 descent, width, height) in pixels (see :func:`_classes`)."""
 _MAX_STRINGS = 2048
+_HEIGHTS: dict = {}
+"""Ascent, descent and line gap (pixels) per font and dpi."""
 
 
 def _classes():
@@ -67,6 +69,28 @@ def _classes():
             _STRINGS[key] = hit
             if len(_STRINGS) > _MAX_STRINGS:
                 _STRINGS.popitem(last=False)
+            return hit
+
+        def _get_font_height_metrics(self, prop):
+            # matplotlib >= 3.11 asks the renderer for a font's ascent, descent and line
+            # gap before laying out any text (else it reads them from the font's tables,
+            # as below, for every text); kept per font and dpi
+            font = self._prepare_font(prop)
+            key = (hash(prop), font.fname, self.dpi)
+            hit = _HEIGHTS.get(key)
+            if hit is None:
+                hit = (None, None, None)
+                for table_name, gap, ascent, descent in (
+                        ("OS/2", "sTypoLineGap", "sTypoAscender", "sTypoDescender"),
+                        ("hhea", "lineGap", "ascent", "descent")):
+                    table = font.get_sfnt_table(table_name)
+                    if table is None:
+                        continue
+                    scale = (prop.get_size_in_points() * self.dpi / 72
+                             / font.get_sfnt_table("head")["unitsPerEm"])
+                    hit = (table[ascent] * scale, -table[descent] * scale, table[gap] * scale)
+                    break
+                _HEIGHTS[key] = hit
             return hit
 
         def get_text_width_height_descent(self, s, prop, ismath):
