@@ -261,6 +261,11 @@ def plot_polar_deviation(
     fig = polar_deviation_figure(
         [(title or f"Radial deviation, nominal radius {R:g} mm (magnified)", traces)], R,
         source=str(p))
+    if fmt == "png":
+        from dbbcal.plots.style import figure_png_bytes
+
+        # a palette PNG (the report's): a third of the RGBA size, drawn once
+        return atomic_write_bytes(p, figure_png_bytes(fig, dpi=dpi), force=force)
     import matplotlib
 
     from dbbcal.safe_names import literal_text
