@@ -29,12 +29,17 @@ def _map_panel(ax, xy: np.ndarray, values_um: np.ndarray, norm, cmap, names, tit
     # the value above each centre, its name below: labels of neighbouring rows then
     # share the gap between the rows instead of overlapping
     box = {"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.7}
+    # texts 6 pt above / below the point (an offset transform: annotations cost more)
+    from matplotlib.transforms import offset_copy
+
+    above = offset_copy(ax.transData, fig=ax.get_figure(), y=6, units="points")
+    below = offset_copy(ax.transData, fig=ax.get_figure(), y=-6, units="points")
     for (x, y), v, nm in zip(xy, values_um, names, strict=True):
-        ax.annotate(f"{v:.0f}", (x, y), textcoords="offset points", xytext=(0, 6),
-                    ha="center", va="bottom", fontsize=8, zorder=4, bbox=box)
+        ax.text(x, y, f"{v:.0f}", transform=above, ha="center", va="bottom", fontsize=8,
+                zorder=4, bbox=box, clip_on=False)
         if nm:
-            ax.annotate(nm, (x, y), textcoords="offset points", xytext=(0, -6), ha="center",
-                        va="top", fontsize=8, color="0.2", zorder=4, bbox=box)
+            ax.text(x, y, nm, transform=below, ha="center", va="top", fontsize=8, color="0.2",
+                    zorder=4, bbox=box, clip_on=False)
     lo, hi = xy.min(axis=0), xy.max(axis=0)
     pad = np.maximum(0.12 * (hi - lo).max(), 30.0)
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
