@@ -18,6 +18,7 @@ matplotlib without these calls) goes to the stock renderer.
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
 
 __all__ = ["canvas_class", "new_canvas"]
@@ -27,6 +28,7 @@ _STRINGS: OrderedDict = OrderedDict()
 """Rasterised strings, most recently used last: key -> (bitmap, x offset, y offset,
 descent, width, height) in pixels (see :func:`_classes`)."""
 _MAX_STRINGS = 2048
+_LOCK = threading.Lock()
 _HEIGHTS: dict = {}
 """Ascent, descent and line gap (pixels) per font and dpi."""
 
@@ -55,10 +57,11 @@ def _classes():
             flags = get_hinting_flag()
             key = (s, hash(prop), font.fname, self.dpi, flags, bool(antialiased),
                    mpl.rcParams["text.hinting_factor"], mpl.rcParams["text.kerning_factor"])
-            hit = _STRINGS.get(key)
-            if hit is not None:
-                _STRINGS.move_to_end(key)
-                return hit
+            with _LOCK:
+                hit = _STRINGS.get(key)
+                if hit is not None:
+                    _STRINGS.move_to_end(key)
+                    return hit
             # angle 0: draw_text_image rotates the bitmap in raster space
             font.set_text(s, 0, flags=flags)
             font.draw_glyphs_to_bitmap(antialiased=bool(antialiased))
@@ -66,9 +69,10 @@ def _classes():
             xo, yo = font.get_bitmap_offset()
             hit = (np.array(font.get_image()), xo / 64.0, yo / 64.0,
                    font.get_descent() / 64.0, w / 64.0, h / 64.0)
-            _STRINGS[key] = hit
-            if len(_STRINGS) > _MAX_STRINGS:
-                _STRINGS.popitem(last=False)
+            with _LOCK:
+                _STRINGS[key] = hit
+                if len(_STRINGS) > _MAX_STRINGS:
+                    _STRINGS.popitem(last=False)
             return hit
 
         def _get_font_height_metrics(self, prop):
