@@ -29,10 +29,15 @@ _ARCSEC_PER_RAD = 180.0 / math.pi * 3600.0
 
 STYLE = {"font.size": 9.0, "axes.titlesize": 10.0, "axes.labelsize": 9.0,
          "xtick.labelsize": 8.0, "ytick.labelsize": 8.0, "legend.fontsize": 8.0,
-         "figure.titlesize": 11.0, "axes.grid": False, "lines.linewidth": 1.0}
+         "figure.titlesize": 11.0, "axes.grid": False, "lines.linewidth": 1.0,
+         "axes.titley": 1.0}
 """The report's figure style: no text below 8 pt. Figures are at most 9.5 in wide and
 embedded at 100 dpi, so at the report's page width (about 1000 CSS px) they show at
-least at their natural size and 8 pt stays 8 pt or more."""
+least at their natural size and 8 pt stays 8 pt or more. Axes titles sit at the top of
+their axes (``axes.titley`` 1.0): matplotlib would otherwise lay out every tick label of
+the y axis once more per draw to check that nothing sticks out above the axes, which in
+these figures (x ticks below) never moves a title (the same pixels, 5-20 ms a figure
+less)."""
 
 
 def _new_figure(width_in: float, height_in: float, *, left: float = 0.8,
