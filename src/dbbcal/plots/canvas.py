@@ -30,7 +30,7 @@ descent, width, height) in pixels (see :func:`_classes`)."""
 _MAX_STRINGS = 2048
 _LOCK = threading.Lock()
 _HEIGHTS: dict = {}
-"""Ascent, descent and line gap (pixels) per font and dpi."""
+"""Ascent, descent and line gap (pixels) per font properties and dpi."""
 
 
 def _classes():
@@ -53,15 +53,16 @@ def _classes():
         string out costs about 0.07 ms a glyph in FreeType, the rest is negligible)."""
 
         def _string(self, s, prop, antialiased):
-            font = self._prepare_font(prop)  # the font of this text at its size and dpi
+            # keyed by the font properties, as matplotlib keys its text metrics
             flags = get_hinting_flag()
-            key = (s, hash(prop), font.fname, self.dpi, flags, bool(antialiased),
+            key = (s, hash(prop), self.dpi, flags, bool(antialiased),
                    mpl.rcParams["text.hinting_factor"], mpl.rcParams["text.kerning_factor"])
             with _LOCK:
                 hit = _STRINGS.get(key)
                 if hit is not None:
                     _STRINGS.move_to_end(key)
                     return hit
+            font = self._prepare_font(prop)  # the font of this text at its size and dpi
             # angle 0: draw_text_image rotates the bitmap in raster space
             font.set_text(s, 0, flags=flags)
             font.draw_glyphs_to_bitmap(antialiased=bool(antialiased))
@@ -78,11 +79,11 @@ def _classes():
         def _get_font_height_metrics(self, prop):
             # matplotlib >= 3.11 asks the renderer for a font's ascent, descent and line
             # gap before laying out any text (else it reads them from the font's tables,
-            # as below, for every text); kept per font and dpi
-            font = self._prepare_font(prop)
-            key = (hash(prop), font.fname, self.dpi)
+            # as below, for every text); kept per font properties and dpi
+            key = (hash(prop), self.dpi)
             hit = _HEIGHTS.get(key)
             if hit is None:
+                font = self._prepare_font(prop)
                 hit = (None, None, None)
                 for table_name, gap, ascent, descent in (
                         ("OS/2", "sTypoLineGap", "sTypoAscender", "sTypoDescender"),

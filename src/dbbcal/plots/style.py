@@ -3,6 +3,7 @@ Agg figure factory, and PNG/SVG encoding (palette PNGs)."""
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 import os
@@ -93,6 +94,11 @@ PNG_COMPRESS_LEVEL = 5
 6 and 30 % faster to write (level 9: 7 % smaller, 8x slower)."""
 
 
+@functools.lru_cache(maxsize=8)
+def _palette_image(colours: tuple[str, ...]):
+    return _blend_palette(colours)
+
+
 def _blend_palette(colours: Sequence[str]):
     """A palette image of every colour in ``colours`` (plus black and grey) blended with
     white in 12 steps: exactly the colours anti-aliased lines on white produce."""
@@ -136,7 +142,8 @@ def canvas_png_bytes(fig, line_colours: Sequence[str] | None = None) -> bytes:
     rgb = Image.frombuffer("RGBA", (w, h), fig.canvas.buffer_rgba(), "raw", "RGBA", 0,
                            1).convert("RGB")
     if line_colours is not None:
-        img = rgb.quantize(palette=_blend_palette(line_colours), dither=Image.Dither.NONE)
+        img = rgb.quantize(palette=_palette_image(tuple(line_colours)),
+                           dither=Image.Dither.NONE)
     else:
         # fast octree: ~5x faster than median cut on a 900 x 900 figure, and no larger
         img = rgb.quantize(colors=PNG_COLOURS, method=Image.Quantize.FASTOCTREE)
