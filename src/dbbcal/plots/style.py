@@ -3,6 +3,7 @@ Agg figure factory, and PNG/SVG encoding (palette PNGs)."""
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 import os
@@ -29,10 +30,15 @@ _ARCSEC_PER_RAD = 180.0 / math.pi * 3600.0
 
 STYLE = {"font.size": 9.0, "axes.titlesize": 10.0, "axes.labelsize": 9.0,
          "xtick.labelsize": 8.0, "ytick.labelsize": 8.0, "legend.fontsize": 8.0,
-         "figure.titlesize": 11.0, "axes.grid": False, "lines.linewidth": 1.0}
+         "figure.titlesize": 11.0, "axes.grid": False, "lines.linewidth": 1.0,
+         "axes.titley": 1.0}
 """The report's figure style: no text below 8 pt. Figures are at most 9.5 in wide and
 embedded at 100 dpi, so at the report's page width (about 1000 CSS px) they show at
-least at their natural size and 8 pt stays 8 pt or more."""
+least at their natural size and 8 pt stays 8 pt or more. Axes titles sit at the top of
+their axes (``axes.titley`` 1.0): matplotlib would otherwise lay out every tick label of
+the y axis once more per draw to check that nothing sticks out above the axes, which in
+these figures (x ticks below) never moves a title (the same pixels, 5-20 ms a figure
+less)."""
 
 
 def _new_figure(width_in: float, height_in: float, *, left: float = 0.8,
@@ -43,11 +49,12 @@ def _new_figure(width_in: float, height_in: float, *, left: float = 0.8,
     title), ``wspace``/``hspace`` as fractions of the mean axes size. No layout engine:
     constrained layout measured every text twice and cost more than the drawing (0.3 s
     a figure); the report's figures have known content, so fixed margins fit them."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    from dbbcal.plots.canvas import new_canvas
+
     fig = Figure(figsize=(width_in, height_in))
-    FigureCanvasAgg(fig)
+    new_canvas(fig)
     fig.subplots_adjust(left=left / width_in, right=1.0 - right / width_in,
                         bottom=bottom / height_in, top=1.0 - top / height_in,
                         wspace=wspace, hspace=hspace)
@@ -80,6 +87,16 @@ PNG_COLOURS = 64
 """Palette size of the report's PNGs: the figures are line art in a few colours, so a
 64-colour palette (Pillow's fast octree) keeps them visually unchanged at about 1/4 of the
 RGBA size."""
+
+
+PNG_COMPRESS_LEVEL = 5
+"""zlib level of the report's PNGs: on a set-up page's figure level 5 is 0.7 % larger than
+6 and 30 % faster to write (level 9: 7 % smaller, 8x slower)."""
+
+
+@functools.lru_cache(maxsize=8)
+def _palette_image(colours: tuple[str, ...]):
+    return _blend_palette(colours)
 
 
 def _blend_palette(colours: Sequence[str]):
@@ -120,14 +137,18 @@ def canvas_png_bytes(fig, line_colours: Sequence[str] | None = None) -> bytes:
     canvas updated by blitting); palette as in :func:`figure_png_bytes`."""
     from PIL import Image
 
-    rgb = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3])
+    w, h = fig.canvas.get_width_height(physical=True)
+    # RGBA -> RGB in Pillow's C code (a numpy slice of the buffer would be copied twice)
+    rgb = Image.frombuffer("RGBA", (w, h), fig.canvas.buffer_rgba(), "raw", "RGBA", 0,
+                           1).convert("RGB")
     if line_colours is not None:
-        img = rgb.quantize(palette=_blend_palette(line_colours), dither=Image.Dither.NONE)
+        img = rgb.quantize(palette=_palette_image(tuple(line_colours)),
+                           dither=Image.Dither.NONE)
     else:
         # fast octree: ~5x faster than median cut on a 900 x 900 figure, and no larger
         img = rgb.quantize(colors=PNG_COLOURS, method=Image.Quantize.FASTOCTREE)
     out = io.BytesIO()
-    img.save(out, format="png", compress_level=6)
+    img.save(out, format="png", compress_level=PNG_COMPRESS_LEVEL)
     return out.getvalue()
 
 
