@@ -1,16 +1,17 @@
 """Inverse kinematics: batched damped Newton (Levenberg-Marquardt) nearest to a seed.
 
-For every target the iteration solves, by SVD, the damped step
+For every target the iteration solves the damped step
 
-    dq = argmin ||J dq - e||^2 + lam ||dq||^2,   e = [p_t - p, w * log(R_t R^T)]
+    dq = argmin ||J dq - e||^2 + lam s_1^2 ||dq||^2,   e = [p_t - p, w * log(R_t R^T)]
 
 where J is the geometric joint Jacobian (angular rows scaled by the length ``w``, so that
-millimetres and radians weigh alike), and adapts ``lam`` per target: a step that lowers
-the error is taken and ``lam`` shrinks, otherwise ``lam`` grows and the step is retried.
-Near the solution ``lam`` vanishes and the convergence is quadratic, so targets are met
-to 1e-9 mm and 1e-9 rad. Joint limits are respected by projection (clipping) after each
-step; revolute results are moved by whole turns to the value nearest the seed that lies
-within the limits.
+millimetres and radians weigh alike) and s_1 its largest singular value (the damped
+normal system solved in batch, by SVD where it is ill conditioned: :func:`_damped_step`),
+and adapts ``lam`` per target: a step that lowers the error is taken and ``lam`` shrinks,
+otherwise ``lam`` grows and the step is retried. Near the solution ``lam`` vanishes and
+the convergence is quadratic, so targets are met to 1e-9 mm and 1e-9 rad. Joint limits
+are respected by projection (clipping) after each step; revolute results are moved by
+whole turns to the value nearest the seed that lies within the limits.
 """
 
 from __future__ import annotations
@@ -181,13 +182,50 @@ def _retry_failed(model, tgt, seed, res, position_only, tol_mm, tol_rad, max_ite
     return res
 
 
-def _damped_step(jac: np.ndarray, err: np.ndarray, lam: np.ndarray):
-    """Damped least-squares steps by SVD: (N, n) steps and the smallest singular values."""
+STEP_COND_MAX = 1e8
+"""Largest condition number of the damped Gram matrix solved directly (the normal form):
+its step is then accurate to about 1e-16 * 1e8 = 1e-8 relative, which the next Newton
+iteration removes (the convergence test is on the true error). Worse conditioned rows
+(near a singularity, a frozen joint, or with fewer rows than joints and little damping)
+take the step from the SVD."""
+
+
+def _svd_step(jac: np.ndarray, err: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """The damped least-squares steps (N, n) from the SVD of ``jac`` (N, m, n)."""
     u, s, vt = np.linalg.svd(jac, full_matrices=False)
     denom = s * s + lam[:, None] * s[:, :1] ** 2
     filt = np.divide(s, denom, out=np.zeros_like(s), where=denom > 0)
-    dq = np.einsum("nji,nj->ni", vt, filt * np.einsum("nji,nj->ni", u, err))
-    return dq, s[:, -1]
+    return np.einsum("nji,nj->ni", vt, filt * np.einsum("nji,nj->ni", u, err))
+
+
+def _damped_step(jac: np.ndarray, err: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """Damped least-squares steps (N, n): ``argmin |J dq - e|^2 + lam s_1^2 |dq|^2``.
+
+    ``s_1`` is the largest singular value of J (N, m, n), so ``lam`` is relative. With
+    ``mu = lam s_1^2`` the step is ``(J^T J + mu I)^-1 J^T e`` (``J^T (J J^T + mu I)^-1 e``
+    when m < n), the same filter ``s / (s^2 + mu)`` as the SVD form; ``s_1^2`` is the
+    largest eigenvalue of the smaller Gram matrix. Rows whose damped Gram matrix has a
+    condition number above :data:`STEP_COND_MAX` are solved by :func:`_svd_step`.
+    """
+    m, n = jac.shape[1:]
+    jt = jac.transpose(0, 2, 1)
+    gram = jac @ jt if m < n else jt @ jac
+    ev = np.linalg.eigvalsh(gram)                            # ascending, s^2
+    mu = lam * ev[:, -1]
+    k = gram.shape[1]
+    gram[:, np.arange(k), np.arange(k)] += mu[:, None]
+    ok = ev[:, -1] + mu < STEP_COND_MAX * (np.maximum(ev[:, 0], 0.0) + mu)
+    dq = np.empty((jac.shape[0], n))
+    if np.any(ok):
+        if m < n:
+            dq[ok] = np.einsum("nij,nj->ni", jt[ok],
+                               np.linalg.solve(gram[ok], err[ok][..., None])[..., 0])
+        else:
+            rhs = np.einsum("nji,nj->ni", jac[ok], err[ok])
+            dq[ok] = np.linalg.solve(gram[ok], rhs[..., None])[..., 0]
+    if not np.all(ok):
+        dq[~ok] = _svd_step(jac[~ok], err[~ok], lam[~ok])
+    return dq
 
 
 def _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
@@ -199,7 +237,6 @@ def _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
     pos_err = np.empty(n_tgt)
     rot_err = np.empty(n_tgt)
     iters = np.zeros(n_tgt, dtype=int)
-    sing_min = np.full(n_tgt, np.inf)
     lam = np.full(n_tgt, 1e-6)   # damping relative to the largest squared singular value
     nu = np.full(n_tgt, 2.0)
     active = np.arange(n_tgt)
@@ -214,8 +251,7 @@ def _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
             break
         iters[active] += 1
         ja, ea = jac[active], e[active]
-        dq, s_min = _damped_step(ja, ea, lam[active])
-        sing_min[active] = s_min
+        dq = _damped_step(ja, ea, lam[active])
         if respect_limits:
             # a joint at a limit that the step pushes further out is frozen for this
             # step (its column removed), so the other joints still converge
@@ -223,7 +259,7 @@ def _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
             if np.any(blocked):
                 rows = np.flatnonzero(blocked.any(axis=1))
                 jb = ja[rows] * ~blocked[rows, None, :]
-                dq[rows], _ = _damped_step(jb, ea[rows], lam[active[rows]])
+                dq[rows] = _damped_step(jb, ea[rows], lam[active[rows]])
         q_new = np.clip(q[active] + dq, lo, hi)
         dq = q_new - q[active]
         ep_n, er_n, e_n, j_n = _errors(model, q_new, tgt[active], position_only, w)
@@ -251,6 +287,11 @@ def _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
     if respect_limits:
         q = _nearest_turn(model, q, seed)
     if diagnose:
+        # smallest singular value of the Jacobian where each failed target stopped
+        sing_min = np.full(n_tgt, np.inf)
+        bad = np.flatnonzero(~converged)
+        if bad.size:
+            sing_min[bad] = np.linalg.svd(jac[bad], compute_uv=False)[:, -1]
         reasons = _diagnose(model, tgt, q, converged, sing_min, position_only,
                             respect_limits, pos_err, rot_err, max_iter)
     else:

@@ -298,35 +298,30 @@ def gravity_torques(model, q: np.ndarray, comp: Compliance) -> np.ndarray:
     Uses the frames of ``model`` (lengths mm, converted to m); the sign is that of the
     joint variable (a positive torque turns the joint in its positive direction).
     """
-    from dbbcal.kinematics.fk import fk_frames, segments_for
+    from dbbcal.kinematics.fk import fk_frames_t, segments_for
 
     n = model.n_joints
     mass = _vec(comp.link_mass_kg, n, "Compliance.link_mass_kg")
     frac = _vec(comp.link_com_fraction, n, "Compliance.link_com_fraction")
-    frames, tool = fk_frames(model, q)
+    frames, tool = fk_frames_t(model, q)                    # poses last: (n+1, 3, 4, N)
     segs = segments_for(model)
-    g = np.array([0.0, 0.0, -comp.gravity_m_s2])
-    # mass points (N, n + 1, 3) in mm and their masses (n + 1,)
-    pts = np.empty((q.shape[0], n + 1, 3))
-    for j in range(n):
-        f = frames[j + 1]                                   # (N, 3, 4) frame of link j
-        local = frac[j] * segs[j + 1][:3, 3]
-        pts[:, j] = f[:, :, :3] @ local + f[:, :, 3]
-    pts[:, n] = tool[:, :, 3]
     m_all = np.r_[mass, comp.payload_kg]
+    m_suffix = np.cumsum(m_all[::-1])[::-1]
     # sum_{i >= j} (p_i - o_j) x m_i g = (S_j - M_j o_j) x g with the suffix sums
     # S_j = sum_{i >= j} m_i p_i and M_j = sum_{i >= j} m_i (one cross product a joint,
-    # not one a mass point)
-    s_mp = np.cumsum((m_all[None, :, None] * pts)[:, ::-1], axis=1)[:, ::-1]  # (N, n+1, 3)
-    m_suffix = np.cumsum(m_all[::-1])[::-1]
-    tau = np.zeros((q.shape[0], n))
-    for j in range(n):
-        z = frames[j + 1][:, :, 2]                           # (N, 3) axis of joint j
-        o = frames[j + 1][:, :, 3]
-        arm = (s_mp[:, j] - m_suffix[j] * o) * 1e-3          # (N, 3) kg m
-        mom = np.cross(arm, g)                               # (N, 3) N m
-        tau[:, j] = np.einsum("ni,ni->n", z, mom)
-    return tau
+    # not one a mass point); mass point j sits on link j at frac_j of its segment
+    s_mp = comp.payload_kg * tool[:, 3]                     # (3, N) mm kg
+    tau = np.empty((n, q.shape[0]))
+    g = comp.gravity_m_s2 * 1e-3                            # N/kg, and mm -> m
+    for j in range(n - 1, -1, -1):
+        f = frames[j + 1]                                   # (3, 4, N) frame of link j
+        local = frac[j] * segs[j + 1][:3, 3]
+        s_mp = s_mp + mass[j] * (f[:, 0] * local[0] + f[:, 1] * local[1]
+                                 + f[:, 2] * local[2] + f[:, 3])
+        arm = s_mp - m_suffix[j] * f[:, 3]                  # (3, N) kg mm
+        # z_j . (arm x (0, 0, -g)) = -g (z_x arm_y - z_y arm_x)
+        tau[j] = g * (f[1, 2] * arm[0] - f[0, 2] * arm[1])
+    return tau.T
 
 
 # ------------------------------------------------------------------------ repeatability
