@@ -226,6 +226,34 @@ def _scaled_error(model, q, tgt, position_only: bool, w: float) -> np.ndarray:
     return np.concatenate([(tgt[:, :3, 3] - fk[:, :3, 3]) / w, e_rot], axis=1)
 
 
+def _linear_estimate(jac: np.ndarray, err: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest singular values (N,) of ``jac`` (N, m, n) and the norms (N,) of the
+    minimum-norm linear corrections ``J^+ e`` for ``err`` (N, m).
+
+    The singular values come from the eigenvalues of the smaller Gram matrix, which are
+    accurate to about 1e-16 of the largest: where the smallest is below 1e-8 of the
+    largest (condition above 1e4) they, and ``J^+ e``, are taken from the SVD instead.
+    Square well-conditioned rows solve ``J d = e`` (LU), the others use ``pinv``.
+    """
+    m, n = jac.shape[1:]
+    jt = jac.transpose(0, 2, 1)
+    ev = np.linalg.eigvalsh(jac @ jt if m < n else jt @ jac)
+    sigma = np.sqrt(np.maximum(ev[:, 0], 0.0))
+    fast = ev[:, 0] > 1e-8 * ev[:, -1]
+    needed = np.empty(jac.shape[0])
+    if m == n and np.any(fast):
+        needed[fast] = np.linalg.norm(
+            np.linalg.solve(jac[fast], err[fast][..., None])[..., 0], axis=1)
+    else:
+        fast = np.zeros_like(fast)
+    slow = ~fast
+    if np.any(slow):
+        sigma[slow] = np.linalg.svd(jac[slow], compute_uv=False)[:, -1]
+        needed[slow] = np.linalg.norm(
+            np.einsum("nij,nj->ni", np.linalg.pinv(jac[slow]), err[slow]), axis=1)
+    return sigma, needed
+
+
 def _min_norm_position(model, tgt, seed, w, scale, tol_mm, max_iter):
     """Joints nearest the seed (scaled norm) whose tool point reaches ``tgt`` (N, 3).
 
@@ -272,7 +300,8 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
                      respect_limits: bool = True, names=None,
                      max_correction_deg: float | None = MAX_CORRECTION_DEG,
                      singular_tol: float = SINGULAR_TOL,
-                     correction_ratio: float | None = CORRECTION_RATIO) -> CompensationResult:
+                     correction_ratio: float | None = CORRECTION_RATIO,
+                     q_start=None) -> CompensationResult:
     """Joint commands with which the calibrated model reaches ``targets``.
 
     Parameters
@@ -297,6 +326,12 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
         The safety checks (see :data:`MAX_CORRECTION_DEG`, :data:`SINGULAR_TOL`,
         :data:`CORRECTION_RATIO`); a point failing one is not ok and its reason says
         which. ``None`` (or 0 for ``singular_tol``) switches a check off.
+    q_start:
+        Optional (N, n) or (n,) joints where the full-pose iteration starts (a better
+        guess than ``q_seed``, e.g. interpolated from solved neighbours; whole turns are
+        then chosen nearest it, so it must lie near ``q_seed``); ``q_seed`` stays the
+        nominal command the corrections and the safety checks refer to. None starts at
+        ``q_seed``.
     """
     from dbbcal.kinematics.ik import _rotation_weight, solve_ik_detailed
     from dbbcal.kinematics.transforms import rotation_log
@@ -319,9 +354,11 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
     jac0 = _scaled_jacobian(calibrated, seed, position_only, w, scale)
     # the smallest of min(rows, joints) singular values (with fewer joints than matched
     # components it measures how independent the joints' motions are)
-    sigma_min = np.linalg.svd(jac0, compute_uv=False)[:, -1]
     e0 = _scaled_error(calibrated, seed, tgt, position_only, w)
-    needed = np.linalg.norm(np.einsum("nij,nj->ni", np.linalg.pinv(jac0), e0), axis=1)
+    sigma_min, needed = _linear_estimate(jac0, e0)
+    start = seed
+    if q_start is not None:
+        start = np.broadcast_to(np.asarray(q_start, dtype=float), seed.shape).copy()
 
     reasons = [""] * n_pts
     if position_only:
@@ -336,7 +373,7 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
             for k, i in enumerate(bad):
                 reasons[i] = r.reasons[k]
     else:
-        res = solve_ik_detailed(calibrated, tgt, seed, position_only=False, tol_mm=tol_mm,
+        res = solve_ik_detailed(calibrated, tgt, start, position_only=False, tol_mm=tol_mm,
                                 tol_rad=tol_rad, max_iter=max_iter,
                                 respect_limits=respect_limits)
         q, ok = res.q, np.asarray(res.converged, bool).copy()
@@ -361,25 +398,30 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
     dz = np.linalg.norm(dq / scale, axis=1)
     shown = np.where(calibrated.prismatic, dq, np.degrees(dq))
     floor = 10.0 * (tol_mm / w + (0.0 if position_only else tol_rad))
-    for i in np.flatnonzero(ok):
+    jmax = np.argmax(np.abs(shown), axis=1)
+    largest = shown[np.arange(n_pts), jmax]
+    near_singular = (sigma_min < singular_tol) if singular_tol else np.zeros(n_pts, bool)
+    too_large = (np.abs(largest) > max_correction_deg if max_correction_deg is not None
+                 else np.zeros(n_pts, bool))
+    off_ratio = (dz > correction_ratio * needed + floor / np.maximum(sigma_min, 1e-12)
+                 if correction_ratio is not None else np.zeros(n_pts, bool))
+    for i in np.flatnonzero(ok & (near_singular | too_large | off_ratio)):
         why = []
-        if singular_tol and sigma_min[i] < singular_tol:
+        if near_singular[i]:
             why.append(f"near a singularity (smallest singular value of the scaled joint "
                        f"Jacobian {sigma_min[i]:.3g} < {singular_tol:g})")
-        j = int(np.argmax(np.abs(shown[i])))
-        if max_correction_deg is not None and abs(shown[i, j]) > max_correction_deg:
+        j = int(jmax[i])
+        if too_large[i]:
             unit = "mm" if calibrated.prismatic[j] else "deg"
             why.append(f"correction of joint {j + 1} {shown[i, j]:+.4g} {unit} exceeds the "
                        f"bound {max_correction_deg:g} {unit}")
-        if correction_ratio is not None and dz[i] > correction_ratio * needed[i] + floor / max(
-                sigma_min[i], 1e-12):
+        if off_ratio[i]:
             why.append(f"correction {np.degrees(dz[i]):.4g} deg is "
                        f"{dz[i] / max(needed[i], 1e-300):.3g} times the "
                        f"{np.degrees(needed[i]):.3g} deg the model's change at this point "
                        f"needs (bound {correction_ratio:g}x)")
-        if why:
-            ok[i] = False
-            reasons[i] = "; ".join(why)
+        ok[i] = False
+        reasons[i] = "; ".join(why)
     return CompensationResult(q=q, q_nominal=seed, pos_err_mm=pos_err, rot_err_rad=rot_err,
                               ok=ok, reasons=reasons, names=labels, sigma_min=sigma_min,
                               needed_rad=needed, position_only=position_only)

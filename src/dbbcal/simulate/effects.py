@@ -200,7 +200,10 @@ class TransmissionError:
     @staticmethod
     def evaluate(q: np.ndarray, orders, amp, ph) -> np.ndarray:
         """Transmission error (N, n), rad, at output angles ``q`` (N, n)."""
-        return np.einsum("jh,njh->nj", amp, np.sin(q[:, :, None] * orders[None] + ph[None]))
+        out = np.zeros(q.shape)
+        for h in range(orders.shape[1]):
+            out += amp[:, h] * np.sin(q * orders[:, h] + ph[:, h])
+        return out
 
 
 # ------------------------------------------------------------------------ backlash

@@ -45,7 +45,7 @@ from dbbcal.simulate.instruments import (
     measure_line,
     place_centre_ball,
 )
-from dbbcal.simulate.motion import CircleKnots, CircleMotion, circle_knots
+from dbbcal.simulate.motion import CircleKnots, CircleMotion, circle_knots, knot_seeds
 from dbbcal.simulate.robot import VirtualRobot
 
 __all__ = [
@@ -416,7 +416,8 @@ def run_experiment(config: ExperimentConfig | None = None,
         # the paper's full-pose compensation; its wrist corrections exceed the default
         # 0.5 deg safety bound of compensate (which exists for programs), so it is off here
         res = compensate_poses(calibrated, poses, kn.q, max_correction_deg=None, names=[
-            f"{what} @ {np.degrees(a):.1f} deg" for a in kn.angle_rad])
+            f"{what} @ {np.degrees(a):.1f} deg" for a in kn.angle_rad],
+            q_start=knot_seeds(calibrated, poses, kn.angle_rad, kn.q))
         if not np.all(res.ok):
             from dbbcal.errors import ComputationError
 

@@ -23,7 +23,8 @@ from dbbcal.errors import InputError, UnreachableError
 from dbbcal.kinematics.model import RobotModel
 from dbbcal.kinematics.paths import circle_points, tool_poses
 
-__all__ = ["CircleKnots", "CircleMotion", "circle_knots", "commanded_circle", "seed_joints"]
+__all__ = ["CircleKnots", "CircleMotion", "circle_knots", "commanded_circle", "knot_seeds",
+           "seed_joints"]
 
 
 @dataclass(frozen=True)
@@ -132,6 +133,39 @@ def seed_joints(model: RobotModel) -> np.ndarray:
     return np.zeros(model.n_joints)
 
 
+COARSE_KNOTS = 90
+"""Knots solved first from the centre's solution (every 4 deg on the default 720); their
+periodic cubic spline seeds all knots (about 1e-7 rad from the solution, so one Newton
+step finishes them instead of four or five from the centre)."""
+
+
+def knot_seeds(model: RobotModel, poses: np.ndarray, angle: np.ndarray,
+               seed: np.ndarray) -> np.ndarray:
+    """IK starting points (K, n) for the knot poses (K, 4, 4) of one period at bar angles
+    ``angle`` (K,), from ``seed`` ((n,) or (K, n)): every ``K // COARSE_KNOTS``-th knot is
+    solved from its seed, and the periodic cubic spline of those solutions' differences
+    from their seeds is added to ``seed``. Returns ``seed`` itself when a coarse knot
+    fails or the coarse solutions jump (the full solve then reports why)."""
+    from scipy.interpolate import CubicSpline
+
+    from dbbcal.kinematics.ik import solve_ik_detailed
+
+    k = angle.size
+    flat = np.broadcast_to(np.asarray(seed, dtype=float), (k, model.n_joints))
+    stride = k // COARSE_KNOTS
+    if stride < 2:
+        return flat
+    idx = np.arange(0, k, stride)
+    rc = solve_ik_detailed(model, poses[idx], flat[idx])
+    closed = np.vstack([rc.q, rc.q[:1]])
+    if not np.all(rc.converged) or np.abs(np.diff(closed, axis=0)).max() > np.radians(20.0):
+        return flat
+    diff = rc.q - flat[idx]
+    spline = CubicSpline(np.r_[angle[idx], 2 * np.pi], np.vstack([diff, diff[:1]]), axis=0,
+                         bc_type="periodic")
+    return flat + spline(angle)
+
+
 def circle_knots(
     model: RobotModel,
     centre_mm,
@@ -161,7 +195,7 @@ def circle_knots(
     rc = solve_ik_detailed(model, centre_pose, seed)
     if rc.converged[0]:
         seed = rc.q[0]
-    res = solve_ik_detailed(model, poses, np.broadcast_to(seed, (k, model.n_joints)))
+    res = solve_ik_detailed(model, poses, knot_seeds(model, poses, a, seed))
     bad = np.flatnonzero(~res.converged)
     if bad.size:
         raise UnreachableError(
