@@ -130,9 +130,9 @@ def measure_circle(
     if log_joints not in ("motor", "command"):
         raise ValueError(f"log_joints must be 'motor' or 'command', got {log_joints!r}")
     t, _, q_cmd, on_arc = commanded_circle(motion, knots)
-    resp = robot.respond(t, q_cmd)
     sel = np.flatnonzero(on_arc)[:: max(1, int(decimate))]
-    pos = resp.positions_mm[sel]
+    resp = robot.respond(t, q_cmd, rows=sel)
+    pos = resp.positions_mm
     c = np.asarray(centre_true_mm, dtype=float)
     dev = dbb_readings(pos, c, motion.radius_mm, instrument, rng)
     ang = np.degrees(np.unwrap(np.radians(bar_angle_deg(pos, c, motion.plane))))
@@ -140,8 +140,8 @@ def measure_circle(
                       nominal_length_mm=motion.radius_mm, plane=motion.plane,
                       direction=motion.direction)
     data = CircleData(angle_deg=ang, deviation_mm=dev, time_s=t[sel] - t[sel[0]],
-                      joints_deg=np.degrees(resp.motor[sel] if log_joints == "motor"
-                                                   else q_cmd[sel]), xyz_mm=pos,
+                      joints_deg=np.degrees(resp.motor if log_joints == "motor"
+                                            else q_cmd[sel]), xyz_mm=pos,
                       source=f"<virtual {name}>", meta=meta)
     return CircleRun(data, c, motion)
 

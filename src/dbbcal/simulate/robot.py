@@ -84,19 +84,26 @@ class VirtualRobot:
         self._rng_repeat = np.random.default_rng(seed)
 
     # ------------------------------------------------------------------ joint chain
-    def _downstream(self, motor: np.ndarray) -> np.ndarray:
-        """Motor angles (N, n) -> link angles: transmission error, backlash, compliance."""
+    def _downstream(self, motor: np.ndarray, rows=None) -> np.ndarray:
+        """Motor angles (N, n) -> link angles: transmission error, backlash, compliance.
+
+        ``rows`` (optional indices): return only those samples. Backlash depends on the
+        whole history, so it runs on all samples; the compliance, which depends only on
+        the sample's own angles, is evaluated on the returned ones.
+        """
         eff = self.effects
         q = motor
         if eff.transmission.enabled:
             q = q + TransmissionError.evaluate(q, *self._te_tables)
         q = eff.backlash.apply(q)
+        if rows is not None:
+            q = q[rows]
         if eff.compliance.enabled:
             stiff = np.asarray(eff.compliance.stiffness_nm_per_rad, dtype=float)
             q = q + gravity_torques(self.true, q, eff.compliance) / stiff[None, :]
         return q
 
-    def respond(self, times_s, q_cmd) -> JointResponse:
+    def respond(self, times_s, q_cmd, rows=None) -> JointResponse:
         """Continuous motion: the response to a commanded joint trajectory.
 
         Parameters
@@ -105,6 +112,10 @@ class VirtualRobot:
             (N,) uniformly spaced sample times, s (the servo lag is integrated on them).
         q_cmd:
             (N, n) commanded joint angles, rad.
+        rows:
+            Optional sample indices (K,): the response is computed over the whole
+            trajectory (lag and backlash depend on the history) but returned, and the
+            per-sample parts (compliance, kinematics) evaluated, only at these samples.
         """
         q, _ = as_joint_array(self.nominal, q_cmd, "q_cmd")
         t = np.asarray(times_s, dtype=float).reshape(-1)
@@ -112,7 +123,9 @@ class VirtualRobot:
             raise InputError(f"times_s has {t.shape[0]} samples, q_cmd {q.shape[0]}.")
         motor = self.effects.servo_lag.apply(t, q)
         motor = self.effects.quantisation.apply(motor)
-        out = self._downstream(motor)
+        out = self._downstream(motor, rows)
+        if rows is not None:
+            motor = motor[rows]
         return JointResponse(motor, out, self.true.fk_positions(out))
 
     def tool_positions(self, times_s, q_cmd) -> np.ndarray:
