@@ -215,17 +215,6 @@ def _scaled_jacobian(model, q, position_only: bool, w: float, scale: np.ndarray)
     return jac[:, :3] if position_only else jac
 
 
-def _scaled_error(model, q, tgt, position_only: bool, w: float) -> np.ndarray:
-    """(N, 3|6) target minus reached, position / w, orientation as a rotation vector."""
-    from dbbcal.kinematics.transforms import rotation_log
-
-    if position_only:
-        return (tgt - model.fk_positions(q)) / w
-    fk = model.fk(q)
-    e_rot = rotation_log(tgt[:, :3, :3] @ np.swapaxes(fk[:, :3, :3], 1, 2))
-    return np.concatenate([(tgt[:, :3, 3] - fk[:, :3, 3]) / w, e_rot], axis=1)
-
-
 def _linear_estimate(jac: np.ndarray, err: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Smallest singular values (N,) of ``jac`` (N, m, n) and the norms (N,) of the
     minimum-norm linear corrections ``J^+ e`` for ``err`` (N, m).
@@ -333,8 +322,8 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
         nominal command the corrections and the safety checks refer to. None starts at
         ``q_seed``.
     """
-    from dbbcal.kinematics.ik import _rotation_weight, solve_ik_detailed
-    from dbbcal.kinematics.transforms import rotation_log
+    from dbbcal.kinematics.ik import _errors as _ik_errors
+    from dbbcal.kinematics.ik import _rotation_error, _rotation_weight, solve_ik_detailed
 
     tgt = np.asarray(targets, dtype=float)
     if position_only:
@@ -351,10 +340,13 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
     seed = np.broadcast_to(seed, (n_pts, calibrated.n_joints)).copy()
     w = _rotation_weight(calibrated)
     scale = np.where(calibrated.prismatic, w, 1.0)
-    jac0 = _scaled_jacobian(calibrated, seed, position_only, w, scale)
+    # the solver's errors and Jacobian at the seed (one set of frames), scaled: position
+    # rows / w, prismatic columns * w (the solver weighs orientation rows * w instead)
+    _, _, e0, jac0 = _ik_errors(calibrated, seed, tgt, position_only, w)
+    e0 = e0 / w
+    jac0 = jac0 * (scale / w)[None, None, :]
     # the smallest of min(rows, joints) singular values (with fewer joints than matched
     # components it measures how independent the joints' motions are)
-    e0 = _scaled_error(calibrated, seed, tgt, position_only, w)
     sigma_min, needed = _linear_estimate(jac0, e0)
     start = seed
     if q_start is not None:
@@ -385,7 +377,7 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
     else:
         pos_err = np.linalg.norm(fk[:, :3, 3] - tgt[:, :3, 3], axis=1)
         rot_err = np.linalg.norm(
-            rotation_log(tgt[:, :3, :3] @ np.swapaxes(fk[:, :3, :3], 1, 2)), axis=1)
+            _rotation_error(tgt[:, :3, :3] @ np.swapaxes(fk[:, :3, :3], 1, 2)), axis=1)
     lim = calibrated.limits
     if respect_limits:
         out = np.any((q < lim[:, 0] - 1e-12) | (q > lim[:, 1] + 1e-12), axis=1)

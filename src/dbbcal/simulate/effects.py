@@ -36,6 +36,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.kinematics.transforms import half_angle_cos_sin
 
 __all__ = [
     "ARCMIN",
@@ -199,10 +200,25 @@ class TransmissionError:
 
     @staticmethod
     def evaluate(q: np.ndarray, orders, amp, ph) -> np.ndarray:
-        """Transmission error (N, n), rad, at output angles ``q`` (N, n)."""
+        """Transmission error (N, n), rad, at output angles ``q`` (N, n).
+
+        Harmonics of order 1 and 2 (on every joint) are expanded from one cos/sin pair
+        of ``q`` (``sin(q + p) = sin q cos p + cos q sin p``, and the double angle), the
+        others are evaluated directly; the two agree to a few ulp.
+        """
         out = np.zeros(q.shape)
+        cs = None
         for h in range(orders.shape[1]):
-            out += amp[:, h] * np.sin(q * orders[:, h] + ph[:, h])
+            k = orders[:, h]
+            if np.all(k == 1.0) or np.all(k == 2.0):
+                if cs is None:
+                    cs = half_angle_cos_sin(q)
+                c, s = cs
+                if k[0] == 2.0:
+                    c, s = c * c - s * s, 2.0 * s * c
+                out += (amp[:, h] * np.cos(ph[:, h])) * s + (amp[:, h] * np.sin(ph[:, h])) * c
+            else:
+                out += amp[:, h] * np.sin(q * k + ph[:, h])
         return out
 
 
