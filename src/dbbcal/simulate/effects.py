@@ -206,20 +206,22 @@ class TransmissionError:
         of ``q`` (``sin(q + p) = sin q cos p + cos q sin p``, and the double angle), the
         others are evaluated directly; the two agree to a few ulp.
         """
-        out = np.zeros(q.shape)
+        qt = np.ascontiguousarray(q.T)          # joints first: per-joint factors broadcast
+        out = np.zeros(qt.shape)                  # along long rows
         cs = None
         for h in range(orders.shape[1]):
-            k = orders[:, h]
+            k = orders[:, h, None]
+            a, p = amp[:, h, None], ph[:, h, None]
             if np.all(k == 1.0) or np.all(k == 2.0):
                 if cs is None:
-                    cs = half_angle_cos_sin(q)
+                    cs = half_angle_cos_sin(qt)
                 c, s = cs
-                if k[0] == 2.0:
+                if k[0, 0] == 2.0:
                     c, s = c * c - s * s, 2.0 * s * c
-                out += (amp[:, h] * np.cos(ph[:, h])) * s + (amp[:, h] * np.sin(ph[:, h])) * c
+                out += (a * np.cos(p)) * s + (a * np.sin(p)) * c
             else:
-                out += amp[:, h] * np.sin(q * k + ph[:, h])
-        return out
+                out += a * np.sin(qt * k + p)
+        return np.ascontiguousarray(out.T)
 
 
 # ------------------------------------------------------------------------ backlash
@@ -283,10 +285,11 @@ class Backlash:
         n = q.shape[1]
         w = _vec(self.width_arcmin, n, "Backlash.width_arcmin") * ARCMIN
         d = np.broadcast_to(np.asarray(self.initial_direction, dtype=int), (n,))
-        out = q.copy()
+        qt = np.ascontiguousarray(q.T)          # each joint's samples contiguous
+        out = np.empty_like(qt)
         for j in range(n):
-            out[:, j] = play_operator(q[:, j], w[j], int(d[j]))
-        return out
+            out[j] = play_operator(qt[j], w[j], int(d[j]))
+        return np.ascontiguousarray(out.T)
 
 
 # ------------------------------------------------------------------------ compliance
