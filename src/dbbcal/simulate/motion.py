@@ -16,6 +16,7 @@ point on the circle to about 1e-8 mm (measured 9.4e-9 mm on P01; tested to 1e-7 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -107,14 +108,18 @@ class CircleKnots:
     angle_rad: np.ndarray
     q: np.ndarray
 
-    def interpolate(self, angle_rad) -> np.ndarray:
-        """Joint commands (N, n) at bar angles (N,) rad, by a periodic cubic spline."""
+    @cached_property
+    def _spline(self):
         from scipy.interpolate import CubicSpline
 
         a = np.r_[self.angle_rad, 2 * np.pi]
         q = np.vstack([self.q, self.q[:1]])
-        spline = CubicSpline(a, q, axis=0, bc_type="periodic")
-        return spline(np.mod(np.asarray(angle_rad, dtype=float), 2 * np.pi))
+        return CubicSpline(a, q, axis=0, bc_type="periodic")
+
+    def interpolate(self, angle_rad) -> np.ndarray:
+        """Joint commands (N, n) at bar angles (N,) rad, by a periodic cubic spline (built
+        once per knots: the CCW and CW runs of a circle share it)."""
+        return self._spline(np.mod(np.asarray(angle_rad, dtype=float), 2 * np.pi))
 
 
 def _fmt_mm(v) -> str:
