@@ -128,22 +128,6 @@ def test_ik_bad_seed_or_target(bad):
         model.ik(np.zeros((3, 3)), np.zeros(6))
 
 
-@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-6, 1e-4, 1e-2, 0.3, 0.49, 0.51, 2.0, 3.1])
-def test_rotation_error_agrees_with_rotation_log(angle):
-    # the solver's small-angle rotation vector (skew part) against scipy's, and the truth
-    from scipy.spatial.transform import Rotation
-
-    from dbbcal.kinematics.ik import _rotation_error
-
-    rng = np.random.default_rng(7)
-    rv = rng.normal(size=(500, 3))
-    rv *= angle / np.linalg.norm(rv, axis=1)[:, None]
-    r = Rotation.from_rotvec(rv).as_matrix()
-    got = _rotation_error(r)
-    np.testing.assert_allclose(got, rotation_log(r), rtol=0, atol=4e-16 * max(angle, 1.0))
-    np.testing.assert_allclose(got, rv, rtol=0, atol=1e-15 * max(angle, 1.0))
-
-
 def test_damped_step_matches_the_svd_filter():
     # normal-system steps equal the SVD filter s / (s^2 + lam s_1^2); ill-conditioned and
     # wide (position-only) Jacobians included

@@ -323,7 +323,8 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
         ``q_seed``.
     """
     from dbbcal.kinematics.ik import _errors as _ik_errors
-    from dbbcal.kinematics.ik import _rotation_error, _rotation_weight, solve_ik_detailed
+    from dbbcal.kinematics.ik import _rotation_weight, solve_ik_detailed
+    from dbbcal.kinematics.transforms import rotation_log
 
     tgt = np.asarray(targets, dtype=float)
     if position_only:
@@ -377,7 +378,7 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
     else:
         pos_err = np.linalg.norm(fk[:, :3, 3] - tgt[:, :3, 3], axis=1)
         rot_err = np.linalg.norm(
-            _rotation_error(tgt[:, :3, :3] @ np.swapaxes(fk[:, :3, :3], 1, 2)), axis=1)
+            rotation_log(tgt[:, :3, :3] @ np.swapaxes(fk[:, :3, :3], 1, 2)), axis=1)
     lim = calibrated.limits
     if respect_limits:
         out = np.any((q < lim[:, 0] - 1e-12) | (q > lim[:, 1] + 1e-12), axis=1)

@@ -88,40 +88,13 @@ def _rotation_weight(model) -> float:
     return max(reach_bound_mm(model) / 2.0, 1.0) if np.isfinite(reach_bound_mm(model)) else 500.0
 
 
-SMALL_ROTATION_RAD = 0.5
-"""Below this angle :func:`_rotation_error` takes the rotation vector from the skew part
-of the matrix; above it (far from a solution) from ``transforms.rotation_log``."""
-
-
-def _rotation_error(r: np.ndarray) -> np.ndarray:
-    """Rotation vectors (N, 3), rad, of the rotation matrices ``r`` (N, 3, 3).
-
-    With ``v = vee(R - R^T) / 2 = sin(t) u`` and ``cos t = (tr R - 1) / 2``, the vector
-    is ``t / sin(t) v`` with ``t = atan2(|v|, cos t)``: well conditioned for small
-    angles (the case near an IK solution; the same values as ``rotation_log`` to
-    rounding); angles above :data:`SMALL_ROTATION_RAD` go to ``rotation_log``.
-    """
-    v = 0.5 * np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0],
-                        r[:, 1, 0] - r[:, 0, 1]], axis=1)
-    sin_t = np.sqrt(np.einsum("ij,ij->i", v, v))
-    cos_t = 0.5 * (r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2] - 1.0)
-    t = np.arctan2(sin_t, cos_t)
-    # t / sin t = 1 + t^2 / 6 + ... ; at t < 1e-4 the series to t^2 is exact in double
-    ratio = np.where(t < 1e-4, 1.0 + t * t / 6.0, t / np.where(sin_t > 0, sin_t, 1.0))
-    out = ratio[:, None] * v
-    big = np.flatnonzero(t > SMALL_ROTATION_RAD)
-    if big.size:
-        out[big] = rotation_log(r[big])
-    return out
-
-
 def _errors(model, q, tgt, position_only, w):
     frames, tool = fk_frames(model, q)
     e_pos = tgt[:, :3, 3] - tool[:, :, 3] if not position_only else tgt - tool[:, :, 3]
     jac = joint_jacobian_from_frames(model, frames, tool)
     if position_only:
         return e_pos, np.zeros(len(q)), e_pos, jac[:, :3]
-    e_rot = _rotation_error(tgt[:, :3, :3] @ tool[:, :, :3].transpose(0, 2, 1))
+    e_rot = rotation_log(tgt[:, :3, :3] @ tool[:, :, :3].transpose(0, 2, 1))
     e = np.concatenate([e_pos, w * e_rot], axis=1)
     jac = jac.copy()
     jac[:, 3:] *= w

@@ -10,7 +10,9 @@ The controller's joint commands come from inverse kinematics of the commanded to
 at knots every ``knot_step_deg`` of bar angle (one period: the joint solution of a
 circle is periodic in the bar angle), interpolated by a periodic cubic spline; with the
 default 0.5 deg knots on a 150 mm circle the interpolated commands put the nominal tool
-point on the circle to about 1e-8 mm (measured 9.4e-9 mm on P01; tested to 1e-7 mm).
+point on the circle to about 1e-8 mm (measured 1.0e-8 mm on P01 and at most 2.2e-8 mm over
+the 30 planes of Table 4; tested to 1e-7 mm). The knots are solved to the IK tolerances
+(1e-9 mm, 1e-9 rad), starting from a spline through every eighth (:func:`knot_seeds`).
 """
 
 from __future__ import annotations
