@@ -126,3 +126,37 @@ def test_program_csv_errors(tmp_path, text, match):
         read_program_csv(path, n_joints=6)
     with pytest.raises(InputError, match="no such file"):
         read_program_csv(tmp_path / "missing.csv")
+
+
+def test_q_start_changes_where_the_iteration_starts_not_the_result(epson, paper_base):
+    rng = np.random.default_rng(5)
+    cal = epson.perturbed({"a2": 0.05, "alpha3": 2e-4, "d4": -0.03})
+    q_nom = paper_base.circles[0].joints_rad
+    targets = epson.fk(q_nom)
+    plain = compensate_poses(cal, targets, q_nom)
+    start = plain.q + rng.normal(0.0, 1e-6, plain.q.shape)
+    started = compensate_poses(cal, targets, q_nom, q_start=start)
+    assert plain.ok.all() and started.ok.all()
+    np.testing.assert_allclose(started.q, plain.q, atol=1e-9)
+    np.testing.assert_array_equal(started.q_nominal, q_nom)   # corrections refer to q_seed
+    np.testing.assert_array_equal(started.needed_rad, plain.needed_rad)
+
+
+def test_linear_estimate_matches_svd_and_pinv():
+    # Gram eigenvalues / LU where well conditioned, SVD / pinv elsewhere: the same values
+    from dbbcal.calibration.compensate import _linear_estimate
+
+    rng = np.random.default_rng(8)
+    jac = rng.normal(size=(30, 6, 6))
+    jac[:5, :, 5] = jac[:5, :, 4] + 1e-9 * rng.normal(size=(5, 6))   # near singular
+    err = rng.normal(size=(30, 6))
+    sigma, needed = _linear_estimate(jac, err)
+    want_s = np.linalg.svd(jac, compute_uv=False)[:, -1]
+    want_n = np.linalg.norm(np.einsum("nij,nj->ni", np.linalg.pinv(jac), err), axis=1)
+    np.testing.assert_allclose(sigma, want_s, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(needed, want_n, rtol=1e-8)
+    wide_s, wide_n = _linear_estimate(jac[:, :3], err[:, :3])      # position rows only
+    np.testing.assert_allclose(wide_s, np.linalg.svd(jac[:, :3], compute_uv=False)[:, -1],
+                               rtol=1e-12)
+    np.testing.assert_allclose(wide_n, np.linalg.norm(np.einsum(
+        "nij,nj->ni", np.linalg.pinv(jac[:, :3]), err[:, :3]), axis=1), rtol=1e-12)

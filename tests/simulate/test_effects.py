@@ -179,3 +179,15 @@ def test_transmission_phases_are_seeded(epson):
     c = VirtualRobot(epson, {}, eff, seed=4).tool_positions(t, q)
     np.testing.assert_array_equal(a, b)
     assert np.abs(a - c).max() > 1e-3
+
+
+def test_respond_rows_are_the_full_response_at_those_samples(epson):
+    # history (lag, backlash) over the whole trajectory, per-sample parts at the rows only
+    t, q, on = _circle_cmd(epson)
+    robot = VirtualRobot(epson, {"a2": 0.1}, default_effects(), seed=2)
+    full = robot.respond(t, q)
+    rows = np.flatnonzero(on)[::7]
+    part = robot.respond(t, q, rows=rows)
+    np.testing.assert_array_equal(part.motor, full.motor[rows])
+    np.testing.assert_array_equal(part.output, full.output[rows])
+    np.testing.assert_array_equal(part.positions_mm, full.positions_mm[rows])

@@ -94,3 +94,24 @@ def test_measure_line_bad_axis(epson):
         measure_line(robot, epson, (0.0, 601.0, 120.0), [0.0, 0.0, 0.0], [0.0, 10.0])
     d = measure_line(robot, epson, (0.0, 601.0, 120.0), [1.0, 1.0, 0.0], [0.0, 10.0], runs=1)
     np.testing.assert_allclose(d.measured_mm, d.target_mm, atol=1e-8)
+
+
+def test_knot_seeds_start_near_the_solutions_and_the_knots_meet_the_tolerances(epson):
+    # the spline through every eighth solved knot starts the others within 1e-6 rad; the
+    # solved knots reach their poses to the IK tolerances (1e-9 mm, 1e-9 rad)
+    from dbbcal.kinematics.ik import solve_ik_detailed
+    from dbbcal.kinematics.paths import tool_poses
+    from dbbcal.simulate.motion import knot_seeds
+
+    c = (35.0, 571.0, 120.0)
+    kn = circle_knots(epson, c, 150.0)
+    poses = tool_poses(circle_points(c, 150.0, kn.angle_rad), np.radians([180.0, 0.0, 0.0]))
+    start = knot_seeds(epson, poses, kn.angle_rad, kn.q[0])
+    assert np.abs(start - kn.q).max() < 1e-6
+    res = solve_ik_detailed(epson, poses, kn.q)
+    assert res.converged.all() and res.iterations.max() == 0
+    # a coarse knot that cannot be reached: the seed itself comes back
+    far = poses.copy()
+    far[::8, :3, 3] += 5000.0
+    np.testing.assert_array_equal(knot_seeds(epson, far, kn.angle_rad, kn.q[0]),
+                                  np.broadcast_to(kn.q[0], kn.q.shape))
