@@ -385,8 +385,8 @@ def run_experiment(config: ExperimentConfig | None = None,
     for k in range(k_planes):
         c = centres[k]
         kn = circle_knots(nominal, c, L, cfg.tool_rpy_deg, name=names[k])
-        qt = joint_commands(nominal, c[None], cfg.tool_rpy_deg, kn.q[0],
-                            what=f"centre of {names[k]}")[0]
+        qt = kn.q_centre if kn.q_centre is not None else joint_commands(
+            nominal, c[None], cfg.tool_rpy_deg, kn.q[0], what=f"centre of {names[k]}")[0]
         ball = place_centre_ball(robot, qt, cfg.setup_sigma_mm, rng_setup)
         runs = {d: measure_circle(robot, kn, motion(c, d), ball, inst, rng_noise,
                                   name=f"{names[k]}-{d}", log_joints=cfg.log_joints)
@@ -476,8 +476,8 @@ def run_experiment(config: ExperimentConfig | None = None,
             c = centres[k] + np.array([0.0, 0.0, float(dz)])
             nm = f"{names[k]}{float(dz):+g}z"
             kn = circle_knots(nominal, c, L, cfg.tool_rpy_deg, q_seed=knots[k].q[0], name=nm)
-            qt = joint_commands(nominal, c[None], cfg.tool_rpy_deg, kn.q[0],
-                                what=f"centre of {nm}")[0]
+            qt = kn.q_centre if kn.q_centre is not None else joint_commands(
+                nominal, c[None], cfg.tool_rpy_deg, kn.q[0], what=f"centre of {nm}")[0]
             ball = place_centre_ball(robot, qt, cfg.setup_sigma_mm, rng_setup)
             rb = {d: measure_circle(robot, kn, motion(c, d), ball, inst, rng_noise, name=nm)
                   for d in _directions()}

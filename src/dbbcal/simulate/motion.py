@@ -105,10 +105,12 @@ class CircleMotion:
 @dataclass(frozen=True)
 class CircleKnots:
     """Joint commands at knots of one period of the bar angle: ``angle_rad`` (K,) from
-    0 to 2 pi (exclusive) and ``q`` (K, n) rad."""
+    0 to 2 pi (exclusive) and ``q`` (K, n) rad; ``q_centre`` (n,), when known, the
+    solution at the circle's centre (same tool orientation) the knots were seeded from."""
 
     angle_rad: np.ndarray
     q: np.ndarray
+    q_centre: np.ndarray | None = None
 
     @cached_property
     def _spline(self):
@@ -219,7 +221,7 @@ def circle_knots(
                      f"{np.degrees(jump):.1f} deg between knots (the arm changes "
                      "configuration on the circle, e.g. passes a wrist singularity). Move the "
                      "centre or change the tool orientation."))
-    return CircleKnots(a, res.q)
+    return CircleKnots(a, res.q, rc.q[0].copy() if rc.converged[0] else None)
 
 
 def commanded_circle(motion: CircleMotion, knots: CircleKnots):
