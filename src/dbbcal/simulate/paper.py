@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -50,6 +51,18 @@ class ConvergenceRun:
                 "iterations_to_nm": self.iterations_to_nm}
 
 
+@lru_cache(maxsize=4)
+def _paper_base(samples: int):
+    """The nominal EPSON model and the paper's 30-circle ``xy`` campaign of ``samples``
+    points per circle (its joints by inverse kinematics), built once per process: the
+    runs only replace its readings."""
+    import dbbcal
+    from dbbcal.calibration.paper import PAPER_ROBOT, paper_campaign
+
+    nominal = dbbcal.load_robot(PAPER_ROBOT)
+    return nominal, paper_campaign(nominal, samples=samples, kind="xy")
+
+
 def fig5_convergence(samples: int = 120, n_iter: int = 8, eps: float | None = 0.01,
                      units=("rad", "deg"), levels=LEVELS,
                      progress: Callable[[str, int, int], None] | None = None
@@ -60,12 +73,10 @@ def fig5_convergence(samples: int = 120, n_iter: int = 8, eps: float | None = 0.
     of the paper's method with its step bound ``eps`` (0.01, dimensionless).
     ``iterations_to_nm`` is the first iteration whose RMS modulus is below 1e-6 mm.
     """
-    import dbbcal
     from dbbcal.calibration.identify import calibrate_campaign
-    from dbbcal.calibration.paper import PAPER_ROBOT, paper_campaign, paper_error_deltas
+    from dbbcal.calibration.paper import paper_error_deltas
 
-    nominal = dbbcal.load_robot(PAPER_ROBOT)
-    base = paper_campaign(nominal, samples=samples, kind="xy")
+    nominal, base = _paper_base(int(samples))
     q = np.concatenate([c.joints_rad for c in base.circles])
     p_nom = nominal.fk_positions(q)
     out = []
