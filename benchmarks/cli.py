@@ -28,6 +28,30 @@ machine is about +-1.5 s. Still above the targets; what is left: text drawing (m
 3.11 renders glyph by glyph, ~0.2 ms a glyph: 5900 glyphs in the calibration report),
 the imports (scipy.optimize, matplotlib: about 1.5 s), the calibration itself (about 1.9 s)
 and, for demo/reproduce, the simulation at 1 kHz (IK and the servo/compliance chain).
+
+On the simspeed branch (the simulation: IK, drive chain, compensation), run back to back
+with the code before it (a worktree at 63fca35), 18:23-18:26 UTC, load average 1.9-2.0
+(each child had a core: wall = CPU): demo 16.0 -> 11.2 s CPU, reproduce 83.8 -> 55.2 s
+(target met; demo still 1.2 s above its 10 s); earlier, run side by side at load 2.2-4.0:
+demo 16.4 -> 11.7 s, reproduce 87.7 -> 60.4 s. The demo's run_experiment 12.8 -> 8.3 s
+(load 2.0). Per call (ms of CPU, load 2.0, the EPSON on P01): circle_knots (720 knots)
+56.6 -> 23.4, the compensated knots (compensate_poses) 56.3 -> 23.7, measure_circle (one
+circle, 12,567 samples) 33.5 -> 17.3, gravity_torques (12,567 poses) 18.5 -> 6.6, the
+transmission error 5.4 -> 3.1. From: the damped IK step from the damped normal system in
+batch (eigvalsh for s_1^2; SVD only above condition 1e8 and for the diagnosis) instead of
+a batched SVD; knots and compensated knots started from the spline of every eighth solved
+knot (one Newton step instead of 3-5); compliance and kinematics only on the data-arc
+samples read; gravity torques on the poses-last frames; compensate_poses' s_min and J^+ e
+from the Gram eigenvalues / LU, one set of frames at the seed, vectorised safety checks;
+per-joint factors on joints-first rows. Readings: 4 of 1,583,400 demo readings moved by one
+0.1 um resolution step (a quantised motor angle one encoder count away after a 1e-12 rad
+change), every RE, interferometer and Table 5 figure identical; the demo's identifiable list
+names a4 where it named a3 (exactly related here: a tie the column pivoting breaks by
+rounding; residual RMS equal to 1e-12 mm); Fig. 5's iterations to 1 nm unchanged, some
+accept flags at the 1e-10 mm floor flipped. Left: the identification
+(2.2 s a run), the report (2.1 s), imports (scipy.signal for the servo lag 0.65 s), and the
+1 kHz chain, bound by transcendental functions (the sin and tan of the transmission error
+and of the two kinematics passes: about 6 of its 17 ms a circle).
 """
 
 from __future__ import annotations
