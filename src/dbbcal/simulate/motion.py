@@ -10,12 +10,15 @@ The controller's joint commands come from inverse kinematics of the commanded to
 at knots every ``knot_step_deg`` of bar angle (one period: the joint solution of a
 circle is periodic in the bar angle), interpolated by a periodic cubic spline; with the
 default 0.5 deg knots on a 150 mm circle the interpolated commands put the nominal tool
-point on the circle to about 1e-8 mm (measured 9.4e-9 mm on P01; tested to 1e-7 mm).
+point on the circle to about 1e-8 mm (measured 1.0e-8 mm on P01 and at most 2.2e-8 mm over
+the 30 planes of Table 4; tested to 1e-7 mm). The knots are solved to the IK tolerances
+(1e-9 mm, 1e-9 rad), starting from a spline through every eighth (:func:`knot_seeds`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -23,7 +26,8 @@ from dbbcal.errors import InputError, UnreachableError
 from dbbcal.kinematics.model import RobotModel
 from dbbcal.kinematics.paths import circle_points, tool_poses
 
-__all__ = ["CircleKnots", "CircleMotion", "circle_knots", "commanded_circle", "seed_joints"]
+__all__ = ["CircleKnots", "CircleMotion", "circle_knots", "commanded_circle", "knot_seeds",
+           "seed_joints"]
 
 
 @dataclass(frozen=True)
@@ -101,19 +105,25 @@ class CircleMotion:
 @dataclass(frozen=True)
 class CircleKnots:
     """Joint commands at knots of one period of the bar angle: ``angle_rad`` (K,) from
-    0 to 2 pi (exclusive) and ``q`` (K, n) rad."""
+    0 to 2 pi (exclusive) and ``q`` (K, n) rad; ``q_centre`` (n,), when known, the
+    solution at the circle's centre (same tool orientation) the knots were seeded from."""
 
     angle_rad: np.ndarray
     q: np.ndarray
+    q_centre: np.ndarray | None = None
 
-    def interpolate(self, angle_rad) -> np.ndarray:
-        """Joint commands (N, n) at bar angles (N,) rad, by a periodic cubic spline."""
+    @cached_property
+    def _spline(self):
         from scipy.interpolate import CubicSpline
 
         a = np.r_[self.angle_rad, 2 * np.pi]
         q = np.vstack([self.q, self.q[:1]])
-        spline = CubicSpline(a, q, axis=0, bc_type="periodic")
-        return spline(np.mod(np.asarray(angle_rad, dtype=float), 2 * np.pi))
+        return CubicSpline(a, q, axis=0, bc_type="periodic")
+
+    def interpolate(self, angle_rad) -> np.ndarray:
+        """Joint commands (N, n) at bar angles (N,) rad, by a periodic cubic spline (built
+        once per knots: the CCW and CW runs of a circle share it)."""
+        return self._spline(np.mod(np.asarray(angle_rad, dtype=float), 2 * np.pi))
 
 
 def _fmt_mm(v) -> str:
@@ -130,6 +140,39 @@ def seed_joints(model: RobotModel) -> np.ndarray:
     if model.n_joints == 6 and model.name.upper().startswith("EPSON"):
         return np.radians([0.0, -44.7, 12.0, 0.0, 33.3, 90.0])
     return np.zeros(model.n_joints)
+
+
+COARSE_KNOTS = 90
+"""Knots solved first from the centre's solution (every 4 deg on the default 720); their
+periodic cubic spline seeds all knots (about 1e-7 rad from the solution, so one Newton
+step finishes them instead of four or five from the centre)."""
+
+
+def knot_seeds(model: RobotModel, poses: np.ndarray, angle: np.ndarray,
+               seed: np.ndarray) -> np.ndarray:
+    """IK starting points (K, n) for the knot poses (K, 4, 4) of one period at bar angles
+    ``angle`` (K,), from ``seed`` ((n,) or (K, n)): every ``K // COARSE_KNOTS``-th knot is
+    solved from its seed, and the periodic cubic spline of those solutions' differences
+    from their seeds is added to ``seed``. Returns ``seed`` itself when a coarse knot
+    fails or the coarse solutions jump (the full solve then reports why)."""
+    from scipy.interpolate import CubicSpline
+
+    from dbbcal.kinematics.ik import solve_ik_detailed
+
+    k = angle.size
+    flat = np.broadcast_to(np.asarray(seed, dtype=float), (k, model.n_joints))
+    stride = k // COARSE_KNOTS
+    if stride < 2:
+        return flat
+    idx = np.arange(0, k, stride)
+    rc = solve_ik_detailed(model, poses[idx], flat[idx])
+    closed = np.vstack([rc.q, rc.q[:1]])
+    if not np.all(rc.converged) or np.abs(np.diff(closed, axis=0)).max() > np.radians(20.0):
+        return flat
+    diff = rc.q - flat[idx]
+    spline = CubicSpline(np.r_[angle[idx], 2 * np.pi], np.vstack([diff, diff[:1]]), axis=0,
+                         bc_type="periodic")
+    return flat + spline(angle)
 
 
 def circle_knots(
@@ -161,7 +204,7 @@ def circle_knots(
     rc = solve_ik_detailed(model, centre_pose, seed)
     if rc.converged[0]:
         seed = rc.q[0]
-    res = solve_ik_detailed(model, poses, np.broadcast_to(seed, (k, model.n_joints)))
+    res = solve_ik_detailed(model, poses, knot_seeds(model, poses, a, seed))
     bad = np.flatnonzero(~res.converged)
     if bad.size:
         raise UnreachableError(
@@ -178,7 +221,7 @@ def circle_knots(
                      f"{np.degrees(jump):.1f} deg between knots (the arm changes "
                      "configuration on the circle, e.g. passes a wrist singularity). Move the "
                      "centre or change the tool orientation."))
-    return CircleKnots(a, res.q)
+    return CircleKnots(a, res.q, rc.q[0].copy() if rc.converged[0] else None)
 
 
 def commanded_circle(motion: CircleMotion, knots: CircleKnots):
