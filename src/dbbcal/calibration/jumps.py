@@ -132,10 +132,11 @@ def joint_reversals(q: np.ndarray, deadband_rad: float = REVERSAL_DEADBAND_RAD) 
     wiggle smaller than the dead band is ignored)."""
     out: set[int] = set()
     q = np.asarray(q, float)
-    for x in q.T:
+    for col in q.T:
+        x = col.tolist()    # Python floats: the loop indexes them 4x faster than numpy's
         d = 0                                # direction: +1 up, -1 down, 0 not yet
         lo_i = hi_i = 0
-        for i in range(1, x.size):
+        for i in range(1, len(x)):
             if x[i] > x[hi_i]:
                 hi_i = i
             if x[i] < x[lo_i]:
