@@ -24,7 +24,6 @@ from dbbcal.cli.common import (
     timestamped,
 )
 from dbbcal.fileio import json_text
-from dbbcal.simulate.reproduction import fig5_label as _label
 
 
 def _table(headers: list[str], rows: list[list]) -> str:
@@ -35,6 +34,13 @@ def _table(headers: list[str], rows: list[list]) -> str:
     lines.insert(1, "  ".join("-" * x for x in w))
     return "\n".join(lines)
 
+
+def _label(run) -> str:
+    """:func:`dbbcal.simulate.reproduction.fig5_label`, imported when used (``dbbcal
+    --help`` loads every verb's module; the virtual cell pulls in scipy.optimize)."""
+    from dbbcal.simulate.reproduction import fig5_label
+
+    return fig5_label(run)
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @out_option("Output folder (default: a new dbbcal-reproduce-YYYYmmdd-HHMMSS).")
