@@ -29,19 +29,22 @@ machine is about +-1.5 s. Still above the targets; what is left: text drawing (m
 the imports (scipy.optimize, matplotlib: about 1.5 s), the calibration itself (about 1.9 s)
 and, for demo/reproduce, the simulation at 1 kHz (IK and the servo/compliance chain).
 
-On the figspeed branch (the report's figures; quiet machine), interleaved with the code
-before it (63fca35, unpacked with git archive), 18:01-18:04 UTC, load 0.7-1.4: calibrate
-8.6, 8.7, 8.5 s before against 6.9, 6.9, 6.8 s after (report.html 1.78 -> 1.71 MB). What
-changed: every figure's Agg canvas draws a plain text as one FreeType bitmap and keeps it
-(matplotlib 3.11 laid each string out twice and drew it glyph by glyph: about 1 s of the
-report), PNGs from the RGBA buffer in Pillow at zlib level 5, the residual histogram as two
-filled outlines, joint reversals of the circle diagnostics on Python floats. The report
-(write_calibration_report) went 3.9 -> 2.4 s CPU in one process after the calibration.
-The demo's experiment figures 2.2 -> 1.6 s (report.html 0.49 -> 0.22 MB: polar plots as
-palette PNGs). Not a cost, measured: the '$'-safe text pass over the figure (literal_text)
-only moves the tick creation before the drawing. This environment sets
-PYTHONDONTWRITEBYTECODE=1, so every run compiles dbbcal's 83 modules (about 0.25 s of the
-figures above; an installed dbbcal has them compiled).
+On the figspeed branch (the report's figures), interleaved with the code before it
+(63fca35, unpacked with git archive), each a fresh run: 18:01-18:04 UTC, load 0.7-1.4:
+calibrate 8.6, 8.7, 8.5 s CPU before against 6.9, 6.9, 6.8 s after; 18:18-18:19 UTC, load
+1.9-2.0, after the last commits: 8.6, 8.5, 8.7 s against 6.7, 6.9, 7.1 s (report.html
+1.78 -> 1.71 MB). write_calibration_report alone, in one process after the calibration
+(matplotlib's import included): 4.7 -> 2.8 s (load 3.5); its 8 full figures 1.8 -> 0.85 s,
+the 30 set-up figures 1.8 -> 0.84 s. What changed: every figure's Agg canvas draws a plain
+text as one FreeType bitmap and keeps it (matplotlib 3.11 laid each string out twice and
+drew it glyph by glyph from Python: about 1 s of the report), font heights kept, PNGs from
+the RGBA buffer in Pillow at zlib level 5, axes titles at a fixed height (no second layout
+of the y tick labels), the residual histogram as two filled outlines, the joint reversals
+of the circle diagnostics on Python floats (0.17 -> 0.05 s). The demo's experiment figures
+2.0 -> 1.5 s CPU (report.html 0.49 -> 0.22 MB: polar plots as palette PNGs). Not a cost,
+measured: the '$'-safe text pass (literal_text) only moves the tick creation ahead of the
+drawing. This environment sets PYTHONDONTWRITEBYTECODE=1, so every run compiles dbbcal's
+83 modules (about 0.25 s of these figures; an installed dbbcal has them compiled).
 """
 
 from __future__ import annotations
