@@ -32,9 +32,10 @@ and, for demo/reproduce, the simulation at 1 kHz (IK and the servo/compliance ch
 On the figspeed branch (the report's figures), interleaved with the code before it
 (63fca35, unpacked with git archive), each a fresh run: 18:01-18:04 UTC, load 0.7-1.4:
 calibrate 8.6, 8.7, 8.5 s CPU before against 6.9, 6.9, 6.8 s after; 18:18-18:19 UTC, load
-1.9-2.0, after the last commits: 8.6, 8.5, 8.7 s against 6.7, 6.9, 7.1 s (report.html
-1.78 -> 1.71 MB). write_calibration_report alone, in one process after the calibration
-(matplotlib's import included): 4.7 -> 2.8 s (load 3.5); its 8 full figures 1.8 -> 0.85 s,
+1.9-2.0, after the last commits: 8.6, 8.5, 8.7 s against 6.7, 6.9, 7.1 s; 18:36 UTC, load
+0.9-1.6: 8.8, 8.5 s against 6.6, 6.7 s (report.html 1.78 -> 1.71 MB).
+write_calibration_report alone, in one process after the calibration (matplotlib's import
+included): 4.7 -> 2.8 s (load 3.5); its 8 full figures 1.8 -> 0.85 s,
 the 30 set-up figures 1.8 -> 0.84 s. What changed: every figure's Agg canvas draws a plain
 text as one FreeType bitmap and keeps it (matplotlib 3.11 laid each string out twice and
 drew it glyph by glyph from Python: about 1 s of the report), font heights kept, PNGs from
