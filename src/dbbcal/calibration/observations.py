@@ -19,6 +19,8 @@ negative).
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from dbbcal.calibration.blocks import (
@@ -41,7 +43,7 @@ __all__ = [
 
 
 def position_jacobian(model, q: np.ndarray, params=None, columns=None, *,
-                      validated: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                      validated: bool = False, cos_sin=None) -> tuple[np.ndarray, np.ndarray]:
     """Tool positions and their parameter Jacobian with the poses last.
 
     Parameters
@@ -57,6 +59,9 @@ def position_jacobian(model, q: np.ndarray, params=None, columns=None, *,
         Indices of the parameters wanted (default all P).
     validated:
         ``q`` is already a checked float (N, n) array (skips the validation).
+    cos_sin:
+        Optional :func:`~dbbcal.kinematics.fk.frames_cos_sin` of ``q`` (computed once by
+        a caller that evaluates the same poses again and again).
 
     Returns
     -------
@@ -66,7 +71,7 @@ def position_jacobian(model, q: np.ndarray, params=None, columns=None, *,
     from dbbcal.kinematics.fk import as_joint_array, fk_frames_t
 
     qa = q if validated else as_joint_array(model, q)[0]
-    fr, tool = fk_frames_t(model, qa, params)          # (n+1, 3, 4, N), (3, 4, N)
+    fr, tool = fk_frames_t(model, qa, params, cos_sin)  # (n+1, 3, 4, N), (3, 4, N)
     ops = model._param_ops if params is None else model.chain(params)[1]
     cols = np.arange(len(ops)) if columns is None else np.asarray(columns, dtype=int)
     n_pose = qa.shape[0]
@@ -184,6 +189,7 @@ class ObservationModel:
         self.n_rows = row
         self.measured = np.concatenate([b.measured_rows() for b in self.blocks])
         self.weights = np.concatenate([np.full(b.n_rows, 1.0 / b.sigma_mm) for b in self.blocks])
+        self._last_positions = None
 
     # ------------------------------------------------------------------ evaluation
     def _full_params(self, x_cols) -> np.ndarray:
@@ -197,12 +203,39 @@ class ObservationModel:
         """Starting values of the considered robot parameters (the nominal model)."""
         return self.robot.params[self.columns].copy()
 
+    @cached_property
+    def _cos_sin_positions(self):
+        """cos/sin of every joint value for the positions kernel (they depend on the
+        joints only: computed once per model)."""
+        from dbbcal.kinematics.fk import positions_cos_sin
+
+        return positions_cos_sin(self.q)
+
+    @cached_property
+    def _cos_sin_frames(self):
+        """The same for the frames of the Jacobians (its own formula, so its own bits)."""
+        from dbbcal.kinematics.fk import frames_cos_sin
+
+        return frames_cos_sin(self.robot.prismatic, self.q)
+
     def _positions(self, params) -> np.ndarray:
-        """(3, N) tool positions for real parameter values (the fast kernel)."""
+        """(3, N) tool positions for real parameter values (the fast kernel), read-only.
+
+        The last result is kept: a solver asks for the positions of one parameter vector
+        several times (the set-up fit, then the residual of the same point).
+        """
         from dbbcal.kinematics.fk import positions_kernel
 
+        key = None if params is None else np.asarray(params, dtype=float).tobytes()
+        last = self._last_positions
+        if last is not None and last[0] == key:
+            return last[1]
         model = self.robot if params is None else self.robot.with_params(params)
-        return positions_kernel(model._segments, model.prismatic, self.q).T
+        p = positions_kernel(model._segments, model.prismatic, self.q,
+                             self._cos_sin_positions).T
+        p.setflags(write=False)
+        self._last_positions = (key, p)
+        return p
 
     def _evaluate(self, x_cols, nuisance, want_jac: bool, subset=None):
         params = self._full_params(x_cols)
@@ -212,7 +245,8 @@ class ObservationModel:
         same = not complex_ and np.array_equal(params, self.robot.params)
         if want_jac or complex_:
             p, jac = position_jacobian(self.robot, self.q, params=None if same else params,
-                                       columns=cols, validated=True)
+                                       columns=cols, validated=True,
+                                       cos_sin=None if complex_ else self._cos_sin_frames)
         else:
             p = self._positions(None if same else params)
             jac = None

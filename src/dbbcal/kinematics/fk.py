@@ -153,13 +153,24 @@ def segments_for(model, params=None) -> list[np.ndarray]:
     return model._segments if params is None else model.chain(params)[0]
 
 
-def fk_frames_t(model, q: np.ndarray, params=None) -> tuple[np.ndarray, np.ndarray]:
+def frames_cos_sin(prismatic: np.ndarray, q: np.ndarray) -> list:
+    """Per joint the ``(cos, sin)`` of :func:`fk_frames_t` for validated q (N, n) (None for
+    a prismatic joint): they depend on the joints only, so a caller that evaluates the
+    same poses for many parameter values computes them once (the same calls, so the
+    same bits)."""
+    return [None if prismatic[j] else half_angle_cos_sin(q[:, j])
+            for j in range(q.shape[1])]
+
+
+def fk_frames_t(model, q: np.ndarray, params=None, cos_sin=None
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Joint frames with poses last, for validated q (N, n).
 
     Returns ``frames`` (n + 1, 3, 4, N): ``frames[0]`` is the identity and ``frames[j]``
     (j >= 1) is ``F_j = C_0 V_1 ... C_{j-1} V_j`` (its z axis is joint j's axis, after
     the joint's motion), and ``tool`` (3, 4, N): rows 0-2 of the tool transform.
     The poses-last layout makes every later step an elementwise or BLAS operation.
+    ``cos_sin`` optionally gives :func:`frames_cos_sin` of ``q``.
     """
     segs = segments_for(model, params)
     dtype = np.result_type(segs[0].dtype, float)
@@ -173,7 +184,7 @@ def fk_frames_t(model, q: np.ndarray, params=None) -> tuple[np.ndarray, np.ndarr
         if model.prismatic[j]:
             m[:, 3] += qj * m[:, 2]
         else:
-            c, s = half_angle_cos_sin(qj)
+            c, s = half_angle_cos_sin(qj) if cos_sin is None else cos_sin[j]
             col0 = m[:, 0].copy()
             m[:, 0] = c * col0 + s * m[:, 1]
             m[:, 1] = c * m[:, 1] - s * col0
@@ -273,12 +284,33 @@ def fk_positions(model, q) -> np.ndarray:
     return out[0] if single else out
 
 
-def positions_kernel(segs: list[np.ndarray], prismatic: np.ndarray, qa: np.ndarray) -> np.ndarray:
+def positions_cos_sin(qa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(cos, sin)`` (n, N) of every joint value as :func:`positions_kernel` takes them
+    (block by block, the same calls, so the same bits): they depend on the joints only,
+    so a caller that evaluates the same poses for many parameter values computes them
+    once. Rows of prismatic joints are computed but not used."""
+    n_pose, n_joint = qa.shape
+    qt = np.ascontiguousarray(qa.T)
+    c, s = np.empty((n_joint, n_pose)), np.empty((n_joint, n_pose))
+    blk = max(min(CHUNK, n_pose), 1)
+    t, u = np.empty(blk), np.empty(blk)
+    for start in range(0, n_pose, blk):
+        stop = min(start + blk, n_pose)
+        m = stop - start
+        for j in range(n_joint):
+            half_angle_cos_sin_into(qt[j, start:stop], c[j, start:stop], s[j, start:stop],
+                                    t[:m], u[:m])
+    return c, s
+
+
+def positions_kernel(segs: list[np.ndarray], prismatic: np.ndarray, qa: np.ndarray,
+                     cos_sin: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Carry the tool point back through the chain; qa (N, n) validated; returns (N, 3).
 
     The point of a block is held as a (3, m) array, so the constant segment is one small
     BLAS product ``R_C @ V``; the joint rotation and the half-angle cos/sin write into
     preallocated block buffers (``out=``), so the loop is bound by arithmetic.
+    ``cos_sin`` optionally gives :func:`positions_cos_sin` of ``qa``.
     """
     n_pose, n_joint = qa.shape
     out = np.empty((n_pose, 3))
@@ -299,7 +331,10 @@ def positions_kernel(segs: list[np.ndarray], prismatic: np.ndarray, qa: np.ndarr
             if prismatic[j]:
                 np.add(bv[2], qj, out=bv[2])
             else:
-                half_angle_cos_sin_into(qj, bc, bs, bt, bu)
+                if cos_sin is None:
+                    half_angle_cos_sin_into(qj, bc, bs, bt, bu)
+                else:
+                    bc, bs = cos_sin[0][j, start:stop], cos_sin[1][j, start:stop]
                 # (x, y) <- Rz(q) (x, y), via rows of w as scratch
                 np.multiply(bc, bv[0], out=bw[0])
                 np.multiply(bs, bv[1], out=bw[1])
