@@ -180,3 +180,46 @@ def test_virtual_cell_motor_joints_reproduction(monkeypatch):
     assert res.residual_rms_after_mm <= res.residual_rms_before_mm
     assert res.converged
     assert res.residual_rms_after_mm < 0.5 * res.residual_rms_before_mm
+
+
+def test_set_up_fit_in_groups_equals_one_set_up_at_a_time(epson, paper_base):
+    """The set-up fit steps the set-ups of one shape together (stacked SVDs and
+    eigendecompositions); each set-up is still its own problem: fitting all of them at
+    once gives what fitting each alone gives. Set-ups of three sizes (36, 18 and 2 x 36
+    readings: one shared by two circles), centre heights held on some and fitted on
+    others (two free-component patterns, Newton and Gauss-Newton steps), an
+    interferometer line, seeded centre errors and noise."""
+    from dbbcal.calibration.blocks import AxisBlock
+
+    rng = np.random.default_rng(3)
+    true = epson.perturbed({"a2": 0.2, "alpha3": 3e-4, "d4": -0.1})
+    blocks = []
+    for k, c in enumerate(paper_base.circles[:9]):
+        q = c.joints_rad if k % 3 else c.joints_rad[::2]
+        cen = c.centre_mm + rng.normal(0.0, 0.3, 3)
+        meas = (np.linalg.norm(true.fk_positions(q) - cen, axis=1) - paper_base.bar_length_mm
+                + rng.normal(0.0, 1e-3, q.shape[0]))
+        setup = "S12" if k in (1, 2) else ""
+        blocks.append(DbbBlock(name=c.name, q=q, measured=meas,
+                               centre_mm=paper_base.circles[1].centre_mm if setup else c.centre_mm,
+                               bar_length_mm=paper_base.bar_length_mm, setup=setup))
+    q = paper_base.circles[0].joints_rad
+    u = np.array([1.0, 0.2, 0.0]) / np.linalg.norm([1.0, 0.2, 0.0])
+    blocks.append(AxisBlock(name="L1", q=q, measured=(true.fk_positions(q) - 100.0) @ u + 0.05,
+                            origin_mm=np.full(3, 100.0), direction=u))
+    obs = ObservationModel(epson, blocks)
+    x = obs.x0() + 1e-4 * rng.normal(size=obs.x0().size)
+    n0 = obs.nuisance0
+    free = ~obs.plane_normal_nuisance()
+    free[2::6] = True                                   # every other set-up: cz fitted too
+    together, failed = obs.fit_local_nuisance(x, n0, free, return_status=True)
+    alone = n0.copy()
+    for _, ns, _ in obs._setups:
+        one = np.zeros(n0.size, bool)
+        one[ns] = free[ns]
+        alone[ns] = obs.fit_local_nuisance(x, n0, one)[ns]
+    assert failed == []
+    assert not np.array_equal(together, n0)
+    # the same LAPACK/BLAS call per set-up in both: equal to rounding (1e-12 mm is some
+    # 1e3 times the rounding of a coordinate of 1e3 mm)
+    np.testing.assert_allclose(together, alone, rtol=0.0, atol=1e-12)

@@ -190,6 +190,7 @@ class ObservationModel:
         self.measured = np.concatenate([b.measured_rows() for b in self.blocks])
         self.weights = np.concatenate([np.full(b.n_rows, 1.0 / b.sigma_mm) for b in self.blocks])
         self._last_positions = None
+        self._setup_cache: dict = {}
 
     # ------------------------------------------------------------------ evaluation
     def _full_params(self, x_cols) -> np.ndarray:
@@ -306,6 +307,34 @@ class ObservationModel:
         """Pose indices of set-up ``k`` (in the order of its rows)."""
         return np.concatenate([np.arange(self._pose_slices[i].start, self._pose_slices[i].stop)
                                for i in self._setups[k][2]])
+
+    def _setup_arrays(self, k: int) -> tuple[np.ndarray, ...]:
+        """Set-up ``k``'s constant arrays for the set-up fit (kept):
+        ``(poses, measured, weights, bar lengths (mm), rnd)`` with ``rnd`` the rounding
+        level of its residual norm, eps times the norm of the readings' terms
+        ``(|measured| + L) w``."""
+        got = self._setup_cache.get(k)
+        if got is None:
+            members = self._setups[k][2]
+            rs = self.setup_rows(k)
+            meas, w = self.measured[rs], self.weights[rs]
+            bar = np.concatenate([np.full(self.blocks[i].n_rows,
+                                          getattr(self.blocks[i], "bar_length_mm", 0.0))
+                                  for i in members])
+            rnd = np.finfo(float).eps * float(np.linalg.norm((np.abs(meas) + bar) * w))
+            got = (self.setup_poses(k), meas, w, bar, rnd)
+            self._setup_cache[k] = got
+        return got
+
+    def _setup_stack(self, ks: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+        """:meth:`_setup_arrays` of set-ups ``ks`` of one size stacked: poses, measured,
+        weights, bar lengths (G, n) and rnd (G,) (kept)."""
+        got = self._setup_cache.get(ks)
+        if got is None:
+            parts = [self._setup_arrays(k) for k in ks]
+            got = tuple(np.array([pt[i] for pt in parts]) for i in range(5))
+            self._setup_cache[ks] = got
+        return got
 
     def plane_normal_nuisance(self) -> np.ndarray:
         """(K,) True for a centre-ball component normal to every circle plane of its
