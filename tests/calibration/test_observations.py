@@ -92,3 +92,42 @@ def test_bad_blocks(epson, paper_base):
         ObservationModel(epson, [XYBlock("A", q[:, :5], np.zeros((36, 2)))])
     with pytest.raises(InputError, match="no observations"):
         ObservationModel(epson, [])
+
+
+def test_dbb_blocks_evaluated_together_equal_block_by_block(epson, paper_base):
+    """The model evaluates all dbb blocks in one pass; it must give what each block's own
+    predict / kinematic_rows / nuisance_rows give, also with the dbb blocks not
+    contiguous (a line and a position circle between them), two circles sharing a
+    set-up and the shared bar offset."""
+    rng = np.random.default_rng(7)
+    dbb = blocks_from_campaign(paper_base)[:3]
+    shared = DbbBlock(name="C1b", q=dbb[1].q[::-1], measured=dbb[1].measured[::-1],
+                      centre_mm=dbb[1].centre_mm, bar_length_mm=dbb[1].bar_length_mm + 50.0,
+                      setup=dbb[1].setup)
+    q = paper_base.circles[0].joints_rad[:8]
+    blocks = [dbb[0],
+              observation_block("axis", "X", q, rng.normal(size=8), origin_mm=[0, 600, 120],
+                                direction=[1.0, 0.3, -0.1], sigma_mm=0.002),
+              dbb[1], observation_block("xy", "XY", q, rng.normal(size=(8, 2)), sigma_mm=0.5),
+              shared, dbb[2]]
+    obs = ObservationModel(epson, blocks, columns=range(epson.params.size), bar_offset=True)
+    assert isinstance(obs._dbb_plan[0], np.ndarray)      # the non-contiguous case
+    x = obs.x0() + rng.normal(size=obs.x0().size) * 1e-3
+    nu = obs.nuisance0 + rng.normal(size=obs.nuisance0.size) * 0.05
+    r, jk, jn = obs.jacobians(x, nu)
+    p, jac = position_jacobian(epson, obs.q, params=obs._full_params(x), columns=obs.columns)
+    pred = np.empty(obs.n_rows)
+    jk_ref = np.empty_like(jk)
+    jn_ref = np.zeros_like(jn)
+    for b, ps, rs, ns in zip(obs.blocks, obs._pose_slices, obs._row_slices, obs._nuis_slices,
+                             strict=True):
+        pred[rs], g = b.predict(p[:, ps], nu[ns], nu[-1])
+        jk_ref[rs] = b.kinematic_rows(jac[:, :, ps], g)
+        jn_ref[rs, ns] = b.nuisance_rows(g)
+        if b.uses_bar_length:
+            jn_ref[rs, -1] = -1.0
+    w = obs.weights
+    np.testing.assert_allclose(r, (obs.measured - pred) * w, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(jk, jk_ref * w[:, None], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(jn, jn_ref * w[:, None], rtol=0.0, atol=1e-15)
+    np.testing.assert_allclose(obs.predict(x, nu), pred, rtol=0.0, atol=1e-9)

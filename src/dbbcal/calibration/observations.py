@@ -257,8 +257,24 @@ class ObservationModel:
         if want_jac:
             jk = np.empty((self.n_rows, cols.size), dtype=dtype)
             jn = np.zeros((self.n_rows, len(self.nuisance_names)), dtype=dtype)
-        for b, ps, rs, ns in zip(self.blocks, self._pose_slices, self._row_slices,
-                                 self._nuis_slices, strict=True):
+        plan = self._dbb_plan
+        if plan is not None:
+            # every dbb block at once: the arithmetic of DbbBlock.predict, kinematic_rows
+            # and nuisance_rows, element by element the same
+            poses, rows, row_idx, cen, bar = plan
+            d = p[:, poses] - nuisance[cen]
+            r = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            pred[rows] = r - bar - d_l
+            if want_jac:
+                g = d / r
+                js = jac[:, :, poses]
+                jk[rows] = (g[0] * js[0] + g[1] * js[1] + g[2] * js[2]).T
+                jn[row_idx, cen.T] = -g.T
+                if self.bar_offset:
+                    jn[rows, -1] = -1.0
+        for i in self._other_blocks:
+            b, ps, rs, ns = (self.blocks[i], self._pose_slices[i], self._row_slices[i],
+                             self._nuis_slices[i])
             pred[rs], g = b.predict(p[:, ps], nuisance[ns], d_l)
             if want_jac:
                 jk[rs] = b.kinematic_rows(jac[:, :, ps], g)
@@ -268,7 +284,41 @@ class ObservationModel:
         if not want_jac:
             return pred, None, None
         w = self.weights[:, None]
-        return pred, jk * w, jn * w
+        jk *= w
+        jn *= w
+        return pred, jk, jn
+
+    @cached_property
+    def _other_blocks(self) -> list[int]:
+        """Indices of the blocks evaluated one by one (all but dbb)."""
+        return [i for i, b in enumerate(self.blocks) if not isinstance(b, DbbBlock)]
+
+    @cached_property
+    def _dbb_plan(self):
+        """The dbb blocks evaluated together (None without any): their poses and rows
+        (slices when contiguous, else index arrays), the rows as an (n, 1) index array, the
+        nuisance index of each sample's centre coordinates (3, n) and each sample's bar
+        length (n,), mm."""
+        idx = [i for i, b in enumerate(self.blocks) if isinstance(b, DbbBlock)]
+        if not idx:
+            return None
+
+        def span(slices):
+            a = np.concatenate([np.arange(s.start, s.stop) for s in slices])
+            if a.size and np.array_equal(a, np.arange(a[0], a[0] + a.size)):
+                return slice(int(a[0]), int(a[0]) + a.size)
+            return a
+
+        poses = span([self._pose_slices[i] for i in idx])
+        rows = span([self._row_slices[i] for i in idx])
+        row_idx = np.concatenate([np.arange(self._row_slices[i].start,
+                                            self._row_slices[i].stop) for i in idx])[:, None]
+        cen = np.concatenate([np.repeat(np.arange(self._nuis_slices[i].start,
+                                                  self._nuis_slices[i].start + 3)[:, None],
+                                        self.blocks[i].n_samples, axis=1) for i in idx], axis=1)
+        bar = np.concatenate([np.full(self.blocks[i].n_samples, self.blocks[i].bar_length_mm)
+                              for i in idx])
+        return poses, rows, row_idx, cen, bar
 
     def predict(self, x_cols, nuisance) -> np.ndarray:
         """(m,) predicted readings (unweighted, mm) for parameter values ``x_cols``
