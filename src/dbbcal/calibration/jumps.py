@@ -167,7 +167,7 @@ def find_jumps(name: str, angle_deg: np.ndarray, reading_mm: np.ndarray,
     dev = np.abs(st - med)
     s = 1.4826 * float(np.median(dev))
     cand = np.flatnonzero((dev > JUMP_THRESHOLD * s) & (np.abs(st) > JUMP_MIN_MM))
-    rev = joint_reversals(joints_rad) if joints_rad is not None else np.zeros(0, int)
+    rev = None                  # the joint reversals: found when a candidate needs them
     z = reversal_zone(n)
     out: list[Jump] = []
     taken = np.zeros(n - 1, bool)
@@ -178,6 +178,8 @@ def find_jumps(name: str, angle_deg: np.ndarray, reading_mm: np.ndarray,
             taken[max(0, j - 2):j + 3] = True        # side lobes (a / 2) are no step either
             continue
         taken[max(0, j - 1):j + 2] = True
+        if rev is None:
+            rev = joint_reversals(joints_rad) if joints_rad is not None else np.zeros(0, int)
         if rev.size and np.min(np.abs(rev - j)) <= z:
             continue                                 # lost motion at a joint reversal
         out.append(Jump(circle=name, sample=int(j), angle_deg=float(ang[j + 1]),
