@@ -42,6 +42,7 @@ def cross_validate(obs, x0, n0, fit_n, basis, x_hat, n_hat, k_max: int) -> dict:
     set-up out; not JSON: :func:`~dbbcal.calibration.trust.fit_combinations` takes it out).
     """
     from dbbcal.calibration.combinations import _setup_rows
+    from dbbcal.calibration.lm import project_off_setups
 
     folds = _setup_rows(obs)
     names = [n for n, _ in folds]
@@ -56,13 +57,8 @@ def cross_validate(obs, x0, n0, fit_n, basis, x_hat, n_hat, k_max: int) -> dict:
     free = np.zeros(n0.size, bool)
     free[np.asarray(fit_n, int)] = True
     groups, _ = obs.nuisance_groups()
-    for rows, cols in groups:
-        c = cols[free[cols]]
-        if c.size:
-            q, _ = np.linalg.qr(jn[rows][:, c])
-            a[rows] -= q @ (q.T @ a[rows])
-            r = r.copy()
-            r[rows] -= q @ (q.T @ r[rows])
+    r = r.copy()
+    project_off_setups(a, jn, groups, free, extra=r)
     m_all = a @ basis.v[:, :k_max]                       # (m, k_max)
     delta = (x_hat - x0) / basis.scale                  # mm-equivalent
     rho = r + a @ delta                                  # linearised nominal residual

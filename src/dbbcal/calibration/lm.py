@@ -28,7 +28,7 @@ import numpy as np
 
 from dbbcal.errors import ComputationError, InputError
 
-__all__ = ["FTOL", "XTOL", "column_bounds", "solve_lm"]
+__all__ = ["FTOL", "XTOL", "column_bounds", "project_off_setups", "solve_lm"]
 
 XTOL = 1e-12
 FTOL = 1e-12
@@ -135,12 +135,7 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
             x, nu = inner(z)
             r, jk, jn = jk_of(x, nu)
             last_jac.update(x=x, nu=nu, r=r, jk=jk, jn=jn)
-            a = -jk
-            for rows, cols in groups:
-                c = cols[free[cols]]
-                if c.size:
-                    q, _ = np.linalg.qr(jn[rows][:, c])
-                    a[rows] -= q @ (q.T @ a[rows])
+            a = project_off_setups(-jk, jn, groups, free)
             if record:
                 note(r, "LM outer iteration (Jacobian evaluation, set-up parameters "
                         "eliminated)")
@@ -199,6 +194,33 @@ def solve_lm(obs, x0, n0, basis, fit_n, records, *, record_cls, rms, sel=None,
         raise ComputationError(f"Levenberg-Marquardt failed: {sol.message}")
     converged = bool(sol.status > 0) and not inner_failed
     return x, nuis, converged, _with_inner(str(sol.message), inner_failed), last_jac, use_trf
+
+
+def project_off_setups(a: np.ndarray, jn: np.ndarray, groups, free: np.ndarray,
+                       extra: np.ndarray | None = None) -> np.ndarray:
+    """``a`` (m, k) with every set-up's rows projected off that set-up's free nuisance
+    columns, in place: ``a[rows] -= Q Q^T a[rows]`` with ``Q`` from the QR of
+    ``jn[rows][:, free columns]`` (``groups`` from ``obs.nuisance_groups()``). The set-ups
+    with the same number of rows and of free columns are stacked: one QR and one product
+    per group (the same LAPACK/BLAS call per set-up as one at a time). ``extra`` (m,), if
+    given, is projected likewise (in place). Returns ``a``."""
+    stacks: dict[tuple[int, int], list] = {}
+    for rows, cols in groups:
+        c = cols[free[cols]]
+        if c.size:
+            idx = np.arange(rows.start, rows.stop) if isinstance(rows, slice) else rows
+            stacks.setdefault((idx.size, c.size), []).append((idx, c))
+    for members in stacks.values():
+        idx = np.stack([i for i, _ in members])                         # (S, n)
+        cols = np.stack([c for _, c in members])                        # (S, kc)
+        q, _ = np.linalg.qr(jn[idx[:, :, None], cols[:, None, :]])      # (S, n, kc)
+        qt = q.transpose(0, 2, 1)
+        blk = a[idx]                                                    # (S, n, k)
+        a[idx] = blk - q @ (qt @ blk)
+        if extra is not None:
+            e = extra[idx][:, :, None]
+            extra[idx] = (e - q @ (qt @ e))[:, :, 0]
+    return a
 
 
 def column_bounds(bounds, param_names, identifiable, x0, fit_k, n_nuisance: int
