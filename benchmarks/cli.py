@@ -70,6 +70,22 @@ accept flags at the 1e-10 mm floor flipped. Left: the identification
 (2.2 s a run), the report (2.1 s), imports (scipy.signal for the servo lag 0.65 s), and the
 1 kHz chain, bound by transcendental functions (the sin and tan of the transmission error
 and of the two kinematics passes: about 6 of its 17 ms a circle).
+
+On the identspeed branch (the identification, calibrate_campaign with the default auto
+rule, cross-validation and gauge), against main at 321b7c9 (a worktree), 19:13-19:15 UTC,
+load 0.4-0.9: the demo's identification (60 circles, 30 set-ups, 21,600 readings; five
+repeats in one process each) 2.14-2.31 s CPU (min 2.14) -> 1.29-1.36 s (min 1.29); demo,
+interleaved, 10.8, 10.6, 10.4 s before against 9.8, 9.6, 9.7 s after. Results identical
+bit for bit on that campaign and on the golden one (every number of results.json, the
+residuals and the held-out residuals). From: the joints' cos/sin computed once per
+observation model and the last positions kept (the set-up fit and the residual of one
+point share them); the set-ups of one shape fitted together (stacked SVD, eigh and
+products, each set-up's own step halving), as are the QRs that project the set-ups'
+centres off in the variable projection and the cross-validation; all dbb blocks predicted
+and differentiated in one pass; joint reversals of a circle computed only when a step
+candidate needs them. Left: the position Jacobian (0.2 s of the 1.3 s: writing the
+(3, P, N) array), the 30 folds' set-up fits and predictions on all poses where one
+set-up's are needed (about 0.1 s), validity_domain's per-pose matrix_to_rpy (0.03 s).
 """
 
 from __future__ import annotations
