@@ -76,8 +76,9 @@ rule, cross-validation and gauge), against main at 321b7c9 (a worktree), 19:13-1
 load 0.4-0.9: the demo's identification (60 circles, 30 set-ups, 21,600 readings; five
 repeats in one process each) 2.14-2.31 s CPU (min 2.14) -> 1.29-1.36 s (min 1.29); demo,
 interleaved, 10.8, 10.6, 10.4 s before against 9.8, 9.6, 9.7 s after. Results identical
-bit for bit on that campaign and on the golden one (every number of results.json, the
-residuals and the held-out residuals). From: the joints' cos/sin computed once per
+bit for bit: on that campaign every number of the result's results.json keys, the
+residuals and the held-out residuals; on the golden campaign every number of the
+results.json of dbbcal calibrate. From: the joints' cos/sin computed once per
 observation model and the last positions kept (the set-up fit and the residual of one
 point share them); the set-ups of one shape fitted together (stacked SVD, eigh and
 products, each set-up's own step halving), as are the QRs that project the set-ups'
