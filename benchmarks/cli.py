@@ -87,6 +87,14 @@ and differentiated in one pass; joint reversals of a circle computed only when a
 candidate needs them. Left: the position Jacobian (0.2 s of the 1.3 s: writing the
 (3, P, N) array), the 30 folds' set-up fits and predictions on all poses where one
 set-up's are needed (about 0.1 s), validity_domain's per-pose matrix_to_rpy (0.03 s).
+
+On main after all four branches (cf634fa), 19:17-19:20 UTC, load 0.3-0.9: calibrate 6.7 s
+(1.71 MB), demo 10.5, 10.6, 10.6, 10.5, 10.3 s, reproduce 50.5 s. The demo's figure
+moves with the machine more than with the code here: the identspeed pair above measured
+9.6-9.8 s minutes earlier on the same code, and an unchanged part of the simulation
+measured 2.52 s and 2.94 s minutes apart; so demo is at its 10 s target within the
+machine's spread, not below it. Start of the session (63fca35, load 0.8): calibrate 8.5 s,
+demo 15.8 s.
 """
 
 from __future__ import annotations
