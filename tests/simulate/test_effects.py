@@ -59,6 +59,36 @@ def test_servo_lag_is_the_exact_first_order_response_to_a_ramp():
     np.testing.assert_array_equal(off, q)
 
 
+
+def test_servo_lag_matches_the_step_by_step_exact_solution_and_lfilter():
+    """Every joint its own tau, a wandering command: against the exact solution step by
+    step (for u linear over [0, h]: y(h) = u(h) - tau s + (y(0) - u(0) + tau s) e^(-h/tau),
+    s the slope) and against scipy.signal.lfilter with the same coefficients."""
+    from scipy.signal import lfilter
+
+    rng = np.random.default_rng(3)
+    h, n = 0.001, 2000
+    t = np.arange(n) * h
+    q = np.cumsum(rng.normal(scale=2e-3, size=(n, 6)), axis=0) + rng.uniform(-2, 2, 6)
+    taus = (0.004, 0.008, 0.0, 0.012, 0.02, 0.001)
+    y = ServoLag(taus).apply(t, q)
+    for j, tau in enumerate(taus):
+        if tau == 0:
+            np.testing.assert_array_equal(y[:, j], q[:, j])
+            continue
+        a = np.exp(-h / tau)
+        ref = np.empty(n)
+        ref[0] = q[0, j]  # at rest on the first command
+        for k in range(1, n):
+            s = (q[k, j] - q[k - 1, j]) / h
+            ref[k] = q[k, j] - tau * s + (ref[k - 1] - q[k - 1, j] + tau * s) * a
+        # 1e-13 rad: the two are different roundings of one exact formula
+        np.testing.assert_allclose(y[:, j], ref, rtol=0, atol=1e-13)
+        c = tau * (1 - a) / h
+        b = np.array([1 - c, c - a])
+        lf, _ = lfilter(b, [1.0, -a], q[:, j], zi=[(b[1] + a) * q[0, j]])
+        np.testing.assert_allclose(y[:, j], lf, rtol=0, atol=1e-14)
+
 def test_quantisation_step_and_bound():
     enc = EncoderQuantisation(bits=17, gear_ratio=(100.0,) * 6)
     step = enc.step_rad(6)

@@ -88,10 +88,17 @@ class ServoLag:
         Exact solution of ``tau y' = u - y`` for a command that is linear between
         samples, starting at rest on the first command (the robot is still before the
         motion starts). Needs uniformly spaced times.
+
+        Sampled, the solution is the recursion ``y[k] = a y[k-1] + b0 u[k] + b1 u[k-1]``
+        with ``a = exp(-h / tau)``. It is solved as the unit lower-bidiagonal system
+        ``y[k] - a y[k-1] = rhs[k]`` by LAPACK's banded triangular solve (``dtbtrs``,
+        plain forward substitution: the same operations as the recursion), which
+        spares importing ``scipy.signal`` (0.8 s of CPU, most of it scipy.stats) for
+        one first-order filter.
         """
         if not self.enabled:
             return q
-        from scipy.signal import lfilter
+        from scipy.linalg.lapack import dtbtrs
 
         t = np.asarray(times_s, dtype=float)
         if t.size < 2:
@@ -101,18 +108,25 @@ class ServoLag:
             raise InputError("ServoLag.apply: the times must be uniformly spaced.")
         h = float(h[0])
         tau = _vec(self.tau_s, q.shape[1], "ServoLag.tau_s")
+        lagged = np.flatnonzero(tau > 0)
         out = q.copy()
-        for j, tj in enumerate(tau):
-            if tj <= 0:
-                continue
-            a = np.exp(-h / tj)
-            c = tj * (1.0 - a) / h
-            b = np.array([1.0 - c, c - a])
-            den = np.array([1.0, -a])
-            u = q[:, j]
-            # initial state: at rest at u[0] (y_{-1} = u_{-1} = u[0])
-            zi = np.array([b[1] * u[0] + a * u[0]])
-            out[:, j], _ = lfilter(b, den, u, zi=zi)
+        if lagged.size == 0:
+            return out
+        a = np.exp(-h / tau[lagged])
+        c = tau[lagged] * (1.0 - a) / h
+        b0, b1 = 1.0 - c, c - a
+        u = np.ascontiguousarray(q[:, lagged].T)  # one contiguous row per joint
+        rhs = b0[:, None] * u
+        rhs[:, 1:] += b1[:, None] * u[:, :-1]
+        rhs[:, 0] += (b1 + a) * u[:, 0]  # at rest before the start: y[-1] = u[-1] = u[0]
+        band = np.empty((2, t.size), order="F")
+        band[0] = 1.0  # the unit diagonal (not read with diag="U")
+        for row, j in enumerate(lagged):
+            band[1] = -a[row]
+            y, info = dtbtrs(band, rhs[row], uplo="L", diag="U")
+            if info != 0:  # a unit diagonal is never singular; kept as a guard
+                raise RuntimeError(f"ServoLag.apply: LAPACK dtbtrs returned info={info}.")
+            out[:, j] = y.reshape(-1)
         return out
 
 
