@@ -174,23 +174,29 @@ def fk_frames_t(model, q: np.ndarray, params=None, cos_sin=None
     """
     segs = segments_for(model, params)
     dtype = np.result_type(segs[0].dtype, float)
-    n_pose = q.shape[0]
-    frames = np.empty((model.n_joints + 1, 3, 4, n_pose), dtype=dtype)
+    n_pose, n = q.shape[0], model.n_joints
+    frames = np.empty((n + 1, 3, 4, n_pose), dtype=dtype)
     frames[0] = np.eye(4, dtype=dtype)[:3, :, None]
-    m = np.empty((3, 4, n_pose), dtype=dtype)
-    m[:] = segs[0][:3, :, None]
-    for j in range(model.n_joints):
+    frames[1] = segs[0][:3, :, None]
+    tmp = np.empty((2, 3, n_pose), dtype=dtype)
+    for j in range(n):
+        m = frames[j + 1]                   # C_0 V_1 ... C_j so far; V_{j+1} applied here
+        if j > 0:
+            np.matmul(segs[j].T, frames[j], out=m)
         qj = q[:, j]
         if model.prismatic[j]:
             m[:, 3] += qj * m[:, 2]
         else:
             c, s = half_angle_cos_sin(qj) if cos_sin is None else cos_sin[j]
-            col0 = m[:, 0].copy()
-            m[:, 0] = c * col0 + s * m[:, 1]
-            m[:, 1] = c * m[:, 1] - s * col0
-        frames[j + 1] = m
-        m = np.matmul(segs[j + 1].T, m)
-    return frames, m
+            # columns (0, 1) <- (c col0 + s col1, c col1 - s col0), in place
+            col0, col1 = m[:, 0], m[:, 1]
+            np.multiply(c, col0, out=tmp[0])
+            np.multiply(s, col1, out=tmp[1])
+            np.multiply(s, col0, out=col0)
+            np.multiply(c, col1, out=col1)
+            np.subtract(col1, col0, out=col1)
+            np.add(tmp[0], tmp[1], out=col0)
+    return frames, np.matmul(segs[n].T, frames[n])
 
 
 def fk_frames(model, q: np.ndarray, params=None) -> tuple[np.ndarray, np.ndarray]:
