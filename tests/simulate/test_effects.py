@@ -110,27 +110,56 @@ def test_transmission_error_formula():
     np.testing.assert_allclose(e, want, atol=1e-18)
 
 
-def test_gravity_torque_is_minus_the_gradient_of_potential_energy(epson):
-    comp = Compliance()
+def _mixed_model():
+    """5 joints of every convention, one prismatic, with base and tool transforms."""
+    from dbbcal.kinematics.model import Joint, RobotModel
+
+    return RobotModel(
+        (Joint("dh", theta=0.1, d=300.0, a=50.0, alpha=np.pi / 2),
+         Joint("hayati", theta=0.2, a=400.0, alpha=0.01, d=None, beta=0.02),
+         Joint("mdh", theta=-0.3, d=10.0, a=30.0, alpha=-np.pi / 2),
+         Joint("dh", theta=0.0, d=100.0, a=0.0, alpha=0.3, joint_type="prismatic",
+               limits=(-200.0, 200.0)),
+         Joint("mdh", theta=0.4, d=80.0, a=5.0, alpha=np.pi / 2)),
+        base=[10.0, -20.0, 30.0, 0.1, -0.2, 0.3], tool=[1.0, 2.0, 150.0, 0.05, 0.1, -0.15],
+        name="mixed")
+
+
+@pytest.mark.parametrize("name", ["epson-c4-a901", "mixed"])
+def test_gravity_torque_is_minus_the_gradient_of_potential_energy(name):
+    """Against the potential energy of the mass points from the 4x4 frames (the torque
+    itself is evaluated without them); a prismatic joint gets the force along its axis."""
+    from dbbcal.kinematics.fk import fk_frames, segments_for
+
+    if name == "mixed":
+        model = _mixed_model()
+        comp = Compliance(stiffness_nm_per_rad=(1e4,) * 5, link_mass_kg=(5.0, 4.0, 3.0, 2.0, 1.0),
+                          link_com_fraction=(0.5, 0.3, 0.7, 0.4, 0.6), payload_kg=1.5)
+        q0 = np.zeros(5)
+    else:
+        model, comp = dbbcal.load_robot(name), Compliance()
+        q0 = seed_joints(model)
+    n = model.n_joints
     rng = np.random.default_rng(4)
-    q = seed_joints(epson) + rng.normal(0, 0.3, (5, 6))
-    tau = gravity_torques(epson, q, comp)
+    q = q0 + rng.normal(0, 0.3, (5, n))
+    tau = gravity_torques(model, q, comp)
+    assert tau.shape == (5, n)
+    mass = np.broadcast_to(comp.link_mass_kg, (n,))
+    frac = np.broadcast_to(comp.link_com_fraction, (n,))
 
     def potential(qq):
-        from dbbcal.kinematics.fk import fk_frames, segments_for
-
-        frames, tool = fk_frames(epson, qq)
-        segs = segments_for(epson)
+        frames, tool = fk_frames(model, qq)
+        segs = segments_for(model)
         u = np.zeros(qq.shape[0])
-        for j in range(6):
+        for j in range(n):
             f = frames[j + 1]
-            p = f[:, :, :3] @ (comp.link_com_fraction[j] * segs[j + 1][:3, 3]) + f[:, :, 3]
-            u += comp.link_mass_kg[j] * comp.gravity_m_s2 * p[:, 2] * 1e-3
+            p = f[:, :, :3] @ (frac[j] * segs[j + 1][:3, 3]) + f[:, :, 3]
+            u += mass[j] * comp.gravity_m_s2 * p[:, 2] * 1e-3
         return u + comp.payload_kg * comp.gravity_m_s2 * tool[:, 2, 3] * 1e-3
 
     h = 1e-6
-    for j in range(6):
-        dq = np.zeros(6)
+    for j in range(n):
+        dq = np.zeros(n)
         dq[j] = h
         num = -(potential(q + dq) - potential(q - dq)) / (2 * h)
         # central difference error ~ h^2 * U''' ~ 1e-12 N m; rounding ~ 1e-16 * U / h

@@ -331,32 +331,68 @@ class Compliance:
 def gravity_torques(model, q: np.ndarray, comp: Compliance) -> np.ndarray:
     """Gravity torques (N, n), N m, about each joint axis for joint angles ``q`` (N, n).
 
-    Uses the frames of ``model`` (lengths mm, converted to m); the sign is that of the
-    joint variable (a positive torque turns the joint in its positive direction).
+    Uses the segments of ``model`` (lengths mm, converted to m); the sign is that of the
+    joint variable (a positive torque turns the joint in its positive direction). For a
+    prismatic joint the entry is the generalised force ``-dU/dq`` along its axis.
+
+    ``tau_j = z_j . (sum_{i >= j} m_i (p_i - o_j) x g)`` is evaluated in the frame of
+    link j, where the joint axis is the local z: with ``a_j`` the mass-weighted sum of the
+    mass points beyond joint j in that frame (kg mm) and ``gamma_j`` the base's vertical
+    seen from it, ``tau_j = g (a_y gamma_x - a_x gamma_y)``. ``gamma`` is carried forward
+    through the joints and ``a`` backward (a point of link j+1 maps into link j's frame
+    by ``C_{j+1} V_{j+1}``: the constant segment after the joint's own motion), so no 4x4
+    frame is formed: two passes over 3-vectors, about half the work of the frames.
     """
-    from dbbcal.kinematics.fk import fk_frames_t, segments_for
+    from dbbcal.kinematics.fk import segments_for
 
     n = model.n_joints
     mass = _vec(comp.link_mass_kg, n, "Compliance.link_mass_kg")
     frac = _vec(comp.link_com_fraction, n, "Compliance.link_com_fraction")
-    frames, tool = fk_frames_t(model, q)                    # poses last: (n+1, 3, 4, N)
     segs = segments_for(model)
-    m_all = np.r_[mass, comp.payload_kg]
-    m_suffix = np.cumsum(m_all[::-1])[::-1]
-    # sum_{i >= j} (p_i - o_j) x m_i g = (S_j - M_j o_j) x g with the suffix sums
-    # S_j = sum_{i >= j} m_i p_i and M_j = sum_{i >= j} m_i (one cross product a joint,
-    # not one a mass point); mass point j sits on link j at frac_j of its segment
-    s_mp = comp.payload_kg * tool[:, 3]                     # (3, N) mm kg
-    tau = np.empty((n, q.shape[0]))
-    g = comp.gravity_m_s2 * 1e-3                            # N/kg, and mm -> m
+    m_beyond = np.cumsum(np.r_[mass, comp.payload_kg][::-1])[::-1]   # sum_{i >= j} m_i
+    qt = np.ascontiguousarray(q.T)                                     # (n, N)
+    n_pose = qt.shape[1]
+    cos_sin = [None if model.prismatic[j] else half_angle_cos_sin(qt[j]) for j in range(n)]
+    # forward: gamma_j = R_{j+1}^T e_Z, R_{j+1} the rotation of link j's frame (after V_j)
+    gamma = np.empty((n, 3, n_pose))
+    v = np.empty((3, n_pose))
+    v[:] = segs[0][2, :3, None]                        # R_C0^T e_Z: row 2 of R_C0
+    for j in range(n):
+        if j > 0:
+            np.matmul(segs[j][:3, :3].T, gamma[j - 1], out=v)
+        if cos_sin[j] is None:                         # a translation: gamma unchanged
+            gamma[j] = v
+        else:
+            c, s = cos_sin[j]
+            gamma[j, 0] = c * v[0] + s * v[1]          # Rz(q)^T v
+            gamma[j, 1] = c * v[1] - s * v[0]
+            gamma[j, 2] = v[2]
+    # backward: a_j, in link j's frame; mass point j sits at frac_j of the constant
+    # segment to the next joint, the payload at the tool point
+    g = comp.gravity_m_s2 * 1e-3                       # N/kg, and mm -> m
+    tau = np.empty((n, n_pose))
+    a = np.empty((3, n_pose))
+    moved = np.empty((3, n_pose))
+    a[:] = ((comp.payload_kg + mass[n - 1] * frac[n - 1]) * segs[n][:3, 3])[:, None]
     for j in range(n - 1, -1, -1):
-        f = frames[j + 1]                                   # (3, 4, N) frame of link j
-        local = frac[j] * segs[j + 1][:3, 3]
-        s_mp = s_mp + mass[j] * (f[:, 0] * local[0] + f[:, 1] * local[1]
-                                 + f[:, 2] * local[2] + f[:, 3])
-        arm = s_mp - m_suffix[j] * f[:, 3]                  # (3, N) kg mm
-        # z_j . (arm x (0, 0, -g)) = -g (z_x arm_y - z_y arm_x)
-        tau[j] = g * (f[1, 2] * arm[0] - f[0, 2] * arm[1])
+        if j < n - 1:
+            k = j + 1                                  # V_k then C_k carry a_k into frame j
+            if cos_sin[k] is None:
+                moved[:] = a
+                moved[2] += m_beyond[k] * qt[k]
+            else:
+                c, s = cos_sin[k]
+                moved[0] = c * a[0] - s * a[1]         # Rz(q) a
+                moved[1] = s * a[0] + c * a[1]
+                moved[2] = a[2]
+            np.matmul(segs[k][:3, :3], moved, out=a)
+            a += ((m_beyond[k] + mass[j] * frac[j]) * segs[k][:3, 3])[:, None]
+        if cos_sin[j] is None:
+            # a prismatic joint: the force along its axis, -dU/dq (N per mm of travel
+            # times mm -> m, as the torque of a revolute joint is per rad)
+            tau[j] = -g * m_beyond[j] * gamma[j, 2]
+        else:
+            tau[j] = g * (a[1] * gamma[j, 0] - a[0] * gamma[j, 1])
     return tau.T
 
 
