@@ -416,7 +416,7 @@ def run_experiment(config: ExperimentConfig | None = None,
         # the paper's full-pose compensation; its wrist corrections exceed the default
         # 0.5 deg safety bound of compensate (which exists for programs), so it is off here
         res = compensate_poses(calibrated, poses, kn.q, max_correction_deg=None, names=[
-            f"{what} @ {np.degrees(a):.1f} deg" for a in kn.angle_rad],
+            f"{what} @ {a:.1f} deg" for a in np.degrees(kn.angle_rad).tolist()],
             q_start=knot_seeds(calibrated, poses, kn.angle_rad, kn.q))
         if not np.all(res.ok):
             from dbbcal.errors import ComputationError
