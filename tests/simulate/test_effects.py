@@ -110,21 +110,6 @@ def test_transmission_error_formula():
     np.testing.assert_allclose(e, want, atol=1e-18)
 
 
-def _mixed_model():
-    """5 joints of every convention, one prismatic, with base and tool transforms."""
-    from dbbcal.kinematics.model import Joint, RobotModel
-
-    return RobotModel(
-        (Joint("dh", theta=0.1, d=300.0, a=50.0, alpha=np.pi / 2),
-         Joint("hayati", theta=0.2, a=400.0, alpha=0.01, d=None, beta=0.02),
-         Joint("mdh", theta=-0.3, d=10.0, a=30.0, alpha=-np.pi / 2),
-         Joint("dh", theta=0.0, d=100.0, a=0.0, alpha=0.3, joint_type="prismatic",
-               limits=(-200.0, 200.0)),
-         Joint("mdh", theta=0.4, d=80.0, a=5.0, alpha=np.pi / 2)),
-        base=[10.0, -20.0, 30.0, 0.1, -0.2, 0.3], tool=[1.0, 2.0, 150.0, 0.05, 0.1, -0.15],
-        name="mixed")
-
-
 @pytest.mark.parametrize("name", ["epson-c4-a901", "mixed"])
 def test_gravity_torque_is_minus_the_gradient_of_potential_energy(name):
     """Against the potential energy of the mass points from the 4x4 frames (the torque
@@ -132,7 +117,9 @@ def test_gravity_torque_is_minus_the_gradient_of_potential_energy(name):
     from dbbcal.kinematics.fk import fk_frames, segments_for
 
     if name == "mixed":
-        model = _mixed_model()
+        from kin_helpers import custom_models
+
+        model = custom_models()[0]         # 5 joints of every convention, one prismatic
         comp = Compliance(stiffness_nm_per_rad=(1e4,) * 5, link_mass_kg=(5.0, 4.0, 3.0, 2.0, 1.0),
                           link_com_fraction=(0.5, 0.3, 0.7, 0.4, 0.6), payload_kg=1.5)
         q0 = np.zeros(5)
