@@ -333,7 +333,9 @@ def gravity_torques(model, q: np.ndarray, comp: Compliance) -> np.ndarray:
 
     Uses the segments of ``model`` (lengths mm, converted to m); the sign is that of the
     joint variable (a positive torque turns the joint in its positive direction). For a
-    prismatic joint the entry is the generalised force ``-dU/dq`` along its axis.
+    prismatic joint the entry is the generalised force ``-dU/dq`` along its axis, J per
+    mm of travel (so its stiffness is in J/mm per mm; earlier versions gave it the
+    moment formula of a revolute joint, which has no meaning for a slide).
 
     ``tau_j = z_j . (sum_{i >= j} m_i (p_i - o_j) x g)`` is evaluated in the frame of
     link j, where the joint axis is the local z: with ``a_j`` the mass-weighted sum of the
@@ -388,8 +390,8 @@ def gravity_torques(model, q: np.ndarray, comp: Compliance) -> np.ndarray:
             np.matmul(segs[k][:3, :3], moved, out=a)
             a += ((m_beyond[k] + mass[j] * frac[j]) * segs[k][:3, 3])[:, None]
         if cos_sin[j] is None:
-            # a prismatic joint: the force along its axis, -dU/dq (N per mm of travel
-            # times mm -> m, as the torque of a revolute joint is per rad)
+            # a prismatic joint: the generalised force -dU/dq along its axis, J per mm
+            # of travel (1e-3 of the force in N), as a revolute entry is J per rad
             tau[j] = -g * m_beyond[j] * gamma[j, 2]
         else:
             tau[j] = g * (a[1] * gamma[j, 0] - a[0] * gamma[j, 1])
