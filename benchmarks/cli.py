@@ -108,7 +108,7 @@ measured 2.52 s and 2.94 s minutes apart; so demo is at its 10 s target within t
 machine's spread, not below it. Start of the session (63fca35, load 0.8): calibrate 8.5 s,
 demo 15.8 s.
 
-Fifth session (main after 42cd570..: the servo lag by LAPACK's banded triangular solve
+Fifth session (commits 42cd570 to 90d5257: the servo lag by LAPACK's banded triangular solve
 instead of scipy.signal.lfilter, which spared importing scipy.signal and with it
 scipy.stats, 0.8 s of CPU; the frames of fk_frames_t written in place; the gravity
 torques in the links' own frames, 5.5 -> 2.9 ms a circle; all of the demo's 1,583,400
