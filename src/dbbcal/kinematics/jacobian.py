@@ -96,10 +96,18 @@ def joint_jacobian_from_frames(model, frames: np.ndarray, tool: np.ndarray) -> n
     p = tool[:, :, 3]
     z = frames[1:, :, :, 2].transpose(1, 0, 2)                 # (N, n, 3)
     o = frames[1:, :, :, 3].transpose(1, 0, 2)
-    pris = model.prismatic[None, :, None]
-    lin = np.where(pris, z, np.cross(z, p[:, None, :] - o))
-    ang = np.where(pris, 0.0, z)
-    return np.concatenate([lin, ang], axis=2).transpose(0, 2, 1)
+    d = p[:, None, :] - o
+    jac = np.empty((z.shape[0], 6, z.shape[1]))
+    # z x d by components (np.cross's own arithmetic, without its per-call overhead)
+    jac[:, 0] = z[..., 1] * d[..., 2] - z[..., 2] * d[..., 1]
+    jac[:, 1] = z[..., 2] * d[..., 0] - z[..., 0] * d[..., 2]
+    jac[:, 2] = z[..., 0] * d[..., 1] - z[..., 1] * d[..., 0]
+    jac[:, 3:] = z.transpose(0, 2, 1)
+    pris = model.prismatic
+    if pris.any():
+        jac[:, :3, pris] = z[:, pris].transpose(0, 2, 1)
+        jac[:, 3:, pris] = 0.0
+    return jac
 
 
 def joint_jacobian(model, q) -> np.ndarray:
