@@ -164,9 +164,11 @@ def rotation_log(r: np.ndarray) -> np.ndarray:
             return np.array([_rotvec_from_quat(*_markley(*row)) for row in rows]
                             ).reshape(*shape, 3)
     else:
-        mt = m.transpose(0, 2, 1)
-        det = np.einsum("ni,ni->n", m[:, 0], np.cross(m[:, 1], m[:, 2]))
-        if np.abs(m @ mt - np.eye(3)).max() <= _ORTHONORMAL_TOL and np.all(det > 0):
+        e = m.reshape(-1, 9).T                 # (9, N): m00, m01, ..., m22
+        det = (e[0] * (e[4] * e[8] - e[5] * e[7]) - e[1] * (e[3] * e[8] - e[5] * e[6])
+               + e[2] * (e[3] * e[7] - e[4] * e[6]))
+        gram = m @ m.transpose(0, 2, 1)
+        if np.abs(gram - np.eye(3)).max() <= _ORTHONORMAL_TOL and np.all(det > 0):
             return _rotation_log_batch(m).reshape(*shape, 3)
     from scipy.spatial.transform import Rotation
 
