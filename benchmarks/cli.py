@@ -108,24 +108,26 @@ measured 2.52 s and 2.94 s minutes apart; so demo is at its 10 s target within t
 machine's spread, not below it. Start of the session (63fca35, load 0.8): calibrate 8.5 s,
 demo 15.8 s.
 
-Fifth session (commits 42cd570 to 90d5257: the servo lag by LAPACK's banded triangular solve
-instead of scipy.signal.lfilter, which spared importing scipy.signal and with it
+Fifth session (commits 42cd570 onwards: the servo lag by LAPACK's banded triangular
+solve instead of scipy.signal.lfilter, which spared importing scipy.signal and with it
 scipy.stats, 0.8 s of CPU; the frames of fk_frames_t written in place; the gravity
-torques in the links' own frames, 5.5 -> 2.9 ms a circle; all of the demo's 1,583,400
-readings and joint logs identical bit for bit). This machine's speed drifts by 10-15 %
-over tens of minutes with no load of ours (the same unchanged simulation code measured
-17.2 ms and 20.0 ms a circle 40 minutes apart), so the figures come in two kinds:
-  - a fast period, 19:45-19:50 UTC: calibrate 6.1 s (6.1-6.2), demo 9.4 s (9.3-9.4),
-    reproduce 48.4 s (47.4-49.0), medians of 3 with bytecode cached; demo 9.5 s
-    (9.5-9.7) with --bytecode none;
-  - a slow period, 20:05-20:35 UTC: calibrate 6.7 s (6.3-6.9), demo 10.4 s
-    (10.1-10.4), reproduce 52.0 s (47.9-52.1), medians of 3, bytecode cached.
-  - paired with the code at the start of the session (d42c10f), demo run in turn five
-    times each (slow period, no bytecode cache): 10.88 s against 11.95 s of CPU, ratio
-    0.905 (0.890-0.934 over the pairs). The start-of-session code measured 10.3-10.6 s
-    in the previous session's last hour and 11.3-12.0 s in this slow period.
-So calibrate and reproduce meet their targets in both periods; the demo meets its 10 s
-in the fast periods and misses it by up to 0.4 s in the slow ones.
+torques in the links' own frames, 5.5 -> 2.9 ms a circle; rotation_log with scipy's
+arithmetic without scipy's per-call overhead, 187 -> 19 us for one matrix and 1.32 ->
+0.66 ms for 720; the joint Jacobian's cross products by components, 2.5-3x; all of the
+demo's 1,583,400 readings and joint logs identical bit for bit). This machine's speed
+drifts by 10-20 % over tens of minutes with no load of ours (the same unchanged
+simulation code measured 17.2 ms and 20.8 ms a circle an hour apart), so:
+  - paired with the code at the start of the session (d42c10f), the demo run in turn
+    five times each, no bytecode cache, 20:53 UTC: 10.23 s (10.11-10.28) against
+    11.73 s (11.63-11.80) of CPU, ratio 0.871 (0.862-0.881 over the pairs);
+  - right after, bytecode cached, medians of 3: calibrate 6.7 s (6.6-6.7), demo 10.1 s
+    (9.7-10.1), reproduce 49.7 s (48.5-49.8);
+  - in a fast period (19:45-19:50 UTC), with the first two changes only: calibrate 6.1 s,
+    demo 9.4 s (9.3-9.4), reproduce 48.4 s; demo 9.5 s with --bytecode none. The
+    start-of-session code measured 10.3-10.6 s in the previous session's last hour and
+    11.3-12.0 s in this session's slow hour.
+So calibrate and reproduce meet their targets in every period measured; the demo meets
+its 10 s in the fast periods and sits at 10.1-10.2 s in the slow ones.
 """
 
 from __future__ import annotations
