@@ -41,8 +41,13 @@ def test_rotation_log_shapes_and_what_it_leaves_to_scipy():
     for batch in (skew[None], np.repeat(skew[None], 40, axis=0)):
         np.testing.assert_array_equal(rotation_log(batch),
                                       Rotation.from_matrix(batch).as_rotvec())
-    # left-handed: scipy's error
+    # left-handed: whatever scipy does (recent versions raise ValueError)
     for batch in (np.diag([1.0, 1.0, -1.0])[None], np.repeat(np.diag([1.0, 1.0, -1.0])[None],
                                                                 40, axis=0)):
-        with pytest.raises(ValueError, match="determinant"):
-            rotation_log(batch)
+        try:
+            ref = Rotation.from_matrix(batch).as_rotvec()
+        except ValueError:
+            with pytest.raises(ValueError):
+                rotation_log(batch)
+        else:
+            np.testing.assert_array_equal(rotation_log(batch), ref)
