@@ -290,7 +290,7 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
                      max_correction_deg: float | None = MAX_CORRECTION_DEG,
                      singular_tol: float = SINGULAR_TOL,
                      correction_ratio: float | None = CORRECTION_RATIO,
-                     q_start=None) -> CompensationResult:
+                     q_start=None, restarts: int = 8) -> CompensationResult:
     """Joint commands with which the calibrated model reaches ``targets``.
 
     Parameters
@@ -315,6 +315,10 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
         The safety checks (see :data:`MAX_CORRECTION_DEG`, :data:`SINGULAR_TOL`,
         :data:`CORRECTION_RATIO`); a point failing one is not ok and its reason says
         which. ``None`` (or 0 for ``singular_tol``) switches a check off.
+    restarts:
+        Random restarts of the inverse kinematics for points its first pass leaves
+        unsolved (``solve_ik_detailed``'s); 0 leaves them failed, so that a batch's
+        results do not depend on which points share it.
     q_start:
         Optional (N, n) or (n,) joints where the full-pose iteration starts (a better
         guess than ``q_seed``, e.g. interpolated from solved neighbours; whole turns are
@@ -360,7 +364,7 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
             bad = np.flatnonzero(~ok)
             r = solve_ik_detailed(calibrated, tgt[bad], seed[bad], position_only=True,
                                   tol_mm=tol_mm, max_iter=max_iter,
-                                  respect_limits=respect_limits)
+                                  respect_limits=respect_limits, restarts=restarts)
             q[bad] = np.where(r.converged[:, None], r.q, q[bad])
             ok[bad] = r.converged
             for k, i in enumerate(bad):
@@ -368,7 +372,7 @@ def compensate_poses(calibrated, targets, q_seed, *, position_only: bool = False
     else:
         res = solve_ik_detailed(calibrated, tgt, start, position_only=False, tol_mm=tol_mm,
                                 tol_rad=tol_rad, max_iter=max_iter,
-                                respect_limits=respect_limits)
+                                respect_limits=respect_limits, restarts=restarts)
         q, ok = res.q, np.asarray(res.converged, bool).copy()
         reasons = [r if not k else "" for r, k in zip(res.reasons, ok, strict=True)]
     fk = calibrated.fk(q)

@@ -34,15 +34,13 @@ def check_reachable(model, centres_mm, names, bar_length_mm: float,
                     tool_rpy_deg=(180.0, 0.0, 0.0)) -> list:
     """Nominal joint knots of every circle; raises InputError naming the first circle
     that is out of reach or meets a joint limit (and why)."""
-    from dbbcal.simulate.motion import circle_knots
+    from dbbcal.simulate.motion import circle_knots_batch
 
-    out = []
-    for c, nm in zip(np.asarray(centres_mm, float), names, strict=True):
-        try:
-            out.append(circle_knots(model, c, bar_length_mm, tool_rpy_deg, name=nm))
-        except UnreachableError as exc:
-            raise InputError(str(exc)) from None
-    return out
+    try:
+        return circle_knots_batch(model, np.asarray(centres_mm, float), bar_length_mm,
+                                  tool_rpy_deg, names=list(names))
+    except UnreachableError as exc:
+        raise InputError(str(exc)) from None
 
 
 def write_virtual_campaign(

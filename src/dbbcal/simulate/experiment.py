@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dbbcal.errors import InputError
-from dbbcal.kinematics.paths import circle_points, tool_poses
 from dbbcal.metrology.ballbar import DbbInstrument
 from dbbcal.metrology.circle_io import CircleData
 from dbbcal.metrology.interferometer import PositioningData, paper_range_std
@@ -45,7 +44,12 @@ from dbbcal.simulate.instruments import (
     measure_line,
     place_centre_ball,
 )
-from dbbcal.simulate.motion import CircleKnots, CircleMotion, circle_knots, knot_seeds
+from dbbcal.simulate.motion import (
+    CircleKnots,
+    CircleMotion,
+    circle_knots_batch,
+    compensated_knots_batch,
+)
 from dbbcal.simulate.robot import VirtualRobot
 
 __all__ = [
@@ -338,7 +342,6 @@ def run_experiment(config: ExperimentConfig | None = None,
     from dataclasses import replace
 
     import dbbcal
-    from dbbcal.calibration.compensate import compensate_poses
     from dbbcal.calibration.identify import calibrate_campaign
 
     cfg = replace(config) if config is not None else ExperimentConfig()
@@ -382,9 +385,10 @@ def run_experiment(config: ExperimentConfig | None = None,
     teach: list[np.ndarray] = []
     balls: list[np.ndarray] = []
     before: list[dict[str, CircleRun]] = []
+    all_knots = circle_knots_batch(nominal, centres, L, cfg.tool_rpy_deg, names=names)
     for k in range(k_planes):
         c = centres[k]
-        kn = circle_knots(nominal, c, L, cfg.tool_rpy_deg, name=names[k])
+        kn = all_knots[k]
         qt = kn.q_centre if kn.q_centre is not None else joint_commands(
             nominal, c[None], cfg.tool_rpy_deg, kn.q[0], what=f"centre of {names[k]}")[0]
         ball = place_centre_ball(robot, qt, cfg.setup_sigma_mm, rng_setup)
@@ -409,20 +413,6 @@ def run_experiment(config: ExperimentConfig | None = None,
 
     # 3-4. compensate and measure after ------------------------------------------------------
     t0 = time.perf_counter()
-    rpy = np.radians(cfg.tool_rpy_deg)
-
-    def compensated_knots(kn: CircleKnots, centre, what: str) -> CircleKnots:
-        poses = tool_poses(circle_points(centre, L, kn.angle_rad), rpy)
-        # the paper's full-pose compensation; its wrist corrections exceed the default
-        # 0.5 deg safety bound of compensate (which exists for programs), so it is off here
-        res = compensate_poses(calibrated, poses, kn.q, max_correction_deg=None, names=[
-            f"{what} @ {a:.1f} deg" for a in np.degrees(kn.angle_rad).tolist()],
-            q_start=knot_seeds(calibrated, poses, kn.angle_rad, kn.q))
-        if not np.all(res.ok):
-            from dbbcal.errors import ComputationError
-
-            raise ComputationError(f"compensation failed on {what}: {res.summary()}")
-        return CircleKnots(kn.angle_rad, res.q)
 
     def believed_centre(k: int) -> np.ndarray:
         # re-taught with the calibrated model: the ball has not moved, the controller now
@@ -431,9 +421,11 @@ def run_experiment(config: ExperimentConfig | None = None,
         return calibrated.fk_positions(teach[k][None])[0]
 
     planes: list[PlaneResult] = []
+    believed = [believed_centre(k) for k in range(k_planes)]
+    all_compensated = compensated_knots_batch(calibrated, knots, believed, L,
+                                              cfg.tool_rpy_deg, names=names)
     for k in range(k_planes):
-        cb = believed_centre(k)
-        kc = compensated_knots(knots[k], cb, names[k])
+        cb, kc = believed[k], all_compensated[k]
         after = {d: measure_circle(robot, kc, motion(cb, d), balls[k], inst, rng_noise,
                                    name=f"{names[k]}-{d}", log_joints=cfg.log_joints)
                  for d in _directions()}
@@ -471,26 +463,31 @@ def run_experiment(config: ExperimentConfig | None = None,
     # 6. off the calibration plane ---------------------------------------------------------
     t0 = time.perf_counter()
     offplane: list[PlaneResult] = []
-    for dz in cfg.offplane_dz_mm:
-        for k in off_idx:
-            c = centres[k] + np.array([0.0, 0.0, float(dz)])
-            nm = f"{names[k]}{float(dz):+g}z"
-            kn = circle_knots(nominal, c, L, cfg.tool_rpy_deg, q_seed=knots[k].q[0], name=nm)
-            qt = kn.q_centre if kn.q_centre is not None else joint_commands(
-                nominal, c[None], cfg.tool_rpy_deg, kn.q[0], what=f"centre of {nm}")[0]
-            ball = place_centre_ball(robot, qt, cfg.setup_sigma_mm, rng_setup)
-            rb = {d: measure_circle(robot, kn, motion(c, d), ball, inst, rng_noise, name=nm)
-                  for d in _directions()}
-            prog.step(f"before {nm}")
-            cb = calibrated.fk_positions(qt[None])[0]
-            kc = compensated_knots(kn, cb, nm)
-            ra = {d: measure_circle(robot, kc, motion(cb, d), ball, inst, rng_noise, name=nm)
-                  for d in _directions()}
-            prog.step(f"after {nm}")
-            b = {d: r.re_mm for d, r in rb.items()}
-            a = {d: r.re_mm for d, r in ra.items()}
-            offplane.append(PlaneResult(nm, c, float(np.mean(list(b.values()))),
-                                        float(np.mean(list(a.values()))), b, a, False, rb, ra))
+    off_cases = [(k, centres[k] + np.array([0.0, 0.0, float(dz)]), f"{names[k]}{float(dz):+g}z")
+                 for dz in cfg.offplane_dz_mm for k in off_idx]
+    off_knots = circle_knots_batch(nominal, [c for _, c, _ in off_cases], L, cfg.tool_rpy_deg,
+                                   q_seeds=[knots[k].q[0] for k, _, _ in off_cases],
+                                   names=[nm for _, _, nm in off_cases])
+    off_taught = [kn.q_centre if kn.q_centre is not None else joint_commands(
+        nominal, c[None], cfg.tool_rpy_deg, kn.q[0], what=f"centre of {nm}")[0]
+        for (_, c, nm), kn in zip(off_cases, off_knots, strict=True)]
+    off_believed = [calibrated.fk_positions(qt[None])[0] for qt in off_taught]
+    off_compensated = compensated_knots_batch(calibrated, off_knots, off_believed, L,
+                                              cfg.tool_rpy_deg,
+                                              names=[nm for _, _, nm in off_cases])
+    for (_, c, nm), kn, qt, cb, kc in zip(off_cases, off_knots, off_taught, off_believed,
+                                          off_compensated, strict=True):
+        ball = place_centre_ball(robot, qt, cfg.setup_sigma_mm, rng_setup)
+        rb = {d: measure_circle(robot, kn, motion(c, d), ball, inst, rng_noise, name=nm)
+              for d in _directions()}
+        prog.step(f"before {nm}")
+        ra = {d: measure_circle(robot, kc, motion(cb, d), ball, inst, rng_noise, name=nm)
+              for d in _directions()}
+        prog.step(f"after {nm}")
+        b = {d: r.re_mm for d, r in rb.items()}
+        a = {d: r.re_mm for d, r in ra.items()}
+        offplane.append(PlaneResult(nm, c, float(np.mean(list(b.values()))),
+                                    float(np.mean(list(a.values()))), b, a, False, rb, ra))
     if offplane:
         timings["off_plane"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start

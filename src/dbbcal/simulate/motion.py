@@ -26,7 +26,8 @@ from dbbcal.errors import InputError, UnreachableError
 from dbbcal.kinematics.model import RobotModel
 from dbbcal.kinematics.paths import circle_points, tool_poses
 
-__all__ = ["CircleKnots", "CircleMotion", "circle_knots", "commanded_circle", "knot_seeds",
+__all__ = ["CircleKnots", "CircleMotion", "circle_knots", "circle_knots_batch",
+           "commanded_circle", "compensated_knots", "compensated_knots_batch", "knot_seeds",
            "seed_joints"]
 
 
@@ -155,21 +156,31 @@ def knot_seeds(model: RobotModel, poses: np.ndarray, angle: np.ndarray,
     solved from its seed, and the periodic cubic spline of those solutions' differences
     from their seeds is added to ``seed``. Returns ``seed`` itself when a coarse knot
     fails or the coarse solutions jump (the full solve then reports why)."""
-    from scipy.interpolate import CubicSpline
-
     from dbbcal.kinematics.ik import solve_ik_detailed
 
-    k = angle.size
-    flat = np.broadcast_to(np.asarray(seed, dtype=float), (k, model.n_joints))
-    stride = k // COARSE_KNOTS
-    if stride < 2:
+    flat = np.broadcast_to(np.asarray(seed, dtype=float), (angle.size, model.n_joints))
+    idx = _coarse_indices(angle.size)
+    if idx is None:
         return flat
-    idx = np.arange(0, k, stride)
     rc = solve_ik_detailed(model, poses[idx], flat[idx])
-    closed = np.vstack([rc.q, rc.q[:1]])
-    if not np.all(rc.converged) or np.abs(np.diff(closed, axis=0)).max() > np.radians(20.0):
+    return _spline_seeds(flat, angle, idx, rc.q, rc.converged)
+
+
+def _coarse_indices(k: int) -> np.ndarray | None:
+    """The coarse knots of :func:`knot_seeds` among ``k`` (None: too few to bother)."""
+    stride = k // COARSE_KNOTS
+    return np.arange(0, k, stride) if stride >= 2 else None
+
+
+def _spline_seeds(flat: np.ndarray, angle: np.ndarray, idx: np.ndarray, q_coarse: np.ndarray,
+                  converged: np.ndarray) -> np.ndarray:
+    """The seeds of :func:`knot_seeds` from its coarse solutions ``q_coarse`` (len(idx), n)."""
+    from scipy.interpolate import CubicSpline
+
+    closed = np.vstack([q_coarse, q_coarse[:1]])
+    if not np.all(converged) or np.abs(np.diff(closed, axis=0)).max() > np.radians(20.0):
         return flat
-    diff = rc.q - flat[idx]
+    diff = q_coarse - flat[idx]
     spline = CubicSpline(np.r_[angle[idx], 2 * np.pi], np.vstack([diff, diff[:1]]), axis=0,
                          bc_type="periodic")
     return flat + spline(angle)
@@ -205,6 +216,14 @@ def circle_knots(
     if rc.converged[0]:
         seed = rc.q[0]
     res = solve_ik_detailed(model, poses, knot_seeds(model, poses, a, seed))
+    return _checked_knots(a, res, rc.q[0] if rc.converged[0] else None, centre_mm, radius_mm,
+                          name)
+
+
+def _checked_knots(a, res, q_centre, centre_mm, radius_mm: float, name: str) -> CircleKnots:
+    """The knots of a solved circle, or UnreachableError naming the first failed bar angle
+    (reach, joint limit, singular) or a configuration flip between knots."""
+    k = a.size
     bad = np.flatnonzero(~res.converged)
     if bad.size:
         raise UnreachableError(
@@ -221,7 +240,167 @@ def circle_knots(
                      f"{np.degrees(jump):.1f} deg between knots (the arm changes "
                      "configuration on the circle, e.g. passes a wrist singularity). Move the "
                      "centre or change the tool orientation."))
-    return CircleKnots(a, res.q, rc.q[0].copy() if rc.converged[0] else None)
+    return CircleKnots(a, res.q, None if q_centre is None else q_centre.copy())
+
+
+def circle_knots_batch(model: RobotModel, centres_mm, radius_mm: float,
+                       tool_rpy_deg=(180.0, 0.0, 0.0), plane: str = "xy", *, q_seeds=None,
+                       knot_step_deg: float = 0.5, names=None) -> list[CircleKnots]:
+    """:func:`circle_knots` of several circles (centres (C, 3) mm, one radius), the same
+    knots bit for bit, for about half the CPU: each stage of the inverse kinematics (the
+    centres, the coarse knots, all knots) is one batch over the circles. Every row of the
+    solver is independent of the others; the batches run without the solver's random
+    restarts, and a circle with a point one of them leaves unsolved is solved again on
+    its own by :func:`circle_knots` (restarts included), so nothing depends on which
+    circles share a batch. Errors are those of :func:`circle_knots`, first circle first.
+
+    ``q_seeds``: None, or one (n,) seed or None per circle (None: :func:`seed_joints`).
+    """
+    from dbbcal.kinematics.ik import solve_ik_detailed
+
+    centres = np.asarray(centres_mm, dtype=float).reshape(-1, 3)
+    n_c, n = centres.shape[0], model.n_joints
+    names = [f"circle {i + 1}" for i in range(n_c)] if names is None else list(names)
+    seeds_in = [None] * n_c if q_seeds is None else list(q_seeds)
+    if len(names) != n_c or len(seeds_in) != n_c:
+        raise InputError(f"circle_knots_batch: {n_c} centres, {len(names)} names and "
+                         f"{len(seeds_in)} seeds; give one of each per circle.")
+    if n_c == 0:
+        return []
+    rpy = np.radians(tool_rpy_deg)
+    k = round(360.0 / knot_step_deg)
+    a = np.arange(k) * (2 * np.pi / k)
+    poses = [tool_poses(circle_points(c, radius_mm, a, plane), rpy) for c in centres]
+    seeds = np.array([seed_joints(model) if s is None else np.asarray(s, dtype=float)
+                      for s in seeds_in])
+    alone = np.zeros(n_c, bool)               # circles to solve again on their own
+
+    def batch(targets, starts):
+        res = solve_ik_detailed(model, np.concatenate(targets), np.concatenate(starts),
+                                restarts=0)
+        return res, _split_rows([len(t) for t in targets])
+
+    rc, _ = batch([tool_poses(c[None], rpy) for c in centres], [s[None] for s in seeds])
+    alone |= ~rc.converged
+    starts = np.where(rc.converged[:, None], rc.q, seeds)
+    flats = [np.broadcast_to(s, (k, n)) for s in starts]
+    idx = _coarse_indices(k)
+    if idx is None:
+        knot_starts = flats
+    else:
+        res, rows = batch([p[idx] for p in poses], [f[idx] for f in flats])
+        alone |= np.array([not res.converged[r].all() for r in rows])
+        knot_starts = [_spline_seeds(f, a, idx, res.q[r], res.converged[r])
+                       for f, r in zip(flats, rows, strict=True)]
+    res, rows = batch(poses, knot_starts)
+    out = []
+    for i in range(n_c):
+        if alone[i] or not res.converged[rows[i]].all():
+            out.append(circle_knots(model, centres[i], radius_mm, tool_rpy_deg, plane,
+                                    q_seed=seeds_in[i], knot_step_deg=knot_step_deg,
+                                    name=names[i]))
+            continue
+        sub = _Rows(res, rows[i])
+        out.append(_checked_knots(a, sub, rc.q[i], centres[i], radius_mm, names[i]))
+    return out
+
+
+def compensated_knots(calibrated: RobotModel, knots: CircleKnots, centre_mm, radius_mm: float,
+                      tool_rpy_deg=(180.0, 0.0, 0.0), plane: str = "xy",
+                      name: str = "circle") -> CircleKnots:
+    """The paper's full-pose compensation of a circle's knots: the joints with which the
+    ``calibrated`` model reaches the circle about ``centre_mm`` (the centre as the
+    calibrated controller believes it), from the nominal ``knots``. Its wrist corrections
+    exceed the 0.5 deg safety bound of ``compensate`` (which exists for programs), so that
+    bound is off. Raises ComputationError naming the circle when a point fails."""
+    from dbbcal.calibration.compensate import compensate_poses
+    from dbbcal.errors import ComputationError
+
+    poses = tool_poses(circle_points(centre_mm, radius_mm, knots.angle_rad, plane),
+                       np.radians(tool_rpy_deg))
+    res = compensate_poses(calibrated, poses, knots.q, max_correction_deg=None,
+                           names=_point_names(name, knots.angle_rad),
+                           q_start=knot_seeds(calibrated, poses, knots.angle_rad, knots.q))
+    if not np.all(res.ok):
+        raise ComputationError(f"compensation failed on {name}: {res.summary()}")
+    return CircleKnots(knots.angle_rad, res.q)
+
+
+def _point_names(name: str, angle_rad: np.ndarray) -> list[str]:
+    return [f"{name} @ {a:.1f} deg" for a in np.degrees(angle_rad).tolist()]
+
+
+def compensated_knots_batch(calibrated: RobotModel, knots: list[CircleKnots], centres_mm,
+                            radius_mm: float, tool_rpy_deg=(180.0, 0.0, 0.0),
+                            plane: str = "xy", *, names=None) -> list[CircleKnots]:
+    """:func:`compensated_knots` of several circles, bit for bit, with the coarse seeds
+    and the compensation each one batch over the circles (as :func:`circle_knots_batch`:
+    no random restarts in the batches; a circle with a point they leave unsolved or not
+    ok is compensated again on its own, which also raises its error)."""
+    from dbbcal.calibration.compensate import compensate_poses
+    from dbbcal.kinematics.ik import solve_ik_detailed
+
+    centres = np.asarray(centres_mm, dtype=float).reshape(-1, 3)
+    n_c = len(knots)
+    names = [f"circle {i + 1}" for i in range(n_c)] if names is None else list(names)
+    if centres.shape[0] != n_c or len(names) != n_c:
+        raise InputError(f"compensated_knots_batch: {n_c} knot sets, {centres.shape[0]} "
+                         f"centres and {len(names)} names; give one of each per circle.")
+    if n_c == 0:
+        return []
+    rpy = np.radians(tool_rpy_deg)
+    poses = [tool_poses(circle_points(c, radius_mm, kn.angle_rad, plane), rpy)
+             for kn, c in zip(knots, centres, strict=True)]
+    alone = np.zeros(n_c, bool)
+    idxs = [_coarse_indices(kn.angle_rad.size) for kn in knots]
+    coarse = [i for i in range(n_c) if idxs[i] is not None]
+    starts = [kn.q for kn in knots]
+    if coarse:
+        res = solve_ik_detailed(calibrated, np.concatenate([poses[i][idxs[i]] for i in coarse]),
+                                np.concatenate([knots[i].q[idxs[i]] for i in coarse]),
+                                restarts=0)
+        for i, rows in zip(coarse, _split_rows([idxs[i].size for i in coarse]), strict=True):
+            alone[i] = not res.converged[rows].all()
+            starts[i] = _spline_seeds(knots[i].q, knots[i].angle_rad, idxs[i], res.q[rows],
+                                      res.converged[rows])
+    big = compensate_poses(calibrated, np.concatenate(poses),
+                           np.concatenate([kn.q for kn in knots]), max_correction_deg=None,
+                           names=[p for kn, nm in zip(knots, names, strict=True)
+                                  for p in _point_names(nm, kn.angle_rad)],
+                           q_start=np.concatenate(starts), restarts=0)
+    out = []
+    for i, rows in enumerate(_split_rows([kn.angle_rad.size for kn in knots])):
+        if alone[i] or not big.ok[rows].all():
+            out.append(compensated_knots(calibrated, knots[i], centres[i], radius_mm,
+                                         tool_rpy_deg, plane, names[i]))
+        else:
+            out.append(CircleKnots(knots[i].angle_rad, big.q[rows]))
+    return out
+
+
+def _split_rows(sizes: list[int]) -> list[np.ndarray]:
+    """Row indices of consecutive blocks of the given sizes."""
+    return np.split(np.arange(int(np.sum(sizes))), np.cumsum(sizes)[:-1])
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """The rows of one circle in a batch's IKResult (what :func:`_checked_knots` reads)."""
+
+    res: object
+    rows: np.ndarray
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.res.q[self.rows]
+
+    @property
+    def converged(self) -> np.ndarray:
+        return self.res.converged[self.rows]
+
+    @property
+    def reasons(self) -> list[str]:
+        return [self.res.reasons[i] for i in self.rows]
 
 
 def commanded_circle(motion: CircleMotion, knots: CircleKnots):
