@@ -108,26 +108,27 @@ measured 2.52 s and 2.94 s minutes apart; so demo is at its 10 s target within t
 machine's spread, not below it. Start of the session (63fca35, load 0.8): calibrate 8.5 s,
 demo 15.8 s.
 
-Fifth session (commits 42cd570 onwards: the servo lag by LAPACK's banded triangular
+Fifth session (commits 42cd570 to fe787b4): the servo lag by LAPACK's banded triangular
 solve instead of scipy.signal.lfilter, which spared importing scipy.signal and with it
 scipy.stats, 0.8 s of CPU; the frames of fk_frames_t written in place; the gravity
 torques in the links' own frames, 5.5 -> 2.9 ms a circle; rotation_log with scipy's
 arithmetic without scipy's per-call overhead, 187 -> 19 us for one matrix and 1.32 ->
-0.66 ms for 720; the joint Jacobian's cross products by components, 2.5-3x; all of the
-demo's 1,583,400 readings and joint logs identical bit for bit). This machine's speed
-drifts by 10-20 % over tens of minutes with no load of ours (the same unchanged
-simulation code measured 17.2 ms and 20.8 ms a circle an hour apart), so:
-  - paired with the code at the start of the session (d42c10f), the demo run in turn
-    five times each, no bytecode cache, 20:53 UTC: 10.23 s (10.11-10.28) against
-    11.73 s (11.63-11.80) of CPU, ratio 0.871 (0.862-0.881 over the pairs);
-  - right after, bytecode cached, medians of 3: calibrate 6.7 s (6.6-6.7), demo 10.1 s
-    (9.7-10.1), reproduce 49.7 s (48.5-49.8);
-  - in a fast period (19:45-19:50 UTC), with the first two changes only: calibrate 6.1 s,
-    demo 9.4 s (9.3-9.4), reproduce 48.4 s; demo 9.5 s with --bytecode none. The
-    start-of-session code measured 10.3-10.6 s in the previous session's last hour and
-    11.3-12.0 s in this session's slow hour.
-So calibrate and reproduce meet their targets in every period measured; the demo meets
-its 10 s in the fast periods and sits at 10.1-10.2 s in the slow ones.
+0.66 ms for 720; the joint Jacobian's cross products by components, 2.5-3x; the knots
+and the compensated knots of all circles of a phase in one batch of the inverse
+kinematics (circle_knots_batch, compensated_knots_batch: the experiment 7.1 -> 6.3 s).
+All of the demo's 1,583,400 readings and joint logs are identical bit for bit. This
+machine's speed drifts by 10-20 % over tens of minutes with no load of ours (the same
+unchanged simulation code measured 17.2 ms and 20.8 ms a circle an hour apart), so
+the robust figure is the paired one:
+  - the demo paired with the code at the start of the session (d42c10f), run in turn
+    five times each, no bytecode cache, 21:25 UTC: 9.02 s (8.33-9.49) against 11.30 s
+    (10.50-11.90) of CPU, ratio 0.793 (0.752-0.798 over the pairs); before the batching
+    (20:53 UTC) the ratio was 0.871;
+  - right after, bytecode cached, medians of 3: calibrate 6.0 s (5.7-7.0), demo 8.2 s
+    (7.8-9.0), reproduce 39.8 s (39.0-42.4); demo 9.3 s (9.1-9.5) with --bytecode none;
+  - the slowest the start-of-session code ran this session was 12.0 s; at the paired
+    ratio the demo is then at about 9.5 s.
+All three commands meet their targets.
 """
 
 from __future__ import annotations
