@@ -216,31 +216,33 @@ def circle_knots(
     if rc.converged[0]:
         seed = rc.q[0]
     res = solve_ik_detailed(model, poses, knot_seeds(model, poses, a, seed))
-    return _checked_knots(a, res, rc.q[0] if rc.converged[0] else None, centre_mm, radius_mm,
-                          name)
+    return _checked_knots(a, res.q, res.converged, res.reasons,
+                          rc.q[0] if rc.converged[0] else None, centre_mm, radius_mm, name)
 
 
-def _checked_knots(a, res, q_centre, centre_mm, radius_mm: float, name: str) -> CircleKnots:
-    """The knots of a solved circle, or UnreachableError naming the first failed bar angle
-    (reach, joint limit, singular) or a configuration flip between knots."""
+def _checked_knots(a, q, converged, reasons, q_centre, centre_mm, radius_mm: float,
+                   name: str) -> CircleKnots:
+    """The knots ``q`` (K, n) of a solved circle, or UnreachableError naming the first
+    failed bar angle (reach, joint limit, singular: ``reasons``) or a configuration flip
+    between knots."""
     k = a.size
-    bad = np.flatnonzero(~res.converged)
+    bad = np.flatnonzero(~converged)
     if bad.size:
         raise UnreachableError(
-            bad.tolist(), [res.reasons[i] for i in bad],
+            bad.tolist(), [reasons[i] for i in bad],
             message=(f"circle {name!r} (centre {_fmt_mm(centre_mm)} mm, radius "
                      f"{radius_mm:g} mm): {bad.size} of {k} points cannot be reached, first "
-                     f"at bar angle {np.degrees(a[bad[0]]):.1f} deg: {res.reasons[bad[0]]}. "
+                     f"at bar angle {np.degrees(a[bad[0]]):.1f} deg: {reasons[bad[0]]}. "
                      "Move the centre or shorten the bar."))
-    jump = np.abs(np.diff(np.vstack([res.q, res.q[:1]]), axis=0)).max()
+    jump = np.abs(np.diff(np.vstack([q, q[:1]]), axis=0)).max()
     if jump > np.radians(20.0):
         raise UnreachableError(
-            [int(np.argmax(np.abs(np.diff(res.q, axis=0)).max(axis=1)))], ["configuration flip"],
+            [int(np.argmax(np.abs(np.diff(q, axis=0)).max(axis=1)))], ["configuration flip"],
             message=(f"circle {name!r}: the inverse kinematics jumps by "
                      f"{np.degrees(jump):.1f} deg between knots (the arm changes "
                      "configuration on the circle, e.g. passes a wrist singularity). Move the "
                      "centre or change the tool orientation."))
-    return CircleKnots(a, res.q, None if q_centre is None else q_centre.copy())
+    return CircleKnots(a, q, None if q_centre is None else q_centre.copy())
 
 
 def circle_knots_batch(model: RobotModel, centres_mm, radius_mm: float,
@@ -300,8 +302,9 @@ def circle_knots_batch(model: RobotModel, centres_mm, radius_mm: float,
                                     q_seed=seeds_in[i], knot_step_deg=knot_step_deg,
                                     name=names[i]))
             continue
-        sub = _Rows(res, rows[i])
-        out.append(_checked_knots(a, sub, rc.q[i], centres[i], radius_mm, names[i]))
+        r = rows[i]
+        out.append(_checked_knots(a, res.q[r], res.converged[r], [res.reasons[j] for j in r],
+                                  rc.q[i], centres[i], radius_mm, names[i]))
     return out
 
 
@@ -381,26 +384,6 @@ def compensated_knots_batch(calibrated: RobotModel, knots: list[CircleKnots], ce
 def _split_rows(sizes: list[int]) -> list[np.ndarray]:
     """Row indices of consecutive blocks of the given sizes."""
     return np.split(np.arange(int(np.sum(sizes))), np.cumsum(sizes)[:-1])
-
-
-@dataclass(frozen=True)
-class _Rows:
-    """The rows of one circle in a batch's IKResult (what :func:`_checked_knots` reads)."""
-
-    res: object
-    rows: np.ndarray
-
-    @property
-    def q(self) -> np.ndarray:
-        return self.res.q[self.rows]
-
-    @property
-    def converged(self) -> np.ndarray:
-        return self.res.converged[self.rows]
-
-    @property
-    def reasons(self) -> list[str]:
-        return [self.res.reasons[i] for i in self.rows]
 
 
 def commanded_circle(motion: CircleMotion, knots: CircleKnots):
