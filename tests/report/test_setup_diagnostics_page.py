@@ -47,7 +47,7 @@ def test_setup_pages_carry_the_ranked_lists(tmp_path):
     found = {it.key: it for it in pair.found}
     assert found["lost_motion:1"].values[0][1] == pytest.approx(0.75, abs=0.1)
     assert "servo" in found
-    write_report(calibration_of(Attempt(res, []), camp, CalibrationConfig(method="lm")),
+    write_report(calibration_of(Attempt(res, outcomes), camp, CalibrationConfig(method="lm")),
                  tmp_path / "rep")
     data = json.loads((tmp_path / "rep" / "results.json").read_text())
     ranked = data["setups"][0]["diagnostics"]["pairs"][0]["ranked"]

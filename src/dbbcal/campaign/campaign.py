@@ -16,6 +16,7 @@ import numpy as np
 from dbbcal.campaign.joints import circle_joints, circle_points, line_joints
 from dbbcal.errors import InputError
 from dbbcal.fileio import MAX_LENGTH_MM
+from dbbcal.reprs import MAX_REPR
 
 __all__ = ["DEFAULT_TOOL_RPY_DEG", "PLANES", "Campaign", "CircleTest", "LineTest", "check_setups",
            "checked_arc", "positive_mm"]
@@ -74,6 +75,13 @@ class CircleTest:
     start_time_s:
         When the circle started, s (any origin common to the campaign), or None.
     """
+
+    def __repr__(self) -> str:
+        c = ", ".join(f"{v:g}" for v in np.asarray(self.centre_mm, float))
+        return (f"CircleTest({self.name!r}, {self.direction}, centre [{c}] mm, plane "
+                f"{self.plane}, {len(self.data.angle_deg)} readings"
+                + (f", set-up {self.setup!r}" if self.setup else "")
+                + (", joints" if self.joints_rad is not None else "") + ")")[:MAX_REPR]
 
     name: str
     centre_mm: np.ndarray
@@ -171,6 +179,12 @@ class LineTest:
     ``joints_rad`` (M, n) the nominal-IK joint commands (rad), None until resolved.
     """
 
+    def __repr__(self) -> str:
+        o = ", ".join(f"{v:g}" for v in np.asarray(self.origin_mm, float))
+        d = ", ".join(f"{v:g}" for v in np.asarray(self.direction, float))
+        return (f"LineTest({self.name!r}, origin [{o}] mm, direction [{d}], "
+                f"{len(self.data.target_mm)} readings)")[:MAX_REPR]
+
     name: str
     origin_mm: np.ndarray
     direction: np.ndarray
@@ -203,40 +217,63 @@ class LineTest:
 
 @dataclass
 class Campaign:
-    """A calibration campaign: nominal robot, bar length, circle tests, optional lines.
+    """A calibration campaign: nominal robot, bar length, circle tests, optional lines and
+    pose sets.
 
     ``robot_ref`` is the robot as the campaign file names it (preset name or path; "" for
     an in-memory model), ``source`` the campaign file (for messages), ``ik_seed_deg``
     the optional IK seed, ``priors_file`` the campaign's own priors file (its ``priors``
     key, resolved against the campaign's folder; None without one): it applies to this
-    campaign's calibration instead of a priors file of the options.
+    campaign's calibration instead of a priors file of the options. ``poses`` are the
+    :class:`~dbbcal.campaign.poses.PoseSet` of the ``[[poses]]`` tables and ``tool_points``
+    the ``[tool_points]`` ({name: (3,) mm, tool frame}). ``bar_length_mm`` may be None only
+    for a campaign without circles (no ``[ballbar]``).
     """
 
+    def __repr__(self) -> str:
+        setups = len({c.setup or c.name for c in self.circles})
+        bar = "" if self.bar_length_mm is None else f", bar {self.bar_length_mm:g} mm"
+        poses = f", {len(self.poses)} pose sets" if self.poses else ""
+        return (f"Campaign({self.name or self.source!r}, {self.robot!r}, "
+                f"{len(self.circles)} circles in {setups} set-ups, {len(self.lines)} lines"
+                f"{poses}{bar}, {self.n_readings} readings)"[:MAX_REPR])
+
     robot: object
-    bar_length_mm: float
+    bar_length_mm: float | None
     circles: list[CircleTest]
     lines: list[LineTest] = field(default_factory=list)
     robot_ref: str = ""
     source: str = "<memory>"
     name: str = ""
     ik_seed_deg: np.ndarray | None = None
+    poses: list = field(default_factory=list)
+    tool_points: dict = field(default_factory=dict)
     priors_file: str | None = None
 
     def __post_init__(self) -> None:
-        L = float(self.bar_length_mm)
-        if not (math.isfinite(L) and L > 0):
-            raise InputError(f"{self.source}: [ballbar] length must be a positive number of "
-                             f"mm; got {self.bar_length_mm!r}.")
-        self.bar_length_mm = L
         self.circles = list(self.circles)
         self.lines = list(self.lines)
-        names = [c.name for c in self.circles] + [ln.name for ln in self.lines]
+        self.poses = list(self.poses)
+        if self.bar_length_mm is None and self.circles:
+            raise InputError(f"{self.source}: circles need the bar length: add [ballbar] "
+                             "length = 150.0 (mm).")
+        if self.bar_length_mm is not None:
+            L = float(self.bar_length_mm)
+            if not (math.isfinite(L) and L > 0):
+                raise InputError(f"{self.source}: [ballbar] length must be a positive number "
+                                 f"of mm; got {self.bar_length_mm!r}.")
+            self.bar_length_mm = L
+        names = ([c.name for c in self.circles] + [ln.name for ln in self.lines]
+                 + [s.name for s in self.poses])
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise InputError(f"{self.source}: set-up names must be unique; repeated: {dup}.")
-        if not self.circles and not self.lines:
-            raise InputError(f"{self.source}: no [[circle]] (or [[line]]) tables; a campaign "
-                             "needs at least one test.")
+        if not self.circles and not self.lines and not self.poses:
+            raise InputError(f"{self.source}: no [[circle]], [[line]] or [[poses]] tables; a "
+                             "campaign needs at least one test.")
+        if self.poses and not self.tool_points:
+            raise InputError(f"{self.source}: pose sets need [tool_points] (the measured "
+                             "points in the tool frame, mm).")
         check_setups(self.circles, self.source)
 
     def setups(self) -> dict[str, list[CircleTest]]:
@@ -252,7 +289,8 @@ class Campaign:
         n = 0
         for c in self.circles:
             n += c.n_samples * {"dbb": 1, "xy": 2, "xyz": 3}[c.kind]
-        return n + sum(ln.n_samples for ln in self.lines)
+        return (n + sum(ln.n_samples for ln in self.lines)
+                + 3 * sum(s.n_samples for s in self.poses))
 
     def resolved(self) -> Campaign:
         """A copy whose every circle and line has joints (nominal IK where missing).

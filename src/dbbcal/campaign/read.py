@@ -19,6 +19,7 @@ from dbbcal.campaign.campaign import (
     checked_arc,
     positive_mm,
 )
+from dbbcal.campaign.poses import read_pose_tables
 from dbbcal.csv_core import read_head
 from dbbcal.errors import InputError
 from dbbcal.fileio import check_keys, read_toml
@@ -28,8 +29,8 @@ from dbbcal.presets import list_presets
 
 __all__ = ["parse_circle_table", "read_campaign"]
 
-_TOP_KEYS = ("robot", "name", "ik_seed_deg", "priors", "ballbar", "circle", "line",
-             "payload_kg")
+_TOP_KEYS = ("robot", "name", "ik_seed_deg", "priors", "ballbar", "circle", "line", "poses",
+             "tool_points", "payload_kg")
 _BALLBAR_KEYS = ("length",)
 _CIRCLE_KEYS = ("name", "centre", "data", "direction", "tool_rpy", "plane", "setup",
                 "bar_length", "normal", "zero_direction", "start_deg", "span_deg", "program",
@@ -143,10 +144,11 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
     if not isinstance(ref, str) or not ref or "\0" in ref:
         raise InputError(f"{src}: 'robot' must be a preset name or a robot TOML path; got "
                          f"{ref!r}.")
-    name = doc.get("name", "")
-    if not isinstance(name, str):
-        raise InputError(f"{src}: name must be a string (in quotes: name = \"{name}\"); got "
-                         f"{type(name).__name__} {name!r}.")
+    campaign_name = doc.get("name", "")     # not ``name``: the loops below name tests
+    if not isinstance(campaign_name, str):
+        raise InputError(f"{src}: name must be a string (in quotes: name = "
+                         f"\"{campaign_name}\"); got {type(campaign_name).__name__} "
+                         f"{campaign_name!r}.")
     if ref in list_presets():
         robot = load_robot(ref)
     else:
@@ -158,12 +160,15 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
                 "campaign file.")
         robot = load_robot(rp)
 
-    bb = _need(doc, "ballbar", src, "[ballbar] length = 150.0")
-    if not isinstance(bb, dict):
-        raise InputError(f"{src}: 'ballbar' must be a table: [ballbar] length = 150.0")
-    _check_keys(bb, _BALLBAR_KEYS, f"{src}: [ballbar]")
-    length = positive_mm(_need(bb, "length", f"{src}: [ballbar]", "length = 150.0"),
-                         f"{src}: [ballbar] length")
+    length = None
+    if "ballbar" in doc or doc.get("circle") or not doc.get("poses"):
+        # a campaign of pose sets (and lines) alone needs no bar
+        bb = _need(doc, "ballbar", src, "[ballbar] length = 150.0")
+        if not isinstance(bb, dict):
+            raise InputError(f"{src}: 'ballbar' must be a table: [ballbar] length = 150.0")
+        _check_keys(bb, _BALLBAR_KEYS, f"{src}: [ballbar]")
+        length = positive_mm(_need(bb, "length", f"{src}: [ballbar]", "length = 150.0"),
+                             f"{src}: [ballbar] length")
     seed = doc.get("ik_seed_deg")
     if seed is not None:
         seed = _number_list(seed, robot.n_joints, f"{src}: ik_seed_deg")
@@ -234,8 +239,8 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
         where = f"{src}: [[line]] #{k}"
         _need_table(t, where, "[[line]]")
         _check_keys(t, _LINE_KEYS, where)
-        name = _need_str(t, "name", where, 'name = "X"')
-        where = f"{src}: line {name!r}"
+        line_name = _need_str(t, "name", where, 'name = "X"')
+        where = f"{src}: line {line_name!r}"
         origin = _number_list(_need(t, "origin", where, "origin = [0.0, 600.0, 120.0]"), 3,
                               f"{where}: origin")
         direction = _number_list(_need(t, "direction", where, "direction = [1.0, 0.0, 0.0]"),
@@ -244,7 +249,7 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
             raise InputError(f"{where}: direction must be a non-zero vector.")
         rpy = _number_list(t.get("tool_rpy", list(DEFAULT_TOOL_RPY_DEG)), 3,
                            f"{where}: tool_rpy")
-        data_file = _need_str(t, "data", where, f'data = "{name}.csv"')
+        data_file = _need_str(t, "data", where, f'data = "{line_name}.csv"')
         csv = _data_path(base, data_file, where, allow_outside_data, seen_data)
         if not csv.exists():
             raise InputError(f"{where}: data file {str(csv)!r} does not exist (path relative "
@@ -253,7 +258,7 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
             data = read_positioning_csv(csv)
         except InputError as exc:
             raise InputError(f"{where}: {exc}") from None
-        lines.append(LineTest(name=str(name), origin_mm=origin, direction=direction, data=data,
+        lines.append(LineTest(name=str(line_name), origin_mm=origin, direction=direction, data=data,
                               tool_rpy_deg=rpy, data_file=str(data_file)))
 
     priors = None
@@ -265,9 +270,17 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
             raise InputError(f"{where}: file {str(priors)!r} does not exist; give the path of "
                              "a priors TOML relative to the campaign file (docs/formats.md "
                              "\"Priors\").")
-    camp = Campaign(robot=robot, bar_length_mm=float(length), circles=circles, lines=lines,
-                    robot_ref=ref, source=src, name=name,
-                    ik_seed_deg=seed, priors_file=None if priors is None else str(priors))
+    tool_points, pose_sets = read_pose_tables(
+        doc, src, base, robot.n_joints,
+        lambda f, where: _data_path(base, f, where, allow_outside_data, seen_data))
+    if tool_points and not pose_sets:
+        raise InputError(f"{src}: [tool_points] without [[poses]]: no pose set measures "
+                         "these points; add the [[poses]] tables or remove [tool_points].")
+    camp = Campaign(robot=robot, bar_length_mm=None if length is None else float(length),
+                    circles=circles, lines=lines, robot_ref=ref, source=src,
+                    name=campaign_name, ik_seed_deg=seed, poses=pose_sets,
+                    tool_points=tool_points,
+                    priors_file=None if priors is None else str(priors))
     return camp.resolved() if resolve else camp
 
 

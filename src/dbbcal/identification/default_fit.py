@@ -36,6 +36,7 @@ import numpy as np
 from dbbcal.errors import ComputationError
 from dbbcal.identification.blocks import AxisBlock, DbbBlock
 from dbbcal.identification.cv_folds import MIN_FOLDS
+from dbbcal.reprs import compact_repr
 
 __all__ = ["MIN_FOLDS", "TrustFit", "fit_combinations", "validity_domain"]
 
@@ -43,6 +44,8 @@ __all__ = ["MIN_FOLDS", "TrustFit", "fit_combinations", "validity_domain"]
 @dataclass
 class TrustFit:
     """What the default fit did and why (see the module docstring)."""
+
+    __repr__ = compact_repr
 
     x: np.ndarray
     nuisance: np.ndarray
@@ -107,6 +110,9 @@ class TrustFit:
     """{block name: (rows,) residual mm} of every block under the cross-validation folds
     that held its readings out (the chosen model; the set-ups' centres fitted on the
     folds' training readings)."""
+    held_out_poses: dict = field(default_factory=dict)
+    """``{pose block: (rows,) residual mm}`` under the folds that held each pose out (the
+    chosen model; the stations fitted on the folds' training poses)."""
     families: list = field(default_factory=list)
     """The parameter families the cross-validation accepted (their names)."""
     domain_sampling: object = None
@@ -185,6 +191,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     rtol = rtol_fn((jk0.shape[0], n_x + jn0.shape[1]))
     cb = combination_basis(jk0[:, geo], jn0, groups, fit_n, scale[geo], rtol,
                            length_scale_mm).embedded(geo, scale[:n_x])
+    del jk0, jn0                 # (m, P) and (m, K): not kept through the fits below
     spec = setup_noise(obs, np.zeros(obs.n_rows))
     std_spec = combination_std(cb, obs, {n.name: n.sigma_eff for n in spec})
     k_spec = _leading(std_spec, max_std_mm) if force_k is None else min(int(force_k),
@@ -302,10 +309,14 @@ def _select(obs, tf: TrustFit, x0, n0, fit_n, scale, rtol: float, noise, lin_at)
                  tau_by_setup={n.name: n.tau for n in noise}, labels=_labels(cb.rank),
                  families=families)
     if sel.held_out_residual is not None:
-        circles = {b.name for b in obs.blocks if not isinstance(b, AxisBlock)}
-        tf.held_out = {name: e for name, e in
-                       obs.block_residuals(sel.held_out_residual).items()
+        circles = {b.name for b in obs.blocks
+                   if not isinstance(b, AxisBlock) and b.kind != "pose"}
+        by_block = obs.block_residuals(sel.held_out_residual)
+        tf.held_out = {name: e for name, e in by_block.items()
                        if name in circles and e.size and np.all(np.isfinite(e))}
+        tf.held_out_poses = {b.name: by_block[b.name] for b in obs.blocks
+                             if b.kind == "pose" and by_block[b.name].size
+                             and np.all(np.isfinite(by_block[b.name]))}
     tf.cv = sel.cv
     tf.families = list(sel.families)
     tf.k = sel.chosen

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbbcal.reprs import MAX_REPR
+
 __all__ = ["CalibrationResult", "IterationRecord", "rms"]
 
 
@@ -88,6 +90,15 @@ class CalibrationResult:
         Whether the solver reports convergence, and its message.
     """
 
+    def __repr__(self) -> str:
+        k = f", {self.trust.k} fitted combination(s)" if self.trust is not None else ""
+        return (f"CalibrationResult({self.method}, "
+                f"{'converged' if self.converged else 'NOT converged'}{k}, "
+                f"{int(np.sum(self.fitted))} of {len(self.param_names)} parameters free, "
+                f"residual RMS {self.residual_rms_before_mm:.6g} -> "
+                f"{self.residual_rms_after_mm:.6g} mm, {len(self.block_names)} blocks)"
+                )[:MAX_REPR]
+
     method: str
     nominal: object
     calibrated: object
@@ -126,6 +137,27 @@ class CalibrationResult:
     """``{extension name: (k,) values}`` of the model's extensions at the solution
     (:mod:`dbbcal.identification.extensions`); their names and standard errors are the
     last entries of ``param_names`` and ``std``."""
+    kind_weights: dict | None = None
+    """A mixed campaign's weights: ``{noise group: sigma mm}`` of the second fit
+    (:mod:`dbbcal.identification.kind_weights`); None for a campaign of one kind."""
+    param_units: dict = field(default_factory=dict)
+    """``{parameter name: unit}``: ``"mm"`` or ``"rad"`` for the robot's, what each
+    extension says (``units``) for its own ("" when it says nothing)."""
+
+    family_param_names: tuple[str, ...] = ()
+    """The names among ``param_names`` of the parameter families' parameters (group
+    ``"family"`` extensions: reported in their own table, not the parameter table)."""
+
+    def unit(self, name: str) -> str:
+        """The unit of a considered parameter: ``"mm"``, ``"rad"`` or an extension's."""
+        if name in self.param_units:
+            return self.param_units[name]
+        k = self.nominal.param_index.get(name)
+        return "" if k is None else ("mm" if self.nominal.is_length[k] else "rad")
+
+    def is_length(self, name: str) -> bool:
+        """True for a parameter in mm (robot lengths, tool-point offsets)."""
+        return self.unit(name) == "mm"
 
     @property
     def applied(self) -> bool:
@@ -144,10 +176,11 @@ class CalibrationResult:
 
     @property
     def robot_params(self) -> list[int]:
-        """Indices into ``param_names`` of the robot's own parameters (the model
-        extensions', e.g. the parameter families', come after them)."""
-        idx = self.nominal.param_index
-        return [i for i, n in enumerate(self.param_names) if n in idx]
+        """Indices into ``param_names`` of the parameters of the parameter table: the
+        robot's own and the geometric extensions' (e.g. fitted tool points); the parameter
+        families' (``family_param_names``) have their own table."""
+        fam = set(self.family_param_names)
+        return [i for i, n in enumerate(self.param_names) if n not in fam]
 
     @property
     def held(self) -> list[str]:
@@ -179,7 +212,8 @@ class CalibrationResult:
             }
             k = self.nominal.param_index.get(n)
             if k is None:                       # an extension's parameter
-                extension_params[n] = entry
+                extension_params[n] = dict(entry, unit=self.unit(n)) if self.unit(n) \
+                    else entry
             else:
                 params[n] = dict(entry, unit="mm" if self.nominal.is_length[k] else "rad")
         nuis = {n: {"value": float(v), "std": _num(s), "fitted": bool(f)}
@@ -203,6 +237,7 @@ class CalibrationResult:
                 n: {"before": float(self.block_rms_before_mm[n]),
                     "after": float(self.block_rms_after_mm[n])} for n in self.block_names},
             "applied": self.applied,
+            **({"weights_by_kind_mm": dict(self.kind_weights)} if self.kind_weights else {}),
             "trust": None if self.trust is None else self.trust.to_json_dict(),
             "jumps": [j.to_json_dict() for j in self.jumps],
             **({} if self.thermal is None else {"thermal": self.thermal.to_json_dict()}),

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dbbcal.identification.gauge import fix_gauge, predict_full
+from dbbcal.identification.identifiability import EPS
 from dbbcal.identification.result import CalibrationResult, IterationRecord, rms
 
 __all__ = ["GTOL_CHECK", "assemble_result", "not_worse_than_start", "stationarity_check"]
@@ -70,8 +72,6 @@ def stationarity_check(obs, jk_fit: np.ndarray, jn_fit: np.ndarray, r: np.ndarra
     ``basis`` at ``x``) its rows are part of the problem: they join the residual and the
     columns.
     """
-    from dbbcal.identification.identifiability import EPS
-
     cols = np.hstack([jk_fit, jn_fit])
     if prior is not None:
         jp = -prior.jacobian(basis)                  # d "predicted" / dz, as jk_fit
@@ -104,8 +104,6 @@ def assemble_result(obs, method: str, x0, n0, r0, x, nuis, r_end, unc, fit_n, re
     res_before = r0 / obs.weights
     full, ext_values = obs.split(x)
     if trust is not None and gauge and trust.applied:
-        from dbbcal.identification.gauge import fix_gauge, predict_full
-
         ext = np.asarray(x)[obs.n_robot:]
         full, nuis, trust.gauge = fix_gauge(obs, full, nuis, max_std_mm=trust.max_std_mm,
                                             ext=ext if obs.extensions else None,
@@ -121,8 +119,22 @@ def assemble_result(obs, method: str, x0, n0, r0, x, nuis, r_end, unc, fit_n, re
     names = [b.name for b in obs.blocks]
     rb = obs.block_residuals(res_before)
     ra = obs.block_residuals(res_after)
+    calibrated = obs.robot.with_params(full)
+    for e in obs.extensions:                     # fitted tool points go with the model
+        if getattr(e, "name", "") == "tool_points":
+            off = ext_values[e.name].reshape(-1, 3)
+            calibrated = calibrated.with_tool_points(
+                {**calibrated.tool_points, **{n: e.nominal[i] + off[i]
+                                              for i, n in enumerate(e.point_names)}})
+    units = {n: ("mm" if obs.robot.is_length[obs.robot.param_index[n]] else "rad")
+             for n in obs.param_names[:obs.n_robot]}
+    family_names: list[str] = []
+    for e in obs.extensions:
+        units.update(zip(e.names, getattr(e, "units", ("",) * len(e.names)), strict=True))
+        if getattr(e, "group", "") == "family":
+            family_names += list(e.names)
     return CalibrationResult(
-        method=method, nominal=obs.robot, calibrated=obs.robot.with_params(full),
+        method=method, nominal=obs.robot, calibrated=calibrated, param_units=units,
         param_names=list(obs.param_names), nominal_values=x0, identified_values=x,
         std=unc.std, fitted=unc.fitted, correlation_names=unc.correlation_names,
         correlation=unc.correlation, nuisance_names=list(obs.nuisance_names),
@@ -132,4 +144,5 @@ def assemble_result(obs, method: str, x0, n0, r0, x, nuis, r_end, unc, fit_n, re
         converged=converged, message=message, block_names=names,
         block_rms_after_mm={n: rms(ra[n]) for n in names},
         block_rms_before_mm={n: rms(rb[n]) for n in names},
-        block_setups=obs.setup_of_block(), trust=trust, extension_values=ext_values)
+        block_setups=obs.setup_of_block(), trust=trust, extension_values=ext_values,
+        family_param_names=tuple(family_names))

@@ -13,6 +13,8 @@ with ``A`` the Jacobian of the fitted combinations projected, set-up by set-up, 
 set-up's fitted centre-ball columns, ``A_g, r_g`` its rows and residuals on set-up g, G
 the number of set-ups, m readings and k fitted combinations (the usual small-sample
 factor). With few set-ups (G close to k) it is itself uncertain; the report states G.
+Pose data are clustered by pose (the points of one pose share its joint errors; the poses
+are independent): :func:`~dbbcal.identification.pose_clusters.clusters`.
 
 It treats what the model cannot explain as set-up-to-set-up scatter: on the virtual cell
 it is dominated by the deterministic misfit (lost motion, compliance, gear ripple), the
@@ -29,6 +31,10 @@ draw (docs/method.md gives the bias measured on the virtual cell).
 from __future__ import annotations
 
 import numpy as np
+
+from dbbcal.identification.blocks import DbbBlock
+from dbbcal.identification.noise import autocorrelation_time, difference_noise_mm, repeat_noise
+from dbbcal.identification.pose_clusters import clusters as reading_clusters
 
 __all__ = ["RANDOM_SOURCE_REPEATS", "RANDOM_SOURCE_SUCCESSIVE", "cluster_covariance",
            "combination_std_random"]
@@ -48,9 +54,6 @@ def cluster_covariance(obs, jk_fit: np.ndarray, jn: np.ndarray, fit_set: np.ndar
     (the readings are not independent) through its QR factors, plus the part the
     kinematic uncertainty moves it by.
     """
-    from dbbcal.identification.combinations import _setup_rows
-    from dbbcal.identification.noise import autocorrelation_time
-
     m, k = jk_fit.shape
     groups, _ = obs.nuisance_groups()
     a = jk_fit.copy()
@@ -68,7 +71,7 @@ def cluster_covariance(obs, jk_fit: np.ndarray, jn: np.ndarray, fit_set: np.ndar
         _, s, vt = np.linalg.svd(a, full_matrices=False)
         keep = s > max(m, k) * np.finfo(float).eps * s[0]
         bread = (vt[keep].T / s[keep] ** 2) @ vt[keep]
-        clusters = _setup_rows(obs)
+        clusters = reading_clusters(obs)
         meat = np.zeros((k, k))
         for _, rows in clusters:
             sc = a[rows].T @ r[rows]
@@ -121,9 +124,6 @@ def combination_std_random(basis, obs, residual_mm: np.ndarray) -> tuple[np.ndar
       the truth at 360-720 readings per circle, 14-39 times it at 36-180 (an aliased
       gear ripple), with nothing in one pass to tell which, so none replaces it.
     """
-    from dbbcal.identification.blocks import DbbBlock
-    from dbbcal.identification.noise import difference_noise_mm, repeat_noise
-
     rep = repeat_noise(obs)
     setup_of = obs.setup_of_block()
     var = np.zeros(basis.rank)

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-__all__ = ["add_headline", "add_overview", "headline_kv", "parameter_table_rows"]
+__all__ = ["add_headline", "add_overview", "headline_kv"]
 
 
 def _um(v, digits: int = 1) -> str:
@@ -17,32 +17,36 @@ def _um(v, digits: int = 1) -> str:
 
 
 def _pct(b, a) -> str:
+    """The signed change after relative to before (-x %: the figure fell by x %)."""
     if b is None or a is None or b == 0:
         return "-"
     return f"{100.0 * (a - b) / b:+.1f} %"
 
 
-def headline_kv(rms: dict, ident: dict) -> dict:
-    """Residual RMS and identifiability lines of the headline."""
-    n_ident = len(ident.get("identifiable", []))
-    n_all = n_ident + len(ident.get("unidentifiable", []))
-    return {"residual RMS before -> after, in-sample (µm)":
-            f"{_um(rms.get('before'), 2)} -> {_um(rms.get('after'), 2)}",
-            "identifiable parameters": f"{n_ident} of {n_all} considered"}
+def headline_kv(rms: dict, ident: dict, fitted_combinations: int | None = None) -> dict:
+    """Residual RMS, structural rank and fitted-combinations lines of the headline."""
+    n_all = len(ident.get("identifiable", [])) + len(ident.get("unidentifiable", []))
+    kv = {"residual RMS before -> after, in-sample (µm)":
+          f"{_um(rms.get('before'), 2)} -> {_um(rms.get('after'), 2)}",
+          "structural rank": f"{ident.get('rank')} of {n_all} parameters considered"}
+    if fitted_combinations is not None:
+        kv["fitted combinations"] = str(fitted_combinations)
+    return kv
 
 
-def add_headline(rep, head: dict, kv: dict, warnings: list[str]) -> None:
-    """The first section: warnings, what got worse, G and RE per direction, held-out
+def add_headline(rep, head: dict, kv: dict, warnings: list[str], verdict: str = "") -> None:
+    """The first section: the verdict (the state and exit code of the run), every warning
+    (plausibility, then each judged class that got worse: the same list as results.json
+    ``status.warnings`` and the command line's), G and RE per direction, held-out
     figures (or the statement that there are none), hysteresis, re-centring."""
     rep.add_heading("Headline")
-    for w in warnings:
-        rep.add_html(f"<p class='warning'><strong>Warning:</strong> {html.escape(w)}</p>")
-    worse = head["worse_first"]
-    if worse:
-        items = "".join(f"<li>{html.escape(w)}</li>" for w in worse)
-        rep.add_html(f"<div class='warning'><strong>What got worse</strong><ul>{items}</ul>"
-                     "</div>")
-    else:
+    if verdict:
+        css = " class='warning'" if warnings or "no model" in verdict else ""
+        rep.add_html(f"<p{css}><strong>Verdict:</strong> {html.escape(verdict)}</p>")
+    if warnings:
+        items = "".join(f"<li>{html.escape(w)}</li>" for w in warnings)
+        rep.add_html(f"<div class='warning'><strong>Warnings</strong><ul>{items}</ul></div>")
+    if not head.get("worse_first"):
         rep.add_paragraph("Nothing got worse: G, RE and H decrease on every circle and "
                           "set-up (predicted).")
     rows = []
@@ -57,13 +61,15 @@ def add_headline(rep, head: dict, kv: dict, warnings: list[str]) -> None:
                      _um(b["RE_mean_before_mm"]), _um(b["RE_mean_after_mm"]),
                      _pct(b["RE_mean_before_mm"], b["RE_mean_after_mm"]),
                      f"{len(b['RE_worse'])} of {b['circles']}",
-                     _um(b["recentring_share_of_RE_change_mm"])])
-    rep.add_table(["circles", "count", "mean G before (µm)", "mean G after (µm)", "G change",
-                   "G worse", "mean RE before (µm)", "mean RE after (µm)", "RE change",
-                   "RE worse", "re-centring part of the RE drop (µm)"], rows,
+                     _um(b["recentring_part_of_RE_change_mm"])])
+    rep.add_table(["circles", "count", "mean G before, measured (µm)",
+                   "mean G after, predicted (µm)", "G change", "G worse",
+                   "mean RE before, measured (µm)", "mean RE after, predicted (µm)",
+                   "RE change", "RE worse", "re-centring part of the RE change (µm)"], rows,
                   caption="ISO 230-4 circular deviation G (least-squares centre) and the "
                   "paper's RE (nominal centre), per direction. Before: measured; after: "
-                  f"{head['after_source']}")
+                  f"{head['after_source']}. Changes are after relative to before: -x % "
+                  "means the figure fell by x %")
     if not head.get("held_out"):
         rep.add_html("<p class='warning'><strong>No held-out figures.</strong> Every "
                      "'after' above is an in-sample prediction: the model was fitted to "
@@ -73,52 +79,25 @@ def add_headline(rep, head: dict, kv: dict, warnings: list[str]) -> None:
                      "dbbcal verify) is the real test.</p>")
     kv = dict(kv)
     if head.get("H_mean_before_mm") is not None:
-        kv["mean hysteresis H before -> after (µm)"] = (
+        kv["mean hysteresis H before (measured) -> after (predicted) (µm)"] = (
             f"{_um(head['H_mean_before_mm'])} -> {_um(head['H_mean_after_mm'])}")
     rep.add_key_values(kv)
     rep.add_paragraph(
         "RE = max - min radius about the nominal centre (the paper's figure, which includes "
         "the eccentricity of a centre-ball set-up error); G = ISO 230-4 circular deviation "
-        "about the least-squares centre. The re-centring part of the RE drop is "
-        "(RE - G) before minus (RE - G) after, averaged: the share of the RE gain that the "
-        "identified centre ball alone gives, not the robot model. The 'after' circles are "
+        "about the least-squares centre. The re-centring part of the RE change is "
+        "(RE - G) after minus (RE - G) before, averaged (negative: re-centring lowers RE): "
+        "the part of the RE change that the identified centre ball alone gives, not the "
+        "robot model. The 'after' circles are "
         "predictions of a re-measurement with compensated joint commands on the circle "
         "about the identified centre ball (bar length plus the residual after).")
-
-
-def parameter_table_rows(pt: dict) -> tuple[list[str], list[list[str]]]:
-    """Rows of the parameter table: values in mm or deg, the change and its standard
-    error in µm or deg, and whether the change is significant (|change| > 2 standard
-    errors), or the parameter is not identifiable (held, or moved by a method that updates
-    every parameter)."""
-    headers = ["parameter", "unit", "nominal", "identified", "change", "standard error",
-               "change unit", "status"]
-    rows = []
-    for i, name in enumerate(pt["names"]):
-        is_len = pt["is_length"][i]
-        k_val = 1.0 if is_len else 180.0 / math.pi
-        k_chg = 1e3 if is_len else 180.0 / math.pi
-        nom, ide = float(pt["nominal"][i]), float(pt["identified"][i])
-        sd = pt["std"][i]
-        change = (ide - nom) * k_chg
-        if not pt["identifiable"][i]:
-            status = ("held at nominal" if ide == nom else
-                      "not identifiable, yet changed by the method (not determined by the data)")
-        elif sd is None:
-            status = "fitted, no standard error"
-        else:
-            status = ("significant" if abs(ide - nom) > 2 * sd
-                      else "not significant (|change| <= 2 s.e.)")
-        rows.append([name, "mm" if is_len else "deg", f"{nom * k_val:.6f}", f"{ide * k_val:.6f}",
-                     f"{change:+.4g}", "" if sd is None else f"{sd * k_chg:.3g}",
-                     "µm" if is_len else "deg", status])
-    return headers, rows
 
 
 def add_overview(rep, outcomes, campaign, ident: dict, figdir, written: dict) -> None:
     """Overview: the maps, the parameter table, the workspace map and identifiability."""
     from dbbcal.report import figures as F
     from dbbcal.report.identifiability_section import add_identifiability_section
+    from dbbcal.report.parameter_section import add_parameter_section
     from dbbcal.report.setup_figures import outcome_bars, workspace_figure
 
     rep.add_heading("Overview")
@@ -142,11 +121,7 @@ def add_overview(rep, outcomes, campaign, ident: dict, figdir, written: dict) ->
             fig = outcome_bars(names, gb, ga, label, f"{label} per set-up")
             written[f"bars_{key}"] = F.save_figure(fig, figdir / f"bars_{key}.png", force=True)
             rep.add_figure(written[f"bars_{key}"], caption=f"{key} per set-up")
-    headers, rows = parameter_table_rows(outcomes.params)
-    rep.add_table(headers, rows, caption="Parameters: nominal and identified (mm, deg), the "
-                  "change and its standard error (covariance scaled by the residual "
-                  "variance); an identified value estimates the combination its parameter "
-                  "stands for")
+    add_parameter_section(rep, getattr(outcomes, "fitted", None))
     ws = outcomes.workspace
     if ws is not None and np.isfinite(ws.magnitude_mm).any():
         fig = workspace_figure(ws)

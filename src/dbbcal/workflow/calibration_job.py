@@ -10,9 +10,9 @@ used, ``calibrated_robot.toml``), or the report of a calibration that failed. Th
 writers live in :mod:`dbbcal.report.folders`, a layer above this one: the caller hands
 them in (:class:`FolderWriters`).
 
-``--strict`` is the run's: an implausible result is written as refused (no
-``calibrated_robot.toml``, exit 1) rather than raised, so the front door is asked with
-``strict`` off and the calibration is then judged with the run's config
+The calibration's verdict (:mod:`dbbcal.workflow.verdict`, made once by the front door) is
+the run's: under ``--strict`` any warning refuses the model, which is written as refused
+(no ``calibrated_robot.toml``, exit 1), not raised
 (:attr:`~dbbcal.workflow.results.Calibration.refused`).
 """
 
@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from dbbcal.errors import ComputationError
@@ -34,14 +34,14 @@ from dbbcal.workflow.calibration_run import (
     prepare_campaign,
 )
 from dbbcal.workflow.outcomes import line_figures
-from dbbcal.workflow.results import Identifiability
 
 __all__ = ["STATES", "CalibrationJob", "CampaignRun", "FolderWriters", "calibrate_into"]
 
 STATES = ("calibrated", "not-applied", "failed")
-"""What became of a campaign: a model written; a result written without a model (not
-applied, not converged, worse, or implausible under ``--strict``); no result (bad input,
-nothing identifiable, a solver failure)."""
+"""What became of a campaign: a model written; a result written without a model (the
+verdict's ``not-applied`` or ``refused``: nothing applied, not converged, residuals worse,
+or a warning under ``--strict``); no result (bad input, nothing identifiable, a solver
+failure)."""
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,7 @@ class CampaignRun:
 
     ``state`` is one of :data:`STATES` (``failed`` here means the calibration itself
     failed: a failure report was written); ``reason`` why it is not ``calibrated`` ("" if
-    it is); ``warnings`` the plausibility warnings; ``results`` the results.json written;
+    it is); ``warnings`` the verdict's (every warning); ``results`` the results.json written;
     ``written`` ``{label: path}`` of every file written (in the folder given).
     """
 
@@ -134,10 +134,9 @@ def calibrate_into(folder: str | os.PathLike, campaign_file: str | os.PathLike,
     extra = {"campaign": str(campaign_file), "robot": campaign.robot.name,
              "options": options, "joint_check": prepared.joint_check}
     try:
-        cal = calibrate(campaign, config.replace(strict=False), progress=progress)
+        cal = calibrate(campaign, config, progress=progress)
     except ComputationError as exc:
         return _failure(folder, campaign_file, campaign, config, str(exc), extra, writers)
-    cal = _judged(cal, config)
     note(progress, "writing the report")
     written = writers.report(cal, folder, progress=progress, extra=extra,
                              campaign_file=campaign_file, options=options,
@@ -146,12 +145,6 @@ def calibrate_into(folder: str | os.PathLike, campaign_file: str | os.PathLike,
     state = "calibrated" if not refused else "not-applied"
     return CampaignRun(str(campaign_file), state, refused, tuple(cal.warnings),
                        _results(written), dict(written))
-
-
-def _judged(cal, config: CalibrationConfig):
-    """``cal`` (asked with strict off) under the run's own ``config``."""
-    return replace(cal, config=config,
-                   identifiability=Identifiability(cal.identifiability.result, config))
 
 
 def _failure(folder, campaign_file, campaign, config, reason: str, extra: dict,

@@ -1,13 +1,14 @@
 """Everything the calibration report shows, computed in one call: the per-circle and
 per-set-up outcomes, the headline, the parameter table, the convergence series, the
-interferometer figures, the workspace change and the plausibility warnings. The report
+interferometer figures, the workspace change and the verdict (the judged classes and the
+plausibility warnings: :mod:`dbbcal.workflow.verdict`). The report
 (:func:`dbbcal.report.calibration_report.write_calibration_report`) renders a
 :class:`CalibrationOutcomes` and computes nothing."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from itertools import pairwise
 
 import numpy as np
@@ -18,6 +19,7 @@ from dbbcal.workflow.outcomes import (
     LineFigures,
     SetupOutcome,
 )
+from dbbcal.workflow.verdict import JudgedClass, Verdict
 from dbbcal.workflow.workspace import WorkspaceChange
 
 __all__ = ["CalibrationOutcomes", "calibration_outcomes", "convergence_runs"]
@@ -33,7 +35,8 @@ class CalibrationOutcomes:
         :class:`~dbbcal.workflow.outcomes.CircleOutcome` per circle and
         :class:`~dbbcal.workflow.outcomes.SetupOutcome` per set-up (CCW + CW).
     headline:
-        :func:`~dbbcal.workflow.headline.headline` of them.
+        :func:`~dbbcal.workflow.headline.headline` of them (its ``worse_first`` are the
+        verdict's sentences of the classes that got worse).
     residual_before_mm, residual_after_mm:
         (m,) all residuals, unweighted, in-sample.
     params:
@@ -45,14 +48,27 @@ class CalibrationOutcomes:
     workspace:
         :class:`~dbbcal.workflow.workspace.WorkspaceChange` or None (``workspace_note``
         says why).
-    warnings:
-        :func:`~dbbcal.workflow.plausibility.plausibility_warnings` of the result.
+    verdict:
+        The :class:`~dbbcal.workflow.verdict.Verdict` (:func:`~dbbcal.workflow.verdict.
+        judge_calibration` of :func:`~dbbcal.workflow.judged.calibration_classes` and the
+        plausibility warnings): the one source of the state, the exit code and every
+        warning.
     shares:
         ``{circle: [CombinationShare]}``, :func:`~dbbcal.workflow.shares.combination_shares`
         (what each fitted combination does to each circle; {} without combinations).
+    predictions:
+        The predicted figures of each circle with their standard uncertainty.
     diagnostics:
         :class:`~dbbcal.workflow.setup_diagnostics.SetupDiagnostics` per set-up: the ranked
         lists of what each error source contributes to the measured circles.
+    fitted:
+        :class:`~dbbcal.workflow.fitted_parameters.FittedParameters`: the fitted
+        combinations and the parameter changes they imply, each with its status.
+    poses, kinds, tool_points:
+        :class:`~dbbcal.workflow.pose_outcomes.PoseOutcome` per pose set and station, the
+        residual RMS of each kind of reading on its own
+        (:func:`~dbbcal.workflow.pose_outcomes.kind_residuals`) and the tool points
+        (:func:`~dbbcal.workflow.pose_outcomes.tool_point_table`).
     """
 
     circles: list[CircleOutcome]
@@ -65,12 +81,29 @@ class CalibrationOutcomes:
     lines: list[LineFigures] = field(default_factory=list)
     workspace: WorkspaceChange | None = None
     workspace_note: str = ""
-    warnings: list[str] = field(default_factory=list)
+    verdict: Verdict | None = None
     shares: dict = field(default_factory=dict)
+    predictions: dict = field(default_factory=dict)
+    """``{circle: {"re": FigurePrediction, "G": FigurePrediction}}``: each circle's
+    predicted 'after' figures with their uncertainty (:mod:`dbbcal.workflow.prediction`)."""
     diagnostics: list = field(default_factory=list)
     convergence_runs: list = field(default_factory=list)
     """[(label, ||S|| series, accepted flags)], one per solver run
     (:func:`convergence_runs`)."""
+    fitted: object = None
+    poses: list = field(default_factory=list)
+    kinds: dict = field(default_factory=dict)
+    tool_points: dict = field(default_factory=dict)
+
+    @property
+    def warnings(self) -> list[str]:
+        """Every warning of the verdict (plausibility, then each class that got worse)."""
+        return [] if self.verdict is None else list(self.verdict.warnings)
+
+    def __repr__(self) -> str:
+        return (f"CalibrationOutcomes({len(self.circles)} circles in {len(self.setups)} "
+                f"set-ups, {len(self.lines)} lines, {len(self.poses)} pose sets, "
+                f"{self.verdict!r})")
 
 
 def convergence_runs(result) -> list[tuple[str, list[float], list[bool]]]:
@@ -98,17 +131,24 @@ def convergence_runs(result) -> list[tuple[str, list[float], list[bool]]]:
 
 def calibration_outcomes(result, campaign, *,
                          held_out: Mapping[str, HeldOutPrediction] | None = None,
-                         workspace: bool = True, diagnostics: bool = True
-                         ) -> CalibrationOutcomes:
+                         workspace: bool = True, diagnostics: bool = True,
+                         strict: bool = False, extra_classes: Sequence[JudgedClass] = (),
+                         plausibility: Sequence[str] | None = None) -> CalibrationOutcomes:
     """The :class:`CalibrationOutcomes` of ``result`` (a
     :class:`~dbbcal.identification.identify.CalibrationResult`) on ``campaign``.
 
     ``held_out``: ``{circle name: HeldOutPrediction}`` of a cross-validation (default the
     result's ``held_out`` attribute, if any); ``workspace``: compute the workspace map;
-    ``diagnostics``: the ranked diagnostics of the set-ups.
+    ``diagnostics``: the ranked diagnostics of the set-ups; ``strict``: any warning
+    refuses the model (``--strict``); ``extra_classes``: judged classes of other parts of
+    the calibration (families, pose kinds) for the verdict; ``plausibility``: the
+    plausibility warnings (default
+    :func:`~dbbcal.workflow.plausibility.plausibility_warnings` of the result).
     """
     from dbbcal.errors import DbbcalError
+    from dbbcal.workflow.fitted_parameters import fitted_parameters
     from dbbcal.workflow.headline import headline
+    from dbbcal.workflow.judged import calibration_classes
     from dbbcal.workflow.outcomes import (
         circle_outcomes,
         convergence_series,
@@ -119,8 +159,11 @@ def calibration_outcomes(result, campaign, *,
         param_table,
     )
     from dbbcal.workflow.plausibility import plausibility_warnings
+    from dbbcal.workflow.pose_outcomes import kind_residuals, pose_outcomes, tool_point_table
+    from dbbcal.workflow.prediction import ParameterCovariance, predicted_figures
     from dbbcal.workflow.setup_diagnostics import setup_diagnostics
     from dbbcal.workflow.shares import combination_shares
+    from dbbcal.workflow.verdict import judge_calibration
     from dbbcal.workflow.workspace import workspace_change
 
     nuis, bar_offset_mm = identified_setup(result)
@@ -136,10 +179,28 @@ def calibration_outcomes(result, campaign, *,
                 note = "the circles do not share one plane"
         except DbbcalError as exc:  # an aid only: an IK grid failure must not stop it
             note = str(exc)
-    return CalibrationOutcomes(circles, setups, headline(circles, setups), r_before, r_after,
+    poses = pose_outcomes(result, campaign, r_before, r_after)
+    verdict = judge_calibration(result, calibration_classes(result, circles, setups, poses),
+                                plausibility_warnings(result, campaign)
+                                if plausibility is None else plausibility, strict=strict,
+                                extra_classes=extra_classes)
+    head = headline(circles, setups)
+    head["worse_first"] = [c.sentence() for c in verdict.worse]
+    resolved = campaign.resolved()
+    predictions = {}
+    if circles:
+        circ_only = replace(resolved, lines=[], poses=[])
+        predictions = predicted_figures(
+            circ_only, result.calibrated, ParameterCovariance.from_result(result),
+            residuals={o.name: o.residual_after_mm for o in circles},
+            sources={o.name: o.after_source for o in circles})
+    return CalibrationOutcomes(circles, setups, head, r_before, r_after,
                                param_table(result), convergence_series(result),
-                               line_figures(campaign), ws, note,
-                               plausibility_warnings(result, campaign),
-                               combination_shares(result, campaign),
+                               line_figures(campaign), ws, note, verdict,
+                               combination_shares(result, campaign), predictions,
                                setup_diagnostics(campaign, setups) if diagnostics else [],
-                               convergence_runs(result))
+                               convergence_runs(result),
+                               fitted_parameters(result, resolved),
+                               poses=poses,
+                               kinds=kind_residuals(result, campaign, r_before, r_after),
+                               tool_points=tool_point_table(result, campaign))

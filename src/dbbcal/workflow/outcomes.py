@@ -31,12 +31,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbbcal.identification.pose_block import station_placements
+from dbbcal.reprs import compact_repr
+from dbbcal.workflow.line_outcomes import LineFigures, line_figures
+
 __all__ = [
     "CircleOutcome",
     "HeldOutPrediction",
     "LineFigures",
     "RunFigures",
     "SetupOutcome",
+    "after_profile",
     "circle_outcomes",
     "convergence_series",
     "group_setups",
@@ -79,6 +84,8 @@ def held_out_predictions(result) -> dict[str, HeldOutPrediction]:
 class RunFigures:
     """Figures of one run's profile (mm): paper RE, ISO 230-4 G (LSC centre), F_max, F_min,
     and the diagnostics (:class:`~dbbcal.metrology.diagnostics.CircleDiagnostics`)."""
+
+    __repr__ = compact_repr
 
     re_mm: float
     G_mm: float
@@ -124,6 +131,8 @@ class CircleOutcome:
     nominal centre, time order; ``before`` / ``after`` their figures; ``after_source`` what
     the 'after' is (in-sample prediction or the held-out fold).
     """
+
+    __repr__ = compact_repr
 
     name: str
     kind: str
@@ -173,6 +182,8 @@ class SetupOutcome:
     hysteresis of the pair (None without both directions); ``conditions`` the test
     conditions (label -> text)."""
 
+    __repr__ = compact_repr
+
     name: str
     runs: list[CircleOutcome]
     bar_length_mm: float
@@ -193,8 +204,8 @@ def _rms(v) -> float:
 
 
 def identified_setup(result) -> tuple[dict[str, np.ndarray], float]:
-    """Identified set-up of a CalibrationResult: ``{set-up: centre (3,) or zero (1,)}``
-    and the bar-length offset (0 if not fitted)."""
+    """Identified set-up of a CalibrationResult: ``{set-up: centre (3,), zero (1,) or a
+    station's placement (6,)}`` and the bar-length offset (0 if not fitted)."""
     out: dict[str, np.ndarray] = dict(result.centres_mm())
     offset = 0.0
     for n, v in zip(result.nuisance_names, result.nuisance_values, strict=True):
@@ -202,14 +213,15 @@ def identified_setup(result) -> tuple[dict[str, np.ndarray], float]:
             out[n[: -len(":zero")]] = np.array([float(v)])
         elif n == "bar_length_offset":
             offset = float(v)
+    out.update(station_placements(result.nuisance_names, result.nuisance_values))
     return out, offset
 
 
 def param_table(result) -> dict:
     """Parameter table data of a CalibrationResult: names, nominal, identified, std,
-    identifiable (fitted), is_length."""
-    robot = result.nominal
-    i = np.array(result.robot_params, int)      # the families have their own table
+    identifiable (fitted), is_length, units; the parameter families' parameters have
+    their own table (``result.robot_params``)."""
+    i = np.array(result.robot_params, int)
     names = [result.param_names[k] for k in i]
     return {"names": names,
             "nominal": np.asarray(result.nominal_values, float)[i],
@@ -217,7 +229,8 @@ def param_table(result) -> dict:
             "std": [None if not np.isfinite(v) else float(v)
                     for v in np.asarray(result.std, float)[i]],
             "identifiable": np.asarray(result.fitted, bool)[i],
-            "is_length": [bool(robot.is_length[robot.param_index[n]]) for n in names]}
+            "is_length": [result.is_length(n) for n in names],
+            "units": [result.unit(n) for n in names]}
 
 
 def convergence_series(result) -> tuple[list[float], list[bool]]:
@@ -242,7 +255,9 @@ def convergence_series(result) -> tuple[list[float], list[bool]]:
     return norms, flags
 
 
-def _after_profile(c, L: float, e: np.ndarray, cmd: np.ndarray, plane_axes) -> np.ndarray:
+def after_profile(c, L: float, e: np.ndarray, cmd: np.ndarray, plane_axes) -> np.ndarray:
+    """The predicted profile (N,) of circle ``c`` after compensation from its residual
+    ``e`` (module docstring), mm."""
     if c.kind == "dbb":
         # compensated commands on the circle about the identified centre ball: the bar
         # then reads what the calibrated model could not explain
@@ -284,18 +299,25 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
     """
     from dbbcal.errors import InputError
     from dbbcal.identification.blocks import blocks_from_campaign
+    from dbbcal.identification.identify import campaign_extensions
     from dbbcal.identification.observations import ObservationModel
     from dbbcal.metrology.circle_io import plane_axes
+    from dbbcal.workflow.pose_outcomes import point_offsets
 
     held_out = dict(held_out or {})
     camp = campaign.resolved()
     nominal = camp.robot
     blocks = blocks_from_campaign(camp)
     cols = np.arange(len(nominal.params))
-    obs = ObservationModel(nominal, blocks, columns=cols, bar_offset=bar_offset_mm != 0.0)
+    exts = campaign_extensions(camp)
+    obs = ObservationModel(nominal, blocks, columns=cols, bar_offset=bar_offset_mm != 0.0,
+                           extensions=exts)
     nuis_after = obs.nuisance_from(nuisance_after, bar_offset_mm)
-    r_before = obs.residuals(nominal.params, obs.nuisance0) / obs.weights
-    r_after = obs.residuals(np.asarray(calibrated_model.params), nuis_after) / obs.weights
+    x_before, x_after = obs.x0(), obs.x0()
+    x_after[:cols.size] = np.asarray(calibrated_model.params)
+    x_after[cols.size:] = point_offsets(exts, calibrated_model)
+    r_before = obs.residuals(x_before, obs.nuisance0) / obs.weights
+    r_after = obs.residuals(x_after, nuis_after) / obs.weights
     rb_by = obs.block_residuals(r_before)
     ra_by = obs.block_residuals(r_after)
     nuis_by = obs.nuisance_of(nuis_after)
@@ -319,7 +341,7 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
                                  f"residuals for a block of {e_in.size} rows")
             source = "predicted, held out" + (f" (fold {h.fold})" if h.fold else "")
             is_held = True
-        radius_after = _after_profile(c, L, e, cmd, plane_axes)
+        radius_after = after_profile(c, L, e, cmd, plane_axes)
         ident_centre = (np.asarray(nuis_by.get(c.name, c.centre_mm), float)
                         if c.kind == "dbb" else None)
         q = None if c.joints_rad is None else np.degrees(c.joints_rad)
@@ -449,39 +471,4 @@ def group_setups(campaign, outcomes: list[CircleOutcome]) -> list[SetupOutcome]:
              else float(campaign.bar_length_mm))
         out.append(SetupOutcome(_setup_name(circles), runs, L, hb, ha,
                                 _conditions(campaign, circles)))
-    return out
-
-
-@dataclass
-class LineFigures:
-    """Figures of one measured interferometer line (mm): the paper's range and std (ddof
-    = 1) of every reading, the ISO 230-2 result (None with the reason when the data do not
-    allow it), and the data for the figure."""
-
-    name: str
-    range_mm: float
-    std_mm: float
-    iso230_2: object | None
-    iso_note: str
-    data: object
-
-
-def line_figures(campaign) -> list[LineFigures]:
-    """:class:`LineFigures` of every line of ``campaign`` (measured data only)."""
-    import warnings
-
-    from dbbcal.errors import InputError
-    from dbbcal.metrology.interferometer import iso230_2, paper_range_std
-
-    out = []
-    for ln in campaign.lines:
-        rng_mm, std_mm = paper_range_std(ln.data)
-        iso, note = None, ""
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                iso = iso230_2(ln.data)
-        except InputError as exc:
-            note = str(exc)
-        out.append(LineFigures(ln.name, rng_mm, std_mm, iso, note, ln.data))
     return out

@@ -66,7 +66,7 @@ class Identifiability:
 
     def __repr__(self) -> str:
         r = self.result
-        return (f"Identifiability(rank {r.rank} of {len(r.param_names)}: identifiable "
+        return (f"Identifiability(structural rank {r.rank} of {len(r.param_names)}: basis "
                 f"{_names(r.identifiable)}; condition {r.condition_number:.3g})")
 
     def summary(self) -> str:
@@ -146,10 +146,12 @@ class Calibration:
     every circle test and interferometer line (:class:`RunOutcome`, campaign order:
     circles, then lines); ``setups`` the circles grouped by set-up (one centre-ball
     placement, usually a CCW and a CW run, with the ISO 230-4 hysteresis of the pair:
-    :class:`dbbcal.workflow.outcomes.SetupOutcome`); ``warnings`` the plausibility
-    warnings. ``applied`` says whether the model may be used for
-    compensation: the solver converged, the residuals did not get worse and nothing is
-    implausible (:func:`dbbcal.compensate` refuses otherwise).
+    :class:`dbbcal.workflow.outcomes.SetupOutcome`); ``verdict`` the one judgement of
+    the result (:class:`~dbbcal.workflow.verdict.Verdict`), which ``applied``,
+    ``worse``, ``warnings``, ``refused`` and ``state`` read, as ``dbbcal calibrate``'s
+    exit code, results.json ``status`` and the report's headline do. ``params`` maps each
+    parameter's name to its (value, std); ``combinations`` lists what was fitted and
+    ``fitted`` every parameter's status (:mod:`dbbcal.workflow.fitted_parameters`).
     """
 
     result: object
@@ -157,7 +159,7 @@ class Calibration:
     config: object
     identifiability: Identifiability
     runs: tuple[RunOutcome, ...]
-    warnings: tuple[str, ...] = ()
+    verdict: object = None
     setups: tuple = field(default=(), repr=False)
     residuals_before_mm: np.ndarray | None = field(default=None, repr=False)
     outcomes: object = field(default=None, repr=False)
@@ -187,13 +189,50 @@ class Calibration:
         return bool(self.result.converged)
 
     @property
+    def state(self) -> str:
+        """``calibrated``, ``not-applied`` or ``refused`` (:data:`dbbcal.workflow.verdict.
+        STATES`)."""
+        return self.verdict.state
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        """Every warning: plausibility, then each judged class that got worse."""
+        return tuple(self.verdict.warnings)
+
+    @property
     def worse(self) -> bool:
-        r = self.result
-        return bool(r.residual_rms_after_mm > r.residual_rms_before_mm * (1 + 1e-9))
+        """Something judged got worse (a class of the verdict: the residuals, a
+        direction's G or RE, a circle, the set-ups' H, a line); which: ``verdict.worse``."""
+        return bool(self.verdict.worse)
 
     @property
     def applied(self) -> bool:
-        return self.converged and not self.worse and not self.warnings
+        """The model may be used for compensation (``dbbcal calibrate`` writes it): the
+        verdict's state is ``calibrated``."""
+        return bool(self.verdict.model_written)
+
+    @property
+    def refused(self) -> str:
+        """Why this calibration must not be used as a model ("" if it may)."""
+        return self.verdict.refusal
+
+    @property
+    def fitted(self):
+        """The parameters as fitted (:class:`~dbbcal.workflow.fitted_parameters.
+        FittedParameters`): the fitted combinations and every parameter's status."""
+        return self.outcomes.fitted
+
+    @property
+    def params(self) -> dict:
+        """``{name: (value, std)}`` of every robot parameter (mm, rad): its value in the
+        calibrated model and its standard error (None for a held parameter)."""
+        return self.fitted.params
+
+    @property
+    def combinations(self) -> tuple:
+        """The fitted combinations (:class:`~dbbcal.workflow.fitted_parameters.
+        FittedCombination`: value, standard error, loadings, what it does)."""
+        return self.fitted.combinations
 
     def run(self, name: str) -> RunOutcome:
         """The outcome of the run (circle test or interferometer line) called ``name``."""
@@ -207,12 +246,13 @@ class Calibration:
 
     def __repr__(self) -> str:
         r = self.result
-        state = "converged" if self.converged else "NOT converged"
-        if not self.applied:
-            state += ", not applied"
-        text = (f"Calibration({r.method}, {state}, rank {r.identifiability.rank}, residual "
-                f"RMS {_um(r.residual_rms_before_mm)} -> {_um(r.residual_rms_after_mm)}, "
-                f"{len(self._circles())} circles in {len(self.setups)} set-ups")
+        state = self.state + ("" if self.converged else ", NOT converged")
+        if self.warnings:
+            state += f", {len(self.warnings)} warning(s)"
+        text = (f"Calibration({r.method}, {state}, structural rank {r.identifiability.rank}"
+                + (f", {r.trust.k} fitted combination(s)" if r.trust is not None else "")
+                + f", residual RMS {_um(r.residual_rms_before_mm)} -> "
+                f"{_um(r.residual_rms_after_mm)}, {len(self._circles())} circles")
         circles = self._circles()
         if circles:
             rb = np.mean([s.re_before_mm for s in circles])
@@ -227,22 +267,31 @@ class Calibration:
         lines = [repr(self),
                  f"robot {self.nominal.name}; {self.campaign.n_readings} readings; config "
                  f"{self.config!r}",
-                 f"identifiable ({ident.rank}): {', '.join(ident.identifiable) or '-'}",
-                 f"held at nominal: {', '.join(r.held) or '-'}",
+                 f"structural rank {ident.rank} (a basis: "
+                 f"{', '.join(ident.identifiable) or '-'})",
+                 f"held at nominal: {', '.join(self.fitted.by_status('held')) or '-'}",
                  f"solver: {r.message}"]
         for w in self.warnings:
             lines.append(f"warning: {w}")
-        lines.append("parameter      change          std")
-        for i in r.robot_params:
-            n = r.param_names[i]
-            if not r.fitted[i]:
+        for c in self.combinations:
+            sd = "-" if c.std_mm is None else f"{1e3 * c.std_mm:.2f}"
+            lines.append(f"fitted combination {c.index}: {1e3 * c.value_mm:+.2f} +- {sd} um "
+                         f"at L_c ({'determined' if c.determined else 'not determined'})")
+        lines.append("parameter      change (effective)   std         status")
+        for ch in self.fitted.changes:
+            if ch.change is None:
+                if ch.status != "held":
+                    lines.append(f"  {ch.name:10s} {'':31s} {ch.status}")
                 continue
-            d = r.identified_values[i] - r.nominal_values[i]
-            if self.nominal.is_length[self.nominal.param_index[n]]:
-                lines.append(f"  {n:10s} {d:+11.5f} mm  {r.std[i]:10.5f} mm")
+            if ch.unit not in ("mm", "rad"):                # a family's own unit
+                lines.append(f"  {ch.name:10s} {ch.change:+11.5g} {ch.unit}  "
+                             f"{ch.std or 0:10.5g} {ch.status}")
+            elif ch.unit == "mm":
+                lines.append(f"  {ch.name:10s} {ch.change:+11.5f} mm  {ch.std or 0:10.5f} mm  "
+                             f"{ch.status}")
             else:
-                sd = math.degrees(r.std[i])
-                lines.append(f"  {n:10s} {math.degrees(d):+11.6f} deg {sd:10.6f} deg")
+                lines.append(f"  {ch.name:10s} {math.degrees(ch.change):+11.6f} deg "
+                             f"{math.degrees(ch.std or 0):10.6f} deg {ch.status}")
         lines.append("run          RE before   RE after (pred.)   residual RMS before -> after")
         shown = self.runs[:20]
         for s in shown:
@@ -259,8 +308,7 @@ class Calibration:
         ``robot``, ``options`` and ``joint_check``)."""
         from dbbcal.workflow.calibration_files import calibration_results
 
-        return calibration_results(self.result, self.outcomes, warnings=list(self.warnings),
-                                   refused=self.refused, extra=extra)
+        return calibration_results(self.result, self.outcomes, extra=extra)
 
     def to_json_dict(self) -> dict:
         """:meth:`results_json_dict` plus ``robot``, ``config`` (the
@@ -300,15 +348,6 @@ class Calibration:
                                       campaign_file=src,
                                       options=options or self.config.to_json_dict(),
                                       written=dict(written or {}))
-
-    @property
-    def refused(self) -> str:
-        """Why this calibration must not be used as a model ("" if it may): as ``dbbcal
-        calibrate`` decides (:func:`dbbcal.workflow.plausibility.refusal`)."""
-        from dbbcal.workflow.plausibility import refusal
-
-        return refusal(self.result, list(self.warnings), self.config.strict,
-                       self.result.method)
 
     def plot_parameters(self):
         """Identified minus nominal per parameter, +-2 std (matplotlib figure)."""
@@ -418,71 +457,4 @@ class CompensatedProgram:
         return write_program_csv(path, self.program, force=force)
 
 
-@dataclass(frozen=True, repr=False)
-class Verification:
-    """Figures of measurements taken after compensation, against before (:func:`dbbcal.verify`).
-
-    ``results`` holds the figures as ``dbbcal verify --json`` prints them (docs/formats.md):
-    ``circles``, ``summary``, ``interferometer``, ``warnings``.
-    """
-
-    results: dict
-    after: object = field(default=None)
-    before: object = field(default=None)
-
-    @property
-    def circles(self) -> list[dict]:
-        return list(self.results["circles"])
-
-    @property
-    def improvement_pct(self) -> float | None:
-        return self.results["summary"].get("improvement_pct")
-
-    def __repr__(self) -> str:
-        s = self.results["summary"]
-        text = f"Verification({len(self.results['circles'])} circle(s)"
-        if "re_mean_after_mm" in s:
-            text += f", mean RE after {_um(s['re_mean_after_mm'])}"
-        if "re_mean_before_mm" in s:
-            text += f" (before {_um(s['re_mean_before_mm'])}, {s['improvement_pct']:+.1f} %)"
-        if self.results["interferometer"]:
-            text += f", {len(self.results['interferometer'])} interferometer axis/axes"
-        return text + ")"
-
-    def summary(self) -> str:
-        lines = [repr(self)]
-        for c in self.results["circles"][:20]:
-            before = (f" (before {_um(c['re_before_mm'])})" if "re_before_mm" in c else "")
-            lines.append(f"  {c['name']:12s} RE {_um(c['re_after_mm'])}{before}, G "
-                         f"{_um(c['G_after_mm'])}")
-        for ax, e in self.results["interferometer"].items():
-            before = (f" (before {_um(e['range_before_mm'])})" if "range_before_mm" in e
-                      else "")
-            lines.append(f"  axis {ax}: range {_um(e['range_after_mm'])}{before}, std "
-                         f"{_um(e['std_after_mm'])}")
-        lines += [f"warning: {w}" for w in self.results.get("warnings", [])]
-        return "\n".join(lines)
-
-    def to_json_dict(self) -> dict:
-        return _clean(self.results)
-
-    def write(self, folder: str | os.PathLike, force: bool = False) -> dict[str, Path]:
-        """Write ``results.json`` (these figures, as ``dbbcal verify --json`` prints them)
-        into ``folder``; the report (``report.html``, ``figures/``) is
-        :func:`dbbcal.write_report`'s, which calls this. Refuses a non-empty folder
-        unless ``force``. Returns ``{"results.json": path}``."""
-        from dbbcal.fileio import atomic_write_text, json_text, prepare_output_dir
-
-        out = prepare_output_dir(folder, force)
-        return {"results.json": atomic_write_text(out / "results.json",
-                                                  json_text(self.results, indent=2) + "\n",
-                                                  force=True)}
-
-    def plot(self):
-        """RE per circle after (and before, when given), matplotlib figure."""
-        from dbbcal.plots import figures as F
-
-        c = self.results["circles"]
-        before = [x.get("re_before_mm", math.nan) for x in c]
-        return F.plane_bars([x["name"] for x in c], before, [x["re_after_mm"] for x in c],
-                            title="Roundness error per circle (verification)")
+from dbbcal.workflow.verification_result import Verification  # noqa: E402 (re-exported)

@@ -42,7 +42,7 @@ class CombinationShare:
 def combination_shares(result, campaign) -> dict[str, list[CombinationShare]]:
     """``{circle name: [CombinationShare per fitted combination]}`` of ``result`` (a
     :class:`~dbbcal.identification.identify.CalibrationResult` of the default rule) on
-    ``campaign``; {} when no combination was fitted or applied (the version-1 rule fits
+    ``campaign``; {} when no combination was fitted or applied (the noise rule fits
     parameters, not combinations)."""
     from dbbcal.identification.blocks import blocks_from_campaign
     from dbbcal.identification.observations import ObservationModel
@@ -51,12 +51,20 @@ def combination_shares(result, campaign) -> dict[str, list[CombinationShare]]:
     if (trust is None or not trust.applied or not trust.k or trust.z is None
             or not campaign.circles):
         return {}
+    from dbbcal.identification.identify import campaign_extensions
+
     camp = campaign.resolved()
     nominal = camp.robot
-    # the robot's parameters (the combinations have no loading on the families' ones)
-    geo = [j for j, n in enumerate(trust.names) if n in nominal.param_index]
-    cols = np.array([nominal.param_index[trust.names[j]] for j in geo], dtype=int)
-    obs = ObservationModel(nominal, blocks_from_campaign(camp), columns=cols)
+    cols = np.array([nominal.param_names.index(n) for n in trust.names
+                     if n in nominal.param_index], dtype=int)
+    obs = ObservationModel(nominal, blocks_from_campaign(camp), columns=cols,
+                           extensions=campaign_extensions(camp))
+    # the combinations' loadings on the parameter families' parameters have no column
+    # here: a family moves the joints, not the geometry the shares are of
+    known = set(obs.param_names)
+    geo = [j for j, n in enumerate(trust.names) if n in known]
+    if [trust.names[j] for j in geo] != list(obs.param_names):
+        return {}
     _, jk, jn = obs.jacobians(obs.x0(), obs.nuisance0)
     k = int(trust.k)
     step = trust.basis.physical(k)[geo] * np.asarray(trust.z, float)[None, :k]   # (P, k)
