@@ -19,14 +19,15 @@ def test_pieces_and_fold_parts_change_no_bit(epson, monkeypatch):
     from dbbcal.simulate.design_monte_carlo import plan_of_design
 
     camp = _measured(epson, plan_of_design(_small_design(epson)))
-    whole = calibrate_campaign(camp)
+    # the geometry's selection (the families' trial scores its folds on the whole model)
+    whole = calibrate_campaign(camp, families=())
     monkeypatch.setattr(full_rate, "PIECES_ABOVE", 0)
     monkeypatch.setattr(full_rate, "POSES_PER_PIECE", 13)
     calls = []
     scored = cross_validation._part_errors
     monkeypatch.setattr(cross_validation, "_part_errors",
                         lambda *a: calls.append(1) or scored(*a))
-    parts = calibrate_campaign(camp)
+    parts = calibrate_campaign(camp, families=())
     assert calls                                  # the folds were scored on their parts
     assert np.array_equal(whole.calibrated.params, parts.calibrated.params)
     assert json.dumps(whole.to_json_dict(), sort_keys=True, default=str) == \

@@ -217,7 +217,7 @@ def test_compensate_refuses_a_calibration_not_applied_and_a_bare_model(cal):
 
     q = cal.campaign.circles[0].joints_rad[:3]
     assert cal.warnings and cal.applied            # warnings alone do not refuse ...
-    strict = dbbcal.calibrate(CAMPAIGN, dbbcal.CalibrationConfig(strict=True))
+    strict = dbbcal.calibrate(CAMPAIGN, dbbcal.CalibrationConfig(families=(), strict=True))
     assert not strict.applied and strict.state == "refused"    # ... under strict they do
     assert "refused" in repr(strict) and "under --strict" in strict.refused
     with pytest.raises(ComputationError, match=r"not applied \(refused: warnings under"):

@@ -148,8 +148,12 @@ def solution_uncertainty(obs, basis: np.ndarray, fit_k: np.ndarray, fit_n: np.nd
         else:                        # one set-up: no cluster-robust estimate (inf)
             cov = np.full((n_x, n_x), np.inf)
         dk_all = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-        moved = (np.abs(basis).max(axis=1) > 1e-12 * float(np.abs(basis).max())
-                 if basis.size else np.zeros(n_x, bool))
+        # a parameter moves when any combination loads on it, relative to that
+        # combination's own largest loading (the columns have different units: a
+        # family's are rad or its own, orders apart from the geometry's mm)
+        col_max = np.abs(basis).max(axis=0) if basis.size else np.zeros(0)
+        moved = (np.any(np.abs(basis) > 1e-12 * col_max[None, :], axis=1)
+                 & np.any(col_max > 0) if basis.size else np.zeros(n_x, bool))
         std[moved] = dk_all[moved]
         nstd[fit_set] = np.sqrt(np.clip(nvar[fit_set], 0.0, None))
         corr_idx = np.flatnonzero(moved)
