@@ -43,6 +43,7 @@ import numpy as np
 import dbbcal
 from dbbcal.campaign.poses import PoseSet
 from dbbcal.campaign.poses_write import pose_tables_toml, write_pose_csv
+from dbbcal.compensation.calibrated_robot import CalibratedRobot, read_calibrated
 from dbbcal.identification.pose_block import kabsch
 
 HERE = Path(__file__).resolve().parent
@@ -145,13 +146,14 @@ def calibrate(campaign: Path, out: Path, options=()) -> dbbcal.RobotModel | None
           f"of rank {res['identifiability']['rank']}; in sample "
           f"{1e3 * res['residual_rms_by_kind_mm']['pose']['before']:.0f} -> "
           f"{1e3 * res['residual_rms_by_kind_mm']['pose']['after']:.0f} um RMS")
-    return dbbcal.load_robot(f) if f.exists() else None
+    return read_calibrated(f) if f.exists() else None
 
 
 def stationing_errors(model, doc: dict) -> np.ndarray:
     """(n, 3) errors of every evaluation point of a dataset (solution spaces 0 and 7),
     each station placed by the rigid fit on its cross-shaped stationing points, mm."""
-    point = model.at_point("prism")
+    if not isinstance(model, CalibratedRobot):         # a nominal RobotModel
+        model = CalibratedRobot(model)
     by_station: dict[str, dict[str, list]] = {}
     for st, space, kind, m in measurements(doc):
         if space not in SPACES:
@@ -167,7 +169,8 @@ def stationing_errors(model, doc: dict) -> np.ndarray:
 
         def pos(ms):
             q = np.array([m["joint_states"][1:7] for m in ms], float)
-            return point.fk_positions(q), 1000.0 * np.array([m["prism_position"] for m in ms])
+            p = model.fk_positions(q, model.context(q, ordered=False), point="prism")
+            return p, 1000.0 * np.array([m["prism_position"] for m in ms])
 
         p_s, y_s = pos(d["stationing"])
         r, t = kabsch(p_s, y_s)

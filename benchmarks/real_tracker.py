@@ -56,6 +56,7 @@ from scipy.spatial.transform import Rotation
 import dbbcal
 from dbbcal.campaign.poses import PoseSet, read_pose_tables
 from dbbcal.campaign.poses_write import pose_tables_toml, write_pose_csv
+from dbbcal.compensation.calibrated_robot import read_calibrated
 from dbbcal.identification.identifiability import analyse_jacobian, characteristic_length
 
 HERE = Path(__file__).resolve().parent
@@ -281,18 +282,22 @@ def default_calibration(campaign: Path, s: PoseSet, train: np.ndarray, work: Pat
         sys.exit(f"dbbcal calibrate failed on a fold ({done.returncode}): {done.stderr}")
     res = json.loads((work / "cal" / "results.json").read_text())
     model_file = work / "cal" / "calibrated_robot.toml"
-    model = dbbcal.load_robot(model_file) if model_file.exists() else None
+    # the model file with its parameter families (the geometry alone when it has none)
+    model = read_calibrated(model_file) if model_file.exists() else None
     placement = np.array(res["poses"][0]["station_placement"]["instrument_from_base"])
     return model, placement, cpu, res
 
 
 def default_errors(model, placement, s: PoseSet, rows: np.ndarray) -> np.ndarray:
-    """(n,) 3-D errors of the rows under a calibrated model (its tool points) placed by the
-    station placement ``placement`` (4, 4)."""
+    """(n,) 3-D errors of the rows under a calibrated model (a
+    :class:`~dbbcal.compensation.calibrated_robot.CalibratedRobot`: its tool points and
+    parameter families, each pose static) placed by the station placement ``placement``
+    (4, 4)."""
     out = np.empty(rows.size)
     for name in dict.fromkeys(np.array(s.points)[rows]):
         m = np.array(s.points)[rows] == name
-        p = model.at_point(name).fk_positions(s.joints_rad[rows][m])
+        q = s.joints_rad[rows][m]
+        p = model.fk_positions(q, model.context(q, ordered=False), point=name)
         out[m] = np.linalg.norm(p @ placement[:3, :3].T + placement[:3, 3]
                                 - s.xyz_mm[rows][m], axis=1)
     return out
