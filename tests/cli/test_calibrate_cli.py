@@ -290,10 +290,13 @@ def test_example_campaign_end_to_end(tmp_path):
     assert set(res["identifiability"]) >= {"rank", "identifiable", "unidentifiable",
                                            "condition_number", "nuisance"}
     assert all(set(p) >= {"nominal", "identified", "std"} for p in res["params"].values())
-    # calibrated (exit 0), with the verdict's warnings: the CW circles' G is predicted
-    # worse (issue 23: the exit code, status and report say so alike)
+    # calibrated (exit 0); the servo's lag differences are accepted as a family (a
+    # nuisance of the campaign), so the CW circles' G is no longer predicted worse (the
+    # geometry alone it is: tests/workflow/test_outcomes.py)
     assert res["status"]["ok"] and res["status"]["state"] == "calibrated"
-    assert any("G got worse on" in w and "CW circles" in w for w in res["status"]["warnings"])
+    assert "servo" in res["families"] and not res["families"]["servo"]["in_model"]
+    assert not any("G got worse on" in w and "CW circles" in w
+                   for w in res["status"]["warnings"])
     assert len(res["circles"]) == 60
     rms = res["residual_rms_mm"]
     # the virtual robot's non-geometric effects remain; the default fits only the
