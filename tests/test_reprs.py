@@ -51,7 +51,8 @@ def _walk(obj, out: dict, path: str, seen: set, depth: int = 0) -> None:
 
 @pytest.fixture(scope="module")
 def objects():
-    cal = dbbcal.calibrate(GOLDEN)
+    # the geometry alone: the golden calibration's warnings (with the families it has none)
+    cal = dbbcal.calibrate(GOLDEN, dbbcal.CalibrationConfig(families=()))
     q = cal.campaign.circles[0].joints_rad[:5]
     with pytest.warns(UserWarning):              # the golden calibration has warnings
         comp = dbbcal.compensate(cal, q_rad=q)

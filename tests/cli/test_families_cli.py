@@ -108,9 +108,9 @@ def test_measure_and_verify_with_the_cells_lost_motion(cell, tmp_path):
     r = run("simulate", "measure", "--robot-from", cell / "cell", "--model", model,
             "--out", tmp_path / "after", "--json")
     assert r.exit_code == 0, r.output
-    assert json.loads(r.output)["compensated"] is True
+    assert json.loads(r.stdout)["compensated"] is True
     r = run("verify", tmp_path / "after" / "campaign.toml", "--before",
             cell / "cell" / "campaign.toml", "--json", "--quiet")
     assert r.exit_code == 0, r.output
-    s = json.loads(r.output)
+    s = json.loads(r.stdout)
     assert len(s["circles"]) == 4 and set(s["interferometer"]) == {"X", "Y"}
