@@ -7,6 +7,13 @@ file a document uses ships there (the guide's robot program is
 `examples/weld_path.csv`). Lines that install packages (`pip install`),
 set up shell completion (`eval`, `_DBBCAL_COMPLETE`) or run the test suite are not run.
 Each block must exit 0 without a traceback.
+
+README.md's blocks are each self-contained (they use only `examples/` and what they write
+themselves), so each runs as a test of its own in its own folder: the demo and the
+quick-start block then run on different xdist workers. That is stricter than running them
+in one folder (a block that came to need an earlier block's files would fail here), and
+:func:`test_readme_blocks_write_apart` checks that no two of them write the same `--out`,
+the one thing a shared folder could make fail that separate folders would not.
 """
 
 from __future__ import annotations
@@ -120,9 +127,36 @@ def test_the_readmes_timings_say_how_they_were_measured():
     assert re.search(r"about \d+ s of CPU time", text)
 
 
+README_BLOCKS = bash_blocks(ROOT / "README.md")
+README_WRITES = {"dbbcal demo --out demo-run": "demo-run/report.html",
+                 "--out cal\n": "cal/report.html"}
+"""A command of README.md's blocks and the file it must have written."""
+
+
+def _run_block(block: str, work: Path) -> None:
+    r = subprocess.run(["bash", "-e", "-o", "pipefail", "-c", block], cwd=work,
+                       env=_shell_env(work), capture_output=True, text=True, timeout=3600)
+    assert r.returncode == 0, f"README.md: block failed ({r.returncode}):\n{block}\n" \
+                              f"--- stdout\n{r.stdout[-3000:]}\n--- stderr\n{r.stderr[-3000:]}"
+    assert "Traceback" not in r.stderr, f"README.md:\n{block}\n{r.stderr[-3000:]}"
+
+
+def test_readme_blocks_write_apart():
+    """No two README blocks write the same --out (so running them in separate folders hides
+    no clash), and each checked command is in a block."""
+    outs = [m for b in README_BLOCKS for m in re.findall(r"--out\s+(\S+)", b)]
+    assert outs and len(outs) == len(set(outs)), outs
+    for command in README_WRITES:
+        assert sum(command in b + "\n" for b in README_BLOCKS) == 1, command
+
+
 @pytest.mark.slow
-def test_readme_runs_as_written(tmp_path):
+@pytest.mark.parametrize("index", range(len(README_BLOCKS)),
+                         ids=[f"block{i + 1}" for i in range(len(README_BLOCKS))])
+def test_readme_runs_as_written(index, tmp_path):
+    block = README_BLOCKS[index]
     (tmp_path / "examples").symlink_to(ROOT / "examples")
-    _run_document(ROOT / "README.md", tmp_path)
-    assert (tmp_path / "demo-run" / "report.html").exists()
-    assert (tmp_path / "cal" / "report.html").exists()
+    _run_block(block, tmp_path)
+    for command, written in README_WRITES.items():
+        if command in block + "\n":
+            assert (tmp_path / written).exists(), written
