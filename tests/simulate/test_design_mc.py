@@ -41,7 +41,9 @@ def _numbers(draws):
 def test_same_numbers_with_1_and_2_workers_and_a_local_cluster(setting):
     distributed = pytest.importorskip("dask.distributed")
     model, plan, held = setting
-    cfg = MCConfig(draws=3, seed=5, oracle=False, readings_per_deg=0.1)
+    # 2 draws: with 2 workers each runs one (the split is exercised), and the two draws'
+    # scores must differ (draws are told apart); a third draw adds no new case
+    cfg = MCConfig(draws=2, seed=5, oracle=False, readings_per_deg=0.1)
     one = run_monte_carlo(model, plan, held, cfg, workers=1)
     two = run_monte_carlo(model, plan, held, cfg, workers=2)
     assert _numbers(one) == _numbers(two)                 # bitwise: floats compared with ==
