@@ -1,7 +1,12 @@
-"""Fleet runs: 20 virtual-cell campaigns (different seeds, one broken) calibrated with
-2 local workers and on a Dask LocalCluster equal the 20 single runs, file for file (apart
-from run ids and dates), and fleet.csv says so; bad fleet input, --force, --list and a
-campaign's own priors.
+"""Fleet runs: 8 virtual-cell campaigns (different seeds, one broken, two folders of one
+name) calibrated with 2 local workers and on a Dask LocalCluster equal the 8 single runs,
+file for file (apart from run ids and dates), and fleet.csv says so; bad fleet input,
+--force, --list and a campaign's own priors.
+
+8 campaigns, not more: each worker still runs several (4 apiece with 2 workers), and the
+plant still holds every case the checks look at (a broken campaign between good ones, a
+name met twice); every campaign is compared file for file with its single run, so a
+larger plant would repeat the same comparison, not add one.
 
 The campaigns are small (3 set-ups of the paper's grid, 16 readings per circle: about a
 second of CPU each, most of it the report's figures); the single runs run two at a time
@@ -22,8 +27,11 @@ from dbbcal.cli import main
 from dbbcal.run_folder import check_run_folder
 from pool_helpers import single_runs
 
-N_ROBOTS = 20
-BROKEN = 7                       # the robot whose campaign is damaged
+pytestmark = pytest.mark.xdist_group("workflow-fleet")
+"""Keeps this module on one xdist worker: its ``plant`` fixture is built once."""
+
+N_ROBOTS = 8                     # r00..r06 in line1/, the last is line2/r05
+BROKEN = 3                       # the robot whose campaign is damaged
 SAMPLES = 16
 DATE = re.compile(rb"\d{4}-\d\d-\d\d[T ]\d\d:\d\d(:\d\d)?Z?( UTC)?")
 
@@ -45,7 +53,7 @@ def _campaign(folder: Path, seed: int) -> Path:
 
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory):
-    """20 campaigns in line1/rNN/ and line2/rNN/ (two folders called r05: names r05 and
+    """N_ROBOTS campaigns in line1/rNN/ and line2/rNN/ (two folders called r05: names r05 and
     r05-2), robot BROKEN with a damaged CSV; and each one's single run."""
     base = tmp_path_factory.mktemp("plant")
     paths = []
@@ -121,7 +129,7 @@ def test_fleet_with_two_workers_equals_the_single_runs(plant, tmp_path):
     out = tmp_path / "fleet"
     r = invoke("calibrate", *paths, "--out", out, "--workers", 2, "--quiet")
     assert r.exit_code == 1, r.output                 # one robot was not calibrated
-    assert "1 of 20 robots not calibrated: r07" in r.output
+    assert f"1 of {N_ROBOTS} robots not calibrated: r{BROKEN:02d}" in r.output
     _check_fleet(base, paths, singles, out)
 
 
