@@ -31,7 +31,7 @@ import dbbcal
 from dbbcal.campaign import read_campaign
 from dbbcal.compensation.joint_correction import compensate_program
 from dbbcal.compensation.validity import check_rows, validity_domain
-from dbbcal.kinematics.paths import tool_poses
+from dbbcal.kinematics.circle_paths import tool_poses
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "epson-30-planes"
 N_TARGETS = 40

@@ -116,7 +116,7 @@ def _cell(seed: int, log: str, samples: int, effects: bool, cell: str = "project
 
 def _classes(nominal, rng):
     """Held-out targets: {class: (list of (N, 3) point sets, tool rpy deg, plane)}."""
-    from dbbcal.kinematics.paths import circle_points
+    from dbbcal.kinematics.circle_paths import circle_points
 
     ang = np.radians(np.arange(0.0, 360.0, 10.0))
     L = 150.0
@@ -144,7 +144,7 @@ def _replay(robot, nominal, model, pts, rpy, plane_pts: bool):
     """Compensated (or nominal, ``model is None``) commands of ``pts`` replayed at rest on
     ``robot``: (errors (N, 3) mm, roundness mm or None)."""
     from dbbcal.compensation.joint_correction import compensate_poses
-    from dbbcal.kinematics.paths import tool_poses
+    from dbbcal.kinematics.circle_paths import tool_poses
     from dbbcal.simulate.instruments import joint_commands
 
     poses = tool_poses(pts, np.radians(rpy))

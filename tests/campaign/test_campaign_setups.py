@@ -7,7 +7,7 @@ import pytest
 
 from dbbcal.campaign import Campaign, CircleTest, read_campaign, write_campaign
 from dbbcal.errors import InputError
-from dbbcal.kinematics.paths import bar_angle_rad, circle_points, plane_frame
+from dbbcal.kinematics.circle_paths import bar_angle_rad, circle_points, plane_frame
 from dbbcal.metrology.circle_io import CircleData
 
 CENTRE = np.array([0.0, 600.0, 300.0])

@@ -19,7 +19,7 @@ from dbbcal.identification.blocks import blocks_from_campaign
 from dbbcal.identification.identifiability import identifiability
 from dbbcal.identification.identify import calibrate_campaign
 from dbbcal.identification.observations import ObservationModel
-from dbbcal.kinematics.paths import circle_points, tool_poses
+from dbbcal.kinematics.circle_paths import circle_points, tool_poses
 
 
 def _span(epson, camp):

@@ -92,7 +92,7 @@ def test_tilted_tool_is_named(domain, epson):
 
 
 def test_far_in_plane_point_is_outside_by_extent(domain, paper_base, epson):
-    from dbbcal.kinematics.paths import tool_poses
+    from dbbcal.kinematics.circle_paths import tool_poses
 
     hull = np.array(domain.planes[0].hull_mm)
     y_low = hull[:, 1].min()       # the hull's near edge is flat (y = const) around x = 0

@@ -14,7 +14,7 @@ from dbbcal.cli import main
 from dbbcal.design.plan_folder import read_plan
 from dbbcal.design.selection import _project_out, setup_information
 from dbbcal.design.setup_geometry import Volume, planned_arc, segment_distances
-from dbbcal.kinematics.paths import circle_points, plane_frame
+from dbbcal.kinematics.circle_paths import circle_points, plane_frame
 
 pytestmark = pytest.mark.xdist_group("design-plan")
 """Keeps this module on one xdist worker: its ``epson_plan`` fixture is built once."""

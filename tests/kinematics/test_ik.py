@@ -6,8 +6,8 @@ from kin_helpers import random_q
 
 import dbbcal
 from dbbcal.errors import UnreachableError
+from dbbcal.kinematics.circle_paths import circle_points, tool_poses
 from dbbcal.kinematics.ik import ik_multistart, solve_ik_detailed
-from dbbcal.kinematics.paths import circle_points, tool_poses
 from dbbcal.kinematics.transforms import rotation_log
 
 TOL_MM = 1e-9

@@ -76,7 +76,7 @@ def test_joint_validation():
 
 def test_paper_circles_are_reachable_with_tool_down():
     """Every Table 4 circle point (radius 150 mm, z = 120 mm) with the tool vertical."""
-    from dbbcal.kinematics.paths import circle_points, tool_poses
+    from dbbcal.kinematics.circle_paths import circle_points, tool_poses
 
     m = dbbcal.load_robot("epson-c4-a901")
     xs = [35, 35, 35, -35, -35, -35, 105, 105, 105, 105, -105, -105, -105, -105,

@@ -146,8 +146,8 @@ def test_first_order_roundness_is_close_to_exact_compensation(setting):
     """The score's first-order path (commanded + p_true(q) - p_model(q)) against the
     exact one: the model's IK of the commanded poses q', the robot at p_true(q')."""
     from dbbcal.compensation.family_correction import compensate_poses_with_families
+    from dbbcal.kinematics.circle_paths import tool_poses
     from dbbcal.kinematics.ik import solve_ik_detailed
-    from dbbcal.kinematics.paths import tool_poses
     from dbbcal.simulate.design_monte_carlo import _applied_model, _calibrate
     from dbbcal.simulate.designed import DesignedCellConfig
     from dbbcal.simulate.effects import default_effects

@@ -5,7 +5,7 @@ import pytest
 
 import dbbcal
 from dbbcal.errors import InputError, UnreachableError
-from dbbcal.kinematics.paths import circle_points
+from dbbcal.kinematics.circle_paths import circle_points
 from dbbcal.simulate.geometric import draw_geometric_errors, true_model
 from dbbcal.simulate.instruments import line_targets, measure_line
 from dbbcal.simulate.motion import CircleMotion, circle_knots, commanded_circle
@@ -102,8 +102,8 @@ def test_measure_line_bad_axis(epson):
 def test_knot_seeds_start_near_the_solutions_and_the_knots_meet_the_tolerances(epson):
     # the spline through every eighth solved knot starts the others within 1e-6 rad; the
     # solved knots reach their poses to the IK tolerances (1e-9 mm, 1e-9 rad)
+    from dbbcal.kinematics.circle_paths import tool_poses
     from dbbcal.kinematics.ik import solve_ik_detailed
-    from dbbcal.kinematics.paths import tool_poses
     from dbbcal.simulate.motion import knot_seeds
 
     c = (35.0, 571.0, 120.0)

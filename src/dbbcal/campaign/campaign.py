@@ -61,7 +61,7 @@ class CircleTest:
         This circle's bar length, mm (None: the campaign's ``[ballbar] length``).
     frame:
         (3, 3) plane axes, rows ``u`` (bar angle 0), ``v`` (90 deg), normal; default the
-        axes of ``plane`` (:func:`dbbcal.kinematics.paths.plane_frame`).
+        axes of ``plane`` (:func:`dbbcal.kinematics.circle_paths.plane_frame`).
     start_deg, span_deg:
         The planned arc (bar angle where it starts, deg; its length (0, 360] deg), or None.
     program_file:
@@ -103,7 +103,7 @@ class CircleTest:
     start_time_s: float | None = None
 
     def __post_init__(self) -> None:
-        from dbbcal.kinematics.paths import nearest_plane, plane_frame, plane_name
+        from dbbcal.kinematics.circle_paths import nearest_plane, plane_frame, plane_name
 
         self.centre_mm = _vec3(self.centre_mm, f"circle {self.name!r}: centre")
         self.tool_rpy_deg = _vec3(self.tool_rpy_deg, f"circle {self.name!r}: tool_rpy")
@@ -151,7 +151,7 @@ class CircleTest:
     @property
     def custom_plane(self) -> bool:
         """True when the plane is not one of the coordinate planes."""
-        from dbbcal.kinematics.paths import plane_name
+        from dbbcal.kinematics.circle_paths import plane_name
 
         return plane_name(self.frame) is None
 

@@ -10,14 +10,14 @@ from __future__ import annotations
 import numpy as np
 
 from dbbcal.errors import InputError, UnreachableError
+from dbbcal.kinematics.circle_paths import tool_poses
 from dbbcal.kinematics.ik import solve_ik_detailed
-from dbbcal.kinematics.paths import tool_poses
 
 __all__ = ["circle_joints", "circle_points", "default_seeds", "line_joints"]
 
 
 def circle_points(centre, radius, angle_rad, plane):
-    from dbbcal.kinematics.paths import circle_points
+    from dbbcal.kinematics.circle_paths import circle_points
 
     return circle_points(centre, radius, angle_rad, plane=plane)
 

@@ -24,7 +24,7 @@ from dbbcal.csv_core import read_head
 from dbbcal.errors import InputError
 from dbbcal.fileio import check_keys, read_toml
 from dbbcal.kinematics import load_robot
-from dbbcal.kinematics.paths import plane_frame
+from dbbcal.kinematics.circle_paths import plane_frame
 from dbbcal.presets import list_presets
 
 __all__ = ["parse_circle_table", "read_campaign"]

@@ -46,10 +46,10 @@ from dbbcal.design.setup_geometry import (
     planned_arc,
     segment_distances,
 )
+from dbbcal.kinematics.circle_paths import circle_points, plane_frame, tool_poses
 from dbbcal.kinematics.fk import fk_frames
 from dbbcal.kinematics.ik import solve_ik_detailed
 from dbbcal.kinematics.jacobian import joint_jacobian_from_frames, position_jacobian
-from dbbcal.kinematics.paths import circle_points, plane_frame, tool_poses
 
 __all__ = ["DEFAULT_TOOLS_DEG", "Candidate", "DesignOptions", "design_seeds", "generate_candidates",
            "reading_gradients"]

@@ -40,10 +40,10 @@ from dbbcal.design.selection import _project_out, analyse_plan, generic_rank, se
 from dbbcal.design.setup_geometry import arc_angles_deg, default_volume
 from dbbcal.design.validation import add_validation_circles, with_reverse_runs
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.kinematics.circle_paths import circle_points, tool_poses
 from dbbcal.kinematics.ik import solve_ik_detailed
 from dbbcal.kinematics.jacobian import position_jacobian
 from dbbcal.kinematics.model import RobotModel
-from dbbcal.kinematics.paths import circle_points, tool_poses
 
 __all__ = ["DesignResult", "design_campaign", "predict_linear", "validation_poses"]
 

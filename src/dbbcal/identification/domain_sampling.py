@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbbcal.kinematics.circle_paths import tool_poses
 from dbbcal.kinematics.ik import solve_ik_detailed
-from dbbcal.kinematics.paths import tool_poses
 from dbbcal.kinematics.transforms import matrix_to_rpy
 
 __all__ = ["FLAT_MM", "GRID", "DomainSampling", "domain_sampling"]

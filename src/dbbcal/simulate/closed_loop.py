@@ -42,7 +42,7 @@ from dbbcal.compensation.family_correction import compensate_poses_with_families
 from dbbcal.compensation.joint_correction import compensate_poses
 from dbbcal.errors import ComputationError, InputError
 from dbbcal.fileio import prepare_output_dir, read_json
-from dbbcal.kinematics.paths import circle_points, tool_poses
+from dbbcal.kinematics.circle_paths import circle_points, tool_poses
 from dbbcal.metrology.ballbar import DbbInstrument
 from dbbcal.metrology.iso9283 import Iso9283Data
 from dbbcal.simulate import effects as E

@@ -159,8 +159,8 @@ def held_out_poses(model, volume, seed: int = 0, n_tilted: int = 100,
     from dbbcal.design.candidates import design_seeds
     from dbbcal.design.plan import validation_poses
     from dbbcal.design.setup_geometry import arc_angles_deg, planned_arc
+    from dbbcal.kinematics.circle_paths import circle_points, plane_frame, tool_poses
     from dbbcal.kinematics.ik import solve_ik_detailed
-    from dbbcal.kinematics.paths import circle_points, plane_frame, tool_poses
 
     q_t, _ = validation_poses(model, volume, n_tilted, 30.0, seed + 101)
     rng = np.random.default_rng([int(seed), 0x5E])

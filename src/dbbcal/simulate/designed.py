@@ -38,8 +38,8 @@ from dbbcal.design.candidates import TEACH_RPY_DEG
 from dbbcal.design.plan_folder import read_plan
 from dbbcal.errors import InputError
 from dbbcal.fileio import atomic_write_text, prepare_output_dir
+from dbbcal.kinematics.circle_paths import bar_angle_rad, plane_frame, tool_poses
 from dbbcal.kinematics.ik import solve_ik_detailed
-from dbbcal.kinematics.paths import bar_angle_rad, plane_frame, tool_poses
 from dbbcal.metrology.ballbar import DbbInstrument, dbb_readings
 from dbbcal.metrology.circle_io import CircleData
 from dbbcal.simulate.effects import default_effects

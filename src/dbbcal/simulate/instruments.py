@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from dbbcal.errors import InputError, UnreachableError
+from dbbcal.kinematics.circle_paths import tool_poses
 from dbbcal.kinematics.model import RobotModel
-from dbbcal.kinematics.paths import tool_poses
 from dbbcal.metrology.ballbar import DbbInstrument, bar_angle_deg, dbb_readings
 from dbbcal.metrology.circle_io import CircleData, CircleMeta
 from dbbcal.metrology.interferometer import PositioningData
@@ -160,7 +160,7 @@ def _family_commands(model, pts, tool_rpy_deg, q_nom, name: str) -> np.ndarray:
     ``pts`` in their order (the lost motion's flank from that motion)."""
     from dbbcal.compensation.family_correction import compensate_poses_with_families
     from dbbcal.errors import ComputationError
-    from dbbcal.kinematics.paths import tool_poses
+    from dbbcal.kinematics.circle_paths import tool_poses
 
     res = compensate_poses_with_families(model, tool_poses(pts, np.radians(tool_rpy_deg)),
                                          q_nom, max_correction_deg=None)

@@ -24,9 +24,9 @@ import numpy as np
 
 from dbbcal.compensation.joint_correction import compensate_poses
 from dbbcal.errors import ComputationError, InputError, UnreachableError
+from dbbcal.kinematics.circle_paths import circle_points, tool_poses
 from dbbcal.kinematics.ik import solve_ik_detailed
 from dbbcal.kinematics.model import RobotModel
-from dbbcal.kinematics.paths import circle_points, tool_poses
 
 __all__ = ["CircleKnots", "CircleMotion", "circle_knots", "circle_knots_batch",
            "commanded_circle", "compensated_knots", "compensated_knots_batch", "knot_seeds",

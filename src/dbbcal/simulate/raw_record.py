@@ -28,8 +28,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dbbcal.errors import InputError, UnreachableError
+from dbbcal.kinematics.circle_paths import circle_points, tool_poses
 from dbbcal.kinematics.ik import solve_ik_detailed
-from dbbcal.kinematics.paths import circle_points, tool_poses
 from dbbcal.metrology.ballbar import DbbInstrument, bar_angle_deg, dbb_readings
 from dbbcal.metrology.circle_io import CircleData, CircleMeta
 from dbbcal.simulate.instruments import CircleRun

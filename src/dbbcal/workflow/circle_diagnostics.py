@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dbbcal.kinematics.paths import plane_frame
+from dbbcal.kinematics.circle_paths import plane_frame
 from dbbcal.metrology.circle_signatures import RunSignals
 from dbbcal.metrology.effect_diagnosis import diagnose_effects
 from dbbcal.metrology.effect_ranking import EffectRanking
@@ -28,7 +28,7 @@ def radial_sensitivity(model, joints_rad, angle_rad, plane="xy") -> np.ndarray:
     """(N, n) change of the bar reading per radian of each joint (mm/rad): ``u_r . J_j``.
 
     ``joints_rad`` (N, n) rad; ``angle_rad`` (N,) bar angles; ``plane`` a plane name or a
-    (3, 3) frame (rows u, v, normal) of :func:`dbbcal.kinematics.paths.plane_frame`.
+    (3, 3) frame (rows u, v, normal) of :func:`dbbcal.kinematics.circle_paths.plane_frame`.
     """
     frame = plane_frame(plane) if isinstance(plane, str) else np.asarray(plane, float)
     t = np.asarray(angle_rad, dtype=float).reshape(-1)

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dbbcal.kinematics.circle_paths import tool_poses
 from dbbcal.kinematics.fk import fk_positions
 from dbbcal.kinematics.ik import solve_ik_detailed
-from dbbcal.kinematics.paths import tool_poses
 from dbbcal.metrology.circle_io import plane_axes
 from dbbcal.reprs import compact_repr
 
