@@ -210,12 +210,12 @@ def test_fitted_centre_heights_are_held(noisy_result):
 
 
 def test_combination_shares_add_up_and_match_the_nonlinear_change(noisy, noisy_result):
-    """The per-circle shares of the fitted combinations (workflow.shares) add to 1, and
+    """The per-circle shares of the fitted combinations (workflow.combination_shares) add to 1, and
     the sum of the re-centred contributions is the re-centred change of the readings the
     fitted step makes on the non-linear model, to first order."""
     from dbbcal.identification.blocks import blocks_from_campaign
     from dbbcal.identification.observations import ObservationModel
-    from dbbcal.workflow.shares import combination_shares
+    from dbbcal.workflow.combination_shares import combination_shares
 
     shares = combination_shares(noisy_result, noisy)
     assert set(shares) == {c.name for c in noisy.circles}

@@ -14,7 +14,7 @@ from dbbcal.errors import InputError
 from dbbcal.identification.identify import calibrate_campaign
 from dbbcal.metrology.circle import lsc
 from dbbcal.metrology.iso230_4 import circular_hysteresis
-from dbbcal.workflow.headline import headline
+from dbbcal.workflow.circle_figure_changes import circle_figure_changes
 from dbbcal.workflow.outcomes import (
     AFTER_IN_SAMPLE,
     HeldOutPrediction,
@@ -86,7 +86,7 @@ def test_held_out_prediction_replaces_the_in_sample_after(paired):
     assert np.allclose(r_after, res.residuals_after, atol=1e-12)
     assert not np.array_equal(o.residual_after_in_sample_mm, e)
     assert all(not x.held_out for x in outs if x.name != name)
-    head = headline(outs, group_setups(camp, outs))
+    head = circle_figure_changes(outs, group_setups(camp, outs))
     assert head["held_out"]["circles"] == 1
     assert head["held_out"]["RE_mean_after_mm"] == pytest.approx(0.0323, abs=1e-12)
     with pytest.raises(InputError, match="residuals for a block"):
@@ -120,7 +120,7 @@ def test_headline_counts_what_got_worse(paired):
                     after=run_figures(x.angle_rad, bad_r, camp.bar_length_mm))
             if x is o else x for x in outs]
     setups = group_setups(camp, outs)
-    head = headline(outs, setups)
+    head = circle_figure_changes(outs, setups)
     cw = head["by_direction"]["cw"]
     assert o.name in cw["G_worse"] and o.name in cw["RE_worse"]
     # the sentences are the verdict's: one per judged class that got worse

@@ -152,7 +152,7 @@ def write_calibration_report(
     verdict = outcomes.verdict
     if refused is None:
         refused = verdict.refusal if verdict is not None else ""
-    circles, setups, head = outcomes.circles, outcomes.setups, outcomes.headline
+    circles, setups, head = outcomes.circles, outcomes.setups, outcomes.circle_figure_changes
     r_before = outcomes.residual_before_mm
 
     rep = _new_report(campaign, title)

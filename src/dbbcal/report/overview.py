@@ -1,6 +1,7 @@
 """The headline and the overview pages of the calibration report: render the headline of
-:func:`dbbcal.workflow.headline.headline`, the roundness maps of the set-ups, the parameter
-table, the identifiability summary and the workspace map of the predicted change."""
+:func:`dbbcal.workflow.circle_figure_changes.circle_figure_changes`, the roundness maps of
+the set-ups, the parameter table, the identifiability summary and the workspace map of the
+predicted change."""
 
 from __future__ import annotations
 
@@ -139,7 +140,7 @@ def add_overview(rep, outcomes, campaign, ident: dict, figdir, written: dict) ->
 
 
 def _shares_table(rep, shares: dict) -> None:
-    """What each fitted combination does to each circle (workflow.shares), one row a
+    """What each fitted combination does to each circle (workflow.combination_shares), one row a
     circle: the share of its re-centred predicted change and the RMS of that part."""
     if not shares:
         return

@@ -87,7 +87,7 @@ def calibration_results(result, outcomes, *, extra: dict | None = None) -> dict:
     for s in res["setups"]:
         if s["name"] in diags:   # the ranked lists of the measured circles (um)
             s["diagnostics"] = diags[s["name"]].to_json_dict()
-    head = outcomes.headline
+    head = outcomes.circle_figure_changes
     res["headline"] = head
     if outcomes.circles:
         rb = np.array([o.re_before_mm for o in outcomes.circles])

@@ -34,9 +34,10 @@ class CalibrationOutcomes:
     circles, setups:
         :class:`~dbbcal.workflow.outcomes.CircleOutcome` per circle and
         :class:`~dbbcal.workflow.outcomes.SetupOutcome` per set-up (CCW + CW).
-    headline:
-        :func:`~dbbcal.workflow.headline.headline` of them (its ``worse_first`` are the
-        verdict's sentences of the classes that got worse).
+    circle_figure_changes:
+        :func:`~dbbcal.workflow.circle_figure_changes.circle_figure_changes` of them
+        (results.json ``headline``; its ``worse_first`` are the verdict's sentences of the
+        classes that got worse).
     residual_before_mm, residual_after_mm:
         (m,) all residuals, unweighted, in-sample.
     params:
@@ -54,8 +55,9 @@ class CalibrationOutcomes:
         plausibility warnings): the one source of the state, the exit code and every
         warning.
     shares:
-        ``{circle: [CombinationShare]}``, :func:`~dbbcal.workflow.shares.combination_shares`
-        (what each fitted combination does to each circle; {} without combinations).
+        ``{circle: [CombinationShare]}``,
+        :func:`~dbbcal.workflow.combination_shares.combination_shares` (what each fitted
+        combination does to each circle; {} without combinations).
     predictions:
         The predicted figures of each circle with their standard uncertainty.
     diagnostics:
@@ -73,7 +75,7 @@ class CalibrationOutcomes:
 
     circles: list[CircleOutcome]
     setups: list[SetupOutcome]
-    headline: dict
+    circle_figure_changes: dict
     residual_before_mm: np.ndarray
     residual_after_mm: np.ndarray
     params: dict
@@ -146,8 +148,9 @@ def calibration_outcomes(result, campaign, *,
     :func:`~dbbcal.workflow.plausibility.plausibility_warnings` of the result).
     """
     from dbbcal.errors import DbbcalError
+    from dbbcal.workflow.circle_figure_changes import circle_figure_changes
+    from dbbcal.workflow.combination_shares import combination_shares
     from dbbcal.workflow.fitted_parameters import fitted_parameters
-    from dbbcal.workflow.headline import headline
     from dbbcal.workflow.judged import calibration_classes
     from dbbcal.workflow.outcomes import (
         circle_outcomes,
@@ -162,7 +165,6 @@ def calibration_outcomes(result, campaign, *,
     from dbbcal.workflow.pose_outcomes import kind_residuals, pose_outcomes, tool_point_table
     from dbbcal.workflow.prediction import ParameterCovariance, predicted_figures
     from dbbcal.workflow.setup_diagnostics import setup_diagnostics
-    from dbbcal.workflow.shares import combination_shares
     from dbbcal.workflow.verdict import judge_calibration
     from dbbcal.workflow.workspace import workspace_change
 
@@ -184,7 +186,7 @@ def calibration_outcomes(result, campaign, *,
                                 plausibility_warnings(result, campaign)
                                 if plausibility is None else plausibility, strict=strict,
                                 extra_classes=extra_classes)
-    head = headline(circles, setups)
+    head = circle_figure_changes(circles, setups)
     head["worse_first"] = [c.sentence() for c in verdict.worse]
     resolved = campaign.resolved()
     predictions = {}

@@ -1,4 +1,5 @@
-"""The headline of a calibration: the figures that do not flatter, first.
+"""The changes of a calibration's circle figures, the figures that do not flatter first
+(results.json ``headline`` and the headline of the report).
 
 Per direction (CCW, CW): mean ISO 230-4 G and paper RE before (measured) and after
 (predicted), how many circles got worse; the hysteresis H of the set-ups; the part of the
@@ -15,7 +16,7 @@ import numpy as np
 
 from dbbcal.workflow.verdict import change_pct, is_worse
 
-__all__ = ["headline"]
+__all__ = ["circle_figure_changes"]
 
 
 def _mean(v) -> float | None:
@@ -44,7 +45,7 @@ def _block(outs) -> dict:
             "recentring_share_of_RE_change_mm": None if recentring is None else -recentring}
 
 
-def headline(outcomes, setups) -> dict:
+def circle_figure_changes(outcomes, setups) -> dict:
     """Headline figures (mm) of :func:`~dbbcal.workflow.outcomes.circle_outcomes` and
     :func:`~dbbcal.workflow.outcomes.group_setups`.
 
