@@ -83,10 +83,11 @@ def test_results_json_is_strict_json():
 
 def _calibration(res, camp, warnings=None):
     from dbbcal.identification.config import CalibrationConfig
-    from dbbcal.workflow.calibration_run import Attempt, calibration_of
+    from dbbcal.workflow.calibration_run import JudgedIdentification, calibration_from_judged
 
     outcomes = calibration_outcomes(res, camp, plausibility=warnings)
-    return calibration_of(Attempt(res, outcomes), camp, CalibrationConfig(method=res.method))
+    return calibration_from_judged(JudgedIdentification(res, outcomes), camp,
+                                   CalibrationConfig(method=res.method))
 
 
 def test_report_folder(dbb_result, tmp_path):

@@ -33,7 +33,7 @@ def test_setup_pages_carry_the_ranked_lists(tmp_path):
     from dbbcal.campaign import read_campaign
     from dbbcal.identification.config import CalibrationConfig
     from dbbcal.report.folders import write_report
-    from dbbcal.workflow.calibration_run import Attempt, calibration_of
+    from dbbcal.workflow.calibration_run import JudgedIdentification, calibration_from_judged
 
     camp = read_campaign(_two_setups(tmp_path))
     res = calibrate_campaign(camp, "lm")
@@ -47,8 +47,8 @@ def test_setup_pages_carry_the_ranked_lists(tmp_path):
     found = {it.key: it for it in pair.found}
     assert found["lost_motion:1"].values[0][1] == pytest.approx(0.75, abs=0.1)
     assert "servo" in found
-    write_report(calibration_of(Attempt(res, outcomes), camp, CalibrationConfig(method="lm")),
-                 tmp_path / "rep")
+    write_report(calibration_from_judged(JudgedIdentification(res, outcomes), camp,
+                                         CalibrationConfig(method="lm")), tmp_path / "rep")
     data = json.loads((tmp_path / "rep" / "results.json").read_text())
     ranked = data["setups"][0]["diagnostics"]["pairs"][0]["ranked"]
     assert ranked["items"][0]["rms_um"] == pytest.approx(pair.items[0].rms_um)

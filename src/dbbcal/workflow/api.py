@@ -51,9 +51,9 @@ from dbbcal.identification.config import CalibrationConfig
 from dbbcal.kinematics import RobotModel, load_robot
 from dbbcal.progress import Progress
 from dbbcal.workflow.calibration_run import (
-    attempt_calibration,
-    calibration_of,
+    calibration_from_judged,
     campaign_config,
+    identify_and_judge,
     nominal_identifiability,
     read_for_config,
     without_logged_joints,
@@ -142,9 +142,9 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
               progress: Progress | None = None) -> Calibration:
     """Identify the robot of ``campaign``: the identifiable parameters with every set-up's
     centre ball (and interferometer zero), the per-set-up outcomes and the plausibility
-    warnings (what ``dbbcal calibrate`` computes: :func:`attempt_calibration
-    <dbbcal.workflow.calibration_run.attempt_calibration>`, then :func:`calibration_of
-    <dbbcal.workflow.calibration_run.calibration_of>`). ``.write(folder)`` writes its data
+    warnings (what ``dbbcal calibrate`` computes: :func:`identify_and_judge
+    <dbbcal.workflow.calibration_run.identify_and_judge>`, then :func:`calibration_from_judged
+    <dbbcal.workflow.calibration_run.calibration_from_judged>`). ``.write(folder)`` writes its data
     files; :func:`dbbcal.write_report` the whole folder ``dbbcal calibrate`` writes.
 
     ``progress``: a :data:`dbbcal.progress.Progress` (a line of text per step and per
@@ -171,10 +171,10 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
     progress = _progress(progress)
     camp = _campaign(campaign, cfg)
     cfg = campaign_config(camp, cfg)
-    attempt = attempt_calibration(camp, cfg, progress=progress, with_identifiability=False)
-    if attempt.error:
-        raise ComputationError(attempt.error)
-    return calibration_of(attempt, camp, cfg)
+    judged = identify_and_judge(camp, cfg, progress=progress, with_identifiability=False)
+    if judged.error:
+        raise ComputationError(judged.error)
+    return calibration_from_judged(judged, camp, cfg)
 
 
 def compensate(calibration_or_model, program=None, nominal=None, *, q_deg=None, q_rad=None,

@@ -10,15 +10,25 @@ a line of text per step and per solver iteration, a count over the circles).
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass, replace
 
 from dbbcal.errors import ComputationError, InputError
 from dbbcal.identification.config import CalibrationConfig
 from dbbcal.progress import Progress, note, track
 
-__all__ = ["Attempt", "PreparedCampaign", "attempt_calibration", "calibration_of",
-           "campaign_config", "nominal_identifiability", "prepare_campaign", "read_for_config",
-           "resolve_joints", "without_logged_joints"]
+__all__ = [
+    "JudgedIdentification",
+    "PreparedCampaign",
+    "calibration_from_judged",
+    "campaign_config",
+    "identify_and_judge",
+    "nominal_identifiability",
+    "prepare_campaign",
+    "read_for_config",
+    "resolve_joints",
+    "without_logged_joints",
+]
 
 
 def campaign_config(campaign, config: CalibrationConfig) -> CalibrationConfig:
@@ -117,8 +127,8 @@ def prepare_campaign(path: str | os.PathLike, config: CalibrationConfig, *,
 
 
 @dataclass(frozen=True)
-class Attempt:
-    """The outcome of :func:`attempt_calibration`: the
+class JudgedIdentification:
+    """The outcome of :func:`identify_and_judge`: the
     :class:`~dbbcal.identification.identify.CalibrationResult` (None when the identification
     failed) with its ``outcomes`` (:class:`~dbbcal.workflow.calibration_outcomes.
     CalibrationOutcomes`) and their ``verdict`` (:class:`~dbbcal.workflow.verdict.Verdict`:
@@ -150,9 +160,9 @@ class Attempt:
         return self.verdict.refusal
 
 
-def attempt_calibration(campaign, config: CalibrationConfig, *,
-                        progress: Progress | None = None,
-                        with_identifiability: bool = True, extra_classes=()) -> Attempt:
+def identify_and_judge(campaign, config: CalibrationConfig, *,
+                       progress: Progress | None = None, with_identifiability: bool = True,
+                       extra_classes=()) -> JudgedIdentification:
     """Identify a (resolved) campaign's robot with ``config`` and judge the result: its
     outcomes and their verdict (:func:`~dbbcal.workflow.calibration_outcomes.
     calibration_outcomes`, with ``config.strict`` and the ``extra_classes`` other parts
@@ -174,16 +184,16 @@ def attempt_calibration(campaign, config: CalibrationConfig, *,
                 ident = nominal_identifiability(campaign, config)
         except ComputationError:
             pass
-        return Attempt(error=str(exc), identifiability=ident)
+        return JudgedIdentification(error=str(exc), identifiability=ident)
     note(progress, "judging the result (per-circle outcomes, verdict)")
     outcomes = calibration_outcomes(result, campaign, strict=config.strict,
                                     extra_classes=extra_classes)
-    return Attempt(result, outcomes)
+    return JudgedIdentification(result, outcomes)
 
 
-def calibration_of(attempt: Attempt, campaign, config: CalibrationConfig):
-    """The :class:`~dbbcal.workflow.results.Calibration` of a successful ``attempt`` on
-    the (resolved) ``campaign``: its outcomes (each circle's 'after' from the
+def calibration_from_judged(judged: JudgedIdentification, campaign, config: CalibrationConfig):
+    """The :class:`~dbbcal.workflow.results.Calibration` of a successful ``judged``
+    identification on the (resolved) ``campaign``: its outcomes (each circle's 'after' from the
     cross-validation fold that held it out, where there is one) and their verdict, one
     :class:`~dbbcal.workflow.results.RunOutcome` per circle and interferometer line. What
     :func:`dbbcal.calibrate` returns and ``dbbcal calibrate`` writes."""
@@ -191,10 +201,10 @@ def calibration_of(attempt: Attempt, campaign, config: CalibrationConfig):
 
     from dbbcal.workflow.results import Calibration, Identifiability, RunOutcome
 
-    if attempt.result is None:
-        raise ComputationError(attempt.error or "the calibration failed")
-    result = attempt.result
-    outcomes = attempt.outcomes
+    if judged.result is None:
+        raise ComputationError(judged.error or "the calibration failed")
+    result = judged.result
+    outcomes = judged.outcomes
     by_name = {o.name: o for o in outcomes.circles}
     runs = []
     for name in result.block_names:
@@ -213,3 +223,17 @@ def calibration_of(attempt: Attempt, campaign, config: CalibrationConfig):
     return Calibration(result, campaign, config, Identifiability(result.identifiability, config),
                        tuple(runs), outcomes.verdict, setups=tuple(outcomes.setups),
                        residuals_before_mm=outcomes.residual_before_mm, outcomes=outcomes)
+
+
+_DEPRECATED = {"Attempt": "JudgedIdentification", "attempt_calibration": "identify_and_judge",
+               "calibration_of": "calibration_from_judged"}
+"""The names of this module's first version (docs/api.md listed them), now deprecated."""
+
+
+def __getattr__(name: str):
+    if name in _DEPRECATED:
+        new = _DEPRECATED[name]
+        warnings.warn(f"dbbcal.workflow.calibration_run.{name} is deprecated; use {new}",
+                      DeprecationWarning, stacklevel=2)
+        return globals()[new]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,23 @@
+"""Names renamed for what they say (issue 27) still resolve, with a DeprecationWarning."""
+
+from __future__ import annotations
+
+import pytest
+
+import dbbcal.workflow.calibration_run as calibration_run
+
+
+@pytest.mark.parametrize(("old", "new"), [
+    ("Attempt", "JudgedIdentification"),
+    ("attempt_calibration", "identify_and_judge"),
+    ("calibration_of", "calibration_from_judged"),
+])
+def test_old_calibration_run_names_warn_and_resolve(old, new):
+    with pytest.warns(DeprecationWarning, match=new):
+        obj = getattr(calibration_run, old)
+    assert obj is getattr(calibration_run, new)
+
+
+def test_unknown_names_still_raise():
+    with pytest.raises(AttributeError, match="no_such_name"):
+        calibration_run.no_such_name  # noqa: B018
