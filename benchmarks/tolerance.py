@@ -68,7 +68,7 @@ def analyse(label: str, camp) -> dict:
 
     t0 = time.process_time()
     res = dbbcal.calibrate(camp).result
-    tr = res.trust
+    tr = res.combination_fit
     cb = tr.basis
     obs = ObservationModel(camp.robot, blocks_from_campaign(camp))
     dbb = np.concatenate([np.full(b.n_rows, isinstance(b, DbbBlock)) for b in obs.blocks])

@@ -231,7 +231,7 @@ def _rule_held(cv: dict) -> bool | None:
 def _domain_absolute(robot, nominal, model, res) -> dict | None:
     """Absolute RMS error (um) over the sampling of the validity domain the calibration
     records (the gauge's poses), nominal and calibrated, against the true robot at rest."""
-    ds = getattr(res.trust, "domain_sampling", None)
+    ds = getattr(res.combination_fit, "domain_sampling", None)
     if ds is None or ds.q.shape[0] == 0:
         return None
     p = robot.static_position(ds.q)
@@ -253,7 +253,7 @@ def run_case(seed: int, log: str, samples: int, cell: str = "project",
         dbbcal.CalibrationConfig(families=families)
     res = dbbcal.calibrate(camp, cfg).result
     _, r_geo, camp_geo, _ = _cell(seed, log, samples, effects=False)
-    k = res.trust.k if res.applied else 0
+    k = res.combination_fit.k if res.applied else 0
     oracle = (dbbcal.calibrate(camp_geo, dbbcal.CalibrationConfig(
         n_combinations=k, families=())).result if k else None)
     classes = _classes(nominal, np.random.default_rng([seed, 99]))
@@ -263,7 +263,7 @@ def run_case(seed: int, log: str, samples: int, cell: str = "project",
         model = CalibratedRobot(model, fams)
     row = {"seed": seed, "log": log, "applied": bool(res.applied), "k": int(k),
            "families": [f.name for f in res.families],
-           "reason": res.trust.reason,
+           "reason": res.combination_fit.reason,
            "nominal": _evaluate(robot, nominal, None, classes),
            "calibrated": _evaluate(robot, nominal, model, classes),
            "oracle_nominal": _evaluate(r_geo, nominal, None, classes),
@@ -273,8 +273,8 @@ def run_case(seed: int, log: str, samples: int, cell: str = "project",
     is_len = nominal.is_length
     row["largest_change_mm"] = float(np.abs(dp[is_len]).max())
     row["largest_change_deg"] = float(np.degrees(np.abs(dp[~is_len]).max()))
-    row["rule_held"] = _rule_held(res.trust.cv)
-    cv = res.trust.cv.get("held_out_rms_mm")
+    row["rule_held"] = _rule_held(res.combination_fit.cv)
+    cv = res.combination_fit.cv.get("held_out_rms_mm")
     row["cv_held_out_um"] = None if cv is None else [1e3 * cv["before"], 1e3 * cv["after"]]
     geo = False
     if families != ():           # the baseline: the same campaign, the geometry only

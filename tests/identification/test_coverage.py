@@ -77,17 +77,17 @@ def _coverage(camp0, k):
     from dbbcal.identification.identify import calibrate_campaign
 
     eff = calibrate_campaign(camp0, n_combinations=k, gauge=False)
-    z_eff = eff.trust.z
+    z_eff = eff.combination_fit.z
     hits = np.zeros(k)
     zs, sig = [], []
     for t in range(TRIALS):
         res = calibrate_campaign(_noisy(camp0, np.random.default_rng(1000 + t)),
                                  n_combinations=k, gauge=False)
-        hits += np.abs(res.trust.z - z_eff) <= 2.0 * res.trust.std_random[:k]
-        zs.append(res.trust.z)
-        sig.append(res.trust.std_random[:k])
+        hits += np.abs(res.combination_fit.z - z_eff) <= 2.0 * res.combination_fit.std_random[:k]
+        zs.append(res.combination_fit.z)
+        sig.append(res.combination_fit.std_random[:k])
     return (eff, hits / TRIALS, np.std(zs, axis=0, ddof=1), np.mean(sig, axis=0),
-            res.trust.random_error)
+            res.combination_fit.random_error)
 
 
 @pytest.mark.slow
@@ -97,24 +97,25 @@ def test_effective_combinations_within_two_sigma():
     nominal, errors, camp1 = _light_cell()
     _, _, camp2 = _light_cell(repeats=2)
     first = calibrate_campaign(_noisy(camp1, np.random.default_rng(0)))
-    k = max(first.trust.k_noise, 1)
+    k = max(first.combination_fit.k_noise, 1)
     eff, rates, spread, sig, info = _coverage(camp2, k)
     eff1, rates1, spread1, sig1, info1 = _coverage(camp1, k)
     assert info["source"] == "repeats" and info1["source"] == "successive-differences"
     # the bias of the effective combinations against the geometric truth (projection of
     # the true errors on the same directions): what no covariance covers
-    basis = eff.trust.basis
+    basis = eff.combination_fit.basis
     dx = nominal.perturbed(errors).params[:24] - nominal.params[:24]
     z_true = basis.v[:, :k].T @ (dx / basis.scale)
     um = lambda a: np.round(1e3 * np.asarray(a), 3).tolist()  # noqa: E731
     print(f"\nrepeated circles: coverage per combination {np.round(rates, 3).tolist()}; "
           f"scatter of the estimates {um(spread)} um; mean reported random std {um(sig)} um; "
           f"measured noise {1e3 * info['repeats']['sigma_mm']:.4g} um (true "
-          f"{1e3 * NOISE_MM:g}); effective - geometric truth {um(eff.trust.z - z_true)} um; "
-          f"std_cluster {um(np.sqrt(np.diag(eff.trust.covariance)))} um")
+          f"{1e3 * NOISE_MM:g}); effective - geometric truth "
+          f"{um(eff.combination_fit.z - z_true)} um; "
+          f"std_cluster {um(np.sqrt(np.diag(eff.combination_fit.covariance)))} um")
     print(f"one pass: coverage {np.round(rates1, 3).tolist()}; scatter {um(spread1)} um; "
           f"reported (upper bound) {um(sig1)} um; effective - geometric truth "
-          f"{um(eff1.trust.z - z_true)} um")
+          f"{um(eff1.combination_fit.z - z_true)} um")
     assert np.all((rates >= 0.90) & (rates <= 0.98)), rates
     # the repeats' noise is the reading noise (0.35 um): 7200 successive differences
     # give it to about 1 %

@@ -51,7 +51,7 @@ def test_noise_helpers():
 
 def test_default_fits_combinations_and_reports_them(noisy_result):
     res = noisy_result
-    tr = res.trust
+    tr = res.combination_fit
     assert res.converged and res.applied
     assert tr.k_noise <= tr.k_spec < res.identifiability.rank
     d = res.to_json_dict()["trust"]
@@ -72,7 +72,7 @@ def test_default_fits_combinations_and_reports_them(noisy_result):
 
 def test_noise_free_data_do_not_admit_every_weak_direction(paper_base, true_robot):
     res = calibrate_campaign(campaign_from(paper_base, true_robot, "dbb"))
-    tr = res.trust
+    tr = res.combination_fit
     assert tr.k_spec < res.identifiability.rank            # the floor holds some back
     assert all(n.floored for n in tr.noise) or tr.k_noise <= tr.k_spec
 
@@ -81,7 +81,7 @@ def test_memory_and_csv_give_the_same_model(tmp_path, noisy, noisy_result):
     path = write_campaign(tmp_path / "c.toml", replace(noisy, robot_ref="epson-c4-a901"))
     back = calibrate_campaign(read_campaign(path))
     a, b = noisy_result, back
-    assert a.trust.k == b.trust.k
+    assert a.combination_fit.k == b.combination_fit.k
     # the free part is fixed by the scaled minimum norm, not by pivoting: every
     # parameter agrees far below its standard error
     fit = a.fitted
@@ -127,7 +127,7 @@ def test_cross_validation_figures_and_held_out_set_ups(noisy_result):
     within = [k for k, c in enumerate(curve)
               if c["cv_mse_mm2"] <= curve[best]["cv_mse_mm2"]
               + c["se_of_difference_to_best_mm2"]]
-    assert cv["chosen"] == within[0] == noisy_result.trust.k
+    assert cv["chosen"] == within[0] == noisy_result.combination_fit.k
     # every candidate's fold spread is recorded, one RMS per fold
     assert all(len(c["fold_rms_mm"]) == 30 for c in curve)
 
@@ -166,7 +166,7 @@ def test_one_set_up_is_not_applied(paper_base, true_robot):
     assert not res.applied
     assert np.array_equal(res.identified_values, res.nominal_values)
     # one circle of 36 readings cannot be cut into the 8 folds the rule needs
-    assert "the rule needs 8" in res.trust.reason
+    assert "the rule needs 8" in res.combination_fit.reason
 
 
 def test_cluster_standard_errors_cover_correlated_noise(paper_base, true_robot):
@@ -180,8 +180,8 @@ def test_cluster_standard_errors_cover_correlated_noise(paper_base, true_robot):
         wave = 2e-3 * np.sin(2 * a + rng.uniform(0, 2 * np.pi))
         circles.append(replace(c, data=replace(c.data, deviation_mm=c.data.deviation_mm + wave)))
     res = calibrate_campaign(replace(camp, circles=circles))
-    assert min(n.tau for n in res.trust.noise) > 3
-    combos = [c for c in res.trust.combinations() if c["fitted"]]
+    assert min(n.tau for n in res.combination_fit.noise) > 3
+    combos = [c for c in res.combination_fit.combinations() if c["fitted"]]
     assert combos
     assert all(np.isfinite(c["std_cluster_mm"]) and c["std_cluster_mm"] > c["std_mm"] > 0
                for c in combos)
@@ -189,9 +189,9 @@ def test_cluster_standard_errors_cover_correlated_noise(paper_base, true_robot):
 
 def test_gauge_zero_rigid_displacement(paper_base, noisy, noisy_result):
     res = noisy_result
-    g = res.trust.gauge
+    g = res.combination_fit.gauge
     assert g["applied"] and g["over"] == "validity domain sampling"
-    q = res.trust.domain_sampling.q                  # the stated sampling of the domain
+    q = res.combination_fit.domain_sampling.q                  # the stated sampling of the domain
     assert q.shape[0] == g["sampling"]["poses"] >= 3
     p_n = res.nominal.fk_positions(q).T
     p_c = res.calibrated.fk_positions(q).T
@@ -219,7 +219,7 @@ def test_combination_shares_add_up_and_match_the_nonlinear_change(noisy, noisy_r
 
     shares = combination_shares(noisy_result, noisy)
     assert set(shares) == {c.name for c in noisy.circles}
-    tr = noisy_result.trust
+    tr = noisy_result.combination_fit
     for parts in shares.values():
         assert len(parts) == tr.k
         assert sum(p.share for p in parts) == pytest.approx(1.0, abs=1e-12)

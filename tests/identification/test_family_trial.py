@@ -43,13 +43,13 @@ def _campaign(base, epson, with_lost_motion: bool, seed: int):
 def test_lost_motion_accepted_and_recovered(paper_base, epson):
     camp = _campaign(paper_base, epson, True, 1)
     res = calibrate_campaign(camp, families=("lost_motion",))
-    trials = res.trust.cv["families"]
-    assert res.trust.families == ["lost_motion"], trials[0]["reason"]
+    trials = res.combination_fit.cv["families"]
+    assert res.combination_fit.families == ["lost_motion"], trials[0]["reason"]
     t = trials[0]
     assert t["accepted"] and t["cv_rms_with_mm"] < 0.5 * t["cv_rms_without_mm"]
     assert t["cv_mse_gain_mm2"] > t["se_of_difference_mm2"]
     # the same folds as the geometry's candidates
-    assert res.trust.cv["folds"]["count"] >= 8
+    assert res.combination_fit.cv["folds"]["count"] >= 8
     fam = {f.name: f for f in res.families}["lost_motion"]
     # joint 1's flank is its own on these circles: its width is determined and recovered;
     # joints 2 and 3 move together on planes of one height (their flanks change together),
@@ -70,7 +70,7 @@ def test_refused_families_leave_the_geometric_result(paper_base, epson):
     camp = _campaign(paper_base, epson, False, 2)
     geo = calibrate_campaign(camp, families=())
     fam = calibrate_campaign(camp, families=("lost_motion", "compliance"))
-    assert fam.trust.families == []
+    assert fam.combination_fit.families == []
     assert not fam.families
     a, b = geo.to_json_dict(), fam.to_json_dict()
     trials = b["trust"]["cross_validation"].pop("families")
@@ -90,4 +90,4 @@ def test_refused_families_leave_the_geometric_result(paper_base, epson):
 def test_other_rules_fit_without_families(paper_base, epson, rule):
     camp = _campaign(paper_base, epson, True, 3)
     res = calibrate_campaign(camp, rule=rule)
-    assert res.trust is None and not res.families
+    assert res.combination_fit is None and not res.families

@@ -52,10 +52,10 @@ def test_lines_leave_every_rigid_direction_free(paper_base, true_robot):
     camp = replace(campaign_from(paper_base, true_robot, "dbb"),
                    lines=_lines(paper_base, true_robot))
     res = calibrate_campaign(camp, families=())   # the geometry's gauge
-    g = res.trust.gauge
+    g = res.combination_fit.gauge
     assert g["applied"] and g["determined_directions"] == 0
     assert g["readings_change_rms_mm"] < 0.7e-3
-    q = res.trust.domain_sampling.q              # the gauge's poses: the domain's sampling
+    q = res.combination_fit.domain_sampling.q   # the gauge's poses: the domain's sampling
     r, t = best_rigid(res.calibrated.fk_positions(q).T, res.nominal.fk_positions(q).T)
     assert np.abs(r - np.eye(3)).max() < 1e-9 and np.abs(t).max() < 1e-6
     pred, obs = _readings(res, camp)
@@ -74,7 +74,7 @@ def test_planar_positions_fix_three_directions_and_keep_them(epson, paper_base, 
     xy = [replace(c, name=c.name + "-xy", setup=c.name + "-xy") for c in xy.circles]
     camp = replace(dbb, circles=dbb.circles + xy)
     res = calibrate_campaign(camp, families=())   # the geometry's gauge
-    g = res.trust.gauge
+    g = res.combination_fit.gauge
     assert g["applied"] and g["determined_directions"] == 3
     # the free directions are those the xy data cannot see: the readings change by far
     # less than the bar's accuracy
@@ -94,7 +94,7 @@ def test_planar_positions_fix_three_directions_and_keep_them(epson, paper_base, 
     assert np.linalg.norm(free[5]) == pytest.approx(1.0, abs=1e-6)
     from dbbcal.identification.gauge import _twist_rows
 
-    q_d = res.trust.domain_sampling.q            # the gauge minimises over these poses
+    q_d = res.combination_fit.domain_sampling.q            # the gauge minimises over these poses
     p_n, p_c = epson.fk_positions(q_d).T, res.calibrated.fk_positions(q_d).T
     d = (p_n - p_c).T.reshape(-1)
     grad = free.T @ (_twist_rows(p_c, radius).reshape(-1, 6).T @ d)
@@ -114,7 +114,7 @@ def test_full_position_data_fix_the_gauge(paper_base, true_robot):
     xyz = campaign_from(replace(paper_base, circles=lifted).resolved(), true_robot, "xyz")
     xyz = [replace(c, name=c.name + "-xyz", setup=c.name + "-xyz") for c in xyz.circles]
     res = calibrate_campaign(replace(dbb, circles=dbb.circles + xyz))
-    g = res.trust.gauge
+    g = res.combination_fit.gauge
     assert not g["applied"] and g["determined_directions"] == 6
 
 
@@ -146,12 +146,12 @@ def test_gauge_uses_the_identifications_max_std(paper_base, true_robot):
     assert fix_gauge(obs, full, nu)[2]["determined_directions"] == 3      # the default
     # threaded through identify: the option reaches the gauge and is recorded
     for tol, n in ((1.0, 5), (0.02, 3)):
-        g = calibrate_campaign(camp, max_std_mm=tol, families=()).trust.gauge
+        g = calibrate_campaign(camp, max_std_mm=tol, families=()).combination_fit.gauge
         assert g["max_std_mm"] == tol and g["determined_directions"] == n
     # DBB data alone: nothing is determined, at any tolerance
     dbb = campaign_from(paper_base, true_robot, "dbb")
     for tol in (1e-3, 1.0):
-        g = calibrate_campaign(dbb, max_std_mm=tol, families=()).trust.gauge
+        g = calibrate_campaign(dbb, max_std_mm=tol, families=()).combination_fit.gauge
         assert g["applied"] and g["determined_directions"] == 0 and g["max_std_mm"] == tol
 
 
@@ -162,8 +162,8 @@ def test_gauge_is_fixed_on_a_sampling_of_the_validity_domain(epson, paper_base, 
     its absolute error against the true robot is not above the nominal's there."""
     camp = campaign_from(paper_base, true_robot, "dbb")
     res = calibrate_campaign(camp)
-    g, dom = res.trust.gauge, res.trust.domain
-    ds = res.trust.domain_sampling
+    g, dom = res.combination_fit.gauge, res.combination_fit.domain
+    ds = res.combination_fit.domain_sampling
     assert g["applied"] and g["over"] == "validity domain sampling"
     assert "not determined by these data" in g["note"]
     assert ds.counts == (3, 3, 1) and ds.requested == 9 and 3 <= ds.q.shape[0] <= 9

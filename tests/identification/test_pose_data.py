@@ -131,10 +131,10 @@ def test_a_geometric_truth_is_recovered(geometric):
     assert res.applied and res.residual_rms_after_mm < 1e-4
     # cross-validated by pose: every pose reading has a held-out residual, and those
     # reproduce the readings (tool points and stations fitted on the training poses)
-    assert "pose" in json.dumps(res.trust.cv["folds"])
+    assert "pose" in json.dumps(res.combination_fit.cv["folds"])
     pose_rows = {b.name: b.n_rows for b in blocks_from_campaign(campaign) if b.kind == "pose"}
-    assert {k: v.size for k, v in res.trust.held_out_poses.items()} == pose_rows
-    for b in res.trust.held_out_poses.values():
+    assert {k: v.size for k, v in res.combination_fit.held_out_poses.items()} == pose_rows
+    for b in res.combination_fit.held_out_poses.values():
         assert np.abs(b).max() < 1e-3
     cal = res.calibrated
     for name in ("SMR1", "SMR2", "SMR3"):
@@ -165,7 +165,7 @@ def test_base_frame_data_fit_the_base_and_leave_no_gauge(tmp_path):
     campaign = dbbcal.read_campaign(tmp_path / "c" / "campaign.toml")
     res = calibrate_campaign(campaign)
     assert "base_x" in res.param_names and res.applied
-    assert res.trust.gauge["determined_directions"] == 6
+    assert res.combination_fit.gauge["determined_directions"] == 6
     truth = json.loads((tmp_path / "c" / "truth.json").read_text())
     true = dbbcal.load_robot(tmp_path / "c" / "true_robot.toml").with_tool_points(
         truth["tool_points_true_mm"])

@@ -36,14 +36,14 @@ def _uniform(sigma_mm: float, lc: float, **params) -> Priors:
 
 
 def _fitted(res) -> list[dict]:
-    return [c for c in res.trust.combinations() if c["fitted"]]
+    return [c for c in res.combination_fit.combinations() if c["fitted"]]
 
 
 def test_zero_information_prior_reproduces_the_fit_without_priors(golden):
     camp, r0 = golden
-    lc = r0.trust.basis.length_scale_mm
+    lc = r0.combination_fit.basis.length_scale_mm
     r1 = calibrate_campaign(camp, families=(), priors=_uniform(1e6, lc))
-    assert r1.converged and r1.applied and r1.trust.k == r0.trust.k
+    assert r1.converged and r1.applied and r1.combination_fit.k == r0.combination_fit.k
     # prior weight (s / sigma)^2 ~ 4e-14 of a reading's: equal to the solver's precision
     # where the solver stops along a weak fitted combination (standard error 0.26 mm)
     # moves with rounding: to 1e-4 of each value's standard error (as the golden test)
@@ -53,13 +53,13 @@ def test_zero_information_prior_reproduces_the_fit_without_priors(golden):
     # rounding level, 1e-13 mm, which no relative tolerance compares)
     # (rtol: the standard errors move with that stop, measured 3e-6 relative)
     np.testing.assert_allclose(r1.std[r0.fitted], r0.std[r0.fitted], rtol=3e-5, atol=1e-10)
-    assert r1.trust.priors["source"] == "<test>"
-    assert r0.trust.priors is None
+    assert r1.combination_fit.priors["source"] == "<test>"
+    assert r0.combination_fit.priors is None
 
 
 def test_prior_pulls_the_weak_combination_toward_its_mean_and_shrinks_its_std(golden):
     camp, r0 = golden
-    lc = r0.trust.basis.length_scale_mm
+    lc = r0.combination_fit.basis.length_scale_mm
     sigma = 0.1                               # mm at L_c: about the weakest's own std
     r1 = calibrate_campaign(camp, families=(), priors=_uniform(sigma, lc))
     assert r1.converged and r1.applied
@@ -82,7 +82,7 @@ def test_prior_pulls_the_weak_combination_toward_its_mean_and_shrinks_its_std(go
 def test_prior_mean_is_followed(golden):
     camp, r0 = golden
     i = r0.param_names.index("d3")
-    lc = r0.trust.basis.length_scale_mm
+    lc = r0.combination_fit.basis.length_scale_mm
     lo = calibrate_campaign(camp, families=(), priors=_uniform(10.0, lc, d3=(0.05, 0.0)))
     hi = calibrate_campaign(camp, families=(), priors=_uniform(10.0, lc, d3=(0.05, 0.5)))
     d_lo = lo.identified_values[i] - lo.nominal_values[i]

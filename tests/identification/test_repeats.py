@@ -75,12 +75,13 @@ def test_measured_floor_is_used_and_reported(repeated):
 
     obs = ObservationModel(repeated.robot, blocks_from_campaign(repeated))
     floor = {n: max(d["spec_mm"], d["repeat_noise_mm"]) for n, d in tr["noise_by_setup"].items()}
-    want = combination_std(res.trust.basis, obs, floor)
-    assert np.allclose(res.trust.std_spec, want, rtol=1e-9)
+    want = combination_std(res.combination_fit.basis, obs, floor)
+    assert np.allclose(res.combination_fit.std_spec, want, rtol=1e-9)
     # the random error is the measured noise propagated (white): the same formula
     sig = {n: d["repeat_noise_mm"] for n, d in tr["noise_by_setup"].items()}
-    k = res.trust.k
-    assert np.allclose(res.trust.std_random[:k], combination_std(res.trust.basis, obs, sig)[:k],
+    k = res.combination_fit.k
+    fit = res.combination_fit
+    assert np.allclose(fit.std_random[:k], combination_std(fit.basis, obs, sig)[:k],
                        rtol=1e-9)
 
 

@@ -95,14 +95,14 @@ def test_a_three_setup_design_is_cross_validated_by_blocked_folds(three_setups):
     assert units and all("+" in u for u in units)
     # the curve runs to the structural rank, and the rule held
     curve = cv["curve"]
-    assert len(curve) == res.trust.basis.rank + 1
+    assert len(curve) == res.combination_fit.basis.rank + 1
     assert curve[cv["chosen"]]["within_one_se_of_best"]
     assert not any(c["within_one_se_of_best"] for c in curve[:cv["chosen"]])
     assert cv["chosen"] <= cv["best"]
 
 
 def _plan_of(obs, res):
-    taus = {n.name: n.tau for n in res.trust.noise}
+    taus = {n.name: n.tau for n in res.combination_fit.noise}
     return blocked_folds(obs, taus)
 
 
@@ -128,10 +128,10 @@ def test_blocked_folds_fit_each_centre_on_its_training_arcs_only(three_setups):
     obs = ObservationModel(camp.robot, blocks_from_campaign(camp))
     x0, n0 = obs.x0(), obs.nuisance0
     fit_n = np.flatnonzero(~obs.plane_normal_nuisance())
-    scale = 1.0 / obs.unit_mm(res.trust.basis.length_scale_mm)
+    scale = 1.0 / obs.unit_mm(res.combination_fit.basis.length_scale_mm)
     lin = linearise(obs, x0, n0, fit_n, scale, x0, n0)
     plan = _plan_of(obs, res)
-    cols = lin.a @ res.trust.basis.v[:, :4]
+    cols = lin.a @ res.combination_fit.basis.v[:, :4]
     before = FoldSolver(lin, plan, 1e-12).solve(cols, [4])["residual"]
     shift = 5e-3
     lin.rho = lin.rho.copy()
@@ -174,7 +174,7 @@ def test_too_few_units_for_eight_folds_apply_nothing(paper_base, epson):
     res = calibrate_campaign(one)
     assert not res.applied
     assert np.array_equal(res.identified_values, res.nominal_values)
-    assert f"the rule needs {MIN_FOLDS}" in res.trust.reason
+    assert f"the rule needs {MIN_FOLDS}" in res.combination_fit.reason
 
 
 def _family(name, joint, fn):
@@ -212,14 +212,14 @@ def test_a_family_is_a_block_candidate_accepted_by_the_same_rule(paper_base, eps
     fams = [_family("sag", 1, lambda q: np.cos(2 * q[:, 0])),
             _family("ripple", 2, lambda q: np.sin(3 * q[:, 0]))]
     res = calibrate_campaign(camp, extensions=fams, families=())
-    cv = res.trust.cv
+    cv = res.combination_fit.cv
     # the stated order, then the refused one once more on top of the accepted one
     assert [(f["family"], f["attempt"]) for f in cv["families"]] == [
         ("sag", 1), ("ripple", 1), ("ripple", 2)]
     sag_rec, *ripple_recs = cv["families"]
     assert sag_rec["accepted"] and sag_rec["cv_rms_with_mm"] < sag_rec["cv_rms_without_mm"]
     assert not any(r["accepted"] for r in ripple_recs)
-    assert res.trust.families == ["sag"] and res.applied
+    assert res.combination_fit.families == ["sag"] and res.applied
     got = res.extension_values["sag"][0]
     assert got == pytest.approx(sag, rel=0.02)          # measured: 2.001e-4
     assert "ripple" not in res.extension_values     # not accepted: not in the model

@@ -36,7 +36,7 @@ def test_families_accepted_and_inverted(calibration):
 def test_geometry_only(calibration):
     geo = dbbcal.calibrate(CAMPAIGN, CalibrationConfig(families=()))
     assert not geo.model.families
-    assert "families" not in geo.result.trust.cv
+    assert "families" not in geo.result.combination_fit.cv
     assert calibration.result.residual_rms_after_mm < geo.result.residual_rms_after_mm
 
 

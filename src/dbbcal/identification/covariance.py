@@ -110,7 +110,7 @@ def covariance_blocked(ak: np.ndarray, jn: np.ndarray, groups, fit_set: np.ndarr
 
 def solution_uncertainty(obs, basis: np.ndarray, fit_k: np.ndarray, fit_n: np.ndarray,
                          jk_fit: np.ndarray, jn: np.ndarray, r: np.ndarray, rtol_fn,
-                         trust=None) -> Uncertainty:
+                         combination_fit=None) -> Uncertainty:
     """Standard errors at the solution (module docstring).
 
     Parameters
@@ -127,9 +127,9 @@ def solution_uncertainty(obs, basis: np.ndarray, fit_k: np.ndarray, fit_n: np.nd
         (m,) weighted residual at the solution.
     rtol_fn:
         Rank tolerance as a function of a Jacobian's shape.
-    trust:
-        The default rule's :class:`~dbbcal.identification.default_fit.TrustFit` (its covariance of
-        the combinations is set here), or None for ``rule="columns"``.
+    combination_fit:
+        The default rule's :class:`~dbbcal.identification.default_fit.CombinationFit`
+        (its covariance of the combinations is set here), or None for ``rule="columns"``.
     """
     n_x, n_k = basis.shape[0], len(obs.nuisance_names)
     groups, glob = obs.nuisance_groups()
@@ -138,11 +138,11 @@ def solution_uncertainty(obs, basis: np.ndarray, fit_k: np.ndarray, fit_n: np.nd
     std = np.full(n_x, np.nan)
     nstd = np.full(n_k, np.nan)
     nb = basis.shape[1]
-    if trust is not None:
+    if combination_fit is not None:
         cz, nvar = cluster_covariance(obs, jk_fit, jn, fit_set, r)
-        if trust.prior_rows is not None:
-            cz = posterior_covariance(cz, trust.prior_rows, basis)
-        trust.set_covariance(cz)
+        if combination_fit.prior_rows is not None:
+            cz = posterior_covariance(cz, combination_fit.prior_rows, basis)
+        combination_fit.set_covariance(cz)
         if np.all(np.isfinite(cz)):
             cov = basis @ cz @ basis.T
         else:                        # one set-up: no cluster-robust estimate (inf)

@@ -38,11 +38,11 @@ from dbbcal.identification.blocks import AxisBlock, DbbBlock
 from dbbcal.identification.cv_folds import MIN_FOLDS
 from dbbcal.reprs import compact_repr
 
-__all__ = ["MIN_FOLDS", "TrustFit", "fit_combinations", "validity_domain"]
+__all__ = ["MIN_FOLDS", "CombinationFit", "fit_combinations", "validity_domain"]
 
 
 @dataclass
-class TrustFit:
+class CombinationFit:
     """What the default fit did and why (see the module docstring)."""
 
     __repr__ = compact_repr
@@ -161,7 +161,7 @@ def _labels(k_max: int) -> list[str]:
 def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max_std_mm,
                      records, record_cls, rms, loss="linear", f_scale=1.0, max_nfev=None,
                      progress=None, cross_validate=True, force_k=None,
-                     priors=None) -> TrustFit:
+                     priors=None) -> CombinationFit:
     """The default fit (module docstring; the gauge is fixed by the caller after the
     covariance, :func:`dbbcal.identification.gauge.fix_gauge`). Raises ComputationError when
     not even the bar's specification determines any combination to within
@@ -249,7 +249,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     if not same:
         b, sol = fit(cb.v[:, lin_at])
     k_lin = int(lin_at.size)
-    tf = TrustFit(x=sol[0], nuisance=sol[1], converged=sol[2], message=sol[3],
+    tf = CombinationFit(x=sol[0], nuisance=sol[1], converged=sol[2], message=sol[3],
                   last_jac=sol[4], basis_matrix=b, basis=cb, names=list(obs.param_names),
                   k_spec=k_spec, k_noise=k_noise, k=k_lin, std_noise=std_noise,
                   std_spec=std_spec, noise=noise, max_std_mm=float(max_std_mm),
@@ -288,7 +288,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     return tf
 
 
-def _select(obs, tf: TrustFit, x0, n0, fit_n, scale, rtol: float, noise, lin_at):
+def _select(obs, tf: CombinationFit, x0, n0, fit_n, scale, rtol: float, noise, lin_at):
     """The selection (:func:`dbbcal.identification.selection.select`) on ``tf``: records
     its curve, folds, families and held-out residuals, sets ``k``, ``applied`` and the
     reason; returns the scaled directions to refit along (None: ``tf`` already holds that

@@ -54,7 +54,7 @@ class _Solution:
     message: str = ""
     last_jac: dict = field(default_factory=dict)
     use_trf: bool = False
-    trust: object = None
+    combination_fit: object = None
 
 
 def _column_scale(obs, length_scale_mm: float) -> np.ndarray:
@@ -150,9 +150,9 @@ def identify(obs, method: str | None = None, *, config: CalibrationConfig | None
 
         from dbbcal.identification.families.trial import keep_accepted
 
-        obs = keep_accepted(obs, sol.trust)       # only the accepted families stay
+        obs = keep_accepted(obs, sol.combination_fit)       # only the accepted families stay
         x0 = obs.x0()
-        t = sol.trust
+        t = sol.combination_fit
         sol = replace(sol, x=t.x, basis=t.basis_matrix, last_jac=t.last_jac)
     x, nuis, r_end, why = not_worse_than_start(obs, method, x0, n0, r0, sol.x,
                                                sol.nuisance, records,
@@ -172,7 +172,7 @@ def identify(obs, method: str | None = None, *, config: CalibrationConfig | None
     if (method == "paper" or not sol.use_trf) and converged and sol.basis.shape[1]:
         # the paper's method is held to the same test: its iterations say what they did,
         # the test whether they arrived
-        prior = None if sol.trust is None else sol.trust.prior_rows
+        prior = None if sol.combination_fit is None else sol.combination_fit.prior_rows
         why = stationarity_check(obs, jk_fit, jn[:, fit_n], r, lc, prior=prior,
                                  basis=sol.basis, x=x)
         if why:
@@ -181,9 +181,10 @@ def identify(obs, method: str | None = None, *, config: CalibrationConfig | None
     if method == "paper" and not records:
         converged = False
     unc = solution_uncertainty(obs, sol.basis, fit_k, fit_n, jk_fit, jn, r, rtol_fn,
-                               trust=sol.trust)
+                               combination_fit=sol.combination_fit)
     result = assemble_result(obs, method, x0, n0, r0, x, nuis, r_end, unc, fit_n, records,
-                             ident, converged, message, trust=sol.trust, gauge=opts.gauge)
+                             ident, converged, message, combination_fit=sol.combination_fit,
+                             gauge=opts.gauge)
     if with_families is not None:
         from dbbcal.identification.families.trial import fitted_families
 
@@ -232,15 +233,15 @@ def _solve_auto(obs, opts, x0, n0, fit_k, fit_n, ident, scale, lc, rtol_fn, reco
     from dbbcal.identification.combinations import DEFAULT_MAX_STD_MM
     from dbbcal.identification.default_fit import fit_combinations
 
-    trust = fit_combinations(
+    fit = fit_combinations(
         obs, x0, n0, fit_n, scale, lc, rtol_fn,
         max_std_mm=DEFAULT_MAX_STD_MM if opts.max_std_mm is None else opts.max_std_mm,
         records=records, record_cls=IterationRecord, rms=rms, loss=opts.loss,
         f_scale=opts.f_scale, max_nfev=opts.max_nfev, progress=progress,
         cross_validate=opts.cross_validate, force_k=opts.n_combinations,
         priors=opts.resolved_priors())
-    return _Solution(trust.x, trust.nuisance, trust.basis_matrix, trust.converged,
-                     trust.message, trust.last_jac, False, trust)
+    return _Solution(fit.x, fit.nuisance, fit.basis_matrix, fit.converged,
+                     fit.message, fit.last_jac, False, fit)
 
 
 def calibrate_campaign(campaign, method: str | None = None, *,

@@ -9,6 +9,7 @@ into it. Standard errors come from :mod:`dbbcal.identification.covariance` (the
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,7 +92,8 @@ class CalibrationResult:
     """
 
     def __repr__(self) -> str:
-        k = f", {self.trust.k} fitted combination(s)" if self.trust is not None else ""
+        fit = self.combination_fit
+        k = f", {fit.k} fitted combination(s)" if fit is not None else ""
         return (f"CalibrationResult({self.method}, "
                 f"{'converged' if self.converged else 'NOT converged'}{k}, "
                 f"{int(np.sum(self.fitted))} of {len(self.param_names)} parameters free, "
@@ -124,7 +126,9 @@ class CalibrationResult:
     block_rms_after_mm: dict[str, float] = field(default_factory=dict)
     block_rms_before_mm: dict[str, float] = field(default_factory=dict)
     block_setups: dict[str, str] = field(default_factory=dict)
-    trust: object = None
+    combination_fit: object = None
+    """The :class:`~dbbcal.identification.default_fit.CombinationFit` of the default rule
+    (what it fitted and why: results.json ``trust``), or None for the other rules."""
     jumps: list = field(default_factory=list)
     thermal: object = None
     """The :class:`~dbbcal.identification.thermal.ThermalReport` of the campaign's repeated
@@ -132,7 +136,7 @@ class CalibrationResult:
     families: list = field(default_factory=list)
     """The :class:`~dbbcal.identification.families.spec.FittedFamily` of every family the
     default fit accepted (empty: a geometric model); the trials are
-    ``trust.cv["families"]``."""
+    ``combination_fit.cv["families"]``."""
     extension_values: dict = field(default_factory=dict)
     """``{extension name: (k,) values}`` of the model's extensions at the solution
     (:mod:`dbbcal.identification.extensions`); their names and standard errors are the
@@ -160,19 +164,26 @@ class CalibrationResult:
         return self.unit(name) == "mm"
 
     @property
+    def trust(self):
+        """Deprecated name of :attr:`combination_fit`."""
+        warnings.warn("CalibrationResult.trust is deprecated; use combination_fit",
+                      DeprecationWarning, stacklevel=2)
+        return self.combination_fit
+
+    @property
     def applied(self) -> bool:
         """False when the default rule found no change worth applying (cross-validation
         not lower than nominal, or nothing determined): the model is then the nominal."""
-        return True if self.trust is None else bool(self.trust.applied)
+        return True if self.combination_fit is None else bool(self.combination_fit.applied)
 
     @property
     def held_out(self) -> dict[str, np.ndarray]:
         """``{circle name: (rows,) residual mm}`` under the cross-validation fold
         that held its set-up out, for an applied default fit; {} otherwise (then the
         report's 'after' is the in-sample prediction, and says so)."""
-        if self.trust is None or not self.trust.applied:
+        if self.combination_fit is None or not self.combination_fit.applied:
             return {}
-        return dict(self.trust.held_out)
+        return dict(self.combination_fit.held_out)
 
     @property
     def robot_params(self) -> list[int]:
@@ -238,7 +249,8 @@ class CalibrationResult:
                     "after": float(self.block_rms_after_mm[n])} for n in self.block_names},
             "applied": self.applied,
             **({"weights_by_kind_mm": dict(self.kind_weights)} if self.kind_weights else {}),
-            "trust": None if self.trust is None else self.trust.to_json_dict(),
+            "trust": (None if self.combination_fit is None
+                      else self.combination_fit.to_json_dict()),
             "jumps": [j.to_json_dict() for j in self.jumps],
             **({} if self.thermal is None else {"thermal": self.thermal.to_json_dict()}),
             **({} if not self.families else {"families": {

@@ -91,11 +91,11 @@ def stationarity_check(obs, jk_fit: np.ndarray, jn_fit: np.ndarray, r: np.ndarra
 
 
 def assemble_result(obs, method: str, x0, n0, r0, x, nuis, r_end, unc, fit_n, records,
-                    ident, converged: bool, message: str, trust=None,
+                    ident, converged: bool, message: str, combination_fit=None,
                     gauge: bool = True) -> CalibrationResult:
     """The :class:`CalibrationResult` of a solution ``(x, nuis)`` with residual ``r_end``
     and uncertainty ``unc`` (:class:`~dbbcal.identification.covariance.Uncertainty`); an
-    applied default fit (``trust``) gets the rigid motion the bar cannot see removed
+    applied default fit (``combination_fit``) gets the rigid motion the bar cannot see removed
     (DBB readings unchanged) when ``gauge``; the residuals reported are then those of the
     gauged model and set-ups, the model that is written."""
     nfitted = np.zeros(n0.size, bool)
@@ -103,11 +103,12 @@ def assemble_result(obs, method: str, x0, n0, r0, x, nuis, r_end, unc, fit_n, re
     res_after = r_end / obs.weights              # the same function as "before"
     res_before = r0 / obs.weights
     full, ext_values = obs.split(x)
-    if trust is not None and gauge and trust.applied:
+    fit = combination_fit
+    if fit is not None and gauge and fit.applied:
         ext = np.asarray(x)[obs.n_robot:]
-        full, nuis, trust.gauge = fix_gauge(obs, full, nuis, max_std_mm=trust.max_std_mm,
+        full, nuis, fit.gauge = fix_gauge(obs, full, nuis, max_std_mm=fit.max_std_mm,
                                             ext=ext if obs.extensions else None,
-                                            sampling=trust.domain_sampling)
+                                            sampling=fit.domain_sampling)
         x = full[obs.columns].copy()
         if obs.extensions:
             x = np.concatenate([x, ext])
@@ -144,5 +145,5 @@ def assemble_result(obs, method: str, x0, n0, r0, x, nuis, r_end, unc, fit_n, re
         converged=converged, message=message, block_names=names,
         block_rms_after_mm={n: rms(ra[n]) for n in names},
         block_rms_before_mm={n: rms(rb[n]) for n in names},
-        block_setups=obs.setup_of_block(), trust=trust, extension_values=ext_values,
+        block_setups=obs.setup_of_block(), combination_fit=fit, extension_values=ext_values,
         family_param_names=tuple(family_names))

@@ -166,7 +166,7 @@ def write_experiment_report(result, out_dir: str | os.PathLike, *, seed_among_dr
     rep.add_heading("Identification")
     kv = {"method": cal.method, "structural rank": cal.identifiability.rank,
           "a basis of the structural rank": ", ".join(cal.identifiability.identifiable)}
-    tr = getattr(cal, "trust", None)
+    tr = getattr(cal, "combination_fit", None)
     if tr is not None:
         d = tr.to_json_dict()
         cv = (d.get("cross_validation") or {}).get("held_out_rms_mm") or {}

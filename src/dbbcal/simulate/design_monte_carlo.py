@@ -298,7 +298,7 @@ def _fitted(cal) -> int:
     """Combinations fitted by the default rule (0 when not applied)."""
     if cal is None or not cal.applied:
         return 0
-    return int(cal.trust.k) if cal.trust is not None else int(cal.fitted.sum())
+    return int(cal.combination_fit.k) if cal.combination_fit is not None else int(cal.fitted.sum())
 
 
 def one_draw(task) -> dict:
@@ -330,7 +330,7 @@ def one_draw(task) -> dict:
         model, why = _applied_model(nominal, cal)
     else:
         model = nominal
-    cv = getattr(getattr(cal, "trust", None), "cv", None) or {}
+    cv = getattr(getattr(cal, "combination_fit", None), "cv", None) or {}
     out = {"draw": int(k), "rank": int(cal.identifiability.rank) if cal is not None else 0,
            "folds": (cv.get("folds") or {}).get("kind", "none"),
            "fitted": _fitted(cal) if not why else 0, "applied": {"calibrated": not why},
@@ -373,7 +373,7 @@ def one_draw(task) -> dict:
         out["oracle_fitted"] = _fitted(cal_o) if not why_o else 0
     if getattr(held, "yardstick", None) is not None:
         out["yardstick"] = draw_scores(models, robot, held.yardstick)
-    ds = getattr(getattr(cal, "trust", None), "domain_sampling", None)
+    ds = getattr(getattr(cal, "combination_fit", None), "domain_sampling", None)
     if ds is not None and ds.q.shape[0]:
         p_d = robot.static_position(ds.q)
         out["domain_abs_mm"] = {n: _scores(static_positions(models[n], robot, ds.q), p_d)[0]

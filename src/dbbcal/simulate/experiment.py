@@ -283,9 +283,9 @@ class ExperimentResult:
 
 def _trust_summary(cal) -> dict:
     """The rule used and, for ``auto``, what it decided (cross-validated)."""
-    if getattr(cal, "trust", None) is None:
+    if getattr(cal, "combination_fit", None) is None:
         return {"rule": "columns"}
-    d = cal.trust.to_json_dict()
+    d = cal.combination_fit.to_json_dict()
     return {"rule": "auto", **{k: d[k] for k in ("fitted_combinations", "applied", "reason")},
             "held_out_rms_mm": (d.get("cross_validation") or {}).get("held_out_rms_mm")}
 

@@ -47,27 +47,27 @@ def combination_shares(result, campaign) -> dict[str, list[CombinationShare]]:
     from dbbcal.identification.blocks import blocks_from_campaign
     from dbbcal.identification.observations import ObservationModel
 
-    trust = getattr(result, "trust", None)
-    if (trust is None or not trust.applied or not trust.k or trust.z is None
+    fit = getattr(result, "combination_fit", None)
+    if (fit is None or not fit.applied or not fit.k or fit.z is None
             or not campaign.circles):
         return {}
     from dbbcal.identification.identify import campaign_extensions
 
     camp = campaign.resolved()
     nominal = camp.robot
-    cols = np.array([nominal.param_names.index(n) for n in trust.names
+    cols = np.array([nominal.param_names.index(n) for n in fit.names
                      if n in nominal.param_index], dtype=int)
     obs = ObservationModel(nominal, blocks_from_campaign(camp), columns=cols,
                            extensions=campaign_extensions(camp))
     # the combinations' loadings on the parameter families' parameters have no column
     # here: a family moves the joints, not the geometry the shares are of
     known = set(obs.param_names)
-    geo = [j for j, n in enumerate(trust.names) if n in known]
-    if [trust.names[j] for j in geo] != list(obs.param_names):
+    geo = [j for j, n in enumerate(fit.names) if n in known]
+    if [fit.names[j] for j in geo] != list(obs.param_names):
         return {}
     _, jk, jn = obs.jacobians(obs.x0(), obs.nuisance0)
-    k = int(trust.k)
-    step = trust.basis.physical(k)[geo] * np.asarray(trust.z, float)[None, :k]   # (P, k)
+    k = int(fit.k)
+    step = fit.basis.physical(k)[geo] * np.asarray(fit.z, float)[None, :k]   # (P, k)
     contrib = jk @ step                                   # (m, k), weighted
     groups, _ = obs.nuisance_groups()
     for rows, c in groups:

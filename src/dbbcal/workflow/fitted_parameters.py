@@ -257,7 +257,7 @@ def _meaning(loadings: dict[str, float], disp: dict[str, float], units: dict[str
 
 
 def _combinations(result, campaign) -> list[FittedCombination]:
-    tr = result.trust
+    tr = result.combination_fit
     basis, names = tr.basis, list(tr.names)
     z = np.zeros(0) if tr.z is None else np.asarray(tr.z, float)
     model = result.nominal
@@ -309,7 +309,7 @@ def fitted_parameters(result, campaign) -> FittedParameters:
     """The :class:`FittedParameters` of a calibration ``result`` (a
     :class:`~dbbcal.identification.identify.CalibrationResult`) on its (resolved)
     ``campaign``."""
-    tr = result.trust
+    tr = result.combination_fit
     combos = _combinations(result, campaign) if tr is not None and result.applied else []
     loaded = {n: tuple(c.index for c in combos if n in c.loadings) for n in result.param_names}
     lc = float(tr.basis.length_scale_mm) if tr is not None else 1000.0

@@ -87,7 +87,7 @@ def calibration_classes(result, circles: Sequence = (), setups: Sequence = (),
                        float(result.residual_rms_before_mm),
                        float(result.residual_rms_after_mm),
                        after_source="in-sample", refuses=True)]
-    cv = (result.trust.cv if result.trust is not None else None) or {}
+    cv = (result.combination_fit.cv if result.combination_fit is not None else None) or {}
     held = cv.get("held_out_rms_mm")
     if held and result.applied:
         by = cv.get("by_setup", {})

@@ -96,8 +96,8 @@ def pose_outcomes(result, campaign, residual_before_mm: np.ndarray,
     if not getattr(campaign, "poses", None):
         return []
     blocks = _blocks(campaign)
-    held = {} if result.trust is None or not result.applied else \
-        dict(getattr(result.trust, "held_out_poses", {}) or {})
+    held = {} if result.combination_fit is None or not result.applied else \
+        dict(getattr(result.combination_fit, "held_out_poses", {}) or {})
     nuis = dict(zip(result.nuisance_names, result.nuisance_values, strict=True))
     out = []
     for b, rs in zip(blocks, _row_slices(blocks), strict=True):
@@ -131,8 +131,8 @@ def kind_residuals(result, campaign, residual_before_mm: np.ndarray,
     parts: dict[str, list] = {}
     for b, rs in zip(blocks, _row_slices(blocks), strict=True):
         parts.setdefault(b.kind, []).append(rs)
-    held = {} if result.trust is None or not result.applied else \
-        dict(getattr(result.trust, "held_out_poses", {}) or {})
+    held = {} if result.combination_fit is None or not result.applied else \
+        dict(getattr(result.combination_fit, "held_out_poses", {}) or {})
     out = {}
     for kind, slices in parts.items():
         rb = np.concatenate([residual_before_mm[s] for s in slices])

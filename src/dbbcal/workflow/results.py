@@ -250,7 +250,8 @@ class Calibration:
         if self.warnings:
             state += f", {len(self.warnings)} warning(s)"
         text = (f"Calibration({r.method}, {state}, structural rank {r.identifiability.rank}"
-                + (f", {r.trust.k} fitted combination(s)" if r.trust is not None else "")
+                + (f", {r.combination_fit.k} fitted combination(s)"
+                   if r.combination_fit is not None else "")
                 + f", residual RMS {_um(r.residual_rms_before_mm)} -> "
                 f"{_um(r.residual_rms_after_mm)}, {len(self._circles())} circles")
         circles = self._circles()

@@ -266,7 +266,7 @@ def refusal(result, classes: Sequence[JudgedClass] | None = None,
                                float(result.residual_rms_after_mm),
                                after_source="in-sample", refuses=True)]
     if not result.applied:
-        reason = result.trust.reason if result.trust is not None else ""
+        reason = result.combination_fit.reason if result.combination_fit is not None else ""
         return "not-applied", "not-applied" + (f": {reason}" if reason else "")
     if not result.converged:
         return "refused", f"the {method} solver did not converge ({result.message})"

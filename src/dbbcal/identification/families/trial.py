@@ -204,26 +204,26 @@ def _follow_compliance(obs, compliance, lost_motion, values) -> bool:
     return True
 
 
-def keep_accepted(obs, trust):
+def keep_accepted(obs, fit):
     """The observation model with only the families the selection accepted
-    (``trust.families``), and ``trust`` restricted to its parameters (the fitted values,
+    (``fit.families``), and ``fit`` restricted to its parameters (the fitted values,
     the basis, the combinations' loadings, the last Jacobian's point): the families
     refused are no part of the result or of the model file. Returns the model (``obs``
     itself when every family was accepted)."""
     from dataclasses import replace
 
-    keep = [e for e in obs.extensions if e.group != "family" or e.name in trust.families]
+    keep = [e for e in obs.extensions if e.group != "family" or e.name in fit.families]
     if len(keep) == len(obs.extensions):
         return obs
     final = _model_with(obs, keep)
     names = list(obs.param_names)
     idx = np.array([names.index(n) for n in final.param_names], int)
-    trust.x = trust.x[idx]
-    trust.basis_matrix = trust.basis_matrix[idx]
-    trust.basis = replace(trust.basis, scale=trust.basis.scale[idx], v=trust.basis.v[idx])
-    trust.names = list(final.param_names)
-    if trust.last_jac:
-        trust.last_jac = dict(trust.last_jac, x=trust.last_jac["x"][idx])
+    fit.x = fit.x[idx]
+    fit.basis_matrix = fit.basis_matrix[idx]
+    fit.basis = replace(fit.basis, scale=fit.basis.scale[idx], v=fit.basis.v[idx])
+    fit.names = list(final.param_names)
+    if fit.last_jac:
+        fit.last_jac = dict(fit.last_jac, x=fit.last_jac["x"][idx])
     return final
 
 
