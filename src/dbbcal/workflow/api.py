@@ -17,7 +17,7 @@ path of its TOML) and a :class:`~dbbcal.identification.config.CalibrationConfig`
 result object of :mod:`dbbcal.workflow.results`. They are built on the library's public
 functions (``read_campaign``, ``identifiability``, ``calibrate_campaign``,
 ``compensate_program``, the verification evaluation), so they give the numbers the
-command line gives (``tests/workflow/test_front.py`` checks it against ``dbbcal
+command line gives (``tests/workflow/test_api.py`` checks it against ``dbbcal
 calibrate``'s results.json). Walk-through: docs/api.md.
 """
 
