@@ -167,10 +167,10 @@ def test_gauge_is_fixed_on_a_sampling_of_the_validity_domain(epson, paper_base, 
     assert g["applied"] and g["over"] == "validity domain sampling"
     assert "not determined by these data" in g["note"]
     assert ds.counts == (3, 3, 1) and ds.requested == 9 and 3 <= ds.q.shape[0] <= 9
-    lo, hi = np.array(dom["positions_mm"]["min"]), np.array(dom["positions_mm"]["max"])
+    lo, hi = (np.array(c) for c in dom.positions_mm)
     p_n = epson.fk_positions(ds.q)
     assert np.all(p_n >= lo - 1e-6) and np.all(p_n <= hi + 1e-6)
-    assert np.allclose(ds.rpy_deg, dom["tool_rpy_deg"][0])
+    assert np.allclose(ds.rpy_deg, dom.tool_rpy_deg[0])
     r, t = best_rigid(res.calibrated.fk_positions(ds.q).T, p_n.T)
     assert np.abs(r - np.eye(3)).max() < 1e-9 and np.abs(t).max() < 1e-6
     p_true = true_robot.fk_positions(ds.q)

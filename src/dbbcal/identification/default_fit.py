@@ -33,12 +33,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbbcal.campaign.validity_domain import PLANE_AXES, PlaneCoverage, ValidityDomain, plane_hull
 from dbbcal.errors import ComputationError
 from dbbcal.identification.blocks import AxisBlock, DbbBlock
 from dbbcal.identification.cv_folds import MIN_FOLDS
 from dbbcal.reprs import compact_repr
 
-__all__ = ["MIN_FOLDS", "CombinationFit", "fit_combinations", "validity_domain"]
+__all__ = ["MIN_FOLDS", "RECORDED_ORIENTATIONS", "CombinationFit", "domain_summary",
+           "fit_combinations", "validity_domain_of_readings"]
 
 
 @dataclass
@@ -105,7 +107,8 @@ class CombinationFit:
     z: np.ndarray | None = None
     std_random: np.ndarray | None = None
     random_error: dict = field(default_factory=dict)
-    domain: dict = field(default_factory=dict)
+    domain: ValidityDomain | None = None
+    """What the fitted readings covered (:func:`validity_domain_of_readings`)."""
     held_out: dict = field(default_factory=dict)
     """{block name: (rows,) residual mm} of every block under the cross-validation folds
     that held its readings out (the chosen model; the set-ups' centres fitted on the
@@ -143,7 +146,7 @@ class CombinationFit:
             "random_error": self.random_error,
             "cross_validation": self.cv,
             "gauge": self.gauge,
-            "validity_domain": self.domain,
+            "validity_domain": domain_summary(self.domain),
             "priors": self.priors,
         }
 
@@ -281,8 +284,9 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
         tf.prior_rows = None
     if tf.k:
         tf.z = cb.v[:, :tf.k].T @ ((tf.x - x0) / scale[:n_x])
-    tf.domain = validity_domain(obs)
-    tf.domain_sampling = domain_sampling(obs.robot, obs.q, tf.domain)
+    tf.domain = validity_domain_of_readings(obs)
+    tf.domain_sampling = domain_sampling(obs.robot, obs.q, tf.domain,
+                                         max_orientations=RECORDED_ORIENTATIONS)
     tf.std_random, tf.random_error = combination_std_random(
         cb, obs, obs.measured - obs.predict(tf.x, tf.nuisance))
     return tf
@@ -334,30 +338,73 @@ def _free(n0, fit_n):
     return free
 
 
-def validity_domain(obs) -> dict:
-    """What the campaign covered, so that a program can be checked against it: circle
-    planes, the centre coordinate along each plane's normal (the "height"), the tool
-    orientations (roll, pitch, yaw of the nominal model, deg, to 1 deg) and the box of the
-    tool positions (mm). A calibration is validated only inside it."""
+PLANE_OF_NORMAL = {2: "xy", 0: "yz", 1: "zx"}
+"""Circle-plane kind of a DBB block's ``plane_normal`` axis index."""
+
+RECORDED_ORIENTATIONS = 20
+"""The distinct tool orientations results.json lists (``tool_rpy_deg``, with their count
+``tool_orientations``) and the gauge's poses sample: the first 20 in lexicographic order."""
+
+DOMAIN_NOTE = ("the model is validated (cross-validation) only on these planes, heights "
+               "and tool orientations; elsewhere it is an extrapolation")
+
+
+def validity_domain_of_readings(obs) -> ValidityDomain:
+    """What the readings of a fit covered, so that a program can be checked against it:
+    per circle-plane kind the range of the circle centres' coordinate along the plane's
+    normal (the "height") and the hull of the tool positions in the plane, the tool
+    orientations (roll, pitch, yaw of the nominal model, deg, rounded to 1 deg, of up to
+    2000 readings spread evenly), the bar lengths, the joint range (deg; mm for a
+    prismatic joint) and the box of every reading's tool position (``positions_mm``). A
+    calibration is validated only inside it."""
     from dbbcal.kinematics.transforms import matrix_to_rpy
 
-    names = {2: "xy", 0: "yz", 1: "zx"}
-    planes: dict[str, list[float]] = {}
-    for b in obs.blocks:
-        if isinstance(b, DbbBlock):
-            h = float(b.centre_mm[b.plane_normal])
-            lo_hi = planes.setdefault(names[b.plane_normal], [h, h])
-            lo_hi[0], lo_hi[1] = min(lo_hi[0], h), max(lo_hi[1], h)
     frames = obs.robot.fk(obs.q)
+    p = frames[:, :3, 3]
+    heights: dict[str, tuple[float, float]] = {}
+    points: dict[str, list[np.ndarray]] = {}
+    bars: set[float] = set()
+    for b, ps in zip(obs.blocks, obs._pose_slices, strict=True):
+        if isinstance(b, DbbBlock):
+            plane = PLANE_OF_NORMAL[b.plane_normal]
+            h = float(b.centre_mm[b.plane_normal])
+            lo, hi = heights.get(plane, (h, h))
+            heights[plane] = (min(lo, h), max(hi, h))
+            points.setdefault(plane, []).append(p[ps])
+            if b.bar_length_mm:
+                bars.add(float(b.bar_length_mm))
+    planes = []
+    for plane, (lo, hi) in heights.items():
+        u, v, _ = PLANE_AXES[plane]
+        uv = np.vstack(points[plane])[:, [u, v]]
+        planes.append(PlaneCoverage(plane, (lo, hi), plane_hull(uv), len(points[plane])))
     rpy = np.degrees(np.array([matrix_to_rpy(f) for f in frames[::max(1, len(frames) // 2000)]]))
     rpy = np.round(rpy)
     rpy[rpy <= -180.0] += 360.0                 # -180 and 180 deg are one angle
     uniq = np.unique(rpy, axis=0)
-    p = frames[:, :3, 3]
-    return {"planes": {k: {"normal_coordinate_mm": v} for k, v in planes.items()},
-            "tool_rpy_deg": [[float(x) for x in r] for r in uniq[:20]],
-            "tool_orientations": int(uniq.shape[0]),
-            "positions_mm": {"min": [float(x) for x in p.min(axis=0)],
-                             "max": [float(x) for x in p.max(axis=0)]},
-            "note": "the model is validated (cross-validation) only on these planes, heights "
-                    "and tool orientations; elsewhere it is an extrapolation"}
+    prismatic = tuple(bool(x) for x in obs.robot.prismatic)
+    q = np.where(np.array(prismatic, bool), obs.q, np.degrees(obs.q))
+    return ValidityDomain(
+        planes=tuple(planes), tool_rpy_deg=tuple(tuple(float(x) for x in r) for r in uniq),
+        bar_lengths_mm=tuple(sorted(bars)),
+        joint_range=tuple((float(a), float(b)) for a, b in zip(q.min(axis=0), q.max(axis=0),
+                                                              strict=True)),
+        prismatic=prismatic,
+        positions_mm=(tuple(float(x) for x in p.min(axis=0)),
+                      tuple(float(x) for x in p.max(axis=0))))
+
+
+def domain_summary(domain: ValidityDomain | None) -> dict:
+    """results.json ``trust.validity_domain`` of the fit's ``domain``: ``planes`` ({kind:
+    {"normal_coordinate_mm": [lo, hi]}}), ``tool_rpy_deg`` (the first
+    :data:`RECORDED_ORIENTATIONS`), ``tool_orientations`` (how many), ``positions_mm``
+    ({"min", "max"}) and ``note``; {} before the fit recorded one."""
+    if domain is None:
+        return {}
+    lo, hi = domain.positions_mm
+    return {"planes": {c.plane: {"normal_coordinate_mm": [c.height_mm[0], c.height_mm[1]]}
+                       for c in domain.planes},
+            "tool_rpy_deg": [list(r) for r in domain.tool_rpy_deg[:RECORDED_ORIENTATIONS]],
+            "tool_orientations": len(domain.tool_rpy_deg),
+            "positions_mm": {"min": list(lo), "max": list(hi)},
+            "note": DOMAIN_NOTE}

@@ -1,8 +1,10 @@
 """A stated sampling of a calibration's validity domain (issue 20 item 4).
 
-The validity domain (:func:`dbbcal.identification.default_fit.validity_domain`) records
-the box of the campaign's tool positions and its tool orientations (roll, pitch, yaw to
-1 deg). :func:`domain_sampling` turns it into poses: a grid of :data:`GRID` points per
+The validity domain of the fit's readings
+(:func:`dbbcal.identification.default_fit.validity_domain_of_readings`, a
+:class:`~dbbcal.campaign.validity_domain.ValidityDomain`) records the box of the campaign's
+tool positions and its tool orientations (roll, pitch, yaw to 1 deg).
+:func:`domain_sampling` turns it into poses: a grid of :data:`GRID` points per
 axis over the box (one, the middle, along an axis the box is flat in: extent below
 :data:`FLAT_MM`), each with every recorded tool orientation, joints by the nominal
 inverse kinematics started from the campaign's sample of that orientation nearest the
@@ -19,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbbcal.campaign.validity_domain import ValidityDomain
 from dbbcal.kinematics.circle_paths import tool_poses
 from dbbcal.kinematics.ik import solve_ik_detailed
 from dbbcal.kinematics.transforms import matrix_to_rpy
@@ -65,12 +68,15 @@ def _grid(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, tuple[int, int, i
     return np.stack([x.reshape(-1) for x in g], axis=1), counts
 
 
-def domain_sampling(robot, q_samples: np.ndarray, domain: dict) -> DomainSampling:
+def domain_sampling(robot, q_samples: np.ndarray, domain: ValidityDomain,
+                    max_orientations: int | None = None) -> DomainSampling:
     """The sampling of the module docstring for the nominal ``robot``, the campaign's
-    sample joints ``q_samples`` (N, n) rad (the IK seeds) and its ``domain`` record."""
-    box = domain["positions_mm"]
-    pts, counts = _grid(np.asarray(box["min"], float), np.asarray(box["max"], float))
-    orients = np.asarray(domain["tool_rpy_deg"], float).reshape(-1, 3)
+    sample joints ``q_samples`` (N, n) rad (the IK seeds) and its ``domain`` (with its
+    ``positions_mm`` box), over the first ``max_orientations`` of its tool orientations
+    (all: None)."""
+    lo, hi = domain.positions_mm
+    pts, counts = _grid(np.asarray(lo, float), np.asarray(hi, float))
+    orients = np.asarray(domain.tool_rpy_deg[:max_orientations], float).reshape(-1, 3)
     frames = robot.fk(q_samples)
     step = max(1, len(frames) // 2000)
     sub_q, sub_f = q_samples[::step], frames[::step]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from dbbcal.compensation.convex_polygon import simplify_convex_polygon
+from dbbcal.campaign.convex_polygon import simplify_convex_polygon
 
 
 def _plain_rule(poly: np.ndarray, tol: float) -> np.ndarray:
