@@ -16,6 +16,9 @@ import numpy as np
 from dbbcal.campaign.joints import circle_joints, circle_points, line_joints
 from dbbcal.errors import InputError
 from dbbcal.fileio import MAX_LENGTH_MM
+from dbbcal.kinematics.model import RobotModel
+from dbbcal.metrology.circle_data import CircleData
+from dbbcal.metrology.interferometer import PositioningData
 from dbbcal.reprs import MAX_REPR
 
 __all__ = ["DEFAULT_TOOL_RPY_DEG", "PLANES", "Campaign", "CircleTest", "LineTest", "check_setups",
@@ -85,7 +88,7 @@ class CircleTest:
 
     name: str
     centre_mm: np.ndarray
-    data: object
+    data: CircleData
     direction: str = "ccw"
     tool_rpy_deg: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_TOOL_RPY_DEG))
     plane: str = "xy"
@@ -188,7 +191,7 @@ class LineTest:
     name: str
     origin_mm: np.ndarray
     direction: np.ndarray
-    data: object
+    data: PositioningData
     tool_rpy_deg: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_TOOL_RPY_DEG))
     data_file: str = ""
     joints_rad: np.ndarray | None = None
@@ -238,7 +241,7 @@ class Campaign:
                 f"{len(self.circles)} circles in {setups} set-ups, {len(self.lines)} lines"
                 f"{poses}{bar}, {self.n_readings} readings)"[:MAX_REPR])
 
-    robot: object
+    robot: RobotModel
     bar_length_mm: float | None
     circles: list[CircleTest]
     lines: list[LineTest] = field(default_factory=list)

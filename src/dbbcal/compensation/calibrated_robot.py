@@ -26,6 +26,7 @@ import numpy as np
 from dbbcal.errors import InputError
 from dbbcal.identification.context import motion_context, static_context
 from dbbcal.identification.families.spec import FittedFamily, family_from_toml
+from dbbcal.kinematics.model import RobotModel
 
 __all__ = ["CalibratedRobot", "families_doc", "read_calibrated"]
 
@@ -35,7 +36,7 @@ class CalibratedRobot:
     """The calibrated geometry ``robot`` and its fitted ``families`` (model-file families
     only: the servo's lags are a nuisance of the campaign and never part of a model)."""
 
-    robot: object
+    robot: RobotModel
     families: tuple[FittedFamily, ...] = ()
 
     def __post_init__(self) -> None:

@@ -30,13 +30,16 @@ of a kind.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
 from dbbcal.errors import InputError
 from dbbcal.identification.context import motion_context
 from dbbcal.metrology.circle_io import plane_axes
+
+if TYPE_CHECKING:
+    from dbbcal.identification.context import SampleContext
 
 __all__ = ["BLOCK_CLASSES", "KINDS", "AxisBlock", "DbbBlock", "ObservationBlock",
            "PositionBlock", "XYBlock", "XYZBlock", "blocks_from_campaign", "circle_context",
@@ -138,7 +141,7 @@ class PositionBlock(ObservationBlock):
     measured: np.ndarray
     sigma_mm: float = 1.0
     setup: str = ""
-    context: object = None
+    context: SampleContext | None = None
 
     def __post_init__(self) -> None:
         self.setup = self.name
@@ -193,7 +196,7 @@ class DbbBlock(ObservationBlock):
     sigma_mm: float = 1.0
     plane_normal: int = 2
     setup: str = ""
-    context: object = None
+    context: SampleContext | None = None
 
     def __post_init__(self) -> None:
         if not self.setup:
@@ -238,7 +241,7 @@ class AxisBlock(ObservationBlock):
     direction: np.ndarray | None = None
     sigma_mm: float = 1.0
     setup: str = ""
-    context: object = None
+    context: SampleContext | None = None
 
     def __post_init__(self) -> None:
         self.setup = self.name

@@ -30,6 +30,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,6 +39,11 @@ from dbbcal.errors import ComputationError
 from dbbcal.identification.blocks import AxisBlock, DbbBlock
 from dbbcal.identification.cv_folds import MIN_FOLDS
 from dbbcal.reprs import compact_repr
+
+if TYPE_CHECKING:
+    from dbbcal.identification.combinations import CombinationBasis
+    from dbbcal.identification.domain_sampling import DomainSampling
+    from dbbcal.identification.priors import PriorRows
 
 __all__ = ["MIN_FOLDS", "RECORDED_ORIENTATIONS", "CombinationFit", "domain_summary",
            "fit_combinations", "validity_domain_of_readings"]
@@ -55,7 +61,7 @@ class CombinationFit:
     message: str
     last_jac: dict
     basis_matrix: np.ndarray
-    basis: object
+    basis: CombinationBasis
     names: list[str]
     k_spec: int
     k_noise: int
@@ -70,7 +76,7 @@ class CombinationFit:
     gauge: dict = field(default_factory=dict)
     full_params: np.ndarray | None = None
     covariance: np.ndarray | None = None
-    prior_rows: object = None
+    prior_rows: PriorRows | None = None
     """The :class:`~dbbcal.identification.priors.PriorRows` of the final fit, or None."""
     priors: dict | None = None
     """What the priors were (file, sigmas, the noise scale used), for results.json."""
@@ -118,7 +124,7 @@ class CombinationFit:
     chosen model; the stations fitted on the folds' training poses)."""
     families: list = field(default_factory=list)
     """The parameter families the cross-validation accepted (their names)."""
-    domain_sampling: object = None
+    domain_sampling: DomainSampling | None = None
     """The :class:`~dbbcal.identification.domain_sampling.DomainSampling` of the validity
     domain the gauge is fixed on."""
 

@@ -47,6 +47,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from dbbcal.campaign.campaign import Campaign
 from dbbcal.errors import InputError
 
 __all__ = ["DETREND_HARMONICS", "JUMP_MIN_MM", "JUMP_THRESHOLD", "Jump", "find_jumps",
@@ -188,7 +189,7 @@ def find_jumps(name: str, angle_deg: np.ndarray, reading_mm: np.ndarray,
     return sorted(out, key=lambda x: x.sample)
 
 
-def screen_jumps(campaign) -> tuple[object, list[Jump]]:
+def screen_jumps(campaign: Campaign) -> tuple[Campaign, list[Jump]]:
     """Find the jumps of every DBB circle of ``campaign``; return the campaign (resolved:
     joints from the nominal inverse kinematics where it has none) without the circles that
     have one (a warning for each), and the jumps."""

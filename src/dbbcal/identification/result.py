@@ -11,10 +11,17 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dbbcal.kinematics.model import RobotModel
 from dbbcal.reprs import MAX_REPR
+
+if TYPE_CHECKING:
+    from dbbcal.identification.default_fit import CombinationFit
+    from dbbcal.identification.identifiability import IdentifiabilityResult
+    from dbbcal.identification.thermal import ThermalReport
 
 __all__ = ["CalibrationResult", "IterationRecord", "rms"]
 
@@ -102,8 +109,8 @@ class CalibrationResult:
                 )[:MAX_REPR]
 
     method: str
-    nominal: object
-    calibrated: object
+    nominal: RobotModel
+    calibrated: RobotModel
     param_names: list[str]
     nominal_values: np.ndarray
     identified_values: np.ndarray
@@ -119,18 +126,18 @@ class CalibrationResult:
     residual_rms_after_mm: float
     residuals_after: np.ndarray
     iterations: list[IterationRecord]
-    identifiability: object
+    identifiability: IdentifiabilityResult
     converged: bool
     message: str
     block_names: list[str] = field(default_factory=list)
     block_rms_after_mm: dict[str, float] = field(default_factory=dict)
     block_rms_before_mm: dict[str, float] = field(default_factory=dict)
     block_setups: dict[str, str] = field(default_factory=dict)
-    combination_fit: object = None
+    combination_fit: CombinationFit | None = None
     """The :class:`~dbbcal.identification.default_fit.CombinationFit` of the default rule
     (what it fitted and why: results.json ``trust``), or None for the other rules."""
     jumps: list = field(default_factory=list)
-    thermal: object = None
+    thermal: ThermalReport | None = None
     """The :class:`~dbbcal.identification.thermal.ThermalReport` of the campaign's repeated
     circles (``repeat_of``), or None without any."""
     families: list = field(default_factory=list)

@@ -90,7 +90,7 @@ _EXAMPLE_HEADER = "angle_deg,deviation_mm"
 # ------------------------------------------------------------------------------- reading
 
 
-def _parse_meta(key: str, value: str, path: str, lineno: int) -> object:
+def _parse_meta(key: str, value: str, path: str, lineno: int) -> str | float | np.ndarray:
     where = f"{path}: line {lineno}, metadata {key!r}"
     if key == "name":
         return value

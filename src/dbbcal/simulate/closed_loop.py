@@ -103,10 +103,10 @@ class VirtualCell:
     """A virtual cell rebuilt from a campaign folder (see the module docstring)."""
 
     folder: Path
-    campaign: object
-    robot: object
+    campaign: Campaign
+    robot: VirtualRobot
     balls: dict[str, np.ndarray]
-    instrument: object
+    instrument: DbbInstrument
     feed_mm_s: float
     log_joints: str
     seed: int

@@ -30,6 +30,7 @@ import os
 import shutil
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -47,6 +48,9 @@ from dbbcal.simulate.experiment import DEFAULT_ANGLE_ERROR_DEG, DEFAULT_LENGTH_E
 from dbbcal.simulate.geometric import draw_geometric_errors
 from dbbcal.simulate.instruments import place_centre_ball
 from dbbcal.simulate.robot import VirtualRobot
+
+if TYPE_CHECKING:
+    from dbbcal.simulate.robot import DriveChain
 
 __all__ = ["DesignedCellConfig", "measure_plan", "virtual_robot_for", "write_measured_campaign"]
 
@@ -66,8 +70,8 @@ class DesignedCellConfig:
     setup_sigma_mm: float = 0.005
     log_joints: str = "command"
     errors: dict | None = None
-    effects: object = None
-    instrument: object = None
+    effects: DriveChain | None = None
+    instrument: DbbInstrument | None = None
     reading_noise: bool = True
     bar_length_error_mm: float = 0.0
 

@@ -51,6 +51,7 @@ from dbbcal.simulate.motion import (
     compensated_knots_batch,
 )
 from dbbcal.simulate.robot import VirtualRobot
+from dbbcal.workflow.results import Calibration
 
 __all__ = [
     "DEFAULT_ANGLE_ERROR_DEG",
@@ -211,7 +212,7 @@ class ExperimentResult:
     config: ExperimentConfig
     errors: dict[str, float]
     planes: list[PlaneResult]
-    calibration: object
+    calibration: Calibration
     lines_before: dict[str, PositioningData] = field(default_factory=dict)
     lines_after: dict[str, PositioningData] = field(default_factory=dict)
     offplane: list[PlaneResult] = field(default_factory=list)

@@ -30,8 +30,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbbcal.design.setup_geometry import Volume
 from dbbcal.errors import ComputationError
 from dbbcal.identification.gauge import best_rigid
+from dbbcal.kinematics.model import RobotModel
 
 __all__ = ["BestGeometric", "Yardstick", "best_geometric_model", "draw_scores",
            "rigid_scores", "score_models", "static_positions", "summarise_domain",
@@ -58,7 +60,7 @@ class Yardstick:
 
     held_q: np.ndarray = field(repr=False)
     fit_q: np.ndarray = field(repr=False)
-    volume: object
+    volume: Volume
     tilt_deg: float
     seed: int
 
@@ -111,7 +113,7 @@ class BestGeometric:
     poses (what the geometry cannot explain there); ``nfev`` the evaluations used.
     """
 
-    model: object = field(repr=False)
+    model: RobotModel = field(repr=False)
     rank: int
     n_params: int
     fit_rms_mm: float

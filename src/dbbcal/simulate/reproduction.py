@@ -10,6 +10,10 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dbbcal.simulate.experiment import ExperimentResult
 
 __all__ = ["Reproduction", "fig5_label", "reproduce_paper"]
 
@@ -39,7 +43,7 @@ class Reproduction:
     positive form)."""
 
     fig5: list
-    experiment: object
+    experiment: ExperimentResult
     table5_draws: list[dict]
     draws_average: dict
 

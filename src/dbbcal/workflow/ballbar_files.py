@@ -13,6 +13,7 @@ from pathlib import Path
 from dbbcal import __version__
 from dbbcal.kinematics import load_robot
 from dbbcal.metrology.ballbar_import import import_ballbar
+from dbbcal.metrology.circle_data import CircleData
 from dbbcal.metrology.timeseries_io import read_ballbar_series, read_joint_log
 
 __all__ = ["RESIDUAL_WARN_MM", "import_ballbar_files"]
@@ -28,7 +29,7 @@ def _file_info(path: str | os.PathLike) -> dict:
 
 def import_ballbar_files(ballbar_path: str | os.PathLike, log_path: str | os.PathLike,
                          robot: str, output: str | os.PathLike, *, arc_deg: float = 360.0,
-                         samples: int = 0) -> tuple[object, dict]:
+                         samples: int = 0) -> tuple[CircleData, dict]:
     """Synchronise the ball-bar series at ``ballbar_path`` with the joint log at
     ``log_path`` for ``robot`` (a preset or robot TOML) and cut the circle test.
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from itertools import pairwise
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from dbbcal.workflow.outcomes import (
 )
 from dbbcal.workflow.verdict import JudgedClass, Verdict
 from dbbcal.workflow.workspace import WorkspaceChange
+
+if TYPE_CHECKING:
+    from dbbcal.workflow.fitted_parameters import FittedParameters
 
 __all__ = ["CalibrationOutcomes", "calibration_outcomes", "convergence_runs"]
 
@@ -92,7 +96,7 @@ class CalibrationOutcomes:
     convergence_runs: list = field(default_factory=list)
     """[(label, ||S|| series, accepted flags)], one per solver run
     (:func:`convergence_runs`)."""
-    fitted: object = None
+    fitted: FittedParameters | None = None
     poses: list = field(default_factory=list)
     kinds: dict = field(default_factory=dict)
     tool_points: dict = field(default_factory=dict)

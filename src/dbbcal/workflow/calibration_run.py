@@ -12,10 +12,17 @@ from __future__ import annotations
 import os
 import warnings
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
+from dbbcal.campaign.campaign import Campaign
 from dbbcal.errors import ComputationError, InputError
 from dbbcal.identification.config import CalibrationConfig
+from dbbcal.identification.identifiability import IdentifiabilityResult
+from dbbcal.identification.result import CalibrationResult
 from dbbcal.progress import Progress, note, track
+
+if TYPE_CHECKING:
+    from dbbcal.workflow.calibration_outcomes import CalibrationOutcomes
 
 __all__ = [
     "JudgedIdentification",
@@ -108,7 +115,7 @@ class PreparedCampaign:
     ``joint_check`` (:func:`~dbbcal.campaign.logged_joints.check_logged_joints`: do the
     logged joints belong to the campaign's robot)."""
 
-    campaign: object
+    campaign: Campaign
     joint_check: dict
 
 
@@ -135,10 +142,10 @@ class JudgedIdentification:
     ``warnings`` and ``refused`` are read from it); or ``error`` (why it failed) with the
     nominal ``identifiability`` (None when that failed too)."""
 
-    result: object = None
-    outcomes: object = None
+    result: CalibrationResult | None = None
+    outcomes: CalibrationOutcomes | None = None
     error: str = ""
-    identifiability: object = None
+    identifiability: IdentifiabilityResult | None = None
 
     @property
     def verdict(self):

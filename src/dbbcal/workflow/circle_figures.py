@@ -19,9 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.metrology.circle_data import CircleData
 from dbbcal.metrology.circle_io import check_same_circle, infer_direction, read_circle_csv
-from dbbcal.metrology.diagnostics import diagnose
-from dbbcal.metrology.evaluation import evaluate_circle
+from dbbcal.metrology.diagnostics import CircleDiagnostics, diagnose
+from dbbcal.metrology.effect_ranking import EffectRanking
+from dbbcal.metrology.evaluation import CircleEvaluation, evaluate_circle
 from dbbcal.metrology.iso230_4 import bidirectional_circular_deviation, circular_hysteresis
 from dbbcal.workflow.circle_diagnostics import rank_runs, run_signals
 
@@ -55,7 +57,7 @@ def trace_label(data) -> str:
 
 
 def read_circle_pair(path, reverse_path, length_mm: float, range_mm: float,
-                     centre_mm) -> tuple[object, object, list[str]]:
+                     centre_mm) -> tuple[CircleData, CircleData | None, list[str]]:
     """Read a circle CSV and (or None) its opposite-direction run; returns both
     :class:`~dbbcal.metrology.circle_io.CircleData` and the notes: the readers' warnings
     (an open arc, an ignored column), a file length that ``length_mm`` overrides,
@@ -92,16 +94,16 @@ class CircleFigures:
     ``bidirectional``: ``H_mm``, ``G_b_mm``, ``G_b_mzc_mm``, ``reverse`` (its
     evaluation), ``reverse_diagnostics``, ``reverse_source``."""
 
-    data: object
-    other: object
+    data: CircleData
+    other: CircleData | None
     length_mm: float
-    evaluation: object
-    diagnostics: object
+    evaluation: CircleEvaluation
+    diagnostics: CircleDiagnostics
     traces: list
     bidirectional: dict | None = None
-    ranking: object = None
+    ranking: EffectRanking | None = None
     """:class:`~dbbcal.metrology.effect_ranking.EffectRanking` of the run."""
-    setup_ranking: object = None
+    setup_ranking: EffectRanking | None = None
     """The same of both runs together (with a reverse run), or None."""
 
     def to_json_dict(self, notes: list[str]) -> dict:

@@ -8,7 +8,12 @@ import warnings
 from dataclasses import dataclass
 
 from dbbcal.errors import InputError
-from dbbcal.metrology.interferometer import iso230_2, paper_range_std
+from dbbcal.metrology.interferometer import (
+    Iso230_2Result,
+    PositioningData,
+    iso230_2,
+    paper_range_std,
+)
 from dbbcal.reprs import compact_repr
 
 __all__ = ["LineFigures", "line_figures"]
@@ -25,9 +30,9 @@ class LineFigures:
     name: str
     range_mm: float
     std_mm: float
-    iso230_2: object | None
+    iso230_2: Iso230_2Result | None
     iso_note: str
-    data: object
+    data: PositioningData
 
 
 def line_figures(campaign) -> list[LineFigures]:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dbbcal.errors import InputError
+from dbbcal.metrology.iso9283 import Iso9283Data
 from dbbcal.workflow.verdict import change_pct
 
 __all__ = ["PoseInput", "pose_figures", "read_pose_input"]
@@ -27,7 +28,7 @@ class PoseInput:
     :class:`~dbbcal.metrology.iso9283.Iso9283Data`, ``source`` the path."""
 
     name: str
-    data: object
+    data: Iso9283Data
     source: str
 
     def __repr__(self) -> str:

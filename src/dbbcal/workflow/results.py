@@ -14,11 +14,22 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dbbcal.campaign.campaign import Campaign
+from dbbcal.compensation.joint_correction import CompensationResult
+from dbbcal.compensation.program_csv import JointProgram
 from dbbcal.errors import ComputationError
 from dbbcal.fileio import json_safe
+from dbbcal.identification.config import CalibrationConfig
+from dbbcal.identification.identifiability import IdentifiabilityResult
+from dbbcal.identification.result import CalibrationResult
+
+if TYPE_CHECKING:
+    from dbbcal.workflow.calibration_outcomes import CalibrationOutcomes
+    from dbbcal.workflow.verdict import Verdict
 
 __all__ = ["Calibration", "CompensatedProgram", "Identifiability", "RunOutcome",
            "Verification"]
@@ -56,8 +67,8 @@ class Identifiability:
     ``singular_values``, ...) are also readable here.
     """
 
-    result: object
-    config: object
+    result: IdentifiabilityResult
+    config: CalibrationConfig
 
     def __getattr__(self, name: str):
         if name.startswith("_"):
@@ -154,15 +165,15 @@ class Calibration:
     ``fitted`` every parameter's status (:mod:`dbbcal.workflow.fitted_parameters`).
     """
 
-    result: object
-    campaign: object
-    config: object
+    result: CalibrationResult
+    campaign: Campaign
+    config: CalibrationConfig
     identifiability: Identifiability
     runs: tuple[RunOutcome, ...]
-    verdict: object = None
+    verdict: Verdict | None = None
     setups: tuple = field(default=(), repr=False)
     residuals_before_mm: np.ndarray | None = field(default=None, repr=False)
-    outcomes: object = field(default=None, repr=False)
+    outcomes: CalibrationOutcomes | None = field(default=None, repr=False)
     """The :class:`~dbbcal.workflow.calibration_outcomes.CalibrationOutcomes` (everything
     the report shows)."""
 
@@ -410,8 +421,8 @@ class CompensatedProgram:
     remaining error, ok, reason). ``ok`` is True when every point was corrected.
     """
 
-    program: object
-    result: object
+    program: JointProgram
+    result: CompensationResult
 
     @property
     def ok(self) -> bool:

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.metrology.interferometer import PositioningData
 from dbbcal.progress import Progress, track
 from dbbcal.reprs import compact_repr
 from dbbcal.workflow.judged import measured_classes
@@ -71,7 +72,7 @@ class LineInput:
     __repr__ = compact_repr
 
     name: str
-    data: object  # dbbcal.metrology.interferometer.PositioningData
+    data: PositioningData
     source: str
 
 

@@ -9,9 +9,13 @@ import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dbbcal.fileio import json_safe
 from dbbcal.workflow.verdict import CHANGE_SIGN_NOTE, format_change
+
+if TYPE_CHECKING:
+    from dbbcal.workflow.verification import VerificationInputs
 
 __all__ = ["Verification"]
 
@@ -31,8 +35,8 @@ class Verification:
     """
 
     results: dict
-    after: object = field(default=None)
-    before: object = field(default=None)
+    after: VerificationInputs | None = field(default=None)
+    before: VerificationInputs | None = field(default=None)
 
     @property
     def circles(self) -> list[dict]:

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.kinematics.model import RobotModel
 from dbbcal.workflow.prediction import (
     FigurePrediction,
     ParameterCovariance,
@@ -61,8 +62,8 @@ class CalibrationFolder:
 
     path: Path
     results: dict
-    calibrated: object
-    nominal: object
+    calibrated: RobotModel
+    nominal: RobotModel
 
     def __repr__(self) -> str:
         return (f"CalibrationFolder({str(self.path)!r}, {self.results['status']['state']}, "

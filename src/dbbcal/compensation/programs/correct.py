@@ -38,6 +38,7 @@ from dbbcal.compensation.programs.core import Edit, ParsedProgram, Target, Use, 
 from dbbcal.compensation.programs.nominal_ik import solve_in_configuration
 from dbbcal.errors import InputError
 from dbbcal.fileio import MAX_JOINT_DEG, MAX_LENGTH_MM
+from dbbcal.identification.context import SampleContext
 from dbbcal.kinematics.controller_joints import identity
 from dbbcal.kinematics.transforms import matrix_to_rpy, xyz_rpy_to_matrix
 
@@ -117,7 +118,7 @@ class ProgramCorrection:
     texts: list[str]
     new_values: list[np.ndarray]
     position_only: bool
-    context: object = None
+    context: SampleContext | None = None
     """The :class:`~dbbcal.identification.context.SampleContext` of the targets in this
     order (the program's own motion and the payload) when the model has parameter
     families, else None."""

@@ -231,7 +231,7 @@ class FittedFamily:
     """A family with its fitted ``values`` (k,) and standard errors ``std`` (k,) in the
     family's units."""
 
-    spec: object
+    spec: ComplianceFamily | TransmissionFamily | LostMotionFamily | ServoFamily
     values: np.ndarray
     std: np.ndarray
 
