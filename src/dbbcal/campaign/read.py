@@ -104,53 +104,11 @@ def _data_path(base: Path, data_file: str, where: str, allow_outside: bool,
     return csv
 
 
-def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
-                  range_mm: float | None = None,
-                  allow_outside_data: bool = False) -> Campaign:
-    """Read a campaign TOML and its data files (format in the module docstring).
-
-    Parameters
-    ----------
-    path:
-        The campaign TOML.
-    resolve:
-        Compute the nominal-IK joints of circles without joint columns (and of lines).
-    range_mm:
-        DBB measuring range passed to the circle reader (None: no range check here).
-    allow_outside_data:
-        Accept data files outside the campaign's folder (absolute paths, ``..``); refused
-        by default so that a campaign cannot make dbbcal read (and quote) arbitrary files.
-
-    Raises
-    ------
-    InputError
-        Unknown keys (with the closest valid one), missing keys or files, a circle with no
-        data, joint columns that do not match the robot, a CSV whose metadata contradicts
-        the campaign (centre, bar length), a centre out of reach (naming the circle).
-    """
-    # lazy: dbbcal.metrology pulls in scipy.optimize, and `dbbcal --help` imports this
-    from dbbcal.metrology.circle_io import OpenArcWarning, read_circle_csv
-    from dbbcal.metrology.interferometer import read_positioning_csv
-
-    p = path_argument(path, "read_campaign: path")
-    if range_mm is not None:
-        number_argument(range_mm, "read_campaign: range_mm", lo=0, lo_open=True, unit="mm")
-    src = str(p)
-    doc = read_toml(p, "campaign file")
-    _check_keys(doc, _TOP_KEYS, src)
-    base = p.parent
-
-    ref = _need(doc, "robot", src, 'robot = "epson-c4-a901"')
-    if not isinstance(ref, str) or not ref or "\0" in ref:
-        raise InputError(f"{src}: 'robot' must be a preset name or a robot TOML path; got "
-                         f"{ref!r}.")
-    campaign_name = doc.get("name", "")     # not ``name``: the loops below name tests
-    if not isinstance(campaign_name, str):
-        raise InputError(f"{src}: name must be a string (in quotes: name = "
-                         f"\"{campaign_name}\"); got {type(campaign_name).__name__} "
-                         f"{campaign_name!r}.")
+def _campaign_robot(ref: str, base: Path, src: str):
+    """The campaign's robot: the preset ``ref`` or the robot TOML it names (relative to the
+    campaign's folder ``base``)."""
     if ref in list_presets():
-        robot = load_robot(ref)
+        return load_robot(ref)
     else:
         rp = Path(ref) if Path(ref).is_absolute() else base / ref
         if not rp.exists():
@@ -158,26 +116,20 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
                 f"{src}: robot {ref!r} is neither a preset ({', '.join(list_presets())}) nor "
                 f"a file (looked for {rp}); give a preset name or a path relative to the "
                 "campaign file.")
-        robot = load_robot(rp)
+        return load_robot(rp)
 
-    length = None
-    if "ballbar" in doc or doc.get("circle") or not doc.get("poses"):
-        # a campaign of pose sets (and lines) alone needs no bar
-        bb = _need(doc, "ballbar", src, "[ballbar] length = 150.0")
-        if not isinstance(bb, dict):
-            raise InputError(f"{src}: 'ballbar' must be a table: [ballbar] length = 150.0")
-        _check_keys(bb, _BALLBAR_KEYS, f"{src}: [ballbar]")
-        length = positive_mm(_need(bb, "length", f"{src}: [ballbar]", "length = 150.0"),
-                             f"{src}: [ballbar] length")
-    seed = doc.get("ik_seed_deg")
-    if seed is not None:
-        seed = _number_list(seed, robot.n_joints, f"{src}: ik_seed_deg")
+
+def _read_circles(doc: dict, src: str, base: Path, length, range_mm: float | None, robot,
+                  allow_outside_data: bool, seen_data: dict) -> list[CircleTest]:
+    """The ``[[circle]]`` tables of ``doc`` with their data files, checked against the
+    CSVs' metadata and the robot's joints; ``seen_data`` collects the data files read."""
+    # lazy: dbbcal.metrology pulls in scipy.optimize, and `dbbcal --help` imports this
+    from dbbcal.metrology.circle_io import OpenArcWarning, read_circle_csv
 
     circles = []
     raw_circles = doc.get("circle", [])
     if not isinstance(raw_circles, list):
         raise InputError(f"{src}: 'circle' must be an array of tables ([[circle]]).")
-    seen_data: dict[Path, str] = {}
     for k, t in enumerate(raw_circles, start=1):
         geo = parse_circle_table(t, k, src, float(length), data_required=True)
         where = f"{src}: circle {geo['name']!r}"
@@ -230,6 +182,14 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
         if c.repeat_of and c.repeat_of not in names:
             raise InputError(f"{src}: circle {c.name!r}: repeat_of {c.repeat_of!r} names no "
                              f"circle of the campaign; circles: {', '.join(sorted(names))}.")
+    return circles
+
+
+def _read_lines(doc: dict, src: str, base: Path, allow_outside_data: bool,
+                seen_data: dict) -> list[LineTest]:
+    """The ``[[line]]`` tables of ``doc`` (interferometer lines) with their data files."""
+    # lazy: dbbcal.metrology pulls in scipy.optimize, and `dbbcal --help` imports this
+    from dbbcal.metrology.interferometer import read_positioning_csv
 
     lines = []
     raw_lines = doc.get("line", [])
@@ -260,16 +220,87 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
             raise InputError(f"{where}: {exc}") from None
         lines.append(LineTest(name=str(line_name), origin_mm=origin, direction=direction, data=data,
                               tool_rpy_deg=rpy, data_file=str(data_file)))
+    return lines
 
-    priors = None
-    if "priors" in doc:
-        priors_file = _need_str(doc, "priors", src, 'priors = "priors.toml"')
-        where = f"{src}: priors"
-        priors = _data_path(base, priors_file, where, allow_outside_data, seen_data)
-        if not priors.is_file():
-            raise InputError(f"{where}: file {str(priors)!r} does not exist; give the path of "
-                             "a priors TOML relative to the campaign file (docs/formats.md "
-                             "\"Priors\").")
+
+def _priors_path(doc: dict, src: str, base: Path, allow_outside_data: bool,
+                 seen_data: dict) -> Path | None:
+    """The campaign's own priors file (its ``priors`` key), checked to exist; None without."""
+    if "priors" not in doc:
+        return None
+    priors_file = _need_str(doc, "priors", src, 'priors = "priors.toml"')
+    where = f"{src}: priors"
+    priors = _data_path(base, priors_file, where, allow_outside_data, seen_data)
+    if not priors.is_file():
+        raise InputError(f"{where}: file {str(priors)!r} does not exist; give the path of "
+                         "a priors TOML relative to the campaign file (docs/formats.md "
+                         "\"Priors\").")
+    return priors
+
+
+def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
+                  range_mm: float | None = None,
+                  allow_outside_data: bool = False) -> Campaign:
+    """Read a campaign TOML and its data files (format in the module docstring).
+
+    Parameters
+    ----------
+    path:
+        The campaign TOML.
+    resolve:
+        Compute the nominal-IK joints of circles without joint columns (and of lines).
+    range_mm:
+        DBB measuring range passed to the circle reader (None: no range check here).
+    allow_outside_data:
+        Accept data files outside the campaign's folder (absolute paths, ``..``); refused
+        by default so that a campaign cannot make dbbcal read (and quote) arbitrary files.
+
+    Raises
+    ------
+    InputError
+        Unknown keys (with the closest valid one), missing keys or files, a circle with no
+        data, joint columns that do not match the robot, a CSV whose metadata contradicts
+        the campaign (centre, bar length), a centre out of reach (naming the circle).
+    """
+    p = path_argument(path, "read_campaign: path")
+    if range_mm is not None:
+        number_argument(range_mm, "read_campaign: range_mm", lo=0, lo_open=True, unit="mm")
+    src = str(p)
+    doc = read_toml(p, "campaign file")
+    _check_keys(doc, _TOP_KEYS, src)
+    base = p.parent
+
+    ref = _need(doc, "robot", src, 'robot = "epson-c4-a901"')
+    if not isinstance(ref, str) or not ref or "\0" in ref:
+        raise InputError(f"{src}: 'robot' must be a preset name or a robot TOML path; got "
+                         f"{ref!r}.")
+    campaign_name = doc.get("name", "")     # not ``name``: the loops below name tests
+    if not isinstance(campaign_name, str):
+        raise InputError(f"{src}: name must be a string (in quotes: name = "
+                         f"\"{campaign_name}\"); got {type(campaign_name).__name__} "
+                         f"{campaign_name!r}.")
+    robot = _campaign_robot(ref, base, src)
+
+    length = None
+    if "ballbar" in doc or doc.get("circle") or not doc.get("poses"):
+        # a campaign of pose sets (and lines) alone needs no bar
+        bb = _need(doc, "ballbar", src, "[ballbar] length = 150.0")
+        if not isinstance(bb, dict):
+            raise InputError(f"{src}: 'ballbar' must be a table: [ballbar] length = 150.0")
+        _check_keys(bb, _BALLBAR_KEYS, f"{src}: [ballbar]")
+        length = positive_mm(_need(bb, "length", f"{src}: [ballbar]", "length = 150.0"),
+                             f"{src}: [ballbar] length")
+    seed = doc.get("ik_seed_deg")
+    if seed is not None:
+        seed = _number_list(seed, robot.n_joints, f"{src}: ik_seed_deg")
+
+    seen_data: dict[Path, str] = {}
+    circles = _read_circles(doc, src, base, length, range_mm, robot, allow_outside_data,
+                            seen_data)
+
+    lines = _read_lines(doc, src, base, allow_outside_data, seen_data)
+
+    priors = _priors_path(doc, src, base, allow_outside_data, seen_data)
     tool_points, pose_sets = read_pose_tables(
         doc, src, base, robot.n_joints,
         lambda f, where: _data_path(base, f, where, allow_outside_data, seen_data))

@@ -58,6 +58,24 @@ def _families_arg(text: str) -> tuple[str, ...]:
     return names
 
 
+def _checked_numbers(range_mm: float, eps: float, iterations: int, noise_mm: float | None,
+                     max_std_mm: float | None,
+                     polar_range: str | None) -> tuple[float, float] | None:
+    """Bad input (exit 2) for an implausible --range, --eps, --iterations, --noise,
+    --max-std or --polar-range, and for --noise without --max-std; returns the polar
+    range (:func:`_polar_range`)."""
+    plausible("--range", range_mm, 0, MAX_RANGE_MM, "mm", why=RANGE_WHY)
+    plausible("--eps", eps, 0, 1, "rad", why="a step bound beyond 1 rad is no bound")
+    plausible("--iterations", iterations, 1, MAX_ITERATIONS, lo_open=False)
+    for opt, v in (("--noise", noise_mm), ("--max-std", max_std_mm)):
+        plausible(opt, v, 0, MAX_NOISE_MM, "mm", why=NOISE_WHY)
+    polar_range_um = _polar_range(polar_range)
+    if noise_mm is not None and max_std_mm is None:
+        raise InputError("--noise needs --max-std: the noise rule holds the combinations "
+                         "whose standard error at that noise exceeds --max-std")
+    return polar_range_um
+
+
 @click.command("calibrate")
 @click.argument("campaign_files", metavar="CAMPAIGN.toml...", nargs=-1,
                 type=click.Path(dir_okay=False))
@@ -173,15 +191,8 @@ def calibrate(campaign_files: tuple[str, ...], list_file: str | None, workers: i
     """
     from dbbcal.identification.config import CalibrationConfig
 
-    plausible("--range", range_mm, 0, MAX_RANGE_MM, "mm", why=RANGE_WHY)
-    plausible("--eps", eps, 0, 1, "rad", why="a step bound beyond 1 rad is no bound")
-    plausible("--iterations", iterations, 1, MAX_ITERATIONS, lo_open=False)
-    for opt, v in (("--noise", noise_mm), ("--max-std", max_std_mm)):
-        plausible(opt, v, 0, MAX_NOISE_MM, "mm", why=NOISE_WHY)
-    polar_range_um = _polar_range(polar_range)
-    if noise_mm is not None and max_std_mm is None:
-        raise InputError("--noise needs --max-std: the noise rule holds the combinations "
-                         "whose standard error at that noise exceeds --max-std")
+    polar_range_um = _checked_numbers(range_mm, eps, iterations, noise_mm, max_std_mm,
+                                      polar_range)
     # the paper's method has no robust loss: --loss is ignored with it (and recorded)
     config = CalibrationConfig(
         method=method, include_base_tool=include_base_tool, bar_offset=bar_offset,

@@ -39,6 +39,43 @@ from dbbcal.workflow.program_compensation import (
 )
 
 
+def _write_and_report(done, program_path: str, out_path: str, details_path: str | None,
+                      force: bool, as_json: bool, quiet: bool) -> None:
+    """Write the corrected program (only when every point was corrected) and the details,
+    print the summary; ComputationError (exit 1) naming the points that cannot be
+    corrected."""
+    from dbbcal.compensation.joint_correction import write_program_csv
+    from dbbcal.workflow.compensation_run import details_csv
+
+    res, names, n = done.result, done.names, done.result.ok.size
+    if details_path is not None:
+        atomic_write_text(details_path, details_csv(res, names), force=force)
+    fails = done.failures
+    summary = {**done.summary, "out": None if fails else str(out_path),
+               "details": details_path}
+    if not fails:
+        write_program_csv(out_path, done.program, force=force)
+    if as_json:
+        click.echo(json_text(summary, indent=2))
+    elif not quiet:
+        click.echo(res.summary())
+        click.echo(f"{'position only' if done.position_only else 'full pose'}: "
+                   f"{done.mode_reason}")
+        if not fails:
+            click.echo(f"largest correction per joint (deg): "
+                       f"{', '.join(f'{v:.4g}' for v in summary['max_correction_deg'])}")
+            click.echo(f"wrote {out_path}")
+    if fails:
+        shown = ", ".join(f"{nm} ({why})" for _, nm, why in fails[:10])
+        more = "" if len(fails) <= 10 else f" and {len(fails) - 10} more"
+        raise ComputationError(
+            f"{program_path}: {len(fails)} of {n} point(s) cannot be corrected: {shown}{more}."
+            f" Nothing was written to {out_path}; move those points into reach, away from "
+            "the joint limits and singularities, or check the model (a correction above "
+            "the bounds means a model or nominal robot that does not fit)"
+            + (f" (details in {details_path})" if details_path else ""))
+
+
 @click.command("compensate")
 @click.option("--model", "model_path", required=True, type=click.Path(dir_okay=False),
               help="The calibrated robot TOML (calibrated_robot.toml of dbbcal calibrate).")
@@ -136,8 +173,7 @@ def compensate(model_path: str, program_path: str, out_path: str, frames_path: s
       dbbcal compensate --model cal/calibrated_robot.toml --program weld_seam.src \\
           --frames '$config.dat' --out corrected/
     """
-    from dbbcal.compensation.joint_correction import write_program_csv
-    from dbbcal.workflow.compensation_run import compensate_file, details_csv
+    from dbbcal.workflow.compensation_run import compensate_file
 
     plausible("--tol (--tol-mm)", tol_mm, 0, 1, "mm", why="a tolerance above 1 mm corrects nothing")
     plausible("--max-correction-deg", max_correction_deg, 0, 180, "deg")
@@ -168,33 +204,7 @@ def compensate(model_path: str, program_path: str, out_path: str, frames_path: s
                                strict=strict, max_correction_deg=max_correction_deg,
                                tol_mm=tol_mm, payload_kg=payload_kg, notify=warn,
                                progress=progress, point=point)
-    res, names, n = done.result, done.names, done.result.ok.size
-    if details_path is not None:
-        atomic_write_text(details_path, details_csv(res, names), force=force)
-    fails = done.failures
-    summary = {**done.summary, "out": None if fails else str(out_path),
-               "details": details_path}
-    if not fails:
-        write_program_csv(out_path, done.program, force=force)
-    if as_json:
-        click.echo(json_text(summary, indent=2))
-    elif not quiet:
-        click.echo(res.summary())
-        click.echo(f"{'position only' if done.position_only else 'full pose'}: "
-                   f"{done.mode_reason}")
-        if not fails:
-            click.echo(f"largest correction per joint (deg): "
-                       f"{', '.join(f'{v:.4g}' for v in summary['max_correction_deg'])}")
-            click.echo(f"wrote {out_path}")
-    if fails:
-        shown = ", ".join(f"{nm} ({why})" for _, nm, why in fails[:10])
-        more = "" if len(fails) <= 10 else f" and {len(fails) - 10} more"
-        raise ComputationError(
-            f"{program_path}: {len(fails)} of {n} point(s) cannot be corrected: {shown}{more}."
-            f" Nothing was written to {out_path}; move those points into reach, away from "
-            "the joint limits and singularities, or check the model (a correction above "
-            "the bounds means a model or nominal robot that does not fit)"
-            + (f" (details in {details_path})" if details_path else ""))
+    _write_and_report(done, program_path, out_path, details_path, force, as_json, quiet)
 
 
 def _compensate_program(mp: Path, program_path: str, out_path: str, frames_path, nominal,

@@ -75,41 +75,9 @@ def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | Non
     if as_json:
         click.echo(paths["results"].read_text(encoding="utf-8"), nl=False)
     if not quiet:
-        s = result.summary
-        isum = result.interferometer_summary()
-        from dbbcal.simulate.draws import seed_among_draws
-        from dbbcal.workflow.verdict import CHANGE_SIGN_NOTE, change_pct, format_change
+        from dbbcal.workflow.verdict import CHANGE_SIGN_NOTE
 
-        def std_part(d: dict) -> str:
-            return (f"std {d['re_std_before_mm']:.4f} -> {d['re_std_after_mm']:.4f} mm "
-                    f"({format_change(d['re_std_change_pct'])})")
-
-        lines = [
-            f"roundness error over {s['planes']} planes: mean {s['re_mean_before_mm']:.4f} -> "
-            f"{s['re_mean_after_mm']:.4f} mm ({format_change(s['change_pct'])}), "
-            f"{std_part(s)} (paper: mean 0.4637 -> 0.3644 mm, -21.4 %; std 0.0720 -> "
-            "0.0656 mm, -8.9 %)",
-            seed_among_draws(seed, s["improvement_pct"])["text"],
-        ]
-        for ax in ("x", "y"):
-            if ax in isum:
-                d = isum[ax]
-                lines.append(
-                    f"interferometer {ax.upper()}: range {d['range_before_mm']:.4f} -> "
-                    f"{d['range_after_mm']:.4f} mm "
-                    f"({format_change(change_pct(d['range_before_mm'], d['range_after_mm']))})"
-                    f", std {d['std_before_mm']:.4f} -> {d['std_after_mm']:.4f} mm "
-                    f"({format_change(change_pct(d['std_before_mm'], d['std_after_mm']))})")
-        held = result.held_out_summary()
-        if held:
-            lines.append(f"held out: {held['planes']} planes not used for the fit: mean "
-                         f"{held['re_mean_before_mm']:.4f} -> {held['re_mean_after_mm']:.4f} mm "
-                         f"({format_change(held['change_pct'])})")
-        off = result.offplane_summary()
-        if off:
-            lines.append(f"held out: {off['planes']} circles 50 mm off the plane: mean "
-                         f"{off['re_mean_before_mm']:.4f} -> {off['re_mean_after_mm']:.4f} mm "
-                         f"({format_change(off['change_pct'])})")
+        lines = _summary_lines(result, seed)
         lines.append(CHANGE_SIGN_NOTE)
         lines += [f"warning: {w}" for w in payload["warnings"]]
         n_png = sum(1 for p in paths.values() if p.suffix == ".png")
@@ -118,3 +86,44 @@ def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | Non
         lines.append(f"open {out}/report.html; the robot is simulated (the virtual cell, "
                      f"seed {seed})")
         click.echo("\n".join(lines), err=as_json)
+
+
+def _summary_lines(result, seed: int) -> list[str]:
+    """The figures ``dbbcal demo`` prints: roundness before/after against the paper's, the
+    seed among the draws, the interferometer axes and the held-out circles."""
+    s = result.summary
+    isum = result.interferometer_summary()
+    from dbbcal.simulate.draws import seed_among_draws
+    from dbbcal.workflow.verdict import change_pct, format_change
+
+    def std_part(d: dict) -> str:
+        return (f"std {d['re_std_before_mm']:.4f} -> {d['re_std_after_mm']:.4f} mm "
+                f"({format_change(d['re_std_change_pct'])})")
+
+    lines = [
+        f"roundness error over {s['planes']} planes: mean {s['re_mean_before_mm']:.4f} -> "
+        f"{s['re_mean_after_mm']:.4f} mm ({format_change(s['change_pct'])}), "
+        f"{std_part(s)} (paper: mean 0.4637 -> 0.3644 mm, -21.4 %; std 0.0720 -> "
+        "0.0656 mm, -8.9 %)",
+        seed_among_draws(seed, s["improvement_pct"])["text"],
+    ]
+    for ax in ("x", "y"):
+        if ax in isum:
+            d = isum[ax]
+            lines.append(
+                f"interferometer {ax.upper()}: range {d['range_before_mm']:.4f} -> "
+                f"{d['range_after_mm']:.4f} mm "
+                f"({format_change(change_pct(d['range_before_mm'], d['range_after_mm']))})"
+                f", std {d['std_before_mm']:.4f} -> {d['std_after_mm']:.4f} mm "
+                f"({format_change(change_pct(d['std_before_mm'], d['std_after_mm']))})")
+    held = result.held_out_summary()
+    if held:
+        lines.append(f"held out: {held['planes']} planes not used for the fit: mean "
+                     f"{held['re_mean_before_mm']:.4f} -> {held['re_mean_after_mm']:.4f} mm "
+                     f"({format_change(held['change_pct'])})")
+    off = result.offplane_summary()
+    if off:
+        lines.append(f"held out: {off['planes']} circles 50 mm off the plane: mean "
+                     f"{off['re_mean_before_mm']:.4f} -> {off['re_mean_after_mm']:.4f} mm "
+                     f"({format_change(off['change_pct'])})")
+    return lines

@@ -37,6 +37,52 @@ def _table(headers: list[str], rows: list[list]) -> str:
     return "\n".join(lines)
 
 
+def _print_tables(echo, runs, result, table5_draws: list[dict], draws_avg: dict,
+                  warnings: list[str]) -> None:
+    """The paper's Fig. 5, Table 5 (with the draws) and Table 6 beside ours, and the
+    warnings, one ``echo`` a block."""
+    from dbbcal.report.experiment_report import PAPER_TABLE5, PAPER_TABLE6
+    from dbbcal.simulate.paper_simulation import PAPER_FIG5_START_MM
+
+    rows5 = []
+    for r in runs:
+        rows5.append([_label(r), r.angle_unit, PAPER_FIG5_START_MM[r.level],
+                      r.mean_modulus_start_mm, f"{r.rms_modulus_mm[-1]:.3g}",
+                      "-" if r.iterations_to_nm is None else r.iterations_to_nm])
+    echo("Fig. 5: mean error modulus at the start (mm), final RMS modulus (mm), iterations "
+         "to < 1 nm (paper: 3-4)")
+    echo(_table(["level", "angles in", "paper start", "ours start", "ours final",
+                 "iterations to nm"], rows5))
+    s = result.summary
+    echo("\nTable 5: roundness error over the 30 sub-planes (mm)")
+    echo(_table(["", "paper", "ours"], [
+        ["mean before", PAPER_TABLE5["re_mean_before_mm"], s["re_mean_before_mm"]],
+        ["std before", PAPER_TABLE5["re_std_before_mm"], s["re_std_before_mm"]],
+        ["mean after", PAPER_TABLE5["re_mean_after_mm"], s["re_mean_after_mm"]],
+        ["std after", PAPER_TABLE5["re_std_after_mm"], s["re_std_after_mm"]],
+        ["change of the mean %", PAPER_TABLE5["change_pct"], f"{s['change_pct']:+.1f}"]]))
+    if len(table5_draws) > 1:
+        echo(f"\nTable 5 over {len(table5_draws)} virtual robots (mean RE, mm)")
+        rows = [[str(d["seed"]), d["re_mean_before_mm"], d["re_mean_after_mm"],
+                 f"{d['change_pct']:+.1f}"] for d in table5_draws]
+        rows.append(["average", draws_avg["re_mean_before_mm"], draws_avg["re_mean_after_mm"],
+                     f"{draws_avg['change_pct']:+.1f}"])
+        rows.append(["paper", PAPER_TABLE5["re_mean_before_mm"], PAPER_TABLE5["re_mean_after_mm"],
+                     f"{PAPER_TABLE5['change_pct']:+.1f}"])
+        echo(_table(["seed", "before", "after", "change %"], rows))
+    echo(CHANGE_SIGN_NOTE)
+    for w in warnings:
+        echo(f"warning: {w}")
+    isum = result.interferometer_summary()
+    rows6 = []
+    for ax in ("x", "y"):
+        for k, lab in (("range_before_mm", "range before"), ("std_before_mm", "std before"),
+                       ("range_after_mm", "range after"), ("std_after_mm", "std after")):
+            rows6.append([ax.upper(), lab, PAPER_TABLE6[ax][k], isum[ax][k]])
+    echo("\nTable 6: interferometer positioning error (mm)")
+    echo(_table(["axis", "", "paper", "ours"], rows6))
+
+
 def _label(run) -> str:
     """:func:`dbbcal.simulate.reproduction.fig5_label`, imported when used (``dbbcal
     --help`` loads every verb's module; the virtual cell pulls in scipy.optimize)."""
@@ -120,43 +166,7 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
     if quiet:
         return
     echo = (lambda s: click.echo(s, err=True)) if as_json else click.echo
-    rows5 = []
-    for r in runs:
-        rows5.append([_label(r), r.angle_unit, PAPER_FIG5_START_MM[r.level],
-                      r.mean_modulus_start_mm, f"{r.rms_modulus_mm[-1]:.3g}",
-                      "-" if r.iterations_to_nm is None else r.iterations_to_nm])
-    echo("Fig. 5: mean error modulus at the start (mm), final RMS modulus (mm), iterations "
-         "to < 1 nm (paper: 3-4)")
-    echo(_table(["level", "angles in", "paper start", "ours start", "ours final",
-                 "iterations to nm"], rows5))
-    s = result.summary
-    echo("\nTable 5: roundness error over the 30 sub-planes (mm)")
-    echo(_table(["", "paper", "ours"], [
-        ["mean before", PAPER_TABLE5["re_mean_before_mm"], s["re_mean_before_mm"]],
-        ["std before", PAPER_TABLE5["re_std_before_mm"], s["re_std_before_mm"]],
-        ["mean after", PAPER_TABLE5["re_mean_after_mm"], s["re_mean_after_mm"]],
-        ["std after", PAPER_TABLE5["re_std_after_mm"], s["re_std_after_mm"]],
-        ["change of the mean %", PAPER_TABLE5["change_pct"], f"{s['change_pct']:+.1f}"]]))
-    if len(table5_draws) > 1:
-        echo(f"\nTable 5 over {len(table5_draws)} virtual robots (mean RE, mm)")
-        rows = [[str(d["seed"]), d["re_mean_before_mm"], d["re_mean_after_mm"],
-                 f"{d['change_pct']:+.1f}"] for d in table5_draws]
-        rows.append(["average", draws_avg["re_mean_before_mm"], draws_avg["re_mean_after_mm"],
-                     f"{draws_avg['change_pct']:+.1f}"])
-        rows.append(["paper", PAPER_TABLE5["re_mean_before_mm"], PAPER_TABLE5["re_mean_after_mm"],
-                     f"{PAPER_TABLE5['change_pct']:+.1f}"])
-        echo(_table(["seed", "before", "after", "change %"], rows))
-    echo(CHANGE_SIGN_NOTE)
-    for w in payload["warnings"]:
-        echo(f"warning: {w}")
-    isum = result.interferometer_summary()
-    rows6 = []
-    for ax in ("x", "y"):
-        for k, lab in (("range_before_mm", "range before"), ("std_before_mm", "std before"),
-                       ("range_after_mm", "range after"), ("std_after_mm", "std after")):
-            rows6.append([ax.upper(), lab, PAPER_TABLE6[ax][k], isum[ax][k]])
-    echo("\nTable 6: interferometer positioning error (mm)")
-    echo(_table(["axis", "", "paper", "ours"], rows6))
+    _print_tables(echo, runs, result, table5_draws, draws_avg, payload["warnings"])
     echo(f"\nFigs. 5, 8, 9, 12 and report.html in {out} ({elapsed:.1f} s)")
 
 

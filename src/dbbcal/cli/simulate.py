@@ -27,6 +27,51 @@ def simulate() -> None:
     """
 
 
+def _check_campaign_numbers(samples, feed_mm_s: float, clock_offset_s: float,
+                            clock_drift_ppm: float, log_rate_hz: float) -> None:
+    """Bad input (exit 2) for implausible --samples, --feed and raw-record clock options."""
+    _check_samples(samples)
+    plausible("--feed", feed_mm_s, 0, MAX_FEED_MM_S, "mm/s", why=FEED_WHY)
+    plausible("--clock-offset", clock_offset_s, -3600, 3600, "s", lo_open=False,
+              why="the two recorders are started by hand, within an hour")
+    plausible("--clock-drift-ppm", clock_drift_ppm, -1e4, 1e4, "ppm", lo_open=False,
+              why="quartz clocks drift by tens of ppm")
+    plausible("--log-rate", log_rate_hz, 0, 1000, "Hz",
+              why="the joint log samples the 1 kHz motion")
+
+
+def _designed_campaign(design_dir: str, planes: str | None, out_dir: str, seed: int,
+                       feed_mm_s: float, samples, force: bool, quiet: bool) -> None:
+    """``dbbcal simulate campaign --design DIR``: the designed campaign measured on the
+    virtual cell."""
+    from dbbcal.simulate.designed import DesignedCellConfig, write_measured_campaign
+
+    if planes is not None:
+        raise InputError("--planes selects Table 4 planes; it does not go with --design.")
+    cfg = DesignedCellConfig(seed=seed, feed_mm_s=feed_mm_s,
+                             readings_per_deg=(samples or 1000 * 360) / 360.0)
+    run = open_run_folder(out_dir, force, "simulate campaign")
+    toml = run.final(write_measured_campaign(design_dir, run.path, cfg, force=True))
+    run.commit()
+    if not quiet:
+        click.echo(f"wrote {toml} (designed campaign {design_dir} on the virtual cell, "
+                   f"seed {seed})")
+
+
+def _paper_cell_config(idx, names: list[str], seed: int, interferometer: bool,
+                       feed_mm_s: float, log_joints: str):
+    """The virtual cell's config of the Table 4 grid (the planes ``idx``; all: None)."""
+    from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
+    from dbbcal.simulate.experiment import ExperimentConfig
+
+    if idx is not None:
+        return ExperimentConfig(seed=seed, centres_mm=PAPER_CENTRES_MM[idx],
+                                names=[names[i] for i in idx], interferometer=interferometer,
+                                feed_mm_s=feed_mm_s, log_joints=log_joints)
+    return ExperimentConfig(seed=seed, interferometer=interferometer, feed_mm_s=feed_mm_s,
+                            log_joints=log_joints)
+
+
 @simulate.command("campaign")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
               help="Output folder for campaign.toml and its CSVs.")
@@ -110,16 +155,8 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
     from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
     from dbbcal.cli.common import progress_reporter
     from dbbcal.simulate.campaign import write_virtual_campaign
-    from dbbcal.simulate.experiment import ExperimentConfig
 
-    _check_samples(samples)
-    plausible("--feed", feed_mm_s, 0, MAX_FEED_MM_S, "mm/s", why=FEED_WHY)
-    plausible("--clock-offset", clock_offset_s, -3600, 3600, "s", lo_open=False,
-              why="the two recorders are started by hand, within an hour")
-    plausible("--clock-drift-ppm", clock_drift_ppm, -1e4, 1e4, "ppm", lo_open=False,
-              why="quartz clocks drift by tens of ppm")
-    plausible("--log-rate", log_rate_hz, 0, 1000, "Hz",
-              why="the joint log samples the 1 kHz motion")
+    _check_campaign_numbers(samples, feed_mm_s, clock_offset_s, clock_drift_ppm, log_rate_hz)
     if kind == "poses":
         _pose_campaign(out_dir, seed, n_poses, frame, instrument, stations, force, quiet,
                        as_json, {"--planes": planes, "--design": design_dir,
@@ -131,18 +168,7 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         raise InputError("--stations needs --frame instrument (a station is an instrument "
                          "placement).")
     if design_dir is not None:
-        from dbbcal.simulate.designed import DesignedCellConfig, write_measured_campaign
-
-        if planes is not None:
-            raise InputError("--planes selects Table 4 planes; it does not go with --design.")
-        cfg = DesignedCellConfig(seed=seed, feed_mm_s=feed_mm_s,
-                                 readings_per_deg=(samples or 1000 * 360) / 360.0)
-        run = open_run_folder(out_dir, force, "simulate campaign")
-        toml = run.final(write_measured_campaign(design_dir, run.path, cfg, force=True))
-        run.commit()
-        if not quiet:
-            click.echo(f"wrote {toml} (designed campaign {design_dir} on the virtual cell, "
-                       f"seed {seed})")
+        _designed_campaign(design_dir, planes, out_dir, seed, feed_mm_s, samples, force, quiet)
         return
     clock = None
     if raw:
@@ -153,13 +179,7 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
     idx = plane_indices(planes, PAPER_CENTRES_MM.shape[0])
     run = open_run_folder(out_dir, force, "simulate campaign")
     names = [f"P{k + 1:02d}" for k in range(PAPER_CENTRES_MM.shape[0])]
-    if idx is not None:
-        cfg = ExperimentConfig(seed=seed, centres_mm=PAPER_CENTRES_MM[idx],
-                               names=[names[i] for i in idx], interferometer=not no_lines,
-                               feed_mm_s=feed_mm_s, log_joints=log_joints)
-    else:
-        cfg = ExperimentConfig(seed=seed, interferometer=not no_lines, feed_mm_s=feed_mm_s,
-                               log_joints=log_joints)
+    cfg = _paper_cell_config(idx, names, seed, not no_lines, feed_mm_s, log_joints)
     with progress_reporter(quiet or as_json, "measuring") as cb:
         toml = write_virtual_campaign(run.path, cfg, samples=samples, force=True, progress=cb,
                                       raw=clock)

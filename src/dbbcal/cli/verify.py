@@ -19,6 +19,27 @@ from dbbcal.fileio import MAX_LENGTH_MM, json_text
 from dbbcal.run_folder import open_run_folder
 
 
+def _iso9283_alone(iso9283_path: str, before: bool, calibration_dir: str | None,
+                   out_dir: str | None, force: bool, as_json: bool, quiet: bool) -> None:
+    """``dbbcal verify --iso9283 FILE`` without AFTER measurements: the one file's figures
+    (printed, and the report folder with --out)."""
+    if before or calibration_dir:
+        raise InputError(f"{'--before' if before else '--calibration'} goes with AFTER "
+                         "measurements; --iso9283 alone evaluates one file (give the "
+                         "pose files as AFTER and --before to compare or predict them)")
+    run = open_run_folder(out_dir, force, "verify") if out_dir is not None else None
+    res = _print_iso9283(iso9283_path, as_json, quiet)
+    if run is not None:
+        from dbbcal.report.folders import render_report_folder
+        from dbbcal.workflow.results import Verification
+        from dbbcal.workflow.verification import VerificationInputs
+
+        empty = {"circles": [], "summary": {}, "interferometer": {}, "poses": {},
+                 "warnings": [], "iso9283": res}
+        render_report_folder(Verification(empty, VerificationInputs()), run.path)
+        run.commit()
+
+
 @click.command("verify")
 @click.argument("after", nargs=-1, type=click.Path(dir_okay=False))
 @click.option("--before", "before", multiple=True, type=click.Path(dir_okay=False),
@@ -80,21 +101,8 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
     plausible("--length", length_mm, 0, MAX_LENGTH_MM, "mm", why=LENGTH_WHY)
     plausible("--range", range_mm, 0, MAX_RANGE_MM, "mm", why=RANGE_WHY)
     if iso9283_path is not None and not after:
-        if before or calibration_dir:
-            raise InputError(f"{'--before' if before else '--calibration'} goes with AFTER "
-                             "measurements; --iso9283 alone evaluates one file (give the "
-                             "pose files as AFTER and --before to compare or predict them)")
-        run = open_run_folder(out_dir, force, "verify") if out_dir is not None else None
-        res = _print_iso9283(iso9283_path, as_json, quiet)
-        if run is not None:
-            from dbbcal.report.folders import render_report_folder
-            from dbbcal.workflow.results import Verification
-            from dbbcal.workflow.verification import VerificationInputs
-
-            empty = {"circles": [], "summary": {}, "interferometer": {}, "poses": {},
-                     "warnings": [], "iso9283": res}
-            render_report_folder(Verification(empty, VerificationInputs()), run.path)
-            run.commit()
+        _iso9283_alone(iso9283_path, bool(before), calibration_dir, out_dir, force, as_json,
+                       quiet)
         return
     if not after:
         raise InputError("give the measurements after compensation (circle CSVs, "

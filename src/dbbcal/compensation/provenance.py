@@ -157,6 +157,29 @@ def parameter_table(result) -> str:
     return "\n".join(rows) + "\n"
 
 
+def _refit_corrections(nominal, v: np.ndarray, cols: list[int], q_fit: np.ndarray,
+                       target_fit: np.ndarray) -> np.ndarray:
+    """Gauss-Newton on the correction columns ``cols`` of the parameter vector ``v``: the
+    tool positions of ``nominal.with_params(v)`` at ``q_fit`` towards ``target_fit``,
+    regularised towards the start (:data:`_REG`); returns the refined ``v`` (a copy)."""
+    v = np.array(v, dtype=float)
+    scale = np.where(nominal.is_length[cols], 1.0, 1.0e-3)      # unknowns in mm, mrad
+    u0 = v[cols] / scale
+    for _ in range(20):
+        m = nominal.with_params(v)
+        r = (m.fk_positions(q_fit) - target_fit).reshape(-1)
+        jac = m.param_jacobian(q_fit)[:, :, cols].reshape(-1, len(cols)) * scale
+        u = v[cols] / scale
+        w = _REG * np.sqrt(r.size)          # per row of the position difference
+        a = np.vstack([jac, w * np.eye(len(cols))])
+        b = np.r_[-r, -w * (u - u0)]
+        step = np.linalg.lstsq(a, b, rcond=None)[0]
+        v[cols] = (u + step) * scale
+        if np.max(np.abs(step)) < 1e-12:
+            break
+    return v
+
+
 def controller_corrections(nominal, calibrated, q_rad: np.ndarray) -> dict:
     """The calibration as joint zero offsets, tool (TCP) and base corrections.
 
@@ -196,20 +219,7 @@ def controller_corrections(nominal, calibrated, q_rad: np.ndarray) -> dict:
     # (e.g. base z against tool z when the tool is always vertical): regularise towards
     # the directly transferred values, a change of 1 mm (1 mrad) weighing as much as
     # 1 um RMS of position difference, so the smallest corrections that fit are chosen
-    scale = np.where(nominal.is_length[cols], 1.0, 1.0e-3)      # unknowns in mm, mrad
-    u0 = v[cols] / scale
-    for _ in range(20):
-        m = nominal.with_params(v)
-        r = (m.fk_positions(q_fit) - target_fit).reshape(-1)
-        jac = m.param_jacobian(q_fit)[:, :, cols].reshape(-1, len(cols)) * scale
-        u = v[cols] / scale
-        w = _REG * np.sqrt(r.size)          # per row of the position difference
-        a = np.vstack([jac, w * np.eye(len(cols))])
-        b = np.r_[-r, -w * (u - u0)]
-        step = np.linalg.lstsq(a, b, rcond=None)[0]
-        v[cols] = (u + step) * scale
-        if np.max(np.abs(step)) < 1e-12:
-            break
+    v = _refit_corrections(nominal, v, cols, q_fit, target_fit)
     m = nominal.with_params(v)
     res = np.linalg.norm(m.fk_positions(q_rad) - target, axis=1)
     direct = nominal.with_params(np.where(np.isin(np.arange(v.size), cols),

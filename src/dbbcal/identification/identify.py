@@ -22,6 +22,7 @@ residuals ``S = measured - predicted`` and the model Jacobian ``J`` (``J eta = S
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from dbbcal.identification.config import CalibrationConfig
 from dbbcal.identification.result import CalibrationResult, IterationRecord, rms
 from dbbcal.identification.solver_output import GTOL_CHECK
 from dbbcal.progress import Progress
+
+if TYPE_CHECKING:
+    from dbbcal.identification.default_fit import CombinationFit
 
 __all__ = [
     "GTOL_CHECK",
@@ -54,7 +58,7 @@ class _Solution:
     message: str = ""
     last_jac: dict = field(default_factory=dict)
     use_trf: bool = False
-    combination_fit: object = None
+    combination_fit: CombinationFit | None = None
 
 
 def _column_scale(obs, length_scale_mm: float) -> np.ndarray:
@@ -285,14 +289,7 @@ def calibrate_campaign(campaign, method: str | None = None, *,
     if thermal is not None and cfg.thermal:
         campaign = correct_thermal(campaign, thermal)
     robot = campaign.robot
-    if cfg.columns is not None:
-        unknown = [c for c in cfg.columns if c not in robot.param_index]
-        if unknown:
-            raise InputError(f"unknown parameter {unknown[0]!r}; known: "
-                             f"{', '.join(robot.param_names)}.")
-        cols = [robot.param_index[c] for c in cfg.columns]
-    else:
-        cols = campaign_columns(campaign, cfg.include_base_tool)
+    cols = _config_columns(campaign, cfg)
     exts = campaign_extensions(campaign, extensions)
     families = cfg.family_options()
 
@@ -326,6 +323,19 @@ def calibrate_campaign(campaign, method: str | None = None, *,
     result.thermal = thermal
     result.kind_weights = weights
     return result
+
+
+def _config_columns(campaign, cfg: CalibrationConfig) -> list[int]:
+    """The robot parameter columns ``cfg`` names (``cfg.columns``; InputError for an
+    unknown name), else the campaign's default (:func:`campaign_columns`)."""
+    robot = campaign.robot
+    if cfg.columns is None:
+        return campaign_columns(campaign, cfg.include_base_tool)
+    unknown = [c for c in cfg.columns if c not in robot.param_index]
+    if unknown:
+        raise InputError(f"unknown parameter {unknown[0]!r}; known: "
+                         f"{', '.join(robot.param_names)}.")
+    return [robot.param_index[c] for c in cfg.columns]
 
 
 def campaign_columns(campaign, include_base_tool: bool = False) -> list[int]:

@@ -69,6 +69,30 @@ def fit_local_nuisance(obs, x_cols, nuisance, free, max_iter: int = 50,
     p = obs.positions_at(x_cols)
     d_l = nu[-1] if obs.bar_offset else 0.0
     failed: dict[int, str] = {}
+    groups = _fit_direct_and_group(obs, work, p, nu, free, rw)
+    for (_, local), ks in groups.items():
+        local = np.array(local, dtype=int)
+        poses, meas, w, bar, rnd = obs._setup_stack(tuple(ks))
+        if rw is not None:
+            w = w * np.array([rw[obs.setup_rows(k)] for k in ks])
+        c0 = np.array([nu[obs._setups[k][1]] for k in ks])
+        pb = np.ascontiguousarray(p[:, poses].transpose(1, 0, 2))   # (G, 3, n)
+        c, why = _fit_group(pb, meas, w, bar, rnd, c0, local,
+                            d_l, max_iter, tol_mm, gtol)
+        for i, k in enumerate(ks):
+            nu[obs._setups[k][1]] = c[i]
+            if why[i]:
+                failed[k] = why[i]
+    status = [(obs._setups[k][0], failed[k]) for k in sorted(failed)]
+    return (nu, status) if return_status else nu
+
+
+def _fit_direct_and_group(obs, work, p: np.ndarray, nu: np.ndarray, free: np.ndarray,
+                          rw: np.ndarray | None) -> dict[tuple, list[int]]:
+    """The set-ups of ``work`` whose fit is direct, fitted in ``nu`` in place: a pose
+    station (its rigid fit) and an interferometer line (linear in its zero: one exact
+    step); the others (DBB set-ups) grouped by shape, ``{(readings, free components):
+    [set-up index]}``, for :func:`_fit_group`."""
     groups: dict[tuple, list[int]] = {}
     for k, idx in work:
         _, ns, members = obs._setups[k]
@@ -87,21 +111,7 @@ def fit_local_nuisance(obs, x_cols, nuisance, free, max_iter: int = 50,
             continue
         key = (obs._setup_arrays(k)[0].size, tuple(idx - ns.start))
         groups.setdefault(key, []).append(k)
-    for (_, local), ks in groups.items():
-        local = np.array(local, dtype=int)
-        poses, meas, w, bar, rnd = obs._setup_stack(tuple(ks))
-        if rw is not None:
-            w = w * np.array([rw[obs.setup_rows(k)] for k in ks])
-        c0 = np.array([nu[obs._setups[k][1]] for k in ks])
-        pb = np.ascontiguousarray(p[:, poses].transpose(1, 0, 2))   # (G, 3, n)
-        c, why = _fit_group(pb, meas, w, bar, rnd, c0, local,
-                            d_l, max_iter, tol_mm, gtol)
-        for i, k in enumerate(ks):
-            nu[obs._setups[k][1]] = c[i]
-            if why[i]:
-                failed[k] = why[i]
-    status = [(obs._setups[k][0], failed[k]) for k in sorted(failed)]
-    return (nu, status) if return_status else nu
+    return groups
 
 
 def _resid(pb, c, meas, w, bar, d_l):

@@ -88,6 +88,53 @@ def _campaign_name(campaign) -> str:
     return campaign.name or (src.resolve().parent.name if src.exists() else src.stem)
 
 
+def _run_lines(campaign, result, readings: int) -> dict:
+    """The headline's lines of the run: campaign, robot, method, solver status, readings."""
+    return {"campaign": _campaign_name(campaign), "robot": campaign.robot.name,
+            "method": {"lm": "Levenberg-Marquardt", "paper": "the paper's iterative least "
+                       "squares"}.get(result.method, result.method),
+            "status": ("converged" if result.converged else "NOT converged")
+            + (f" ({result.message})" if result.message else ""),
+            "readings": readings}
+
+
+def _setup_pages(rep, outcomes: CalibrationOutcomes, polar_range_um, figdir: Path,
+                 written: dict[str, Path], progress) -> None:
+    """One page per set-up (its polar plots at one scale for all pages, its diagnostics)."""
+    from dbbcal.report.setup_figures import SetupPolarRenderer
+    from dbbcal.report.setup_pages import add_setup_page, polar_limits_um
+
+    limits, scale_text = polar_limits_um(outcomes.setups, polar_range_um)
+    renderer = SetupPolarRenderer(limits)
+    diags = {d.name: d for d in getattr(outcomes, "diagnostics", [])}
+    for s in track(outcomes.setups, "drawing set-up pages", progress):
+        add_setup_page(rep, s, renderer, scale_text, figdir, written, _safe,
+                       diags.get(s.name))
+
+
+def _say_refused(rep, refused: str) -> None:
+    """Why no calibrated robot was written, at the top of the report ("" : nothing)."""
+    if refused:
+        rep.add_html("<p class='warning'><strong>No calibrated robot was written:</strong> "
+                     f"{html.escape(refused)}</p>")
+
+
+def _closing_sections(rep, result, outcomes: CalibrationOutcomes, results: dict,
+                      figdir: Path, written: dict[str, Path]) -> None:
+    """The sections after the set-up pages: the selection, the kinds of readings, the
+    poses, the parameter families, the details and the interferometer lines."""
+    from dbbcal.report.pose_section import add_kinds_section, add_pose_section
+    from dbbcal.report.selection_section import add_selection_section
+
+    add_selection_section(rep, results.get("trust") or {})
+    add_kinds_section(rep, outcomes.kinds, getattr(result, "kind_weights", None))
+    add_pose_section(rep, outcomes.poses, outcomes.tool_points)
+    _families_section(rep, results)
+    _details(rep, result, outcomes, figdir, written)
+    if outcomes.lines:
+        _lines_section(rep, outcomes.lines, figdir, written)
+
+
 def write_calibration_report(
     out_dir: str | os.PathLike,
     result,
@@ -137,10 +184,6 @@ def write_calibration_report(
     """
     from dbbcal.fileio import prepare_output_dir
     from dbbcal.report.overview import add_headline, add_overview, headline_kv
-    from dbbcal.report.pose_section import add_kinds_section, add_pose_section
-    from dbbcal.report.selection_section import add_selection_section
-    from dbbcal.report.setup_figures import SetupPolarRenderer
-    from dbbcal.report.setup_pages import add_setup_page, polar_limits_um
 
     out = prepare_output_dir(out_dir, force)
     figdir = out / "figures"
@@ -156,15 +199,8 @@ def write_calibration_report(
     r_before = outcomes.residual_before_mm
 
     rep = _new_report(campaign, title)
-    if refused:
-        rep.add_html("<p class='warning'><strong>No calibrated robot was written:</strong> "
-                     f"{html.escape(refused)}</p>")
-    kv = {"campaign": _campaign_name(campaign), "robot": robot.name,
-          "method": {"lm": "Levenberg-Marquardt", "paper": "the paper's iterative least "
-                     "squares"}.get(result.method, result.method),
-          "status": ("converged" if result.converged else "NOT converged")
-          + (f" ({result.message})" if result.message else ""),
-          "readings": int(r_before.size)}
+    _say_refused(rep, refused)
+    kv = _run_lines(campaign, result, int(r_before.size))
     kv.update(headline_kv(results["residual_rms_mm"], ident,
                           (results.get("trust") or {}).get("fitted_combinations")))
     add_headline(rep, head, kv, warnings, verdict.line() if verdict is not None else "")
@@ -173,19 +209,8 @@ def write_calibration_report(
     else:
         add_identifiability_section(rep, ident, robot, figdir, written)
     if setups:
-        limits, scale_text = polar_limits_um(setups, polar_range_um)
-        renderer = SetupPolarRenderer(limits)
-        diags = {d.name: d for d in getattr(outcomes, "diagnostics", [])}
-        for s in track(setups, "drawing set-up pages", progress):
-            add_setup_page(rep, s, renderer, scale_text, figdir, written, _safe,
-                           diags.get(s.name))
-    add_selection_section(rep, results.get("trust") or {})
-    add_kinds_section(rep, outcomes.kinds, getattr(result, "kind_weights", None))
-    add_pose_section(rep, outcomes.poses, outcomes.tool_points)
-    _families_section(rep, results)
-    _details(rep, result, outcomes, figdir, written)
-    if outcomes.lines:
-        _lines_section(rep, outcomes.lines, figdir, written)
+        _setup_pages(rep, outcomes, polar_range_um, figdir, written, progress)
+    _closing_sections(rep, result, outcomes, results, figdir, written)
     written["report.html"] = rep.write(out / "report.html", force=True)
     return written
 

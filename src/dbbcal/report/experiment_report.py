@@ -86,6 +86,71 @@ def _rows_side_by_side(ours: dict, paper: dict, keys) -> list[list]:
     return [[label, _cell(k, paper[k]), _cell(k, ours[k])] for label, k in keys]
 
 
+def _interferometer_section(rep, result, figs: dict[str, Path]) -> None:
+    """Table 6 beside the run's interferometer figures, and Fig. 12 per axis."""
+    rep.add_heading("Laser interferometer (Table 6, Fig. 12)")
+    isum = result.interferometer_summary()
+    rows = []
+    for ax in ("x", "y"):
+        if ax not in isum:
+            continue
+        for k, label in (("range_before_mm", "range before"), ("std_before_mm", "std before"),
+                         ("range_after_mm", "range after"), ("std_after_mm", "std after")):
+            rows.append([ax.upper(), label + " (mm)", PAPER_TABLE6[ax][k],
+                         round(isum[ax][k], 4)])
+    rep.add_table(["axis", "figure", "paper", "this run"], rows,
+                  caption=f"{result.config.line_targets} targets over "
+                          f"+-{result.config.line_half_range_mm:g} mm through "
+                          "[" + ", ".join(f"{v:.1f}" for v in result.line_origin_mm) + "] mm, "
+                          "bidirectional, "
+                          f"{result.config.line_runs} runs; range and std of every "
+                          "deviation (measured - target).")
+    for ax in ("x", "y"):
+        if f"interferometer_{ax}" in figs:
+            rep.add_figure(figs[f"interferometer_{ax}"],
+                           caption=f"Fig. 12: positioning error along {ax.upper()} (the "
+                           "legend's range and std are those of the table).")
+
+
+def _identification_section(rep, result) -> None:
+    """The identification: method, rank, the rule and what it fitted, the residuals, and
+    the true error of every parameter beside its identified change."""
+    cal = result.calibration
+    rep.add_heading("Identification")
+    kv = {"method": cal.method, "structural rank": cal.identifiability.rank,
+          "a basis of the structural rank": ", ".join(cal.identifiability.identifiable)}
+    tr = getattr(cal, "combination_fit", None)
+    if tr is not None:
+        d = tr.to_json_dict()
+        cv = (d.get("cross_validation") or {}).get("held_out_rms_mm") or {}
+        kv["rule"] = ("auto (as dbbcal calibrate): the combinations the data determine, "
+                      "their number chosen by leave-set-ups-out cross-validation")
+        kv["fitted combinations"] = d["fitted_combinations"]
+        kv["applied"] = "yes" if d["applied"] else f"no ({d['reason']})"
+        if cv:
+            kv["held-out set-ups, residual RMS nominal -> calibrated (mm)"] = (
+                f"{cv['before']:.4g} -> {cv['after']:.4g}")
+    else:
+        kv["rule"] = "columns (version 1): " + ", ".join(
+            f"{k} {v}" for k, v in result.config.calibrate_options.items())
+    rep.add_key_values({
+        **kv,
+        "residual RMS before (mm)": cal.residual_rms_before_mm,
+        "residual RMS after (mm)": cal.residual_rms_after_mm,
+        "converged": cal.converged})
+    rows = []
+    err = result.errors
+    for i in cal.robot_params:
+        n, nom, ide, f = (cal.param_names[i], cal.nominal_values[i], cal.identified_values[i],
+                          cal.fitted[i])
+        unit = "mm" if cal.nominal.is_length[cal.nominal.param_index[n]] else "rad"
+        rows.append([n, unit, f"{err.get(n, 0.0):+.6f}", f"{ide - nom:+.6f}",
+                     "fitted" if f else "held at nominal"])
+    rep.add_table(["parameter", "unit", "true error", "identified change", ""], rows,
+                  caption="An identified change estimates an identifiable combination of "
+                          "parameters, not the parameter alone (docs/method.md).")
+
+
 def write_experiment_report(result, out_dir: str | os.PathLike, *, seed_among_draws: dict,
                             title: str = "dbbcal demo: the paper's experiment on a virtual "
                             "cell", warnings=()) -> dict[str, Path]:
@@ -128,28 +193,7 @@ def write_experiment_report(result, out_dir: str | os.PathLike, *, seed_among_dr
             rep.add_figure(path, caption=f"{key[6:]}: DBB trace before and after (CCW), on "
                            "the scale of every polar plot of this page.")
     if result.lines_before:
-        rep.add_heading("Laser interferometer (Table 6, Fig. 12)")
-        isum = result.interferometer_summary()
-        rows = []
-        for ax in ("x", "y"):
-            if ax not in isum:
-                continue
-            for k, label in (("range_before_mm", "range before"), ("std_before_mm", "std before"),
-                             ("range_after_mm", "range after"), ("std_after_mm", "std after")):
-                rows.append([ax.upper(), label + " (mm)", PAPER_TABLE6[ax][k],
-                             round(isum[ax][k], 4)])
-        rep.add_table(["axis", "figure", "paper", "this run"], rows,
-                      caption=f"{result.config.line_targets} targets over "
-                              f"+-{result.config.line_half_range_mm:g} mm through "
-                              "[" + ", ".join(f"{v:.1f}" for v in result.line_origin_mm) + "] mm, "
-                              "bidirectional, "
-                              f"{result.config.line_runs} runs; range and std of every "
-                              "deviation (measured - target).")
-        for ax in ("x", "y"):
-            if f"interferometer_{ax}" in figs:
-                rep.add_figure(figs[f"interferometer_{ax}"],
-                               caption=f"Fig. 12: positioning error along {ax.upper()} (the "
-                               "legend's range and std are those of the table).")
+        _interferometer_section(rep, result, figs)
     ho = result.held_out_summary()
     off = result.offplane_summary()
     if ho or off:
@@ -162,40 +206,7 @@ def write_experiment_report(result, out_dir: str | os.PathLike, *, seed_among_dr
                              round(d["re_mean_after_mm"], 4), f"{d['change_pct']:+.1f}"])
         rep.add_table(["circles", "count", "mean RE before (mm)", "mean RE after (mm)",
                        "change (%)"], rows)
-    cal = result.calibration
-    rep.add_heading("Identification")
-    kv = {"method": cal.method, "structural rank": cal.identifiability.rank,
-          "a basis of the structural rank": ", ".join(cal.identifiability.identifiable)}
-    tr = getattr(cal, "combination_fit", None)
-    if tr is not None:
-        d = tr.to_json_dict()
-        cv = (d.get("cross_validation") or {}).get("held_out_rms_mm") or {}
-        kv["rule"] = ("auto (as dbbcal calibrate): the combinations the data determine, "
-                      "their number chosen by leave-set-ups-out cross-validation")
-        kv["fitted combinations"] = d["fitted_combinations"]
-        kv["applied"] = "yes" if d["applied"] else f"no ({d['reason']})"
-        if cv:
-            kv["held-out set-ups, residual RMS nominal -> calibrated (mm)"] = (
-                f"{cv['before']:.4g} -> {cv['after']:.4g}")
-    else:
-        kv["rule"] = "columns (version 1): " + ", ".join(
-            f"{k} {v}" for k, v in result.config.calibrate_options.items())
-    rep.add_key_values({
-        **kv,
-        "residual RMS before (mm)": cal.residual_rms_before_mm,
-        "residual RMS after (mm)": cal.residual_rms_after_mm,
-        "converged": cal.converged})
-    rows = []
-    err = result.errors
-    for i in cal.robot_params:
-        n, nom, ide, f = (cal.param_names[i], cal.nominal_values[i], cal.identified_values[i],
-                          cal.fitted[i])
-        unit = "mm" if cal.nominal.is_length[cal.nominal.param_index[n]] else "rad"
-        rows.append([n, unit, f"{err.get(n, 0.0):+.6f}", f"{ide - nom:+.6f}",
-                     "fitted" if f else "held at nominal"])
-    rep.add_table(["parameter", "unit", "true error", "identified change", ""], rows,
-                  caption="An identified change estimates an identifiable combination of "
-                          "parameters, not the parameter alone (docs/method.md).")
+    _identification_section(rep, result)
     rep.add_heading("The virtual cell")
     rep.add_key_values({
         "non-geometric effects on": ", ".join(result.config.effects.enabled_names()) or "none",

@@ -169,6 +169,19 @@ def _family_commands(model, pts, tool_rpy_deg, q_nom, name: str) -> np.ndarray:
     return res.q
 
 
+def _line_direction(axis: str | np.ndarray, name: str) -> np.ndarray:
+    """(3,) unit direction of a line's ``axis`` (``"x"``, ``"y"``, ``"z"`` or a vector)."""
+    axes = {"x": [1.0, 0.0, 0.0], "y": [0.0, 1.0, 0.0], "z": [0.0, 0.0, 1.0]}
+    if isinstance(axis, str):
+        if axis.lower() not in axes:
+            raise InputError(f"{name}: axis {axis!r} must be 'x', 'y', 'z' or a 3-vector.")
+        return np.array(axes[axis.lower()])
+    u = np.asarray(axis, dtype=float).reshape(3)
+    if not np.linalg.norm(u) > 0:
+        raise InputError(f"{name}: the axis direction must be a non-zero vector.")
+    return u / np.linalg.norm(u)
+
+
 def measure_line(
     robot: VirtualRobot,
     model: RobotModel,
@@ -205,16 +218,7 @@ def measure_line(
     PositioningData
         ``target_mm`` (offsets), ``measured_mm`` (laser readings), directions, runs.
     """
-    axes = {"x": [1.0, 0.0, 0.0], "y": [0.0, 1.0, 0.0], "z": [0.0, 0.0, 1.0]}
-    if isinstance(axis, str):
-        if axis.lower() not in axes:
-            raise InputError(f"{name}: axis {axis!r} must be 'x', 'y', 'z' or a 3-vector.")
-        u = np.array(axes[axis.lower()])
-    else:
-        u = np.asarray(axis, dtype=float).reshape(3)
-        if not np.linalg.norm(u) > 0:
-            raise InputError(f"{name}: the axis direction must be a non-zero vector.")
-        u = u / np.linalg.norm(u)
+    u = _line_direction(axis, name)
     o = np.asarray(origin_mm, dtype=float)
     off = np.sort(np.asarray(offsets_mm, dtype=float))
     # waypoints of one run: zero (origin, approached upwards), below-first overshoot,

@@ -226,6 +226,24 @@ def compensate(calibration_or_model, program=None, nominal=None, *, q_deg=None, 
     if payload_kg is not None:
         payload_kg = number_argument(payload_kg, "compensate: payload_kg", lo=0,
                                      lo_open=False, hi=MAX_PAYLOAD_KG, unit="kg")
+    model, nominal, geometry = _models(calibration_or_model, nominal)
+    program = _program(program, q_deg, q_rad, nominal)
+    names = program.names or [f"point {i + 1}" for i in range(program.q_rad.shape[0])]
+    if getattr(model, "families", ()):
+        res = compensate_program_with_families(nominal, model, program.q_rad,
+                                               position_only=position_only, names=names,
+                                               tol_mm=tol_mm, tol_rad=tol_rad,
+                                               payload_kg=payload_kg)
+    else:
+        res = compensate_program(nominal, geometry, program.q_rad,
+                                 position_only=position_only, names=names, tol_mm=tol_mm,
+                                 tol_rad=tol_rad)
+    return CompensatedProgram(program.with_joints(res.q), res)
+
+
+def _models(calibration_or_model, nominal):
+    """``(model, nominal, geometry)`` of :func:`compensate`: the calibrated model (a
+    RobotModel or CalibratedRobot), the nominal RobotModel and the model's geometry."""
     if isinstance(calibration_or_model, Calibration):
         cal = calibration_or_model
         if not cal.applied:
@@ -234,7 +252,7 @@ def compensate(calibration_or_model, program=None, nominal=None, *, q_deg=None, 
                                    "campaign and calibrate again")
         if cal.warnings:
             warnings.warn("compensating with a calibration that has warnings: "
-                          + "; ".join(cal.warnings), UserWarning, stacklevel=2)
+                          + "; ".join(cal.warnings), UserWarning, stacklevel=3)
         model = cal.model
         nominal = cal.nominal if nominal is None else nominal
     elif isinstance(calibration_or_model, RobotModel | CalibratedRobot):
@@ -252,18 +270,7 @@ def compensate(calibration_or_model, program=None, nominal=None, *, q_deg=None, 
         raise InputError("compensate: the calibrated and the nominal model do not have the "
                          "same joints and conventions; give the nominal robot that was "
                          "calibrated.")
-    program = _program(program, q_deg, q_rad, nominal)
-    names = program.names or [f"point {i + 1}" for i in range(program.q_rad.shape[0])]
-    if getattr(model, "families", ()):
-        res = compensate_program_with_families(nominal, model, program.q_rad,
-                                               position_only=position_only, names=names,
-                                               tol_mm=tol_mm, tol_rad=tol_rad,
-                                               payload_kg=payload_kg)
-    else:
-        res = compensate_program(nominal, geometry, program.q_rad,
-                                 position_only=position_only, names=names, tol_mm=tol_mm,
-                                 tol_rad=tol_rad)
-    return CompensatedProgram(program.with_joints(res.q), res)
+    return model, nominal, geometry
 
 
 def _program(program, q_deg, q_rad, nominal) -> JointProgram:

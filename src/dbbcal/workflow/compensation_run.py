@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.compensation.joint_correction import CompensationResult
+from dbbcal.compensation.program_csv import JointProgram
 from dbbcal.errors import ComputationError, InputError
 from dbbcal.progress import Progress, track
 
@@ -145,8 +147,8 @@ class FileCompensation:
     the correction mode and why, and ``summary`` (the ``--json`` document, without
     ``out`` and ``details``)."""
 
-    program: object
-    result: object
+    program: JointProgram
+    result: CompensationResult
     names: list[str]
     position_only: bool
     mode_reason: str
@@ -155,6 +157,57 @@ class FileCompensation:
     @property
     def failures(self) -> list[tuple[int, str, str]]:
         return self.result.failures
+
+
+def _summary(program_path, mp: Path, nominal_src: str, point: str | None, n: int,
+             res: CompensationResult, names: list[str], use_position: bool, why_mode: str,
+             calibrated, max_correction_deg: float, domain: dict) -> dict:
+    """The ``--json`` document of :func:`compensate_file` (without the families' keys)."""
+    from dbbcal.compensation.joint_correction import CORRECTION_RATIO, SINGULAR_TOL
+
+    corr = np.degrees(np.abs(res.corrections))
+    summary = {
+        "program": str(program_path), "model": str(mp), "nominal": nominal_src,
+        "point": point,
+        "points": int(n), "corrected": int(res.ok.sum()),
+        "position_only": bool(use_position), "mode_reason": why_mode,
+        "observation_kinds": list(calibrated.metadata.get("observation_kinds", ())) or None,
+        "bounds": {"max_correction_deg": max_correction_deg, "singular_tol": SINGULAR_TOL,
+                   "correction_ratio": CORRECTION_RATIO},
+        "validity_domain": domain,
+        "max_correction_deg": [float(v) for v in corr.max(axis=0)],
+        "max_pos_err_mm": float(res.pos_err_mm[res.ok].max()) if res.ok.any() else None,
+        "max_rot_err_rad": float(res.rot_err_rad[res.ok].max()) if res.ok.any() else None,
+        "failures": [{"index": i, "name": names[i], "reason": why}
+                     for i, _, why in res.failures],
+    }
+    return summary
+
+
+def _models_at_point(mp: Path, nominal: str | None, point: str | None):
+    """``(calibrated robot with its families, nominal RobotModel, where the nominal came
+    from)`` of :func:`compensate_file`, both at the named tool ``point`` when one is given
+    (InputError for an unknown point or a nominal robot that does not match)."""
+    from dbbcal.compensation.calibrated_robot import read_calibrated
+
+    with_families = read_calibrated(mp)
+    calibrated = with_families.robot
+    nom, nominal_src = nominal_for(mp, nominal)
+    if nom.param_names != calibrated.param_names:
+        raise InputError(f"--model {mp} and the nominal robot {nominal_src} do not have the "
+                         "same joints and conventions; give the nominal robot that was "
+                         "calibrated (--nominal)")
+    if point is not None:
+        try:
+            cal_point = calibrated.at_point(point)
+        except InputError as exc:
+            raise InputError(f"--point {point}: {exc}") from None
+        if point not in nom.tool_points:
+            nom = nom.with_tool_points({**nom.tool_points,
+                                        point: calibrated.tool_points[point]})
+        nom = nom.at_point(point)
+        with_families = replace(with_families, robot=cal_point)
+    return with_families, nom, nominal_src
 
 
 def compensate_file(model_path: str | os.PathLike, program_path: str | os.PathLike, *,
@@ -182,11 +235,8 @@ def compensate_file(model_path: str | os.PathLike, program_path: str | os.PathLi
     for a program outside the validity domain with ``strict``. Points that cannot be
     corrected are not raised: they are in ``failures``.
     """
-    from dbbcal.compensation.calibrated_robot import read_calibrated
     from dbbcal.compensation.family_correction import compensate_program_with_families
     from dbbcal.compensation.joint_correction import (
-        CORRECTION_RATIO,
-        SINGULAR_TOL,
         CompensationResult,
         check_joint_limits,
         compensate_program,
@@ -194,23 +244,8 @@ def compensate_file(model_path: str | os.PathLike, program_path: str | os.PathLi
     )
 
     mp = Path(model_path)
-    with_families = read_calibrated(mp)
+    with_families, nom, nominal_src = _models_at_point(mp, nominal, point)
     calibrated = with_families.robot
-    nom, nominal_src = nominal_for(mp, nominal)
-    if nom.param_names != calibrated.param_names:
-        raise InputError(f"--model {mp} and the nominal robot {nominal_src} do not have the "
-                         "same joints and conventions; give the nominal robot that was "
-                         "calibrated (--nominal)")
-    if point is not None:
-        try:
-            cal_point = calibrated.at_point(point)
-        except InputError as exc:
-            raise InputError(f"--point {point}: {exc}") from None
-        if point not in nom.tool_points:
-            nom = nom.with_tool_points({**nom.tool_points,
-                                        point: calibrated.tool_points[point]})
-        nom, calibrated = nom.at_point(point), cal_point
-        with_families = replace(with_families, robot=cal_point)
     use_position, why_mode = correction_mode(calibrated, mp, position_only, full_pose, notify)
     program = read_program_csv(program_path, n_joints=nom.n_joints)
     n = program.q_rad.shape[0]
@@ -238,22 +273,8 @@ def compensate_file(model_path: str | os.PathLike, program_path: str | os.PathLi
                                         tol_mm=tol_mm, check_limits=False,
                                         max_correction_deg=max_correction_deg))
     res = CompensationResult.concatenate(parts)
-    corr = np.degrees(np.abs(res.corrections))
-    summary = {
-        "program": str(program_path), "model": str(mp), "nominal": nominal_src,
-        "point": point,
-        "points": int(n), "corrected": int(res.ok.sum()),
-        "position_only": bool(use_position), "mode_reason": why_mode,
-        "observation_kinds": list(calibrated.metadata.get("observation_kinds", ())) or None,
-        "bounds": {"max_correction_deg": max_correction_deg, "singular_tol": SINGULAR_TOL,
-                   "correction_ratio": CORRECTION_RATIO},
-        "validity_domain": domain,
-        "max_correction_deg": [float(v) for v in corr.max(axis=0)],
-        "max_pos_err_mm": float(res.pos_err_mm[res.ok].max()) if res.ok.any() else None,
-        "max_rot_err_rad": float(res.rot_err_rad[res.ok].max()) if res.ok.any() else None,
-        "failures": [{"index": i, "name": names[i], "reason": why}
-                     for i, _, why in res.failures],
-    }
+    summary = _summary(program_path, mp, nominal_src, point, n, res, names, use_position,
+                       why_mode, calibrated, max_correction_deg, domain)
     if fams:
         summary["families"] = with_families.family_names
         summary["payload_kg"] = payload_kg

@@ -31,7 +31,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbbcal.errors import InputError
 from dbbcal.identification.pose_block import station_placements
+from dbbcal.metrology.diagnostics import CircleDiagnostics
 from dbbcal.reprs import compact_repr
 from dbbcal.workflow.line_outcomes import LineFigures, line_figures
 
@@ -91,7 +93,7 @@ class RunFigures:
     G_mm: float
     F_max_mm: float
     F_min_mm: float
-    diagnostics: object = None
+    diagnostics: CircleDiagnostics | None = None
 
     def to_json_dict(self) -> dict:
         return {"re_mm": self.re_mm, "G_mm": self.G_mm, "F_max_mm": self.F_max_mm,
@@ -270,6 +272,20 @@ def after_profile(c, L: float, e: np.ndarray, cmd: np.ndarray, plane_axes) -> np
     return np.hypot(d[:, iu], d[:, iv])
 
 
+def _after_residuals(name: str, in_sample: np.ndarray, held: HeldOutPrediction | None
+                     ) -> tuple[np.ndarray, str, bool]:
+    """A circle's 'after' residuals (rows,) mm, their source and whether held out: the
+    held-out prediction ``held`` where there is one (InputError when its rows do not
+    match the block's), else the in-sample residuals."""
+    if held is None:
+        return in_sample, AFTER_IN_SAMPLE, False
+    e = np.asarray(held.residual_mm, float).reshape(-1)
+    if e.shape != in_sample.shape:
+        raise InputError(f"held-out prediction of circle {name!r}: {e.size} "
+                         f"residuals for a block of {in_sample.size} rows")
+    return e, "predicted, held out" + (f" (fold {held.fold})" if held.fold else ""), True
+
+
 def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.ndarray],
                     bar_offset_mm: float = 0.0,
                     held_out: Mapping[str, HeldOutPrediction] | None = None,
@@ -332,15 +348,7 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
                                           plane=c.plane)
         cmd = c.commanded_points(L)
         e_in = ra_by[c.name]
-        e, source, is_held = e_in, AFTER_IN_SAMPLE, False
-        if c.name in held_out:
-            h = held_out[c.name]
-            e = np.asarray(h.residual_mm, float).reshape(-1)
-            if e.shape != e_in.shape:
-                raise InputError(f"held-out prediction of circle {c.name!r}: {e.size} "
-                                 f"residuals for a block of {e_in.size} rows")
-            source = "predicted, held out" + (f" (fold {h.fold})" if h.fold else "")
-            is_held = True
+        e, source, is_held = _after_residuals(c.name, e_in, held_out.get(c.name))
         radius_after = after_profile(c, L, e, cmd, plane_axes)
         ident_centre = (np.asarray(nuis_by.get(c.name, c.centre_mm), float)
                         if c.kind == "dbb" else None)
