@@ -18,6 +18,8 @@ __all__ = ["write_verification_report"]
 
 def _verdict_section(rep, results: dict) -> None:
     """The verdict of a verification with a calibration: predicted against measured."""
+    if not results.get("verdict"):
+        return
     rep.add_heading("Verdict: predicted against measured")
     css = " class='warning'" if results["verdict"] == "did not deliver" else ""
     rep.add_html(f"<p{css}><strong>{html.escape(results['verdict_text'])}</strong> "
