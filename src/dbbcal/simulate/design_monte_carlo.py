@@ -301,50 +301,6 @@ def _fitted(cal) -> int:
     return int(cal.combination_fit.k) if cal.combination_fit is not None else int(cal.fitted.sum())
 
 
-def _tracker_model(nominal, circles, cfg, seed: int, geo_opts: dict, out: dict):
-    """The tracker's calibrated model of a draw (its base registration removed), its
-    figures written into ``out``."""
-    from dbbcal.errors import ComputationError
-
-    try:
-        cal_t, _ = _tracker_calibration(nominal, *circles, cfg, seed, geo_opts)
-        m_t, why_t = _applied_model(nominal, cal_t)
-    except ComputationError as exc:
-        cal_t, m_t, why_t = None, nominal, f"calibration failed: {exc}"[:300]
-    if not why_t:
-        # the base parameters carry the registration: score the robot without it
-        p = m_t.params.copy()
-        p[nominal.n_kinematic:nominal.n_kinematic + 6] = nominal.base
-        m_t = m_t.with_params(p)
-    else:
-        out["why_not"]["tracker"] = why_t
-    out["applied"]["tracker"] = not why_t
-    out["tracker_rank"] = int(cal_t.identifiability.rank) if cal_t is not None else 0
-    out["tracker_fitted"] = _fitted(cal_t) if not why_t else 0
-    return m_t
-
-
-def _oracle_model(nominal, plan, cell, geo_opts: dict, out: dict):
-    """The oracle's model of a draw (the same plan on the robot without effects, noise or
-    set-up errors), its figures written into ``out``."""
-    from dbbcal.metrology.ballbar import DbbInstrument
-    from dbbcal.simulate.effects import default_effects
-
-    clean = replace(cell, effects=default_effects().off(), reading_noise=False,
-                    setup_sigma_mm=0.0, instrument=DbbInstrument(resolution_mm=0.0),
-                    bar_length_error_mm=0.0)
-    _, cal_o, why_o, _ = _calibrate(nominal, plan, clean, geo_opts)
-    if cal_o is not None:
-        m_o, why_o = _applied_model(nominal, cal_o)
-    else:
-        m_o = nominal
-    out["applied"]["oracle"] = not why_o
-    if why_o:
-        out["why_not"]["oracle"] = why_o
-    out["oracle_fitted"] = _fitted(cal_o) if not why_o else 0
-    return m_o
-
-
 def one_draw(task) -> dict:
     """One Monte Carlo draw; ``task = (robot document, plan, held, config, k)`` (the
     nominal robot as its TOML dictionary, which pickles for the workers). Returns the
@@ -353,6 +309,7 @@ def one_draw(task) -> dict:
     with circles in ``held.circles`` scores ``(abs, rigid, mean LSC roundness)``."""
     from dbbcal.errors import DbbcalError
     from dbbcal.kinematics.robot_file import robot_from_dict
+    from dbbcal.simulate.effects import default_effects
     from dbbcal.simulate.held_out import static_positions
 
     robot_doc, plan, held, cfg, k = task
@@ -380,9 +337,40 @@ def one_draw(task) -> dict:
            "why_not": {"calibrated": why} if why else {}, "scores": {}}
     models = {"nominal": nominal, "calibrated": model}
     if cfg.tracker:
-        models["tracker"] = _tracker_model(nominal, circles, cfg, seed, geo_opts, out)
+        from dbbcal.errors import ComputationError
+
+        try:
+            cal_t, _ = _tracker_calibration(nominal, *circles, cfg, seed, geo_opts)
+            m_t, why_t = _applied_model(nominal, cal_t)
+        except ComputationError as exc:
+            cal_t, m_t, why_t = None, nominal, f"calibration failed: {exc}"[:300]
+        if not why_t:
+            # the base parameters carry the registration: score the robot without it
+            p = m_t.params.copy()
+            p[nominal.n_kinematic:nominal.n_kinematic + 6] = nominal.base
+            m_t = m_t.with_params(p)
+        else:
+            out["why_not"]["tracker"] = why_t
+        models["tracker"] = m_t
+        out["applied"]["tracker"] = not why_t
+        out["tracker_rank"] = int(cal_t.identifiability.rank) if cal_t is not None else 0
+        out["tracker_fitted"] = _fitted(cal_t) if not why_t else 0
     if cfg.oracle:
-        models["oracle"] = _oracle_model(nominal, plan, cell, geo_opts, out)
+        from dbbcal.metrology.ballbar import DbbInstrument
+
+        clean = replace(cell, effects=default_effects().off(), reading_noise=False,
+                        setup_sigma_mm=0.0, instrument=DbbInstrument(resolution_mm=0.0),
+                        bar_length_error_mm=0.0)
+        _, cal_o, why_o, _ = _calibrate(nominal, plan, clean, geo_opts)
+        if cal_o is not None:
+            m_o, why_o = _applied_model(nominal, cal_o)
+        else:
+            m_o = nominal
+        models["oracle"] = m_o
+        out["applied"]["oracle"] = not why_o
+        if why_o:
+            out["why_not"]["oracle"] = why_o
+        out["oracle_fitted"] = _fitted(cal_o) if not why_o else 0
     if getattr(held, "yardstick", None) is not None:
         out["yardstick"] = draw_scores(models, robot, held.yardstick)
     ds = getattr(getattr(cal, "combination_fit", None), "domain_sampling", None)
