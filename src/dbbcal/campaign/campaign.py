@@ -16,6 +16,9 @@ import numpy as np
 from dbbcal.campaign.joints import circle_joints, circle_points, line_joints
 from dbbcal.errors import InputError
 from dbbcal.fileio import MAX_LENGTH_MM
+from dbbcal.kinematics.model import RobotModel
+from dbbcal.metrology.circle_data import CircleData
+from dbbcal.metrology.interferometer import PositioningData
 from dbbcal.reprs import MAX_REPR
 
 __all__ = ["DEFAULT_TOOL_RPY_DEG", "PLANES", "Campaign", "CircleTest", "LineTest", "check_setups",
@@ -61,7 +64,7 @@ class CircleTest:
         This circle's bar length, mm (None: the campaign's ``[ballbar] length``).
     frame:
         (3, 3) plane axes, rows ``u`` (bar angle 0), ``v`` (90 deg), normal; default the
-        axes of ``plane`` (:func:`dbbcal.kinematics.paths.plane_frame`).
+        axes of ``plane`` (:func:`dbbcal.kinematics.circle_paths.plane_frame`).
     start_deg, span_deg:
         The planned arc (bar angle where it starts, deg; its length (0, 360] deg), or None.
     program_file:
@@ -85,7 +88,7 @@ class CircleTest:
 
     name: str
     centre_mm: np.ndarray
-    data: object
+    data: CircleData
     direction: str = "ccw"
     tool_rpy_deg: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_TOOL_RPY_DEG))
     plane: str = "xy"
@@ -103,7 +106,7 @@ class CircleTest:
     start_time_s: float | None = None
 
     def __post_init__(self) -> None:
-        from dbbcal.kinematics.paths import nearest_plane, plane_frame, plane_name
+        from dbbcal.kinematics.circle_paths import nearest_plane, plane_frame, plane_name
 
         self.centre_mm = _vec3(self.centre_mm, f"circle {self.name!r}: centre")
         self.tool_rpy_deg = _vec3(self.tool_rpy_deg, f"circle {self.name!r}: tool_rpy")
@@ -151,7 +154,7 @@ class CircleTest:
     @property
     def custom_plane(self) -> bool:
         """True when the plane is not one of the coordinate planes."""
-        from dbbcal.kinematics.paths import plane_name
+        from dbbcal.kinematics.circle_paths import plane_name
 
         return plane_name(self.frame) is None
 
@@ -188,7 +191,7 @@ class LineTest:
     name: str
     origin_mm: np.ndarray
     direction: np.ndarray
-    data: object
+    data: PositioningData
     tool_rpy_deg: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_TOOL_RPY_DEG))
     data_file: str = ""
     joints_rad: np.ndarray | None = None
@@ -238,7 +241,7 @@ class Campaign:
                 f"{len(self.circles)} circles in {setups} set-ups, {len(self.lines)} lines"
                 f"{poses}{bar}, {self.n_readings} readings)"[:MAX_REPR])
 
-    robot: object
+    robot: RobotModel
     bar_length_mm: float | None
     circles: list[CircleTest]
     lines: list[LineTest] = field(default_factory=list)

@@ -51,6 +51,7 @@ from dbbcal.simulate.motion import (
     compensated_knots_batch,
 )
 from dbbcal.simulate.robot import VirtualRobot
+from dbbcal.workflow.results import Calibration
 
 __all__ = [
     "DEFAULT_ANGLE_ERROR_DEG",
@@ -211,7 +212,7 @@ class ExperimentResult:
     config: ExperimentConfig
     errors: dict[str, float]
     planes: list[PlaneResult]
-    calibration: object
+    calibration: Calibration
     lines_before: dict[str, PositioningData] = field(default_factory=dict)
     lines_after: dict[str, PositioningData] = field(default_factory=dict)
     offplane: list[PlaneResult] = field(default_factory=list)
@@ -283,9 +284,9 @@ class ExperimentResult:
 
 def _trust_summary(cal) -> dict:
     """The rule used and, for ``auto``, what it decided (cross-validated)."""
-    if getattr(cal, "trust", None) is None:
+    if getattr(cal, "combination_fit", None) is None:
         return {"rule": "columns"}
-    d = cal.trust.to_json_dict()
+    d = cal.combination_fit.to_json_dict()
     return {"rule": "auto", **{k: d[k] for k in ("fitted_combinations", "applied", "reason")},
             "held_out_rms_mm": (d.get("cross_validation") or {}).get("held_out_rms_mm")}
 

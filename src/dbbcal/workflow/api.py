@@ -17,7 +17,7 @@ path of its TOML) and a :class:`~dbbcal.identification.config.CalibrationConfig`
 result object of :mod:`dbbcal.workflow.results`. They are built on the library's public
 functions (``read_campaign``, ``identifiability``, ``calibrate_campaign``,
 ``compensate_program``, the verification evaluation), so they give the numbers the
-command line gives (``tests/workflow/test_front.py`` checks it against ``dbbcal
+command line gives (``tests/workflow/test_api.py`` checks it against ``dbbcal
 calibrate``'s results.json). Walk-through: docs/api.md.
 """
 
@@ -51,9 +51,9 @@ from dbbcal.identification.config import CalibrationConfig
 from dbbcal.kinematics import RobotModel, load_robot
 from dbbcal.progress import Progress
 from dbbcal.workflow.calibration_run import (
-    attempt_calibration,
-    calibration_of,
+    calibration_from_judged,
     campaign_config,
+    identify_and_judge,
     nominal_identifiability,
     read_for_config,
     without_logged_joints,
@@ -142,9 +142,9 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
               progress: Progress | None = None) -> Calibration:
     """Identify the robot of ``campaign``: the identifiable parameters with every set-up's
     centre ball (and interferometer zero), the per-set-up outcomes and the plausibility
-    warnings (what ``dbbcal calibrate`` computes: :func:`attempt_calibration
-    <dbbcal.workflow.calibration_run.attempt_calibration>`, then :func:`calibration_of
-    <dbbcal.workflow.calibration_run.calibration_of>`). ``.write(folder)`` writes its data
+    warnings (what ``dbbcal calibrate`` computes: :func:`identify_and_judge
+    <dbbcal.workflow.calibration_run.identify_and_judge>`, then :func:`calibration_from_judged
+    <dbbcal.workflow.calibration_run.calibration_from_judged>`). ``.write(folder)`` writes its data
     files; :func:`dbbcal.write_report` the whole folder ``dbbcal calibrate`` writes.
 
     ``progress``: a :data:`dbbcal.progress.Progress` (a line of text per step and per
@@ -171,10 +171,10 @@ def calibrate(campaign, config: CalibrationConfig | None = None, *,
     progress = _progress(progress)
     camp = _campaign(campaign, cfg)
     cfg = campaign_config(camp, cfg)
-    attempt = attempt_calibration(camp, cfg, progress=progress, with_identifiability=False)
-    if attempt.error:
-        raise ComputationError(attempt.error)
-    return calibration_of(attempt, camp, cfg)
+    judged = identify_and_judge(camp, cfg, progress=progress, with_identifiability=False)
+    if judged.error:
+        raise ComputationError(judged.error)
+    return calibration_from_judged(judged, camp, cfg)
 
 
 def compensate(calibration_or_model, program=None, nominal=None, *, q_deg=None, q_rad=None,
@@ -226,6 +226,24 @@ def compensate(calibration_or_model, program=None, nominal=None, *, q_deg=None, 
     if payload_kg is not None:
         payload_kg = number_argument(payload_kg, "compensate: payload_kg", lo=0,
                                      lo_open=False, hi=MAX_PAYLOAD_KG, unit="kg")
+    model, nominal, geometry = _models(calibration_or_model, nominal)
+    program = _program(program, q_deg, q_rad, nominal)
+    names = program.names or [f"point {i + 1}" for i in range(program.q_rad.shape[0])]
+    if getattr(model, "families", ()):
+        res = compensate_program_with_families(nominal, model, program.q_rad,
+                                               position_only=position_only, names=names,
+                                               tol_mm=tol_mm, tol_rad=tol_rad,
+                                               payload_kg=payload_kg)
+    else:
+        res = compensate_program(nominal, geometry, program.q_rad,
+                                 position_only=position_only, names=names, tol_mm=tol_mm,
+                                 tol_rad=tol_rad)
+    return CompensatedProgram(program.with_joints(res.q), res)
+
+
+def _models(calibration_or_model, nominal):
+    """``(model, nominal, geometry)`` of :func:`compensate`: the calibrated model (a
+    RobotModel or CalibratedRobot), the nominal RobotModel and the model's geometry."""
     if isinstance(calibration_or_model, Calibration):
         cal = calibration_or_model
         if not cal.applied:
@@ -234,7 +252,7 @@ def compensate(calibration_or_model, program=None, nominal=None, *, q_deg=None, 
                                    "campaign and calibrate again")
         if cal.warnings:
             warnings.warn("compensating with a calibration that has warnings: "
-                          + "; ".join(cal.warnings), UserWarning, stacklevel=2)
+                          + "; ".join(cal.warnings), UserWarning, stacklevel=3)
         model = cal.model
         nominal = cal.nominal if nominal is None else nominal
     elif isinstance(calibration_or_model, RobotModel | CalibratedRobot):
@@ -252,18 +270,7 @@ def compensate(calibration_or_model, program=None, nominal=None, *, q_deg=None, 
         raise InputError("compensate: the calibrated and the nominal model do not have the "
                          "same joints and conventions; give the nominal robot that was "
                          "calibrated.")
-    program = _program(program, q_deg, q_rad, nominal)
-    names = program.names or [f"point {i + 1}" for i in range(program.q_rad.shape[0])]
-    if getattr(model, "families", ()):
-        res = compensate_program_with_families(nominal, model, program.q_rad,
-                                               position_only=position_only, names=names,
-                                               tol_mm=tol_mm, tol_rad=tol_rad,
-                                               payload_kg=payload_kg)
-    else:
-        res = compensate_program(nominal, geometry, program.q_rad,
-                                 position_only=position_only, names=names, tol_mm=tol_mm,
-                                 tol_rad=tol_rad)
-    return CompensatedProgram(program.with_joints(res.q), res)
+    return model, nominal, geometry
 
 
 def _program(program, q_deg, q_rad, nominal) -> JointProgram:
