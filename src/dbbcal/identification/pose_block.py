@@ -26,7 +26,7 @@ from typing import ClassVar
 import numpy as np
 
 from dbbcal.errors import InputError
-from dbbcal.identification.blocks import ObservationBlock
+from dbbcal.identification.observation_block import ObservationBlock
 from dbbcal.kinematics.chain import workspace
 from dbbcal.kinematics.fk import positions_kernel
 from dbbcal.kinematics.transforms import rot

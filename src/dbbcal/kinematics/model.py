@@ -40,6 +40,7 @@ from dbbcal.kinematics.fk import fk_positions, fk_transforms
 from dbbcal.kinematics.ik import solve_ik
 from dbbcal.kinematics.jacobian import joint_jacobian, param_jacobian, pose_param_jacobian
 from dbbcal.kinematics.metadata import EMPTY_METADATA, freeze_metadata, thaw_metadata
+from dbbcal.kinematics.robot_writer import write_robot
 from dbbcal.kinematics.transforms import rot
 
 CONVENTIONS = ("dh", "hayati", "mdh")
@@ -416,9 +417,8 @@ class RobotModel:
 
     def to_toml(self, path, force: bool = True) -> None:
         """Write the model as a robot TOML file that :func:`dbbcal.load_robot` reads back
-        to the identical parameters (written atomically)."""
-        from dbbcal.kinematics.robot_file import write_robot
-
+        to the identical parameters (written atomically; see
+        :func:`dbbcal.kinematics.robot_writer.write_robot`)."""
         write_robot(self, path, force=force)
 
     def __eq__(self, other: object) -> bool:
