@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import numbers
 import os
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -178,8 +179,6 @@ def joints_argument(where: str, prismatic, *, q_rad=None, q_deg=None, q=NOT_GIVE
     InputError
         None or more than one of them given.
     """
-    import warnings
-
     given = [name for name, v in (("q_rad", q_rad), ("q_deg", q_deg)) if v is not None]
     if q is not NOT_GIVEN:
         given.append(old)

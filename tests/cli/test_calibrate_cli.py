@@ -223,14 +223,15 @@ def test_help_has_examples():
 def test_no_convergence_exits_1_and_still_writes_everything(tmp_path, monkeypatch):
     """A solver that stops without converging (here: LM limited to 2 evaluations through
     the library's max_nfev option) gives exit 1, the reason, and the full report."""
-    import dbbcal.identification.identify as ident
+    import dbbcal.workflow.calibration_run as calibration_run
 
-    real = ident.calibrate_campaign
+    real = calibration_run.calibrate_campaign
 
     def limited(campaign, method="lm", **kw):
         return real(campaign, method, max_nfev=2, **kw)
 
-    monkeypatch.setattr(ident, "calibrate_campaign", limited)
+    # the calibrate verb calls the identification through the workflow's calibration run
+    monkeypatch.setattr(calibration_run, "calibrate_campaign", limited)
     toml, _, _ = _write(tmp_path / "c", samples=24)
     out = tmp_path / "out"
     r = invoke("calibrate", toml, "--out", out, "--quiet")
@@ -311,9 +312,11 @@ def test_example_campaign_end_to_end(tmp_path):
 
 
 def test_warnings_and_strict(tmp_path, monkeypatch):
-    import dbbcal.workflow.plausibility as P
+    import dbbcal.workflow.calibration_outcomes as outcomes
 
-    monkeypatch.setattr(P, "plausibility_warnings", lambda result, campaign: ["d6 ran away"])
+    # patched where the calibration's outcomes call it
+    monkeypatch.setattr(outcomes, "plausibility_warnings",
+                        lambda result, campaign: ["d6 ran away"])
     toml, _, _ = _write(tmp_path / "c", samples=12)
     r = invoke("calibrate", toml, "--out", tmp_path / "a", "--quiet", "--rule", "columns")
     assert r.exit_code == 0 and "warning: d6 ran away" in r.output

@@ -172,17 +172,23 @@ def test_unwritable_outputs_exit_2_before_the_work(verb, campaign4, monkeypatch)
     args = [a.replace("CAMPAIGN", str(campaign4)).replace("CSV", str(csv))
             .replace("{bad}", "/proc/dbbcal-x") for a in verb]
     # refused before the computation: the verbs' first expensive steps must not run
-    import dbbcal.identification.identify as ident
-    import dbbcal.metrology.evaluation as evaluation
-    import dbbcal.simulate.experiment as experiment
+    import dbbcal.cli.demo as demo
+    import dbbcal.cli.verify as verify
+    import dbbcal.simulate.campaign as simulate_campaign
+    import dbbcal.simulate.reproduction as reproduction
+    import dbbcal.workflow.calibration_run as calibration_run
+    import dbbcal.workflow.circle_figures as circle_figures
     import dbbcal.workflow.verification as verification
 
     def computed(*_a, **_k):
         raise AssertionError("the verb started computing before refusing its output")
 
-    for mod, name in ((ident, "calibrate_campaign"), (experiment, "run_experiment"),
-                      (evaluation, "evaluate_circle"), (verification, "evaluate_verification"),
-                      (experiment, "build_campaign")):
+    # each name patched in the modules that call it (they import it at their top)
+    for mod, name in ((calibration_run, "calibrate_campaign"), (demo, "run_experiment"),
+                      (reproduction, "run_experiment"), (verification, "evaluate_circle"),
+                      (circle_figures, "evaluate_circle"), (verify, "evaluate_verification"),
+                      (simulate_campaign, "build_campaign")):
+        assert callable(getattr(mod, name))
         monkeypatch.setattr(mod, name, computed)
     r = invoke(*args)
     assert r.exit_code == 2, r.output
@@ -285,10 +291,10 @@ def _interrupt_at_write(monkeypatch, calls: int) -> dict:
 def test_interrupted_demo_while_writing_leaves_old_run(tmp_path, monkeypatch, calls):
     """demo interrupted during the experiment (0) or at the n-th file it writes (after the
     experiment, a small one)."""
-    import dbbcal.simulate.experiment as ex
+    import dbbcal.cli.demo as demo
     from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
 
-    real = ex.run_experiment
+    real = demo.run_experiment
 
     def small(cfg, progress=None):
         from dataclasses import replace
@@ -300,7 +306,7 @@ def test_interrupted_demo_while_writing_leaves_old_run(tmp_path, monkeypatch, ca
                             names=["P01", "P06", "P25", "P30"], offplane_dz_mm=(),
                             offplane_planes=(), calibrate_on=None), progress=progress)
 
-    monkeypatch.setattr(ex, "run_experiment", small)
+    monkeypatch.setattr(demo, "run_experiment", small)   # the name the demo verb calls
     out = tmp_path / "demo"
     _write_run(out, {"results.json": "{}", "report.html": "old"}, verb="demo")
     old = read_manifest(out)["run_id"]

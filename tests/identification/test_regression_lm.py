@@ -138,15 +138,16 @@ class _Stop(Exception):
 def _virtual_cell_calibration(monkeypatch, **config):
     """The calibration inside run_experiment, without the compensation and the runs after
     it (which a wild calibrated model may make unreachable)."""
-    import dbbcal.identification.identify as ident
+    import dbbcal.workflow.calibration_run as calibration_run
     from dbbcal.simulate.experiment import ExperimentConfig, run_experiment
 
-    real = ident.calibrate_campaign
+    real = calibration_run.calibrate_campaign
 
     def capture(*a, **k):
         raise _Stop(real(*a, **k))
 
-    monkeypatch.setattr(ident, "calibrate_campaign", capture)
+    # every calibration goes through the workflow's calibration run
+    monkeypatch.setattr(calibration_run, "calibrate_campaign", capture)
     with pytest.raises(_Stop) as stop:
         run_experiment(ExperimentConfig(seed=0, log_joints="motor", calibrate_options={},
                                         interferometer=False, **config))

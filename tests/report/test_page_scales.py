@@ -9,6 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 
 import dbbcal.metrology.polar_plot as polar_plot
+import dbbcal.report.setup_figures as setup_figures
 from dbbcal.workflow.calibration_outcomes import convergence_runs
 from dbbcal.workflow.verification import CircleInput, VerificationInputs, evaluate_verification
 
@@ -22,7 +23,9 @@ def _record_scales(monkeypatch) -> list:
         scales.append(fig.dbbcal_scale_um)
         return fig
 
+    # patched in its module and where the report's figure module imported it
     monkeypatch.setattr(polar_plot, "polar_deviation_figure", recording)
+    monkeypatch.setattr(setup_figures, "polar_deviation_figure", recording)
     return scales
 
 

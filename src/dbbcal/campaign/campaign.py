@@ -16,6 +16,7 @@ import numpy as np
 from dbbcal.campaign.joints import circle_joints, circle_points, line_joints
 from dbbcal.errors import InputError
 from dbbcal.fileio import MAX_LENGTH_MM
+from dbbcal.kinematics.paths import nearest_plane, plane_frame, plane_name
 from dbbcal.reprs import MAX_REPR
 
 __all__ = ["DEFAULT_TOOL_RPY_DEG", "PLANES", "Campaign", "CircleTest", "LineTest", "check_setups",
@@ -103,8 +104,6 @@ class CircleTest:
     start_time_s: float | None = None
 
     def __post_init__(self) -> None:
-        from dbbcal.kinematics.paths import nearest_plane, plane_frame, plane_name
-
         self.centre_mm = _vec3(self.centre_mm, f"circle {self.name!r}: centre")
         self.tool_rpy_deg = _vec3(self.tool_rpy_deg, f"circle {self.name!r}: tool_rpy")
         if self.direction not in ("ccw", "cw"):
@@ -151,8 +150,6 @@ class CircleTest:
     @property
     def custom_plane(self) -> bool:
         """True when the plane is not one of the coordinate planes."""
-        from dbbcal.kinematics.paths import plane_name
-
         return plane_name(self.frame) is None
 
     def length(self, campaign_length_mm: float) -> float:

@@ -11,15 +11,9 @@ import numpy as np
 
 from dbbcal.errors import InputError, UnreachableError
 from dbbcal.kinematics.ik import solve_ik_detailed
-from dbbcal.kinematics.paths import tool_poses
+from dbbcal.kinematics.paths import circle_points, tool_poses
 
 __all__ = ["circle_joints", "circle_points", "default_seeds", "line_joints"]
-
-
-def circle_points(centre, radius, angle_rad, plane):
-    from dbbcal.kinematics.paths import circle_points
-
-    return circle_points(centre, radius, angle_rad, plane=plane)
 
 
 def default_seeds(model) -> list[np.ndarray]:

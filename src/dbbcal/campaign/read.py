@@ -3,6 +3,7 @@ test and the key (format: :mod:`dbbcal.campaign`, docs/formats.md)."""
 
 from __future__ import annotations
 
+import datetime as dt
 import os
 import warnings
 from pathlib import Path
@@ -25,6 +26,8 @@ from dbbcal.errors import InputError
 from dbbcal.fileio import check_keys, read_toml
 from dbbcal.kinematics import load_robot
 from dbbcal.kinematics.paths import plane_frame
+from dbbcal.metrology.circle_io import OpenArcWarning, read_circle_csv
+from dbbcal.metrology.interferometer import read_positioning_csv
 from dbbcal.presets import list_presets
 
 __all__ = ["parse_circle_table", "read_campaign"]
@@ -128,10 +131,6 @@ def read_campaign(path: str | os.PathLike, *, resolve: bool = True,
         data, joint columns that do not match the robot, a CSV whose metadata contradicts
         the campaign (centre, bar length), a centre out of reach (naming the circle).
     """
-    # lazy: dbbcal.metrology pulls in scipy.optimize, and `dbbcal --help` imports this
-    from dbbcal.metrology.circle_io import OpenArcWarning, read_circle_csv
-    from dbbcal.metrology.interferometer import read_positioning_csv
-
     p = path_argument(path, "read_campaign: path")
     if range_mm is not None:
         number_argument(range_mm, "read_campaign: range_mm", lo=0, lo_open=True, unit="mm")
@@ -376,8 +375,6 @@ def start_time_s(v, where: str) -> float:
     """A circle's ``start_time`` in seconds: a number (s, from any origin the campaign
     keeps) or a TOML date-time (seconds since 1970-01-01 UTC; a local date-time is read
     as UTC: only differences are used)."""
-    import datetime as dt
-
     if isinstance(v, dt.datetime):
         if v.tzinfo is None:
             v = v.replace(tzinfo=dt.UTC)

@@ -11,6 +11,10 @@ import numpy as np
 from dbbcal.campaign.campaign import Campaign
 from dbbcal.campaign.poses_write import pose_tables_toml, write_pose_csv
 from dbbcal.errors import InputError
+from dbbcal.fileio import atomic_write_text, check_writable
+from dbbcal.metrology.circle_io import CircleMeta, write_circle_csv
+from dbbcal.metrology.interferometer import write_positioning_csv
+from dbbcal.presets import list_presets
 
 __all__ = ["circle_geometry_lines", "write_campaign"]
 
@@ -62,11 +66,6 @@ def write_campaign(path: str | os.PathLike, campaign: Campaign, force: bool = Fa
     are written as ``q1..qN`` (degrees). Every target file is checked first, so nothing is
     overwritten (nor half a campaign written) unless ``force``. Returns the TOML path.
     """
-    from dbbcal.fileio import atomic_write_text, check_writable
-    from dbbcal.metrology.circle_io import CircleMeta, write_circle_csv
-    from dbbcal.metrology.interferometer import write_positioning_csv
-    from dbbcal.presets import list_presets
-
     p = Path(path)
     base = p.parent
     ref = campaign.robot_ref

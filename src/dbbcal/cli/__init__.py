@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 import sys
+import threading
 import warnings
 
 # The numerical work of every verb is many small matrix operations (6x6 SVDs, 4x4
@@ -59,7 +61,7 @@ class _LazyGroup(click.Group):
         return getattr(importlib.import_module(module_name), attr)
 
     def invoke(self, ctx: click.Context):
-        from dbbcal.cli.common import reset_warnings
+        from dbbcal.cli.common import reset_warnings  # lazy: tests/test_import_graph.py
 
         reset_warnings()
         try:
@@ -83,7 +85,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
         if ctx.params.get("quiet"):
             return
         ctx = ctx.parent
-    from dbbcal.cli.common import warn
+    from dbbcal.cli.common import warn  # lazy: tests/test_import_graph.py
 
     kind = "" if issubclass(category, UserWarning) else f" ({category.__name__})"
     warn(str(message), f"warning{kind}")
@@ -108,9 +110,6 @@ def main() -> None:
 def _terminate_cleanly() -> None:
     """SIGTERM ends the process through the normal exception path (exit 143), so that a
     run folder under way is removed instead of left behind."""
-    import signal
-    import threading
-
     def _raise(signum, frame):
         raise SystemExit(128 + signum)
 

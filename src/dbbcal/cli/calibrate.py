@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from pathlib import Path
 
 import click
 
@@ -39,10 +40,13 @@ from dbbcal.cli.common import (
     warn,
 )
 from dbbcal.errors import ComputationError, InputError
-from dbbcal.identification.config import LOSSES
+from dbbcal.identification.config import LOSSES, CalibrationConfig
 from dbbcal.identification.families.spec import FAMILY_NAMES
+from dbbcal.identification.priors import read_priors
+from dbbcal.report.folders import render_report_folder, write_failure_folder, write_fleet_folder
 from dbbcal.run_folder import open_run_folder
 from dbbcal.workflow.calibration_job import CalibrationJob, FolderWriters, calibrate_into
+from dbbcal.workflow.fleet import fleet_entries, read_fleet_list, run_fleet
 from dbbcal.workflow.verdict import CHANGE_SIGN_NOTE
 
 
@@ -171,8 +175,6 @@ def calibrate(campaign_files: tuple[str, ...], list_file: str | None, workers: i
       dbbcal calibrate line1/*/campaign.toml --out plant --workers 4
       dbbcal calibrate --list robots.txt --out plant --scheduler tcp://host:8786
     """
-    from dbbcal.identification.config import CalibrationConfig
-
     plausible("--range", range_mm, 0, MAX_RANGE_MM, "mm", why=RANGE_WHY)
     plausible("--eps", eps, 0, 1, "rad", why="a step bound beyond 1 rad is no bound")
     plausible("--iterations", iterations, 1, MAX_ITERATIONS, lo_open=False)
@@ -190,7 +192,6 @@ def calibrate(campaign_files: tuple[str, ...], list_file: str | None, workers: i
         range_mm=range_mm, strict=strict, priors=priors_file,
         families=_families_arg(families), thermal=thermal)
     if priors_file is not None:              # a bad priors file is bad input before any work
-        from dbbcal.identification.priors import read_priors
 
         read_priors(priors_file)
     options = {"method": method, "include_base_tool": include_base_tool,
@@ -214,8 +215,6 @@ def calibrate(campaign_files: tuple[str, ...], list_file: str | None, workers: i
 
 
 def _writers() -> FolderWriters:
-    from dbbcal.report.folders import render_report_folder, write_failure_folder
-
     return FolderWriters(report=render_report_folder, failure=write_failure_folder)
 
 
@@ -249,9 +248,6 @@ def _fleet(campaign_files: list[str], list_file: str | None, job: CalibrationJob
            workers: int | None, scheduler: str | None, out_dir: str | None, force: bool,
            as_json: bool, quiet: bool) -> None:
     """Every campaign into out_dir/NAME/, then fleet.csv, fleet.json and fleet.html."""
-    from dbbcal.report.folders import write_fleet_folder
-    from dbbcal.workflow.fleet import fleet_entries, read_fleet_list, run_fleet
-
     if workers is not None and workers < 1:
         raise InputError(f"--workers {workers}: give at least 1.")
     if list_file is not None:
@@ -343,7 +339,6 @@ def _human(res: dict, out_dir: str) -> str:
     else:
         lines.append(f"wrote {out_dir}/report.html, results.json, figures/ (no "
                      "calibrated_robot.toml)")
-    from pathlib import Path
 
     virtual = (Path(res.get("campaign", ".")).parent / "truth.json").exists()
     lines.append(f"open {out_dir}/report.html; " + (

@@ -23,6 +23,7 @@ from dbbcal.cli.common import (
     quiet_option,
     warn,
 )
+from dbbcal.compensation.joint_correction import write_program_csv
 from dbbcal.errors import ComputationError, InputError
 from dbbcal.fileio import (
     MAX_PAYLOAD_KG,
@@ -31,6 +32,7 @@ from dbbcal.fileio import (
     check_writable,
     json_text,
 )
+from dbbcal.workflow.compensation_run import compensate_file, details_csv
 from dbbcal.workflow.program_compensation import (
     compensate_program_file,
     is_program,
@@ -136,9 +138,6 @@ def compensate(model_path: str, program_path: str, out_path: str, frames_path: s
       dbbcal compensate --model cal/calibrated_robot.toml --program weld_seam.src \\
           --frames '$config.dat' --out corrected/
     """
-    from dbbcal.compensation.joint_correction import write_program_csv
-    from dbbcal.workflow.compensation_run import compensate_file, details_csv
-
     plausible("--tol (--tol-mm)", tol_mm, 0, 1, "mm", why="a tolerance above 1 mm corrects nothing")
     plausible("--max-correction-deg", max_correction_deg, 0, 180, "deg")
     plausible("--payload", payload_kg, 0, MAX_PAYLOAD_KG, "kg", lo_open=False,

@@ -19,6 +19,12 @@ from dbbcal.cli.common import (
     seed_option,
     timestamped,
 )
+from dbbcal.report.experiment_report import write_experiment_report
+from dbbcal.run_folder import open_run_folder
+from dbbcal.simulate.draws import seed_among_draws
+from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
+from dbbcal.simulate.outputs import write_experiment_data
+from dbbcal.workflow.verdict import CHANGE_SIGN_NOTE, change_pct, format_change
 
 
 def default_out() -> str:
@@ -52,11 +58,6 @@ def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | Non
       dbbcal demo --out demo-run --seed 0
       dbbcal demo --out holdout --fit-planes 1-15    # planes 16-30 held out
     """
-    from dbbcal.report.experiment_report import write_experiment_report
-    from dbbcal.run_folder import open_run_folder
-    from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
-    from dbbcal.simulate.outputs import write_experiment_data
-
     fit = plane_indices(fit_planes, 30, "--fit-planes")
     plausible("--feed", feed_mm_s, 0, MAX_FEED_MM_S, "mm/s", why=FEED_WHY)
     run = open_run_folder(out_dir or default_out(), force, "demo")
@@ -77,8 +78,6 @@ def demo(out_dir: str | None, seed: int, feed_mm_s: float, fit_planes: str | Non
     if not quiet:
         s = result.summary
         isum = result.interferometer_summary()
-        from dbbcal.simulate.draws import seed_among_draws
-        from dbbcal.workflow.verdict import CHANGE_SIGN_NOTE, change_pct, format_change
 
         def std_part(d: dict) -> str:
             return (f"std {d['re_std_before_mm']:.4f} -> {d['re_std_after_mm']:.4f} mm "

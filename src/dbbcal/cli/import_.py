@@ -62,8 +62,6 @@ def ballbar(ballbar_path: str, log_path: str, robot_name: str, out_path: str,
       dbbcal import ballbar raw/P01-ccw.ballbar.csv --joints raw/P01-ccw.joints.csv \\
           --robot epson-c4-a901 --out P01-ccw.csv
     """
-    # lazy: dbbcal.metrology pulls in scipy.optimize, and `dbbcal --help` imports every verb
-
     if samples < 0 or 0 < samples < 8 or samples > MAX_SAMPLES:
         raise InputError(f"--samples {samples}: give 0 (all) or 8 to {MAX_SAMPLES:,}.")
     plausible("--arc", arc_deg, 0, 360, "deg")

@@ -9,6 +9,8 @@ to the report and prints the tables.
 
 from __future__ import annotations
 
+import base64
+import html
 import json
 import time
 
@@ -24,7 +26,13 @@ from dbbcal.cli.common import (
     seed_option,
     timestamped,
 )
-from dbbcal.fileio import json_text
+from dbbcal.fileio import atomic_write_text, json_text
+from dbbcal.report import figures as F
+from dbbcal.report.experiment_report import PAPER_TABLE5, PAPER_TABLE6, write_experiment_report
+from dbbcal.run_folder import open_run_folder
+from dbbcal.simulate.outputs import write_experiment_data
+from dbbcal.simulate.paper_simulation import PAPER_FIG5_START_MM
+from dbbcal.simulate.reproduction import fig5_label, reproduce_paper
 from dbbcal.workflow.verdict import CHANGE_SIGN_NOTE
 
 
@@ -40,8 +48,6 @@ def _table(headers: list[str], rows: list[list]) -> str:
 def _label(run) -> str:
     """:func:`dbbcal.simulate.reproduction.fig5_label`, imported when used (``dbbcal
     --help`` loads every verb's module; the virtual cell pulls in scipy.optimize)."""
-    from dbbcal.simulate.reproduction import fig5_label
-
     return fig5_label(run)
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -67,18 +73,6 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
     Example:
       dbbcal reproduce --out paper-vs-ours
     """
-    from dbbcal.fileio import atomic_write_text
-    from dbbcal.report import figures as F
-    from dbbcal.report.experiment_report import (
-        PAPER_TABLE5,
-        PAPER_TABLE6,
-        write_experiment_report,
-    )
-    from dbbcal.run_folder import open_run_folder
-    from dbbcal.simulate.outputs import write_experiment_data
-    from dbbcal.simulate.paper_simulation import PAPER_FIG5_START_MM
-    from dbbcal.simulate.reproduction import reproduce_paper
-
     plausible("--samples", samples, 8, 100_000, "points per circle", lo_open=False)
     plausible("--draws", draws, 1, 1000, "virtual robots", lo_open=False)
     run = open_run_folder(out_dir or timestamped("dbbcal-reproduce"), force, "reproduce")
@@ -162,12 +156,6 @@ def reproduce(out_dir: str | None, seed: int, samples: int, draws: int, force: b
 
 def _add_fig5_section(report_path, runs, fig5_paths, draws=(), draws_avg=None) -> None:
     """Insert the Fig. 5 section into the written report (a self-contained page)."""
-    import base64
-    import html
-
-    from dbbcal.fileio import atomic_write_text
-    from dbbcal.simulate.paper_simulation import PAPER_FIG5_START_MM
-
     text = report_path.read_text(encoding="utf-8")
     rows = "".join(
         f"<tr><td>{_label(r)}</td><td>{r.angle_unit}</td><td>{PAPER_FIG5_START_MM[r.level]}</td>"

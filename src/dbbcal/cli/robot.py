@@ -12,6 +12,8 @@ import click
 import numpy as np
 
 from dbbcal.cli.common import PAYLOAD_WHY, guard_paths, plausible, warn
+from dbbcal.compensation.calibrated_robot import read_calibrated
+from dbbcal.compensation.joint_correction import read_program_csv
 from dbbcal.errors import InputError
 from dbbcal.fileio import (
     MAX_JOINT_DEG,
@@ -21,21 +23,29 @@ from dbbcal.fileio import (
     json_text,
     parse_number,
 )
+from dbbcal.kinematics import load_robot
+from dbbcal.kinematics.urdf import BASE_LINK, TOOL_LINK, write_urdf
+from dbbcal.presets import list_presets
+from dbbcal.workflow.robots import (
+    calibrated_poses,
+    check_robot,
+    model_summary,
+    named_pose_rows,
+    pose_rows,
+    poses_csv,
+    write_degree_exact_toml,
+)
 
 _ROBOT_ARG_HELP = "a preset name (see `dbbcal robot list`) or the path of a robot TOML file"
 
 
 def _load(name_or_path: str):
-    from dbbcal.kinematics import load_robot
-
     return load_robot(name_or_path)
 
 
 def _load_calibrated(name_or_path: str):
     """The robot and its parameter families (:func:`~dbbcal.compensation.calibrated_robot.
     read_calibrated`)."""
-    from dbbcal.compensation.calibrated_robot import read_calibrated
-
     return read_calibrated(name_or_path)
 
 
@@ -97,8 +107,6 @@ def list_(as_json: bool, quiet: bool) -> None:
     Example:
       dbbcal robot list --json
     """
-    from dbbcal.presets import list_presets
-
     names = list_presets()
     if as_json:
         click.echo(json_text(names, indent=None))
@@ -126,8 +134,6 @@ def show(robot_name: str, as_json: bool, quiet: bool) -> None:
       dbbcal robot show epson-c4-a901
       dbbcal robot show calibrated_robot.toml --json
     """
-    from dbbcal.workflow.robots import model_summary
-
     summary = model_summary(_load(robot_name))
     if as_json:
         click.echo(json_text(summary, indent=2))
@@ -151,8 +157,6 @@ def check(robot_name: str, as_json: bool, quiet: bool) -> None:
     Example:
       dbbcal robot check my_robot.toml
     """
-    from dbbcal.workflow.robots import check_robot
-
     model = _load(robot_name)
     result = check_robot(model, robot_name)
     roundtrip, finite = result["roundtrip_identical"], result["fk_finite"]
@@ -229,8 +233,6 @@ def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, program_path: str |
       dbbcal robot fk cal/calibrated_robot.toml --program path_cal.csv --out poses.csv
       dbbcal robot fk cal/calibrated_robot.toml --program path.csv --point SMR1 --json
     """
-    from dbbcal.workflow.robots import calibrated_poses, named_pose_rows, pose_rows, poses_csv
-
     plausible("--payload", payload_kg, 0, MAX_PAYLOAD_KG, "kg", lo_open=False,
               why=PAYLOAD_WHY)
     cal = _load_calibrated(robot_name)
@@ -240,7 +242,6 @@ def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, program_path: str |
     if program_path is not None:
         if q_texts:
             raise InputError("give either --q or --program, not both")
-        from dbbcal.compensation.joint_correction import read_program_csv
 
         if out_path is not None:
             check_writable(out_path, force)
@@ -315,8 +316,6 @@ def export(robot_name: str, urdf_path: str | None, toml_path: str | None, force:
     info: dict = {"name": model.name, "joints": model.n_joints}
     lines = []
     if urdf_path is not None:
-        from dbbcal.kinematics.urdf import BASE_LINK, TOOL_LINK, write_urdf
-
         info.update(urdf=str(write_urdf(model, urdf_path, force=force)), base_link=BASE_LINK,
                     tool_link=TOOL_LINK)
         lines.append(f"wrote {urdf_path} ({model.n_joints} joints, {BASE_LINK} -> {TOOL_LINK})")
@@ -327,8 +326,6 @@ def export(robot_name: str, urdf_path: str | None, toml_path: str | None, force:
                  "(use dbbcal compensate or robot fk with the TOML model)")
             info["families_not_exported"] = cal.family_names
     if toml_path is not None:
-        from dbbcal.workflow.robots import write_degree_exact_toml
-
         write_degree_exact_toml(model, toml_path, force=force, families=cal.families)
         info["toml"] = str(toml_path)
         lines.append(f"wrote {toml_path} (angles in degrees)")

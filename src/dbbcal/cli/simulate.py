@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
+
 import click
 
+from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
 from dbbcal.cli.common import (
     FEED_WHY,
     MAX_FEED_MM_S,
@@ -12,9 +15,20 @@ from dbbcal.cli.common import (
     guard_paths,
     plane_indices,
     plausible,
+    progress_reporter,
 )
+from dbbcal.compensation.calibrated_robot import read_calibrated
+from dbbcal.compensation.joint_correction import read_program_csv
 from dbbcal.errors import InputError
+from dbbcal.fileio import check_writable
+from dbbcal.metrology.iso9283 import write_iso9283_csv
 from dbbcal.run_folder import open_run_folder
+from dbbcal.simulate.campaign import write_virtual_campaign
+from dbbcal.simulate.closed_loop import load_virtual_cell, measure_circles_after, measure_program
+from dbbcal.simulate.designed import DesignedCellConfig, write_measured_campaign
+from dbbcal.simulate.experiment import ExperimentConfig
+from dbbcal.simulate.poses import PoseCellConfig, add_virtual_pose_set, write_virtual_pose_campaign
+from dbbcal.simulate.raw_record import RawClock
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -107,11 +121,6 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
       dbbcal simulate campaign --design plan --out measured --seed 1
       dbbcal simulate campaign --kind poses --out tracker-campaign --seed 1
     """
-    from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
-    from dbbcal.cli.common import progress_reporter
-    from dbbcal.simulate.campaign import write_virtual_campaign
-    from dbbcal.simulate.experiment import ExperimentConfig
-
     _check_samples(samples)
     plausible("--feed", feed_mm_s, 0, MAX_FEED_MM_S, "mm/s", why=FEED_WHY)
     plausible("--clock-offset", clock_offset_s, -3600, 3600, "s", lo_open=False,
@@ -131,8 +140,6 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         raise InputError("--stations needs --frame instrument (a station is an instrument "
                          "placement).")
     if design_dir is not None:
-        from dbbcal.simulate.designed import DesignedCellConfig, write_measured_campaign
-
         if planes is not None:
             raise InputError("--planes selects Table 4 planes; it does not go with --design.")
         cfg = DesignedCellConfig(seed=seed, feed_mm_s=feed_mm_s,
@@ -146,8 +153,6 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         return
     clock = None
     if raw:
-        from dbbcal.simulate.raw_record import RawClock
-
         clock = RawClock(offset_s=clock_offset_s, drift_ppm=clock_drift_ppm,
                          log_rate_hz=log_rate_hz)
     idx = plane_indices(planes, PAPER_CENTRES_MM.shape[0])
@@ -164,16 +169,12 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         toml = write_virtual_campaign(run.path, cfg, samples=samples, force=True, progress=cb,
                                       raw=clock)
     if with_poses is not None:
-        from dbbcal.simulate.poses import PoseCellConfig, add_virtual_pose_set
-
         add_virtual_pose_set(run.path, PoseCellConfig(
             seed=seed, n_poses=with_poses, frame=frame, instrument=instrument,
             stations=stations))
     toml = run.final(toml)
     run.commit()
     if as_json:
-        import json
-
         n = 2 * (len(idx) if idx is not None else PAPER_CENTRES_MM.shape[0])
         click.echo(json.dumps({"campaign": str(toml), "circles": n, "lines": not no_lines,
                                "raw_records": raw, "seed": seed, "simulated": True,
@@ -187,9 +188,6 @@ def _pose_campaign(out_dir: str, seed: int, n_poses: int, frame: str, instrument
                    stations: int, force: bool, quiet: bool, as_json: bool,
                    circle_only: dict) -> None:
     """``simulate campaign --kind poses``: a virtual pose campaign folder."""
-    from dbbcal.run_folder import open_run_folder
-    from dbbcal.simulate.poses import PoseCellConfig, write_virtual_pose_campaign
-
     given = [k for k, v in circle_only.items() if v is not None]
     if given:
         raise InputError(f"{', '.join(given)} belong to the circle campaigns; they do not go "
@@ -203,8 +201,6 @@ def _pose_campaign(out_dir: str, seed: int, n_poses: int, frame: str, instrument
     toml = run.final(write_virtual_pose_campaign(run.path, cfg, force=True))
     run.commit()
     if as_json:
-        import json
-
         click.echo(json.dumps({"campaign": str(toml), "kind": "poses", "poses": n_poses,
                                "frame": frame, "instrument": instrument,
                                "stations": stations, "seed": seed, "simulated": True},
@@ -263,16 +259,6 @@ def measure(folder: str, out_path: str, model_path: str | None, program_path: st
       dbbcal simulate measure --robot-from cell --program weld_corrected.csv \\
           --commanded-by cal/calibrated_robot.toml --out weld_poses.csv
     """
-    import json
-
-    from dbbcal.cli.common import progress_reporter
-    from dbbcal.compensation.calibrated_robot import read_calibrated
-    from dbbcal.simulate.closed_loop import (
-        load_virtual_cell,
-        measure_circles_after,
-        measure_program,
-    )
-
     _check_samples(samples)
     plausible("--cycles", cycles, 1, 10_000, lo_open=False)
     inputs = {"folder": folder, "model_path": model_path, "program_path": program_path,
@@ -282,15 +268,12 @@ def measure(folder: str, out_path: str, model_path: str | None, program_path: st
         if model_path is not None:
             raise InputError("--model goes with the circles; a program is measured as it is "
                              "(compensate it first with `dbbcal compensate`)")
-        from dbbcal.compensation.joint_correction import read_program_csv
-        from dbbcal.fileio import check_writable
 
         check_writable(out_path, force)
         cell = load_virtual_cell(folder)
         prog = read_program_csv(program_path, n_joints=cell.campaign.robot.n_joints)
         ref = read_calibrated(commanded_by) if commanded_by else None
         data = measure_program(cell, prog, ref, cycles=cycles, seed=seed)
-        from dbbcal.metrology.iso9283 import write_iso9283_csv
 
         write_iso9283_csv(out_path, data, force=force)
         info = {"out": str(out_path), "points": len(set(data.pose)), "cycles": cycles,

@@ -14,9 +14,15 @@ from dbbcal.cli.common import (
     plausible,
     progress_reporter,
 )
-from dbbcal.errors import InputError
+from dbbcal.errors import ComputationError, InputError
 from dbbcal.fileio import MAX_LENGTH_MM, json_text
+from dbbcal.report.folders import render_report_folder
 from dbbcal.run_folder import open_run_folder
+from dbbcal.workflow.results import Verification
+from dbbcal.workflow.verdict import CHANGE_SIGN_NOTE, format_change
+from dbbcal.workflow.verification import VerificationInputs, evaluate_verification, load_inputs
+from dbbcal.workflow.verification_run import check_comparable, iso9283_figures, worse_after
+from dbbcal.workflow.verify_prediction import add_predictions, read_calibration_folder
 
 
 @click.command("verify")
@@ -87,10 +93,6 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
         run = open_run_folder(out_dir, force, "verify") if out_dir is not None else None
         res = _print_iso9283(iso9283_path, as_json, quiet)
         if run is not None:
-            from dbbcal.report.folders import render_report_folder
-            from dbbcal.workflow.results import Verification
-            from dbbcal.workflow.verification import VerificationInputs
-
             empty = {"circles": [], "summary": {}, "interferometer": {}, "poses": {},
                      "warnings": [], "iso9283": res}
             render_report_folder(Verification(empty, VerificationInputs()), run.path)
@@ -99,11 +101,6 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
     if not after:
         raise InputError("give the measurements after compensation (circle CSVs, "
                          "interferometer CSVs or campaign TOMLs) or --iso9283 FILE")
-    from dbbcal.report.folders import render_report_folder
-    from dbbcal.workflow.results import Verification
-    from dbbcal.workflow.verification import evaluate_verification, load_inputs
-    from dbbcal.workflow.verification_run import check_comparable, iso9283_figures, worse_after
-    from dbbcal.workflow.verify_prediction import add_predictions, read_calibration_folder
 
     cal = read_calibration_folder(calibration_dir) if calibration_dir is not None else None
     run = None
@@ -137,8 +134,6 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
         if results.get("verdict") == "did not deliver":
             worse.append("the model did not deliver its prediction")
         if worse:
-            from dbbcal.errors import ComputationError
-
             raise ComputationError("verification: worse after than before: " + "; ".join(worse))
     if not results["circles"] and not results["interferometer"] and not results["poses"]:
         raise InputError("nothing to verify: no circle tests, interferometer runs or pose "
@@ -146,8 +141,6 @@ def verify(after: tuple[str, ...], before: tuple[str, ...], length_mm: float | N
 
 
 def _print_iso9283(path: str, as_json: bool, quiet: bool) -> dict:
-    from dbbcal.workflow.verification_run import iso9283_figures
-
     res = iso9283_figures(path)
     if as_json:
         click.echo(json_text({"iso9283": res}, indent=2))
@@ -167,8 +160,6 @@ def _human_iso9283(res: dict) -> str:
 
 
 def _human(results: dict, out_dir: str | None) -> str:
-    from dbbcal.workflow.verdict import CHANGE_SIGN_NOTE, format_change
-
     lines = []
     circles = results["circles"]
     compared = False

@@ -24,8 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.fileio import read_toml
 from dbbcal.identification.context import motion_context, static_context
 from dbbcal.identification.families.spec import FittedFamily, family_from_toml
+from dbbcal.kinematics import load_robot
 
 __all__ = ["CalibratedRobot", "families_doc", "read_calibrated"]
 
@@ -128,9 +130,6 @@ def read_calibrated(name_or_path) -> CalibratedRobot:
     """A preset or robot TOML as a :class:`CalibratedRobot`: the robot
     (:func:`dbbcal.load_robot`) and its ``[families]`` tables (none for a preset or a
     nominal robot file)."""
-    from dbbcal.fileio import read_toml
-    from dbbcal.kinematics import load_robot
-
     robot = load_robot(name_or_path)
     p = Path(os.fspath(name_or_path))
     if not p.is_file():

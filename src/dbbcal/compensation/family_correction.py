@@ -25,7 +25,13 @@ from dataclasses import replace
 
 import numpy as np
 
+from dbbcal.compensation.joint_correction import (
+    MAX_CORRECTION_DEG,
+    check_joint_limits,
+    compensate_poses,
+)
 from dbbcal.errors import InputError
+from dbbcal.kinematics.transforms import rotation_log
 
 __all__ = ["FIXED_POINT_TOL_RAD", "compensate_poses_with_families",
            "compensate_program_with_families"]
@@ -49,8 +55,6 @@ def compensate_poses_with_families(calibrated, targets, q_seed, *, context=None,
     whose ``pos_err_mm``/``rot_err_rad`` are what the full calibrated model (families
     included) leaves.
     """
-    from dbbcal.compensation.joint_correction import MAX_CORRECTION_DEG, compensate_poses
-
     geo = compensate_poses(calibrated.robot, targets, q_seed, **options)
     if not calibrated.families:
         return geo
@@ -73,8 +77,6 @@ def compensate_poses_with_families(calibrated, targets, q_seed, *, context=None,
         p_t = tgt.reshape(-1, 3) if tgt.shape[-1] == 3 and tgt.ndim <= 2 else tgt[:, :3, 3]
         pos_err, rot_err = np.linalg.norm(fk[:, :3, 3] - p_t, axis=1), geo.rot_err_rad
     else:
-        from dbbcal.kinematics.transforms import rotation_log
-
         tgt = tgt[None] if tgt.ndim == 2 else tgt
         pos_err = np.linalg.norm(fk[:, :3, 3] - tgt[:, :3, 3], axis=1)
         rot_err = np.linalg.norm(rotation_log(tgt[:, :3, :3]
@@ -105,8 +107,6 @@ def compensate_program_with_families(nominal, calibrated, q_nominal, *, position
     :class:`~dbbcal.compensation.calibrated_robot.CalibratedRobot`: reach what ``nominal``
     promised at those commands (:func:`compensate_poses_with_families`; limits as
     :func:`~dbbcal.compensation.joint_correction.compensate_program` checks them)."""
-    from dbbcal.compensation.joint_correction import check_joint_limits
-
     q = np.atleast_2d(np.asarray(q_nominal, float))
     if q.shape[1] != nominal.n_joints or calibrated.n_joints != nominal.n_joints:
         raise InputError(f"the program has {q.shape[1]} joints; the models have "

@@ -23,11 +23,22 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import json
 import math
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import tomli_w
+
+import dbbcal
+from dbbcal.compensation.calibrated_robot import families_doc
+from dbbcal.compensation.observed_kinds import observation_kinds
+from dbbcal.compensation.validity import validity_domain
+from dbbcal.errors import ComputationError
+from dbbcal.fileio import atomic_write_text
+from dbbcal.kinematics.robot_file import robot_to_dict
 
 __all__ = ["controller_corrections", "degree_exact", "parameter_table", "provenance",
            "write_calibrated_robot"]
@@ -50,8 +61,6 @@ def _deg_exact(rad: float) -> float:
 def degree_exact(model):
     """``model`` with every angle (joint theta/alpha/beta, base and tool rotations, revolute
     limits) replaced by ``radians(deg)`` of its nearest exact degree value."""
-    from dataclasses import replace
-
     v = np.array(model.params, dtype=float)
     for i in range(v.size):
         if not model.is_length[i]:
@@ -97,8 +106,6 @@ def provenance(result, campaign, campaign_file: str | os.PathLike | None = None,
     parameter: ``name``, ``unit``, ``nominal``, ``calibrated``, ``change``, ``std``),
     ``held_at_nominal``.
     """
-    import dbbcal
-
     changed = []
     for i in result.robot_params:
         n = result.param_names[i]
@@ -278,14 +285,6 @@ def write_calibrated_robot(out_dir, result, campaign, campaign_file=None, *,
     other metadata kept), ``calibration_provenance.json`` (the same, with nulls),
     ``calibrated_robot.txt`` (rounded table and the controller corrections) and
     ``controller_corrections.json``. Returns ``{file name: path}``."""
-    import json
-    from dataclasses import replace
-
-    import tomli_w
-
-    from dbbcal.fileio import atomic_write_text
-    from dbbcal.kinematics.robot_file import robot_to_dict
-
     out = Path(out_dir)
     prov = provenance(result, campaign, campaign_file, options=options)
     model = degree_exact(result.calibrated)
@@ -297,8 +296,6 @@ def write_calibrated_robot(out_dir, result, campaign, campaign_file=None, *,
     meta["provenance"] = _no_none(prov)
     # what `dbbcal compensate` needs: what was measured (a DBB never measures orientation,
     # so its models compensate position only) and where the model is valid
-    from dbbcal.compensation.observed_kinds import observation_kinds
-    from dbbcal.compensation.validity import validity_domain
 
     meta["observation_kinds"] = observation_kinds(campaign)
     if campaign.circles:
@@ -307,11 +304,8 @@ def write_calibrated_robot(out_dir, result, campaign, campaign_file=None, *,
     doc = robot_to_dict(model)
     fams = [f for f in getattr(result, "families", ()) if f.spec.in_model]
     if fams:
-        from dbbcal.compensation.calibrated_robot import families_doc
-
         doc["families"] = families_doc(fams)
     if doc["angle_unit"] != "deg":      # degree_exact guarantees it; never write otherwise
-        from dbbcal.errors import ComputationError
 
         raise ComputationError("the calibrated robot could not be written in exact degrees")
     head = ["# calibrated robot written by dbbcal: angles in degrees at full precision "

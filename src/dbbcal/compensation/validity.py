@@ -38,9 +38,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 from dbbcal.compensation.convex_polygon import simplify_convex_polygon
 from dbbcal.compensation.observed_kinds import observation_kinds  # re-exported
+from dbbcal.kinematics.transforms import xyz_rpy_to_matrix
 
 __all__ = [
     "PlaneCoverage",
@@ -229,8 +231,6 @@ HULL_TOLERANCE_MM = 0.5
 def _hull_2d(uv: np.ndarray) -> tuple[tuple[float, float], ...]:
     """Counter-clockwise convex hull vertices of (N, 2) points (collinear: the end points),
     simplified to within :data:`HULL_TOLERANCE_MM` (inwards)."""
-    from scipy.spatial import ConvexHull, QhullError
-
     pts = np.unique(uv, axis=0)
     if len(pts) >= 3:
         try:
@@ -261,8 +261,6 @@ def _distinct_orientations(rpys: list[np.ndarray]) -> tuple[tuple[float, float, 
 
 def _rpy_matrix(rpy_deg) -> np.ndarray:
     """Rotation ``Rz(yaw) Ry(pitch) Rx(roll)`` of ``[roll, pitch, yaw]`` deg (as campaigns)."""
-    from dbbcal.kinematics.transforms import xyz_rpy_to_matrix
-
     return xyz_rpy_to_matrix((0.0, 0.0, 0.0), np.radians(np.asarray(rpy_deg, float)))[:3, :3]
 
 

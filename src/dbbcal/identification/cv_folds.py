@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dbbcal.identification.blocks import DbbBlock
+from dbbcal.identification.combinations import _setup_rows
 from dbbcal.identification.pose_block import PoseBlock
 
 __all__ = ["ARC_TAUS", "BUFFER_TAUS", "MIN_FOLDS", "Fold", "FoldPlan", "blocked_folds",
@@ -99,13 +100,6 @@ class FoldPlan:
         if self.notes:
             d["notes"] = self.notes
         return d
-
-
-def _setup_rows(obs):
-    """(name, rows) of every set-up with nuisance, then every other block."""
-    from dbbcal.identification.combinations import _setup_rows as rows
-
-    return rows(obs)
 
 
 def setup_of_row(obs) -> np.ndarray:

@@ -35,7 +35,21 @@ import numpy as np
 
 from dbbcal.errors import ComputationError
 from dbbcal.identification.blocks import AxisBlock, DbbBlock
+from dbbcal.identification.combinations import (
+    combination_basis,
+    combination_std,
+    combination_std_hac,
+)
+from dbbcal.identification.cross_validation import linearise
 from dbbcal.identification.cv_folds import MIN_FOLDS
+from dbbcal.identification.domain_sampling import domain_sampling
+from dbbcal.identification.families.trial import FamilyBlocks
+from dbbcal.identification.levenberg_marquardt import solve_lm
+from dbbcal.identification.noise import setup_noise
+from dbbcal.identification.priors import PriorRows, prior_basis, prior_noise_mm
+from dbbcal.identification.selection import select
+from dbbcal.identification.uncertainty import combination_std_random
+from dbbcal.kinematics.transforms import matrix_to_rpy
 from dbbcal.reprs import compact_repr
 
 __all__ = ["MIN_FOLDS", "TrustFit", "fit_combinations", "validity_domain"]
@@ -172,17 +186,6 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     norm (:mod:`dbbcal.identification.priors`); the first fit (at the bar's specification,
     which gives the noise) and the cross-validation's refits are without them.
     """
-    from dbbcal.identification.combinations import (
-        combination_basis,
-        combination_std,
-        combination_std_hac,
-    )
-    from dbbcal.identification.domain_sampling import domain_sampling
-    from dbbcal.identification.levenberg_marquardt import solve_lm
-    from dbbcal.identification.noise import setup_noise
-    from dbbcal.identification.priors import PriorRows, prior_basis, prior_noise_mm
-    from dbbcal.identification.uncertainty import combination_std_random
-
     n_x = x0.size
     _, jk0, jn0 = obs.jacobians(x0, n0)
     groups, _ = obs.nuisance_groups()
@@ -293,15 +296,10 @@ def _select(obs, tf: TrustFit, x0, n0, fit_n, scale, rtol: float, noise, lin_at)
     its curve, folds, families and held-out residuals, sets ``k``, ``applied`` and the
     reason; returns the scaled directions to refit along (None: ``tf`` already holds that
     fit)."""
-    from dbbcal.identification.cross_validation import linearise
-    from dbbcal.identification.selection import select
-
     cb = tf.basis
     lin = linearise(obs, x0, n0, fit_n, scale, tf.x, tf.nuisance)
     families = None
     if any(e.group == "family" for e in obs.extensions):
-        from dbbcal.identification.families.trial import FamilyBlocks
-
         families = FamilyBlocks(obs, lin, x_hat=tf.x, n_hat=tf.nuisance, scale=scale,
                                 length_scale_mm=cb.length_scale_mm, max_std_mm=tf.max_std_mm)
     sel = select(obs, lin, cb, x0=x0, n0=n0, n_hat=tf.nuisance, free=lin.free,
@@ -339,8 +337,6 @@ def validity_domain(obs) -> dict:
     planes, the centre coordinate along each plane's normal (the "height"), the tool
     orientations (roll, pitch, yaw of the nominal model, deg, to 1 deg) and the box of the
     tool positions (mm). A calibration is validated only inside it."""
-    from dbbcal.kinematics.transforms import matrix_to_rpy
-
     names = {2: "xy", 0: "yz", 1: "zx"}
     planes: dict[str, list[float]] = {}
     for b in obs.blocks:

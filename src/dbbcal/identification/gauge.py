@@ -44,6 +44,7 @@ Kabsch fit above; with none free nothing is changed.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from dbbcal.identification.blocks import AxisBlock, DbbBlock
 from dbbcal.identification.combinations import DEFAULT_MAX_STD_MM
@@ -123,8 +124,6 @@ def _restricted_rigid(p_from: np.ndarray, p_to: np.ndarray, free: np.ndarray,
     """The rigid motion ``x -> R x + t`` minimising ``sum ||R p_from + t - p_to||^2`` over
     twists in the span of ``free`` (6, f) only: Gauss-Newton, each step a twist of the
     span composed on the left (rotation by Rodrigues' formula)."""
-    from scipy.spatial.transform import Rotation
-
     r = np.eye(3)
     t = np.zeros(3)
     for _ in range(n_iter):

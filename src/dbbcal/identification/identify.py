@@ -21,14 +21,33 @@ residuals ``S = measured - predicted`` and the model Jacobian ``J`` (``J eta = S
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.identification.blocks import DbbBlock, blocks_from_campaign
+from dbbcal.identification.combinations import DEFAULT_MAX_STD_MM
 from dbbcal.identification.config import CalibrationConfig
+from dbbcal.identification.covariance import solution_uncertainty
+from dbbcal.identification.default_fit import fit_combinations
+from dbbcal.identification.families.extension import family_extensions_for
+from dbbcal.identification.families.trial import fitted_families, keep_accepted, split_families
+from dbbcal.identification.identifiability import EPS, characteristic_length, identifiability
+from dbbcal.identification.jumps import screen_jumps
+from dbbcal.identification.kind_weights import first_pass_sigmas, group_sigmas, is_mixed
+from dbbcal.identification.levenberg_marquardt import column_bounds, solve_lm
+from dbbcal.identification.observations import ObservationModel
+from dbbcal.identification.paper_least_squares import paper_iterations
 from dbbcal.identification.result import CalibrationResult, IterationRecord, rms
-from dbbcal.identification.solver_output import GTOL_CHECK
+from dbbcal.identification.solver_output import (
+    GTOL_CHECK,
+    assemble_result,
+    not_worse_than_start,
+    stationarity_check,
+)
+from dbbcal.identification.thermal import correct_thermal, detect_thermal
+from dbbcal.identification.tool_points import ToolPointOffsets
 from dbbcal.progress import Progress
 
 __all__ = [
@@ -92,19 +111,6 @@ def identify(obs, method: str | None = None, *, config: CalibrationConfig | None
         Nothing identifiable (rank 0, or no combination within the tolerance), or a
         solver failure.
     """
-    from dbbcal.identification.covariance import solution_uncertainty
-    from dbbcal.identification.families.trial import split_families
-    from dbbcal.identification.identifiability import (
-        EPS,
-        characteristic_length,
-        identifiability,
-    )
-    from dbbcal.identification.solver_output import (
-        assemble_result,
-        not_worse_than_start,
-        stationarity_check,
-    )
-
     opts = CalibrationConfig.build(config, method=method, **changes)
     method, rule = opts.method, opts.effective_rule
     # the geometry's identifiability without the families: the selection tries them as
@@ -146,10 +152,6 @@ def identify(obs, method: str | None = None, *, config: CalibrationConfig | None
     sol = solve(obs, opts, x0, n0, fit_k, fit_n, ident, scale, lc, rtol_fn, records,
                 progress)
     if with_families is not None:
-        from dataclasses import replace
-
-        from dbbcal.identification.families.trial import keep_accepted
-
         obs = keep_accepted(obs, sol.trust)       # only the accepted families stay
         x0 = obs.x0()
         t = sol.trust
@@ -185,8 +187,6 @@ def identify(obs, method: str | None = None, *, config: CalibrationConfig | None
     result = assemble_result(obs, method, x0, n0, r0, x, nuis, r_end, unc, fit_n, records,
                              ident, converged, message, trust=sol.trust, gauge=opts.gauge)
     if with_families is not None:
-        from dbbcal.identification.families.trial import fitted_families
-
         result.families = fitted_families(obs, result)
     return result
 
@@ -194,9 +194,6 @@ def identify(obs, method: str | None = None, *, config: CalibrationConfig | None
 def _solve_paper(obs, opts, x0, n0, fit_k, fit_n, ident, scale, lc, rtol_fn, records,
                  progress) -> _Solution:
     """The paper's iterations (:mod:`dbbcal.identification.paper_least_squares`)."""
-    from dbbcal.identification.blocks import DbbBlock
-    from dbbcal.identification.paper_least_squares import paper_iterations
-
     reselect = opts.reselect
     if reselect is None:
         reselect = not any(isinstance(b, DbbBlock) for b in obs.blocks)
@@ -212,8 +209,6 @@ def _solve_paper(obs, opts, x0, n0, fit_k, fit_n, ident, scale, lc, rtol_fn, rec
 def _solve_columns(obs, opts, x0, n0, fit_k, fit_n, ident, scale, lc, rtol_fn, records,
                    progress) -> _Solution:
     """LM over the parameters the identifiability analysis calls identifiable."""
-    from dbbcal.identification.levenberg_marquardt import column_bounds, solve_lm
-
     lohi = None
     if opts.bounds:
         lohi = column_bounds(opts.bounds, obs.param_names, ident.identifiable, x0, fit_k,
@@ -229,9 +224,6 @@ def _solve_columns(obs, opts, x0, n0, fit_k, fit_n, ident, scale, lc, rtol_fn, r
 def _solve_auto(obs, opts, x0, n0, fit_k, fit_n, ident, scale, lc, rtol_fn, records,
                 progress) -> _Solution:
     """The default rule (:func:`dbbcal.identification.default_fit.fit_combinations`)."""
-    from dbbcal.identification.combinations import DEFAULT_MAX_STD_MM
-    from dbbcal.identification.default_fit import fit_combinations
-
     trust = fit_combinations(
         obs, x0, n0, fit_n, scale, lc, rtol_fn,
         max_std_mm=DEFAULT_MAX_STD_MM if opts.max_std_mm is None else opts.max_std_mm,
@@ -271,13 +263,6 @@ def calibrate_campaign(campaign, method: str | None = None, *,
         :class:`~dbbcal.identification.extensions.ModelExtension` objects fitted with the
         robot's parameters (:mod:`dbbcal.identification.extensions`).
     """
-    from dbbcal.identification.blocks import blocks_from_campaign
-    from dbbcal.identification.families.extension import family_extensions_for
-    from dbbcal.identification.jumps import screen_jumps
-    from dbbcal.identification.kind_weights import first_pass_sigmas, group_sigmas, is_mixed
-    from dbbcal.identification.observations import ObservationModel
-    from dbbcal.identification.thermal import correct_thermal, detect_thermal
-
     cfg = CalibrationConfig.build(config, method=method, **changes)
     campaign, jumps = screen_jumps(campaign)       # a slipped ball is reported, not fitted
     thermal = detect_thermal(campaign)             # reported; removed only on request
@@ -346,7 +331,6 @@ def campaign_extensions(campaign, extensions=()) -> tuple:
     ``[tool]`` is held, the points are fitted)."""
     if not getattr(campaign, "poses", None):
         return tuple(extensions)
-    from dbbcal.identification.tool_points import ToolPointOffsets
 
     if any(getattr(e, "name", "") == ToolPointOffsets.name for e in extensions):
         return tuple(extensions)

@@ -34,6 +34,7 @@ from dbbcal.identification.blocks import (
 )
 from dbbcal.identification.extensions import GROUPS, ModelExtension, with_extension_columns
 from dbbcal.identification.pose_block import moved_points, sample_points
+from dbbcal.identification.setup_fit import fit_local_nuisance
 from dbbcal.kinematics.chain import workspace
 from dbbcal.kinematics.fk import as_joint_array, frames_cos_sin, positions_cos_sin, positions_kernel
 from dbbcal.kinematics.jacobian import position_jacobian
@@ -467,8 +468,6 @@ class ObservationModel:
                            return_status: bool = False, row_weights=None):
         """Best set-up parameters for fixed robot parameters:
         :func:`dbbcal.identification.setup_fit.fit_local_nuisance`."""
-        from dbbcal.identification.setup_fit import fit_local_nuisance
-
         return fit_local_nuisance(self, x_cols, nuisance, free, max_iter=max_iter,
                                   tol_mm=tol_mm, gtol=gtol, return_status=return_status,
                                   row_weights=row_weights)

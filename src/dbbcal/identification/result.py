@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbbcal.fileio import check_writable
 from dbbcal.reprs import MAX_REPR
 
 __all__ = ["CalibrationResult", "IterationRecord", "rms"]
@@ -248,7 +249,5 @@ class CalibrationResult:
 
     def write_robot(self, path, force: bool = False) -> None:
         """Write the calibrated robot TOML (atomic; refuses an existing file unless force)."""
-        from dbbcal.fileio import check_writable
-
         check_writable(path, force)
         self.calibrated.to_toml(path, force=True)

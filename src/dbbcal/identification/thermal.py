@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.identification.noise import autocorrelation_time
 
 __all__ = ["DETECTION_SIGMAS", "ThermalReport", "correct_thermal", "detect_thermal"]
 
@@ -96,8 +97,6 @@ def _readings(c) -> np.ndarray:
 def detect_thermal(campaign) -> ThermalReport | None:
     """The :class:`ThermalReport` of a (resolved) campaign's ``repeat_of`` circles, or
     None when it repeats none (module docstring)."""
-    from dbbcal.identification.noise import autocorrelation_time
-
     camp = campaign.resolved()
     by_name = {c.name: c for c in camp.circles}
     rep = ThermalReport(pairs=[])

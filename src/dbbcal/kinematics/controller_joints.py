@@ -29,6 +29,7 @@ one's: the units would not match).
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -173,8 +174,6 @@ def controller_from_table(table, n_joints: int, angle_unit: str, prismatic: Sequ
         raise InputError(f"{src}: controller must be a [controller] table, got {table!r:.60}")
     unknown = sorted(set(table) - CONTROLLER_KEYS)
     if unknown:
-        import difflib
-
         close = difflib.get_close_matches(unknown[0], sorted(CONTROLLER_KEYS), n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise InputError(f"{src}: [controller]: unknown key {unknown[0]!r}{hint}; allowed: "

@@ -31,6 +31,7 @@ from decimal import Decimal
 import numpy as np
 
 from dbbcal.errors import InputError, InputTypeError
+from dbbcal.kinematics import fk_compiled
 from dbbcal.kinematics.chain import chain_form, workspace
 from dbbcal.kinematics.transforms import half_angle_cos_sin
 
@@ -227,8 +228,6 @@ def fk_transforms(model, q) -> np.ndarray:
     qa, single = as_joint_array(model, q)
     segs = workspace(model).segments
     if qa.shape[0] >= COMPILED_MIN_POSES and segs[0].dtype == np.float64:
-        from dbbcal.kinematics import fk_compiled
-
         if fk_compiled.available():
             out = fk_compiled.transforms(np.stack(segs), model.prismatic, qa, _COS_TABLE,
                                          _SIN_TABLE, _STEP_HI, _STEP_LO)

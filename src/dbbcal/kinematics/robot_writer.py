@@ -3,14 +3,15 @@ where that round-trips.
 
 Kept apart from the reader (:mod:`dbbcal.kinematics.robot_file`, which builds
 :class:`~dbbcal.kinematics.model.RobotModel` objects) so that ``RobotModel.to_toml`` can
-call the writer without the model and the reader importing each other.
+call the writer without the model and the reader importing each other. The writer reads a
+model through its attributes only and does not import the model's module (not even for
+type hints: the model imports this writer), hence the plain ``model`` parameters.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from typing import TYPE_CHECKING
 
 import numpy as np
 import tomli_w
@@ -18,9 +19,6 @@ import tomli_w
 from dbbcal.fileio import atomic_write_text
 from dbbcal.kinematics.controller_joints import controller_to_table
 from dbbcal.kinematics.metadata import thaw_metadata
-
-if TYPE_CHECKING:
-    from dbbcal.kinematics.model import RobotModel
 
 __all__ = ["robot_to_dict", "write_robot"]
 
@@ -39,7 +37,7 @@ def _exact_degrees(rad: float) -> float | None:
     return None
 
 
-def robot_to_dict(model: RobotModel) -> dict:
+def robot_to_dict(model) -> dict:
     """The robot file of ``model`` as a dict, in its angle unit when that round-trips exactly
     (each degree value is chosen so that converting it back gives the identical radian
     value); otherwise in radians."""
@@ -98,6 +96,6 @@ def robot_to_dict(model: RobotModel) -> dict:
     return doc
 
 
-def write_robot(model: RobotModel, path: str | os.PathLike, force: bool = True) -> None:
+def write_robot(model, path: str | os.PathLike, force: bool = True) -> None:
     """Write ``model`` as TOML atomically; :func:`read_robot` gives back identical params."""
     atomic_write_text(path, tomli_w.dumps(robot_to_dict(model)), force=force)

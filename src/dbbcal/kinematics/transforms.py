@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -170,7 +171,6 @@ def rotation_log(r: np.ndarray) -> np.ndarray:
         gram = m @ m.transpose(0, 2, 1)
         if np.abs(gram - np.eye(3)).max() <= _ORTHONORMAL_TOL and np.all(det > 0):
             return _rotation_log_batch(m).reshape(*shape, 3)
-    from scipy.spatial.transform import Rotation
 
     return Rotation.from_matrix(m).as_rotvec().reshape(*shape, 3)
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.metrology.circle_io import CircleData, plane_axes
 
 __all__ = [
     "DbbInstrument",
@@ -247,8 +248,6 @@ def bar_angle_deg(tool_positions_mm, centre_mm, plane: str = "xy") -> np.ndarray
 
     Measured from the plane's u axis towards its v axis (``xy``: from +x towards +y).
     """
-    from dbbcal.metrology.circle_io import plane_axes
-
     iu, iv, _ = plane_axes(plane)
     d = np.asarray(tool_positions_mm, dtype=float) - np.asarray(centre_mm, dtype=float)
     return np.degrees(np.arctan2(d[:, iv], d[:, iu]))
@@ -270,8 +269,6 @@ def simulate_dbb_test(
     ``angle_deg`` (bar angle in ``plane``, unwrapped so it is continuous),
     ``deviation_mm`` (instrument readings) and ``xyz_mm`` (the true resampled positions).
     """
-    from dbbcal.metrology.circle_io import CircleData
-
     inst = instrument or DbbInstrument()
     ts, ps = sample_trajectory(times_s, tool_positions_mm, inst.sample_rate_hz)
     dev = dbb_readings(ps, centre_mm, nominal_length_mm, inst, rng)

@@ -35,6 +35,8 @@ clocks' own.
 from __future__ import annotations
 
 import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.optimize import minimize_scalar
 
 from dbbcal.errors import InputError
 from dbbcal.metrology.circle_io import CircleData, CircleMeta, plane_axes
@@ -118,8 +120,6 @@ def _refine(t_bar, d_bar, spline, offset, drift, window_log, h_bar):
     Only the steep part of the move (``window_log``, log clock) is fitted: the start of a
     move takes up the joints' lost motion (the bar's trace then lags the log's by a
     constant), which a free level absorbs only once it is taken up."""
-    from scipy.optimize import minimize_scalar
-
     search = 0.02
     tb_lo = offset + (1.0 + drift) * window_log[0]
     tb_hi = offset + (1.0 + drift) * window_log[1]
@@ -164,8 +164,6 @@ def estimate_clock(t_bar, d_bar, t_log, r_log, *, what: str = "ball-bar record")
         (K,) the log's times (s, its own clock) and the radial deviation its joints give
         through the nominal model (mm).
     """
-    from scipy.interpolate import CubicSpline
-
     tb_in, tb_out, _, _ = _crossings(t_bar, d_bar, what)
     tl_in, tl_out, rest, arc = _crossings(t_log, r_log, f"{what} (joint log)")
     off_c, drift_c = _affine(tl_in, tb_in, tl_out, tb_out)
@@ -286,8 +284,6 @@ def _joints_at_bar_times(clock: ClockFit, t_bar, d_bar, t_log, q_log):
     """The joint log (K, n) deg resampled by a cubic spline of each joint at the ball
     bar's sample times (s, put on the log's clock by ``clock``) inside the log's span.
     Returns (joints (M, n) deg, those bar times (M,) s, bar readings (M,) mm)."""
-    from scipy.interpolate import CubicSpline
-
     tl = clock.to_log(t_bar)
     inside = (tl >= t_log[0]) & (tl <= t_log[-1])
     q = CubicSpline(t_log, q_log, axis=0)(tl[inside])

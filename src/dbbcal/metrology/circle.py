@@ -45,6 +45,7 @@ from __future__ import annotations
 import numpy as np
 
 from dbbcal.errors import ComputationError
+from dbbcal.metrology.circle_data import arc_coverage_deg, is_open_arc
 from dbbcal.metrology.circle_lsc import (
     CircleFit,
     _check_profile,
@@ -89,8 +90,6 @@ def fit_all(angle_rad, radius_mm, omitted: dict[str, str] | None = None, *,
     circle. The reason is stored in ``omitted`` (a dict the caller passes) under the same
     key.
     """
-    from dbbcal.metrology.circle_data import arc_coverage_deg, is_open_arc
-
     t, r = _check_profile(angle_rad, radius_mm)
     xy = np.column_stack([r * np.cos(t), r * np.sin(t)])
     out = {"re": paper_re(t, r), "lsc": _lsc_xy(xy)}

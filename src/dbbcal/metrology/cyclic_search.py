@@ -37,6 +37,7 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+from scipy.special import fdtri
 
 __all__ = ["LINE_RATIO", "MAX_CYCLIC_LINES", "MAX_CYCLIC_ORDER", "find_cyclic_lines"]
 
@@ -104,8 +105,6 @@ def _order_range(runs, j: int) -> np.ndarray:
 
 
 def _threshold(tried: int, dof: int) -> float:
-    from scipy.special import fdtri  # scipy.special: scipy.stats costs ~1 s to import
-
     return float(fdtri(2, dof, 1 - FALSE_ALARM / max(tried, 1)))
 
 

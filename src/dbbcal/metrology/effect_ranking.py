@@ -46,6 +46,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import qr
+from scipy.special import chdtri
 
 from dbbcal.errors import InputError
 from dbbcal.reprs import compact_repr
@@ -203,8 +205,6 @@ def _groups(items, kept, a, x, cov, owner, s2, resid_rms, n) -> list[RankedItem]
     (joints that reverse or turn together), told apart from the rest only together. A
     group is found when what the joints explain together beyond all the others is at least
     the residual RMS; its members then say so."""
-    from scipy.special import chdtri
-
     pending = {it.label: it for it in items if it.joint is not None and it.significant
                and it.status.startswith("what it explains alone")}
     out, seen = [], set()
@@ -258,8 +258,6 @@ def _independence(r: np.ndarray) -> np.ndarray:
 
 def _factor(a: np.ndarray):
     """Pivoted QR of the unit-norm columns of ``a``: (q, r, perm, norms)."""
-    from scipy.linalg import qr
-
     norms = np.linalg.norm(a, axis=0)
     q, r, perm = qr(a / norms, mode="economic", pivoting=True)
     return q, r, perm, norms
@@ -337,8 +335,6 @@ def rank_effects(deviation_mm, terms: list[EffectTerm], *,
     Raises :class:`~dbbcal.errors.InputError` when a term's columns do not have N rows or
     the samples are too few for the terms.
     """
-    from scipy.special import chdtri
-
     d = np.asarray(deviation_mm, dtype=float).reshape(-1)
     n = d.size
     for t in terms:

@@ -8,10 +8,12 @@ import functools
 import io
 import math
 import os
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from dbbcal.errors import InputError
 from dbbcal.fileio import atomic_write_bytes, check_writable
@@ -60,8 +62,6 @@ def wrap_text(text: str, width_in: float, size_pt: float) -> str:
     """``text`` broken into lines that fit ``width_in`` inches at ``size_pt`` (an average
     character of DejaVu Sans is about 0.58 em wide: a title set wider than its figure is
     cut at both edges)."""
-    import textwrap
-
     chars = max(10, int(width_in * 72.0 / (0.58 * size_pt)))
     return "\n".join(textwrap.wrap(text, chars)) or text
 
@@ -103,8 +103,6 @@ def _new_figure(width_in: float, height_in: float, *, left: float = 0.8,
 def styled(func):
     """Build the figure under :data:`STYLE` (rc parameters are read when artists are
     created, so the whole function runs inside the context)."""
-    import functools
-
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         import matplotlib
@@ -142,7 +140,6 @@ def _blend_palette(colours: Sequence[str]):
     """A palette image of every colour in ``colours`` (plus black and grey) blended with
     white in 12 steps: exactly the colours anti-aliased lines on white produce."""
     from matplotlib.colors import to_rgb
-    from PIL import Image
 
     bases = [to_rgb(c) for c in (*colours, "black", "0.5")]
     alphas = np.linspace(0.0, 1.0, 12)
@@ -172,8 +169,6 @@ def figure_png_bytes(fig, dpi: int = 100, palette: bool = True,
 def canvas_png_bytes(fig, line_colours: Sequence[str] | None = None) -> bytes:
     """What the figure's Agg canvas holds now, as palette PNG bytes (no redraw: for a
     canvas updated by blitting); palette as in :func:`figure_png_bytes`."""
-    from PIL import Image
-
     w, h = fig.canvas.get_width_height(physical=True)
     # RGBA -> RGB in Pillow's C code (a numpy slice of the buffer would be copied twice)
     rgb = Image.frombuffer("RGBA", (w, h), fig.canvas.buffer_rgba(), "raw", "RGBA", 0,

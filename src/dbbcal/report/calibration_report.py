@@ -20,9 +20,18 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.fileio import json_text, prepare_output_dir
 from dbbcal.progress import track
+from dbbcal.report import figures as F
+from dbbcal.report.html import Report
 from dbbcal.report.identifiability_section import add_identifiability_section
+from dbbcal.report.overview import add_headline, add_overview, headline_kv
 from dbbcal.report.parameter_section import centre_shift_text
+from dbbcal.report.pose_section import add_kinds_section, add_pose_section
+from dbbcal.report.selection_section import add_selection_section
+from dbbcal.report.setup_figures import SetupPolarRenderer
+from dbbcal.report.setup_pages import add_setup_page, polar_limits_um
+from dbbcal.safe_names import safe_file_stem
 from dbbcal.workflow.calibration_outcomes import CalibrationOutcomes
 
 __all__ = [
@@ -34,21 +43,15 @@ __all__ = [
 
 
 def _safe(name: str) -> str:
-    from dbbcal.safe_names import safe_file_stem
-
     return safe_file_stem(name)
 
 
 def results_json_text(results: dict) -> str:
     """``results`` as strict JSON text (NaN and inf written as null)."""
-    from dbbcal.fileio import json_text
-
     return json_text(results, indent=2) + "\n"
 
 
 def _lines_section(rep, lines, figdir: Path, written: dict) -> None:
-    from dbbcal.report import figures as F
-
     rep.add_heading("Laser interferometer")
     iso_cols = {}
     rows = []
@@ -72,8 +75,6 @@ def _lines_section(rep, lines, figdir: Path, written: dict) -> None:
 
 
 def _new_report(campaign, title: str | None):
-    from dbbcal.report.html import Report
-
     parts = [f"{len(campaign.circles)} circle(s)", f"{len(campaign.lines)} line(s)"]
     poses = getattr(campaign, "poses", [])
     if poses:
@@ -135,13 +136,6 @@ def write_calibration_report(
     -------
     ``{label: path}`` of every file written.
     """
-    from dbbcal.fileio import prepare_output_dir
-    from dbbcal.report.overview import add_headline, add_overview, headline_kv
-    from dbbcal.report.pose_section import add_kinds_section, add_pose_section
-    from dbbcal.report.selection_section import add_selection_section
-    from dbbcal.report.setup_figures import SetupPolarRenderer
-    from dbbcal.report.setup_pages import add_setup_page, polar_limits_um
-
     out = prepare_output_dir(out_dir, force)
     figdir = out / "figures"
     figdir.mkdir(exist_ok=True)
@@ -235,8 +229,6 @@ def _families_section(rep, results: dict) -> None:
 
 
 def _details(rep, result, outcomes, figdir: Path, written: dict) -> None:
-    from dbbcal.report import figures as F
-
     rep.add_heading("Convergence")
     runs = list(getattr(outcomes, "convergence_runs", None) or [])
     if not runs:
@@ -308,8 +300,6 @@ def write_failure_report(
     interferometer ``lines`` (:func:`dbbcal.workflow.outcomes.line_figures`) if given, and
     its figures. ``results.json`` is :func:`dbbcal.workflow.calibration_files.
     failure_results`; :func:`dbbcal.report.folders.write_failure_folder` writes both."""
-    from dbbcal.fileio import prepare_output_dir
-
     out = prepare_output_dir(out_dir, force)
     figdir = out / "figures"
     figdir.mkdir(exist_ok=True)

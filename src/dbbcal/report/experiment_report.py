@@ -16,6 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.metrology.polar_plot import PolarTrace, deviation_limits_um
+from dbbcal.report import figures as F
+from dbbcal.report.html import Report
+
 __all__ = ["PAPER_TABLE5", "PAPER_TABLE6", "experiment_figures", "write_experiment_report"]
 
 PAPER_TABLE5 = {"re_mean_before_mm": 0.4637, "re_std_before_mm": 0.0720,
@@ -37,8 +41,6 @@ def experiment_figures(result, out: Path) -> dict[str, Path]:
     ``interferometer_x`` / ``interferometer_y`` (Fig. 12), ``polar_<plane>`` (the planes
     with the largest and the smallest RE before).
     """
-    from dbbcal.report import figures as F
-
     paths: dict[str, Path] = {}
     centres = np.array([p.centre_mm for p in result.planes])
     names = [p.name for p in result.planes]
@@ -56,7 +58,6 @@ def experiment_figures(result, out: Path) -> dict[str, Path]:
                                       direction_after=after.direction)
         paths[f"interferometer_{ax}"] = F.save_figure(fig, out / f"interferometer_{ax}.png",
                                                       force=True)
-    from dbbcal.metrology.polar_plot import PolarTrace, deviation_limits_um
 
     order = np.argsort(b)
     picks = [int(order[-1])] + ([int(order[0])] if len(order) > 1 else [])
@@ -95,8 +96,6 @@ def write_experiment_report(result, out_dir: str | os.PathLike, *, seed_among_dr
     (:func:`dbbcal.simulate.draws.seed_among_draws`), ``warnings`` its ``warnings`` (the
     verdict's: every judged class that got worse). Returns the paths written, by key
     (``report``, and those of :func:`experiment_figures`)."""
-    from dbbcal.report.html import Report
-
     out = Path(out_dir)
     where = seed_among_draws
     figs = experiment_figures(result, out)

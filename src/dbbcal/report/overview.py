@@ -9,6 +9,11 @@ import math
 
 import numpy as np
 
+from dbbcal.report import figures as F
+from dbbcal.report.identifiability_section import add_identifiability_section
+from dbbcal.report.parameter_section import add_parameter_section
+from dbbcal.report.setup_figures import outcome_bars, workspace_figure
+
 __all__ = ["add_headline", "add_overview", "headline_kv"]
 
 
@@ -95,11 +100,6 @@ def add_headline(rep, head: dict, kv: dict, warnings: list[str], verdict: str = 
 
 def add_overview(rep, outcomes, campaign, ident: dict, figdir, written: dict) -> None:
     """Overview: the maps, the parameter table, the workspace map and identifiability."""
-    from dbbcal.report import figures as F
-    from dbbcal.report.identifiability_section import add_identifiability_section
-    from dbbcal.report.parameter_section import add_parameter_section
-    from dbbcal.report.setup_figures import outcome_bars, workspace_figure
-
     rep.add_heading("Overview")
     setups = outcomes.setups
     names = [s.name for s in setups]

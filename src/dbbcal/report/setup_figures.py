@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from dbbcal.metrology.polar_plot import PolarTrace, polar_deviation_figure, update_polar_figure
 from dbbcal.plots.style import (
     AFTER_COLOUR,
     BEFORE_COLOUR,
@@ -17,6 +18,7 @@ from dbbcal.plots.style import (
     styled,
     wrap_text,
 )
+from dbbcal.report.figures import canvas_png_bytes
 
 __all__ = [
     "DIRECTION_COLOURS",
@@ -35,8 +37,6 @@ def _um(v_mm) -> str:
 
 
 def _panels(setup, after_label: str):
-    from dbbcal.metrology.polar_plot import PolarTrace
-
     runs = sorted(setup.runs, key=lambda o: o.direction != "ccw")
 
     def traces(after: bool):
@@ -57,8 +57,6 @@ def setup_polar_figure(setup, nominal_radius_mm: float, limits_um: tuple[float, 
     """Two polar panels, before (measured) and after (predicted), each with the CCW and
     CW runs of ``setup`` (a :class:`~dbbcal.workflow.outcomes.SetupOutcome`) overlaid on the
     same fixed radial scale ``limits_um``; legend entries give RE and G per run."""
-    from dbbcal.metrology.polar_plot import polar_deviation_figure
-
     panels, colours = _panels(setup, after_label)
     return polar_deviation_figure(panels, nominal_radius_mm, limits_um=limits_um,
                                   label_figures=False, colours=colours, width_in=9.0,
@@ -91,9 +89,6 @@ class SetupPolarRenderer:
     def png(self, setup, after_label: str) -> bytes:
         """The set-up's figure as PNG bytes (palette as
         :func:`~dbbcal.report.figures.figure_png_bytes`)."""
-        from dbbcal.metrology.polar_plot import update_polar_figure
-        from dbbcal.report.figures import canvas_png_bytes
-
         panels, colours = _panels(setup, after_label)
         # the caption names the bar length; titles are part of the background
         key = (tuple(colours), setup.bar_length_mm, after_label)

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import math
 
+from dbbcal.fileio import atomic_write_bytes
+from dbbcal.metrology.polar_plot import ring_scale_um
+
 __all__ = ["add_setup_page", "polar_limits_um"]
 
 
@@ -18,8 +21,6 @@ def polar_limits_um(setups, user_range_um: tuple[float, float] | None = None
     """The fixed radial scale of every polar plot, (low, high) µm as drawn, and the text
     that states it: whole ring steps around the user's range, or around the extremes of
     the worst circle, before or after (so no trace is clipped)."""
-    from dbbcal.metrology.polar_plot import ring_scale_um
-
     if user_range_um is not None:
         lo, hi = (float(v) for v in user_range_um)
         why = f"the rings around {lo:+g} to {hi:+g} µm, chosen by the user"
@@ -119,8 +120,6 @@ def add_setup_page(rep, setup, renderer, scale_text: str, figdir, written: dict,
     """Append the page of ``setup`` to the report ``rep`` (a new section); ``renderer`` a
     :class:`~dbbcal.report.setup_figures.SetupPolarRenderer` (one fixed scale);
     ``diagnostics`` its :class:`~dbbcal.workflow.setup_diagnostics.SetupDiagnostics`."""
-    from dbbcal.fileio import atomic_write_bytes
-
     rep.add_heading(f"Set-up {setup.name}")
     rep.add_key_values(setup.conditions, caption="Test conditions")
     headers, rows = _figure_rows(setup)

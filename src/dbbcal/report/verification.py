@@ -9,7 +9,12 @@ import html
 import os
 from pathlib import Path
 
+from dbbcal.fileio import prepare_output_dir
+from dbbcal.metrology.polar_plot import PolarTrace, deviation_limits_um, plot_polar_deviation
 from dbbcal.progress import track
+from dbbcal.report import figures as F
+from dbbcal.report.html import Report
+from dbbcal.safe_names import safe_file_stem
 from dbbcal.workflow.verdict import CHANGE_SIGN_NOTE, format_change
 from dbbcal.workflow.verification import VerificationInputs
 
@@ -24,10 +29,6 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
     evaluate_verification`) with the measurements ``after`` and ``before`` into
     ``out_dir`` (created; a non-empty existing folder only with ``force``): the figures
     (``figures/``) and ``report.html``. Returns ``{label: path}``."""
-    from dbbcal.fileio import prepare_output_dir
-    from dbbcal.report import figures as F
-    from dbbcal.report.html import Report
-
     before = before or VerificationInputs()
     out = prepare_output_dir(out_dir, force)
     figdir = out / "figures"
@@ -101,7 +102,6 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
                                                      force=True)
             rep.add_figure(written["roundness_map"], caption="Roundness error over the plane")
         bmap = {b.name: b for b in before.circles}
-        from dbbcal.metrology.polar_plot import PolarTrace, deviation_limits_um
 
         # one scale for every polar plot of the page (bar lengths may differ per circle)
         limits = [deviation_limits_um([PolarTrace(c.angle_rad, c.radius_mm)], c.nominal_length_mm)
@@ -117,8 +117,6 @@ def write_verification_report(out_dir: str | os.PathLike, results: dict,
                                      a.nominal_length_mm, title=f"{a.name}", force=True,
                                      angle_after_rad=a.angle_rad, limits_um=scale)
             else:
-                from dbbcal.metrology.polar_plot import plot_polar_deviation
-
                 plot_polar_deviation(path, [PolarTrace(a.angle_rad, a.radius_mm, "after")],
                                      a.nominal_length_mm, title=a.name, force=True,
                                      limits_um=scale)
@@ -215,6 +213,4 @@ def _poses_section(rep, poses: dict) -> None:
 
 
 def _safe(name: str) -> str:
-    from dbbcal.safe_names import safe_file_stem
-
     return safe_file_stem(name)

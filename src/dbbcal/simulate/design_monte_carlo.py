@@ -58,10 +58,36 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
+from dataclasses import replace as dc_replace
 
 import numpy as np
 
-from dbbcal.simulate.held_out import draw_scores, summarise_domain, summarise_yardstick
+from dbbcal.campaign import Campaign, circle_joints
+from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
+from dbbcal.compensation.calibrated_robot import CalibratedRobot
+from dbbcal.design.candidates import design_seeds
+from dbbcal.design.plan import validation_poses
+from dbbcal.design.plan_folder import PlannedCircle
+from dbbcal.design.setup_geometry import arc_angles_deg, planned_arc
+from dbbcal.errors import ComputationError, DbbcalError, InputError
+from dbbcal.identification.config import CalibrationConfig
+from dbbcal.kinematics.ik import solve_ik_detailed
+from dbbcal.kinematics.paths import circle_points, plane_frame, tool_poses
+from dbbcal.kinematics.robot_file import robot_from_dict, robot_to_dict
+from dbbcal.kinematics.transforms import xyz_rpy_to_matrix
+from dbbcal.metrology.ballbar import DbbInstrument
+from dbbcal.metrology.circle_lsc import lsc, xy_to_profile
+from dbbcal.simulate.designed import DesignedCellConfig, measure_plan, virtual_robot_for
+from dbbcal.simulate.effects import default_effects
+from dbbcal.simulate.held_out import (
+    draw_scores,
+    static_positions,
+    summarise_domain,
+    summarise_yardstick,
+)
+from dbbcal.simulate.variant_cell import variant_cell_config, variant_effects
+from dbbcal.workflow.api import calibrate
+from dbbcal.workflow.verdict import refusal
 
 __all__ = ["HeldCircle", "HeldOutPoses", "MCConfig", "held_out_poses", "one_draw",
            "paper_plan", "plan_of_design", "run_monte_carlo", "summarise"]
@@ -116,8 +142,6 @@ class HeldOutPoses(dict):
 def plan_of_design(result) -> list:
     """The planned circles of a :class:`~dbbcal.design.plan.DesignResult`, as
     :func:`~dbbcal.design.plan_folder.read_plan` gives them from its folder."""
-    from dbbcal.design.plan_folder import PlannedCircle
-
     out = []
     for k, (g, progs) in enumerate(zip(result.setups, result.programs, strict=True)):
         for j, (c, (ang, q)) in enumerate(zip(g, progs, strict=True)):
@@ -133,11 +157,6 @@ def plan_of_design(result) -> list:
 def paper_plan(model, step_deg: float = 2.0) -> list:
     """The paper's campaign as a plan: the 30 Table 4 circles (z = 120 mm, 150 mm bar,
     tool vertical, CCW, one set-up each), joints by the nominal IK on the paper's branch."""
-    from dbbcal.campaign import circle_joints
-    from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
-    from dbbcal.design.candidates import design_seeds
-    from dbbcal.design.plan_folder import PlannedCircle
-
     ang = np.arange(0.0, 360.0, step_deg)
     out = []
     for k, c in enumerate(PAPER_CENTRES_MM):
@@ -156,12 +175,6 @@ def held_out_poses(model, volume, seed: int = 0, n_tilted: int = 100,
                    n_vertical_centres: int = 4) -> HeldOutPoses:
     """``{"tilted": q (M, n), "vertical": q (M', n)}`` rad (module docstring), with the
     vertical circles (commanded points, centres, plane frames, rows) as ``.circles``."""
-    from dbbcal.design.candidates import design_seeds
-    from dbbcal.design.plan import validation_poses
-    from dbbcal.design.setup_geometry import arc_angles_deg, planned_arc
-    from dbbcal.kinematics.ik import solve_ik_detailed
-    from dbbcal.kinematics.paths import circle_points, plane_frame, tool_poses
-
     q_t, _ = validation_poses(model, volume, n_tilted, 30.0, seed + 101)
     rng = np.random.default_rng([int(seed), 0x5E])
     lo, hi = np.asarray(volume.lo), np.asarray(volume.hi)
@@ -190,8 +203,6 @@ def _roundness(p_model: np.ndarray, p_true: np.ndarray, circles) -> float:
     """Mean over ``circles`` (:class:`HeldCircle`) of the LSC roundness, mm, of the
     compensated path ``commanded + p_true - p_model`` (first order, module docstring) in
     each circle's plane; ``p_model``, ``p_true`` (M, 3) the rows of the class."""
-    from dbbcal.metrology.circle_lsc import lsc, xy_to_profile
-
     out = []
     for c in circles:
         path = c.points_mm + p_true[c.rows] - p_model[c.rows]
@@ -217,15 +228,11 @@ def _applied_model(nominal, cal):
     """``(model, why not)``: the calibrated model if ``dbbcal calibrate`` would write it,
     else the nominal and the reason (fail-closed; :func:`~dbbcal.workflow.verdict.
     refusal`, without ``--strict``)."""
-    from dbbcal.workflow.verdict import refusal
-
     _, why = refusal(cal)
     if why:
         return nominal, why
     fams = tuple(f for f in getattr(cal, "families", ()) if f.spec.in_model)
     if fams:
-        from dbbcal.compensation.calibrated_robot import CalibratedRobot
-
         return CalibratedRobot(cal.calibrated, fams), ""
     return cal.calibrated, ""
 
@@ -235,12 +242,6 @@ def _calibrate(nominal, plan, cell, options):
     identification plus ``options``): ``(robot, result or None, why not applied,
     (circles, motor angles))``. A calibration that raises a
     :class:`~dbbcal.errors.ComputationError` (nothing determined) is not applied."""
-    from dbbcal.campaign import Campaign
-    from dbbcal.errors import ComputationError
-    from dbbcal.identification.config import CalibrationConfig
-    from dbbcal.simulate.designed import measure_plan, virtual_robot_for
-    from dbbcal.workflow.api import calibrate
-
     robot, _, rng_s, rng_n = virtual_robot_for(nominal, cell)
     motor: dict = {}
     circles, _ = measure_plan(robot, plan, cell, rng_s, rng_n, motor_joints=motor)
@@ -265,13 +266,6 @@ def _tracker_calibration(nominal, circles, motor, cfg: MCConfig, seed: int, opti
     needs: with the commanded angles the servo lag, a few tenths of a millimetre along
     the path at 100 mm/s, would be first order in xyz data (it is second order in the
     bar's distance)."""
-    from dataclasses import replace as dc_replace
-
-    from dbbcal.campaign import Campaign
-    from dbbcal.identification.config import CalibrationConfig
-    from dbbcal.kinematics.transforms import xyz_rpy_to_matrix
-    from dbbcal.workflow.api import calibrate
-
     rng = np.random.default_rng([seed, 0x7C])
     t = rng.uniform(-1.0, 1.0, 3) * cfg.tracker_registration_mm
     rpy = np.radians(rng.uniform(-1.0, 1.0, 3) * cfg.tracker_registration_deg)
@@ -307,11 +301,6 @@ def one_draw(task) -> dict:
     scores ``{model: {class: (abs, rigid)}}``, the structural rank, the combinations
     fitted, whether each calibration was applied (and why not) and the CPU seconds; a class
     with circles in ``held.circles`` scores ``(abs, rigid, mean LSC roundness)``."""
-    from dbbcal.errors import DbbcalError
-    from dbbcal.kinematics.robot_file import robot_from_dict
-    from dbbcal.simulate.effects import default_effects
-    from dbbcal.simulate.held_out import static_positions
-
     robot_doc, plan, held, cfg, k = task
     t0 = time.process_time()
     nominal = robot_from_dict(robot_doc, "Monte Carlo task")
@@ -337,8 +326,6 @@ def one_draw(task) -> dict:
            "why_not": {"calibrated": why} if why else {}, "scores": {}}
     models = {"nominal": nominal, "calibrated": model}
     if cfg.tracker:
-        from dbbcal.errors import ComputationError
-
         try:
             cal_t, _ = _tracker_calibration(nominal, *circles, cfg, seed, geo_opts)
             m_t, why_t = _applied_model(nominal, cal_t)
@@ -356,8 +343,6 @@ def one_draw(task) -> dict:
         out["tracker_rank"] = int(cal_t.identifiability.rank) if cal_t is not None else 0
         out["tracker_fitted"] = _fitted(cal_t) if not why_t else 0
     if cfg.oracle:
-        from dbbcal.metrology.ballbar import DbbInstrument
-
         clean = replace(cell, effects=default_effects().off(), reading_noise=False,
                         setup_sigma_mm=0.0, instrument=DbbInstrument(resolution_mm=0.0),
                         bar_length_error_mm=0.0)
@@ -396,22 +381,15 @@ def one_draw(task) -> dict:
 
 def _cell_of(cfg: MCConfig, seed: int):
     """The draw's cell: the project's effects or the variant's, on or off."""
-    from dbbcal.simulate.designed import DesignedCellConfig
-    from dbbcal.simulate.effects import default_effects
-
     def chosen(every):
         if isinstance(cfg.effects, tuple):
             return every.only(*cfg.effects)
         return every if cfg.effects else every.off()
 
     if cfg.cell == "variant":
-        from dbbcal.simulate.variant_cell import variant_cell_config, variant_effects
-
         return variant_cell_config(seed, chosen(variant_effects()),
                                    readings_per_deg=cfg.readings_per_deg)
     if cfg.cell != "project":
-        from dbbcal.errors import InputError
-
         raise InputError(f"MCConfig.cell must be 'project' or 'variant'; got {cfg.cell!r}.")
     return DesignedCellConfig(seed=seed, effects=chosen(default_effects()),
                               readings_per_deg=cfg.readings_per_deg)
@@ -427,15 +405,12 @@ def run_monte_carlo(nominal, plan, held, cfg: MCConfig, *, workers: int | None =
     """All draws, in draw order: ``workers`` local processes (default: the CPU count;
     1 runs in this process), or the Dask cluster at ``scheduler`` (an address) or a
     ``client`` (``dask.distributed.Client``)."""
-    from dbbcal.kinematics.robot_file import robot_to_dict
-
     doc = robot_to_dict(nominal)
     tasks = [(doc, plan, held, cfg, k) for k in range(int(cfg.draws))]
     if client is not None or scheduler is not None:
         try:
             from dask.distributed import Client
         except ImportError:  # pragma: no cover - the optional extra
-            from dbbcal.errors import InputError
 
             raise InputError("--scheduler needs dask.distributed: pip install "
                              "'dbbcal[dask]'.") from None

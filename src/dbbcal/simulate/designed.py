@@ -32,6 +32,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from dbbcal.campaign import Campaign, CircleTest, write_campaign
 from dbbcal.design.candidates import TEACH_RPY_DEG
@@ -95,8 +96,6 @@ def _schedule(span_deg: float, full: bool, radius_mm: float, feed_mm_s: float,
 
 
 def _joint_spline(pc):
-    from scipy.interpolate import CubicSpline
-
     a = np.asarray(pc.angles_deg, float)
     sign = 1.0 if pc.geometry["direction"] == "ccw" else -1.0
     prog = sign * (a - a[0])                                   # progress, deg, increasing

@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.linalg.lapack import dtbtrs
 
 from dbbcal.errors import InputError
 from dbbcal.kinematics.fk import segments_for
@@ -99,7 +100,6 @@ class ServoLag:
         """
         if not self.enabled:
             return q
-        from scipy.linalg.lapack import dtbtrs
 
         t = np.asarray(times_s, dtype=float)
         if t.size < 2:

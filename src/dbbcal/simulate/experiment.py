@@ -26,10 +26,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+import dbbcal
+from dbbcal.campaign import Campaign, CircleTest
+from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
 from dbbcal.errors import InputError
 from dbbcal.metrology.ballbar import DbbInstrument
 from dbbcal.metrology.circle_io import CircleData
@@ -152,8 +155,6 @@ class ExperimentConfig:
     seed: int = 0
 
     def resolved_centres(self) -> tuple[np.ndarray, list[str]]:
-        from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
-
         c = PAPER_CENTRES_MM if self.centres_mm is None else self.centres_mm
         c = np.asarray(c, dtype=float).reshape(-1, 3)
         names = list(self.names) if self.names is not None else [
@@ -309,8 +310,6 @@ def build_campaign(runs: Sequence[tuple[str, np.ndarray, dict[str, CircleRun]]],
     """A :class:`~dbbcal.campaign.Campaign` of circle runs: one CircleTest per
     plane and direction (``NAME-ccw``, ``NAME-cw``), ``samples`` readings each; both
     directions of a plane are one set-up ``NAME`` (one ball placement: one centre)."""
-    from dbbcal.campaign import Campaign, CircleTest
-
     circles = []
     for name, centre, by_dir in runs:
         for d, run in by_dir.items():
@@ -341,10 +340,6 @@ def run_experiment(config: ExperimentConfig | None = None,
 
     ``progress(label, done, total)`` is called after each step (planes, fit, lines).
     """
-    from dataclasses import replace
-
-    import dbbcal
-
     cfg = replace(config) if config is not None else ExperimentConfig()
     t_start = time.perf_counter()
     nominal = dbbcal.load_robot(cfg.robot)

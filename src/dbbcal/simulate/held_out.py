@@ -29,7 +29,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import least_squares
 
+from dbbcal.design.plan import validation_poses
 from dbbcal.errors import ComputationError
 from dbbcal.identification.gauge import best_rigid
 
@@ -80,8 +82,6 @@ def yardstick_poses(model, volume, seed: int = 0, n_held: int = 60, n_fit: int =
     ComputationError
         When fewer than ``n_held + n_fit`` of them are reachable.
     """
-    from dbbcal.design.plan import validation_poses
-
     want = int(n_held) + int(n_fit)
     q, _ = validation_poses(model, volume, 2 * want, float(tilt_deg), int(seed) + SEED_OFFSET)
     if q.shape[0] < want:
@@ -142,8 +142,6 @@ def best_geometric_model(nominal, fit_q: np.ndarray, true_positions_mm: np.ndarr
     Jacobian at the nominal above :data:`RANK_RTOL`. The residual is solved by
     ``scipy.optimize.least_squares(method="lm")`` with the exact Jacobian.
     """
-    from scipy.optimize import least_squares
-
     q = np.asarray(fit_q, float)
     target = np.asarray(true_positions_mm, float).reshape(-1)
     x0 = nominal.params.copy()

@@ -22,7 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dbbcal.errors import InputError, UnreachableError
+from dbbcal.compensation.family_correction import compensate_poses_with_families
+from dbbcal.errors import ComputationError, InputError, UnreachableError
+from dbbcal.kinematics.ik import solve_ik_detailed
 from dbbcal.kinematics.model import RobotModel
 from dbbcal.kinematics.paths import tool_poses
 from dbbcal.metrology.ballbar import DbbInstrument, bar_angle_deg, dbb_readings
@@ -61,8 +63,6 @@ def joint_commands(model: RobotModel, points_mm, tool_rpy_deg=(180.0, 0.0, 0.0),
     UnreachableError
         Naming ``what`` and the first failed point.
     """
-    from dbbcal.kinematics.ik import solve_ik_detailed
-
     pts = np.asarray(points_mm, dtype=float).reshape(-1, 3)
     seed = seed_joints(model) if q_seed is None else np.asarray(q_seed, dtype=float)
     seed = np.broadcast_to(seed, (pts.shape[0], model.n_joints))
@@ -158,10 +158,6 @@ def _family_commands(model, pts, tool_rpy_deg, q_nom, name: str) -> np.ndarray:
     """Commands with which a calibrated model with parameter families
     (:class:`~dbbcal.compensation.calibrated_robot.CalibratedRobot`) reaches the waypoints
     ``pts`` in their order (the lost motion's flank from that motion)."""
-    from dbbcal.compensation.family_correction import compensate_poses_with_families
-    from dbbcal.errors import ComputationError
-    from dbbcal.kinematics.paths import tool_poses
-
     res = compensate_poses_with_families(model, tool_poses(pts, np.radians(tool_rpy_deg)),
                                          q_nom, max_correction_deg=None)
     if not np.all(res.ok):

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from dbbcal.compensation.joint_correction import compensate_poses
 from dbbcal.errors import ComputationError, InputError, UnreachableError
@@ -117,8 +118,6 @@ class CircleKnots:
 
     @cached_property
     def _spline(self):
-        from scipy.interpolate import CubicSpline
-
         a = np.r_[self.angle_rad, 2 * np.pi]
         q = np.vstack([self.q, self.q[:1]])
         return CubicSpline(a, q, axis=0, bc_type="periodic")
@@ -175,8 +174,6 @@ def _coarse_indices(k: int) -> np.ndarray | None:
 def _spline_seeds(flat: np.ndarray, angle: np.ndarray, idx: np.ndarray, q_coarse: np.ndarray,
                   converged: np.ndarray) -> np.ndarray:
     """The seeds of :func:`knot_seeds` from its coarse solutions ``q_coarse`` (len(idx), n)."""
-    from scipy.interpolate import CubicSpline
-
     closed = np.vstack([q_coarse, q_coarse[:1]])
     if not np.all(converged) or np.abs(np.diff(closed, axis=0)).max() > np.radians(20.0):
         return flat

@@ -9,8 +9,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from dbbcal.fileio import json_text
+from dbbcal.fileio import atomic_write_text, json_text
+from dbbcal.metrology.interferometer import write_positioning_csv
+from dbbcal.simulate.draws import seed_among_draws
 from dbbcal.simulate.experiment import ExperimentResult
+from dbbcal.simulate.experiment_verdict import experiment_verdict
+from dbbcal.workflow.verdict import change_pct
 
 __all__ = ["write_experiment_data"]
 
@@ -26,12 +30,6 @@ def write_experiment_data(result: ExperimentResult, out_dir: str | os.PathLike, 
     Returns ``(paths by key, the results.json payload)``; the payload's
     ``seed_among_draws`` is what the report states about the seed.
     """
-    from dbbcal.fileio import atomic_write_text
-    from dbbcal.metrology.interferometer import write_positioning_csv
-    from dbbcal.simulate.draws import seed_among_draws
-    from dbbcal.simulate.experiment_verdict import experiment_verdict
-    from dbbcal.workflow.verdict import change_pct
-
     out = Path(out_dir)
     payload = result.to_json_dict()
     payload["seed_among_draws"] = seed_among_draws(result.config.seed,

@@ -15,7 +15,7 @@ the curves show the RMS error modulus ``||S|| / sqrt(points)``; the starting mea
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -86,7 +86,6 @@ def fig5_convergence(samples: int = 120, n_iter: int = 8, eps: float | None = 0.
             p_true = true.fk_positions(q)
             circles = []
             k = 0
-            from dataclasses import replace
 
             for c in base.circles:
                 n = c.n_samples

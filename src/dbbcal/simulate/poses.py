@@ -19,6 +19,7 @@ circles of one seed measure the same robot.
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -237,8 +238,6 @@ def add_virtual_pose_set(folder: str | os.PathLike, cfg: PoseCellConfig) -> Path
     :func:`~dbbcal.simulate.campaign.write_virtual_campaign` with the same seed, robot and
     effects: the same robot) to its ``campaign.toml``: a mixed campaign. The pose truth
     goes into ``truth.json`` under ``poses``. Returns the campaign TOML."""
-    import json
-
     out = Path(folder)
     toml = out / "campaign.toml"
     nominal, robot = virtual_robot(cfg)

@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from dbbcal.errors import InputError, UnreachableError
 from dbbcal.kinematics.ik import solve_ik_detailed
@@ -149,7 +150,6 @@ def measure_circle_raw(robot: VirtualRobot, knots: CircleKnots, motion: CircleMo
     and the raw records (bar time series, controller joint log on its own clock)."""
     if log_joints not in ("motor", "command"):
         raise ValueError(f"log_joints must be 'motor' or 'command', got {log_joints!r}")
-    from scipy.interpolate import CubicSpline
 
     inst = instrument or DbbInstrument()
     inst = replace(inst, range_mm=max(inst.range_mm, clock.feed_in_mm + 0.5))

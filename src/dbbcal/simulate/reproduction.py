@@ -11,6 +11,9 @@ import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
+from dbbcal.simulate.paper_simulation import fig5_convergence
+
 __all__ = ["Reproduction", "fig5_label", "reproduce_paper"]
 
 Phase = Callable[[str], contextlib.AbstractContextManager]
@@ -50,9 +53,6 @@ def reproduce_paper(*, seed: int = 0, samples: int = 120, draws: int = 8,
     per circle of Fig. 5, the experiment of seed ``seed`` (with the off-plane held-out
     circles of the demo) and ``draws`` virtual robots (seeds ``seed``, ``seed + 1``, ...)
     for Table 5."""
-    from dbbcal.simulate.experiment import DEMO_OFFPLANE, ExperimentConfig, run_experiment
-    from dbbcal.simulate.paper_simulation import fig5_convergence
-
     with phase("Fig. 5 simulation") as cb:
         runs = fig5_convergence(samples=samples, progress=cb)
         # the step bound eps = 0.01 (dimensionless) slows the largest level down; without

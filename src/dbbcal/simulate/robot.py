@@ -23,9 +23,11 @@ from typing import Protocol
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.identification.context import SampleContext
 from dbbcal.kinematics.fk import as_joint_array
 from dbbcal.kinematics.model import RobotModel
 from dbbcal.simulate.effects import (
+    ARCMIN,
     NonGeometric,
     TransmissionError,
     default_effects,
@@ -207,8 +209,6 @@ class VirtualRobot:
         motion's initial direction (the project's ``Backlash.initial_direction``, the
         variant's ``lost_motion.initial_direction``; 0 counts as +1), fully engaged, at
         rest, with the cell's own payload not stated (the tool point's lumped mass)."""
-        from dbbcal.identification.context import SampleContext
-
         n = self.nominal.n_joints
         lm = getattr(self.effects, "backlash", None) or getattr(self.effects, "lost_motion",
                                                                 None)
@@ -231,8 +231,6 @@ class VirtualRobot:
         if eff.transmission.enabled:
             qq = qq + TransmissionError.evaluate(qq, *self._te_tables)
         if eff.backlash.enabled:
-            from dbbcal.simulate.effects import ARCMIN
-
             n = qa.shape[1]
             w = np.broadcast_to(np.asarray(eff.backlash.width_arcmin, float), (n,)) * ARCMIN
             d = np.broadcast_to(np.asarray(eff.backlash.initial_direction, int), (n,))

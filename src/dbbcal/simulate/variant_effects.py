@@ -93,7 +93,7 @@ class SecondOrderServo:
         """
         if not self.enabled:
             return q
-        from scipy.signal import cont2discrete, lfilter  # deliberate lazy import
+        from scipy.signal import cont2discrete, lfilter  # lazy: tests/test_import_graph.py
 
         t = np.asarray(times_s, dtype=float)
         if t.size < 2:

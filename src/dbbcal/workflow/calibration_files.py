@@ -14,8 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.compensation.provenance import write_calibrated_robot
+from dbbcal.fileio import atomic_write_text, json_text
 from dbbcal.workflow.fitted_parameters import centre_fitted
-from dbbcal.workflow.verdict import change_pct
+from dbbcal.workflow.verdict import Verdict, change_pct
 
 __all__ = ["calibration_results", "failure_results", "write_calibration_data",
            "write_results_json"]
@@ -115,7 +117,6 @@ def failure_results(reason: str, identifiability=None, extra: dict | None = None
     if identifiability is not None:
         ident = (identifiability.to_json_dict() if hasattr(identifiability, "to_json_dict")
                  else dict(identifiability))
-    from dbbcal.workflow.verdict import Verdict
 
     status = dict(Verdict("failed", refusal=reason).status(), converged=False, message=reason)
     res = {"status": status,
@@ -129,8 +130,6 @@ def write_results_json(out_dir: str | os.PathLike, results: dict,
     """Write ``results`` as ``results.json`` into ``out_dir`` (strict JSON, atomically),
     with ``files``: every file of ``written`` (``{label: path}``) relative to the folder,
     and ``results.json`` itself. Adds the path to ``written`` and returns it."""
-    from dbbcal.fileio import atomic_write_text, json_text
-
     out = Path(out_dir)
     files = {k: str(Path(v).relative_to(out)) for k, v in written.items()}
     files["results.json"] = "results.json"
@@ -152,8 +151,6 @@ def write_calibration_data(out_dir: str | os.PathLike, result, campaign, results
     ``nominal_robot.toml`` (so that ``dbbcal compensate`` knows what was calibrated);
     then ``results.json`` listing these files and those already in ``written`` (e.g. the
     report's). Returns ``{label: path}`` of every file (``written`` updated)."""
-    from dbbcal.compensation.provenance import write_calibrated_robot
-
     out = Path(out_dir)
     written = {} if written is None else written
     if not refused:

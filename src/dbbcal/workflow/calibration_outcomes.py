@@ -13,14 +13,30 @@ from itertools import pairwise
 
 import numpy as np
 
+from dbbcal.errors import DbbcalError
+from dbbcal.workflow.fitted_parameters import fitted_parameters
+from dbbcal.workflow.headline import headline
+from dbbcal.workflow.judged import calibration_classes
 from dbbcal.workflow.outcomes import (
     CircleOutcome,
     HeldOutPrediction,
     LineFigures,
     SetupOutcome,
+    circle_outcomes,
+    convergence_series,
+    group_setups,
+    held_out_predictions,
+    identified_setup,
+    line_figures,
+    param_table,
 )
-from dbbcal.workflow.verdict import JudgedClass, Verdict
-from dbbcal.workflow.workspace import WorkspaceChange
+from dbbcal.workflow.plausibility import plausibility_warnings
+from dbbcal.workflow.pose_outcomes import kind_residuals, pose_outcomes, tool_point_table
+from dbbcal.workflow.prediction import ParameterCovariance, predicted_figures
+from dbbcal.workflow.setup_diagnostics import setup_diagnostics
+from dbbcal.workflow.shares import combination_shares
+from dbbcal.workflow.verdict import JudgedClass, Verdict, judge_calibration
+from dbbcal.workflow.workspace import WorkspaceChange, workspace_change
 
 __all__ = ["CalibrationOutcomes", "calibration_outcomes", "convergence_runs"]
 
@@ -114,8 +130,6 @@ def convergence_runs(result) -> list[tuple[str, list[float], list[bool]]]:
     labelled by its iterations; the start (before the first run) and the final ||S||
     (after the last) are added as :func:`~dbbcal.workflow.outcomes.convergence_series`
     adds them."""
-    from dbbcal.workflow.outcomes import convergence_series
-
     norms, flags = convergence_series(result)
     bounds = [0] + [k for k in range(1, len(norms))
                     if norms[k] > norms[k - 1] * (1 + 1e-9)] + [len(norms)]
@@ -145,27 +159,6 @@ def calibration_outcomes(result, campaign, *,
     plausibility warnings (default
     :func:`~dbbcal.workflow.plausibility.plausibility_warnings` of the result).
     """
-    from dbbcal.errors import DbbcalError
-    from dbbcal.workflow.fitted_parameters import fitted_parameters
-    from dbbcal.workflow.headline import headline
-    from dbbcal.workflow.judged import calibration_classes
-    from dbbcal.workflow.outcomes import (
-        circle_outcomes,
-        convergence_series,
-        group_setups,
-        held_out_predictions,
-        identified_setup,
-        line_figures,
-        param_table,
-    )
-    from dbbcal.workflow.plausibility import plausibility_warnings
-    from dbbcal.workflow.pose_outcomes import kind_residuals, pose_outcomes, tool_point_table
-    from dbbcal.workflow.prediction import ParameterCovariance, predicted_figures
-    from dbbcal.workflow.setup_diagnostics import setup_diagnostics
-    from dbbcal.workflow.shares import combination_shares
-    from dbbcal.workflow.verdict import judge_calibration
-    from dbbcal.workflow.workspace import workspace_change
-
     nuis, bar_offset_mm = identified_setup(result)
     held = dict(held_out) if held_out is not None else held_out_predictions(result)
     circles, r_before, r_after = circle_outcomes(campaign, result.calibrated, nuis,

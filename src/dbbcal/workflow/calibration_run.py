@@ -12,9 +12,20 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, replace
 
+import numpy as np
+
+from dbbcal.campaign import read_campaign
+from dbbcal.campaign.logged_joints import check_logged_joints
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.identification.blocks import blocks_from_campaign
 from dbbcal.identification.config import CalibrationConfig
+from dbbcal.identification.identifiability import identifiability
+from dbbcal.identification.identify import calibrate_campaign, campaign_columns, campaign_extensions
+from dbbcal.identification.observations import ObservationModel
 from dbbcal.progress import Progress, note, track
+from dbbcal.workflow.calibration_outcomes import calibration_outcomes
+from dbbcal.workflow.results import Calibration, Identifiability, RunOutcome
+from dbbcal.workflow.verdict import Verdict
 
 __all__ = ["Attempt", "PreparedCampaign", "attempt_calibration", "calibration_of",
            "campaign_config", "nominal_identifiability", "prepare_campaign", "read_for_config",
@@ -47,8 +58,6 @@ def read_for_config(path: str | os.PathLike, config: CalibrationConfig, *,
     """The campaign TOML at ``path`` read (joints not resolved) as ``config`` says: the
     DBB measuring range ``config.range_mm`` checked unless ``range_check`` is False, the
     logged joints dropped for ``config.joints == "ik"`` (:func:`dbbcal.read_campaign`)."""
-    from dbbcal.campaign import read_campaign
-
     campaign = read_campaign(path, resolve=False,
                              range_mm=config.range_mm if range_check else None,
                              allow_outside_data=allow_outside_data)
@@ -79,11 +88,6 @@ def nominal_identifiability(campaign, config: CalibrationConfig, **options):
     """The :class:`~dbbcal.identification.identifiability.IdentifiabilityResult` of a
     (resolved) campaign at the nominal model, over the parameters ``config`` considers;
     ``options`` go to :func:`~dbbcal.identification.identifiability.identifiability`."""
-    from dbbcal.identification.blocks import blocks_from_campaign
-    from dbbcal.identification.identifiability import identifiability
-    from dbbcal.identification.identify import campaign_columns, campaign_extensions
-    from dbbcal.identification.observations import ObservationModel
-
     robot = campaign.robot
     obs = ObservationModel(robot, blocks_from_campaign(campaign),
                            columns=campaign_columns(campaign, config.include_base_tool),
@@ -108,8 +112,6 @@ def prepare_campaign(path: str | os.PathLike, config: CalibrationConfig, *,
     """Read the campaign TOML at ``path`` (bad input: :class:`~dbbcal.errors.InputError`
     naming the file, row or key), apply ``config.joints``, resolve the joints by nominal
     inverse kinematics where needed and check the logged ones."""
-    from dbbcal.campaign.logged_joints import check_logged_joints
-
     note(progress, f"reading {path}")
     campaign = resolve_joints(read_for_config(path, config,
                                               allow_outside_data=allow_outside_data), progress)
@@ -133,8 +135,6 @@ class Attempt:
     @property
     def verdict(self):
         """The verdict of the result (a ``failed`` one when the identification failed)."""
-        from dbbcal.workflow.verdict import Verdict
-
         if self.outcomes is None:
             return Verdict("failed", refusal=self.error or "the calibration failed")
         return self.outcomes.verdict
@@ -160,9 +160,6 @@ def attempt_calibration(campaign, config: CalibrationConfig, *,
     ``error`` with what the analysis at the nominal model still knows (unless
     ``with_identifiability`` is False), so that a report of the failure can be
     written."""
-    from dbbcal.identification.identify import calibrate_campaign
-    from dbbcal.workflow.calibration_outcomes import calibration_outcomes
-
     note(progress, f"{len(campaign.circles)} circle(s), {len(campaign.lines)} line(s), "
          f"{campaign.n_readings} readings; identifying ({config.method})")
     try:
@@ -187,10 +184,6 @@ def calibration_of(attempt: Attempt, campaign, config: CalibrationConfig):
     cross-validation fold that held it out, where there is one) and their verdict, one
     :class:`~dbbcal.workflow.results.RunOutcome` per circle and interferometer line. What
     :func:`dbbcal.calibrate` returns and ``dbbcal calibrate`` writes."""
-    import numpy as np
-
-    from dbbcal.workflow.results import Calibration, Identifiability, RunOutcome
-
     if attempt.result is None:
         raise ComputationError(attempt.error or "the calibration failed")
     result = attempt.result

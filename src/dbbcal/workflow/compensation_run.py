@@ -21,7 +21,20 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.compensation.calibrated_robot import read_calibrated
+from dbbcal.compensation.family_correction import compensate_program_with_families
+from dbbcal.compensation.joint_correction import (
+    CORRECTION_RATIO,
+    SINGULAR_TOL,
+    CompensationResult,
+    check_joint_limits,
+    compensate_program,
+    measures_orientation,
+    read_program_csv,
+)
+from dbbcal.compensation.validity import ValidityDomain, check_rows
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.kinematics import load_robot
 from dbbcal.progress import Progress, track
 
 __all__ = ["CHUNK", "FileCompensation", "compensate_file", "correction_mode",
@@ -40,8 +53,6 @@ def _silent(text: str, level: str = "warning") -> None:
 def nominal_for(model_path: Path, nominal: str | None):
     """The nominal robot and where it came from: ``nominal`` (a preset or TOML), else
     ``nominal_robot.toml`` beside the model (as ``dbbcal calibrate`` writes it)."""
-    from dbbcal.kinematics import load_robot
-
     if nominal is not None:
         return load_robot(nominal), nominal
     beside = model_path.parent / "nominal_robot.toml"
@@ -72,8 +83,6 @@ def details_csv(res, names) -> str:
 def correction_mode(calibrated, model_path, position_only: bool, full_pose: bool,
                     notify: Notify = _silent) -> tuple[bool, str]:
     """Position-only or full pose, and why (from the flags, else the model's metadata)."""
-    from dbbcal.compensation.joint_correction import measures_orientation
-
     if position_only and full_pose:
         raise InputError("--position-only and --full-pose exclude each other; give one")
     try:
@@ -106,8 +115,6 @@ def domain_check(calibrated, model_path, nom, program, labels, strict: bool,
     """Check the program against the model's validity domain (if it records one): a
     warning, or with ``strict`` a :class:`~dbbcal.errors.ComputationError`. Returns the
     summary entry of the JSON."""
-    from dbbcal.compensation.validity import ValidityDomain, check_rows
-
     doc = calibrated.metadata.get("validity_domain")
     if doc is None:
         if strict:
@@ -182,17 +189,6 @@ def compensate_file(model_path: str | os.PathLike, program_path: str | os.PathLi
     for a program outside the validity domain with ``strict``. Points that cannot be
     corrected are not raised: they are in ``failures``.
     """
-    from dbbcal.compensation.calibrated_robot import read_calibrated
-    from dbbcal.compensation.family_correction import compensate_program_with_families
-    from dbbcal.compensation.joint_correction import (
-        CORRECTION_RATIO,
-        SINGULAR_TOL,
-        CompensationResult,
-        check_joint_limits,
-        compensate_program,
-        read_program_csv,
-    )
-
     mp = Path(model_path)
     with_families = read_calibrated(mp)
     calibrated = with_families.robot

@@ -31,9 +31,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dbbcal.errors import InputError
+from dbbcal.identification.blocks import blocks_from_campaign
+from dbbcal.identification.identify import campaign_extensions
+from dbbcal.identification.observations import ObservationModel
 from dbbcal.identification.pose_block import station_placements
+from dbbcal.metrology.circle import lsc
+from dbbcal.metrology.circle_io import CONDITION_KEYS, arc_coverage_deg, plane_axes
+from dbbcal.metrology.diagnostics import diagnose
+from dbbcal.metrology.iso230_4 import circular_hysteresis, radial_deviation
 from dbbcal.reprs import compact_repr
 from dbbcal.workflow.line_outcomes import LineFigures, line_figures
+from dbbcal.workflow.pose_outcomes import point_offsets
 
 __all__ = [
     "CircleOutcome",
@@ -103,17 +112,12 @@ class RunFigures:
 def run_figures(angle_rad, radius_mm, nominal_radius_mm: float, joints_deg=None
                 ) -> RunFigures:
     """RE, G, F and diagnostics of one profile (time order), mm."""
-    from dbbcal.metrology.circle import lsc
-    from dbbcal.metrology.diagnostics import diagnose
-    from dbbcal.metrology.iso230_4 import radial_deviation
-
     t = np.asarray(angle_rad, float)
     r = np.asarray(radius_mm, float)
     fmax, fmin = radial_deviation(r, nominal_radius_mm)
     try:
         diag = diagnose(t, r, nominal_radius_mm, joints_deg=joints_deg)
     except Exception as exc:  # too few samples for the orders: figures without diagnostics
-        from dbbcal.errors import InputError
 
         if not isinstance(exc, InputError):
             raise
@@ -297,13 +301,6 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
     (outcomes, residual_before (m,), residual_after (m,)): residuals in mm, unweighted,
     in-sample (the held-out residuals are in the outcomes only).
     """
-    from dbbcal.errors import InputError
-    from dbbcal.identification.blocks import blocks_from_campaign
-    from dbbcal.identification.identify import campaign_extensions
-    from dbbcal.identification.observations import ObservationModel
-    from dbbcal.metrology.circle_io import plane_axes
-    from dbbcal.workflow.pose_outcomes import point_offsets
-
     held_out = dict(held_out or {})
     camp = campaign.resolved()
     nominal = camp.robot
@@ -390,8 +387,6 @@ def _setup_name(circles) -> str:
 
 def _conditions(campaign, circles) -> dict[str, str]:
     """The test conditions of a set-up as label -> text (only what the data say)."""
-    from dbbcal.metrology.circle_io import arc_coverage_deg
-
     c0 = circles[0]
     L = c0.length(campaign.bar_length_mm) if hasattr(c0, "length") else float(
         campaign.bar_length_mm)
@@ -423,7 +418,6 @@ def _conditions(campaign, circles) -> dict[str, str]:
         out["mean feed (from time_s)"] = " / ".join(feeds)
     out["joints"] = " / ".join(sorted({getattr(c, "joints_source", "") or "?"
                                        for c in circles}))
-    from dbbcal.metrology.circle_io import CONDITION_KEYS
 
     labels = {"setup": "set-up (file header)", "date": "date", "instrument": "instrument",
               "feed_mm_s": "feed (file header)", "temperature_air_c": "air temperature",
@@ -449,8 +443,6 @@ def group_setups(campaign, outcomes: list[CircleOutcome]) -> list[SetupOutcome]:
     gives one, else the same centre ball, plane, bar length and tool orientation), in
     campaign order, with the
     hysteresis H of each CCW/CW pair before and after."""
-    from dbbcal.metrology.iso230_4 import circular_hysteresis
-
     by_name = {o.name: o for o in outcomes}
     groups: dict[tuple, list] = {}
     for c in campaign.circles:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dbbcal.errors import InputError
+from dbbcal.metrology.iso9283 import iso9283, read_iso9283_csv
 from dbbcal.workflow.verdict import change_pct
 
 __all__ = ["PoseInput", "pose_figures", "read_pose_input"]
@@ -37,8 +38,6 @@ class PoseInput:
 def read_pose_input(path: str | os.PathLike) -> PoseInput:
     """Read an ISO 9283 pose CSV as a verification item (InputError naming the file, line
     and column on bad input)."""
-    from dbbcal.metrology.iso9283 import read_iso9283_csv
-
     p = Path(path)
     return PoseInput(p.stem, read_iso9283_csv(p), str(p))
 
@@ -64,8 +63,6 @@ def pose_figures(after: list[PoseInput], before: list[PoseInput]) -> dict:
         Another number of files before than after, or a pose after that the file before
         does not have.
     """
-    from dbbcal.metrology.iso9283 import iso9283
-
     out = {}
     for a, b in _pairs(list(after), list(before)):
         fa = iso9283(a.data)

@@ -49,7 +49,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dbbcal.identification.blocks import blocks_from_campaign
 from dbbcal.identification.noise import BAR_SPEC_CONSTANT_MM
+from dbbcal.identification.observations import ObservationModel
+from dbbcal.metrology.circle import lsc
+from dbbcal.metrology.circle_io import plane_axes
+from dbbcal.metrology.interferometer import PositioningData, paper_range_std
+from dbbcal.workflow.outcomes import after_profile
 
 __all__ = [
     "NOISE_DRAWS",
@@ -218,9 +224,6 @@ def _lsc_roundness_batch(t: np.ndarray):
 def _item_model(campaign, model):
     """The observation model of ``campaign`` (resolved) over every robot parameter, its
     set-ups fitted with ``model`` held: (obs, x, nuisance, residual mm, J_proj mm/unit)."""
-    from dbbcal.identification.blocks import blocks_from_campaign
-    from dbbcal.identification.observations import ObservationModel
-
     nominal = campaign.robot
     obs = ObservationModel(nominal, blocks_from_campaign(campaign),
                            columns=np.arange(len(nominal.params)))
@@ -250,11 +253,6 @@ def predicted_figures(campaign, model, covariance: ParameterCovariance, *,
     ``residuals``: ``{name: (rows,) mm}`` to predict from instead of the model's residual
     (a calibration's held-out predictions); ``sources``: what each prediction is.
     """
-    from dbbcal.metrology.circle import lsc
-    from dbbcal.metrology.circle_io import plane_axes
-    from dbbcal.metrology.interferometer import PositioningData, paper_range_std
-    from dbbcal.workflow.outcomes import after_profile
-
     residuals, sources = dict(residuals or {}), dict(sources or {})
     obs, r, jp = _item_model(campaign, model)
     dirs = covariance.directions(list(campaign.robot.param_names))

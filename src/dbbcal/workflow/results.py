@@ -10,6 +10,7 @@ They wrap today's library results (``CalibrationResult``, ``IdentifiabilityResul
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -17,8 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.compensation.calibrated_robot import CalibratedRobot
+from dbbcal.compensation.joint_correction import write_program_csv
 from dbbcal.errors import ComputationError
-from dbbcal.fileio import json_safe
+from dbbcal.fileio import atomic_write_text, json_safe, prepare_output_dir
+from dbbcal.plots import figures as F
+from dbbcal.workflow.calibration_files import calibration_results, write_calibration_data
+from dbbcal.workflow.outcomes import param_table
+from dbbcal.workflow.verification_result import Verification
 
 __all__ = ["Calibration", "CompensatedProgram", "Identifiability", "RunOutcome",
            "Verification"]
@@ -38,10 +45,6 @@ _clean = json_safe
 
 
 def _write_json(folder: str | os.PathLike, name: str, data: dict, force: bool) -> Path:
-    import json
-
-    from dbbcal.fileio import atomic_write_text, prepare_output_dir
-
     out = prepare_output_dir(folder, force)
     return atomic_write_text(out / name, json.dumps(_clean(data), indent=2, allow_nan=False)
                              + "\n", force=True)
@@ -81,8 +84,6 @@ class Identifiability:
 
     def plot(self):
         """Singular values with the rank tolerance and the identifiable parameters."""
-        from dbbcal.plots import figures as F
-
         r = self.result
         return F.identifiability_figure(r.param_names,
                                         [n in r.identifiable for n in r.param_names],
@@ -175,8 +176,6 @@ class Calibration:
         """The calibrated model as compensation uses it: a
         :class:`~dbbcal.compensation.calibrated_robot.CalibratedRobot` (the geometry and
         the parameter families the calibration accepted; none: the geometry alone)."""
-        from dbbcal.compensation.calibrated_robot import CalibratedRobot
-
         return CalibratedRobot(self.result.calibrated,
                                tuple(f for f in self.result.families if f.spec.in_model))
 
@@ -306,8 +305,6 @@ class Calibration:
         """The ``results.json`` ``dbbcal calibrate`` writes (docs/formats.md) without
         ``files``; ``extra`` adds top-level keys (the command adds ``campaign``,
         ``robot``, ``options`` and ``joint_check``)."""
-        from dbbcal.workflow.calibration_files import calibration_results
-
         return calibration_results(self.result, self.outcomes, extra=extra)
 
     def to_json_dict(self) -> dict:
@@ -335,9 +332,6 @@ class Calibration:
         provenance (default the campaign's source, when it is a file); ``options``: the
         options recorded there (default the config's); ``written``:
         files already in the folder, listed in results.json. Returns ``{label: path}``."""
-        from dbbcal.fileio import prepare_output_dir
-        from dbbcal.workflow.calibration_files import write_calibration_data
-
         out = prepare_output_dir(folder, force)
         if extra is None:
             extra = {"campaign": str(self.campaign.source), "robot": self.nominal.name,
@@ -351,17 +345,12 @@ class Calibration:
 
     def plot_parameters(self):
         """Identified minus nominal per parameter, +-2 std (matplotlib figure)."""
-        from dbbcal.plots import figures as F
-        from dbbcal.workflow.outcomes import param_table
-
         pt = param_table(self.result)
         return F.parameter_figure(pt["names"], pt["nominal"], pt["identified"], pt["std"],
                                   pt["identifiable"], pt["is_length"])
 
     def plot_setups(self):
         """RE per circle, measured before and predicted after (matplotlib figure)."""
-        from dbbcal.plots import figures as F
-
         c = self._circles()
         return F.plane_bars([s.name for s in c], [s.re_before_mm for s in c],
                             [s.re_after_predicted_mm for s in c],
@@ -370,8 +359,6 @@ class Calibration:
 
     def plot_residuals(self):
         """Histogram of the residuals before and after (matplotlib figure)."""
-        from dbbcal.plots import figures as F
-
         before = (np.zeros(0) if self.residuals_before_mm is None
                   else np.asarray(self.residuals_before_mm))
         return F.residual_histogram(before, np.asarray(self.result.residuals_after))
@@ -448,13 +435,9 @@ class CompensatedProgram:
         """Write the corrected program CSV (degrees; docs/formats.md). Refuses when a point
         could not be corrected (a partly corrected program must not run) and an existing
         file unless ``force``."""
-        from dbbcal.compensation.joint_correction import write_program_csv
-
         if not self.ok:
             shown = ", ".join(f"{nm} ({why})" for _, nm, why in self.failures[:10])
             raise ComputationError(f"{path}: not written: {len(self.failures)} point(s) "
                                    f"cannot be corrected: {shown}")
         return write_program_csv(path, self.program, force=force)
 
-
-from dbbcal.workflow.verification_result import Verification  # noqa: E402 (re-exported)

@@ -9,8 +9,17 @@ Angles in degrees (``*_deg`` keys), lengths in mm, as the robot files.
 from __future__ import annotations
 
 import math
+import tomllib
 
 import numpy as np
+import tomli_w
+
+from dbbcal.compensation.calibrated_robot import families_doc
+from dbbcal.compensation.provenance import degree_exact
+from dbbcal.fileio import atomic_write_text, check_writable
+from dbbcal.kinematics import robot_from_dict
+from dbbcal.kinematics.robot_file import robot_to_dict
+from dbbcal.kinematics.transforms import matrix_to_rpy
 
 __all__ = ["check_robot", "model_summary", "named_pose_rows",
            "pose_rows", "poses_csv", "write_degree_exact_toml"]
@@ -50,8 +59,6 @@ def model_summary(model) -> dict:
     velocities, the ``[controller]`` table (``controller``, offsets in degrees; None
     without one) and the tool pose at q = 0. Angles in degrees (``*_deg`` keys),
     lengths in mm."""
-    from dbbcal.kinematics.transforms import matrix_to_rpy
-
     tool0 = model.fk(np.zeros(model.n_joints))
     joints = []
     for i, j in enumerate(model.joints, start=1):
@@ -90,13 +97,6 @@ def check_robot(model, ref: str) -> dict:
     """Whether ``model`` (read from ``ref``) writes to TOML and reads back with the
     identical parameters, and whether its forward kinematics at q = 0 and at the middle
     of the joint limits is finite: the ``dbbcal robot check --json`` document."""
-    import tomllib
-
-    import tomli_w
-
-    from dbbcal.kinematics import robot_from_dict
-    from dbbcal.kinematics.robot_file import robot_to_dict
-
     back = robot_from_dict(tomllib.loads(tomli_w.dumps(robot_to_dict(model))), "<round trip>")
     roundtrip = bool(back == model and np.array_equal(back.velocities, model.velocities)
                      and back.controller == model.controller)
@@ -114,8 +114,6 @@ def check_robot(model, ref: str) -> dict:
 def pose_rows(poses: np.ndarray) -> list[dict]:
     """Per (4, 4) tool pose (mm): ``xyz_mm``, ``rpy_deg`` (roll-pitch-yaw) and the
     ``matrix`` (what ``dbbcal robot fk --json`` prints per --q)."""
-    from dbbcal.kinematics.transforms import matrix_to_rpy
-
     return [{"xyz_mm": [float(v) for v in T[:3, 3]],
              "rpy_deg": [math.degrees(v) for v in matrix_to_rpy(T)],
              "matrix": [[float(v) for v in row] for row in T]} for T in poses]
@@ -124,8 +122,6 @@ def pose_rows(poses: np.ndarray) -> list[dict]:
 def named_pose_rows(names: list[str], poses: np.ndarray) -> list[dict]:
     """Per point of a program: ``name``, ``xyz_mm`` and ``rpy_deg`` of its tool pose
     (what ``dbbcal robot fk --program --json`` prints)."""
-    from dbbcal.kinematics.transforms import matrix_to_rpy
-
     return [{"name": nm, "xyz_mm": T[:3, 3].tolist(),
              "rpy_deg": np.degrees(matrix_to_rpy(T)).tolist()}
             for nm, T in zip(names, poses, strict=True)]
@@ -134,8 +130,6 @@ def named_pose_rows(names: list[str], poses: np.ndarray) -> list[dict]:
 def poses_csv(names: list[str], poses: np.ndarray) -> str:
     """The poses CSV of ``dbbcal robot fk --program`` (name, x_mm, y_mm, z_mm, roll_deg,
     pitch_deg, yaw_deg)."""
-    from dbbcal.kinematics.transforms import matrix_to_rpy
-
     out = ["name,x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg"]
     for nm, T in zip(names, poses, strict=True):
         vals = [*T[:3, 3].tolist(), *np.degrees(matrix_to_rpy(T)).tolist()]
@@ -148,15 +142,8 @@ def write_degree_exact_toml(model, path, force: bool = False, families=()):
     angle snapped to the nearest value a degree number represents exactly (a change
     below 4e-15 rad; :func:`dbbcal.compensation.provenance.degree_exact`); ``families``
     (fitted parameter families) are written as its ``[families]`` tables."""
-    from dbbcal.compensation.provenance import degree_exact
-
     if not families:
         return degree_exact(model).to_toml(path, force=force)
-    import tomli_w
-
-    from dbbcal.compensation.calibrated_robot import families_doc
-    from dbbcal.fileio import atomic_write_text, check_writable
-    from dbbcal.kinematics.robot_file import robot_to_dict
 
     check_writable(path, force)
     doc = robot_to_dict(degree_exact(model))

@@ -22,6 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dbbcal.identification.blocks import blocks_from_campaign
+from dbbcal.identification.identify import campaign_extensions
+from dbbcal.identification.observations import ObservationModel
+
 __all__ = ["CombinationShare", "combination_shares"]
 
 
@@ -44,14 +48,10 @@ def combination_shares(result, campaign) -> dict[str, list[CombinationShare]]:
     :class:`~dbbcal.identification.identify.CalibrationResult` of the default rule) on
     ``campaign``; {} when no combination was fitted or applied (the noise rule fits
     parameters, not combinations)."""
-    from dbbcal.identification.blocks import blocks_from_campaign
-    from dbbcal.identification.observations import ObservationModel
-
     trust = getattr(result, "trust", None)
     if (trust is None or not trust.applied or not trust.k or trust.z is None
             or not campaign.circles):
         return {}
-    from dbbcal.identification.identify import campaign_extensions
 
     camp = campaign.resolved()
     nominal = camp.robot

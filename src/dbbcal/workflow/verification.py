@@ -30,7 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.campaign import read_campaign
+from dbbcal.csv_core import read_head
 from dbbcal.errors import InputError
+from dbbcal.metrology.circle_io import read_circle_csv
+from dbbcal.metrology.evaluation import evaluate_circle
+from dbbcal.metrology.interferometer import iso230_2, paper_range_std, read_positioning_csv
 from dbbcal.progress import Progress, track
 from dbbcal.reprs import compact_repr
 from dbbcal.workflow.judged import measured_classes
@@ -91,8 +96,6 @@ class VerificationInputs:
 def sniff_csv_kind(path: str | os.PathLike) -> str:
     """``"circle"``, ``"interferometer"`` or ``"poses"`` (an ISO 9283 pose CSV) from the
     header row of a CSV (InputError if none)."""
-    from dbbcal.csv_core import read_head
-
     head = read_head(path, "CSV file", "angle_deg,deviation_mm")
     if "angle_deg" in head.header:
         return "circle"
@@ -111,8 +114,6 @@ def sniff_csv_kind(path: str | os.PathLike) -> str:
 def _circle_from_csv(path: Path, length_mm: float | None, range_mm: float | None,
                      name: str | None = None, centre=None,
                      notes: list[str] | None = None) -> CircleInput:
-    from dbbcal.metrology.circle_io import read_circle_csv
-
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         data = read_circle_csv(path, range_mm=range_mm)
@@ -133,8 +134,6 @@ def _circle_from_csv(path: Path, length_mm: float | None, range_mm: float | None
 
 def _from_campaign(path: Path, range_mm: float | None, out: VerificationInputs,
                    allow_outside_data: bool = False) -> None:
-    from dbbcal.campaign import read_campaign
-
     camp = read_campaign(path, resolve=False, range_mm=range_mm,
                          allow_outside_data=allow_outside_data)
     for circ in camp.circles:
@@ -155,8 +154,6 @@ def load_inputs(paths: list[str | os.PathLike], length_mm: float | None = None,
 
     ``length_mm`` overrides the bar length of circle CSVs (campaigns carry their own).
     """
-    from dbbcal.metrology.interferometer import read_positioning_csv
-
     out = VerificationInputs()
     for raw in paths:
         p = Path(raw)
@@ -182,16 +179,12 @@ def load_inputs(paths: list[str | os.PathLike], length_mm: float | None = None,
 
 
 def _circle_figures(c: CircleInput) -> dict:
-    from dbbcal.metrology.evaluation import evaluate_circle
-
     ev = evaluate_circle(c.angle_rad, c.radius_mm, c.nominal_length_mm)
     return {"re_mm": ev.re_mm, "G_mm": ev.G_lsc_mm, "F_max_mm": ev.F_max_mm,
             "F_min_mm": ev.F_min_mm, "samples": ev.samples}
 
 
 def _line_figures(line: LineInput) -> dict:
-    from dbbcal.metrology.interferometer import iso230_2, paper_range_std
-
     rng_mm, std_mm = paper_range_std(line.data)
     out = {"range_mm": rng_mm, "std_mm": std_mm, "iso230_2": None, "iso230_2_note": ""}
     try:

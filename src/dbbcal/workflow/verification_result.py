@@ -10,7 +10,8 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dbbcal.fileio import json_safe
+from dbbcal.fileio import atomic_write_text, json_safe, json_text, prepare_output_dir
+from dbbcal.plots import figures as F
 from dbbcal.workflow.verdict import CHANGE_SIGN_NOTE, format_change
 
 __all__ = ["Verification"]
@@ -106,8 +107,6 @@ class Verification:
         into ``folder``; the report (``report.html``, ``figures/``) is
         :func:`dbbcal.write_report`'s, which calls this. Refuses a non-empty folder
         unless ``force``. Returns ``{"results.json": path}``."""
-        from dbbcal.fileio import atomic_write_text, json_text, prepare_output_dir
-
         out = prepare_output_dir(folder, force)
         return {"results.json": atomic_write_text(out / "results.json",
                                                   json_text(self.results, indent=2) + "\n",
@@ -115,8 +114,6 @@ class Verification:
 
     def plot(self):
         """RE per circle after (and before, when given), matplotlib figure."""
-        from dbbcal.plots import figures as F
-
         c = self.results["circles"]
         before = [x.get("re_before_mm", math.nan) for x in c]
         return F.plane_bars([x["name"] for x in c], before, [x["re_after_mm"] for x in c],

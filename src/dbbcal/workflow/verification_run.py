@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 
 from dbbcal.errors import InputError
+from dbbcal.metrology.iso9283 import iso9283, read_iso9283_csv
 
 __all__ = ["check_comparable", "iso9283_figures", "worse_after"]
 
@@ -28,8 +29,6 @@ def check_comparable(after, before) -> None:
 def iso9283_figures(path: str | os.PathLike) -> dict:
     """ISO 9283 pose accuracy / repeatability AP, RP per pose and distance accuracy /
     repeatability AD, RD of a repeated-pose CSV (docs/formats.md), mm."""
-    from dbbcal.metrology.iso9283 import iso9283, read_iso9283_csv
-
     return iso9283(read_iso9283_csv(path))
 
 

@@ -39,8 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.campaign import read_campaign
 from dbbcal.errors import InputError
+from dbbcal.kinematics import load_robot
 from dbbcal.workflow.prediction import (
+    PREDICTION_FLOOR_MM,
     FigurePrediction,
     ParameterCovariance,
     judge_prediction,
@@ -83,8 +86,6 @@ def read_calibration_folder(folder: str | os.PathLike) -> CalibrationFolder:
         not one, a state other than ``calibrated`` (no model was written), a missing or bad
         robot file (naming it).
     """
-    from dbbcal.kinematics import load_robot
-
     path = Path(folder)
     if not path.is_dir():
         raise InputError(f"--calibration {path}: no such folder; give the --out folder of "
@@ -141,8 +142,6 @@ def _recorded(res: dict) -> dict[str, dict]:
 
 
 def _before_campaigns(paths, nominal, range_mm, allow_outside_data):
-    from dbbcal.campaign import read_campaign
-
     out = []
     for p in paths:
         if Path(p).suffix.lower() != ".toml":
@@ -160,7 +159,6 @@ def _mean_prediction(preds: list[FigurePrediction], source: str) -> FigurePredic
     par = float(np.mean([p.parameter_std_mm for p in preds]))
     noise = float(np.sqrt(np.sum([p.noise_std_mm ** 2 for p in preds]))) / len(preds)
     value = float(np.mean([p.value_mm for p in preds]))
-    from dbbcal.workflow.prediction import PREDICTION_FLOOR_MM
 
     std = float(np.hypot(par, noise))
     return FigurePrediction(value, max(std, PREDICTION_FLOOR_MM) if np.isfinite(std)

@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.kinematics.fk import as_joint_array, fk_frames_t
 
 __all__ = ["G_STANDARD", "TOOL_POINT", "compliance_basis", "flank_state", "gravity_levers",
            "lost_motion_basis", "servo_basis", "transmission_basis"]
@@ -63,8 +64,6 @@ def gravity_levers(robot, q: np.ndarray, points, params=None) -> np.ndarray:
     axis, which joints 1 .. k-1 move) or :data:`TOOL_POINT` (the tool frame's origin,
     moved by every joint). ``params`` optionally overrides the robot's parameters.
     """
-    from dbbcal.kinematics.fk import as_joint_array, fk_frames_t
-
     qa = as_joint_array(robot, q)[0]
     frames, tool = fk_frames_t(robot, qa, params)         # (n + 1, 3, 4, N), (3, 4, N)
     n = robot.n_joints

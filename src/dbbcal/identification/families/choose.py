@@ -50,6 +50,8 @@ from dbbcal.identification.families.spec import (
     ServoFamily,
     TransmissionFamily,
 )
+from dbbcal.kinematics.fk import fk_frames_t
+from dbbcal.kinematics.jacobian import joint_jacobian
 
 __all__ = ["MERGE_MM", "MIN_FLANK_SHARE", "MIN_LEVER_FRACTION", "MIN_SPAN_DEG",
            "FamilyOptions", "choose_families", "mass_points"]
@@ -120,8 +122,6 @@ class FamilyOptions:
 def mass_points(robot) -> list[int]:
     """The lumped mass points of ``robot`` (frame indices, :data:`~.bases.TOOL_POINT`),
     coincident ones merged (module docstring)."""
-    from dbbcal.kinematics.fk import fk_frames_t
-
     n = robot.n_joints
     frames, tool = fk_frames_t(robot, np.zeros((1, n)))
     pos = {k: frames[k, :, 3, 0] for k in range(2, n + 1)}
@@ -139,8 +139,6 @@ def moving_joints(robot, q, lc) -> set[int]:
     """The joints (1-based) whose motion moves the tool point: RMS joint-Jacobian column
     over the samples at least :data:`MIN_LEVER_FRACTION` of L_c (mm per rad; a joint about
     an axis through the tool point, such as the last axis of a ball on it, moves nothing)."""
-    from dbbcal.kinematics.jacobian import joint_jacobian
-
     jq = joint_jacobian(robot, q)[:, :3]                     # (N, 3, n) mm/rad
     lever = np.sqrt(np.mean(np.sum(jq * jq, axis=1), axis=0))
     return {j + 1 for j in range(robot.n_joints)

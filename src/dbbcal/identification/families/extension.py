@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from dbbcal.identification.blocks import DbbBlock
 from dbbcal.identification.context import stack_contexts
+from dbbcal.identification.families.choose import choose_families
+from dbbcal.identification.identifiability import characteristic_length
 
 __all__ = ["FamilyExtension", "family_extensions_for", "model_context"]
 
@@ -84,10 +87,6 @@ def family_extensions_for(robot, blocks, options) -> list[FamilyExtension]:
     """The family extensions a campaign's ``blocks`` are tried with
     (:func:`~dbbcal.identification.families.choose.choose_families` on their stacked
     joints and contexts; the servo's on the ball-bar samples with a known velocity)."""
-    from dbbcal.identification.blocks import DbbBlock
-    from dbbcal.identification.families.choose import choose_families
-    from dbbcal.identification.identifiability import characteristic_length
-
     if not blocks:
         return []
     q = np.concatenate([b.q for b in blocks])

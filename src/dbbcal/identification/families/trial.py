@@ -39,7 +39,13 @@ the geometric model).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
+
+from dbbcal.identification.combinations import CombinationBasis, combination_std_hac
+from dbbcal.identification.families.spec import FittedFamily, LostMotionFamily
+from dbbcal.identification.observations import ObservationModel
 
 __all__ = ["FAMILY_RTOL", "MIN_GAIN_MM2", "FamilyBlocks", "family_extensions",
            "fitted_families", "keep_accepted", "split_families"]
@@ -75,8 +81,6 @@ def split_families(obs, rule: str, priors: bool = False):
 
 
 def _model_with(obs, extensions):
-    from dbbcal.identification.observations import ObservationModel
-
     return ObservationModel(obs.robot, obs.blocks, columns=obs.columns,
                             bar_offset=obs.bar_offset, extensions=tuple(extensions))
 
@@ -131,8 +135,6 @@ class FamilyBlocks:
         """The block of family ``name`` on top of the current candidate columns ``cand``
         (m, p) of the linearised problem: ``(columns (m, k), physical directions (P, k),
         record)`` (module docstring, step 1)."""
-        from dbbcal.identification.combinations import CombinationBasis, combination_std_hac
-
         ext, idx = self.ext[name]
         fam = self._an[:, idx]
         cur = self._project(cand)
@@ -186,8 +188,6 @@ def _follow_compliance(obs, compliance, lost_motion, values) -> bool:
     """Give the lost motion's gravity-loaded flanks the fitted compliance's torque (a
     joint whose fitted deflection pattern is zero keeps its equal weights); False when
     no flank follows a torque."""
-    from dbbcal.identification.families.spec import LostMotionFamily
-
     spec = lost_motion.spec
     if not spec.torque_joints:
         return False
@@ -210,8 +210,6 @@ def keep_accepted(obs, trust):
     the basis, the combinations' loadings, the last Jacobian's point): the families
     refused are no part of the result or of the model file. Returns the model (``obs``
     itself when every family was accepted)."""
-    from dataclasses import replace
-
     keep = [e for e in obs.extensions if e.group != "family" or e.name in trust.families]
     if len(keep) == len(obs.extensions):
         return obs
@@ -230,8 +228,6 @@ def keep_accepted(obs, trust):
 def fitted_families(obs, result) -> list:
     """The :class:`~dbbcal.identification.families.spec.FittedFamily` of every family
     extension of ``obs`` at ``result`` (values and standard errors in the family's units)."""
-    from dbbcal.identification.families.spec import FittedFamily
-
     out = []
     names = list(result.param_names)
     for e in family_extensions(obs):
