@@ -16,6 +16,7 @@ import numpy as np
 from dbbcal.campaign.joints import circle_joints, circle_points, line_joints
 from dbbcal.errors import InputError
 from dbbcal.fileio import MAX_LENGTH_MM
+from dbbcal.kinematics.circle_paths import nearest_plane, plane_frame, plane_name
 from dbbcal.kinematics.model import RobotModel
 from dbbcal.metrology.circle_data import CircleData
 from dbbcal.metrology.interferometer import PositioningData
@@ -106,7 +107,6 @@ class CircleTest:
     start_time_s: float | None = None
 
     def __post_init__(self) -> None:
-        from dbbcal.kinematics.circle_paths import nearest_plane, plane_frame, plane_name
 
         self.centre_mm = _vec3(self.centre_mm, f"circle {self.name!r}: centre")
         self.tool_rpy_deg = _vec3(self.tool_rpy_deg, f"circle {self.name!r}: tool_rpy")
@@ -154,7 +154,6 @@ class CircleTest:
     @property
     def custom_plane(self) -> bool:
         """True when the plane is not one of the coordinate planes."""
-        from dbbcal.kinematics.circle_paths import plane_name
 
         return plane_name(self.frame) is None
 

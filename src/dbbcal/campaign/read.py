@@ -3,6 +3,7 @@ test and the key (format: :mod:`dbbcal.campaign`, docs/formats.md)."""
 
 from __future__ import annotations
 
+import datetime as dt
 import os
 import warnings
 from pathlib import Path
@@ -25,6 +26,8 @@ from dbbcal.errors import InputError
 from dbbcal.fileio import check_keys, read_toml
 from dbbcal.kinematics import load_robot
 from dbbcal.kinematics.circle_paths import plane_frame
+from dbbcal.metrology.circle_io import OpenArcWarning, read_circle_csv
+from dbbcal.metrology.interferometer import read_positioning_csv
 from dbbcal.presets import list_presets
 
 __all__ = ["parse_circle_table", "read_campaign"]
@@ -124,7 +127,6 @@ def _read_circles(doc: dict, src: str, base: Path, length, range_mm: float | Non
     """The ``[[circle]]`` tables of ``doc`` with their data files, checked against the
     CSVs' metadata and the robot's joints; ``seen_data`` collects the data files read."""
     # lazy: dbbcal.metrology pulls in scipy.optimize, and `dbbcal --help` imports this
-    from dbbcal.metrology.circle_io import OpenArcWarning, read_circle_csv
 
     circles = []
     raw_circles = doc.get("circle", [])
@@ -189,7 +191,6 @@ def _read_lines(doc: dict, src: str, base: Path, allow_outside_data: bool,
                 seen_data: dict) -> list[LineTest]:
     """The ``[[line]]`` tables of ``doc`` (interferometer lines) with their data files."""
     # lazy: dbbcal.metrology pulls in scipy.optimize, and `dbbcal --help` imports this
-    from dbbcal.metrology.interferometer import read_positioning_csv
 
     lines = []
     raw_lines = doc.get("line", [])
@@ -407,8 +408,6 @@ def start_time_s(v, where: str) -> float:
     """A circle's ``start_time`` in seconds: a number (s, from any origin the campaign
     keeps) or a TOML date-time (seconds since 1970-01-01 UTC; a local date-time is read
     as UTC: only differences are used)."""
-    import datetime as dt
-
     if isinstance(v, dt.datetime):
         if v.tzinfo is None:
             v = v.replace(tzinfo=dt.UTC)

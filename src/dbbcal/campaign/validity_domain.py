@@ -16,8 +16,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 from dbbcal.campaign.convex_polygon import simplify_convex_polygon
+from dbbcal.reprs import compact_repr
 
 __all__ = ["FORMAT_VERSION", "HULL_TOLERANCE_MM", "PLANE_AXES", "PlaneCoverage",
            "ValidityDomain", "plane_hull"]
@@ -41,6 +43,8 @@ class PlaneCoverage:
     height_mm: tuple[float, float]
     hull_mm: tuple[tuple[float, float], ...]
     circles: int = 0
+
+    __repr__ = compact_repr
 
     @property
     def normal_axis(self) -> str:
@@ -66,6 +70,8 @@ class ValidityDomain:
     every reading, mm, where the builder records it (the fit's domain, whose box the
     gauge's poses sample); None otherwise (then :meth:`to_dict` has no such key).
     """
+
+    __repr__ = compact_repr
 
     planes: tuple[PlaneCoverage, ...]
     tool_rpy_deg: tuple[tuple[float, float, float], ...]
@@ -219,8 +225,6 @@ HULL_TOLERANCE_MM = 0.5
 def plane_hull(uv: np.ndarray) -> tuple[tuple[float, float], ...]:
     """Counter-clockwise convex hull vertices of (N, 2) points (collinear: the end points),
     simplified to within :data:`HULL_TOLERANCE_MM` (inwards)."""
-    from scipy.spatial import ConvexHull, QhullError
-
     pts = np.unique(uv, axis=0)
     if len(pts) >= 3:
         try:

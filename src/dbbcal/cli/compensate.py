@@ -23,6 +23,7 @@ from dbbcal.cli.common import (
     quiet_option,
     warn,
 )
+from dbbcal.compensation.joint_correction import write_program_csv
 from dbbcal.errors import ComputationError, InputError
 from dbbcal.fileio import (
     MAX_PAYLOAD_KG,
@@ -31,6 +32,7 @@ from dbbcal.fileio import (
     check_writable,
     json_text,
 )
+from dbbcal.workflow.compensation_run import compensate_file, details_csv
 from dbbcal.workflow.program_compensation import (
     compensate_program_file,
     is_program,
@@ -44,8 +46,6 @@ def _write_and_report(done, program_path: str, out_path: str, details_path: str 
     """Write the corrected program (only when every point was corrected) and the details,
     print the summary; ComputationError (exit 1) naming the points that cannot be
     corrected."""
-    from dbbcal.compensation.joint_correction import write_program_csv
-    from dbbcal.workflow.compensation_run import details_csv
 
     res, names, n = done.result, done.names, done.result.ok.size
     if details_path is not None:
@@ -173,7 +173,6 @@ def compensate(model_path: str, program_path: str, out_path: str, frames_path: s
       dbbcal compensate --model cal/calibrated_robot.toml --program weld_seam.src \\
           --frames '$config.dat' --out corrected/
     """
-    from dbbcal.workflow.compensation_run import compensate_file
 
     plausible("--tol (--tol-mm)", tol_mm, 0, 1, "mm", why="a tolerance above 1 mm corrects nothing")
     plausible("--max-correction-deg", max_correction_deg, 0, 180, "deg")

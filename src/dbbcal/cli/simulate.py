@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
+
 import click
 
+from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
 from dbbcal.cli.common import (
     FEED_WHY,
     MAX_FEED_MM_S,
@@ -12,9 +15,20 @@ from dbbcal.cli.common import (
     guard_paths,
     plane_indices,
     plausible,
+    progress_reporter,
 )
+from dbbcal.compensation.calibrated_robot import read_calibrated
+from dbbcal.compensation.joint_correction import read_program_csv
 from dbbcal.errors import InputError
+from dbbcal.fileio import check_writable
+from dbbcal.metrology.iso9283 import write_iso9283_csv
 from dbbcal.run_folder import open_run_folder
+from dbbcal.simulate.campaign import write_virtual_campaign
+from dbbcal.simulate.closed_loop import load_virtual_cell, measure_circles_after, measure_program
+from dbbcal.simulate.designed import DesignedCellConfig, write_measured_campaign
+from dbbcal.simulate.experiment import ExperimentConfig
+from dbbcal.simulate.poses import PoseCellConfig, add_virtual_pose_set, write_virtual_pose_campaign
+from dbbcal.simulate.raw_record import RawClock
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -44,7 +58,6 @@ def _designed_campaign(design_dir: str, planes: str | None, out_dir: str, seed: 
                        feed_mm_s: float, samples, force: bool, quiet: bool) -> None:
     """``dbbcal simulate campaign --design DIR``: the designed campaign measured on the
     virtual cell."""
-    from dbbcal.simulate.designed import DesignedCellConfig, write_measured_campaign
 
     if planes is not None:
         raise InputError("--planes selects Table 4 planes; it does not go with --design.")
@@ -61,8 +74,6 @@ def _designed_campaign(design_dir: str, planes: str | None, out_dir: str, seed: 
 def _paper_cell_config(idx, names: list[str], seed: int, interferometer: bool,
                        feed_mm_s: float, log_joints: str):
     """The virtual cell's config of the Table 4 grid (the planes ``idx``; all: None)."""
-    from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
-    from dbbcal.simulate.experiment import ExperimentConfig
 
     if idx is not None:
         return ExperimentConfig(seed=seed, centres_mm=PAPER_CENTRES_MM[idx],
@@ -152,10 +163,6 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
       dbbcal simulate campaign --design plan --out measured --seed 1
       dbbcal simulate campaign --kind poses --out tracker-campaign --seed 1
     """
-    from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
-    from dbbcal.cli.common import progress_reporter
-    from dbbcal.simulate.campaign import write_virtual_campaign
-
     _check_campaign_numbers(samples, feed_mm_s, clock_offset_s, clock_drift_ppm, log_rate_hz)
     if kind == "poses":
         _pose_campaign(out_dir, seed, n_poses, frame, instrument, stations, force, quiet,
@@ -172,8 +179,6 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         return
     clock = None
     if raw:
-        from dbbcal.simulate.raw_record import RawClock
-
         clock = RawClock(offset_s=clock_offset_s, drift_ppm=clock_drift_ppm,
                          log_rate_hz=log_rate_hz)
     idx = plane_indices(planes, PAPER_CENTRES_MM.shape[0])
@@ -184,16 +189,12 @@ def campaign(out_dir: str, seed: int, planes: str | None, samples: int, feed_mm_
         toml = write_virtual_campaign(run.path, cfg, samples=samples, force=True, progress=cb,
                                       raw=clock)
     if with_poses is not None:
-        from dbbcal.simulate.poses import PoseCellConfig, add_virtual_pose_set
-
         add_virtual_pose_set(run.path, PoseCellConfig(
             seed=seed, n_poses=with_poses, frame=frame, instrument=instrument,
             stations=stations))
     toml = run.final(toml)
     run.commit()
     if as_json:
-        import json
-
         n = 2 * (len(idx) if idx is not None else PAPER_CENTRES_MM.shape[0])
         click.echo(json.dumps({"campaign": str(toml), "circles": n, "lines": not no_lines,
                                "raw_records": raw, "seed": seed, "simulated": True,
@@ -207,9 +208,6 @@ def _pose_campaign(out_dir: str, seed: int, n_poses: int, frame: str, instrument
                    stations: int, force: bool, quiet: bool, as_json: bool,
                    circle_only: dict) -> None:
     """``simulate campaign --kind poses``: a virtual pose campaign folder."""
-    from dbbcal.run_folder import open_run_folder
-    from dbbcal.simulate.poses import PoseCellConfig, write_virtual_pose_campaign
-
     given = [k for k, v in circle_only.items() if v is not None]
     if given:
         raise InputError(f"{', '.join(given)} belong to the circle campaigns; they do not go "
@@ -223,8 +221,6 @@ def _pose_campaign(out_dir: str, seed: int, n_poses: int, frame: str, instrument
     toml = run.final(write_virtual_pose_campaign(run.path, cfg, force=True))
     run.commit()
     if as_json:
-        import json
-
         click.echo(json.dumps({"campaign": str(toml), "kind": "poses", "poses": n_poses,
                                "frame": frame, "instrument": instrument,
                                "stations": stations, "seed": seed, "simulated": True},
@@ -283,16 +279,6 @@ def measure(folder: str, out_path: str, model_path: str | None, program_path: st
       dbbcal simulate measure --robot-from cell --program weld_corrected.csv \\
           --commanded-by cal/calibrated_robot.toml --out weld_poses.csv
     """
-    import json
-
-    from dbbcal.cli.common import progress_reporter
-    from dbbcal.compensation.calibrated_robot import read_calibrated
-    from dbbcal.simulate.closed_loop import (
-        load_virtual_cell,
-        measure_circles_after,
-        measure_program,
-    )
-
     _check_samples(samples)
     plausible("--cycles", cycles, 1, 10_000, lo_open=False)
     inputs = {"folder": folder, "model_path": model_path, "program_path": program_path,
@@ -302,15 +288,12 @@ def measure(folder: str, out_path: str, model_path: str | None, program_path: st
         if model_path is not None:
             raise InputError("--model goes with the circles; a program is measured as it is "
                              "(compensate it first with `dbbcal compensate`)")
-        from dbbcal.compensation.joint_correction import read_program_csv
-        from dbbcal.fileio import check_writable
 
         check_writable(out_path, force)
         cell = load_virtual_cell(folder)
         prog = read_program_csv(program_path, n_joints=cell.campaign.robot.n_joints)
         ref = read_calibrated(commanded_by) if commanded_by else None
         data = measure_program(cell, prog, ref, cycles=cycles, seed=seed)
-        from dbbcal.metrology.iso9283 import write_iso9283_csv
 
         write_iso9283_csv(out_path, data, force=force)
         info = {"out": str(out_path), "points": len(set(data.pose)), "cycles": cycles,

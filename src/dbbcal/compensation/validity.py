@@ -46,6 +46,7 @@ from dbbcal.campaign.validity_domain import (  # the type and its form: re-expor
     plane_hull,
 )
 from dbbcal.compensation.observed_kinds import observation_kinds  # re-exported
+from dbbcal.kinematics.transforms import xyz_rpy_to_matrix
 
 __all__ = [
     "PlaneCoverage",
@@ -74,8 +75,6 @@ def _distinct_orientations(rpys: list[np.ndarray]) -> tuple[tuple[float, float, 
 
 def _rpy_matrix(rpy_deg) -> np.ndarray:
     """Rotation ``Rz(yaw) Ry(pitch) Rx(roll)`` of ``[roll, pitch, yaw]`` deg (as campaigns)."""
-    from dbbcal.kinematics.transforms import xyz_rpy_to_matrix
-
     return xyz_rpy_to_matrix((0.0, 0.0, 0.0), np.radians(np.asarray(rpy_deg, float)))[:3, :3]
 
 

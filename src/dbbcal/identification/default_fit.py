@@ -37,7 +37,21 @@ import numpy as np
 from dbbcal.campaign.validity_domain import PLANE_AXES, PlaneCoverage, ValidityDomain, plane_hull
 from dbbcal.errors import ComputationError
 from dbbcal.identification.blocks import AxisBlock, DbbBlock
+from dbbcal.identification.combinations import (
+    combination_basis,
+    combination_std,
+    combination_std_hac,
+)
+from dbbcal.identification.cross_validation import linearise
 from dbbcal.identification.cv_folds import MIN_FOLDS
+from dbbcal.identification.domain_sampling import domain_sampling
+from dbbcal.identification.families.trial import FamilyBlocks
+from dbbcal.identification.levenberg_marquardt import solve_lm
+from dbbcal.identification.noise import setup_noise
+from dbbcal.identification.priors import PriorRows, prior_basis, prior_noise_mm
+from dbbcal.identification.selection import select
+from dbbcal.identification.uncertainty import combination_std_random
+from dbbcal.kinematics.transforms import matrix_to_rpy
 from dbbcal.reprs import compact_repr
 
 if TYPE_CHECKING:
@@ -181,17 +195,6 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     norm (:mod:`dbbcal.identification.priors`); the first fit (at the bar's specification,
     which gives the noise) and the cross-validation's refits are without them.
     """
-    from dbbcal.identification.combinations import (
-        combination_basis,
-        combination_std,
-        combination_std_hac,
-    )
-    from dbbcal.identification.domain_sampling import domain_sampling
-    from dbbcal.identification.levenberg_marquardt import solve_lm
-    from dbbcal.identification.noise import setup_noise
-    from dbbcal.identification.priors import PriorRows, prior_basis, prior_noise_mm
-    from dbbcal.identification.uncertainty import combination_std_random
-
     n_x = x0.size
     _, jk0, jn0 = obs.jacobians(x0, n0)
     groups, _ = obs.nuisance_groups()
@@ -303,15 +306,10 @@ def _select(obs, tf: CombinationFit, x0, n0, fit_n, scale, rtol: float, noise, l
     its curve, folds, families and held-out residuals, sets ``k``, ``applied`` and the
     reason; returns the scaled directions to refit along (None: ``tf`` already holds that
     fit)."""
-    from dbbcal.identification.cross_validation import linearise
-    from dbbcal.identification.selection import select
-
     cb = tf.basis
     lin = linearise(obs, x0, n0, fit_n, scale, tf.x, tf.nuisance)
     families = None
     if any(e.group == "family" for e in obs.extensions):
-        from dbbcal.identification.families.trial import FamilyBlocks
-
         families = FamilyBlocks(obs, lin, x_hat=tf.x, n_hat=tf.nuisance, scale=scale,
                                 length_scale_mm=cb.length_scale_mm, max_std_mm=tf.max_std_mm)
     sel = select(obs, lin, cb, x0=x0, n0=n0, n_hat=tf.nuisance, free=lin.free,
@@ -363,7 +361,6 @@ def validity_domain_of_readings(obs) -> ValidityDomain:
     2000 readings spread evenly), the bar lengths, the joint range (deg; mm for a
     prismatic joint) and the box of every reading's tool position (``positions_mm``). A
     calibration is validated only inside it."""
-    from dbbcal.kinematics.transforms import matrix_to_rpy
 
     frames = obs.robot.fk(obs.q)
     p = frames[:, :3, 3]

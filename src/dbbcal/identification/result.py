@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dbbcal.fileio import check_writable
 from dbbcal.kinematics.model import RobotModel
 from dbbcal.reprs import MAX_REPR
 
@@ -267,7 +268,5 @@ class CalibrationResult:
 
     def write_robot(self, path, force: bool = False) -> None:
         """Write the calibrated robot TOML (atomic; refuses an existing file unless force)."""
-        from dbbcal.fileio import check_writable
-
         check_writable(path, force)
         self.calibrated.to_toml(path, force=True)
