@@ -38,7 +38,7 @@ from dbbcal.identification.pose_block import PoseBlock
 from dbbcal.reprs import compact_repr
 
 __all__ = ["DEFAULT_MAX_STD_MM", "CombinationBasis", "combination_basis",
-           "combination_std"]
+           "combination_std", "full_rank_residual"]
 
 DEFAULT_MAX_STD_MM = 0.050
 """Largest standard error (mm of tool displacement at the arm's reach L_c) of a combination
@@ -173,6 +173,28 @@ def _setup_rows(obs):
         if i not in seen:
             out.append((b.name, obs._row_slices[i]))
     return out
+
+
+def full_rank_residual(basis: CombinationBasis, obs, residual_mm: np.ndarray
+                       ) -> np.ndarray:
+    """(m,) the residual (mm) of the largest candidate, every combination of ``basis``
+    fitted (linearised: the weighted residual projected off ``basis.u``), with the
+    small-sample factor ``sqrt(m / (m - r))`` (r the combinations; the set-ups' nuisance
+    is already projected off both).
+
+    The standard errors that order and label the candidates are computed from it, not
+    from the residual of a smaller fit: a combination not fitted leaves its own signal in
+    the residual, and the residual's projection on its pattern then inflates its own
+    standard error (the omitted signal counts as noise), which orders the combinations
+    the data most support last. The residual of the unrestricted model is the standard
+    estimate of the error in nested selection (the denominator of the F test, the sigma
+    of Mallows' C_p); the factor is the usual degrees-of-freedom correction of the
+    sandwich (HC1)."""
+    w = obs.weights
+    ew = residual_mm * w
+    ew = ew - basis.u @ (basis.u.T @ ew)
+    m, r = ew.size, basis.rank
+    return ew / w * np.sqrt(m / max(m - r, 1))
 
 
 def combination_std_hac(basis: CombinationBasis, obs, residual_mm: np.ndarray

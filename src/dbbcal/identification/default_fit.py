@@ -176,6 +176,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
         combination_basis,
         combination_std,
         combination_std_hac,
+        full_rank_residual,
     )
     from dbbcal.identification.domain_sampling import domain_sampling
     from dbbcal.identification.levenberg_marquardt import solve_lm
@@ -224,7 +225,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     b, sol = fit(cb.v[:, :k_spec])
     res = (obs.measured - obs.predict(sol[0], sol[1]))
     noise = setup_noise(obs, res)
-    std_noise = combination_std_hac(cb, obs, res)
+    std_noise = combination_std_hac(cb, obs, full_rank_residual(cb, obs, res))
     # the noise rule orders the candidates (standard error at the noise of the data) and
     # labels them (within max_std_mm or not); they run to the structural rank
     fitted_set = set(range(k_spec))
