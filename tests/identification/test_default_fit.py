@@ -132,6 +132,27 @@ def test_cross_validation_figures_and_held_out_set_ups(noisy_result):
     assert all(len(c["fold_rms_mm"]) == 30 for c in curve)
 
 
+def test_the_selection_is_linearised_at_the_chosen_fit(noisy_result):
+    """Each pass of the selection is linearised at the fit of what the pass before chose,
+    and the last is linearised at its own choice (or the passes ran out)."""
+    from dbbcal.identification.default_fit import SELECTION_PASSES
+
+    passes = noisy_result.trust.cv["passes"]
+    assert 1 <= len(passes) <= SELECTION_PASSES
+    for before, after in zip(passes, passes[1:]):
+        assert after["linearised_at_combinations"] == before["chosen"]
+        assert after["linearised_at_families"] == before["families"]
+    last = passes[-1]
+    assert last["chosen"] == noisy_result.trust.k
+    # the first pass is linearised at the fit along the combinations labelled within the
+    # tolerance; it chose more here, so a second pass ran at that choice
+    assert passes[0]["linearised_at_combinations"] == noisy_result.trust.k_noise
+    if passes[0]["chosen"] != passes[0]["linearised_at_combinations"]:
+        assert len(passes) >= 2
+    if len(passes) < SELECTION_PASSES:
+        assert last["linearised_at_combinations"] == last["chosen"]
+
+
 def test_held_out_residuals_per_circle_match_the_fold_figures(noisy, noisy_result):
     """Every circle's residuals under the fold that held its set-up out: what the report's
     'after' uses; their RMS per set-up is the cross-validation's by-set-up figure."""

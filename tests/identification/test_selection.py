@@ -220,6 +220,12 @@ def test_a_family_is_a_block_candidate_accepted_by_the_same_rule(paper_base, eps
     assert sag_rec["accepted"] and sag_rec["cv_rms_with_mm"] < sag_rec["cv_rms_without_mm"]
     assert not any(r["accepted"] for r in ripple_recs)
     assert res.trust.families == ["sag"] and res.applied
+    # the geometry chosen again with the accepted family in every candidate, by the rule
+    regeo = cv["geometry_given_families"]
+    within = regeo["within_one_se_of_best"]
+    assert within[regeo["chosen"]] and not any(within[:regeo["chosen"]])
+    assert regeo["cv_rms_mm"][regeo["best"]] == min(regeo["cv_rms_mm"])
+    assert res.trust.k == regeo["chosen"] == cv["passes"][-1]["chosen"]
     got = res.extension_values["sag"][0]
     assert got == pytest.approx(sag, rel=0.02)          # measured: 2.001e-4
     assert "ripple" not in res.extension_values     # not accepted: not in the model

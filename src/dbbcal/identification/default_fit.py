@@ -19,7 +19,9 @@
    can judge (leave one set-up out, or blocked within set-ups), the smallest candidate
    within one standard error of the lowest held-out error, then the parameter families
    one by one by the same rule; the chosen model is checked fold by fold on the nonlinear
-   model and is applied only if it lowers the held-out error.
+   model and is applied only if it lowers the held-out error. The selection is run again
+   linearised at the chosen model's fit until its choice is the one it was linearised at
+   (at most :data:`SELECTION_PASSES` passes).
 4. **Gauge.** A bar never sees a rigid motion of the whole cell, so the fitted model is
    mapped rigidly (through the base frame, with the centre balls) so that its best-fit
    rigid displacement against the nominal over a stated sampling of the validity domain
@@ -38,7 +40,19 @@ from dbbcal.identification.blocks import AxisBlock, DbbBlock
 from dbbcal.identification.cv_folds import MIN_FOLDS
 from dbbcal.reprs import compact_repr
 
-__all__ = ["MIN_FOLDS", "TrustFit", "fit_combinations", "validity_domain"]
+__all__ = ["MIN_FOLDS", "SELECTION_PASSES", "TrustFit", "fit_combinations",
+           "validity_domain"]
+
+SELECTION_PASSES = 3
+"""Most passes of the selection (module docstring, step 3): each linearised at the fit of
+the candidate the pass before chose, until the choice is the one linearised at. The
+fold refits are one Gauss-Newton step from the linearisation point, exact to first order
+in the distance from it; linearised at the chosen candidate's own fit they are its
+Gauss-Newton refits from its solution (the first pass's point, the fit along the
+combinations labelled within the tolerance, may be one combination when the noise of the
+data is large: on the public total-station data 1 of 20, where the first pass's fold
+refits put the 20th combination at 14.1 mm held out and the second, linearised at the
+19 chosen, at 1.891 mm). ``trust.cross_validation.passes`` records every pass."""
 
 
 @dataclass
@@ -258,7 +272,26 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
                   priors=priors_json)
     refit = None
     if cross_validate:
-        refit = _select(obs, tf, x0, n0, fit_n, scale[:n_x], rtol, noise, lin_at)
+        passes, fitted = [], (lin_at, [])
+        for _ in range(SELECTION_PASSES):
+            tf.reason = reason
+            refit = _select(obs, tf, x0, n0, fit_n, scale[:n_x], rtol, noise, *fitted)
+            passes.append({"linearised_at_combinations": int(fitted[0].size),
+                           "linearised_at_families": list(fitted[1]),
+                           "chosen": int(tf.k), "families": list(tf.families)})
+            if refit is None:
+                break
+            b, sol = fit(refit)
+            tf.x, tf.nuisance, tf.converged, tf.message, tf.last_jac = sol[:5]
+            tf.basis_matrix, tf.prior_rows = b, prior["rows"]
+            refit = None
+            chosen = (np.arange(tf.k), list(tf.families))
+            if not tf.applied or (tf.k == fitted[0].size and
+                                  set(fitted[0].tolist()) == set(range(tf.k)) and
+                                  chosen[1] == fitted[1]):
+                break
+            fitted = chosen
+        tf.cv["passes"] = passes
     elif k_top == 0:
         tf.reason += "; nothing to apply"
     elif set(range(k_lin)) != set(lin_at.tolist()):      # the labelled ones, as a prefix
@@ -289,11 +322,13 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     return tf
 
 
-def _select(obs, tf: TrustFit, x0, n0, fit_n, scale, rtol: float, noise, lin_at):
-    """The selection (:func:`dbbcal.identification.selection.select`) on ``tf``: records
-    its curve, folds, families and held-out residuals, sets ``k``, ``applied`` and the
-    reason; returns the scaled directions to refit along (None: ``tf`` already holds that
-    fit)."""
+def _select(obs, tf: TrustFit, x0, n0, fit_n, scale, rtol: float, noise, lin_at,
+            fitted_families=()):
+    """The selection (:func:`dbbcal.identification.selection.select`) on ``tf``,
+    linearised at its fit (along the combinations ``lin_at`` and the families
+    ``fitted_families``): records its curve, folds, families and held-out residuals, sets
+    ``k``, ``applied`` and the reason; returns the scaled directions to refit along
+    (None: ``tf`` already holds that fit)."""
     from dbbcal.identification.cross_validation import linearise
     from dbbcal.identification.selection import select
 
@@ -324,7 +359,7 @@ def _select(obs, tf: TrustFit, x0, n0, fit_n, scale, rtol: float, noise, lin_at)
     tf.applied = bool(sel.applied)
     tf.reason += "; " + sel.reason
     prefix = set(range(sel.chosen)) == set(lin_at.tolist())
-    if sel.columns.shape[1] and (not prefix or sel.families):
+    if sel.columns.shape[1] and (not prefix or sel.families or fitted_families):
         return sel.columns / scale[:, None]
     return None
 

@@ -26,7 +26,11 @@ after the noise estimate, and what the parameter families build on:
    is accepted only if it lowers the CV error by more than the standard error of the
    paired differences (the same rule: the smaller model is kept when it is within one
    standard error of the larger). When one was accepted, those refused are tried once
-   more in the same order.
+   more in the same order. Then the geometric candidates are chosen again by the rule of
+   step 3 with the accepted families' columns in every candidate
+   (``trust.cross_validation.geometry_given_families``): what the families explain was
+   misfit when the geometry was chosen without them, and a geometric combination that
+   only stood in for a family is no longer supported.
 5. **Fail closed**: the chosen model is applied only if its held-out error is below the
    nominal model's (candidate 0).
 """
@@ -181,6 +185,33 @@ def _family_trials(obs, solver, families, base, n, x0, fold_args) -> tuple[list,
     return accepted, records, [cols, cand, cur_sse]
 
 
+def _geometry_given_families(obs, solver, basis, m_all, base, k, x0, fold_args, n):
+    """The geometric candidates chosen again with the accepted families' columns in
+    every candidate (module docstring, step 4): ``{"k", "base", "record"}``."""
+    n_geo = k
+    fam_cand, fam_phys = base[1][:, n_geo:], base[0][:, n_geo:]
+    c = np.hstack([fam_cand, m_all])
+    nf = fam_cand.shape[1]
+    prefixes = [nf + j for j in range(m_all.shape[1] + 1)]
+    lin = solver.solve(c, prefixes)
+    models = []
+    for zf in lin["z"]:
+        row = []
+        for j, z in enumerate(zf):
+            cols = np.hstack([fam_phys, basis.physical(j)])
+            row.append(x0 + cols @ z)
+        models.append(row)
+    sse = nonlinear_fold_errors(obs, solver.plan, *fold_args, models)["sse"]
+    rule = one_se_rule(sse, n)
+    j = rule["chosen"]
+    record = {"chosen": int(j), "best": int(rule["best"]), "before": int(k),
+              "cv_rms_mm": [float(np.sqrt(v)) for v in rule["cv_mse"]],
+              "within_one_se_of_best": [bool(w) for w in rule["within"]]}
+    new_base = [np.hstack([basis.physical(j), fam_phys]),
+                np.hstack([m_all[:, :j], fam_cand]), sse[:, j]]
+    return {"k": int(j), "base": new_base, "record": record}
+
+
 def select(obs, lin, basis, *, x0, n0, n_hat, free, rank_tol: float, tau_by_setup: dict,
            labels: list[str], families=None) -> Selection:
     """Choose among the candidates (module docstring).
@@ -214,6 +245,10 @@ def select(obs, lin, basis, *, x0, n0, n_hat, free, rank_tol: float, tau_by_setu
         accepted, cv["families"], base = _family_trials(obs, solver, families, base, n, x0,
                                                         fold_args)
         if accepted:
+            regeo = _geometry_given_families(obs, solver, basis, m_all, base, k, x0,
+                                             fold_args, n)
+            cv["geometry_given_families"] = regeo["record"]
+            k, base = regeo["k"], regeo["base"]
             zs = solver.solve(base[1], [base[1].shape[1]])["z"]
             chosen_models = [x0 + base[0] @ z[0] for z in zs]
             residual = [r[0] for r in nonlinear_fold_errors(
