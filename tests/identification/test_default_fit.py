@@ -3,6 +3,7 @@ leave-set-ups-out cross-validation, cluster-robust standard errors, the rigid ga
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import replace
 
 import numpy as np
@@ -139,7 +140,7 @@ def test_the_selection_is_linearised_at_the_chosen_fit(noisy_result):
 
     passes = noisy_result.trust.cv["passes"]
     assert 1 <= len(passes) <= SELECTION_PASSES
-    for before, after in zip(passes, passes[1:]):
+    for before, after in itertools.pairwise(passes):
         assert after["linearised_at_combinations"] == before["chosen"]
         assert after["linearised_at_families"] == before["families"]
     last = passes[-1]
