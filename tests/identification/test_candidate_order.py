@@ -59,3 +59,38 @@ def test_an_unfitted_combination_is_not_ordered_by_its_own_signal(tracker):
     # others' 1.3-2.3 / s_i; now at most 1.24 / s_i
     ratio = np.array([c["std_noise_mm"] * c["singular_value"] for c in combos])
     assert ratio.max() < 1.8, ratio
+
+
+class _Report:
+    def __init__(self):
+        self.paragraphs, self.tables = [], []
+
+    def add_heading(self, text):
+        pass
+
+    def add_paragraph(self, text):
+        self.paragraphs.append(text)
+
+    def add_table(self, header, rows, caption=""):
+        self.tables.append(rows)
+
+
+def test_the_report_states_the_passes_and_the_geometry_given_the_families():
+    from dbbcal.report.selection_section import add_selection_section
+
+    curve = [{"candidate": j, "label": f"{j}", "cv_rms_mm": 0.1 / (j + 1),
+              "within_one_se_of_best": j == 2, "fold_spread_mm": {}} for j in range(3)]
+    trust = {"max_std_mm": 0.05, "cross_validation": {
+        "curve": curve, "chosen": 2, "best": 2, "rule": "r", "folds": {},
+        "geometry_given_families": {"chosen": 1, "before": 2, "best": 1,
+                                    "cv_rms_mm": [0.1, 0.02, 0.03]},
+        "passes": [{"linearised_at_combinations": 1, "linearised_at_families": [],
+                    "chosen": 2, "families": ["servo"]},
+                   {"linearised_at_combinations": 2, "linearised_at_families": ["servo"],
+                    "chosen": 1, "families": ["servo"]}]}}
+    rep = _Report()
+    add_selection_section(rep, trust)
+    text = " ".join(rep.paragraphs)
+    assert "chosen again by the same rule: 1 combination(s) (before the families: 2" in text
+    assert "20.00 µm" in text
+    assert "at 1 combination(s), chose 2; at 2 combination(s) and servo, chose 1" in text

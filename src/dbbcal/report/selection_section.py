@@ -52,6 +52,24 @@ def add_selection_section(rep, trust: dict) -> None:
         rep.add_paragraph(f"Parameter families tried on top of the chosen combinations by "
                           f"the same rule: {len({f['family'] for f in fams})}; accepted: "
                           f"{', '.join(acc) or 'none'} (section Beyond geometry).")
+    regeo = cv.get("geometry_given_families")
+    if regeo:
+        rms = regeo.get("cv_rms_mm") or []
+        low = regeo.get("best")
+        rep.add_paragraph(
+            f"With the accepted families in every candidate the geometry was chosen again "
+            f"by the same rule: {regeo.get('chosen')} combination(s) (before the families: "
+            f"{regeo.get('before')}; lowest CV error with {low}"
+            + (f", {_um(rms[low])} µm" if isinstance(low, int) and low < len(rms) else "")
+            + ").")
+    passes = cv.get("passes") or []
+    if len(passes) > 1:
+        rep.add_paragraph(
+            "Passes of the selection, each linearised at the fit of the one before: "
+            + "; ".join(f"at {p['linearised_at_combinations']} combination(s)"
+                        + (f" and {', '.join(p['linearised_at_families'])}"
+                           if p.get("linearised_at_families") else "")
+                        + f", chose {p['chosen']}" for p in passes) + ".")
     gauge = trust.get("gauge") or {}
     if gauge.get("applied"):
         rep.add_paragraph(
