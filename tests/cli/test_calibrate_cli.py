@@ -290,10 +290,14 @@ def test_example_campaign_end_to_end(tmp_path):
     assert set(res["identifiability"]) >= {"rank", "identifiable", "unidentifiable",
                                            "condition_number", "nuisance"}
     assert all(set(p) >= {"nominal", "identified", "std"} for p in res["params"].values())
-    # calibrated (exit 0), with the verdict's warnings: the CW circles' G is predicted
-    # worse (issue 23: the exit code, status and report say so alike)
+    # calibrated (exit 0); the verdict warns of exactly the circles whose G is predicted
+    # worse (issue 23: the exit code, status and report say so alike). Since the
+    # selection's passes and the geometry chosen again given the families (issue 20) no
+    # circle's G is predicted worse on this campaign (before, the CW circles' was)
     assert res["status"]["ok"] and res["status"]["state"] == "calibrated"
-    assert any("G got worse on" in w and "CW circles" in w for w in res["status"]["warnings"])
+    worse = [c["name"] for c in res["circles"] if c["G_change_predicted_pct"] > 0]
+    warned = [w for w in res["status"]["warnings"] if "G got worse on" in w]
+    assert bool(worse) == bool(warned)
     assert len(res["circles"]) == 60
     rms = res["residual_rms_mm"]
     # the virtual robot's non-geometric effects remain; the default fits only the

@@ -65,7 +65,11 @@ def cell(tmp_path_factory):
     r = invoke("simulate", "campaign", "--out", vc, "--seed", "12", "--planes",
                "1,6,11,16,21,30", "--samples", "36", "--quiet")
     assert r.exit_code == 0, r.output
-    calibrate = invoke("calibrate", vc / "campaign.toml", "--out", cal, "--json")
+    # the geometry only: with the parameter families this cell's calibration no longer
+    # makes any circle's G worse (the selection of issue 20 chooses the geometry again
+    # given the accepted families), and these tests need a worse figure to judge
+    calibrate = invoke("calibrate", vc / "campaign.toml", "--out", cal, "--json",
+                       "--families", "none")
     r = invoke("simulate", "measure", "--robot-from", vc, "--model",
                cal / "calibrated_robot.toml", "--out", base / "after", "--quiet")
     assert r.exit_code == 0, r.output
@@ -96,7 +100,7 @@ def test_calibrate_exit_code_status_api_report_and_stderr_say_one_thing(cell):
     assert r.exit_code == st["exit_code"] == 0 and st["state"] == "calibrated"
     assert (cell.cal / "calibrated_robot.toml").is_file()
     assert any(w.startswith("G got worse on") for w in st["warnings"])
-    api = dbbcal.calibrate(cell.vc / "campaign.toml")
+    api = dbbcal.calibrate(cell.vc / "campaign.toml", dbbcal.CalibrationConfig(families=()))
     assert list(api.warnings) == st["warnings"] and api.state == st["state"]
     assert api.worse and api.applied and api.refused == ""
     assert [c.sentence() for c in api.verdict.worse] == [w["warning"] for w in st["worse"]]
@@ -111,11 +115,13 @@ def test_calibrate_exit_code_status_api_report_and_stderr_say_one_thing(cell):
 @pytest.mark.slow
 def test_strict_refuses_alike_in_the_exit_code_the_api_and_the_folder(cell, tmp_path):
     out = tmp_path / "strict"
-    r = invoke("calibrate", cell.vc / "campaign.toml", "--out", out, "--strict", "--quiet")
+    r = invoke("calibrate", cell.vc / "campaign.toml", "--out", out, "--strict", "--quiet",
+               "--families", "none")
     st = json.loads((out / "results.json").read_text())["status"]
     assert r.exit_code == st["exit_code"] == 1 and st["state"] == "refused"
     assert not (out / "calibrated_robot.toml").exists()
-    api = dbbcal.calibrate(cell.vc / "campaign.toml", dbbcal.CalibrationConfig(strict=True))
+    api = dbbcal.calibrate(cell.vc / "campaign.toml",
+                           dbbcal.CalibrationConfig(strict=True, families=()))
     assert not api.applied and api.state == "refused" and api.refused == st["why_no_model"]
     # a folder that wrote no model is bad input for verify --calibration (exit 2)
     r = invoke("verify", cell.base / "after" / "campaign.toml", "--before",
