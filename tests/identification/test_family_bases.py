@@ -17,6 +17,7 @@ from dbbcal.identification.families.bases import (
     flank_state,
     gravity_levers,
     lost_motion_basis,
+    lost_motion_width_derivative,
     servo_basis,
     transmission_basis,
 )
@@ -97,6 +98,30 @@ def test_motion_flank_with_its_width_is_the_play_operator():
     assert np.abs(offset - ref).max() < 1e-15
     b = lost_motion_basis(x[:, None], ctx, joints=[1], transition_rad=width)
     assert np.abs(b[:, 0, 0] * width * 1e6 - ref).max() < 1e-15
+
+
+def test_lost_motion_width_derivative_is_the_plays_derivative():
+    # d/db of the play offset b * basis(transition b), by central differences, away from
+    # the kinks where a transition ends (the step is far below any sample's distance to one)
+    x = np.concatenate([np.linspace(0, 0.01, 40), np.linspace(0.01, 0.004, 30),
+                        np.linspace(0.004, 0.02, 50)])
+    ctx = motion_context(x[:, None], approach0=[1])
+    width, h = 1.1e-3, 1e-10
+
+    def offset(b):
+        return b * 1e6 * lost_motion_basis(x[:, None], ctx, joints=[1],
+                                           transition_rad=b)[:, 0, 0]
+
+    num = (offset(width + h) - offset(width - h)) / (2 * h) * 1e-6      # rad per urad
+    got = lost_motion_width_derivative(x[:, None], ctx, joints=[1], width_rad=width)
+    assert np.abs(got[:, 0, 0] - num).max() < 1e-12
+    assert np.any(got[:, 0, 0] != lost_motion_basis(x[:, None], ctx, joints=[1],
+                                                    transition_rad=width)[:, 0, 0])
+    zero = lost_motion_width_derivative(x[:, None], ctx, joints=[1], width_rad=0.0)
+    assert np.array_equal(zero, lost_motion_basis(x[:, None], ctx, joints=[1],
+                                                  transition_rad=0.0))
+    with pytest.raises(InputError, match="SampleContext"):
+        lost_motion_width_derivative(x[:, None], None, joints=[1], width_rad=width)
 
 
 def test_torque_flank_follows_the_torque_sign():

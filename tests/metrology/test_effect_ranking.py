@@ -1,6 +1,7 @@
 """The ranked effect diagnosis on synthetic profiles: the joint QR fit, what it reports for
 correlated signatures, the harmonic order an arc determines, and the building blocks (the
-play operator, the periodogram) against direct computations."""
+joint-level effects' shapes from the parameter families, the periodogram) against direct
+computations."""
 
 from __future__ import annotations
 
@@ -13,13 +14,7 @@ from dbbcal.metrology.cyclic_search import _scan_joint
 from dbbcal.metrology.effect_diagnosis import diagnose_effects
 from dbbcal.metrology.effect_ranking import EffectTerm, rank_effects
 from dbbcal.metrology.harmonic_order import MAX_CONDITION, determined_order
-from dbbcal.metrology.joint_signatures import (
-    lost_motion_basis,
-    lost_motion_offset,
-    play_offset,
-    servo_lag_basis,
-    transmission_basis,
-)
+from dbbcal.workflow.joint_effect_shapes import FamilyShapes
 
 R = 150.0
 
@@ -103,44 +98,71 @@ def _reference_play(x, width, start):
     return np.asarray(y) - x, np.asarray(sides)
 
 
-def test_play_offset_is_the_play_operator():
+def _monotone_runs(rng, n_runs: int, min_travel: float):
+    """(N,) a path of ``n_runs`` monotone runs, each travelling more than ``min_travel``,
+    with flats (samples rounded), as a joint moves on a circle."""
+    parts, x = [], 0.0
+    for k in range(n_runs):
+        travel = min_travel * float(rng.uniform(1.05, 4.0))
+        steps = rng.uniform(0.0, 1.0, int(rng.integers(5, 80)))
+        seg = x + (-1) ** k * travel * np.cumsum(steps) / steps.sum()
+        parts.append(seg)
+        x = seg[-1]
+    return np.round(np.concatenate([[0.0], *parts]), 3)
+
+
+def test_lost_motion_shape_is_the_play_operator():
+    """The families' flank (transition = the width) is the play operator of that width on
+    joints that travel more than the width between reversals (a ball-bar circle's); the
+    first direction of motion engaged at the first sample."""
     rng = np.random.default_rng(2)
-    for _ in range(100):
-        n = int(rng.integers(2, 300))
-        x = np.round(np.cumsum(rng.normal(0, 1, n)), int(rng.integers(0, 3)))  # with flats
-        w, start = float(rng.uniform(0, 2)), float(rng.choice([-1, 1]))
-        off, side = play_offset(x, w, start)
-        ref_off, ref_side = _reference_play(x, w, start)
+    for _ in range(60):
+        w = float(rng.uniform(0.01, 0.5))
+        x = _monotone_runs(rng, int(rng.integers(1, 6)), w)
+        x = x if rng.uniform() < 0.5 else -x
+        q = np.column_stack([x, np.zeros_like(x)])
+        shapes = FamilyShapes.of_run(q)
+        off, _ = shapes.lost_motion(1, w)
+        start = float(np.sign(x[np.flatnonzero(np.diff(x))[0] + 1] - x[0]))
+        ref_off, _ = _reference_play(x, w, start)
         np.testing.assert_allclose(off, ref_off, atol=1e-12)
-        np.testing.assert_array_equal(side, ref_side)
 
 
-def test_lost_motion_basis_is_the_width_derivative():
-    """The Gauss-Newton basis against central differences of the exact offset in the width
+def test_lost_motion_slope_is_the_width_derivative():
+    """The Gauss-Newton slope against central differences of the offset in the width
     (away from the samples where a transition starts or ends: there the offset has a kink,
     and the difference step is kept smaller than any sample's distance to one)."""
     t = np.linspace(0, 4 * np.pi, 2000)
     q = np.column_stack([0.3 * np.sin(t), 0.2 * np.cos(1.3 * t)])
-    qdot = np.gradient(q, t, axis=0)
-    w = np.array([2e-3, 5e-3])
+    shapes = FamilyShapes.of_run(q, t)
     h = 1e-9
-    num = (lost_motion_offset(q, qdot, w + h) - lost_motion_offset(q, qdot, w - h)) / (2 * h)
-    basis = lost_motion_basis(q, qdot, w)[:, :, 0]
-    assert basis.shape == q.shape
-    np.testing.assert_allclose(basis, num, atol=1e-6)
-    np.testing.assert_allclose(lost_motion_basis(q, qdot)[:, :, 0], -0.5 * np.sign(qdot))
+    for joint, w in ((1, 2e-3), (2, 5e-3)):
+        num = (shapes.lost_motion(joint, w + h)[0] - shapes.lost_motion(joint, w - h)[0]) / (2 * h)
+        np.testing.assert_allclose(shapes.lost_motion(joint, w)[1], num, atol=1e-6)
+        # at width 0 the play switches at once: -1/2 of the direction of the last step
+        off0, slope0 = shapes.lost_motion(joint, 0.0)
+        assert not off0.any()
+        step = np.diff(q[:, joint - 1])
+        np.testing.assert_allclose(slope0[1:], -0.5 * np.sign(step))
 
 
-def test_servo_and_transmission_bases():
-    q = np.linspace(0, 1, 50)[:, None] * np.array([1.0, 2.0])
-    qdot = np.ones_like(q)
-    np.testing.assert_array_equal(servo_lag_basis(q, qdot)[:, :, 0], -qdot)
-    tb = transmission_basis(q, qdot, [3.0, 200.0])
-    assert tb.shape == (50, 2, 4)
-    np.testing.assert_allclose(tb[:, 1, 2], np.sin(200.0 * q[:, 1]))
-    np.testing.assert_allclose(tb[:, 0, 1], np.cos(3.0 * q[:, 0]))
-    with pytest.raises(InputError, match="positive"):
-        transmission_basis(q, qdot, [0.0])
+def test_servo_and_transmission_shapes():
+    time = np.linspace(0, 1, 50)
+    q = time[:, None] * np.array([1.0, 2.0]) + 0.1 * time[:, None] ** 2
+    shapes = FamilyShapes.of_run(q, time)
+    np.testing.assert_allclose(shapes.servo_lag(), -np.gradient(q, time, axis=0,
+                                                                edge_order=2), rtol=1e-12)
+    assert FamilyShapes.of_run(q).servo_lag() is None          # no times, no rates
+    tb = shapes.transmission(2, [3.0, 200.0])
+    assert tb.shape == (50, 4)
+    np.testing.assert_allclose(tb[:, 3], np.sin(200.0 * q[:, 1]), atol=1e-12)
+    np.testing.assert_allclose(tb[:, 0], np.cos(3.0 * q[:, 1]), atol=1e-12)
+
+
+def test_run_signals_need_the_shapes_with_the_sensitivities():
+    t, q, sens, time = _joint_circle()
+    with pytest.raises(ValueError, match="shapes"):
+        RunSignals(t, np.zeros_like(t), R, time, q, sens)
 
 
 def test_periodogram_equals_the_sums_of_squares_of_direct_fits():
@@ -149,11 +171,12 @@ def test_periodogram_equals_the_sums_of_squares_of_direct_fits():
     q = np.cumsum(np.abs(rng.normal(0, 2e-3, n)))
     s = 1.0 + 0.3 * np.sin(np.arange(n) / 50)
     r = rng.normal(size=n)
+    shapes = FamilyShapes.of_run(q[:, None])     # the fit's own cyclic columns
     for orders in (np.arange(40.0, 300.0), np.array([41.0, 97.5, 233.0])):
         got = _scan_joint(q, s, r, orders)
         want = []
         for h in orders:
-            a = np.column_stack([s * np.sin(h * q), s * np.cos(h * q)])
+            a = s[:, None] * shapes.transmission(1, [h])
             x, *_ = np.linalg.lstsq(a, r, rcond=None)
             want.append(float((a @ x) @ (a @ x)))
         np.testing.assert_allclose(got, want, rtol=1e-7)
@@ -178,10 +201,9 @@ def test_lost_motion_width_is_recovered_with_its_transition():
     the diagnosis finds it as the largest item with that width (the exact model, so to the
     iteration's tolerance), and nothing else above 0.01 um."""
     t, q, sens, time = _joint_circle()
-    qdot = np.gradient(q, time, axis=0)
     w = np.radians(0.8 / 60)
-    dev = sens[:, 0] * lost_motion_offset(q, qdot, [w, 0.0])[:, 0]
-    run = RunSignals(t, dev, R, time, q, sens)
+    dev = sens[:, 0] * _reference_play(q[:, 0], w, 1.0)[0]
+    run = RunSignals(t, dev, R, time, q, sens, shapes=FamilyShapes.of_run(q, time))
     r = diagnose_effects([run])
     top = r.found[0]
     assert top.key == "lost_motion:1"

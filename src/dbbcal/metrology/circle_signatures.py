@@ -19,13 +19,14 @@ Of the circle (radial space, shared by the runs of a set-up):
 Of each joint j, from the joints of the samples (logged or nominal inverse kinematics) and
 ``s_j``, the change of the reading per radian of joint j (the radial component of the
 joint's Jacobian column, :mod:`dbbcal.workflow.circle_diagnostics`); a joint offset
-``delta q_j`` then reads ``s_j delta q_j`` (:mod:`~dbbcal.metrology.joint_signatures`):
+``delta q_j`` then reads ``s_j delta q_j``. The offsets' shapes are the identification's
+parameter families' (each run's :class:`~dbbcal.metrology.joint_signatures.JointOffsetShapes`):
 
 * **lost motion**: a play of width b_j (``s_j`` times the play offset);
 * **reversal spikes**: a transient of amplitude p_j against the new direction of motion
   after each reversal of the joint, decaying over w (2 deg) of bar travel;
-* **cyclic error**: ``s_j (a sin(h q_j) + b cos(h q_j))`` at the orders h per joint
-  revolution that :func:`cyclic_orders` finds;
+* **cyclic error**: ``s_j (a cos(h q_j) + b sin(h q_j))`` at the orders h per joint
+  revolution that :func:`~dbbcal.metrology.cyclic_search.find_cyclic_lines` finds;
 * **servo mismatch** (set-ups with both directions and sample times only): lags tau_j,
   ``-s_j qdot_j tau_j``; a lag common to all joints moves the tool along its path, which
   the bar does not see to first order, so the lags are fitted relative to their mean
@@ -47,12 +48,7 @@ import numpy as np
 from dbbcal.metrology.diagnostics import DEFAULT_REVERSAL_TOL_DEG, DEFAULT_SPIKE_WIDTH_DEG
 from dbbcal.metrology.diagnostics import joint_reversals as _joint_reversals
 from dbbcal.metrology.effect_ranking import EffectTerm
-from dbbcal.metrology.joint_signatures import (
-    joint_directions,
-    play_offset,
-    servo_lag_basis,
-    transmission_basis,
-)
+from dbbcal.metrology.joint_signatures import JointOffsetShapes
 
 __all__ = ["ARCMIN_PER_RAD", "CircleTerms", "RunSignals", "circle_terms", "cyclic_terms"]
 
@@ -78,6 +74,9 @@ class RunSignals:
         (N, n) change of the reading per radian of each joint, or None (no robot).
     name:
         The run's name (messages).
+    shapes:
+        The joint-level effects' offsets of the run's samples (with the sensitivities:
+        :func:`dbbcal.workflow.circle_diagnostics.run_signals` builds both), or None.
     """
 
     angle_rad: np.ndarray
@@ -87,17 +86,18 @@ class RunSignals:
     joints_rad: np.ndarray | None = None
     sensitivity_mm_per_rad: np.ndarray | None = None
     name: str = ""
+    shapes: JointOffsetShapes | None = None
+
+    def __post_init__(self) -> None:
+        if self.sensitivity_mm_per_rad is not None and (self.joints_rad is None
+                                                        or self.shapes is None):
+            raise ValueError("RunSignals: sensitivities need the joints and their effects' "
+                             "shapes (build the run with "
+                             "dbbcal.workflow.circle_diagnostics.run_signals).")
 
     @property
     def n(self) -> int:
         return int(np.asarray(self.angle_rad).size)
-
-    def qdot(self) -> np.ndarray | None:
-        """(N, n) joint rates, rad/s (per sample when there are no times)."""
-        if self.joints_rad is None:
-            return None
-        x = np.arange(self.n, dtype=float) if self.time_s is None else self.time_s
-        return np.gradient(self.joints_rad, x, axis=0)
 
     def travel_rad(self) -> np.ndarray:
         """(N,) bar angle travelled since the first sample, rad."""
@@ -192,8 +192,8 @@ def _spike_shape(run: RunSignals, index: int, width_rad: float) -> np.ndarray:
 
 def _lost_motion_term(runs, j: int, width: float, play) -> EffectTerm:
     """Lost motion of joint j (0-based) linearised at ``width`` (rad); ``play(k, j, w)``
-    gives run k's (offset, side) of the play (cached by the caller)."""
-    col = np.concatenate([r.sensitivity_mm_per_rad[:, j] * -0.5 * play(k, j, width)[1]
+    gives run k's (offset, derivative in the width) of the play (cached by the caller)."""
+    col = np.concatenate([r.sensitivity_mm_per_rad[:, j] * play(k, j, width)[1]
                           for k, r in enumerate(runs)])
     offset = None
     if width > 0:
@@ -278,12 +278,12 @@ def _joint_terms_free(runs, j: int, revs, width_rad) -> list[EffectTerm]:
         summary=lambda v: "spikes " + ", ".join(f"{x[1]:+.1f}" for x in v) + " µm")]
 
 
-def _servo_term(runs, moving: np.ndarray, qdots) -> EffectTerm | None:
+def _servo_term(runs, moving: np.ndarray) -> EffectTerm | None:
     joints = np.flatnonzero(moving)
     if joints.size < 2:
         return None
-    cols = np.vstack([r.sensitivity_mm_per_rad[:, joints] * servo_lag_basis(
-        r.joints_rad, qd)[:, joints, 0] for r, qd in zip(runs, qdots, strict=True)])
+    cols = np.vstack([r.sensitivity_mm_per_rad[:, joints] * r.shapes.servo_lag()[:, joints]
+                      for r in runs])
     # contrasts orthogonal to the common lag (which the bar does not see)
     m = joints.size
     # the centring matrix's m - 1 unit singular vectors: orthonormal, each summing to 0
@@ -321,8 +321,6 @@ class CircleTerms:
                                 "no joint angles (log q1..qN, or give the robot and the "
                                 "circle's tool orientation)"))
             return
-        self.qdots = [r.qdot() for r in runs]
-        self.directions = [joint_directions(qd) for qd in self.qdots]
         width = math.radians(spike_width_deg)
         revs = _reversals(runs, reversal_tol_deg)
         self._revs = revs
@@ -340,6 +338,7 @@ class CircleTerms:
             self.absent.append(("cyclic error, servo mismatch", "no robot model to map "
                                 "joint offsets to the bar (give the robot)"))
             return
+        self.directions = [r.shapes.directions for r in runs]
         s_max = np.max([np.abs(r.sensitivity_mm_per_rad).max(axis=0) for r in runs], axis=0)
         moving &= s_max > 1e-6 * max(float(s_max.max()), 1e-300)
         self.lost_motion_joints = [int(j) for j in np.flatnonzero(moving)]
@@ -354,7 +353,7 @@ class CircleTerms:
             self.absent.append(("servo mismatch", "no sample times (time_s) to give the "
                                 "joint rates"))
         else:
-            term = _servo_term(runs, moving, self.qdots)
+            term = _servo_term(runs, moving)
             if term is not None:
                 self.fixed.append(term)
 
@@ -376,11 +375,7 @@ class CircleTerms:
         key = (k, j, float(width))
         hit = self._plays.get(key)
         if hit is None:
-            r = self.runs[k]
-            if width > 0:
-                hit = play_offset(r.joints_rad[:, j], width, self.directions[k][0, j])
-            else:
-                hit = (np.zeros(r.n), self.directions[k][:, j])
+            hit = self.runs[k].shapes.lost_motion(j + 1, width)
             if len(self._plays) > 4096:
                 self._plays.clear()
             self._plays[key] = hit
@@ -420,16 +415,16 @@ def _direction(run: RunSignals) -> str:
 
 def cyclic_terms(runs: list[RunSignals], found: dict[int, list[float]]) -> list[EffectTerm]:
     """One term per joint (1-based keys of ``found``) with its cyclic orders h per joint
-    revolution: columns ``s_j sin(h q_j), s_j cos(h q_j)``."""
+    revolution: columns ``s_j cos(h q_j), s_j sin(h q_j)`` (the runs' shapes)."""
     terms = []
     for j, orders in sorted(found.items()):
         h = np.asarray(sorted(orders), float)
-        cols = np.vstack([r.sensitivity_mm_per_rad[:, j - 1, None] * transmission_basis(
-            r.joints_rad[:, j - 1:j], np.zeros((r.n, 1)), h)[:, 0, :] for r in runs])
+        cols = np.vstack([r.sensitivity_mm_per_rad[:, j - 1, None] * r.shapes.transmission(j, h)
+                          for r in runs])
         params = []
         for hv in h:
-            params += [(f"sin {hv:g}q", "arcsec", ARCSEC_PER_RAD),
-                       (f"cos {hv:g}q", "arcsec", ARCSEC_PER_RAD)]
+            params += [(f"cos {hv:g}q", "arcsec", ARCSEC_PER_RAD),
+                       (f"sin {hv:g}q", "arcsec", ARCSEC_PER_RAD)]
         terms.append(EffectTerm(
             f"cyclic:{j}", "cyclic error", cols, tuple(params),
             "periodic in the joint angle (transmission error of the gear), at the orders "

@@ -176,7 +176,8 @@ def diagnose_effects(runs: list[RunSignals], *, orders: int | None = None,
     if columns >= d.size:
         notes.append(f"{d.size} samples are too few for the {columns} terms of the joints' "
                      "effects beside the circle's: only the circle's are fitted")
-        built = CircleTerms([replace(r, joints_rad=None, sensitivity_mm_per_rad=None)
+        built = CircleTerms([replace(r, joints_rad=None, sensitivity_mm_per_rad=None,
+                                     shapes=None)
                              for r in runs], order.order)
         built.absent = [("lost motion, reversal spikes, cyclic error, servo mismatch",
                          f"too few samples ({d.size})")]

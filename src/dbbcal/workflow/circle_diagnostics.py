@@ -3,7 +3,8 @@ and per set-up (its CCW and CW runs together), in um
 (:func:`dbbcal.metrology.effect_diagnosis.diagnose_effects`).
 
 What ties the joint-level effects (lost motion, reversal spikes, cyclic error, servo
-mismatch: joint-space offsets, :mod:`dbbcal.metrology.joint_signatures`) to the bar is the
+mismatch: joint-space offsets, those of the identification's parameter families,
+:mod:`dbbcal.workflow.joint_effect_shapes`) to the bar is the
 robot's joint Jacobian: a joint offset ``delta q_j`` moves the tool ball by ``J_j(q)
 delta q_j`` (the position rows of the geometric Jacobian, mm/rad) and changes the reading
 by the radial component of that, ``s_j = u_r . J_j(q)``, with ``u_r = cos t u + sin t v``
@@ -20,6 +21,7 @@ from dbbcal.kinematics.paths import plane_frame
 from dbbcal.metrology.circle_signatures import RunSignals
 from dbbcal.metrology.effect_diagnosis import diagnose_effects
 from dbbcal.metrology.effect_ranking import EffectRanking
+from dbbcal.workflow.joint_effect_shapes import FamilyShapes
 
 __all__ = ["radial_sensitivity", "rank_runs", "run_signals"]
 
@@ -39,17 +41,20 @@ def radial_sensitivity(model, joints_rad, angle_rad, plane="xy") -> np.ndarray:
 
 def run_signals(angle_rad, radius_mm, nominal_radius_mm: float, *, time_s=None,
                 joints_rad=None, model=None, plane="xy", name: str = "") -> RunSignals:
-    """A run for the diagnosis: the sensitivities from ``model`` when it and the joints
-    are given (else the joint-level effects are fitted without the robot, or not at all).
+    """A run for the diagnosis: the sensitivities from ``model`` and the joint-level
+    effects' shapes (:class:`~dbbcal.workflow.joint_effect_shapes.FamilyShapes`) when it
+    and the joints are given (else the joint-level effects are fitted without the robot,
+    or not at all).
     """
-    s = None
     q = None if joints_rad is None else np.asarray(joints_rad, float)
+    t = None if time_s is None else np.asarray(time_s, float)
+    s = shapes = None
     if model is not None and q is not None:
         s = radial_sensitivity(model, q, angle_rad, plane)
+        shapes = FamilyShapes.of_run(q, t)
     return RunSignals(np.asarray(angle_rad, float),
                       np.asarray(radius_mm, float) - float(nominal_radius_mm),
-                      float(nominal_radius_mm),
-                      None if time_s is None else np.asarray(time_s, float), q, s, name)
+                      float(nominal_radius_mm), t, q, s, name, shapes)
 
 
 def rank_runs(runs: list[RunSignals], *, orders: int | None = None,

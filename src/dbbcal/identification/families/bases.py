@@ -18,7 +18,9 @@ diagnostics rank against a residual. Parameter units are the ones the model file
   joint j's own angle, urad: ``dq_j = a cos(h q_j) + b sin(h q_j)``.
 * :func:`lost_motion_basis`: ``x`` = the lost motion (the full width b of the hysteresis),
   urad: ``dq_j = -(b / 2) s_j`` with the flank state ``s_j`` in [-1, 1] (below), that of
-  the motion, or on a gravity-loaded joint that of its torque.
+  the motion, or on a gravity-loaded joint that of its torque. Its derivative in the width
+  when the transition is the width itself (the play operator),
+  :func:`lost_motion_width_derivative`, is what the ball-bar diagnostics fit widths with.
 * :func:`servo_basis`: ``x`` = the following lag of joint j minus that of a reference
   joint, ms: ``dq_j = -lag_j qdot_j`` (the drive trails its command by ``lag qdot``).
 
@@ -34,7 +36,8 @@ import numpy as np
 from dbbcal.errors import InputError
 
 __all__ = ["G_STANDARD", "TOOL_POINT", "compliance_basis", "flank_state", "gravity_levers",
-           "lost_motion_basis", "servo_basis", "transmission_basis"]
+           "lost_motion_basis", "lost_motion_width_derivative", "servo_basis",
+           "transmission_basis"]
 
 G_STANDARD = 9.80665
 """Standard gravity, m/s^2."""
@@ -163,6 +166,30 @@ def lost_motion_basis(q, context=None, *, joints, transition_rad: float,
         s = flank_state(context, int(j), transition_rad, torques[int(j)])
         basis[:, int(j) - 1, c] = -0.5 * URAD * s
     return basis
+
+
+def lost_motion_width_derivative(q, context, *, joints, width_rad: float) -> np.ndarray:
+    """(N, n, len(joints)) the derivative, rad per urad, of the lost-motion offset of a
+    flank that follows the motion with the transition equal to the lost motion itself,
+    ``dq_j = -(b / 2) s_j(b)`` (:func:`lost_motion_basis` with ``transition_rad = b``
+    times b: the play operator of width b), with respect to b at ``b = width_rad``.
+
+    ``d(b s_j(b)) / db`` is the approach sign where the joint has travelled at least b
+    since its last reversal, and minus it within the transition (the output still on the
+    other flank, the offset changing one for one with the input's travel), so column j is
+    ``-(1/2)`` times that: a Gauss-Newton basis for a fit of the width (at ``width_rad``
+    0 it is :func:`lost_motion_basis`'s ``-s_j / 2``). 0 where the approach is unknown.
+    """
+    q = _joint_array(q)
+    if context is None:
+        raise InputError("the lost-motion family needs the samples' approach directions "
+                         "(a SampleContext).")
+    out = np.zeros((*q.shape, len(joints)))
+    for c, j in enumerate(joints):
+        a = context.approach[:, int(j) - 1]
+        settled = context.travel_rad[:, int(j) - 1] >= float(width_rad)
+        out[:, int(j) - 1, c] = -0.5 * URAD * np.where(settled, a, -a)
+    return out
 
 
 def servo_basis(q, context=None, *, joints) -> np.ndarray:
