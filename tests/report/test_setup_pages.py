@@ -4,6 +4,7 @@ of a full redraw, and the scale is the worst circle's unless the user gives one.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from dbbcal.report.figures import figure_png_bytes
 from dbbcal.report.setup_figures import SetupPolarRenderer, setup_polar_figure
@@ -79,3 +80,36 @@ def test_a_short_arc_page_says_which_harmonics_it_does_not_determine():
     by = {r[0].split(":")[0]: r[1:] for r in rows}
     assert by["harmonic 2"] == by["harmonic 4"] == ["not determined"] * 2
     assert by["harmonic 1"][0].endswith("°")
+
+
+def test_the_page_states_the_rings_its_plots_draw():
+    """The page's caption and every plot on it give one ring step: the extremes of the
+    calibration report's example (-365 to +105 µm) used to be stated as 100 µm rings while
+    the plots, re-rounding the page's -400..+200 limits, drew 200 µm ones."""
+    import re
+
+    t = np.linspace(0, 2 * np.pi, 360, endpoint=False)
+    rb = L - 0.130 + 0.235 * np.cos(2 * t)                  # F from -365 to +105 µm
+    o = CircleOutcome("W-ccw", "dbb", np.zeros(3), t, rb, rb, rb - L, rb - L, np.zeros(3),
+                      run_figures(t, rb, L), run_figures(t, rb, L), direction="ccw")
+    setup = SetupOutcome("W", [o], L)
+    limits, text = polar_limits_um([setup])
+    stated = tuple(float(v) for v in re.match(
+        r"([+-][\d.]+) to ([+-][\d.]+) µm, ([\d.]+) µm per ring", text).groups())
+    fig = setup_polar_figure(setup, L, limits)
+    assert stated == fig.dbbcal_scale_um == (-400.0, 200.0, 100.0)
+    for ax in fig.axes:
+        if ax.name == "polar":
+            assert np.diff(ax.get_yticks()) == pytest.approx(stated[2])
+
+
+def test_a_ring_scale_is_its_own_scale():
+    from dbbcal.metrology.polar_plot import ring_scale_um
+
+    rng = np.random.default_rng(4)
+    for _ in range(2000):
+        lo, hi = -rng.uniform(0, 10) ** rng.uniform(-1, 4), rng.uniform(0, 10) ** rng.uniform(-1, 4)
+        inner, outer, step = ring_scale_um(lo, hi)
+        assert inner <= min(lo, 0) + 1e-9 * step and outer >= max(hi, 0) - 1e-9 * step
+        assert round((outer - inner) / step) <= 6
+        assert ring_scale_um(inner, outer) == pytest.approx((inner, outer, step))

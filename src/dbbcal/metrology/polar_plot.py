@@ -101,15 +101,25 @@ TEXT_PT = 9.0
 """Text size of the polar plots, pt (the report's smallest, dbbcal.plots.style)."""
 
 
-def ring_scale_um(lo: float, hi: float, rings: int = 5) -> tuple[float, float, float]:
+def ring_scale_um(lo: float, hi: float, rings: int = 6) -> tuple[float, float, float]:
     """The drawn scale for deviations from ``lo`` to ``hi`` um (0 included): (inner limit,
-    outer limit, ring step), the limits whole steps of at most about ``rings`` rings."""
+    outer limit, ring step), the limits whole steps, the step the smallest of 1, 2, 2.5 or
+    5 times a power of ten that keeps them at most ``rings`` steps apart.
+
+    A scale is its own scale (``ring_scale_um(*ring_scale_um(lo, hi)[:2])`` gives it
+    back): a page that states the scale of its extremes and then draws its plots on those
+    limits draws the rings it states."""
     lo, hi = min(float(lo), 0.0), max(float(hi), 0.0)
     span = max(hi - lo, 1e-3)
-    raw = span / rings
-    mag = 10.0 ** math.floor(math.log10(raw))
-    step = next(m * mag for m in (1, 2, 2.5, 5, 10) if m * mag >= raw)
-    return math.floor(lo / step + 1e-9) * step, math.ceil(hi / step - 1e-9) * step, step
+    mag = 10.0 ** math.floor(math.log10(span / rings))
+    while True:
+        for m in (1, 2, 2.5, 5):
+            step = m * mag
+            inner = math.floor(lo / step + 1e-9) * step
+            outer = math.ceil(hi / step - 1e-9) * step
+            if round((outer - inner) / step) <= rings:
+                return inner, outer, step
+        mag *= 10.0
 
 
 def deviation_limits_um(traces: Sequence[PolarTrace], nominal_radius_mm: float
