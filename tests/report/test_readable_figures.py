@@ -164,6 +164,34 @@ def test_bars_fonts_and_legends(n):
     assert_readable(outcome_bars(names, b, b * 0.5, "G", "G per set-up"))
 
 
+@pytest.mark.parametrize("names", [[f"P{k:02d}" for k in range(1, 31)],
+                                   [f"P{k:02d}-{d}" for k in range(1, 31)
+                                    for d in ("ccw", "cw")]])
+def test_bar_labels_do_not_overlap(names):
+    """Every bar keeps its label readable: the verify report's 60 circles ("P01-ccw",
+    ...) were labelled at 60 deg, each label over its neighbours."""
+    b = np.linspace(0.3, 0.6, len(names))
+    for fig in (F.plane_bars(names, b, b * 0.9), outcome_bars(names, b, b * 0.5, "RE", "RE")):
+        assert_readable(fig)
+        renderer = _draw(fig)
+        ax = fig.axes[0]
+        rows = len(names) > 30              # many items: one row each, names down the left
+        labels = ax.get_yticklabels() if rows else ax.get_xticklabels()
+        boxes = [t.get_window_extent(renderer) for t in labels if t.get_text()]
+        assert [t.get_text() for t in labels] == names
+        spans = sorted((e.y0, e.y1) if rows else (e.x0, e.x1) for e in boxes)
+        for (_, end), (start, _) in zip(spans[:-1], spans[1:], strict=True):
+            assert end <= start + 0.5, "tick labels overlap"
+        # every item's two bars sit at its own name's tick
+        ticks = ax.get_yticks() if rows else ax.get_xticks()
+        centres = sorted((p.get_y() + p.get_height() / 2) if rows else
+                         (p.get_x() + p.get_width() / 2) for p in ax.patches)
+        assert len(centres) == 2 * len(names)
+        np.testing.assert_allclose(np.reshape(centres, (-1, 2)).mean(axis=1), ticks)
+        # the legend stays below the axes, off every bar
+        assert fig.legends[0].get_window_extent(renderer).y1 < ax.get_window_extent(renderer).y0
+
+
 def test_standard_figures_are_readable():
     rng = np.random.default_rng(2)
     names = [f"p{k}" for k in range(24)]

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from dbbcal.metrology.polar_plot import PolarTrace, plot_polar_deviation
+from dbbcal.plots.bars import before_after_bars
 from dbbcal.plots.line_figures import interferometer_figure, iso230_2_rows
 from dbbcal.plots.maps import merge_by_centre, roundness_map
 from dbbcal.plots.style import (
@@ -377,28 +378,13 @@ def plane_bars(
     """Per-plane roundness error before/after (µm) with the means as dashed lines, as
     the paper's Fig. 9; any other per-item figure in mm (shown in µm) with its
     ``ylabel``."""
-    labels = list(names)
-    n = len(labels)
+    n = len(names)
     before = _vector(re_before_mm, "re_before_mm", n) * 1e3
     after = None if re_after_mm is None else _vector(re_after_mm, "re_after_mm", n) * 1e3
-    fig = _new_figure(min(9.5, max(7.0, 0.22 * n + 2.5)), 4.6,
-                      bottom=1.25 if n > 10 else 0.9)
-    ax = fig.subplots()
-    x = np.arange(n)
-    w = 0.4 if after is not None else 0.7
-    ax.bar(x - (w / 2 if after is not None else 0), before, w, color=BEFORE_COLOUR,
-           label=f"before (mean {before.mean():.1f} µm)")
-    ax.axhline(before.mean(), color=BEFORE_COLOUR, ls="--", lw=1)
-    if after is not None:
-        ax.bar(x + w / 2, after, w, color=AFTER_COLOUR,
-               label=f"after (mean {after.mean():.1f} µm)")
-        ax.axhline(after.mean(), color=AFTER_COLOUR, ls="--", lw=1)
-    ax.set_xticks(x, labels, rotation=60 if n > 10 else 0, fontsize=MIN_TEXT_PT)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.grid(True, axis="y", alpha=0.3)
-    legend_below(fig, ax, ncol=2)
-    return fig
+    return before_after_bars(
+        names, before, after, before_label=f"before (mean {before.mean():.1f} µm)",
+        after_label="" if after is None else f"after (mean {after.mean():.1f} µm)",
+        value_label=ylabel, title=title, width_in=min(9.5, max(7.0, 0.22 * n + 2.5)))
 
 
 @styled

@@ -8,12 +8,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from dbbcal.plots.bars import before_after_bars
 from dbbcal.plots.style import (
-    AFTER_COLOUR,
-    BEFORE_COLOUR,
     STYLE,
     _new_figure,
-    legend_below,
     styled,
     wrap_text,
 )
@@ -166,18 +164,10 @@ def workspace_figure(ws):
 
 @styled
 def outcome_bars(names: Sequence[str], before_mm, after_mm, quantity: str, title: str):
-    """Per set-up bars of a figure before/after (µm)."""
-    n = len(names)
-    fig = _new_figure(9.5, 3.8, bottom=1.6 if n > 12 else 1.0)
-    ax = fig.subplots()
-    x = np.arange(n)
+    """Per set-up bars of a figure before/after (µm)
+    (:func:`~dbbcal.plots.bars.before_after_bars`)."""
     b = np.asarray(before_mm, float) * 1e3
     a = np.asarray(after_mm, float) * 1e3
-    ax.bar(x - 0.2, b, 0.4, color=BEFORE_COLOUR, label=f"before, mean {b.mean():.1f} µm")
-    ax.bar(x + 0.2, a, 0.4, color=AFTER_COLOUR, label=f"after (predicted), mean {a.mean():.1f} µm")
-    ax.set_xticks(x, list(names), rotation=90 if n > 12 else 0)
-    ax.set_ylabel(f"{quantity} (µm)")
-    ax.set_title(title)
-    ax.grid(True, axis="y", alpha=0.3)
-    legend_below(fig, ax, ncol=2)
-    return fig
+    return before_after_bars(names, b, a, before_label=f"before, mean {b.mean():.1f} µm",
+                             after_label=f"after (predicted), mean {a.mean():.1f} µm",
+                             value_label=f"{quantity} (µm)", title=title, turn=90)
