@@ -81,3 +81,16 @@ def test_convergence_is_split_into_solver_runs():
     one = convergence_runs(SimpleNamespace(iterations=its[:4], residual_rms_before_mm=21.7 / 2,
                                            residuals_after=np.full(4, 10.05 / 2), method="lm"))
     assert len(one) == 1 and one[0][0] == "solver run"
+
+
+def test_a_prediction_without_a_standard_error_is_shown_without_one():
+    """The verify report's line table printed "185.16 ± nan" where the calibration states
+    no finite standard errors: the value alone (the verdict column says why)."""
+    from dbbcal.report.verification import _pm
+
+    assert _pm({"range_predicted_mm": 0.18516, "range_predicted_std_mm": float("nan")},
+               "range") == "185.16"
+    assert _pm({"re_predicted_mm": 0.05005, "re_predicted_std_mm": 0.00446}, "re") == \
+        "50.05 ± 4.46"
+    assert _pm({"re_predicted_mm": 0.05, "re_predicted_std_mm": None}, "re") == "50.00"
+    assert _pm({}, "re") == ""

@@ -7,6 +7,7 @@ and labelled ticks, and the interferometer legend states the range of the table.
 
 from __future__ import annotations
 
+import itertools
 import re
 
 import numpy as np
@@ -180,7 +181,7 @@ def test_bar_labels_do_not_overlap(names):
         boxes = [t.get_window_extent(renderer) for t in labels if t.get_text()]
         assert [t.get_text() for t in labels] == names
         spans = sorted((e.y0, e.y1) if rows else (e.x0, e.x1) for e in boxes)
-        for (_, end), (start, _) in zip(spans[:-1], spans[1:], strict=True):
+        for (_, end), (start, _) in itertools.pairwise(spans):
             assert end <= start + 0.5, "tick labels overlap"
         # every item's two bars sit at its own name's tick
         ticks = ax.get_yticks() if rows else ax.get_xticks()

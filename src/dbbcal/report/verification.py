@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import html
+import math
 import os
 from pathlib import Path
 
@@ -187,7 +188,10 @@ def _pm(row: dict, fig: str) -> str:
     v = row.get(f"{fig}_predicted_mm")
     if v is None:
         return ""
-    return f"{1e3 * v:.2f} ± {1e3 * row[f'{fig}_predicted_std_mm']:.2f}"
+    std = row.get(f"{fig}_predicted_std_mm")
+    if std is None or not math.isfinite(std):   # no standard error: the value alone
+        return f"{1e3 * v:.2f}"
+    return f"{1e3 * v:.2f} ± {1e3 * std:.2f}"
 
 
 def _poses_section(rep, poses: dict) -> None:
