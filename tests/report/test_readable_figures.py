@@ -197,7 +197,12 @@ def test_standard_figures_are_readable():
     rng = np.random.default_rng(2)
     names = [f"p{k}" for k in range(24)]
     ok = rng.random(24) > 0.3
-    assert_readable(F.identifiability_figure(names, ok, np.geomspace(1, 1e-12, 24), 1e-9))
+    ident = F.identifiability_figure(names, ok, np.geomspace(1, 1e-12, 18), 1e-9)
+    assert_readable(ident)
+    # the singular values' index axis has whole-number ticks only (was 2.5, 7.5, ...)
+    ticks = [t for t in ident.axes[0].get_xticks()
+             if ident.axes[0].get_xlim()[0] <= t <= ident.axes[0].get_xlim()[1]]
+    assert ticks and all(float(t).is_integer() for t in ticks)
     is_len = np.arange(24) % 2 == 0
     nom = rng.normal(size=24)
     assert_readable(F.parameter_figure(names, nom, nom + 1e-4, [1e-5] * 24, ok, is_len))

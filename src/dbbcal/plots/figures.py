@@ -135,6 +135,9 @@ def identifiability_figure(
         if tolerance is not None:
             ax.axhline(tolerance, color="0.3", ls="--", lw=1, label=f"tolerance {tolerance:.2g}")
         _plain_log_labels(ax.yaxis)
+        from matplotlib.ticker import MaxNLocator  # (matplotlib is imported lazily)
+
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # an index is a whole number
         ax.set_xlabel("index")
         ax.set_ylabel("singular value (scaled Jacobian)")
         ax.set_title("Singular values")
