@@ -27,11 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
+from dbbcal.compensation.programs.poses import euler_zyx_deg
 from dbbcal.errors import InputError
 
 __all__ = ["IDENTITY", "NUMBER", "Edit", "Frame", "Number", "ParsedProgram", "Refusals",
            "SourceFile", "Target", "Use", "aggregate", "apply_edits", "closing",
-           "format_fixed", "leaf_numbers", "literal_number", "mask_code", "read_source",
+           "fixed_joint_texts", "fixed_pose_texts", "format_fixed",
+           "leaf_numbers", "literal_number", "mask_code", "read_source",
            "split_top"]
 
 NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
@@ -230,6 +232,25 @@ def format_fixed(value: float, decimals: int, original: str | None = None) -> st
     if float(text) == 0.0:
         text = text.lstrip("-")
     return text
+
+
+def fixed_joint_texts(joints_rad, originals, decimals: int) -> list[str]:
+    """The joints (n,) rad as degrees with ``decimals`` decimals, each keeping its
+    ``originals`` text where that already says the value (:func:`format_fixed`)."""
+    return [format_fixed(v, decimals, o)
+            for v, o in zip(np.degrees(joints_rad), originals, strict=True)]
+
+
+def fixed_pose_texts(t: np.ndarray, originals, near_deg, position_decimals: int,
+                     angle_decimals: int) -> list[str]:
+    """X, Y, Z (mm) and the Z-Y-X Euler angles (deg, the solution nearest ``near_deg``) of
+    the pose ``t`` (4, 4), each as :func:`format_fixed` of its ``originals`` text (six, in
+    that order): the point format KRL (A, B, C) and SPEL+ (U, V, W) share."""
+    angles = euler_zyx_deg(t[:3, :3], near=near_deg)
+    out = [format_fixed(v, position_decimals, o)
+           for v, o in zip(t[:3, 3], originals[:3], strict=True)]
+    return out + [format_fixed(v, angle_decimals, o)
+                  for v, o in zip(angles, originals[3:], strict=True)]
 
 
 def mask_code(text: str, line_comment: str | tuple[str, ...] = (), quote: str = '"',

@@ -36,13 +36,13 @@ from typing import ClassVar
 
 import numpy as np
 
-from dbbcal.compensation.programs import poses
 from dbbcal.compensation.programs.configurations import kuka_sets
 from dbbcal.compensation.programs.core import (
     ParsedProgram,
     Refusals,
     Target,
-    format_fixed,
+    fixed_joint_texts,
+    fixed_pose_texts,
     mask_code,
     read_source,
 )
@@ -101,16 +101,11 @@ class Krl:
         return f"S {cfg[0]}, T {cfg[1]}"
 
     def write_joints(self, target: Target, c: np.ndarray) -> list[str]:
-        return [format_fixed(v, DECIMALS["angle"], o)
-                for v, o in zip(np.degrees(c), target.extra["texts"], strict=True)]
+        return fixed_joint_texts(c, target.extra["texts"], DECIMALS["angle"])
 
     def write_pose(self, target: Target, t: np.ndarray) -> list[str]:
-        abc = poses.euler_zyx_deg(t[:3, :3], near=target.extra["abc"])
-        texts = target.extra["texts"]
-        out = [format_fixed(v, DECIMALS["position"], o)
-               for v, o in zip(t[:3, 3], texts[:3], strict=True)]
-        return out + [format_fixed(v, DECIMALS["angle"], o)
-                      for v, o in zip(abc, texts[3:], strict=True)]
+        return fixed_pose_texts(t, target.extra["texts"], target.extra["abc"],
+                                DECIMALS["position"], DECIMALS["angle"])
 
 
 def _module_names(sources, codes, refusals) -> list[str]:

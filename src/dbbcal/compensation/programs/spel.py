@@ -36,13 +36,13 @@ from typing import ClassVar
 
 import numpy as np
 
-from dbbcal.compensation.programs import poses
 from dbbcal.compensation.programs.configurations import epson_sets
 from dbbcal.compensation.programs.core import (
     ParsedProgram,
     Refusals,
     Target,
-    format_fixed,
+    fixed_joint_texts,
+    fixed_pose_texts,
     mask_code,
     read_source,
 )
@@ -107,15 +107,10 @@ class Spel:
         return " ".join(parts) or "(no flags)"
 
     def write_joints(self, target: Target, c: np.ndarray) -> list[str]:
-        return [format_fixed(v, DECIMALS["angle"], o)
-                for v, o in zip(np.degrees(c), target.extra["texts"], strict=True)]
+        return fixed_joint_texts(c, target.extra["texts"], DECIMALS["angle"])
 
     def write_pose(self, target: Target, t: np.ndarray) -> list[str]:
-        uvw = poses.euler_zyx_deg(t[:3, :3], near=target.extra["uvw"])
-        texts = target.extra["texts"]
-        out = [format_fixed(v, DECIMALS["position"], o)
-               for v, o in zip(t[:3, 3], texts[:3], strict=True)]
-        return out + [format_fixed(v, DECIMALS["angle"], o)
-                      for v, o in zip(uvw, texts[3:], strict=True)]
+        return fixed_pose_texts(t, target.extra["texts"], target.extra["uvw"],
+                                DECIMALS["position"], DECIMALS["angle"])
 
 
