@@ -35,12 +35,12 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import urllib.request
 from pathlib import Path
 
 import numpy as np
 
 import dbbcal
+from _github_data import github_files
 from dbbcal.campaign.poses import PoseSet
 from dbbcal.campaign.poses_write import pose_tables_toml, write_pose_csv
 from dbbcal.identification.pose_block import kabsch
@@ -68,24 +68,9 @@ def load(data_dir: Path | None) -> dict[str, dict]:
     except ImportError:
         sys.exit("this benchmark reads YAML: pip install pyyaml")
     names = (CALIBRATION, *EVALUATION)
-    if data_dir is None:
-        data_dir = Path(tempfile.mkdtemp(prefix="real-stationing-"))
-        for n in names:
-            url = f"https://raw.githubusercontent.com/{REPO}/{COMMIT}/data/datasets/{n}.yaml"
-            try:
-                with urllib.request.urlopen(url, timeout=60) as r:
-                    (data_dir / f"{n}.yaml").write_bytes(r.read())
-            except OSError as exc:
-                sys.exit(f"could not download {url} ({exc}). Download data/datasets/*.yaml "
-                         f"from https://github.com/{REPO} (commit {COMMIT[:7]}) into a "
-                         "folder and run again with --data FOLDER.")
-    out = {}
-    for n in names:
-        p = Path(data_dir) / f"{n}.yaml"
-        if not p.exists():
-            sys.exit(f"{p}: missing; --data must hold the datasets' YAML files.")
-        out[n] = yaml.safe_load(p.read_text(encoding="utf-8"))
-    return out
+    files = github_files(data_dir, REPO, COMMIT, [f"data/datasets/{n}.yaml" for n in names],
+                         prefix="real-stationing-", holds="the datasets' YAML files")
+    return {n: yaml.safe_load(files[f"{n}.yaml"].read_text(encoding="utf-8")) for n in names}
 
 
 def measurements(doc: dict):

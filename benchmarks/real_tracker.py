@@ -46,7 +46,6 @@ import sys
 import tempfile
 import time
 import tomllib
-import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +53,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 import dbbcal
+from _github_data import github_files
 from dbbcal.campaign.poses import PoseSet, read_pose_tables
 from dbbcal.campaign.poses_write import pose_tables_toml, write_pose_csv
 from dbbcal.identification.identifiability import analyse_jacobian, characteristic_length
@@ -71,24 +71,9 @@ PUBLISHED = None
 # ---------------------------------------------------------------- the source files
 def load_source(data_dir: Path | None) -> dict[str, np.ndarray]:
     """The two source files as arrays, from ``data_dir`` or downloaded from GitHub."""
-    if data_dir is None:
-        data_dir = Path(tempfile.mkdtemp(prefix="real-tracker-"))
-        for name in FILES:
-            url = f"https://raw.githubusercontent.com/{REPO}/{COMMIT}/{name}"
-            try:
-                with urllib.request.urlopen(url, timeout=30) as r:
-                    (data_dir / name).write_bytes(r.read())
-            except OSError as exc:
-                sys.exit(f"could not download {url} ({exc}). Download {', '.join(FILES)} "
-                         f"from https://github.com/{REPO} (commit {COMMIT[:7]}) into a folder "
-                         "and run again with --data FOLDER.")
-    out = {}
-    for name in FILES:
-        p = Path(data_dir) / name
-        if not p.exists():
-            sys.exit(f"{p}: missing; --data must be a folder with {', '.join(FILES)} from "
-                     f"https://github.com/{REPO}.")
-        out[name] = np.loadtxt(p)
+    files = github_files(data_dir, REPO, COMMIT, FILES, prefix="real-tracker-", timeout_s=30,
+                         holds=f"{', '.join(FILES)} from https://github.com/{REPO}")
+    out = {name: np.loadtxt(files[name]) for name in FILES}
     if out[FILES[0]].shape != (36, 21) or out[FILES[1]].shape != (3, 4):
         sys.exit(f"{data_dir}: not the files of {REPO} at {COMMIT[:7]} (unexpected shapes "
                  f"{out[FILES[0]].shape}, {out[FILES[1]].shape}).")
