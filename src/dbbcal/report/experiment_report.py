@@ -107,7 +107,7 @@ def write_experiment_report(result, out_dir: str | os.PathLike, *, seed_among_dr
         f"{result.config.feed_mm_s:g} mm/s, seed {result.config.seed}; every number below "
         "was computed by this run."))
     rep.add_heading("Roundness error before and after (Table 5)")
-    rep.add_table(["", "paper", "this run"], _rows_side_by_side(s, PAPER_TABLE5, [
+    rep.add_table(["figure", "paper", "this run"], _rows_side_by_side(s, PAPER_TABLE5, [
         ("mean RE before (mm)", "re_mean_before_mm"), ("std RE before (mm)", "re_std_before_mm"),
         ("mean RE after (mm)", "re_mean_after_mm"), ("std RE after (mm)", "re_std_after_mm"),
         ("change of the mean (%)", "change_pct"), ("change of the std (%)",
@@ -193,7 +193,7 @@ def write_experiment_report(result, out_dir: str | os.PathLike, *, seed_among_dr
         unit = "mm" if cal.nominal.is_length[cal.nominal.param_index[n]] else "rad"
         rows.append([n, unit, f"{err.get(n, 0.0):+.6f}", f"{ide - nom:+.6f}",
                      "fitted" if f else "held at nominal"])
-    rep.add_table(["parameter", "unit", "true error", "identified change", ""], rows,
+    rep.add_table(["parameter", "unit", "true error", "identified change", "status"], rows,
                   caption="An identified change estimates an identifiable combination of "
                           "parameters, not the parameter alone (docs/method.md).")
     rep.add_heading("The virtual cell")

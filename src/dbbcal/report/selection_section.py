@@ -42,7 +42,7 @@ def add_selection_section(rep, trust: dict) -> None:
                      ", ".join(str(f) for f in c.get("folds_lowering_rank") or []) or "-",
                      mark])
     rep.add_table(["candidate", "CV error, held-out RMS (µm)", "fold spread, RMS (µm)",
-                   "within one SE of the lowest", "folds that lose its rank", ""], rows,
+                   "within one SE of the lowest", "folds that lose its rank", "pick"], rows,
                   caption="The cross-validation curve (linearised fold refits); the chosen "
                   "candidate is then checked fold by fold on the nonlinear model: "
                   + str(cv.get("reason", "")))
