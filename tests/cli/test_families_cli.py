@@ -112,5 +112,39 @@ def test_measure_and_verify_with_the_cells_lost_motion(cell, tmp_path):
     r = run("verify", tmp_path / "after" / "campaign.toml", "--before",
             cell / "cell" / "campaign.toml", "--json", "--quiet")
     assert r.exit_code == 0, r.output
-    s = json.loads(r.output)
+    s = json.loads(r.stdout)                 # (the warnings go to stderr)
     assert len(s["circles"]) == 4 and set(s["interferometer"]) == {"X", "Y"}
+
+
+
+def test_the_lost_motion_compensation_follows_each_circles_direction(cell, tmp_path):
+    """The cell's true geometry with and without its own lost motion as a family: the
+    family takes G down by about half on every circle, CW as much as CCW (measured: 210
+    -> 105-127 um; the cell's servo lag, transmission error and compliance remain, so the
+    bound is 0.75). The flank follows the order the robot runs the knots, reversed on a
+    CW circle: taken in CCW order on every circle, the CW circles got the lost motion
+    added twice instead of taken off (G 210 -> 350-363 um)."""
+    true = dbbcal.load_robot(cell / "cell" / "true_robot.toml")
+    models = {}
+    for key, families in (("geometry", None), ("lost motion", [FAMILIES["lost_motion"]])):
+        doc = robot_to_dict(true)
+        doc["name"] = f"the cell's geometry, {key}"
+        if families:
+            doc["calibration"] = {"observation_kinds": ["dbb"]}
+            doc["families"] = families_doc(families)
+        models[key] = tmp_path / f"{key.replace(' ', '_')}.toml"
+        models[key].write_text(tomli_w.dumps(doc))
+    g = {}
+    for key, model in models.items():
+        out = tmp_path / key.replace(" ", "_")
+        r = run("simulate", "measure", "--robot-from", cell / "cell", "--model", model,
+                "--out", out, "--quiet")
+        assert r.exit_code == 0, r.output
+        r = run("verify", out / "campaign.toml", "--before", cell / "cell" / "campaign.toml",
+                "--json", "--quiet")
+        assert r.exit_code == 0, r.output
+        report = json.loads(r.stdout)                 # (the warnings go to stderr)
+        g[key] = {c["name"]: c["G_after_mm"] for c in report["circles"]}
+    assert {n.split("-")[-1] for n in g["lost motion"]} == {"ccw", "cw"}
+    for name, value in g["lost motion"].items():
+        assert value < 0.75 * g["geometry"][name], (name, value, g["geometry"][name])

@@ -208,12 +208,15 @@ def measure_circles_after(cell: VirtualCell, out_dir: str | os.PathLike, model=N
             centre = model.fk_positions(qt[None])[0]        # re-taught with the model
             poses = tool_poses(circle_points(centre, L, kn.angle_rad, c.plane),
                                np.radians(c.tool_rpy_deg))
-            res = (compensate_poses_with_families(model, poses, kn.q) if fams
+            # the families' lost motion follows each joint's approach, which is the order
+            # the robot runs the knots: reversed on a CW circle (the knots are in CCW order)
+            visit = slice(None) if c.direction == "ccw" else slice(None, None, -1)
+            res = (compensate_poses_with_families(model, poses[visit], kn.q[visit]) if fams
                    else compensate_poses(model, poses, kn.q))
             if not np.all(res.ok):
                 raise ComputationError(f"circle {c.name!r}: compensation failed: "
                                        f"{res.summary()}")
-            kn = CircleKnots(kn.angle_rad, res.q)
+            kn = CircleKnots(kn.angle_rad, res.q[visit] if fams else res.q)
         mo = CircleMotion(tuple(float(v) for v in centre), L, c.direction, cell.feed_mm_s,
                           tool_rpy_deg=tuple(float(v) for v in c.tool_rpy_deg), plane=c.plane)
         run = measure_circle(cell.robot, kn, mo, cell.balls[c.name], cell.instrument, rng,
