@@ -66,10 +66,9 @@ def _write_and_report(done, program_path: str, out_path: str, details_path: str 
                        f"{', '.join(f'{v:.4g}' for v in summary['max_correction_deg'])}")
             click.echo(f"wrote {out_path}")
     if fails:
-        shown = ", ".join(f"{nm} ({why})" for _, nm, why in fails[:10])
-        more = "" if len(fails) <= 10 else f" and {len(fails) - 10} more"
+        shown = _first_failures(fails)
         raise ComputationError(
-            f"{program_path}: {len(fails)} of {n} point(s) cannot be corrected: {shown}{more}."
+            f"{program_path}: {len(fails)} of {n} point(s) cannot be corrected: {shown}."
             f" Nothing was written to {out_path}; move those points into reach, away from "
             "the joint limits and singularities, or check the model (a correction above "
             "the bounds means a model or nominal robot that does not fit)"
@@ -250,10 +249,16 @@ def _compensate_program(mp: Path, program_path: str, out_path: str, frames_path,
                        f"{s['reread']['max_cartesian_pos_err_mm']:.2g} mm")
             click.echo(f"wrote {', '.join(written)}")
     if fails:
-        shown = ", ".join(f"{nm} ({why})" for _, nm, why in fails[:10])
-        more = "" if len(fails) <= 10 else f" and {len(fails) - 10} more"
+        shown = _first_failures(fails)
         raise ComputationError(
             f"{program_path}: {len(fails)} of {done.summary['targets']} target(s) cannot be "
-            f"corrected: {shown}{more}. Nothing was written to {out_path}; move those "
+            f"corrected: {shown}. Nothing was written to {out_path}; move those "
             "targets into reach, away from the joint limits and singularities, or check "
             "the model" + (f" (details in {details_path})" if details_path else ""))
+
+
+def _first_failures(fails: list[tuple[int, str, str]], limit: int = 10) -> str:
+    """The first ``limit`` points that could not be corrected, ``name (why)``, and how many
+    more there are."""
+    shown = ", ".join(f"{nm} ({why})" for _, nm, why in fails[:limit])
+    return shown + ("" if len(fails) <= limit else f" and {len(fails) - limit} more")

@@ -27,10 +27,9 @@ import numpy as np
 
 from dbbcal.compensation.joint_correction import (
     MAX_CORRECTION_DEG,
-    check_joint_limits,
     compensate_poses,
+    program_targets,
 )
-from dbbcal.errors import InputError
 from dbbcal.kinematics.transforms import rotation_log
 
 __all__ = ["FIXED_POINT_TOL_RAD", "compensate_poses_with_families",
@@ -107,15 +106,8 @@ def compensate_program_with_families(nominal, calibrated, q_nominal, *, position
     :class:`~dbbcal.compensation.calibrated_robot.CalibratedRobot`: reach what ``nominal``
     promised at those commands (:func:`compensate_poses_with_families`; limits as
     :func:`~dbbcal.compensation.joint_correction.compensate_program` checks them)."""
-    q = np.atleast_2d(np.asarray(q_nominal, float))
-    if q.shape[1] != nominal.n_joints or calibrated.n_joints != nominal.n_joints:
-        raise InputError(f"the program has {q.shape[1]} joints; the models have "
-                         f"{nominal.n_joints} and {calibrated.n_joints}.")
-    if check_limits:
-        check_joint_limits(nominal, q, names)
-    targets = nominal.fk(q)
-    if position_only:
-        targets = targets[:, :3, 3]
+    q, targets = program_targets(nominal, calibrated, q_nominal, names=names,
+                                 check_limits=check_limits, position_only=position_only)
     return compensate_poses_with_families(calibrated, targets, q, position_only=position_only,
                                           names=names, context=context,
                                           payload_kg=payload_kg, **options)

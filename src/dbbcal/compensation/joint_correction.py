@@ -52,6 +52,7 @@ __all__ = [
     "compensate_poses",
     "compensate_program",
     "measures_orientation",
+    "program_targets",
     "read_program_csv",
     "write_program_csv",
 ]
@@ -481,6 +482,19 @@ def compensate_program(nominal, calibrated, q_nominal, *, position_only: bool = 
     a joint beyond the nominal limits are bad input (:func:`check_joint_limits`) unless
     ``check_limits`` is False. Options as in :func:`compensate_poses`.
     """
+    q, targets = program_targets(nominal, calibrated, q_nominal, names=names,
+                                 check_limits=check_limits, position_only=position_only)
+    return compensate_poses(calibrated, targets, q, position_only=position_only, names=names,
+                            **options)
+
+
+def program_targets(nominal, calibrated, q_nominal, *, names=None, check_limits: bool = True,
+                    position_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """``(q (N, n) rad, targets)`` of a joint program ``q_nominal`` ((N, n) or (n,) rad):
+    the poses ``nominal`` promised at those commands, (N, 4, 4) mm, or (N, 3) positions with
+    ``position_only``. Raises :class:`~dbbcal.errors.InputError` when the program's or a
+    model's joint count differs, or (``check_limits``) a row is beyond the nominal limits
+    (:func:`check_joint_limits`)."""
     q = np.asarray(q_nominal, dtype=float)
     if q.ndim == 1:
         q = q[None]
@@ -492,5 +506,4 @@ def compensate_program(nominal, calibrated, q_nominal, *, position_only: bool = 
     targets = nominal.fk(q)
     if position_only:
         targets = targets[:, :3, 3]
-    return compensate_poses(calibrated, targets, q, position_only=position_only, names=names,
-                            **options)
+    return q, targets
