@@ -33,7 +33,7 @@ import numpy as np
 from dbbcal.errors import InputError
 from dbbcal.kinematics.fk import fk_frames_t
 
-__all__ = ["GROUPS", "EvaluationState", "LinearJointOffsets", "ModelExtension",
+__all__ = ["GROUPS", "EvaluationState", "LinearJointOffsets", "ModelExtension", "basis_offsets",
            "joint_jacobian_t", "with_extension_columns"]
 
 GROUPS = ("geometric", "family")
@@ -178,12 +178,26 @@ class LinearJointOffsets:
             raise InputError(f"extension {self.name!r}: its basis is not finite.")
         self.basis = b
 
-    def joint_offsets(self, x: np.ndarray) -> np.ndarray:
-        return self.basis @ np.asarray(x)
+    def joint_offsets(self, x: np.ndarray) -> np.ndarray | None:
+        return basis_offsets(self.basis, x)
 
     def position_columns(self, x: np.ndarray, state: EvaluationState) -> np.ndarray:
         jq = state.joint_jacobian()                          # (3, n, N)
         return np.einsum("anN,Nnk->akN", jq, self.basis)
+
+
+def basis_offsets(basis: np.ndarray, x) -> np.ndarray | None:
+    """(N, n) joint offsets ``B x`` of a linear basis ``basis`` (N, n, k) at the values
+    ``x`` (k,) (complex allowed); None when every value is 0 (no joint moves: the
+    kinematics keeps the samples' own joints)."""
+    x = np.asarray(x)
+    if not np.any(x):
+        return None
+    n_samples, n_joints, k = basis.shape
+    # one matrix-vector product over the (N*n, k) view: numpy's stacked matmul would
+    # loop over the N small (n, k) matrices outside BLAS
+    return (np.ascontiguousarray(basis).reshape(n_samples * n_joints, k) @ x).reshape(
+        n_samples, n_joints)
 
 
 def with_extension_columns(obs, x_cols, q, params, p, jac_r, sub_all, sub_e) -> np.ndarray:

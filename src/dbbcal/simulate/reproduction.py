@@ -71,7 +71,6 @@ def reproduce_paper(*, seed: int = 0, samples: int = 120, draws: int = 8,
             r = run_experiment(ExperimentConfig(seed=seed + k, interferometer=False))
             table5_draws.append({"seed": seed + k, **r.summary})
             cb(f"seed {seed + k}", k, draws - 1)
-            cb(f"seed {seed + k}", k, draws - 1)
     mean_b = sum(d["re_mean_before_mm"] for d in table5_draws) / len(table5_draws)
     mean_a = sum(d["re_mean_after_mm"] for d in table5_draws) / len(table5_draws)
     draws_avg = {"draws": len(table5_draws), "re_mean_before_mm": mean_b,

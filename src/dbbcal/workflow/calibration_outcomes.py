@@ -7,8 +7,9 @@ plausibility warnings: :mod:`dbbcal.workflow.verdict`). The report
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property, partial
 from itertools import pairwise
 from typing import TYPE_CHECKING
 
@@ -82,7 +83,10 @@ class CalibrationOutcomes:
         The predicted figures of each circle with their standard uncertainty.
     diagnostics:
         :class:`~dbbcal.workflow.setup_diagnostics.SetupDiagnostics` per set-up: the ranked
-        lists of what each error source contributes to the measured circles.
+        lists of what each error source contributes to the measured circles. Computed on
+        first use by ``diagnostics_of`` (the ranked fits cost about as much as the
+        identification: a caller that reads only the verdict and the figures, such as the
+        virtual cell's draws, does not pay for them); [] when ``diagnostics_of`` is None.
     fitted:
         :class:`~dbbcal.workflow.fitted_parameters.FittedParameters`: the fitted
         combinations and the parameter changes they imply, each with its status.
@@ -108,7 +112,7 @@ class CalibrationOutcomes:
     predictions: dict = field(default_factory=dict)
     """``{circle: {"re": FigurePrediction, "G": FigurePrediction}}``: each circle's
     predicted 'after' figures with their uncertainty (:mod:`dbbcal.workflow.prediction`)."""
-    diagnostics: list = field(default_factory=list)
+    diagnostics_of: Callable[[], list] | None = field(default=None, repr=False)
     convergence_runs: list = field(default_factory=list)
     """[(label, ||S|| series, accepted flags)], one per solver run
     (:func:`convergence_runs`)."""
@@ -116,6 +120,12 @@ class CalibrationOutcomes:
     poses: list = field(default_factory=list)
     kinds: dict = field(default_factory=dict)
     tool_points: dict = field(default_factory=dict)
+
+    @cached_property
+    def diagnostics(self) -> list:
+        """The set-ups' :class:`~dbbcal.workflow.setup_diagnostics.SetupDiagnostics`,
+        made by ``diagnostics_of`` on first use (class docstring)."""
+        return [] if self.diagnostics_of is None else list(self.diagnostics_of())
 
     @property
     def warnings(self) -> list[str]:
@@ -197,9 +207,10 @@ def calibration_outcomes(result, campaign, *,
                                param_table(result), convergence_series(result),
                                line_figures(campaign), ws, note, verdict,
                                combination_shares(result, campaign), predictions,
-                               setup_diagnostics(campaign, setups) if diagnostics else [],
-                               convergence_runs(result),
-                               fitted_parameters(result, resolved),
+                               diagnostics_of=(partial(setup_diagnostics, campaign, setups)
+                                               if diagnostics else None),
+                               convergence_runs=convergence_runs(result),
+                               fitted=fitted_parameters(result, resolved),
                                poses=poses,
                                kinds=kind_residuals(result, campaign, r_before, r_after),
                                tool_points=tool_point_table(result, campaign))

@@ -13,6 +13,7 @@ import numpy as np
 
 from dbbcal.identification.blocks import DbbBlock
 from dbbcal.identification.context import stack_contexts
+from dbbcal.identification.extensions import basis_offsets
 from dbbcal.identification.families.choose import choose_families
 from dbbcal.identification.identifiability import characteristic_length
 
@@ -75,8 +76,11 @@ class FamilyExtension:
         self.bind(obs)
         return self
 
-    def joint_offsets(self, x) -> np.ndarray:
-        return self.basis @ np.asarray(x)
+    def joint_offsets(self, x) -> np.ndarray | None:
+        """(N, n) joint offsets ``B x`` at the values ``x`` (k,), rad (mm for a prismatic
+        joint); None when every value is 0 (:func:`~dbbcal.identification.extensions.
+        basis_offsets`)."""
+        return basis_offsets(self.basis, x)
 
     def position_columns(self, x, state) -> np.ndarray:
         jq = state.joint_jacobian()                          # (3, n, N)
