@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import click
 import pytest
 from click.testing import CliRunner
 
-from dbbcal.cli import _VERBS, main
+from dbbcal.cli import _SHORT_HELP, _VERBS, main
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "cli.md"
 
@@ -41,6 +43,26 @@ def test_docs_cli_lists_every_verb():
         assert f"## {verb}" in text or f"`{verb}" in text, f"docs/cli.md misses {verb}"
     for path, _ in _commands():
         assert f"dbbcal {path}" in text, f"docs/cli.md has no example of dbbcal {path}"
+
+
+def test_listed_short_help_is_each_verbs_own():
+    """``dbbcal --help`` lists _SHORT_HELP without importing the verbs: it must say what
+    each verb's own docstring says."""
+    ctx = click.Context(main)
+    assert set(_SHORT_HELP) == set(_VERBS)
+    for name in _VERBS:
+        assert _SHORT_HELP[name] == main.get_command(ctx, name).get_short_help_str(1000), name
+
+
+def test_top_level_help_imports_no_verb():
+    code = ("import sys; from click.testing import CliRunner; from dbbcal.cli import main; "
+            "r = CliRunner().invoke(main, ['--help']); assert r.exit_code == 0, r.output; "
+            "print(sorted(m for m in sys.modules if m.startswith('dbbcal.cli.')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]", out
+    for name in _VERBS:
+        assert name in CliRunner().invoke(main, ["--help"]).output
 
 
 def test_top_level_help_mentions_completion():

@@ -7,6 +7,7 @@ Slow: two measured cells and 200 trials of each campaign."""
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
 
 import numpy as np
@@ -90,36 +91,56 @@ def _coverage(camp0, k):
             res.combination_fit.random_error)
 
 
-@pytest.mark.slow
-def test_effective_combinations_within_two_sigma():
+@functools.cache
+def _cells():
+    """The one-pass and the repeated cell, the number k of combinations the noise rule
+    keeps on the one-pass cell, and what the geometric truth makes of them."""
     from dbbcal.identification.identify import calibrate_campaign
 
     nominal, errors, camp1 = _light_cell()
     _, _, camp2 = _light_cell(repeats=2)
     first = calibrate_campaign(_noisy(camp1, np.random.default_rng(0)))
     k = max(first.combination_fit.k_noise, 1)
-    eff, rates, spread, sig, info = _coverage(camp2, k)
-    eff1, rates1, spread1, sig1, info1 = _coverage(camp1, k)
-    assert info["source"] == "repeats" and info1["source"] == "successive-differences"
-    # the bias of the effective combinations against the geometric truth (projection of
-    # the true errors on the same directions): what no covariance covers
+    return nominal, errors, camp1, camp2, k
+
+
+def _um(a):
+    return np.round(1e3 * np.asarray(a), 3).tolist()
+
+
+def _z_true(eff, nominal, errors, k):
+    """The projection of the true errors on the effective combinations' directions: the
+    bias of the effective combinations against it is what no covariance covers."""
     basis = eff.combination_fit.basis
     dx = nominal.perturbed(errors).params[:24] - nominal.params[:24]
-    z_true = basis.v[:, :k].T @ (dx / basis.scale)
-    um = lambda a: np.round(1e3 * np.asarray(a), 3).tolist()  # noqa: E731
+    return basis.v[:, :k].T @ (dx / basis.scale)
+
+
+@pytest.mark.slow
+def test_effective_combinations_within_two_sigma_with_repeated_circles():
+    nominal, errors, _, camp2, k = _cells()
+    eff, rates, spread, sig, info = _coverage(camp2, k)
+    assert info["source"] == "repeats"
     print(f"\nrepeated circles: coverage per combination {np.round(rates, 3).tolist()}; "
-          f"scatter of the estimates {um(spread)} um; mean reported random std {um(sig)} um; "
-          f"measured noise {1e3 * info['repeats']['sigma_mm']:.4g} um (true "
+          f"scatter of the estimates {_um(spread)} um; mean reported random std {_um(sig)} "
+          f"um; measured noise {1e3 * info['repeats']['sigma_mm']:.4g} um (true "
           f"{1e3 * NOISE_MM:g}); effective - geometric truth "
-          f"{um(eff.combination_fit.z - z_true)} um; "
-          f"std_cluster {um(np.sqrt(np.diag(eff.combination_fit.covariance)))} um")
-    print(f"one pass: coverage {np.round(rates1, 3).tolist()}; scatter {um(spread1)} um; "
-          f"reported (upper bound) {um(sig1)} um; effective - geometric truth "
-          f"{um(eff1.combination_fit.z - z_true)} um")
+          f"{_um(eff.combination_fit.z - _z_true(eff, nominal, errors, k))} um; "
+          f"std_cluster {_um(np.sqrt(np.diag(eff.combination_fit.covariance)))} um")
     assert np.all((rates >= 0.90) & (rates <= 0.98)), rates
     # the repeats' noise is the reading noise (0.35 um): 7200 successive differences
     # give it to about 1 %
     assert info["repeats"]["sigma_mm"] == pytest.approx(NOISE_MM, rel=0.05)
+
+
+@pytest.mark.slow
+def test_effective_combinations_within_two_sigma_from_one_pass():
+    nominal, errors, camp1, _, k = _cells()
+    eff1, rates1, spread1, sig1, info1 = _coverage(camp1, k)
+    assert info1["source"] == "successive-differences"
+    print(f"\none pass: coverage {np.round(rates1, 3).tolist()}; scatter {_um(spread1)} um; "
+          f"reported (upper bound) {_um(sig1)} um; effective - geometric truth "
+          f"{_um(eff1.combination_fit.z - _z_true(eff1, nominal, errors, k))} um")
     # one pass: an upper bound (the pose-repeatable roughness counted as noise), never
     # over-confident
     assert np.all(rates1 >= 0.90), rates1

@@ -28,6 +28,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import click  # noqa: E402 (after the BLAS set-up above)
+from click.utils import make_default_short_help  # noqa: E402
 
 from dbbcal.errors import DbbcalError  # noqa: E402
 
@@ -45,6 +46,23 @@ _VERBS: dict[str, str] = {
     "import": "dbbcal.cli.import_:import_group",
     "design": "dbbcal.cli.design:design",
 }
+# verb name -> its one-line help, the first sentence of its docstring (what
+# ``dbbcal --help`` lists without importing the verb; tests/cli/test_help.py checks it).
+_SHORT_HELP: dict[str, str] = {
+    "robot": "Robot models: presets, robot TOML files, forward kinematics.",
+    "identifiability": ("Rank, identifiable and unidentifiable parameters of a campaign, at "
+                        "the nominal model."),
+    "circle": "Circular (ballbar) test figures.",
+    "calibrate": "Calibrate the robot of a campaign from its circle tests (or a fleet of robots).",
+    "compensate": "Correct the joint commands of a robot program with a calibrated model.",
+    "verify": "Verify a calibration from measurements taken after compensation.",
+    "demo": "Run the paper's experiment end to end on the virtual cell.",
+    "reproduce": ("Recompute the paper's figures and tables and print them beside the "
+                  "paper's values."),
+    "simulate": "The virtual robot cell.",
+    "import": "Import measurements recorded by other software.",
+    "design": "Plan a ball-bar campaign for ROBOT (a preset name or a robot TOML file).",
+}
 
 
 class _LazyGroup(click.Group):
@@ -59,6 +77,15 @@ class _LazyGroup(click.Group):
             return None
         module_name, attr = target.split(":")
         return getattr(importlib.import_module(module_name), attr)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        """The verbs with their one-line help from :data:`_SHORT_HELP`, shortened as click
+        shortens a command's own, without importing any verb."""
+        limit = formatter.width - 6 - max(len(name) for name in _VERBS)
+        rows = [(name, make_default_short_help(_SHORT_HELP[name], limit))
+                for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
 
     def invoke(self, ctx: click.Context):
         from dbbcal.cli.common import reset_warnings  # lazy: tests/test_import_graph.py
