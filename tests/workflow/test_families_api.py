@@ -51,3 +51,30 @@ def test_the_model_file_carries_the_accepted_families(calibration, tmp_path):
     q = calibration.campaign.circles[0].joints_rad[:20]
     np.testing.assert_allclose(back.fk_positions(q), calibration.model.fk_positions(q),
                                rtol=0, atol=1e-9)
+
+
+def test_each_familys_values_say_whether_each_term_is_determined(calibration, tmp_path):
+    """A family fitted with fewer combinations than terms has effective values (the
+    minimum-norm split): results.json, the model file and the API say so, from the
+    selection's own record, and the model file reads back with it."""
+    from dbbcal.compensation.calibrated_robot import read_calibrated
+    from dbbcal.errors import InputError
+    from dbbcal.identification.families.spec import family_from_toml
+
+    records = {r["family"]: r for r in calibration.result.combination_fit.cv["families"]
+               if r["accepted"]}
+    assert records
+    for fam in calibration.result.families:
+        k = records[fam.name]["combinations_fitted"]
+        assert fam.combinations_fitted == k
+        assert fam.values_are == ("determined" if k == len(fam.values) else "effective")
+        doc = fam.to_toml()
+        assert doc["combinations_fitted"] == k and doc["values_are"] == fam.values_are
+    calibration.write(tmp_path / "cal")
+    model = read_calibrated(tmp_path / "cal" / "calibrated_robot.toml")
+    for fam in model.families:
+        assert fam.combinations_fitted == records[fam.name]["combinations_fitted"]
+    fam = model.families[0]
+    for bad in (0, len(fam.values) + 1):
+        with pytest.raises(InputError, match="combinations_fitted must be 1"):
+            family_from_toml(fam.name, dict(fam.to_toml(), combinations_fitted=bad), 6, "m")

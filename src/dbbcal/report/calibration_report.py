@@ -246,6 +246,11 @@ def _families_section(rep, results: dict) -> None:
                 for k, v in vals.items() if not isinstance(v, list)), term.get("unit", "")])
         where = "in the model file" if doc.get("in_model") else \
             "a nuisance of this campaign, not in the model file"
+        if doc.get("values_are") == "effective":
+            where += (f"; {doc['combinations_fitted']} of {len(doc['terms'])} combinations "
+                      "fitted: the values are effective, the minimum-norm split of what "
+                      "the data determine (only the family's joint offsets as a whole are "
+                      "determined, not each term)")
         rep.add_table(["joint", "values", "unit"], rows,
                       caption=f"{name}: {doc.get('model', '')} ({where})")
     if thermal is not None:

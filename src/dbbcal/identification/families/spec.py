@@ -228,12 +228,30 @@ class ServoFamily:
 
 @dataclass(frozen=True)
 class FittedFamily:
-    """A family with its fitted ``values`` (k,) and standard errors ``std`` (k,) in the
-    family's units."""
+    """A family with its fitted ``values`` (p,) and standard errors ``std`` (p,) in the
+    family's units, one per term.
+
+    ``combinations_fitted``: how many combinations of its p terms the selection fitted
+    (None: not known, e.g. a model file written before it was recorded). With fewer than
+    p the values are **effective**: the minimum-norm split of the fitted combinations
+    over the terms (another split fits the data as well, like the geometry's parameter
+    changes); the family's joint offsets as a whole are what the data determine. A term
+    whose unit moves the joints little (a servo lag of a joint that hardly turns) can
+    then take a large value that means nothing on its own.
+    """
 
     spec: ComplianceFamily | TransmissionFamily | LostMotionFamily | ServoFamily
     values: np.ndarray
     std: np.ndarray
+    combinations_fitted: int | None = None
+
+    @property
+    def values_are(self) -> str:
+        """``"determined"`` (every term fitted on its own), ``"effective"`` (fewer
+        combinations than terms) or ``"unknown"``."""
+        if self.combinations_fitted is None:
+            return "unknown"
+        return "determined" if self.combinations_fitted >= len(self.values) else "effective"
 
     @property
     def name(self) -> str:
@@ -246,6 +264,9 @@ class FittedFamily:
     def to_toml(self) -> dict:
         std = np.where(np.isfinite(self.std), self.std, -1.0)
         doc = self.spec.terms_toml(np.asarray(self.values, float), std)
+        if self.combinations_fitted is not None:
+            doc["combinations_fitted"] = int(self.combinations_fitted)
+            doc["values_are"] = self.values_are
         for t in doc["terms"]:                    # TOML has no NaN: a missing std is left out
             for k in [k for k in t if k.endswith("std") and t[k] < 0]:
                 del t[k]
@@ -347,4 +368,11 @@ def family_from_toml(name: str, doc, n_joints: int, src: str) -> FittedFamily:
     else:
         raise InputError(f"{where}: unknown family {name!r}; a model file carries "
                          f"{', '.join(n for n in FAMILY_NAMES if n != 'servo')}.")
-    return FittedFamily(spec=spec, values=np.array(vals, float), std=np.array(std, float))
+    k = doc.get("combinations_fitted")
+    if k is not None:
+        k = _int(k, f"{where}: combinations_fitted")
+        if not 0 < k <= len(vals):
+            raise InputError(f"{where}: combinations_fitted must be 1..{len(vals)} (the "
+                             f"number of its terms); got {k}.")
+    return FittedFamily(spec=spec, values=np.array(vals, float), std=np.array(std, float),
+                        combinations_fitted=k)

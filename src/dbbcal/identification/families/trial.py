@@ -231,10 +231,21 @@ def fitted_families(obs, result) -> list:
     extension of ``obs`` at ``result`` (values and standard errors in the family's units)."""
     out = []
     names = list(result.param_names)
+    fitted = _combinations_fitted(result)
     for e in family_extensions(obs):
         if not hasattr(e, "spec"):
             continue                        # a family of the caller's own (no model table)
         i = np.array([names.index(n) for n in e.names], int)
         out.append(FittedFamily(spec=e.spec, values=np.asarray(result.identified_values)[i],
-                                std=np.asarray(result.std)[i]))
+                                std=np.asarray(result.std)[i],
+                                combinations_fitted=fitted.get(e.name)))
     return out
+
+
+def _combinations_fitted(result) -> dict[str, int]:
+    """``{family: combinations fitted}`` of the accepted families, from the selection's
+    records (the last accepted attempt of each); {} without them."""
+    cf = getattr(result, "combination_fit", None)
+    records = (getattr(cf, "cv", None) or {}).get("families") or []
+    return {r["family"]: int(r["combinations_fitted"]) for r in records
+            if r.get("accepted") and "combinations_fitted" in r}
