@@ -70,3 +70,29 @@ def test_stacked_set_up_triangles_give_the_fold_refits(epson, paper_base, monkey
         for a, b in zip(zp, zs, strict=True):
             size = max(1.0, np.abs(a).max(initial=0.0))
             np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12 * size)
+
+
+def test_pieces_and_fold_parts_with_the_families_change_no_bit(epson, monkeypatch):
+    """The same with the parameter families tried (the default): their joint offsets and
+    position columns taken from their bases' rows of each piece and of each fold's part.
+    """
+    from tests.identification.test_selection import _measured, _small_design
+
+    from dbbcal.simulate.design_monte_carlo import plan_of_design
+
+    camp = _measured(epson, plan_of_design(_small_design(epson)))
+    whole = calibrate_campaign(camp)
+    monkeypatch.setattr(full_rate, "PIECES_ABOVE", 0)
+    monkeypatch.setattr(full_rate, "POSES_PER_PIECE", 13)
+    calls, pieces = [], []
+    scored, in_pieces = cross_validation._part_errors, full_rate.jacobians_in_pieces
+    monkeypatch.setattr(cross_validation, "_part_errors",
+                        lambda *a: calls.append(1) or scored(*a))
+    monkeypatch.setattr(full_rate, "jacobians_in_pieces",
+                        lambda obs, *a: pieces.append(bool(obs.extensions))
+                        or in_pieces(obs, *a))
+    parts = calibrate_campaign(camp)
+    assert calls and any(pieces)          # folds on their parts, families' Jacobians in pieces
+    assert np.array_equal(whole.calibrated.params, parts.calibrated.params)
+    assert json.dumps(whole.to_json_dict(), sort_keys=True, default=str) == \
+        json.dumps(parts.to_json_dict(), sort_keys=True, default=str)

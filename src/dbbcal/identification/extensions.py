@@ -31,10 +31,11 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.identification.tool_points import ToolPointOffsets
 from dbbcal.kinematics.fk import fk_frames_t
 
 __all__ = ["GROUPS", "EvaluationState", "LinearJointOffsets", "ModelExtension",
-           "joint_jacobian_t", "with_extension_columns"]
+           "basis_of_poses", "joint_jacobian_t", "offsets_key", "with_extension_columns"]
 
 GROUPS = ("geometric", "family")
 """How the selection treats an extension's columns (module docstring)."""
@@ -68,6 +69,28 @@ class ModelExtension(Protocol):
 
     def position_columns(self, x: np.ndarray, state: EvaluationState) -> np.ndarray:
         """(3, k, N) d(tool-point position)/d(x) at ``state``, mm per unit."""
+
+
+def offsets_key(extensions, x_ext: np.ndarray):
+    """The key under which an observation model keeps the effective joints of the
+    extensions' values ``x_ext`` (the considered parameters after the robot's): their
+    dtype and bytes and the identity of every extension's ``basis``, when each
+    extension's offsets are those of its ``basis`` (N, n, k) (:class:`LinearJointOffsets`,
+    a family: a rebound extension has a new basis, so a new key) or moves no joint
+    (tool-point offsets); None otherwise (nothing kept)."""
+    bases = [getattr(e, "basis", None) for e in extensions]
+    if not all(basis_of_poses(e) or isinstance(e, ToolPointOffsets) for e in extensions):
+        return None
+    x_ext = np.asarray(x_ext)
+    return x_ext.dtype.str, x_ext.tobytes(), tuple(id(b) for b in bases)
+
+
+def basis_of_poses(ext) -> bool:
+    """Whether the extension ``ext`` is linear in a ``basis`` (N, n, k) pose by pose
+    (its class says ``offsets_from_basis``, and it is bound): its offsets and position
+    columns at some poses are those of the basis rows of these poses."""
+    return bool(getattr(ext, "offsets_from_basis", False)) and isinstance(
+        getattr(ext, "basis", None), np.ndarray)
 
 
 def joint_jacobian_t(prismatic: np.ndarray, frames: np.ndarray, tool: np.ndarray,
@@ -145,6 +168,11 @@ class LinearJointOffsets:
         (k,) starting values (default zeros).
     """
 
+    offsets_from_basis = True
+    """``joint_offsets(x) = basis @ x`` and the position columns are the joint Jacobian
+    contracted with ``basis`` (N, n, k), pose by pose: the full-rate paths take the rows of
+    ``basis`` of the poses they evaluate (:func:`basis_of_poses`)."""
+
     def __init__(self, name: str, names, basis_of: Callable, unit_mm=1.0, lever=True,
                  group: str = "family", start=None):
         self.name = str(name)
@@ -186,17 +214,22 @@ class LinearJointOffsets:
         return np.einsum("anN,Nnk->akN", jq, self.basis)
 
 
-def with_extension_columns(obs, x_cols, q, params, p, jac_r, sub_all, sub_e) -> np.ndarray:
+def with_extension_columns(obs, x_cols, q, params, p, jac_r, sub_all, sub_e,
+                           poses: slice | None = None) -> np.ndarray:
     """(3, len(sub_all), N) the position Jacobian of an observation model's considered
     parameters ``sub_all`` (indices) in that order: the robot's ``jac_r`` (its columns
     among ``sub_all``, in order) beside the extensions' position columns (``sub_e``, the
     indices of extension parameters), at the effective joints ``q``, robot parameters
-    ``params`` (None: nominal) and positions ``p`` (3, N)."""
+    ``params`` (None: nominal) and positions ``p`` (3, N). ``poses``: ``q``, ``p`` and
+    ``jac_r`` are those of these poses of the model only (the full-rate Jacobians in
+    pieces; every extension then :func:`basis_of_poses`)."""
     state = EvaluationState(obs.robot, q, params, p)
     ext_cols = []
     for e, s in zip(obs.extensions, obs._ext_slices, strict=True):
         if np.any((sub_e >= s.start) & (sub_e < s.stop)):
-            ext_cols.append((s, e.position_columns(x_cols[s], state)))
+            cols = (e.position_columns(x_cols[s], state) if poses is None else
+                    np.einsum("anN,Nnk->akN", state.joint_jacobian(), e.basis[poses]))
+            ext_cols.append((s, cols))
     jac = np.empty((3, sub_all.size, p.shape[1]), dtype=np.result_type(jac_r, p))
     jac[:, np.flatnonzero(sub_all < obs.n_robot)] = jac_r
     for pos in np.flatnonzero(sub_all >= obs.n_robot):

@@ -17,6 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from dbbcal.identification.extensions import (
+    LinearJointOffsets,
+    basis_of_poses,
+    with_extension_columns,
+)
 from dbbcal.kinematics.jacobian import position_jacobian
 
 __all__ = ["PIECES_ABOVE", "POSES_PER_PIECE", "in_pieces", "jacobians_in_pieces", "part_for"]
@@ -30,14 +35,16 @@ POSES_PER_PIECE = 16_384
 def in_pieces(obs, points=None) -> bool:
     """Whether ``obs`` (an :class:`~dbbcal.identification.observations.ObservationModel`)
     has its Jacobians computed in pieces: more than :data:`PIECES_ABOVE` poses, the dbb
-    blocks first (one reading per pose), no extensions, no tool points per sample
-    (``points``, pose data). Kept on the model."""
+    blocks first (one reading per pose), no extensions but those linear in a basis pose
+    by pose (the families: :func:`~dbbcal.identification.extensions.basis_of_poses`),
+    no tool points per sample (``points``, pose data). Kept on the model."""
     if points is not None:
         return False
     got = obs.__dict__.get("_in_pieces")
     if got is None:
         plan = obs._dbb_plan
-        got = (plan is not None and obs.q.shape[0] > PIECES_ABOVE and not obs.extensions
+        got = (plan is not None and obs.q.shape[0] > PIECES_ABOVE
+               and all(basis_of_poses(e) for e in obs.extensions)
                and obs._base_points is None and isinstance(plan[0], slice)
                and plan[0] == plan[1] and plan[0].start == 0
                and all(obs._pose_slices[i].start >= plan[0].stop for i in obs._other_blocks))
@@ -45,14 +52,21 @@ def in_pieces(obs, points=None) -> bool:
     return got
 
 
-def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray):
+def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_cols=None,
+                        q=None, sub_all=None, sub_e=None):
     """``(pred (m,), jk (m, len(cols)), jn (m, K))`` of ``obs._evaluate`` with the
     Jacobians wanted, real values, ``params`` the robot parameters (None: the model's),
     read-only (kept for the next request at the same point: the identifiability analysis
     and the default fit at the nominal, the solver's last step and the cross-validation's
-    linearisation at the solution)."""
+    linearisation at the solution). With extensions: ``x_cols`` the considered values,
+    ``q`` (N, n) the effective joints, ``sub_all``/``sub_e`` the considered columns
+    wanted and those of them that are the extensions' (``jk`` has ``len(sub_all)``
+    columns, in that order)."""
+    ext = bool(obs.extensions)
     key = (None if params is None else np.asarray(params, float).tobytes(),
-           np.asarray(cols).tobytes(), np.asarray(nuisance, float).tobytes())
+           np.asarray(cols).tobytes(), np.asarray(nuisance, float).tobytes(),
+           None if not ext else (np.asarray(x_cols, float).tobytes(),
+                                 np.asarray(sub_all).tobytes()))
     last = getattr(obs, "_last_jacobians", None)
     obs._last_jacobians = None
     if last is not None and last[0] == key:
@@ -62,15 +76,21 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray):
     n = obs.n_rows
     d_l = nuisance[-1] if obs.bar_offset else 0.0
     pred = np.empty(n)
-    jk = np.empty((n, cols.size))
+    jk = np.empty((n, cols.size if not ext else sub_all.size))
     jn = np.zeros((n, len(obs.nuisance_names)))
-    cos_sin = obs._cos_sin_frames
+    q = obs.q if q is None else q
+    cos_sin = obs._cos_sin_frames if q is obs.q else None
     model = obs.robot if params is None else obs.robot.with_params(params)  # tables once
 
     def jacobian(a, b):
-        return position_jacobian(model, obs.q[a:b], columns=cols, validated=True,
-                                 cos_sin=[None if cs is None else (cs[0][a:b], cs[1][a:b])
-                                          for cs in cos_sin])
+        p, jac = position_jacobian(
+            model, q[a:b], columns=cols, validated=True,
+            cos_sin=None if cos_sin is None else
+            [None if cs is None else (cs[0][a:b], cs[1][a:b]) for cs in cos_sin])
+        if ext:
+            jac = with_extension_columns(obs, x_cols, q[a:b], params, p, jac, sub_all,
+                                         sub_e, poses=slice(a, b))
+        return p, jac
 
     for a in range(0, poses.stop, POSES_PER_PIECE):
         b = min(a + POSES_PER_PIECE, poses.stop)
@@ -112,7 +132,8 @@ def part_for(obs, rows: np.ndarray, touched: np.ndarray):
     nuisance's; None otherwise (evaluate the whole model; also with pose data). The part
     gives the same bits on its rows at the cost of its poses (cross-validation scores one
     set-up per fold)."""
-    if obs.q.shape[0] <= PIECES_ABOVE or obs.extensions or obs._base_points is not None:
+    if obs.q.shape[0] <= PIECES_ABOVE or obs._base_points is not None or not all(
+            basis_of_poses(e) for e in obs.extensions):
         return None
     hit = np.zeros(obs.n_rows, bool)
     hit[rows] = True
@@ -120,11 +141,22 @@ def part_for(obs, rows: np.ndarray, touched: np.ndarray):
               if np.any(touched[ns])}
     keep = [i for i, (b, rs) in enumerate(zip(obs.blocks, obs._row_slices, strict=True))
             if b.setup in setups or hit[rs].any()]
+    poses = np.concatenate([np.arange(obs._pose_slices[i].start, obs._pose_slices[i].stop)
+                            for i in keep])
     part = type(obs)(obs.robot, [obs.blocks[i] for i in keep], columns=obs.columns,
-                     bar_offset=obs.bar_offset)
+                     bar_offset=obs.bar_offset,
+                     extensions=[_at_poses(e, poses) for e in obs.extensions])
     if part.bar_offset != obs.bar_offset:
         return None
     part_rows = np.concatenate([np.arange(obs._row_slices[i].start, obs._row_slices[i].stop)
                                 for i in keep])
     index = {n: k for k, n in enumerate(obs.nuisance_names)}
     return part, part_rows, np.array([index[n] for n in part.nuisance_names], int)
+
+
+def _at_poses(ext, poses: np.ndarray) -> LinearJointOffsets:
+    """The extension ``ext`` (:func:`~dbbcal.identification.extensions.basis_of_poses`)
+    on the model's ``poses`` (indices) alone: its names, group and start, its basis's rows
+    of these poses (its unit is not used: a part is only evaluated)."""
+    return LinearJointOffsets(ext.name, ext.names, lambda _obs, b=ext.basis[poses]: b,
+                              group=ext.group, start=ext.start())

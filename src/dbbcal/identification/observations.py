@@ -32,7 +32,12 @@ from dbbcal.identification.blocks import (
     ObservationBlock,
     observation_block,
 )
-from dbbcal.identification.extensions import GROUPS, ModelExtension, with_extension_columns
+from dbbcal.identification.extensions import (
+    GROUPS,
+    ModelExtension,
+    offsets_key,
+    with_extension_columns,
+)
 from dbbcal.identification.pose_block import moved_points, sample_points
 from dbbcal.identification.setup_fit import fit_local_nuisance
 from dbbcal.kinematics.chain import workspace
@@ -140,6 +145,7 @@ class ObservationModel:
         self.measured = np.concatenate([b.measured_rows() for b in self.blocks])
         self.weights = np.concatenate([np.full(b.n_rows, 1.0 / b.sigma_mm) for b in self.blocks])
         self._last_positions = None
+        self._last_joints = None
         self._setup_cache: dict = {}
         self._base_points = sample_points(self.blocks, self._pose_slices, self.q.shape[0])
         self.extensions = tuple(extensions)
@@ -212,12 +218,19 @@ class ObservationModel:
         """(N, n) the joints the kinematics is evaluated at: the samples' joints plus every
         extension's joint offsets at ``x_cols`` (``self.q`` itself when none moves a
         joint)."""
-        q = self.q
         x_cols = np.asarray(x_cols)
+        key = offsets_key(self.extensions, x_cols[self.n_robot:])
+        last = self._last_joints
+        if key is not None and last is not None and last[0] == key:
+            return last[2]
+        q = self.q
         for e, s in zip(self.extensions, self._ext_slices, strict=True):
             dq = e.joint_offsets(x_cols[s])
             if dq is not None:
                 q = q + dq
+        if key is not None and q is not self.q:     # kept (with the bases the key names)
+            q.setflags(write=False)
+            self._last_joints = (key, [getattr(e, "basis", None) for e in self.extensions], q)
         return q
 
     def positions_at(self, x_cols) -> np.ndarray:
@@ -252,8 +265,11 @@ class ObservationModel:
         """
         points = self._base_points if points is None else points
         key = None if params is None else np.asarray(params, dtype=float).tobytes()
+        last_q = self._last_joints
         for extra in (q, points):
-            if extra is not None:
+            if extra is not None and last_q is not None and extra is last_q[2]:
+                key = (key, "effective joints", last_q[0])    # kept read-only: its values
+            elif extra is not None:
                 key = (key, np.asarray(extra, dtype=float).tobytes())
         last = self._last_positions
         if last is not None and last[0] == key:
@@ -285,7 +301,9 @@ class ObservationModel:
         same = not complex_ and np.array_equal(params, self.robot.params)
         points = self.points_at(x_cols)
         if want_jac and not complex_ and full_rate.in_pieces(self, points):
-            return full_rate.jacobians_in_pieces(self, None if same else params, cols, nuisance)
+            ext = (x_cols, q, sub_all, sub_e) if self.extensions else ()
+            return full_rate.jacobians_in_pieces(self, None if same else params, cols,
+                                                 nuisance, *ext)
         if want_jac or complex_:
             p, jac = position_jacobian(self.robot, q, params=None if same else params,
                                        columns=cols, validated=True,
@@ -403,34 +421,6 @@ class ObservationModel:
         """Pose indices of set-up ``k`` (in the order of its rows)."""
         return np.concatenate([np.arange(self._pose_slices[i].start, self._pose_slices[i].stop)
                                for i in self._setups[k][2]])
-
-    def _setup_arrays(self, k: int) -> tuple[np.ndarray, ...]:
-        """Set-up ``k``'s constant arrays for the set-up fit (kept):
-        ``(poses, measured, weights, bar lengths (mm), rnd)`` with ``rnd`` the rounding
-        level of its residual norm, eps times the norm of the readings' terms
-        ``(|measured| + L) w``."""
-        got = self._setup_cache.get(k)
-        if got is None:
-            members = self._setups[k][2]
-            rs = self.setup_rows(k)
-            meas, w = self.measured[rs], self.weights[rs]
-            bar = np.concatenate([np.full(self.blocks[i].n_rows,
-                                          getattr(self.blocks[i], "bar_length_mm", 0.0))
-                                  for i in members])
-            rnd = np.finfo(float).eps * float(np.linalg.norm((np.abs(meas) + bar) * w))
-            got = (self.setup_poses(k), meas, w, bar, rnd)
-            self._setup_cache[k] = got
-        return got
-
-    def _setup_stack(self, ks: tuple[int, ...]) -> tuple[np.ndarray, ...]:
-        """:meth:`_setup_arrays` of set-ups ``ks`` of one size stacked: poses, measured,
-        weights, bar lengths (G, n) and rnd (G,) (kept)."""
-        got = self._setup_cache.get(ks)
-        if got is None:
-            parts = [self._setup_arrays(k) for k in ks]
-            got = tuple(np.array([pt[i] for pt in parts]) for i in range(5))
-            self._setup_cache[ks] = got
-        return got
 
     def plane_normal_nuisance(self) -> np.ndarray:
         """(K,) True for a centre-ball component normal to every circle plane of its

@@ -13,7 +13,7 @@ import numpy as np
 from dbbcal.identification.blocks import AxisBlock
 from dbbcal.identification.pose_block import PoseBlock
 
-__all__ = ["fit_local_nuisance"]
+__all__ = ["fit_local_nuisance", "setup_arrays", "setup_stack"]
 
 
 def fit_local_nuisance(obs, x_cols, nuisance, free, max_iter: int = 50,
@@ -72,7 +72,7 @@ def fit_local_nuisance(obs, x_cols, nuisance, free, max_iter: int = 50,
     groups = _fit_direct_and_group(obs, work, p, nu, free, rw)
     for (_, local), ks in groups.items():
         local = np.array(local, dtype=int)
-        poses, meas, w, bar, rnd = obs._setup_stack(tuple(ks))
+        poses, meas, w, bar, rnd = setup_stack(obs, tuple(ks))
         if rw is not None:
             w = w * np.array([rw[obs.setup_rows(k)] for k in ks])
         c0 = np.array([nu[obs._setups[k][1]] for k in ks])
@@ -109,7 +109,7 @@ def _fit_direct_and_group(obs, work, p: np.ndarray, nu: np.ndarray, free: np.nda
             gap = obs.measured[rs] - b.direction @ (pb - b.origin_mm[:, None])
             nu[idx] = np.mean(gap) if rw is None else np.average(gap, weights=rw[rs])
             continue
-        key = (obs._setup_arrays(k)[0].size, tuple(idx - ns.start))
+        key = (setup_arrays(obs, k)[0].size, tuple(idx - ns.start))
         groups.setdefault(key, []).append(k)
     return groups
 
@@ -232,3 +232,33 @@ def _fit_group(pb, meas, w, bar, rnd, c0, local, d_l, max_iter, tol_mm, gtol):
             searching = jn[trial[jn] <= 1]
         active = a[taken]
     return c, why
+
+
+def setup_arrays(obs, k: int) -> tuple[np.ndarray, ...]:
+    """Set-up ``k``'s constant arrays for the set-up fit (kept on ``obs``):
+    ``(poses, measured, weights, bar lengths (mm), rnd)`` with ``rnd`` the rounding
+    level of its residual norm, eps times the norm of the readings' terms
+    ``(|measured| + L) w``."""
+    got = obs._setup_cache.get(k)
+    if got is None:
+        members = obs._setups[k][2]
+        rs = obs.setup_rows(k)
+        meas, w = obs.measured[rs], obs.weights[rs]
+        bar = np.concatenate([np.full(obs.blocks[i].n_rows,
+                                      getattr(obs.blocks[i], "bar_length_mm", 0.0))
+                              for i in members])
+        rnd = np.finfo(float).eps * float(np.linalg.norm((np.abs(meas) + bar) * w))
+        got = (obs.setup_poses(k), meas, w, bar, rnd)
+        obs._setup_cache[k] = got
+    return got
+
+
+def setup_stack(obs, ks: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+    """:func:`setup_arrays` of set-ups ``ks`` of one size stacked: poses, measured,
+    weights, bar lengths (G, n) and rnd (G,) (kept on ``obs``)."""
+    got = obs._setup_cache.get(ks)
+    if got is None:
+        parts = [setup_arrays(obs, k) for k in ks]
+        got = tuple(np.array([pt[i] for pt in parts]) for i in range(5))
+        obs._setup_cache[ks] = got
+    return got

@@ -234,13 +234,15 @@ def _item_model(campaign, model):
     nu = obs.fit_local_nuisance(x, obs.nuisance0, free)
     r = (obs.measured - obs.predict(x, nu))
     _, jk, jn = obs.jacobians(x, nu)
+    jk = np.array(jk)             # the full-rate path hands back its kept, read-only copy
     groups, _ = obs.nuisance_groups()
     for rows, cols in groups:
         c = cols[free[cols]]
         if c.size:
             q, _ = np.linalg.qr(jn[rows][:, c])
             jk[rows] -= q @ (q.T @ jk[rows])
-    return obs, r, jk / obs.weights[:, None]
+    jk /= obs.weights[:, None]
+    return obs, r, jk
 
 
 def predicted_figures(campaign, model, covariance: ParameterCovariance, *,

@@ -38,6 +38,8 @@ class FamilyExtension:
     """
 
     group = "family"
+    offsets_from_basis = True
+    """Linear in :attr:`basis` pose by pose (the full-rate paths take its rows)."""
 
     def __init__(self, spec):
         self.spec = spec
