@@ -158,3 +158,19 @@ def test_bad_extensions_are_input_errors(epson, paper_base):
             LinearJointOffsets("a", ["a:1"], lambda o: np.zeros((3, 3, 1)))])
     with pytest.raises(InputError, match="group"):
         LinearJointOffsets("a", ["a:1"], _lag_like, group="other")
+
+
+def test_basis_columns_are_einsums_sums_bit_for_bit():
+    """The families' position columns summed joint by joint equal numpy's einsum of the
+    same contraction to the bit (the same products summed in the same order), real and
+    complex (the complex step), for the sizes of the families (k = 1..12)."""
+    from dbbcal.identification.extensions import basis_columns
+
+    rng = np.random.default_rng(7)
+    for k in (1, 4, 12):
+        jq = rng.normal(size=(3, 6, 257))
+        basis = rng.normal(size=(257, 6, k))
+        want = np.einsum("anN,Nnk->akN", jq, basis)
+        assert np.array_equal(basis_columns(jq, basis), want)
+        jc = jq + 1j * rng.normal(size=jq.shape)
+        assert np.array_equal(basis_columns(jc, basis), np.einsum("anN,Nnk->akN", jc, basis))

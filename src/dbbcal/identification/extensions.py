@@ -35,7 +35,7 @@ from dbbcal.identification.tool_points import ToolPointOffsets
 from dbbcal.kinematics.fk import fk_frames_t
 
 __all__ = ["GROUPS", "EvaluationState", "LinearJointOffsets", "ModelExtension",
-           "basis_of_poses", "joint_jacobian_t", "offsets_key", "with_extension_columns"]
+           "basis_columns", "basis_of_poses", "joint_jacobian_t", "offsets_key", "with_extension_columns"]
 
 GROUPS = ("geometric", "family")
 """How the selection treats an extension's columns (module docstring)."""
@@ -83,6 +83,18 @@ def offsets_key(extensions, x_ext: np.ndarray):
         return None
     x_ext = np.asarray(x_ext)
     return x_ext.dtype.str, x_ext.tobytes(), tuple(id(b) for b in bases)
+
+
+def basis_columns(jq: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """(3, k, N) position columns ``einsum("anN,Nnk->akN", jq, basis)`` of a linear
+    joint-offset basis ``basis`` (N, n, k) through the joint Jacobian ``jq`` (3, n, N):
+    summed joint by joint in joint order over the basis laid out (n, k, N) (the sums
+    einsum forms, in its order; three times faster than its loop at k = 4)."""
+    bt = np.ascontiguousarray(np.asarray(basis).transpose(1, 2, 0))     # (n, k, N)
+    out = jq[:, 0, None, :] * bt[None, 0]
+    for j in range(1, bt.shape[0]):
+        out += jq[:, j, None, :] * bt[None, j]
+    return out
 
 
 def basis_of_poses(ext) -> bool:
@@ -210,8 +222,7 @@ class LinearJointOffsets:
         return self.basis @ np.asarray(x)
 
     def position_columns(self, x: np.ndarray, state: EvaluationState) -> np.ndarray:
-        jq = state.joint_jacobian()                          # (3, n, N)
-        return np.einsum("anN,Nnk->akN", jq, self.basis)
+        return basis_columns(state.joint_jacobian(), self.basis)
 
 
 def with_extension_columns(obs, x_cols, q, params, p, jac_r, sub_all, sub_e,
@@ -228,7 +239,7 @@ def with_extension_columns(obs, x_cols, q, params, p, jac_r, sub_all, sub_e,
     for e, s in zip(obs.extensions, obs._ext_slices, strict=True):
         if np.any((sub_e >= s.start) & (sub_e < s.stop)):
             cols = (e.position_columns(x_cols[s], state) if poses is None else
-                    np.einsum("anN,Nnk->akN", state.joint_jacobian(), e.basis[poses]))
+                    basis_columns(state.joint_jacobian(), e.basis[poses]))
             ext_cols.append((s, cols))
     jac = np.empty((3, sub_all.size, p.shape[1]), dtype=np.result_type(jac_r, p))
     jac[:, np.flatnonzero(sub_all < obs.n_robot)] = jac_r

@@ -13,6 +13,7 @@ import numpy as np
 
 from dbbcal.identification.blocks import DbbBlock
 from dbbcal.identification.context import stack_contexts
+from dbbcal.identification.extensions import basis_columns
 from dbbcal.identification.families.choose import choose_families
 from dbbcal.identification.identifiability import characteristic_length
 
@@ -81,8 +82,7 @@ class FamilyExtension:
         return self.basis @ np.asarray(x)
 
     def position_columns(self, x, state) -> np.ndarray:
-        jq = state.joint_jacobian()                          # (3, n, N)
-        return np.einsum("anN,Nnk->akN", jq, self.basis)
+        return basis_columns(state.joint_jacobian(), self.basis)      # (3, k, N)
 
 
 def family_extensions_for(robot, blocks, options) -> list[FamilyExtension]:
