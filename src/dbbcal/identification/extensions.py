@@ -35,7 +35,8 @@ from dbbcal.identification.tool_points import ToolPointOffsets
 from dbbcal.kinematics.fk import fk_frames_t
 
 __all__ = ["GROUPS", "EvaluationState", "LinearJointOffsets", "ModelExtension",
-           "basis_columns", "basis_of_poses", "joint_jacobian_t", "offsets_key", "with_extension_columns"]
+           "basis_columns", "basis_of_poses", "joint_jacobian_t", "offsets_key",
+           "with_extension_columns"]
 
 GROUPS = ("geometric", "family")
 """How the selection treats an extension's columns (module docstring)."""
