@@ -198,20 +198,21 @@ def nonlinear_fold_errors(obs, plan, n_hat, free, models) -> dict:
     sse = np.zeros((n_f, n_c))
     res = []
     groups, _ = obs.nuisance_groups()
+    all_rows = np.arange(obs.n_rows)
     for f, fold in enumerate(plan.folds):
         test = np.zeros(obs.n_rows, bool)
         test[fold.test] = True
         weights = fold.train.astype(float)
         touched = np.zeros(free.size, bool)
         for rows, cols in groups:
-            idx = np.arange(obs.n_rows)[rows]
+            idx = all_rows[rows]
             if not test[idx].any():
                 continue
             touched[cols] = free[cols]
             if not fold.train[idx].any():          # its nuisance from its own rows
                 weights[idx[test[idx]]] = 1.0
         out = []
-        test_rows = np.arange(obs.n_rows)[fold.test]
+        test_rows = all_rows[fold.test]
         part = full_rate.part_for(obs, test_rows, touched)   # None: the whole model
         for j, x in enumerate(models[f]):
             if part is not None:

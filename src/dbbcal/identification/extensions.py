@@ -139,6 +139,7 @@ class EvaluationState:
         self.params = params
         self.p = p
         self._frames = None
+        self._joint_jacobian = None
 
     def _frames_tool(self):
         if self._frames is None:
@@ -146,9 +147,14 @@ class EvaluationState:
         return self._frames
 
     def joint_jacobian(self) -> np.ndarray:
-        """(3, n, N) d p / d q at the state, mm per rad (per mm for prismatic joints)."""
-        frames, tool = self._frames_tool()
-        return joint_jacobian_t(self.robot.prismatic, frames, tool, self.p)
+        """(3, n, N) d p / d q at the state, mm per rad (per mm for prismatic joints),
+        computed once (read-only: every extension of the model contracts the same)."""
+        if self._joint_jacobian is None:
+            frames, tool = self._frames_tool()
+            jq = joint_jacobian_t(self.robot.prismatic, frames, tool, self.p)
+            jq.setflags(write=False)
+            self._joint_jacobian = jq
+        return self._joint_jacobian
 
     def tool_rotation(self) -> np.ndarray:
         """(3, 3, N) rotation of the tool frame in the base frame at the state."""

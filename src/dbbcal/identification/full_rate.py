@@ -92,6 +92,7 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
                                          sub_e, poses=slice(a, b))
         return p, jac
 
+    buf = np.empty((2, jk.shape[1], min(POSES_PER_PIECE, poses.stop)))
     for a in range(0, poses.stop, POSES_PER_PIECE):
         b = min(a + POSES_PER_PIECE, poses.stop)
         p, jac = jacobian(a, b)
@@ -100,7 +101,12 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
         pred[a:b] = r - bar[a:b] - d_l
         g = d / r
         w = obs.weights[a:b, None]
-        jk[a:b] = (g[0] * jac[0] + g[1] * jac[1] + g[2] * jac[2]).T
+        # g[0] jac[0] + g[1] jac[1] + g[2] jac[2] in that order, into kept buffers
+        s, t = buf[0, :, :b - a], buf[1, :, :b - a]
+        np.multiply(g[0], jac[0], out=s)
+        s += np.multiply(g[1], jac[1], out=t)
+        s += np.multiply(g[2], jac[2], out=t)
+        jk[a:b] = s.T
         jk[a:b] *= w
         # the weights times the rows' only non-zero entries (zeros stay zeros)
         jn[row_idx[a:b], cen[:, a:b].T] = -g.T * w
