@@ -35,8 +35,8 @@ from dbbcal.identification.tool_points import ToolPointOffsets
 from dbbcal.kinematics.fk import fk_frames_t
 
 __all__ = ["GROUPS", "EvaluationState", "LinearJointOffsets", "ModelExtension",
-           "basis_columns", "basis_of_poses", "joint_jacobian_t", "offsets_key",
-           "with_extension_columns"]
+           "basis_columns", "basis_of_poses", "basis_offsets", "joint_jacobian_t",
+           "offsets_key", "with_extension_columns"]
 
 GROUPS = ("geometric", "family")
 """How the selection treats an extension's columns (module docstring)."""
@@ -225,11 +225,25 @@ class LinearJointOffsets:
             raise InputError(f"extension {self.name!r}: its basis is not finite.")
         self.basis = b
 
-    def joint_offsets(self, x: np.ndarray) -> np.ndarray:
-        return self.basis @ np.asarray(x)
+    def joint_offsets(self, x: np.ndarray) -> np.ndarray | None:
+        return basis_offsets(self.basis, x)
 
     def position_columns(self, x: np.ndarray, state: EvaluationState) -> np.ndarray:
         return basis_columns(state.joint_jacobian(), self.basis)
+
+
+def basis_offsets(basis: np.ndarray, x) -> np.ndarray | None:
+    """(N, n) joint offsets ``B x`` of a linear basis ``basis`` (N, n, k) at the values
+    ``x`` (k,) (complex allowed); None when every value is 0 (no joint moves: the
+    kinematics keeps the samples' own joints)."""
+    x = np.asarray(x)
+    if not np.any(x):
+        return None
+    n_samples, n_joints, k = basis.shape
+    # one matrix-vector product over the (N*n, k) view: numpy's stacked matmul would
+    # loop over the N small (n, k) matrices outside BLAS
+    return (np.ascontiguousarray(basis).reshape(n_samples * n_joints, k) @ x).reshape(
+        n_samples, n_joints)
 
 
 def with_extension_columns(obs, x_cols, q, params, p, jac_r, sub_all, sub_e,
