@@ -75,7 +75,8 @@ class ModelExtension(Protocol):
 def offsets_key(extensions, x_ext: np.ndarray):
     """The key under which an observation model keeps the effective joints of the
     extensions' values ``x_ext`` (the considered parameters after the robot's): their
-    dtype and bytes and the identity of every extension's ``basis``, when each
+    dtype and bytes and the identity of every extension's ``basis`` (the model keeps weak
+    references to check it is still the same object), when each
     extension's offsets are those of its ``basis`` (N, n, k) (:class:`LinearJointOffsets`,
     a family: a rebound extension has a new basis, so a new key) or moves no joint
     (tool-point offsets); None otherwise (nothing kept)."""

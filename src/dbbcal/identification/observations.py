@@ -20,6 +20,7 @@ negative).
 
 from __future__ import annotations
 
+import weakref
 from functools import cached_property
 
 import numpy as np
@@ -221,16 +222,21 @@ class ObservationModel:
         x_cols = np.asarray(x_cols)
         key = offsets_key(self.extensions, x_cols[self.n_robot:])
         last = self._last_joints
-        if key is not None and last is not None and last[0] == key:
+        if key is not None and last is not None and last[0] == key and all(
+                (r() if r is not None else None) is getattr(e, "basis", None)
+                for r, e in zip(last[1], self.extensions, strict=True)):
             return last[2]
         q = self.q
         for e, s in zip(self.extensions, self._ext_slices, strict=True):
             dq = e.joint_offsets(x_cols[s])
             if dq is not None:
                 q = q + dq
-        if key is not None and q is not self.q:     # kept (with the bases the key names)
+        if key is not None and q is not self.q:
+            # kept with weak references to the bases the key names (a rebound one is freed)
             q.setflags(write=False)
-            self._last_joints = (key, [getattr(e, "basis", None) for e in self.extensions], q)
+            refs = [None if getattr(e, "basis", None) is None else weakref.ref(e.basis)
+                    for e in self.extensions]
+            self._last_joints = (key, refs, q)
         return q
 
     def positions_at(self, x_cols) -> np.ndarray:

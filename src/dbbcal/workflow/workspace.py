@@ -69,8 +69,10 @@ def workspace_change(campaign, calibrated_model, n: int = 15) -> WorkspaceChange
     rpy = np.radians(circles[0].tool_rpy_deg)
     # seed every grid point with the joints of the nearest logged/IK circle sample
     allq = np.vstack([c.joints_rad for c in circles])
-    allp = fk_positions(nominal, allq)
-    near = np.argmin(((pts[:, None, :] - allp[None, ::7, :]) ** 2).sum(-1), axis=1) * 7
+    allp = fk_positions(nominal, allq)[::7]
+    near = np.concatenate([np.argmin(((pts[a:a + 8, None, :] - allp[None]) ** 2).sum(-1),
+                                     axis=1)                 # 8 grid points at a time:
+                           for a in range(0, pts.shape[0], 8)]) * 7   # (8, M, 3) at most
     # one restart, not eight: the grid's corners beyond reach fail on every restart and
     # cost 80 % of the time (EPSON example: the same 221 of 225 points with 8, 1 or 0)
     res = solve_ik_detailed(nominal, tool_poses(pts, rpy), allq[near], restarts=1)
