@@ -24,7 +24,8 @@ from dbbcal.identification.extensions import (
 )
 from dbbcal.kinematics.jacobian import position_jacobian
 
-__all__ = ["PIECES_ABOVE", "POSES_PER_PIECE", "in_pieces", "jacobians_in_pieces", "part_for"]
+__all__ = ["PIECES_ABOVE", "POSES_PER_PIECE", "drop_kept", "in_pieces", "jacobians_in_pieces",
+           "part_for"]
 
 PIECES_ABOVE = 65_536
 """Models of more poses take the paths of this module."""
@@ -128,6 +129,12 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
         arr.setflags(write=False)
     obs._last_jacobians = (key, (pred, jk, jn))
     return pred, jk, jn
+
+
+def drop_kept(obs) -> None:
+    """Forget the Jacobians :func:`jacobians_in_pieces` keeps on ``obs`` (once nothing will
+    ask for them again: at full rate they are the largest arrays of the run)."""
+    obs.__dict__.pop("_last_jacobians", None)
 
 
 def part_for(obs, rows: np.ndarray, touched: np.ndarray):

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from dbbcal.errors import ComputationError, InputError
+from dbbcal.identification import full_rate
 from dbbcal.identification.blocks import DbbBlock, blocks_from_campaign
 from dbbcal.identification.combinations import DEFAULT_MAX_STD_MM
 from dbbcal.identification.config import CalibrationConfig
@@ -188,6 +189,12 @@ def identify(obs, method: str | None = None, *, config: CalibrationConfig | None
         converged = False
     unc = solution_uncertainty(obs, sol.basis, fit_k, fit_n, jk_fit, jn, r, rtol_fn,
                                combination_fit=sol.combination_fit)
+    # the last Jacobians, (m, k) and (m, K), are not part of the result
+    if sol.combination_fit is not None:
+        sol.combination_fit.last_jac = {}
+    sol.last_jac = {}
+    del lj, jk_fit, jn
+    full_rate.drop_kept(obs)
     result = assemble_result(obs, method, x0, n0, r0, x, nuis, r_end, unc, fit_n, records,
                              ident, converged, message, combination_fit=sol.combination_fit,
                              gauge=opts.gauge)

@@ -47,7 +47,6 @@ class FamilyExtension:
         self.name = spec.name
         self.names = tuple(spec.names)
         self.basis: np.ndarray | None = None
-        self._obs = None
 
     def __repr__(self) -> str:
         return f"FamilyExtension({self.name!r}, {len(self.names)} parameters)"
@@ -65,7 +64,6 @@ class FamilyExtension:
         return np.where(rms > 0, rms * float(length_scale_mm), 1.0)
 
     def bind(self, obs) -> None:
-        self._obs = obs
         self.basis = np.ascontiguousarray(self.spec.basis(obs.robot, obs.q, model_context(obs)))
 
     def with_spec(self, spec, obs) -> FamilyExtension:
