@@ -96,3 +96,45 @@ def test_pieces_and_fold_parts_with_the_families_change_no_bit(epson, monkeypatc
     assert np.array_equal(whole.calibrated.params, parts.calibrated.params)
     assert json.dumps(whole.to_json_dict(), sort_keys=True, default=str) == \
         json.dumps(parts.to_json_dict(), sort_keys=True, default=str)
+
+
+def test_kept_pieces_follow_a_rebound_family(epson, paper_base, monkeypatch):
+    """The Jacobians kept at a point are not handed back once a family is bound to a new
+    basis (a family's specification changed, e.g. the lost motion's torque weights): the
+    pieces then give the whole-model Jacobian of the new basis. Away from the nominal the
+    two paths build the chain's tables their own ways (rounding: 1e-13 of entries of
+    tens of mm here, so 1e-10 relative), while doubling the basis doubles the family's
+    columns (to 1e-3: the joints also move by the new offsets, about 1e-4 rad here)."""
+    from dbbcal.identification.blocks import blocks_from_campaign
+    from dbbcal.identification.extensions import LinearJointOffsets
+    from dbbcal.identification.observations import ObservationModel
+
+    rng = np.random.default_rng(3)
+    shape = {"scale": 1e-3}
+
+    def basis_of(o):
+        b = np.zeros((o.q.shape[0], o.q.shape[1], 2))
+        b[:, 1, 0] = shape["scale"] * np.sin(o.q[:, 1])
+        b[:, 2, 1] = shape["scale"]
+        return b
+
+    ext = LinearJointOffsets("bend", ("bend:a", "bend:b"), basis_of)
+    obs = ObservationModel(epson, blocks_from_campaign(paper_base), extensions=(ext,))
+    x = obs.x0() + rng.normal(0.0, 1e-4, obs.x0().size)
+    n0 = obs.nuisance0
+    monkeypatch.setattr(full_rate, "PIECES_ABOVE", 0)
+    monkeypatch.setattr(full_rate, "POSES_PER_PIECE", 13)
+    assert full_rate.in_pieces(obs)
+    first = obs.jacobians(x, n0)[1]
+    shape["scale"] = 2e-3
+    ext.bind(obs)                                    # a new basis, the same point
+    pieces = obs.jacobians(x, n0)[1]
+    monkeypatch.setattr(full_rate, "PIECES_ABOVE", 10**9)
+    obs.__dict__.pop("_in_pieces")
+    whole = obs.jacobians(x, n0)[1]
+    tol = 1e-10 * np.abs(whole).max()
+    np.testing.assert_allclose(pieces, whole, rtol=0.0, atol=tol)
+    fam = slice(obs.n_robot, None)        # the family's columns about doubled
+    assert np.abs(pieces[:, fam] - first[:, fam]).max() > 1e4 * tol
+    np.testing.assert_allclose(pieces[:, fam], 2.0 * first[:, fam], rtol=1e-3, atol=1e-3 *
+                               np.abs(first[:, fam]).max())

@@ -8,12 +8,19 @@ bits of the small-data path:
 * :func:`jacobians_in_pieces`: the residual Jacobians of the dbb blocks computed piece by
   piece over :data:`POSES_PER_PIECE` poses (the arithmetic of
   ``ObservationModel._evaluate`` element by element), the other blocks after them; the
-  result is kept, read-only, for the next request at the same point;
+  result is kept, read-only, for the next request at the same point (until
+  :func:`drop_kept`);
 * :func:`part_for`: the model of the blocks a fold touches (each pose's kinematics and
   each set-up's fit are their own arithmetic).
+
+Both take the parameter families: a family is linear in its basis (N, n, k) pose by pose
+(:func:`~dbbcal.identification.extensions.basis_of_poses`), so a piece or a part uses
+the basis rows of its poses.
 """
 
 from __future__ import annotations
+
+import weakref
 
 import numpy as np
 
@@ -68,9 +75,11 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
            np.asarray(cols).tobytes(), np.asarray(nuisance, float).tobytes(),
            None if not ext else (np.asarray(x_cols, float).tobytes(),
                                  np.asarray(sub_all).tobytes()))
+    bases = [getattr(e, "basis", None) for e in obs.extensions]
     last = getattr(obs, "_last_jacobians", None)
     obs._last_jacobians = None
-    if last is not None and last[0] == key:
+    if last is not None and last[0] == key and all(   # a rebound family: a new basis
+            r() is b for r, b in zip(last[2], bases, strict=True)):
         obs._last_jacobians = last
         return last[1]
     poses, _, row_idx, cen, bar = obs._dbb_plan
@@ -127,7 +136,7 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
         jn[rs] *= w
     for arr in (pred, jk, jn):
         arr.setflags(write=False)
-    obs._last_jacobians = (key, (pred, jk, jn))
+    obs._last_jacobians = (key, (pred, jk, jn), [weakref.ref(b) for b in bases])
     return pred, jk, jn
 
 
