@@ -31,10 +31,12 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.identification.tool_points import ToolPointOffsets
 from dbbcal.kinematics.fk import fk_frames_t
 
-__all__ = ["GROUPS", "EvaluationState", "LinearJointOffsets", "ModelExtension", "basis_offsets",
-           "joint_jacobian_t", "with_extension_columns"]
+__all__ = ["GROUPS", "EvaluationState", "LinearJointOffsets", "ModelExtension",
+           "basis_columns", "basis_of_poses", "basis_offsets", "joint_jacobian_t",
+           "offsets_key", "with_extension_columns"]
 
 GROUPS = ("geometric", "family")
 """How the selection treats an extension's columns (module docstring)."""
@@ -70,6 +72,41 @@ class ModelExtension(Protocol):
         """(3, k, N) d(tool-point position)/d(x) at ``state``, mm per unit."""
 
 
+def offsets_key(extensions, x_ext: np.ndarray):
+    """The key under which an observation model keeps the effective joints of the
+    extensions' values ``x_ext`` (the considered parameters after the robot's): their
+    dtype and bytes and the identity of every extension's ``basis`` (the model keeps weak
+    references to check it is still the same object), when each
+    extension's offsets are those of its ``basis`` (N, n, k) (:class:`LinearJointOffsets`,
+    a family: a rebound extension has a new basis, so a new key) or moves no joint
+    (tool-point offsets); None otherwise (nothing kept)."""
+    bases = [getattr(e, "basis", None) for e in extensions]
+    if not all(basis_of_poses(e) or isinstance(e, ToolPointOffsets) for e in extensions):
+        return None
+    x_ext = np.asarray(x_ext)
+    return x_ext.dtype.str, x_ext.tobytes(), tuple(id(b) for b in bases)
+
+
+def basis_columns(jq: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """(3, k, N) position columns ``einsum("anN,Nnk->akN", jq, basis)`` of a linear
+    joint-offset basis ``basis`` (N, n, k) through the joint Jacobian ``jq`` (3, n, N):
+    summed joint by joint in joint order over the basis laid out (n, k, N) (the sums
+    einsum forms, in its order; three times faster than its loop at k = 4)."""
+    bt = np.ascontiguousarray(np.asarray(basis).transpose(1, 2, 0))     # (n, k, N)
+    out = jq[:, 0, None, :] * bt[None, 0]
+    for j in range(1, bt.shape[0]):
+        out += jq[:, j, None, :] * bt[None, j]
+    return out
+
+
+def basis_of_poses(ext) -> bool:
+    """Whether the extension ``ext`` is linear in a ``basis`` (N, n, k) pose by pose
+    (its class says ``offsets_from_basis``, and it is bound): its offsets and position
+    columns at some poses are those of the basis rows of these poses."""
+    return bool(getattr(ext, "offsets_from_basis", False)) and isinstance(
+        getattr(ext, "basis", None), np.ndarray)
+
+
 def joint_jacobian_t(prismatic: np.ndarray, frames: np.ndarray, tool: np.ndarray,
                      p: np.ndarray | None = None) -> np.ndarray:
     """Position rows of the joint Jacobian with the poses last, (3, n, N), from the frames
@@ -103,6 +140,7 @@ class EvaluationState:
         self.params = params
         self.p = p
         self._frames = None
+        self._joint_jacobian = None
 
     def _frames_tool(self):
         if self._frames is None:
@@ -110,9 +148,14 @@ class EvaluationState:
         return self._frames
 
     def joint_jacobian(self) -> np.ndarray:
-        """(3, n, N) d p / d q at the state, mm per rad (per mm for prismatic joints)."""
-        frames, tool = self._frames_tool()
-        return joint_jacobian_t(self.robot.prismatic, frames, tool, self.p)
+        """(3, n, N) d p / d q at the state, mm per rad (per mm for prismatic joints),
+        computed once (read-only: every extension of the model contracts the same)."""
+        if self._joint_jacobian is None:
+            frames, tool = self._frames_tool()
+            jq = joint_jacobian_t(self.robot.prismatic, frames, tool, self.p)
+            jq.setflags(write=False)
+            self._joint_jacobian = jq
+        return self._joint_jacobian
 
     def tool_rotation(self) -> np.ndarray:
         """(3, 3, N) rotation of the tool frame in the base frame at the state."""
@@ -144,6 +187,11 @@ class LinearJointOffsets:
     start:
         (k,) starting values (default zeros).
     """
+
+    offsets_from_basis = True
+    """``joint_offsets(x) = basis @ x`` and the position columns are the joint Jacobian
+    contracted with ``basis`` (N, n, k), pose by pose: the full-rate paths take the rows of
+    ``basis`` of the poses they evaluate (:func:`basis_of_poses`)."""
 
     def __init__(self, name: str, names, basis_of: Callable, unit_mm=1.0, lever=True,
                  group: str = "family", start=None):
@@ -182,8 +230,7 @@ class LinearJointOffsets:
         return basis_offsets(self.basis, x)
 
     def position_columns(self, x: np.ndarray, state: EvaluationState) -> np.ndarray:
-        jq = state.joint_jacobian()                          # (3, n, N)
-        return np.einsum("anN,Nnk->akN", jq, self.basis)
+        return basis_columns(state.joint_jacobian(), self.basis)
 
 
 def basis_offsets(basis: np.ndarray, x) -> np.ndarray | None:
@@ -200,17 +247,22 @@ def basis_offsets(basis: np.ndarray, x) -> np.ndarray | None:
         n_samples, n_joints)
 
 
-def with_extension_columns(obs, x_cols, q, params, p, jac_r, sub_all, sub_e) -> np.ndarray:
+def with_extension_columns(obs, x_cols, q, params, p, jac_r, sub_all, sub_e,
+                           poses: slice | None = None) -> np.ndarray:
     """(3, len(sub_all), N) the position Jacobian of an observation model's considered
     parameters ``sub_all`` (indices) in that order: the robot's ``jac_r`` (its columns
     among ``sub_all``, in order) beside the extensions' position columns (``sub_e``, the
     indices of extension parameters), at the effective joints ``q``, robot parameters
-    ``params`` (None: nominal) and positions ``p`` (3, N)."""
+    ``params`` (None: nominal) and positions ``p`` (3, N). ``poses``: ``q``, ``p`` and
+    ``jac_r`` are those of these poses of the model only (the full-rate Jacobians in
+    pieces; every extension then :func:`basis_of_poses`)."""
     state = EvaluationState(obs.robot, q, params, p)
     ext_cols = []
     for e, s in zip(obs.extensions, obs._ext_slices, strict=True):
         if np.any((sub_e >= s.start) & (sub_e < s.stop)):
-            ext_cols.append((s, e.position_columns(x_cols[s], state)))
+            cols = (e.position_columns(x_cols[s], state) if poses is None else
+                    basis_columns(state.joint_jacobian(), e.basis[poses]))
+            ext_cols.append((s, cols))
     jac = np.empty((3, sub_all.size, p.shape[1]), dtype=np.result_type(jac_r, p))
     jac[:, np.flatnonzero(sub_all < obs.n_robot)] = jac_r
     for pos in np.flatnonzero(sub_all >= obs.n_robot):

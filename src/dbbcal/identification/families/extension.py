@@ -13,7 +13,7 @@ import numpy as np
 
 from dbbcal.identification.blocks import DbbBlock
 from dbbcal.identification.context import stack_contexts
-from dbbcal.identification.extensions import basis_offsets
+from dbbcal.identification.extensions import basis_columns, basis_offsets
 from dbbcal.identification.families.choose import choose_families
 from dbbcal.identification.identifiability import characteristic_length
 
@@ -39,13 +39,14 @@ class FamilyExtension:
     """
 
     group = "family"
+    offsets_from_basis = True
+    """Linear in :attr:`basis` pose by pose (the full-rate paths take its rows)."""
 
     def __init__(self, spec):
         self.spec = spec
         self.name = spec.name
         self.names = tuple(spec.names)
         self.basis: np.ndarray | None = None
-        self._obs = None
 
     def __repr__(self) -> str:
         return f"FamilyExtension({self.name!r}, {len(self.names)} parameters)"
@@ -63,7 +64,6 @@ class FamilyExtension:
         return np.where(rms > 0, rms * float(length_scale_mm), 1.0)
 
     def bind(self, obs) -> None:
-        self._obs = obs
         self.basis = np.ascontiguousarray(self.spec.basis(obs.robot, obs.q, model_context(obs)))
 
     def with_spec(self, spec, obs) -> FamilyExtension:
@@ -83,8 +83,7 @@ class FamilyExtension:
         return basis_offsets(self.basis, x)
 
     def position_columns(self, x, state) -> np.ndarray:
-        jq = state.joint_jacobian()                          # (3, n, N)
-        return np.einsum("anN,Nnk->akN", jq, self.basis)
+        return basis_columns(state.joint_jacobian(), self.basis)      # (3, k, N)
 
 
 def family_extensions_for(robot, blocks, options) -> list[FamilyExtension]:
