@@ -1,6 +1,7 @@
-"""The paths of full-rate data (more than ``full_rate.PIECES_ABOVE`` poses: Jacobians in pieces,
-cross-validation folds scored on their part of the model) give the same bits as the
-whole-model paths: forced on a small campaign, the calibration is the same to the bit."""
+"""The paths of large data (Jacobians in pieces above ``full_rate.PIECES_ABOVE`` poses;
+cross-validation folds scored on their part of the model when it holds at most
+``full_rate.PART_AT_MOST`` of the poses) give the same bits as the whole-model paths:
+forced on and off on a small campaign, the calibration is the same to the bit."""
 
 from __future__ import annotations
 
@@ -19,8 +20,10 @@ def test_pieces_and_fold_parts_change_no_bit(epson, monkeypatch):
     from dbbcal.simulate.design_monte_carlo import plan_of_design
 
     camp = _measured(epson, plan_of_design(_small_design(epson)))
-    # the geometry's selection (the families' trial scores its folds on the whole model)
+    # the geometry's selection, every fold on the whole model
+    monkeypatch.setattr(full_rate, "PART_AT_MOST", 0.0)
     whole = calibrate_campaign(camp, families=())
+    monkeypatch.setattr(full_rate, "PART_AT_MOST", 1.0)
     monkeypatch.setattr(full_rate, "PIECES_ABOVE", 0)
     monkeypatch.setattr(full_rate, "POSES_PER_PIECE", 13)
     calls = []
@@ -81,7 +84,9 @@ def test_pieces_and_fold_parts_with_the_families_change_no_bit(epson, monkeypatc
     from dbbcal.simulate.design_monte_carlo import plan_of_design
 
     camp = _measured(epson, plan_of_design(_small_design(epson)))
+    monkeypatch.setattr(full_rate, "PART_AT_MOST", 0.0)
     whole = calibrate_campaign(camp)
+    monkeypatch.setattr(full_rate, "PART_AT_MOST", 1.0)
     monkeypatch.setattr(full_rate, "PIECES_ABOVE", 0)
     monkeypatch.setattr(full_rate, "POSES_PER_PIECE", 13)
     calls, pieces = [], []

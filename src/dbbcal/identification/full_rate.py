@@ -1,4 +1,6 @@
-"""Paths of the observation model for full-rate data (more than :data:`PIECES_ABOVE` poses).
+"""Paths of the observation model for large data: Jacobians in pieces for full-rate data
+(more than :data:`PIECES_ABOVE` poses), cross-validation folds on their part of the model
+at any size.
 
 A full-rate campaign (the paper's 30 planes at 1 kHz: 565,740 readings) would otherwise
 build the whole (3, P, N) position Jacobian (0.5 GB at 36 parameters) with temporaries of
@@ -11,7 +13,8 @@ bits of the small-data path:
   result is kept, read-only, for the next request at the same point (until
   :func:`drop_kept`);
 * :func:`part_for`: the model of the blocks a fold touches (each pose's kinematics and
-  each set-up's fit are their own arithmetic).
+  each set-up's fit are their own arithmetic), at any campaign size when the part holds
+  at most :data:`PART_AT_MOST` of the poses.
 
 Both take the parameter families: a family is linear in its basis (N, n, k) pose by pose
 (:func:`~dbbcal.identification.extensions.basis_of_poses`), so a piece or a part uses
@@ -31,11 +34,15 @@ from dbbcal.identification.extensions import (
 )
 from dbbcal.kinematics.jacobian import position_jacobian
 
-__all__ = ["PIECES_ABOVE", "POSES_PER_PIECE", "drop_kept", "in_pieces", "jacobians_in_pieces",
-           "part_for"]
+__all__ = ["PART_AT_MOST", "PIECES_ABOVE", "POSES_PER_PIECE", "drop_kept", "in_pieces",
+           "jacobians_in_pieces", "part_for"]
 
 PIECES_ABOVE = 65_536
 """Models of more poses take the paths of this module."""
+PART_AT_MOST = 0.5
+"""A fold is scored on its part of the model when the part holds at most this share of
+the model's poses: building the part (its blocks and the families' basis rows) costs
+about what evaluating its poses does, so a larger part saves nothing."""
 POSES_PER_PIECE = 16_384
 """Poses per piece of the Jacobians (a piece's position Jacobian of 36 parameters: 14 MB)."""
 
@@ -148,14 +155,14 @@ def drop_kept(obs) -> None:
 
 def part_for(obs, rows: np.ndarray, touched: np.ndarray):
     """The model of the blocks of ``obs`` that hold ``rows`` (indices) or belong to a set-up
-    with a ``touched`` (K,) nuisance, for a model of more than :data:`PIECES_ABOVE` poses
-    without extensions: ``(part, part_rows, nuisance_index)`` with ``part_rows`` the
-    part's rows in the model's numbering (increasing) and ``nuisance_index`` its
-    nuisance's; None otherwise (evaluate the whole model; also with pose data). The part
-    gives the same bits on its rows at the cost of its poses (cross-validation scores one
-    set-up per fold)."""
-    if obs.q.shape[0] <= PIECES_ABOVE or obs._base_points is not None or not all(
-            basis_of_poses(e) for e in obs.extensions):
+    with a ``touched`` (K,) nuisance, when those blocks hold at most :data:`PART_AT_MOST`
+    of the model's poses and every extension is linear in a basis over the poses:
+    ``(part, part_rows, nuisance_index)`` with ``part_rows`` the part's rows in the
+    model's numbering (increasing) and ``nuisance_index`` its nuisance's; None otherwise
+    (evaluate the whole model; also with pose data). The part gives the same bits on its
+    rows at the cost of its poses (cross-validation scores one or a few set-ups per fold,
+    at any campaign size)."""
+    if obs._base_points is not None or not all(basis_of_poses(e) for e in obs.extensions):
         return None
     hit = np.zeros(obs.n_rows, bool)
     hit[rows] = True
@@ -165,6 +172,8 @@ def part_for(obs, rows: np.ndarray, touched: np.ndarray):
             if b.setup in setups or hit[rs].any()]
     poses = np.concatenate([np.arange(obs._pose_slices[i].start, obs._pose_slices[i].stop)
                             for i in keep])
+    if poses.size > PART_AT_MOST * obs.q.shape[0]:
+        return None
     part = type(obs)(obs.robot, [obs.blocks[i] for i in keep], columns=obs.columns,
                      bar_offset=obs.bar_offset,
                      extensions=[_at_poses(e, poses) for e in obs.extensions])
