@@ -78,3 +78,15 @@ def test_each_familys_values_say_whether_each_term_is_determined(calibration, tm
     for bad in (0, len(fam.values) + 1):
         with pytest.raises(InputError, match="combinations_fitted must be 1"):
             family_from_toml(fam.name, dict(fam.to_toml(), combinations_fitted=bad), 6, "m")
+
+
+def test_in_sample_residuals_after_are_the_fitted_models_own(calibration):
+    """The outcomes' 'after' residuals (the report's histogram, results.json
+    residual_rms_by_kind_mm) are those of the model the identification fitted, families
+    and the servo's nuisance included: they were the geometry's alone (68 um against the
+    fit's 12 um on the example campaign)."""
+    assert [f.name for f in calibration.result.families]
+    assert np.array_equal(calibration.outcomes.residual_after_mm,
+                          calibration.result.residuals_after)
+    geo = dbbcal.calibrate(CAMPAIGN, CalibrationConfig(families=()))
+    assert np.array_equal(geo.outcomes.residual_after_mm, geo.result.residuals_after)

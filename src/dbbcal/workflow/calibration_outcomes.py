@@ -178,7 +178,8 @@ def calibration_outcomes(result, campaign, *,
     nuis, bar_offset_mm = identified_setup(result)
     held = dict(held_out) if held_out is not None else held_out_predictions(result)
     circles, r_before, r_after = circle_outcomes(campaign, result.calibrated, nuis,
-                                                 bar_offset_mm, held_out=held)
+                                                 bar_offset_mm, held_out=held,
+                                                 families=getattr(result, "families", ()))
     setups = group_setups(campaign, circles)
     ws, note = None, ""
     if workspace and circles:

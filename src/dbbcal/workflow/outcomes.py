@@ -33,6 +33,7 @@ import numpy as np
 
 from dbbcal.errors import InputError
 from dbbcal.identification.blocks import blocks_from_campaign
+from dbbcal.identification.families.extension import FamilyExtension
 from dbbcal.identification.identify import campaign_extensions
 from dbbcal.identification.observations import ObservationModel
 from dbbcal.identification.pose_block import station_placements
@@ -291,6 +292,7 @@ def _after_residuals(name: str, in_sample: np.ndarray, held: HeldOutPrediction |
 def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.ndarray],
                     bar_offset_mm: float = 0.0,
                     held_out: Mapping[str, HeldOutPrediction] | None = None,
+                    families=(),
                     ) -> tuple[list[CircleOutcome], np.ndarray, np.ndarray]:
     """Per-circle outcomes and all residuals (before, after), from the models.
 
@@ -309,6 +311,10 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
     held_out:
         Optional ``{circle name: HeldOutPrediction}``: the 'after' of those circles comes
         from the fold that held them out.
+    families:
+        The :class:`~dbbcal.identification.families.spec.FittedFamily` list the
+        calibration accepted (the servo's nuisance included): the 'after' residuals are
+        those of the fitted model, families and all, as the identification's own.
 
     Returns
     -------
@@ -321,12 +327,17 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
     blocks = blocks_from_campaign(camp)
     cols = np.arange(len(nominal.params))
     exts = campaign_extensions(camp)
+    fams = [FamilyExtension(f.spec) for f in families]
     obs = ObservationModel(nominal, blocks, columns=cols, bar_offset=bar_offset_mm != 0.0,
-                           extensions=exts)
+                           extensions=(*exts, *fams))
     nuis_after = obs.nuisance_from(nuisance_after, bar_offset_mm)
     x_before, x_after = obs.x0(), obs.x0()
     x_after[:cols.size] = np.asarray(calibrated_model.params)
-    x_after[cols.size:] = point_offsets(exts, calibrated_model)
+    n_points = sum(len(e.names) for e in exts)
+    x_after[cols.size:cols.size + n_points] = point_offsets(exts, calibrated_model)
+    if families:
+        x_after[cols.size + n_points:] = np.concatenate(
+            [np.asarray(f.values, float) for f in families])
     r_before = obs.residuals(x_before, obs.nuisance0) / obs.weights
     r_after = obs.residuals(x_after, nuis_after) / obs.weights
     rb_by = obs.block_residuals(r_before)
