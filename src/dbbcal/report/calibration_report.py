@@ -247,8 +247,9 @@ def _families_section(rep, results: dict) -> None:
         where = "in the model file" if doc.get("in_model") else \
             "a nuisance of this campaign, not in the model file"
         if doc.get("values_are") == "effective":
-            where += (f"; {doc['combinations_fitted']} of {len(doc['terms'])} combinations "
-                      "fitted: the values are effective, the minimum-norm split of what "
+            # a transmission term holds two values (cos, sin): say fewer than the values
+            where += (f"; {doc['combinations_fitted']} combination(s) fitted, fewer than "
+                      "its values: they are effective, the minimum-norm split of what "
                       "the data determine (only the family's joint offsets as a whole are "
                       "determined, not each term)")
         rep.add_table(["joint", "values", "unit"], rows,
