@@ -11,10 +11,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+import dbbcal
+from dbbcal.identification import default_fit
 from dbbcal.identification.blocks import blocks_from_campaign
 from dbbcal.identification.families.spec import LostMotionFamily
 from dbbcal.identification.identify import calibrate_campaign
 from dbbcal.metrology.circle_io import CircleData
+from dbbcal.simulate.effects import default_effects
+from dbbcal.simulate.poses import PoseCellConfig, write_virtual_pose_campaign
 
 ERRORS = {"theta2": 3e-4, "a2": 0.1, "alpha3": -2e-4, "d4": 0.15, "theta5": 2e-4}
 WIDTHS_URAD = np.array([220.0, 180.0, 250.0])
@@ -48,6 +52,7 @@ def test_lost_motion_accepted_and_recovered(paper_base, epson):
     t = trials[0]
     assert t["accepted"] and t["cv_rms_with_mm"] < 0.5 * t["cv_rms_without_mm"]
     assert t["cv_mse_gain_mm2"] > t["se_of_difference_mm2"]
+    _assert_nested_rule(t)
     # the same folds as the geometry's candidates
     assert res.combination_fit.cv["folds"]["count"] >= 8
     fam = {f.name: f for f in res.families}["lost_motion"]
@@ -64,6 +69,62 @@ def test_lost_motion_accepted_and_recovered(paper_base, epson):
     # the geometry fitted with the family is better than the geometric fit of the same data
     geo = calibrate_campaign(camp, families=())
     assert res.residual_rms_after_mm < 0.5 * geo.residual_rms_after_mm
+
+
+def _assert_nested_rule(t):
+    """A family's candidates (0: without it; the nested counts, or the block's alone)
+    judged by the geometry's rule: the count fitted is the smallest within one standard
+    error of the lowest."""
+    ks, cv, within = (t["candidates_combinations"], t["cv_rms_by_combinations_mm"],
+                      t["within_one_se_of_best"])
+    nested = t["candidates"] == "nested"
+    assert ks == (list(range(t["combinations"] + 1)) if nested else [0, t["combinations"]])
+    assert len(cv) == len(within) == len(ks) and within[int(np.argmin(cv))]
+    assert t["combinations_fitted"] == ks[within.index(True)]
+    assert t["accepted"] == (t["combinations_fitted"] > 0)
+    if t["accepted"]:
+        assert t["cv_rms_with_mm"] == cv[within.index(True)]
+
+
+def test_one_orientation_judges_the_block_within_the_tolerance(paper_base, epson,
+                                                                 monkeypatch):
+    """The paper's planes hold one tool orientation: the family is one block, its leading
+    combinations within ``max_std_mm`` (step 1a); with the orientation threshold at 1 the
+    same campaign's family is judged as nested candidates (step 1b), every combination
+    whatever its standard error, and the rule takes the smallest within one standard
+    error of the lowest."""
+    camp = _campaign(paper_base, epson, True, 1)
+    tol = 0.002                      # below the family's standard errors (4-64 um here)
+    t = calibrate_campaign(camp, families=("lost_motion",),
+                           max_std_mm=tol).combination_fit.cv["families"][0]
+    assert t["candidates"] == "block" and t["combinations_within_max_std"] == 0
+    assert not t["accepted"] and t["combinations"] == 0
+    monkeypatch.setattr(default_fit, "NESTED_MIN_ORIENTATIONS", 1)
+    res = calibrate_campaign(camp, families=("lost_motion",), max_std_mm=tol)
+    t = res.combination_fit.cv["families"][0]
+    assert t["candidates"] == "nested" and t["combinations"] >= 1
+    assert t["accepted"] and res.combination_fit.families == ["lost_motion"], t["reason"]
+    _assert_nested_rule(t)
+
+
+def test_a_tracker_campaign_of_a_bending_arm_gets_the_compliance(tmp_path):
+    """Poses over the joint space (many tool orientations) of an arm that bends under
+    gravity, 10 um tracker noise: every combination of the compliance has a standard
+    error above the 50-um tolerance at the noise of the geometric fit's residual, and
+    the nested candidates still give it; the held-out error falls far below the
+    geometry's."""
+    cfg = PoseCellConfig(seed=5, n_poses=40, stations=1, noise_mm=0.01,
+                         effects=default_effects().only("compliance"))
+    write_virtual_pose_campaign(tmp_path / "c", cfg)
+    camp = dbbcal.read_campaign(tmp_path / "c" / "campaign.toml")
+    res = calibrate_campaign(camp)
+    cv = res.combination_fit.cv
+    t = next(r for r in cv["families"] if r["family"] == "compliance")
+    assert t["candidates"] == "nested" and t["combinations_within_max_std"] == 0
+    assert t["accepted"] and "compliance" in res.combination_fit.families, t["reason"]
+    _assert_nested_rule(t)
+    geo = calibrate_campaign(camp, families=()).combination_fit.cv["held_out_rms_mm"]
+    assert cv["held_out_rms_mm"]["after"] < 0.2 * geo["after"]
 
 
 def test_refused_families_leave_the_geometric_result(paper_base, epson):

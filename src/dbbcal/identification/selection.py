@@ -148,6 +148,7 @@ def _family_trials(obs, solver, families, base, n, x0, fold_args) -> tuple[list,
         for name in pending:
             c_f, phys, info = families.block(name, cand)
             rec = {"family": name, "attempt": attempt, "accepted": False,
+                   "combinations_fitted": 0,
                    "cv_rms_without_mm": float(np.sqrt(cur_sse.sum() / n)),
                    "cv_rms_with_mm": None, "se_of_difference_mm2": None,
                    "cv_mse_gain_mm2": None, "folds_lowering_rank": [], **info}
@@ -155,27 +156,15 @@ def _family_trials(obs, solver, families, base, n, x0, fold_args) -> tuple[list,
             if c_f.shape[1] == 0:
                 refused.append(name)
                 continue
-            new_cand, new_cols = np.hstack([cand, c_f]), np.hstack([cols, phys])
-            lin = solver.solve(new_cand, [new_cand.shape[1]])
-            models = [[x0 + new_cols @ z[0]] for z in lin["z"]]
-            sse = nonlinear_fold_errors(obs, solver.plan, *fold_args, models)["sse"][:, 0]
-            rule = one_se_rule(np.column_stack([cur_sse, sse]), n)
-            gain = float(rule["cv_mse"][0] - rule["cv_mse"][1])
-            ok = rule["chosen"] == 1 and gain > families.min_gain_mm2
-            rec.update(accepted=bool(ok), cv_rms_with_mm=float(np.sqrt(rule["cv_mse"][1])),
-                       se_of_difference_mm2=float(max(rule["se_mse"])),
-                       cv_mse_gain_mm2=gain,
-                       folds_lowering_rank=[int(f) + 1 for f in
-                                            np.flatnonzero(lin["lowers_rank"][:, 0])])
-            rec["reason"] += (f"; held-out RMS {1e3 * rec['cv_rms_without_mm']:.4g} -> "
-                              f"{1e3 * rec['cv_rms_with_mm']:.4g} um, gain {gain:.3g} mm^2 "
-                              f"{'more' if ok else 'not more'} than one standard error "
-                              f"({rec['se_of_difference_mm2']:.3g} mm^2)")
-            if ok:
+            j = _judge_family(obs, solver, families, rec, (cols, cand, cur_sse), c_f, phys,
+                              n, x0, fold_args)
+            if j:
                 accepted.append(name)
-                cols, cand, cur_sse = new_cols, new_cand, sse
+                cols, cand = np.hstack([cols, phys[:, :j]]), np.hstack([cand, c_f[:, :j]])
+                cur_sse = rec.pop("_sse")
                 families.accepted(name, cols, cand)
             else:
+                rec.pop("_sse")
                 refused.append(name)
         # what the accepted families explain no longer counts as noise: those refused
         # are tried once more, in the same order
@@ -183,6 +172,40 @@ def _family_trials(obs, solver, families, base, n, x0, fold_args) -> tuple[list,
             break
         pending = refused
     return accepted, records, [cols, cand, cur_sse]
+
+
+def _judge_family(obs, solver, families, rec, base, c_f, phys, n, x0, fold_args) -> int:
+    """The nested candidates 0 (without the family), 1, ..., r of a family's block on top
+    of ``base`` judged by the rule of step 3: the number of its combinations accepted
+    (0: refused). Fills ``rec`` (its ``"_sse"`` the accepted candidate's fold errors)."""
+    cols, cand, cur_sse = base
+    r, p0 = c_f.shape[1], cand.shape[1]
+    new_cand, new_cols = np.hstack([cand, c_f]), np.hstack([cols, phys])
+    ks = list(range(1, r + 1)) if families.nested else [r]
+    lin = solver.solve(new_cand, [p0 + k for k in ks])
+    models = [[x0 + new_cols[:, :p0 + k] @ zj for k, zj in zip(ks, zf, strict=True)]
+              for zf in lin["z"]]
+    sse = nonlinear_fold_errors(obs, solver.plan, *fold_args, models)["sse"]
+    rule = one_se_rule(np.column_stack([cur_sse, sse]), n)
+    cv = rule["cv_mse"]
+    c = int(rule["chosen"]) or 1 + int(np.argmin(cv[1:]))  # refused: the best shown
+    j = ks[c - 1]
+    gain = float(cv[0] - cv[c])
+    ok = rule["chosen"] > 0 and gain > families.min_gain_mm2
+    rec.update(accepted=bool(ok), combinations_fitted=j if ok else 0,
+               cv_rms_with_mm=float(np.sqrt(cv[c])),
+               candidates_combinations=[0, *ks],
+               cv_rms_by_combinations_mm=[float(np.sqrt(v)) for v in cv],
+               within_one_se_of_best=[bool(w) for w in rule["within"]],
+               se_of_difference_mm2=float(max(rule["se_mse"][0], rule["se_mse"][c])),
+               cv_mse_gain_mm2=gain, _sse=sse[:, c - 1],
+               folds_lowering_rank=[int(f) + 1 for f in
+                                    np.flatnonzero(lin["lowers_rank"][:, c - 1])])
+    rec["reason"] += (f"; held-out RMS {1e3 * rec['cv_rms_without_mm']:.4g} -> "
+                      f"{1e3 * rec['cv_rms_with_mm']:.4g} um with {j} of {r}, gain "
+                      f"{gain:.3g} mm^2 {'more' if ok else 'not more'} than one standard "
+                      f"error ({rec['se_of_difference_mm2']:.3g} mm^2)")
+    return j if ok else 0
 
 
 def _geometry_given_families(obs, solver, basis, m_all, base, k, x0, fold_args, n):

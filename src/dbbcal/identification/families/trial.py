@@ -6,7 +6,7 @@ combinations, then tries the parameter families one by one on the same fold plan
 the same held-out errors on the nonlinear model and the same one-standard-error rule. What
 it asks of the families is :class:`FamilyBlocks`:
 
-1. **The block of a family: the combinations the data determine.** As the geometry's
+1. **The candidates of a family.** As the geometry's
    (:mod:`dbbcal.identification.combinations`): the family's columns of the linearised
    problem (scaled to mm of tool displacement at L_c: one unit = its RMS joint offset
    times L_c), projected off every set-up's fitted nuisance and off the current model's
@@ -15,14 +15,37 @@ it asks of the families is :class:`FamilyBlocks`:
    the largest column are dropped; the standard error of combination i is the
    geometry's, with the current model's residual (the linearised least-squares fit of
    the chosen candidate) and its correlation along each circle
-   (:func:`~dbbcal.identification.combinations.combination_std_hac`); the leading
-   combinations whose standard error is below ``max_std_mm`` (the geometry's tolerance)
-   form the block, the family's free part held at zero (the minimum scaled norm). A
-   family none of whose combinations is determined that well is not tried.
-2. **The rule** is the selection's: the block is accepted when the cross-validated error
-   with it is lower than without it by more than one standard error of the paired
-   per-fold differences, and by more than :data:`MIN_GAIN_MM2`. The accepted block stays
-   in the model for the families tried after it.
+   (:func:`~dbbcal.identification.combinations.combination_std_hac`). Which candidates
+   are judged depends on the campaign's domain:
+
+   a. **Readings at one tool orientation** (fewer than
+      :data:`NESTED_MIN_ORIENTATIONS` in the validity domain, e.g. the paper's 30
+      planes): one block, the leading combinations whose standard error is below
+      ``max_std_mm`` (the geometry's tolerance), the family's free part held at zero (the
+      minimum scaled norm); a family none of whose combinations is determined that well
+      is not tried.
+   b. **Readings over several tool orientations** (a designed campaign, a tracker's
+      poses): every combination independent of the model, ordered by standard error
+      (best determined first), as nested candidates 1, ..., r; the tolerance labels
+      them and does not end the list (a real arm's misfit puts the noise of its data,
+      and with it every standard error, above the tolerance: section 8.1 of
+      docs/method.md).
+
+   The reason for the two: cross-validation judges a model inside the campaign's domain
+   only. At one tool orientation and one height, a family's combinations beyond the
+   tolerance are fitted to what the planes show and extrapolate badly: judged as in b,
+   ``benchmarks/trust.py`` (the paper's 30 planes) has every class outside the planes'
+   height and orientation worse than with a (random 3-D after a rigid fit 109.3 ->
+   112.3 um with the command log, 144.4 -> 198.3 um with the motor log), while on the
+   designed campaigns of ``benchmarks/design.py`` (several orientations) b lowers the
+   held-out yardstick on both cells and on the public tracker data of
+   ``benchmarks/real_tracker.py`` it halves the default's error (docs/method.md 4.4).
+2. **The rule** is the selection's: the candidates 0 (without the family), 1, ..., r are
+   judged by the one-standard-error rule on the paired per-fold differences (a: the
+   block is the one candidate beside 0); the smallest within one standard error of the
+   lowest is taken, and the family is accepted when that is not 0 and its gain is more
+   than :data:`MIN_GAIN_MM2`. The accepted combinations stay in the model for the
+   families tried after it.
 3. **A second attempt.** When a family was accepted, the families refused are tried once
    more, in the same order: what the accepted ones explain no longer counts as noise in
    their standard errors nor as misfit in their folds.
@@ -47,13 +70,19 @@ from dbbcal.identification.combinations import CombinationBasis, combination_std
 from dbbcal.identification.families.spec import FittedFamily, LostMotionFamily
 from dbbcal.identification.observations import ObservationModel
 
-__all__ = ["FAMILY_RTOL", "MIN_GAIN_MM2", "FamilyBlocks", "family_extensions",
+__all__ = ["FAMILY_RTOL", "MIN_GAIN_MM2", "NESTED_MIN_ORIENTATIONS", "FamilyBlocks",
+           "family_extensions",
            "fitted_families", "keep_accepted", "split_families"]
 
 MIN_GAIN_MM2 = 1e-8
 """A gain in held-out mean squared error below (0.1 um)^2 is no evidence whatever its
 standard error: a tenth of the bar's accuracy (0.7 um), far below any effect worth a
 family, far above the rounding of noise-free data (1e-15 mm^2)."""
+NESTED_MIN_ORIENTATIONS = 2
+"""A family's combinations are judged as nested candidates, whatever their standard
+errors, when the readings cover at least this many tool orientations (the validity
+domain's, rounded to 1 deg); below, only its leading combinations within ``max_std_mm``,
+as one block (module docstring, step 1)."""
 FAMILY_RTOL = 1e-3
 """A family combination counts when its singular value (its columns projected off the
 current model's) is at least this fraction of the largest column of the model, both in
@@ -110,8 +139,9 @@ class FamilyBlocks:
     min_gain_mm2 = MIN_GAIN_MM2
 
     def __init__(self, obs, lin, *, x_hat, n_hat, scale, length_scale_mm: float,
-                 max_std_mm: float) -> None:
+                 max_std_mm: float, nested: bool = False) -> None:
         self.obs, self.lin = obs, lin
+        self.nested = bool(nested)
         self.x_hat, self.n_hat = x_hat, n_hat
         self.scale = np.asarray(scale, float)
         self.lc, self.max_std = float(length_scale_mm), float(max_std_mm)
@@ -154,16 +184,31 @@ class FamilyBlocks:
         z = np.linalg.lstsq(cur, self._rn, rcond=None)[0] if cur.shape[1] else np.zeros(0)
         residual_mm = (self._rn - cur @ z) / self.lin.w
         std = combination_std_hac(cb, self.obs, residual_mm) if r else np.zeros(0)
-        bad = np.flatnonzero(~(std < self.max_std))
-        k = int(bad[0]) if bad.size else r
+        within = int(np.sum(std < self.max_std))
+        if self.nested:                           # step 1b: every combination, nested
+            order = np.argsort(std, kind="stable")
+            std, v = std[order], v[:, order]
+            k = r
+        else:                                     # step 1a: the leading ones within
+            bad = np.flatnonzero(~(std < self.max_std))
+            k = int(bad[0]) if bad.size else r
         phys = np.zeros((self.scale.size, k))
         phys[idx] = self.scale[idx, None] * v[:, :k]
-        rec = {"terms": list(ext.names), "combinations_fitted": k,
-               "combination_std_mm": [float(s) for s in std]}
-        if k == 0:
+        rec = {"terms": list(ext.names), "candidates": "nested" if self.nested else "block",
+               "combinations": k, "combination_std_mm": [float(s) for s in std],
+               "combinations_within_max_std": within}
+        tol = f"{1e3 * self.max_std:g} um"
+        if k == 0 and self.nested:
+            rec["reason"] = (f"no combination of its {idx.size} terms is independent of what "
+                             "the model already explains")
+        elif k == 0:
             rec["reason"] = (f"no combination of its {idx.size} terms is determined to within "
-                             f"{1e3 * self.max_std:g} um beyond what the model already "
-                             f"explains ({r} independent of it)")
+                             f"{tol} beyond what the model already explains ({r} independent "
+                             "of it)")
+        elif self.nested:
+            rec["reason"] = (f"its {r} combination(s) independent of the model tried as "
+                             f"nested candidates, the best determined first ({within} with a "
+                             f"standard error below {tol})")
         else:
             rec["reason"] = f"{k} of {r} combination(s) of its {idx.size} terms tried"
         return self.lin.a[:, idx] @ v[:, :k], phys, rec
