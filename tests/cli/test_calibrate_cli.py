@@ -12,6 +12,7 @@ from click.testing import CliRunner
 
 import dbbcal
 from dbbcal.cli import main
+from dbbcal.cli.calibrate import _families_text
 
 pytestmark = pytest.mark.xdist_group("cli-calibrate_cli")
 """Keeps this module on one xdist worker: its ``calibrated`` fixture is built once."""
@@ -356,3 +357,18 @@ def test_polar_range_option(tmp_path):
     for bad in ("5,10", "-5", "a,b", "-5,inf"):
         r = invoke("calibrate", toml, "--out", tmp_path / "b", "--quiet", "--polar-range", bad)
         assert r.exit_code == 2 and "--polar-range" in r.output, (bad, r.output)
+
+
+def test_the_summary_names_the_accepted_families():
+    """The CLI's held-out line names each accepted family with the combinations its
+    last accepted trial fitted (results.json ``trust``), and nothing without them."""
+    trust = {"families": ["compliance", "transmission"], "cross_validation": {"families": [
+        {"family": "compliance", "accepted": True, "combinations_fitted": 4,
+         "combination_std_mm": [0.1] * 8},
+        {"family": "transmission", "accepted": False, "combinations_fitted": 0,
+         "combination_std_mm": [0.1] * 6},
+        {"family": "transmission", "accepted": True, "combinations_fitted": 5,
+         "combination_std_mm": [0.1] * 6}]}}
+    assert _families_text(trust) == (" and the families compliance (4 of 8 combinations), "
+                                     "transmission (5 of 6 combinations)")
+    assert _families_text({"families": [], "cross_validation": {}}) == ""

@@ -340,7 +340,8 @@ def _human(res: dict, out_dir: str) -> str:
         lines.append(f"held out (cross-validation, {folds.get('count', '?')} folds, "
                      f"{folds.get('kind', '?')}): "
                      f"{1e3 * h['before']:.3f} um nominal, {1e3 * h['after']:.3f} um "
-                     f"calibrated; {tr['fitted_combinations']} fitted combination(s)")
+                     f"calibrated; {tr['fitted_combinations']} fitted combination(s)"
+                     + _families_text(tr))
     if s or (res.get("headline") or {}).get("by_direction"):
         lines.append(CHANGE_SIGN_NOTE)
     lines.append(f"solver: {'converged' if res['converged'] else 'NOT converged'} "
@@ -357,6 +358,24 @@ def _human(res: dict, out_dir: str) -> str:
         "the campaign was written by the virtual cell (truth.json beside it): the robot is "
         "simulated" if virtual else "the robot is the one the campaign's files measured"))
     return "\n".join(lines)
+
+
+def _families_text(trust: dict) -> str:
+    """`` and the families compliance (4 of 8 combinations), ...``: the accepted families
+    of results.json ``trust`` with the combinations their last accepted trial fitted;
+    "" when none."""
+    trials = {r["family"]: r for r in (trust.get("cross_validation") or {}).get("families", [])
+              if r.get("accepted")}
+    names = trust.get("families") or []
+    if not names:
+        return ""
+    parts = []
+    for n in names:
+        r = trials.get(n, {})
+        of = r.get("combination_std_mm")
+        parts.append(f"{n} ({r.get('combinations_fitted', '?')} of {len(of)} combinations)"
+                     if of is not None else n)
+    return " and the families " + ", ".join(parts)
 
 
 def _signed(pct) -> str:
