@@ -15,6 +15,7 @@ from click.testing import CliRunner
 
 import dbbcal
 from dbbcal.cli import main
+from dbbcal.compensation.calibrated_robot import read_calibrated
 from dbbcal.compensation.joint_correction import JointProgram, read_program_csv, write_program_csv
 
 
@@ -52,11 +53,15 @@ def test_tracker_campaign_end_to_end(tracker):
     doc = tomllib.loads((tracker / "cal" / "calibrated_robot.toml").read_text())
     assert set(doc["tool_points"]) == {"SMR1", "SMR2", "SMR3"}
     assert set(res["tool_points"]) == {"SMR1", "SMR2", "SMR3"}
+    # no circles: the report's headline says their figures do not apply, not that the
+    # campaign has no held-out figures (it has the cross-validation's by pose)
+    html = (tracker / "cal" / "report.html").read_text()
+    assert "no ball-bar circles" in html and "No held-out figures" not in html
 
 
 def test_fk_and_compensate_for_a_named_point(tracker, tmp_path):
     cal = tracker / "cal" / "calibrated_robot.toml"
-    model = dbbcal.load_robot(cal)
+    model = read_calibrated(cal)            # every parameter the file holds, families too
     nominal = dbbcal.load_robot(tracker / "cal" / "nominal_robot.toml")
     assert dict(nominal.tool_points) == {"SMR1": (0.0, 0.0, 0.0), "SMR2": (60.0, 0.0, -30.0),
                                          "SMR3": (0.0, 60.0, -30.0)}
@@ -65,14 +70,14 @@ def test_fk_and_compensate_for_a_named_point(tracker, tmp_path):
     fk = json.loads(run("robot", "fk", cal, "--program", tmp_path / "p.csv", "--point",
                         "SMR3", "--json").output)
     np.testing.assert_allclose([row["xyz_mm"] for row in fk],
-                               model.at_point("SMR3").fk_positions(q), atol=1e-9)
+                               model.fk_positions(q, point="SMR3"), atol=1e-9)
     r = run("compensate", "--model", cal, "--program", tmp_path / "p.csv", "--point", "SMR3",
             "--out", tmp_path / "pc.csv", "--json")
     assert r.exit_code == 0, r.output
     assert json.loads(r.output)["point"] == "SMR3"
     qc = read_program_csv(tmp_path / "pc.csv", n_joints=6).q_rad
     # the calibrated robot's reflector reaches where the nominal model put it
-    np.testing.assert_allclose(model.at_point("SMR3").fk_positions(qc),
+    np.testing.assert_allclose(model.fk_positions(qc, point="SMR3"),
                                nominal.at_point("SMR3").fk_positions(q), atol=1e-6)
     assert np.abs(qc - q).max() > 1e-6
     bad = run("compensate", "--model", cal, "--program", tmp_path / "p.csv", "--point", "SMR7",

@@ -75,6 +75,24 @@ def test_fk_is_the_geometry_at_the_effective_joints(geometry, epson):
                                                 np.ones(1)),))
 
 
+def test_at_a_named_point_the_families_keep_the_files_tool(geometry, epson):
+    """At a named tool point the geometry moves to the point, and the families are still
+    evaluated with the model file's tool (the lumped mass the compliance was identified
+    with stays where it was): the joint offsets are those of the model itself."""
+    geo = geometry.with_tool_points({"SMR1": (80.0, -40.0, 120.0)})
+    cal = CalibratedRobot(geo, (FAMILIES["compliance"],))
+    q = _program(epson)
+    ctx = cal.context(q, payload_kg=2.0)
+    at = cal.at_point("SMR1")
+    assert np.array_equal(at.joint_offsets(q, ctx), cal.joint_offsets(q, ctx))
+    moved = FAMILIES["compliance"].spec.basis(geo.at_point("SMR1"), q, ctx)
+    assert np.abs(moved @ FAMILIES["compliance"].values - cal.joint_offsets(q, ctx)).max() \
+        > 1e-7                              # the mass at the point would be another model
+    want = geo.at_point("SMR1").fk_positions(q + cal.joint_offsets(q, ctx))
+    assert np.array_equal(at.fk_positions(q, ctx), want)
+    assert np.array_equal(cal.fk_positions(q, ctx, point="SMR1"), want)
+
+
 def test_model_file_round_trip(geometry, epson, tmp_path):
     fams = tuple(FAMILIES.values())
     doc = robot_to_dict(geometry)

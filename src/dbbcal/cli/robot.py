@@ -6,8 +6,6 @@ methods (``fk``). Angles are printed in degrees, lengths in mm.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import click
 import numpy as np
 
@@ -237,7 +235,7 @@ def fk(robot_name: str, q_texts: tuple[str, ...], rad: bool, program_path: str |
               why=PAYLOAD_WHY)
     cal = _load_calibrated(robot_name)
     if point is not None:
-        cal = replace(cal, robot=cal.robot.at_point(point))
+        cal = cal.at_point(point)
     model = cal.robot
     if program_path is not None:
         if q_texts:

@@ -36,10 +36,16 @@ __all__ = ["CalibratedRobot", "families_doc", "read_calibrated"]
 @dataclass(frozen=True)
 class CalibratedRobot:
     """The calibrated geometry ``robot`` and its fitted ``families`` (model-file families
-    only: the servo's lags are a nuisance of the campaign and never part of a model)."""
+    only: the servo's lags are a nuisance of the campaign and never part of a model).
+
+    ``families_robot`` is the robot the families are evaluated with (None: ``robot``):
+    the model file's own, with the tool the identification had, also when ``robot`` is
+    moved to a named tool point (:meth:`at_point`): the compliance's lumped mass at the
+    tool does not move to the reflector the program is written for."""
 
     robot: RobotModel
     families: tuple[FittedFamily, ...] = ()
+    families_robot: RobotModel | None = None
 
     def __post_init__(self) -> None:
         fams = tuple(self.families)
@@ -56,6 +62,12 @@ class CalibratedRobot:
     @property
     def tool_points(self):
         return getattr(self.robot, "tool_points", {})
+
+    def at_point(self, point: str) -> CalibratedRobot:
+        """The same model with its geometry at the named tool ``point`` (the families
+        evaluated as before, with the model file's tool: class docstring)."""
+        return CalibratedRobot(self.robot.at_point(point), self.families,
+                               self.families_robot or self.robot)
 
     @property
     def family_names(self) -> list[str]:
@@ -86,8 +98,9 @@ class CalibratedRobot:
             return out
         if context is None:
             context = self.context(q)
+        robot = self.families_robot or self.robot
         for f in self.families:
-            out += f.joint_offsets(self.robot, q, context)
+            out += f.joint_offsets(robot, q, context)
         return out
 
     def effective_joints(self, q, context=None) -> np.ndarray:
@@ -100,7 +113,7 @@ class CalibratedRobot:
     def fk(self, q, context=None, point: str | None = None) -> np.ndarray:
         """Tool transforms (N, 4, 4) (or (4, 4) for one row) at the joints ``q``; ``point``
         a named tool point."""
-        model = self.robot if point is None else self.robot.at_point(point)
+        model = self.robot if point is None else self.at_point(point).robot
         if not self.families:
             return model.fk(q)
         q = np.asarray(q, float)
@@ -109,7 +122,7 @@ class CalibratedRobot:
 
     def fk_positions(self, q, context=None, point: str | None = None) -> np.ndarray:
         """Tool positions (N, 3) mm at the joints ``q`` (N, n) rad."""
-        model = self.robot if point is None else self.robot.at_point(point)
+        model = self.robot if point is None else self.at_point(point).robot
         if not self.families:
             return model.fk_positions(q)
         return model.fk_positions(self.effective_joints(q, context))

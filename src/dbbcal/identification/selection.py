@@ -19,13 +19,13 @@ after the noise estimate, and what the parameter families build on:
    ``CV_k - CV_b`` is ``sqrt(F) std(d_f) / n`` (F folds, ``std`` with ``F - 1``
    degrees of freedom). The chosen candidate is the smallest k with
    ``CV_k <= CV_b + SE_k``. Fewer than 8 folds: nothing is chosen (the rule needs them).
-4. **Families** (``group="family"`` extensions), in the order given: each is one block
-   candidate, the combinations of its parameters the data determine beyond the chosen
-   geometry and the families accepted before it
-   (:class:`~dbbcal.identification.families.trial.FamilyBlocks`), on the same folds; it
-   is accepted only if it lowers the CV error by more than the standard error of the
-   paired differences (the same rule: the smaller model is kept when it is within one
-   standard error of the larger). When one was accepted, those refused are tried once
+4. **Families** (``group="family"`` extensions), in the order given: each family's
+   combinations beyond the chosen geometry and the families accepted before it
+   (:class:`~dbbcal.identification.families.trial.FamilyBlocks`: nested candidates over
+   several tool orientations, one block within ``max_std_mm`` at one) are judged on the
+   same folds by the rule of step 3 beside the model without it; it is accepted when the
+   rule takes one of them (the smaller model is kept when it is within one standard
+   error of the larger). When one was accepted, those refused are tried once
    more in the same order. Then the geometric candidates are chosen again by the rule of
    step 3 with the accepted families' columns in every candidate
    (``trust.cross_validation.geometry_given_families``): what the families explain was

@@ -52,6 +52,14 @@ def add_headline(rep, head: dict, kv: dict, warnings: list[str], verdict: str = 
     if warnings:
         items = "".join(f"<li>{html.escape(w)}</li>" for w in warnings)
         rep.add_html(f"<div class='warning'><strong>Warnings</strong><ul>{items}</ul></div>")
+    if not head["all"]["circles"]:
+        rep.add_paragraph("This campaign has no ball-bar circles, so G and RE do not "
+                          "apply. Its held-out figures, where it has them, are the "
+                          "cross-validation's (section 'Selection by cross-validation'), "
+                          "its residuals per kind of reading those of the section of "
+                          "that name.")
+        rep.add_key_values(dict(kv))
+        return
     if not head.get("worse_first"):
         rep.add_paragraph("Nothing got worse: G, RE and H decrease on every circle and "
                           "set-up (predicted).")

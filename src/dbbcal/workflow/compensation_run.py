@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -203,14 +203,14 @@ def _models_at_point(mp: Path, nominal: str | None, point: str | None):
                          "calibrated (--nominal)")
     if point is not None:
         try:
-            cal_point = calibrated.at_point(point)
+            calibrated.at_point(point)              # an unknown point: a clear error
         except InputError as exc:
             raise InputError(f"--point {point}: {exc}") from None
         if point not in nom.tool_points:
             nom = nom.with_tool_points({**nom.tool_points,
                                         point: calibrated.tool_points[point]})
         nom = nom.at_point(point)
-        with_families = replace(with_families, robot=cal_point)
+        with_families = with_families.at_point(point)
     return with_families, nom, nominal_src
 
 
