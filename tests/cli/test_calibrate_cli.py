@@ -372,3 +372,9 @@ def test_the_summary_names_the_accepted_families():
     assert _families_text(trust) == (" and the families compliance (4 of 8 combinations), "
                                      "transmission (5 of 6 combinations)")
     assert _families_text({"families": [], "cross_validation": {}}) == ""
+    servo = {"families": ["servo"], "cross_validation": {"families": [
+        {"family": "servo", "accepted": True, "combinations_fitted": 2,
+         "combination_std_mm": [0.1] * 3}]}}
+    assert _families_text(servo, {"servo": {"in_model": False}}) == (
+        " and the families servo (a nuisance of the campaign, not in the model; 2 of 3 "
+        "combinations)")

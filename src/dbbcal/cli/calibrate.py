@@ -341,7 +341,7 @@ def _human(res: dict, out_dir: str) -> str:
                      f"{folds.get('kind', '?')}): "
                      f"{1e3 * h['before']:.3f} um nominal, {1e3 * h['after']:.3f} um "
                      f"calibrated; {tr['fitted_combinations']} fitted combination(s)"
-                     + _families_text(tr))
+                     + _families_text(tr, res.get("families")))
     if s or (res.get("headline") or {}).get("by_direction"):
         lines.append(CHANGE_SIGN_NOTE)
     lines.append(f"solver: {'converged' if res['converged'] else 'NOT converged'} "
@@ -360,10 +360,11 @@ def _human(res: dict, out_dir: str) -> str:
     return "\n".join(lines)
 
 
-def _families_text(trust: dict) -> str:
+def _families_text(trust: dict, families: dict | None = None) -> str:
     """`` and the families compliance (4 of 8 combinations), ...``: the accepted families
-    of results.json ``trust`` with the combinations their last accepted trial fitted;
-    "" when none."""
+    of results.json ``trust`` with the combinations their last accepted trial fitted, a
+    family whose results.json ``families`` entry has ``in_model`` false (the servo) marked
+    as the campaign's nuisance; "" when none."""
     trials = {r["family"]: r for r in (trust.get("cross_validation") or {}).get("families", [])
               if r.get("accepted")}
     names = trust.get("families") or []
@@ -373,8 +374,11 @@ def _families_text(trust: dict) -> str:
     for n in names:
         r = trials.get(n, {})
         of = r.get("combination_std_mm")
-        parts.append(f"{n} ({r.get('combinations_fitted', '?')} of {len(of)} combinations)"
-                     if of is not None else n)
+        what = [] if of is None else [f"{r.get('combinations_fitted', '?')} of {len(of)} "
+                                      "combinations"]
+        if not ((families or {}).get(n) or {}).get("in_model", True):
+            what.insert(0, "a nuisance of the campaign, not in the model")
+        parts.append(f"{n} ({'; '.join(what)})" if what else n)
     return " and the families " + ", ".join(parts)
 
 
