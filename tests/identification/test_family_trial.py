@@ -15,6 +15,7 @@ import dbbcal
 from dbbcal.identification import default_fit
 from dbbcal.identification.blocks import blocks_from_campaign
 from dbbcal.identification.families.spec import LostMotionFamily
+from dbbcal.identification.families.trial import tool_axis_tilt_deg
 from dbbcal.identification.identify import calibrate_campaign
 from dbbcal.metrology.circle_io import CircleData
 from dbbcal.simulate.effects import default_effects
@@ -86,10 +87,20 @@ def _assert_nested_rule(t):
         assert t["cv_rms_with_mm"] == cv[within.index(True)]
 
 
+def test_tool_axis_tilt(paper_base, epson):
+    """The paper's planes at one tool orientation tilt the tool axis by nothing; a wrist
+    joint turned by 20 deg tilts it by 20 deg."""
+    q = np.vstack([c.joints_rad for c in paper_base.circles])
+    assert tool_axis_tilt_deg(epson, q) < 1e-6
+    q2 = np.vstack([q[:1], q[:1] + np.radians([0, 0, 0, 0, 20.0, 0])])
+    assert tool_axis_tilt_deg(epson, q2) == pytest.approx(20.0, abs=1e-9)
+    assert tool_axis_tilt_deg(epson, q) < default_fit.NESTED_MIN_TILT_DEG < 20.0
+
+
 def test_one_orientation_judges_the_block_within_the_tolerance(paper_base, epson,
                                                                  monkeypatch):
     """The paper's planes hold one tool orientation: the family is one block, its leading
-    combinations within ``max_std_mm`` (step 1a); with the orientation threshold at 1 the
+    combinations within ``max_std_mm`` (step 1a); with the tilt threshold at 0 deg the
     same campaign's family is judged as nested candidates (step 1b), every combination
     whatever its standard error, and the rule takes the smallest within one standard
     error of the lowest."""
@@ -99,7 +110,7 @@ def test_one_orientation_judges_the_block_within_the_tolerance(paper_base, epson
                            max_std_mm=tol).combination_fit.cv["families"][0]
     assert t["candidates"] == "block" and t["combinations_within_max_std"] == 0
     assert not t["accepted"] and t["combinations"] == 0
-    monkeypatch.setattr(default_fit, "NESTED_MIN_ORIENTATIONS", 1)
+    monkeypatch.setattr(default_fit, "NESTED_MIN_TILT_DEG", 0.0)
     res = calibrate_campaign(camp, families=("lost_motion",), max_std_mm=tol)
     t = res.combination_fit.cv["families"][0]
     assert t["candidates"] == "nested" and t["combinations"] >= 1

@@ -48,7 +48,11 @@ from dbbcal.identification.combinations import (
 from dbbcal.identification.cross_validation import linearise
 from dbbcal.identification.cv_folds import MIN_FOLDS
 from dbbcal.identification.domain_sampling import domain_sampling
-from dbbcal.identification.families.trial import NESTED_MIN_ORIENTATIONS, FamilyBlocks
+from dbbcal.identification.families.trial import (
+    NESTED_MIN_TILT_DEG,
+    FamilyBlocks,
+    tool_axis_tilt_deg,
+)
 from dbbcal.identification.levenberg_marquardt import solve_lm
 from dbbcal.identification.noise import setup_noise
 from dbbcal.identification.priors import PriorRows, prior_basis, prior_noise_mm
@@ -345,10 +349,10 @@ def _select(obs, tf: CombinationFit, x0, n0, fit_n, scale, rtol: float, noise, l
     lin = linearise(obs, x0, n0, fit_n, scale, tf.x, tf.nuisance)
     families = None
     if any(e.group == "family" for e in obs.extensions):
-        orientations = len(validity_domain_of_readings(obs).tool_rpy_deg)
+        tilt = tool_axis_tilt_deg(obs.robot, obs.q)
         families = FamilyBlocks(obs, lin, x_hat=tf.x, n_hat=tf.nuisance, scale=scale,
                                 length_scale_mm=cb.length_scale_mm, max_std_mm=tf.max_std_mm,
-                                nested=orientations >= NESTED_MIN_ORIENTATIONS)
+                                nested=tilt >= NESTED_MIN_TILT_DEG)
     sel = select(obs, lin, cb, x0=x0, n0=n0, n_hat=tf.nuisance, free=lin.free,
                  rank_tol=rtol * float(cb.s[0]) if cb.rank else 0.0,
                  tau_by_setup={n.name: n.tau for n in noise}, labels=_labels(cb.rank),

@@ -18,15 +18,17 @@ it asks of the families is :class:`FamilyBlocks`:
    (:func:`~dbbcal.identification.combinations.combination_std_hac`). Which candidates
    are judged depends on the campaign's domain:
 
-   a. **Readings at one tool orientation** (fewer than
-      :data:`NESTED_MIN_ORIENTATIONS` in the validity domain, e.g. the paper's 30
-      planes): one block, the leading combinations whose standard error is below
-      ``max_std_mm`` (the geometry's tolerance), the family's free part held at zero (the
-      minimum scaled norm); a family none of whose combinations is determined that well
-      is not tried.
-   b. **Readings over several tool orientations** (a designed campaign, a tracker's
-      poses): every combination independent of the model, ordered by standard error
-      (best determined first), as nested candidates 1, ..., r; the tolerance labels
+   a. **Readings at one tool orientation** (the tool axis tilts by less than
+      :data:`NESTED_MIN_TILT_DEG` over the readings, :func:`tool_axis_tilt_deg`, e.g.
+      the paper's 30 planes, or a SCARA whose tool turns only about its own axis): one
+      block, the leading combinations whose standard error is below ``max_std_mm``
+      (the geometry's tolerance), the family's free part held at zero (the minimum
+      scaled norm); a family none of whose combinations is determined that well is not
+      tried.
+   b. **Readings over several tool orientations** (the tool axis tilted by more: a
+      designed campaign, 30 deg; a tracker's poses over the joint space): every
+      combination independent of the model, ordered by standard error (best
+      determined first), as nested candidates 1, ..., r; the tolerance labels
       them and does not end the list (a real arm's misfit puts the noise of its data,
       and with it every standard error, above the tolerance: section 8.1 of
       docs/method.md).
@@ -70,25 +72,47 @@ from dbbcal.identification.combinations import CombinationBasis, combination_std
 from dbbcal.identification.families.spec import FittedFamily, LostMotionFamily
 from dbbcal.identification.observations import ObservationModel
 
-__all__ = ["FAMILY_RTOL", "MIN_GAIN_MM2", "NESTED_MIN_ORIENTATIONS", "FamilyBlocks",
-           "family_extensions",
-           "fitted_families", "keep_accepted", "split_families"]
+__all__ = [
+    "FAMILY_RTOL",
+    "MIN_GAIN_MM2",
+    "NESTED_MIN_TILT_DEG",
+    "FamilyBlocks",
+    "family_extensions",
+    "fitted_families",
+    "keep_accepted",
+    "split_families",
+    "tool_axis_tilt_deg",
+]
 
 MIN_GAIN_MM2 = 1e-8
 """A gain in held-out mean squared error below (0.1 um)^2 is no evidence whatever its
 standard error: a tenth of the bar's accuracy (0.7 um), far below any effect worth a
 family, far above the rounding of noise-free data (1e-15 mm^2)."""
-NESTED_MIN_ORIENTATIONS = 2
+NESTED_MIN_TILT_DEG = 5.0
 """A family's combinations are judged as nested candidates, whatever their standard
-errors, when the readings cover at least this many tool orientations (the validity
-domain's, rounded to 1 deg); below, only its leading combinations within ``max_std_mm``,
-as one block (module docstring, step 1)."""
+errors, when the tool axis tilts by at least this much over the readings
+(:func:`tool_axis_tilt_deg`); below, only its leading combinations within ``max_std_mm``,
+as one block (module docstring, step 1). Circles at one planned orientation keep it to
+well under a degree; campaigns planned at several tilt it by tens of degrees."""
 FAMILY_RTOL = 1e-3
 """A family combination counts when its singular value (its columns projected off the
 current model's) is at least this fraction of the largest column of the model, both in
 mm-equivalent scaling: below, the geometry already makes the same reading pattern to
 within 0.1 % (or the terms move the tool point by nothing measurable here, e.g. a joint
 offset about an axis through the tool point)."""
+
+
+def tool_axis_tilt_deg(robot, q) -> float:
+    """The largest angle (deg) between the tool's z axis at the first of joints ``q``
+    (N, n) rad and at any of up to 2000 of them spread evenly (the nominal model's
+    ``robot``): 0 for readings at one tool orientation; at least half the spread of the
+    tool axis over the readings."""
+    q = np.asarray(q, float)
+    z = robot.fk(q[::max(1, q.shape[0] // 2000)])[:, :3, 2]
+    if not z.shape[0]:
+        return 0.0
+    angle = np.arctan2(np.linalg.norm(np.cross(z, z[0]), axis=1), z @ z[0])  # no arccos
+    return float(np.degrees(angle.max()))
 
 
 def family_extensions(obs) -> list:
