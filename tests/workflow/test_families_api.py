@@ -25,6 +25,8 @@ def test_families_accepted_and_inverted(calibration):
     assert cal.applied
     names = cal.model.family_names
     assert names and "servo" not in names           # a nuisance never joins the model
+    # the repr names what the selection accepted, as the command line's held-out line
+    assert f"and {'+'.join(cal.result.combination_fit.families)}" in repr(cal)
     q = np.radians([[0.0, -40.0, 10.0, 0.0, 40.0, 90.0], [10.0, -35.0, 15.0, 5.0, 30.0, 90.0]])
     out = dbbcal.compensate(cal, q, position_only=True)
     assert out.ok

@@ -263,6 +263,8 @@ class Calibration:
         text = (f"Calibration({r.method}, {state}, structural rank {r.identifiability.rank}"
                 + (f", {r.combination_fit.k} fitted combination(s)"
                    if r.combination_fit is not None else "")
+                + (f" and {'+'.join(r.combination_fit.families)}"
+                   if r.combination_fit is not None and r.combination_fit.families else "")
                 + f", residual RMS {_um(r.residual_rms_before_mm)} -> "
                 f"{_um(r.residual_rms_after_mm)}, {len(self._circles())} circles")
         circles = self._circles()
