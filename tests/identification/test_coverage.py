@@ -3,7 +3,12 @@ combinations over repeated measurements of a virtual cell with every effect on: 
 90-98 % of the trials when the campaign runs every circle twice (the noise is measured
 from the repeats), and conservatively (an upper bound, 100 %) from one pass.
 
-Slow: two measured cells and 200 trials of each campaign."""
+Slow: two measured cells, 200 trials of the repeated campaign and 50 of the one-pass
+campaign. 50 suffice there: its reported sigma is an upper bound, more than ten times the
+scatter, so its coverage is 100 % (the test fails from 6 misses in 50), and 50 trials
+give the scatter to about 10 %, far from the factor of 10 the test asks for; a sigma
+that is not an upper bound (the bug guarded: 2 sigma covering 95 % or less) fails both
+checks at 50 trials as at 200."""
 
 from __future__ import annotations
 
@@ -14,6 +19,11 @@ import numpy as np
 import pytest
 
 TRIALS = int(__import__("os").environ.get("DBBCAL_COVERAGE_TRIALS", 200))
+"""Trials of the repeated campaign (its coverage must lie in 90-98 %)."""
+ONE_PASS_TRIALS = int(__import__("os").environ.get("DBBCAL_COVERAGE_TRIALS", 50))
+"""Trials of the one-pass campaign (its coverage must be at least 90 %)."""
+pytestmark = pytest.mark.xdist_group("identification-coverage")
+"""Keeps this module on one xdist worker: its two cells (``_cells``) are built once."""
 NOISE_MM = 0.35e-3          # the virtual DBB's reading noise (DbbInstrument default)
 
 
@@ -71,9 +81,9 @@ def _noisy(camp, rng):
         for c in camp.circles])
 
 
-def _coverage(camp0, k):
+def _coverage(camp0, k, trials):
     """Coverage of the effective combinations (the noise-free fit of ``camp0`` with k
-    combinations) by 2 reported random sigma over TRIALS draws of the reading noise;
+    combinations) by 2 reported random sigma over ``trials`` draws of the reading noise;
     also the empirical scatter of the estimates and the mean reported sigma (mm)."""
     from dbbcal.identification.identify import calibrate_campaign
 
@@ -81,13 +91,13 @@ def _coverage(camp0, k):
     z_eff = eff.combination_fit.z
     hits = np.zeros(k)
     zs, sig = [], []
-    for t in range(TRIALS):
+    for t in range(trials):
         res = calibrate_campaign(_noisy(camp0, np.random.default_rng(1000 + t)),
                                  n_combinations=k, gauge=False)
         hits += np.abs(res.combination_fit.z - z_eff) <= 2.0 * res.combination_fit.std_random[:k]
         zs.append(res.combination_fit.z)
         sig.append(res.combination_fit.std_random[:k])
-    return (eff, hits / TRIALS, np.std(zs, axis=0, ddof=1), np.mean(sig, axis=0),
+    return (eff, hits / trials, np.std(zs, axis=0, ddof=1), np.mean(sig, axis=0),
             res.combination_fit.random_error)
 
 
@@ -119,7 +129,7 @@ def _z_true(eff, nominal, errors, k):
 @pytest.mark.slow
 def test_effective_combinations_within_two_sigma_with_repeated_circles():
     nominal, errors, _, camp2, k = _cells()
-    eff, rates, spread, sig, info = _coverage(camp2, k)
+    eff, rates, spread, sig, info = _coverage(camp2, k, TRIALS)
     assert info["source"] == "repeats"
     print(f"\nrepeated circles: coverage per combination {np.round(rates, 3).tolist()}; "
           f"scatter of the estimates {_um(spread)} um; mean reported random std {_um(sig)} "
@@ -136,7 +146,7 @@ def test_effective_combinations_within_two_sigma_with_repeated_circles():
 @pytest.mark.slow
 def test_effective_combinations_within_two_sigma_from_one_pass():
     nominal, errors, camp1, _, k = _cells()
-    eff1, rates1, spread1, sig1, info1 = _coverage(camp1, k)
+    eff1, rates1, spread1, sig1, info1 = _coverage(camp1, k, ONE_PASS_TRIALS)
     assert info1["source"] == "successive-differences"
     print(f"\none pass: coverage {np.round(rates1, 3).tolist()}; scatter {_um(spread1)} um; "
           f"reported (upper bound) {_um(sig1)} um; effective - geometric truth "

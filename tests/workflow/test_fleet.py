@@ -1,9 +1,9 @@
-"""Fleet runs: 8 virtual-cell campaigns (different seeds, one broken, two folders of one
+"""Fleet runs: 6 virtual-cell campaigns (different seeds, one broken, two folders of one
 name) calibrated with 2 local workers and on a Dask LocalCluster equal the 8 single runs,
 file for file (apart from run ids and dates), and fleet.csv says so; bad fleet input,
 --force, --list and a campaign's own priors.
 
-8 campaigns, not more: each worker still runs several (4 apiece with 2 workers), and the
+6 campaigns, not more: each worker still runs several (3 apiece with 2 workers), and the
 plant still holds every case the checks look at (a broken campaign between good ones, a
 name met twice); every campaign is compared file for file with its single run, so a
 larger plant would repeat the same comparison, not add one.
@@ -30,8 +30,10 @@ from pool_helpers import single_runs
 pytestmark = pytest.mark.xdist_group("workflow-fleet")
 """Keeps this module on one xdist worker: its ``plant`` fixture is built once."""
 
-N_ROBOTS = 8                     # r00..r06 in line1/, the last is line2/r05
+N_ROBOTS = 6                     # r00..r04 in line1/, the last is line2/r04
 BROKEN = 3                       # the robot whose campaign is damaged
+TWICE = N_ROBOTS - 2             # the robot whose folder name the last one repeats
+NAME_TWICE = f"r{TWICE:02d}"
 SAMPLES = 16
 DATE = re.compile(rb"\d{4}-\d\d-\d\d[T ]\d\d:\d\d(:\d\d)?Z?( UTC)?")
 
@@ -53,13 +55,13 @@ def _campaign(folder: Path, seed: int) -> Path:
 
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory):
-    """N_ROBOTS campaigns in line1/rNN/ and line2/rNN/ (two folders called r05: names r05 and
-    r05-2), robot BROKEN with a damaged CSV; and each one's single run."""
+    """N_ROBOTS campaigns in line1/rNN/ and line2/rNN/ (two folders called NAME_TWICE: names
+    r04 and r04-2), robot BROKEN with a damaged CSV; and each one's single run."""
     base = tmp_path_factory.mktemp("plant")
     paths = []
     for k in range(N_ROBOTS):
         line = "line2" if k == N_ROBOTS - 1 else "line1"
-        robot = "r05" if k == N_ROBOTS - 1 else f"r{k:02d}"
+        robot = NAME_TWICE if k == N_ROBOTS - 1 else f"r{k:02d}"
         paths.append(_campaign(base / line / robot, seed=100 + k))
     bad_csv = paths[BROKEN].parent / "P02-cw.csv"
     bad_csv.write_text(bad_csv.read_text() + "9.9,10.0,not-a-number" + ",0.0" * 6 + "\n")
@@ -104,7 +106,8 @@ def _check_fleet(base: Path, paths, singles, out: Path) -> None:
     rows = _fleet_csv(out)
     assert [r["campaign"] for r in rows] == [str(p) for p in paths]
     names = [r["name"] for r in rows]
-    assert names[-1] == "r05-2" and names[5] == "r05" and len(set(names)) == N_ROBOTS
+    assert names[-1] == f"{NAME_TWICE}-2" and names[TWICE] == NAME_TWICE
+    assert len(set(names)) == N_ROBOTS
     states = [r["state"] for r in rows]
     assert states.count("calibrated") == N_ROBOTS - 1 and states[BROKEN] == "failed"
     bad = rows[BROKEN]
@@ -121,7 +124,7 @@ def _check_fleet(base: Path, paths, singles, out: Path) -> None:
         assert check_run_folder(out / row["name"]) == []
     assert check_run_folder(out) == []
     html = (out / "fleet.html").read_text(encoding="utf-8")
-    assert "r05-2/report.html" in html and bad["error"][:40] in html
+    assert f"{NAME_TWICE}-2/report.html" in html and bad["error"][:40] in html
 
 
 def test_fleet_with_two_workers_equals_the_single_runs(plant, tmp_path):
