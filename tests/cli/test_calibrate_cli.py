@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,9 +11,12 @@ from click.testing import CliRunner
 
 import dbbcal
 from dbbcal.cli import main
+from docs_runs import USER_GUIDE, USER_GUIDE_GROUP, bash_blocks, check_blocks, user_guide_run
 
-pytestmark = pytest.mark.xdist_group("cli-calibrate_cli")
-"""Keeps this module on one xdist worker: its ``calibrated`` fixture is built once."""
+pytestmark = pytest.mark.xdist_group(USER_GUIDE_GROUP)
+"""Keeps this module on one xdist worker, the user guide's: its ``calibrated`` fixture is
+built once, and the example campaign's calibration is the user guide's own run
+(tests/docs_runs.py)."""
 
 IDX = [0, 5, 10, 15, 20, 29]  # six of the paper's 30 centres
 
@@ -276,16 +278,17 @@ def test_campaign_with_interferometer_line(tmp_path):
     assert (out / "figures" / "interferometer_X.png").exists()
 
 
-EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "epson-30-planes"
-
-
 @pytest.mark.slow
-def test_example_campaign_end_to_end(tmp_path):
+def test_example_campaign_end_to_end(tmp_path_factory):
     """The shipped example folder (virtual cell, 60 circles, 2 interferometer lines)
-    through `dbbcal calibrate`, as the user guide and the example's README run it."""
-    out = tmp_path / "cal"
-    r = invoke("calibrate", EXAMPLE / "campaign.toml", "--out", out, "--quiet")
-    assert r.exit_code == 0, r.output
+    through `dbbcal calibrate`, as the user guide and the example's README run it: the
+    output of the user guide's own first block (tests/docs_runs.py), read here."""
+    first = bash_blocks(USER_GUIDE)[0]
+    command = "dbbcal calibrate examples/epson-30-planes/campaign.toml --out my-first-calibration"
+    assert command in first.splitlines()
+    run = user_guide_run(tmp_path_factory)
+    check_blocks(run, len(bash_blocks(USER_GUIDE)))
+    out = run.folder / "my-first-calibration"
     res = json.loads((out / "results.json").read_text())
     assert set(res) >= {"identifiability", "params", "residual_rms_mm", "iterations"}
     assert set(res["identifiability"]) >= {"rank", "identifiable", "unidentifiable",

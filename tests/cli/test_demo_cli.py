@@ -1,4 +1,5 @@
-"""dbbcal demo: one real run (the whole 30-plane experiment, ~20 s)."""
+"""dbbcal demo: one real run (the whole 30-plane experiment: README.md's ``dbbcal demo
+--out demo-run``), and ``--json`` on a three-plane experiment."""
 
 import json
 
@@ -6,9 +7,14 @@ import pytest
 from click.testing import CliRunner
 
 import dbbcal.cli
+from docs_runs import README_BLOCKS, README_GROUPS, check_blocks, readme_block_run
 
-pytestmark = pytest.mark.xdist_group("cli-demo_cli")
-"""Keeps this module on one xdist worker: its ``demo_run`` fixture is built once."""
+DEMO = 0
+"""README.md's block (0-based) that runs ``dbbcal demo --out demo-run`` (seed 0, the
+default)."""
+pytestmark = pytest.mark.xdist_group(README_GROUPS[DEMO])
+"""Keeps this module on the xdist worker of README.md's demo: its ``demo_run`` is that run
+(tests/docs_runs.py), made once for this module and tests/cli/test_docs_commands.py."""
 
 PLANE_KEYS = {"name", "centre_mm", "re_before_mm", "re_after_mm"}
 SUMMARY_KEYS = {"re_mean_before_mm", "re_std_before_mm", "re_mean_after_mm", "re_std_after_mm",
@@ -25,12 +31,33 @@ def _runner() -> CliRunner:
 
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo") / "run"
-    r = _runner().invoke(dbbcal.cli.main, ["demo", "--out", str(out), "--seed", "0", "--json"])
+    """README.md's demo: its output folder and what it printed (stdout, then stderr)."""
+    assert README_BLOCKS[DEMO] == "dbbcal demo --out demo-run"
+    run = readme_block_run(DEMO, tmp_path_factory)
+    check_blocks(run, 1)
+    return run.folder / "demo-run", run.blocks[0].stdout + run.blocks[0].stderr
+
+
+def test_json_prints_exactly_results_json_and_the_summary_to_stderr(tmp_path, monkeypatch):
+    """--json: stdout is exactly results.json; the summary and progress go to stderr. On
+    three planes of Table 4 with one off-plane circle pair (the same code path as the
+    30 planes, in a tenth of the time)."""
+    import dbbcal.cli.demo as demo_cli
+    from dbbcal.campaign.paper_campaign import PAPER_CENTRES_MM
+    from dbbcal.simulate.experiment import ExperimentConfig
+
+    def three_planes(**options):
+        return ExperimentConfig(centres_mm=PAPER_CENTRES_MM[[0, 15, 29]], **options)
+
+    monkeypatch.setattr(demo_cli, "ExperimentConfig", three_planes)
+    monkeypatch.setattr(demo_cli, "DEMO_OFFPLANE", {"offplane_dz_mm": (50.0,),
+                                                    "offplane_planes": (1,)})
+    out = tmp_path / "run"
+    r = _runner().invoke(dbbcal.cli.main, ["demo", "--out", str(out), "--json"])
     assert r.exit_code == 0, r.output
-    # --json: stdout is exactly results.json; the summary and progress go to stderr
     assert json.loads(r.stdout) == json.loads((out / "results.json").read_text())
-    return out, r.stderr
+    assert len(json.loads(r.stdout)["planes"]) == 3
+    assert "roundness error over 3 planes" in r.stderr
 
 
 @pytest.mark.slow

@@ -14,66 +14,31 @@ quick-start block then run on different xdist workers. That is stricter than run
 in one folder (a block that came to need an earlier block's files would fail here), and
 :func:`test_readme_blocks_write_apart` checks that no two of them write the same `--out`,
 the one thing a shared folder could make fail that separate folders would not.
+
+The runs are made by tests/docs_runs.py, once per worker: the tests that check the same
+commands' outputs in detail (the example campaign's calibration, the demo, the
+reproduction) read these runs' folders instead of running the commands again.
 """
 
 from __future__ import annotations
 
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from docs_runs import (
+    README_BLOCKS,
+    README_GROUPS,
+    USER_GUIDE,
+    USER_GUIDE_GROUP,
+    bash_blocks,
+    check_blocks,
+    readme_block_run,
+    user_guide_run,
+)
+
 ROOT = Path(__file__).resolve().parents[2]
-SKIP = re.compile(r"^\s*(eval |_DBBCAL_COMPLETE=|pip install -e )")
-
-
-def bash_blocks(doc: Path) -> list[str]:
-    text = doc.read_text(encoding="utf-8")
-    blocks = []
-    for body in re.findall(r"```bash\n(.*?)```", text, re.S):
-        lines = []
-        for line in body.splitlines():
-            if SKIP.match(line):
-                continue
-            line = re.sub(r"^\s*pip install [^&#]*(&&\s*)?", "", line)
-            if line.strip().startswith("#") or not line.strip():
-                continue
-            lines.append(line)
-        if lines:
-            blocks.append("\n".join(lines))
-    return blocks
-
-
-def _shell_env(tmp: Path) -> dict:
-    import dbbcal
-
-    src = Path(dbbcal.__file__).resolve().parents[1]
-    bindir = tmp / ".bin"
-    bindir.mkdir()
-    exe = bindir / "dbbcal"
-    exe.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m dbbcal "$@"\n')
-    exe.chmod(0o755)
-    env = dict(os.environ)
-    env["PATH"] = f"{bindir}{os.pathsep}{env.get('PATH', '')}"
-    env["PYTHONPATH"] = f"{src}{os.pathsep}{env.get('PYTHONPATH', '')}"
-    env.setdefault("OPENBLAS_NUM_THREADS", "1")
-    return env
-
-
-def _run_document(doc: Path, work: Path) -> list[str]:
-    env = _shell_env(work)
-    ran = []
-    for block in bash_blocks(doc):
-        r = subprocess.run(["bash", "-e", "-o", "pipefail", "-c", block], cwd=work, env=env,
-                           capture_output=True, text=True, timeout=3600)
-        assert r.returncode == 0, f"{doc.name}: block failed ({r.returncode}):\n{block}\n" \
-                                  f"--- stdout\n{r.stdout[-3000:]}\n--- stderr\n{r.stderr[-3000:]}"
-        assert "Traceback" not in r.stderr, f"{doc.name}:\n{block}\n{r.stderr[-3000:]}"
-        ran.append(block)
-    return ran
 
 
 def test_blocks_are_found():
@@ -89,31 +54,33 @@ def test_blocks_are_found():
 
 
 @pytest.mark.slow
-def test_user_guide_runs_as_written(tmp_path):
-    (tmp_path / "examples").symlink_to(ROOT / "examples")
-    _run_document(ROOT / "docs" / "user-guide.md", tmp_path)
+@pytest.mark.xdist_group(USER_GUIDE_GROUP)
+def test_user_guide_runs_as_written(tmp_path_factory):
+    run = user_guide_run(tmp_path_factory)
+    check_blocks(run, len(bash_blocks(USER_GUIDE)))
+    folder = run.folder
     # the walk-through produced what it says: imported circles, a calibrated robot in
     # degrees with provenance, a compensated program, an after campaign, ISO 9283 figures
     import json
     import tomllib
 
-    rec = json.loads((tmp_path / "campaign" / "P01-ccw.import.json").read_text())
-    truth = json.loads((tmp_path / "virtual-cell" / "truth.json").read_text())
+    rec = json.loads((folder / "campaign" / "P01-ccw.import.json").read_text())
+    truth = json.loads((folder / "virtual-cell" / "truth.json").read_text())
     assert abs(rec["clock"]["offset_s"] - truth["raw_records"]["offset_s"]) < 1e-3
-    cal = tomllib.loads((tmp_path / "cal" / "calibrated_robot.toml").read_text())
+    cal = tomllib.loads((folder / "cal" / "calibrated_robot.toml").read_text())
     assert cal["angle_unit"] == "deg" and "provenance" in cal["calibration"]
-    assert (tmp_path / "weld_path_corrected.csv").exists()
-    assert (tmp_path / "verify-report" / "report.html").exists()
-    ver = json.loads((tmp_path / "verify.json").read_text())     # verify --calibration
+    assert (folder / "weld_path_corrected.csv").exists()
+    assert (folder / "verify-report" / "report.html").exists()
+    ver = json.loads((folder / "verify.json").read_text())     # verify --calibration
     assert ver["verdict"] in {"as predicted", "did not deliver", "better than predicted"}
     assert all(c["re_predicted_std_mm"] > 0 for c in ver["circles"])
-    after = json.loads((tmp_path / "weld_after.json").read_text())["iso9283"]
+    after = json.loads((folder / "weld_after.json").read_text())["iso9283"]
     assert len(after["poses"]) == 12
     # step 9: the four controller programs, written under the names they require
     for name in ("spel/dbb_cell.prg", "spel/dbb_cell.pts", "weld_seam.script",
                  "PickPlace.mod", "krl/weld_seam.src", "krl/weld_seam.dat"):
-        assert (tmp_path / "controller" / name).is_file(), name
-    krl = json.loads((tmp_path / "controller" / "krl.json").read_text())
+        assert (folder / "controller" / name).is_file(), name
+    krl = json.loads((folder / "controller" / "krl.json").read_text())
     assert krl["corrected"] == krl["targets"] == 8 and krl["position_only"]
     assert krl["reread"]["max_cartesian_pos_err_mm"] < 1e-3
 
@@ -127,18 +94,9 @@ def test_the_readmes_timings_say_how_they_were_measured():
     assert re.search(r"about \d+ s of CPU time", text)
 
 
-README_BLOCKS = bash_blocks(ROOT / "README.md")
 README_WRITES = {"dbbcal demo --out demo-run": "demo-run/report.html",
                  "--out cal\n": "cal/report.html"}
 """A command of README.md's blocks and the file it must have written."""
-
-
-def _run_block(block: str, work: Path) -> None:
-    r = subprocess.run(["bash", "-e", "-o", "pipefail", "-c", block], cwd=work,
-                       env=_shell_env(work), capture_output=True, text=True, timeout=3600)
-    assert r.returncode == 0, f"README.md: block failed ({r.returncode}):\n{block}\n" \
-                              f"--- stdout\n{r.stdout[-3000:]}\n--- stderr\n{r.stderr[-3000:]}"
-    assert "Traceback" not in r.stderr, f"README.md:\n{block}\n{r.stderr[-3000:]}"
 
 
 def test_readme_blocks_write_apart():
@@ -150,13 +108,19 @@ def test_readme_blocks_write_apart():
         assert sum(command in b + "\n" for b in README_BLOCKS) == 1, command
 
 
+def _readme_param(index: int):
+    group = README_GROUPS.get(index)
+    marks = [pytest.mark.xdist_group(group)] if group else []
+    return pytest.param(index, marks=marks, id=f"block{index + 1}")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("index", range(len(README_BLOCKS)),
-                         ids=[f"block{i + 1}" for i in range(len(README_BLOCKS))])
-def test_readme_runs_as_written(index, tmp_path):
-    block = README_BLOCKS[index]
-    (tmp_path / "examples").symlink_to(ROOT / "examples")
-    _run_block(block, tmp_path)
+@pytest.mark.parametrize("index", [_readme_param(i) for i in range(len(README_BLOCKS))])
+def test_readme_runs_as_written(index, tmp_path_factory):
+    """Each block in its own folder; the runs other tests read (tests/docs_runs.py) are
+    made once."""
+    run = readme_block_run(index, tmp_path_factory)
+    check_blocks(run, 1)
     for command, written in README_WRITES.items():
-        if command in block + "\n":
-            assert (tmp_path / written).exists(), written
+        if command in README_BLOCKS[index] + "\n":
+            assert (run.folder / written).exists(), written
