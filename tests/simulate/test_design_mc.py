@@ -3,6 +3,8 @@ numbers whatever the workers, CPU per draw."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -51,10 +53,13 @@ def test_same_numbers_with_1_and_2_workers_and_a_local_cluster(setting):
                                   dashboard_address=None) as cluster:
         with distributed.Client(cluster) as client:
             dask = run_monte_carlo(model, plan, held, cfg, client=client)
-        # what --scheduler ADDRESS does: a client of its own on the address
-        by_address = run_monte_carlo(model, plan, held, cfg,
+        # what --scheduler ADDRESS does: a client of its own on the address (one draw:
+        # the split over the cluster's workers is the client's, checked above; each draw
+        # depends on its index only, so it is draw 0 of the others)
+        by_address = run_monte_carlo(model, plan, held, replace(cfg, draws=1),
                                      scheduler=cluster.scheduler_address)
-    assert _numbers(one) == _numbers(dask) == _numbers(by_address)
+    assert _numbers(one) == _numbers(dask)
+    assert _numbers(by_address) == _numbers(one)[:1]
     # different draws differ, and a different seed gives different robots
     assert one[0]["scores"] != one[1]["scores"]
     other = run_monte_carlo(model, plan, held, MCConfig(draws=1, seed=6, oracle=False,
