@@ -32,6 +32,10 @@ Shared fixtures (read-only: a test that needs to change one copies it first)
     ``campaign_helpers.campaign_from``, which puts a true robot's readings on its joints.
 ``kinematics/kin_helpers.py``
     Random joint values within limits and perturbed models of the presets.
+``docs_runs.py``
+    README.md's and docs/user-guide.md's commands run as written, once per worker, and
+    read by the tests that check the same commands' outputs (in the documents' xdist
+    groups).
 
 OpenBLAS's threads oversubscribe a busy 2-core machine (small dense SVDs then take
 100x longer), and two workers already use both cores; the identification is
