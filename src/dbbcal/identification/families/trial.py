@@ -157,6 +157,10 @@ class FamilyBlocks:
         problem at ``(x_hat, n_hat)``, its columns scaled by ``scale`` (P,).
     length_scale_mm, max_std_mm:
         L_c and the geometry's tolerance on a combination's standard error (mm).
+    nested:
+        Every combination of a family as nested candidates (step 1b: the readings tilt
+        the tool axis by :data:`NESTED_MIN_TILT_DEG` or more), else the block within
+        ``max_std_mm`` (step 1a).
     """
 
     retry = True
