@@ -156,15 +156,14 @@ def _family_trials(obs, solver, families, base, n, x0, fold_args) -> tuple[list,
             if c_f.shape[1] == 0:
                 refused.append(name)
                 continue
-            j = _judge_family(obs, solver, families, rec, (cols, cand, cur_sse), c_f, phys,
-                              n, x0, fold_args)
+            j, sse = _judge_family(obs, solver, families, rec, (cols, cand, cur_sse), c_f,
+                                   phys, n, x0, fold_args)
             if j:
                 accepted.append(name)
                 cols, cand = np.hstack([cols, phys[:, :j]]), np.hstack([cand, c_f[:, :j]])
-                cur_sse = rec.pop("_sse")
+                cur_sse = sse
                 families.accepted(name, cols, cand)
             else:
-                rec.pop("_sse")
                 refused.append(name)
         # what the accepted families explain no longer counts as noise: those refused
         # are tried once more, in the same order
@@ -174,10 +173,12 @@ def _family_trials(obs, solver, families, base, n, x0, fold_args) -> tuple[list,
     return accepted, records, [cols, cand, cur_sse]
 
 
-def _judge_family(obs, solver, families, rec, base, c_f, phys, n, x0, fold_args) -> int:
-    """The nested candidates 0 (without the family), 1, ..., r of a family's block on top
-    of ``base`` judged by the rule of step 3: the number of its combinations accepted
-    (0: refused). Fills ``rec`` (its ``"_sse"`` the accepted candidate's fold errors)."""
+def _judge_family(obs, solver, families, rec, base, c_f, phys, n, x0, fold_args
+                  ) -> tuple[int, np.ndarray]:
+    """The candidates 0 (without the family) and 1, ..., r (nested) or r (the block) of a
+    family's columns ``c_f`` on top of ``base`` judged by the rule of step 3: ``(the
+    number of its combinations accepted (0: refused), the fold errors (F,) of the
+    candidate recorded)``; fills the trial's record ``rec``."""
     cols, cand, cur_sse = base
     r, p0 = c_f.shape[1], cand.shape[1]
     new_cand, new_cols = np.hstack([cand, c_f]), np.hstack([cols, phys])
@@ -198,14 +199,14 @@ def _judge_family(obs, solver, families, rec, base, c_f, phys, n, x0, fold_args)
                cv_rms_by_combinations_mm=[float(np.sqrt(v)) for v in cv],
                within_one_se_of_best=[bool(w) for w in rule["within"]],
                se_of_difference_mm2=float(max(rule["se_mse"][0], rule["se_mse"][c])),
-               cv_mse_gain_mm2=gain, _sse=sse[:, c - 1],
+               cv_mse_gain_mm2=gain,
                folds_lowering_rank=[int(f) + 1 for f in
                                     np.flatnonzero(lin["lowers_rank"][:, c - 1])])
     rec["reason"] += (f"; held-out RMS {1e3 * rec['cv_rms_without_mm']:.4g} -> "
                       f"{1e3 * rec['cv_rms_with_mm']:.4g} um with {j} of {r}, gain "
                       f"{gain:.3g} mm^2 {'more' if ok else 'not more'} than one standard "
                       f"error ({rec['se_of_difference_mm2']:.3g} mm^2)")
-    return j if ok else 0
+    return (j if ok else 0), sse[:, c - 1]
 
 
 def _geometry_given_families(obs, solver, basis, m_all, base, k, x0, fold_args, n):
