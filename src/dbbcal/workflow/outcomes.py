@@ -342,6 +342,7 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
     r_after = obs.residuals(x_after, nuis_after) / obs.weights
     rb_by = obs.block_residuals(r_before)
     ra_by = obs.block_residuals(r_after)
+    kept_by = _uncompensated(obs, x_after, nuis_after, r_after, families, cols.size + n_points)
     nuis_by = obs.nuisance_of(nuis_after)
     unknown = sorted(set(held_out) - {c.name for c in camp.circles})
     if unknown:
@@ -355,6 +356,8 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
         cmd = c.commanded_points(L)
         e_in = ra_by[c.name]
         e, source, is_held = _after_residuals(c.name, e_in, held_out.get(c.name))
+        if c.name in kept_by:                 # what compensation leaves: the servo's part
+            e = e + kept_by[c.name]
         radius_after = after_profile(c, L, e, cmd, plane_axes)
         ident_centre = (np.asarray(nuis_by.get(c.name, c.centre_mm), float)
                         if c.kind == "dbb" else None)
@@ -368,6 +371,20 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
             after_source=source, held_out=is_held,
             residual_after_in_sample_mm=e_in))
     return outcomes, r_before, r_after
+
+
+def _uncompensated(obs, x_after, nuis_after, r_after, families, start: int) -> dict:
+    """``{block: (n,) mm}`` what a compensated re-measurement keeps of the fit: the part
+    of the families that are no part of the model (the servo's lags), {} without one."""
+    x, i = np.array(x_after, float), start
+    for f in families:
+        k = len(np.asarray(f.values))
+        x[i:i + k] = x[i:i + k] if f.spec.in_model else 0.0
+        i += k
+    if np.array_equal(x, x_after):
+        return {}
+    kept = obs.block_residuals(obs.residuals(x, nuis_after) / obs.weights - r_after)
+    return {name: e for name, e in kept.items() if np.any(e != 0.0)}
 
 
 _DIR_SUFFIX = re.compile(r"[-_ .]?(ccw|cw)$", re.IGNORECASE)
