@@ -4,6 +4,9 @@ hysteresis, and the headline counts what got worse per direction."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -25,6 +28,7 @@ from dbbcal.workflow.outcomes import (
 )
 
 IDX = [0, 9, 18, 27]
+EXAMPLE = Path(__file__).parents[2] / "examples" / "epson-30-planes" / "campaign.toml"
 
 
 @pytest.fixture(scope="module")
@@ -95,6 +99,30 @@ def test_held_out_prediction_replaces_the_in_sample_after(paired):
     with pytest.raises(InputError, match="not in the campaign"):
         circle_outcomes(camp, res.calibrated, nuis, off,
                         held_out={"nope": HeldOutPrediction(e)})
+
+
+def test_the_after_prediction_keeps_the_servos_part():
+    """The servo's lags are a nuisance of the campaign, not in the model: compensating
+    does not remove them, so the predicted re-measurement of a circle is the fit with
+    them at zero (and with every family of the model as fitted); the in-sample residual
+    stays the fit's own."""
+    camp = dbbcal.read_campaign(EXAMPLE)
+    res = calibrate_campaign(camp)
+    fams = list(res.families)
+    assert any(not f.spec.in_model for f in fams), [f.name for f in fams]
+    nuis, off = identified_setup(res)
+    outs, _, r_after = circle_outcomes(camp, res.calibrated, nuis, off, families=fams)
+    zeroed = [f if f.spec.in_model else replace(f, values=np.zeros_like(f.values))
+              for f in fams]
+    kept, _, _ = circle_outcomes(camp, res.calibrated, nuis, off, families=zeroed)
+    assert np.allclose(r_after, res.residuals_after, atol=1e-12)
+    moved = 0.0
+    for o, k in zip(outs, kept, strict=True):
+        np.testing.assert_allclose(o.residual_after_mm, k.residual_after_in_sample_mm,
+                                   rtol=0, atol=1e-12)
+        moved = max(moved, float(np.abs(o.residual_after_mm
+                                        - o.residual_after_in_sample_mm).max()))
+    assert moved > 1e-3                       # the servo's part is microns, not rounding
 
 
 def test_held_out_predictions_read_from_a_result():
