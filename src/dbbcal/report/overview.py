@@ -104,7 +104,8 @@ def add_headline(rep, head: dict, kv: dict, warnings: list[str], verdict: str = 
         "the part of the RE change that the identified centre ball alone gives, not the "
         "robot model. The 'after' circles are "
         "predictions of a re-measurement with compensated joint commands on the circle "
-        "about the identified centre ball (bar length plus the residual after).")
+        "about the identified centre ball (bar length plus the residual after, plus the "
+        "servo's lags, which compensation does not remove).")
 
 
 def add_overview(rep, outcomes, campaign, ident: dict, figdir, written: dict) -> None:

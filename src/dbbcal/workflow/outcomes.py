@@ -9,8 +9,9 @@ What "before" and "after" mean:
 * **per-circle profiles**: *before* is the measured profile (bar length + reading, or the
   measured position, about the nominal centre); *after* is the profile **predicted** for a
   re-measurement with compensated joint commands on the circle about the identified centre
-  ball: the bar length plus what the model could not explain (the residual after). For
-  position data it is ``commanded point + residual after`` about the nominal centre.
+  ball: the bar length plus the residual after plus the servo's lags (a nuisance that
+  compensating leaves, :func:`_uncompensated`); for position data ``commanded point +
+  residual after`` about the nominal centre.
 * **held out**: where a cross-validation supplies, for a circle, the residuals predicted
   by the model of the fold that did *not* use that circle (:class:`HeldOutPrediction`),
   the 'after' profile is built from those instead, and ``after_source`` says so. Without
@@ -381,8 +382,6 @@ def _uncompensated(obs, x_after, nuis_after, r_after, families, start: int) -> d
         k = len(np.asarray(f.values))
         x[i:i + k] = x[i:i + k] if f.spec.in_model else 0.0
         i += k
-    if np.array_equal(x, x_after):
-        return {}
     kept = obs.block_residuals(obs.residuals(x, nuis_after) / obs.weights - r_after)
     return {name: e for name, e in kept.items() if np.any(e != 0.0)}
 
