@@ -341,10 +341,9 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
             [np.asarray(f.values, float) for f in families])
     r_before = obs.residuals(x_before, obs.nuisance0) / obs.weights
     r_after = obs.residuals(x_after, nuis_after) / obs.weights
-    rb_by = obs.block_residuals(r_before)
-    ra_by = obs.block_residuals(r_after)
-    kept_by = _uncompensated(obs, x_after, nuis_after, r_after, families, cols.size + n_points)
+    rb_by, ra_by = obs.block_residuals(r_before), obs.block_residuals(r_after)
     nuis_by = obs.nuisance_of(nuis_after)
+    kept_by = _uncompensated(obs, x_after, nuis_after, r_after, families, cols.size + n_points)
     unknown = sorted(set(held_out) - {c.name for c in camp.circles})
     if unknown:
         raise InputError(f"held-out predictions for circles not in the campaign: "
@@ -357,8 +356,7 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
         cmd = c.commanded_points(L)
         e_in = ra_by[c.name]
         e, source, is_held = _after_residuals(c.name, e_in, held_out.get(c.name))
-        if c.name in kept_by:                 # what compensation leaves: the servo's part
-            e = e + kept_by[c.name]
+        e = e + kept_by.get(c.name, 0.0)      # what compensation leaves: the servo's part
         radius_after = after_profile(c, L, e, cmd, plane_axes)
         ident_centre = (np.asarray(nuis_by.get(c.name, c.centre_mm), float)
                         if c.kind == "dbb" else None)
