@@ -203,14 +203,13 @@ def _models_at_point(mp: Path, nominal: str | None, point: str | None):
                          "calibrated (--nominal)")
     if point is not None:
         try:
-            calibrated.at_point(point)              # an unknown point: a clear error
+            with_families = with_families.at_point(point)
         except InputError as exc:
             raise InputError(f"--point {point}: {exc}") from None
         if point not in nom.tool_points:
             nom = nom.with_tool_points({**nom.tool_points,
                                         point: calibrated.tool_points[point]})
         nom = nom.at_point(point)
-        with_families = with_families.at_point(point)
     return with_families, nom, nominal_src
 
 

@@ -373,12 +373,14 @@ def circle_outcomes(campaign, calibrated_model, nuisance_after: dict[str, np.nda
 
 
 def _uncompensated(obs, x_after, nuis_after, r_after, families, start: int) -> dict:
-    """``{block: (n,) mm}`` what a compensated re-measurement keeps of the fit: the part
-    of the families that are no part of the model (the servo's lags), {} without one."""
+    """``{block: (n,) mm}`` the servo's part of the fit: a compensated program keeps it."""
+    if all(f.spec.in_model for f in families):
+        return {}                                   # nothing the model leaves out
     x, i = np.array(x_after, float), start
     for f in families:
         k = len(np.asarray(f.values))
-        x[i:i + k] = x[i:i + k] if f.spec.in_model else 0.0
+        if not f.spec.in_model:
+            x[i:i + k] = 0.0
         i += k
     kept = obs.block_residuals(obs.residuals(x, nuis_after) / obs.weights - r_after)
     return {name: e for name, e in kept.items() if np.any(e != 0.0)}
