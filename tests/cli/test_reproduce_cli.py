@@ -1,7 +1,7 @@
 """dbbcal reproduce: the paper's figures and tables beside ours (one real run: README.md's
-quick start, which ends with ``dbbcal reproduce --out paper`` at the defaults, 120 readings
-per Fig. 5 circle and 8 draws; tests/docs_runs.py runs it once for this module and
-tests/cli/test_docs_commands.py)."""
+quick start, which ends with ``dbbcal reproduce --out paper --draws 2``: 120 readings per
+Fig. 5 circle and Table 5 over 2 virtual robots; tests/docs_runs.py runs it once for this
+module and tests/cli/test_docs_commands.py)."""
 
 import json
 
@@ -13,14 +13,15 @@ from docs_runs import README_BLOCKS, README_GROUPS, check_blocks, readme_block_r
 
 QUICK_START = 1
 """README.md's block (0-based) that runs ``dbbcal reproduce --out paper``."""
-DRAWS = 8
-"""``dbbcal reproduce``'s default number of virtual robots for Table 5."""
+DRAWS = 2
+"""The quick start's number of virtual robots for Table 5 (``--draws 2``)."""
 
 
 @pytest.mark.slow
 @pytest.mark.xdist_group(README_GROUPS[QUICK_START])
 def test_reproduce_prints_paper_beside_ours(tmp_path_factory):
-    assert README_BLOCKS[QUICK_START].splitlines()[-1].startswith("dbbcal reproduce --out paper ")
+    assert README_BLOCKS[QUICK_START].splitlines()[-1].startswith(
+        f"dbbcal reproduce --out paper --draws {DRAWS} ")
     run = readme_block_run(QUICK_START, tmp_path_factory)
     check_blocks(run, 1)
     out = run.folder / "paper"

@@ -177,8 +177,8 @@ def _fit_group(pb, meas, w, bar, rnd, c0, local, d_l, max_iter, tol_mm, gtol):
         # Jacobian, carries the curvature. Used when positive definite.
         e = e_all[:, local, :]                                   # (A, nl, n)
         coef = res[a] * w[a] / r[a]
-        sm = -((coef[:, None, None, :] * (eye[None, :, :, None]
-                                         - e[:, :, None, :] * e[:, None, :, :])).sum(axis=3))
+        sm = ((e * coef[:, None, :]) @ e.transpose(0, 2, 1)
+              - coef.sum(axis=1)[:, None, None] * eye)
         hv = np.zeros((a.size, nl, nl))
         hv[:, np.arange(nl), np.arange(nl)] = s * s
         hv = hv + (vt @ sm) @ vt.transpose(0, 2, 1)

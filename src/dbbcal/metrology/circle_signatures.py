@@ -303,8 +303,8 @@ def _servo_term(runs, moving: np.ndarray) -> EffectTerm | None:
 class CircleTerms:
     """The terms of ``runs`` (one run, or the runs of one set-up) with harmonics to
     ``order`` (module docstring), built once: :meth:`terms` gives them for given
-    lost-motion widths and cyclic lines, recomputing only what those change (plays and
-    lines are cached). ``absent``: [(effect, why it is not fitted)]."""
+    lost-motion widths and cyclic lines, recomputing only what those change (plays, their
+    terms and lines are cached). ``absent``: [(effect, why it is not fitted)]."""
 
     def __init__(self, runs: list[RunSignals], order: int, *,
                  spike_width_deg: float = DEFAULT_SPIKE_WIDTH_DEG,
@@ -314,6 +314,7 @@ class CircleTerms:
         self.absent: list[tuple[str, str]] = []
         self.lost_motion_joints: list[int] = []
         self._plays: dict = {}
+        self._play_terms: dict = {}
         self._lines: dict = {}
         self.mapped = False
         if any(r.joints_rad is None for r in runs):
@@ -387,7 +388,12 @@ class CircleTerms:
         out = list(self.fixed)
         for j in self.lost_motion_joints:
             w = 0.0 if widths is None else float(widths[j])
-            out.append(_lost_motion_term(self.runs, j, w, self._play))
+            term = self._play_terms.get((j, w))
+            if term is None:
+                if len(self._play_terms) > 4096:
+                    self._play_terms.clear()
+                term = self._play_terms[j, w] = _lost_motion_term(self.runs, j, w, self._play)
+            out.append(term)
         for j, orders in sorted((lines or {}).items()):
             key = (j, tuple(sorted(orders)))
             if key not in self._lines:
