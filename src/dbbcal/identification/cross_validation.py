@@ -38,6 +38,14 @@ import numpy as np
 
 from dbbcal.identification import fold_triangles, full_rate
 
+FOLD_CENTRE_TOL_MM = 1e-7
+"""Step (mm) below which a fold's set-up refit has converged. Gauss-Newton converges
+quadratically in a centre ball with the curvature of the bar (1 / L, L >= 50 mm), so the
+centre left after a step of 1e-7 mm is within about (1e-7)^2 / L = 2e-16 mm of the fold's
+optimum, and the held-out readings move by less than that: far below the reading
+resolution (0.1 um). The solver's own set-up fit keeps its 1e-12 mm: it defines the
+solution."""
+
 __all__ = ["FoldSolver", "Linearised", "linearise", "nonlinear_fold_errors"]
 
 
@@ -220,8 +228,8 @@ def nonlinear_fold_errors(obs, plan, n_hat, free, models) -> dict:
                 sse[f, j] = float(e @ e)
                 out.append((fold.test, e))
                 continue
-            nu = obs.fit_local_nuisance(x, n_hat, touched, row_weights=weights) \
-                if touched.any() else n_hat
+            nu = obs.fit_local_nuisance(x, n_hat, touched, tol_mm=FOLD_CENTRE_TOL_MM,
+                                        row_weights=weights) if touched.any() else n_hat
             e = (obs.measured - obs.predict(x, nu))[fold.test]
             sse[f, j] = float(e @ e)
             out.append((fold.test, e))
@@ -233,6 +241,6 @@ def _part_errors(part, x, n_hat, touched, weights, test_rows) -> np.ndarray:
     """Held-out residuals (mm) of model ``x`` on the fold's part of the model
     (:func:`~dbbcal.identification.full_rate.part_for`)."""
     sub, rows, nidx = part
-    nu = sub.fit_local_nuisance(x, n_hat[nidx], touched[nidx], row_weights=weights[rows]) \
-        if touched.any() else n_hat[nidx]
+    nu = sub.fit_local_nuisance(x, n_hat[nidx], touched[nidx], tol_mm=FOLD_CENTRE_TOL_MM,
+                                row_weights=weights[rows]) if touched.any() else n_hat[nidx]
     return (sub.measured - sub.predict(x, nu))[np.searchsorted(rows, test_rows)]
