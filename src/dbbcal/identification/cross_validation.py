@@ -222,25 +222,30 @@ def nonlinear_fold_errors(obs, plan, n_hat, free, models) -> dict:
         out = []
         test_rows = all_rows[fold.test]
         part = full_rate.part_for(obs, test_rows, touched)   # None: the whole model
+        start = n_hat if part is None else n_hat[part[2]]
         for j, x in enumerate(models[f]):
+            # each set-up fit starts where the fold's previous candidate's ended: the
+            # candidates are nested, their centres differ least (the optimum is the same)
             if part is not None:
-                e = _part_errors(part, x, n_hat, touched, weights, test_rows)
+                e, start = _part_errors(part, x, start, touched, weights, test_rows)
                 sse[f, j] = float(e @ e)
                 out.append((fold.test, e))
                 continue
-            nu = obs.fit_local_nuisance(x, n_hat, touched, tol_mm=FOLD_CENTRE_TOL_MM,
-                                        row_weights=weights) if touched.any() else n_hat
-            e = (obs.measured - obs.predict(x, nu))[fold.test]
+            start = obs.fit_local_nuisance(x, start, touched, tol_mm=FOLD_CENTRE_TOL_MM,
+                                           row_weights=weights) if touched.any() else n_hat
+            e = (obs.measured - obs.predict(x, start))[fold.test]
             sse[f, j] = float(e @ e)
             out.append((fold.test, e))
         res.append(out)
     return {"sse": sse, "residual": res}
 
 
-def _part_errors(part, x, n_hat, touched, weights, test_rows) -> np.ndarray:
+def _part_errors(part, x, start, touched, weights, test_rows
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Held-out residuals (mm) of model ``x`` on the fold's part of the model
-    (:func:`~dbbcal.identification.full_rate.part_for`)."""
+    (:func:`~dbbcal.identification.full_rate.part_for`), and the part's nuisance fitted
+    from ``start`` (the part's nuisance vector)."""
     sub, rows, nidx = part
-    nu = sub.fit_local_nuisance(x, n_hat[nidx], touched[nidx], tol_mm=FOLD_CENTRE_TOL_MM,
-                                row_weights=weights[rows]) if touched.any() else n_hat[nidx]
-    return (sub.measured - sub.predict(x, nu))[np.searchsorted(rows, test_rows)]
+    nu = sub.fit_local_nuisance(x, start, touched[nidx], tol_mm=FOLD_CENTRE_TOL_MM,
+                                row_weights=weights[rows]) if touched.any() else start
+    return (sub.measured - sub.predict(x, nu))[np.searchsorted(rows, test_rows)], nu
