@@ -111,7 +111,18 @@ def test_calibrate_gives_the_results_json_of_the_command_line(cal, golden):
     for key in ("before", "after"):
         assert d["residual_rms_mm"][key] == pytest.approx(golden["residual_rms_mm"][key],
                                                           rel=1e-5)
-    assert {k: v for k, v in d["status"].items() if k != "message"} == golden["status"]
+    # the held-out figures of the status come from the folds' set-up refits, converged to
+    # their own tolerance: equal to the golden file's within it, not to the bit
+    status = {k: v for k, v in d["status"].items() if k not in ("message", "worse")}
+    assert status == {k: v for k, v in golden["status"].items() if k != "worse"}
+    assert len(d["status"]["worse"]) == len(golden["status"]["worse"])
+    for mine, theirs in zip(d["status"]["worse"], golden["status"]["worse"], strict=True):
+        assert mine.keys() == theirs.keys()
+        for key, v in theirs.items():
+            if isinstance(v, float):
+                assert mine[key] == pytest.approx(v, rel=1e-9), key
+            else:
+                assert mine[key] == v, key
     assert [c["name"] for c in d["circles"]] == [c["name"] for c in golden["circles"]]
     for mine, theirs in zip(d["circles"], golden["circles"], strict=True):
         for key in ("re_before_mm", "re_after_predicted_mm", "G_before_mm",
