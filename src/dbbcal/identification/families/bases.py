@@ -18,7 +18,9 @@ diagnostics rank against a residual. Parameter units are the ones the model file
   joint j's own angle, urad: ``dq_j = a cos(h q_j) + b sin(h q_j)``.
 * :func:`lost_motion_basis`: ``x`` = the lost motion (the full width b of the hysteresis),
   urad: ``dq_j = -(b / 2) s_j`` with the flank state ``s_j`` in [-1, 1] (below), that of
-  the motion, or on a gravity-loaded joint that of its torque. Its derivative in the width
+  the motion, or on a gravity-loaded joint that of its torque, or that of the net torque
+  through the gear (:func:`net_flank_state`: the load's flank where the gravity torque
+  beats a friction level, the motion's where it does not). Its derivative in the width
   when the transition is the width itself (the play operator),
   :func:`lost_motion_width_derivative`, is what the ball-bar diagnostics fit widths with.
 * :func:`servo_basis`: ``x`` = the following lag of joint j minus that of a reference
@@ -37,8 +39,8 @@ from dbbcal.errors import InputError
 from dbbcal.kinematics.fk import as_joint_array, fk_frames_t
 
 __all__ = ["G_STANDARD", "TOOL_POINT", "compliance_basis", "flank_state", "gravity_levers",
-           "lost_motion_basis", "lost_motion_width_derivative", "servo_basis",
-           "transmission_basis"]
+           "lost_motion_basis", "lost_motion_width_derivative", "net_flank_state",
+           "servo_basis", "transmission_basis"]
 
 G_STANDARD = 9.80665
 """Standard gravity, m/s^2."""
@@ -149,20 +151,61 @@ def flank_state(context, joint: int, transition_rad: float, torque=None) -> np.n
     return a * (2.0 * ramp - 1.0)
 
 
+def net_flank_state(context, joint: int, transition_rad: float, torque,
+                    friction: float) -> np.ndarray:
+    """(N,) the flank state ``s`` in [-1, 1] of joint ``joint`` (1-based) under the net
+    torque through its gear.
+
+    The model (backlash with Coulomb friction, quasi-static): to move the joint the drive
+    transmits ``T = T_f a - T_g``, the friction ``T_f`` (>= 0) against the direction of
+    motion ``a`` (+1/-1) and the gravity torque ``T_g`` (``torque`` (N,), positive
+    turning the joint positively: it pushes the output ahead of its input); the teeth
+    bear on the flank of the sign of ``T``, and at rest the output stays on the flank it
+    stopped on (static friction holds it up to ``T_f``). So ``s = sign(T_f a - T_g)``:
+
+    * where ``|T_g| < friction`` the friction's, i.e. the motion's, flank: the state of
+      :func:`flank_state` (its linear transition after a reversal, 0 where the approach
+      is unknown);
+    * elsewhere the load's: ``-sign(T_g)``, whatever the motion (a reversal moves nothing).
+
+    ``friction`` is the level ``T_f`` in the units of ``torque`` (a torque estimate known
+    up to a scale: the same scale); ``inf`` gives the motion's flank everywhere, 0 the
+    load's (the opposite sign of the flank ``sign(T_g)`` of :func:`flank_state` with a
+    torque). Assumed: a friction level constant over the joint's range and speed (no
+    Stribeck or load dependence), the inertia torques of the slow motion neglected, and
+    the change of flank at ``|T_g| = T_f`` a step (a real gear spreads it over a torque
+    band of a few per cent of the rated torque).
+    """
+    if not (friction >= 0):
+        raise InputError(f"the friction level of joint {joint} must be >= 0; got "
+                         f"{friction!r}.")
+    t = np.asarray(torque, float)
+    motion = flank_state(context, joint, transition_rad)
+    return np.where(np.abs(t) < friction, motion, -np.sign(t))
+
+
 def lost_motion_basis(q, context=None, *, joints, transition_rad: float,
-                      torque_joints=(), torques=None) -> np.ndarray:
-    """(N, n, len(joints) + len(torque_joints)) the lost-motion basis: column j is
-    ``-s_j / 2`` rad per urad of the width b (:func:`flank_state`): first the joints whose
-    flank follows the motion, then those (``torque_joints``, 1-based) whose flank follows
-    the sign of ``torques[j]`` ((N,) torque estimate of a gravity-loaded joint)."""
+                      torque_joints=(), torques=None, net_joints=(),
+                      friction=None) -> np.ndarray:
+    """(N, n, len(joints) + len(torque_joints) + len(net_joints)) the lost-motion basis:
+    column j is ``-s_j / 2`` rad per urad of the width b (:func:`flank_state`): first the
+    joints whose flank follows the motion, then those (``torque_joints``, 1-based) whose
+    flank follows the sign of ``torques[j]`` ((N,) torque estimate of a gravity-loaded
+    joint), then those (``net_joints``) whose flank follows the net torque
+    (:func:`net_flank_state` of ``torques[j]`` at the level ``friction[j]``)."""
     q = _joint_array(q)
     torques = torques or {}
-    basis = np.zeros((*q.shape, len(joints) + len(torque_joints)))
+    friction = friction or {}
+    basis = np.zeros((*q.shape, len(joints) + len(torque_joints) + len(net_joints)))
     for c, j in enumerate(joints):
         s = flank_state(context, int(j), transition_rad)
         basis[:, int(j) - 1, c] = -0.5 * URAD * s
     for c, j in enumerate(torque_joints, start=len(joints)):
         s = flank_state(context, int(j), transition_rad, torques[int(j)])
+        basis[:, int(j) - 1, c] = -0.5 * URAD * s
+    for c, j in enumerate(net_joints, start=len(joints) + len(torque_joints)):
+        s = net_flank_state(context, int(j), transition_rad, torques[int(j)],
+                            float(friction[int(j)]))
         basis[:, int(j) - 1, c] = -0.5 * URAD * s
     return basis
 

@@ -15,14 +15,19 @@ The rules, each stated so that a user can predict the family a campaign gets:
   the payload is part of the tool point's lumped mass and the family stays in
   identifiable units.
 * **lost motion**: every joint's flank may follow its motion (the friction's side); a
-  joint is also gravity-loaded when the chain beyond it carries a mass point other than
-  the tool point with a pair on the joint (it holds links, not only the tool), and then
-  has a second term whose flank follows the sign of the gravity torque of its mass
-  points (equal weights, or the compliance family's fitted values once it is accepted):
-  which of the two carries the lost motion depends on whether the load beats the
-  friction, and the fit says which. A term is tried when its flank state takes both
-  signs on at least :data:`MIN_FLANK_SHARE` of the samples each; ``flank`` forces one
-  law on a joint (``"motion"``: no torque term; ``"torque"``: no motion term).
+  joint is gravity-loaded when it has a compliance pair (the chain beyond it carries a
+  mass point, links or the tool, whose gravity lever about it varies), and then its one
+  term's flank follows the net torque through the gear
+  (:func:`~.bases.net_flank_state`): the gravity torque of its mass points (equal
+  weights, or the compliance family's fitted values once it is accepted and they are all
+  positive) against a friction level, the load's flank where the torque beats the
+  level, the motion's where it does not. The level starts at ``inf`` (the motion's flank)
+  and the default rule chooses it per joint from a grid
+  (:mod:`~dbbcal.identification.families.trial`, step 5); the fit says which flank holds
+  where. A term is tried when its flank state takes both signs on at least
+  :data:`MIN_FLANK_SHARE` of the samples each, at some level; ``flank`` forces one law
+  on a joint (``"motion"``: the motion's flank; ``"torque"``: the superposed torque term
+  of model files before the net law, ``sign`` of the torque, no motion term).
 * **transmission**: orders ``orders`` (default 1, 2, 3) and each joint's gear order when
   ``gear_ratio`` is given, on every revolute joint that moves over at least
   :data:`MIN_SPAN_DEG` in the samples, an order h only where the joint's span covers a
@@ -162,51 +167,57 @@ def _compliance(robot, q, lc, context) -> ComplianceFamily | None:
 
 
 def loaded_points(compliance: ComplianceFamily | None) -> dict[int, tuple[int, ...]]:
-    """``{joint: mass points}`` of the gravity-loaded joints of a compliance family."""
+    """``{joint: mass points}`` of the gravity-loaded joints of a compliance family:
+    every joint with a pair (module docstring)."""
     if compliance is None:
         return {}
     out: dict[int, list[int]] = {}
     for j, p in compliance.pairs:
         out.setdefault(int(j), []).append(int(p))
-    return {j: tuple(ps) for j, ps in out.items() if any(p != TOOL_POINT for p in ps)}
+    return {j: tuple(ps) for j, ps in out.items()}
+
+
+def _both_flanks(s) -> bool:
+    n = max(s.size, 1)
+    return (np.sum(s > 0.5) / n >= MIN_FLANK_SHARE
+            and np.sum(s < -0.5) / n >= MIN_FLANK_SHARE)
 
 
 def _lost_motion(robot, q, context, options, compliance, live) -> LostMotionFamily | None:
     if context is None:
         return None
     loaded = loaded_points(compliance)
-    for j, f in (options.flank or {}).items():
+    forced = {int(j): f for j, f in (options.flank or {}).items()}
+    for j, f in forced.items():
         if f == "motion":
-            loaded.pop(int(j), None)
-        elif int(j) not in loaded:
+            loaded.pop(j, None)
+        elif j not in loaded:
             raise InputError(f"flank of joint {j}: 'torque' needs gravity on that joint "
-                             "(a compliance pair of a link's mass point); none was found.")
+                             "(a compliance pair); none was found.")
     tp = {j: tuple((p, 1.0) for p in ps) for j, ps in loaded.items()}
     transition = float(np.radians(options.transition_deg))
     probe = LostMotionFamily(joints=(), transition_rad=transition,
                              torque_joints=tuple(sorted(tp)), torque_points=tp)
     torques = probe.torques(robot, q) if tp else {}
-
-    def both_flanks(s):
-        n = max(s.size, 1)
-        return (np.sum(s > 0.5) / n >= MIN_FLANK_SHARE
-                and np.sum(s < -0.5) / n >= MIN_FLANK_SHARE)
-
-    motion, torque = [], []
+    motion, torque, net = [], [], []
     for j in range(1, robot.n_joints + 1):
         if robot.prismatic[j - 1] or j not in live:
             continue
-        if both_flanks(flank_state(context, j, transition)):
-            motion.append(j)
-        if j in torques and both_flanks(flank_state(context, j, transition, torques[j])):
-            torque.append(j)
-    forced = {int(j) for j, f in (options.flank or {}).items() if f == "torque"}
-    motion = [j for j in motion if j not in forced]
-    if not motion and not torque:
+        moves = _both_flanks(flank_state(context, j, transition))
+        if j not in torques:
+            if moves:
+                motion.append(j)
+        elif forced.get(j) == "torque":
+            if _both_flanks(flank_state(context, j, transition, torques[j])):
+                torque.append(j)
+        elif moves or _both_flanks(np.sign(torques[j])):
+            net.append(j)              # both flanks at level inf (motion) or 0 (load)
+    if not (motion or torque or net):
         return None
     return LostMotionFamily(joints=tuple(motion), transition_rad=transition,
                             torque_joints=tuple(torque),
-                            torque_points={j: tp[j] for j in torque})
+                            torque_points={j: tp[j] for j in (*torque, *net)},
+                            net_joints=tuple(net), friction=dict.fromkeys(net, np.inf))
 
 
 def _transmission(robot, q, options, live) -> TransmissionFamily | None:

@@ -26,7 +26,7 @@ family             parameters (unit)                             in the model fi
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -140,64 +140,93 @@ class TransmissionFamily:
 @dataclass(frozen=True)
 class LostMotionFamily:
     """Lost motion: a width b per joint of ``joints`` whose flank follows the motion (with
-    a linear transition over ``transition_rad`` of travel after a reversal), and per joint
-    of ``torque_joints`` (gravity-loaded) one whose flank follows the sign of the gravity
-    torque of its weighted mass points ``torque_points[j] = ((point, weight), ...)``.
+    a linear transition over ``transition_rad`` of travel after a reversal), per joint of
+    ``torque_joints`` one whose flank follows the sign of the gravity torque of its
+    weighted mass points ``torque_points[j] = ((point, weight), ...)``, and per joint of
+    ``net_joints`` one whose flank follows the net torque through the gear
+    (:func:`~.bases.net_flank_state`): the load's flank where the torque of its weighted
+    mass points beats the friction level ``friction[j]`` (in the torque estimate's units),
+    the motion's elsewhere.
 
-    A gravity-loaded joint has both terms: the teeth bear on the flank the net torque
-    presses them on, the load's where it beats the friction (the torque term), the
-    friction's, i.e. the motion's, where it does not (the motion term); the fitted widths
-    say which holds on the robot measured."""
+    The net-torque term is the physical law of a gravity-loaded joint (backlash with
+    Coulomb friction); ``torque_joints`` (the superposed pair of a motion and a torque
+    term the fit splits the width between) is what model files written before it carry,
+    and still evaluate as written."""
 
     joints: tuple[int, ...]
     transition_rad: float
     torque_joints: tuple[int, ...] = ()
     torque_points: dict = field(default_factory=dict)
+    net_joints: tuple[int, ...] = ()
+    friction: dict = field(default_factory=dict)
     name = "lost_motion"
     in_model = True
 
     def __hash__(self) -> int:
-        return hash((self.joints, self.transition_rad, self.torque_joints))
+        return hash((self.joints, self.transition_rad, self.torque_joints, self.net_joints))
 
     @property
     def names(self) -> tuple[str, ...]:
         return tuple([f"lost_motion:j{j}" for j in self.joints]
-                     + [f"lost_motion:j{j}:torque" for j in self.torque_joints])
+                     + [f"lost_motion:j{j}:torque" for j in self.torque_joints]
+                     + [f"lost_motion:j{j}:net" for j in self.net_joints])
 
     @property
     def units(self) -> tuple[str, ...]:
-        return ("urad",) * (len(self.joints) + len(self.torque_joints))
+        return ("urad",) * len(self.names)
 
     def torques(self, robot, q) -> dict[int, np.ndarray]:
-        """``{joint: (N,) torque estimate}`` of the gravity-loaded joints, N m (up to the
-        unknown scale of the weights; only its sign is used)."""
+        """``{joint: (N,) torque estimate}`` of the gravity-loaded joints (torque and net
+        terms), N m per unit weight (up to the unknown scale of the weights: only its sign
+        is used, and, on a net term, its size against the friction level)."""
         out = {}
-        for j in self.torque_joints:
+        for j in (*self.torque_joints, *self.net_joints):
             pw = self.torque_points[int(j)]
             lev = gravity_levers(robot, q, [p for p, _ in pw])[:, int(j) - 1]
             out[int(j)] = lev @ np.array([w for _, w in pw], float)
         return out
 
+    def with_friction(self, friction: dict) -> LostMotionFamily:
+        """The same terms with the net terms' friction levels ``{joint: level}``."""
+        return replace(self, friction={int(j): float(friction[j]) for j in self.net_joints})
+
     def basis(self, robot, q, context=None) -> np.ndarray:
+        loaded = self.torque_joints or self.net_joints
         return lost_motion_basis(q, context, joints=self.joints,
                                  transition_rad=self.transition_rad,
                                  torque_joints=self.torque_joints,
-                                 torques=self.torques(robot, q) if self.torque_joints else None)
+                                 torques=self.torques(robot, q) if loaded else None,
+                                 net_joints=self.net_joints, friction=self.friction)
 
     def terms_toml(self, values, std) -> dict:
         terms = [{"joint": int(j), "width": float(values[i]), "std": float(std[i]),
                   "unit": "urad", "flank": "motion"} for i, j in enumerate(self.joints)]
         for i, j in enumerate(self.torque_joints, start=len(self.joints)):
-            pw = self.torque_points[int(j)]
-            terms.append({"joint": int(j), "width": float(values[i]), "std": float(std[i]),
-                          "unit": "urad", "flank": "torque",
-                          "torque_points": [point_label(p) for p, _ in pw],
-                          "torque_weights": [float(w) for _, w in pw]})
+            terms.append(self._loaded_term(j, values[i], std[i], "torque"))
+        for i, j in enumerate(self.net_joints,
+                              start=len(self.joints) + len(self.torque_joints)):
+            level = float(self.friction[int(j)])
+            if np.isinf(level):       # the motion's flank everywhere: the motion term
+                terms.append({"joint": int(j), "width": float(values[i]),
+                              "std": float(std[i]), "unit": "urad", "flank": "motion"})
+                continue
+            terms.append(dict(self._loaded_term(j, values[i], std[i], "net"),
+                              friction=level))
         return {"model": "dq_j = -(width / 2) s_j: s_j the flank, +1 after a positive "
                          "motion (reached linearly over transition_deg of travel after a "
-                         "reversal) or, where flank = \"torque\", the sign of the gravity "
-                         "torque of the weighted torque_points",
+                         "reversal); where flank = \"torque\", the sign of the gravity "
+                         "torque T of the weighted torque_points; where flank = \"net\", "
+                         "the sign of the net torque through the gear, friction * "
+                         "(motion's flank) - T: the motion's flank where |T| < friction, "
+                         "-sign(T) elsewhere (friction in the units of T: N m per unit of "
+                         "the weights)",
                 "transition_deg": float(np.degrees(self.transition_rad)), "terms": terms}
+
+    def _loaded_term(self, j, value, std, flank: str) -> dict:
+        pw = self.torque_points[int(j)]
+        return {"joint": int(j), "width": float(value), "std": float(std), "unit": "urad",
+                "flank": flank, "torque_points": [point_label(p) for p, _ in pw],
+                "torque_weights": [float(w) for _, w in pw]}
 
 
 @dataclass(frozen=True)
@@ -299,6 +328,46 @@ def _joint(t, n_joints: int, where: str) -> int:
     return j
 
 
+def _lost_motion_from_toml(doc, terms, n_joints: int, where: str, sd):
+    """``(LostMotionFamily, widths, std)`` of a ``[families.lost_motion]`` table."""
+    tr = _num(doc.get("transition_deg"), f"{where}: transition_deg")
+    if tr < 0:
+        raise InputError(f"{where}: transition_deg must not be negative.")
+    kinds: dict[str, list] = {"motion": [], "torque": [], "net": []}
+    tp, friction = {}, {}
+    for i, t in enumerate(terms, start=1):
+        w = f"{where} term {i}"
+        j = _joint(t, n_joints, w)
+        entry = (j, _num(t.get("width"), f"{w}: width"), sd(t, "std", w))
+        flank = t.get("flank", "motion")
+        if flank not in kinds:
+            raise InputError(f"{w}: flank {flank!r} must be \"motion\", \"torque\" or "
+                             "\"net\".")
+        kinds[flank].append(entry)
+        if flank == "motion":
+            continue
+        pts, wts = t.get("torque_points"), t.get("torque_weights")
+        if (not isinstance(pts, list) or not isinstance(wts, list) or not pts
+                or len(pts) != len(wts)):
+            raise InputError(f"{w}: a {flank} flank needs torque_points and "
+                             "torque_weights of one length.")
+        tp[j] = tuple((point_of_label(p, n_joints, w), _num(x, f"{w}: weight"))
+                      for p, x in zip(pts, wts, strict=True))
+        if flank == "net":
+            level = _num(t.get("friction"), f"{w}: friction")
+            if level < 0:
+                raise InputError(f"{w}: friction must not be negative; got {level!r}.")
+            friction[j] = level
+    spec = LostMotionFamily(joints=tuple(j for j, _, _ in kinds["motion"]),
+                            transition_rad=float(np.radians(tr)),
+                            torque_joints=tuple(j for j, _, _ in kinds["torque"]),
+                            torque_points=tp,
+                            net_joints=tuple(j for j, _, _ in kinds["net"]),
+                            friction=friction)
+    every = kinds["motion"] + kinds["torque"] + kinds["net"]
+    return spec, [v for _, v, _ in every], [x for _, _, x in every]
+
+
 def family_from_toml(name: str, doc, n_joints: int, src: str) -> FittedFamily:
     """The fitted family of a model file's ``[families.<name>]`` table (InputError naming
     the file, the table and the term on fault)."""
@@ -337,34 +406,7 @@ def family_from_toml(name: str, doc, n_joints: int, src: str) -> FittedFamily:
             std += [sd(t, "cos_std", w), sd(t, "sin_std", w)]
         spec = TransmissionFamily(terms=tuple(tt))
     elif name == "lost_motion":
-        tr = _num(doc.get("transition_deg"), f"{where}: transition_deg")
-        if tr < 0:
-            raise InputError(f"{where}: transition_deg must not be negative.")
-        motion, torque, tp = [], [], {}
-        for i, t in enumerate(terms, start=1):
-            w = f"{where} term {i}"
-            j = _joint(t, n_joints, w)
-            entry = (j, _num(t.get("width"), f"{w}: width"), sd(t, "std", w))
-            flank = t.get("flank", "motion")
-            if flank == "motion":
-                motion.append(entry)
-                continue
-            if flank != "torque":
-                raise InputError(f"{w}: flank {flank!r} must be \"motion\" or \"torque\".")
-            pts, wts = t.get("torque_points"), t.get("torque_weights")
-            if (not isinstance(pts, list) or not isinstance(wts, list) or not pts
-                    or len(pts) != len(wts)):
-                raise InputError(f"{w}: a torque flank needs torque_points and "
-                                 "torque_weights of one length.")
-            tp[j] = tuple((point_of_label(p, n_joints, w), _num(x, f"{w}: weight"))
-                          for p, x in zip(pts, wts, strict=True))
-            torque.append(entry)
-        spec = LostMotionFamily(joints=tuple(j for j, _, _ in motion),
-                                transition_rad=float(np.radians(tr)),
-                                torque_joints=tuple(j for j, _, _ in torque),
-                                torque_points=tp)
-        vals = [v for _, v, _ in motion + torque]
-        std = [x for _, _, x in motion + torque]
+        spec, vals, std = _lost_motion_from_toml(doc, terms, n_joints, where, sd)
     else:
         raise InputError(f"{where}: unknown family {name!r}; a model file carries "
                          f"{', '.join(n for n in FAMILY_NAMES if n != 'servo')}.")

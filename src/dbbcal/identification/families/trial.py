@@ -52,9 +52,23 @@ it asks of the families is :class:`FamilyBlocks`:
    more, in the same order: what the accepted ones explain no longer counts as noise in
    their standard errors nor as misfit in their folds.
 4. **The lost motion follows the compliance.** Once the compliance is accepted, its
-   fitted values set the torque whose sign the lost motion's gravity-loaded flanks
-   follow (before: equal weights of its mass points); the lost motion's columns are
+   fitted values set the torque the lost motion's gravity-loaded flanks follow (before:
+   equal weights of its mass points; on a net-torque term only when every value of the
+   joint is positive: a compliance times a mass is not negative, and an effective split
+   that makes one negative would turn the torque's sign); the lost motion's columns are
    evaluated again with them.
+5. **The friction levels of the net-torque flanks.** Before the lost motion's
+   candidates are formed, each net-torque term's friction level
+   (:func:`~dbbcal.identification.families.bases.net_flank_state`) is chosen from
+   :data:`FRICTION_GRID`: 0 (the load's flank everywhere), the quantiles of the
+   joint's torque estimate's magnitude over the samples, and ``inf`` (the motion's
+   flank everywhere, the term as without the net law), by the linearised least-squares
+   fit of the readings on the current model's columns and the family's (projected off
+   the set-ups' nuisance), joint after joint, twice over. A level is kept only when it
+   lowers that fit's residual sum of squares by more than :data:`FRICTION_MIN_GAIN` of
+   it against ``inf`` (ties and near-ties go to the motion's flank). The levels are
+   chosen on all the readings, not within the folds: the folds then judge the family's
+   widths at those levels, by the rule of step 2, as any other candidate.
 
 :func:`split_families` and :func:`keep_accepted` are the identification's: the geometry's
 identifiability is analysed without the families, and the model that is reported and
@@ -69,11 +83,13 @@ from dataclasses import replace
 import numpy as np
 
 from dbbcal.identification.combinations import CombinationBasis, combination_std_hac
-from dbbcal.identification.families.spec import FittedFamily, LostMotionFamily
+from dbbcal.identification.families.spec import FittedFamily
 from dbbcal.identification.observations import ObservationModel
 
 __all__ = [
     "FAMILY_RTOL",
+    "FRICTION_GRID",
+    "FRICTION_MIN_GAIN",
     "MIN_GAIN_MM2",
     "NESTED_MIN_TILT_DEG",
     "FamilyBlocks",
@@ -100,6 +116,18 @@ current model's) is at least this fraction of the largest column of the model, b
 mm-equivalent scaling: below, the geometry already makes the same reading pattern to
 within 0.1 % (or the terms move the tool point by nothing measurable here, e.g. a joint
 offset about an axis through the tool point)."""
+
+
+FRICTION_GRID = tuple(np.round(np.arange(0.025, 1.0, 0.05), 3))
+"""Quantiles of a net-torque joint's torque estimate's magnitude over the samples tried as
+its friction level, beside 0 and ``inf`` (step 5): a level between two samples' torques
+is the same column on the samples, so a grid of the samples' own torques loses nothing
+but resolution, a twentieth of them (the share of the samples on the load's flank to
+within 2.5 %)."""
+FRICTION_MIN_GAIN = 1e-3
+"""A finite friction level is kept when it lowers the linearised fit's residual sum of
+squares by more than this fraction (0.1 %) against the motion's flank (step 5): below,
+the choice is rounding or noise of a pattern the motion's flank already makes."""
 
 
 def tool_axis_tilt_deg(robot, q) -> float:
@@ -193,6 +221,8 @@ class FamilyBlocks:
         """The block of family ``name`` on top of the current candidate columns ``cand``
         (m, p) of the linearised problem: ``(columns (m, k), physical directions (P, k),
         record)`` (module docstring, step 1)."""
+        if name == "lost_motion" and self.ext[name][0].spec.net_joints:
+            self._choose_friction(cand)
         ext, idx = self.ext[name]
         fam = self._an[:, idx]
         cur = self._project(cand)
@@ -241,6 +271,54 @@ class FamilyBlocks:
             rec["reason"] = f"{k} of {r} combination(s) of its {idx.size} terms tried"
         return self.lin.a[:, idx] @ v[:, :k], phys, rec
 
+    def _rebind_lost_motion(self, spec) -> np.ndarray:
+        """Bind the lost motion to ``spec``; its columns of the linearised problem, scaled
+        (m, k) (and ``lin.a`` and the projected columns updated)."""
+        lm, idx = self.ext["lost_motion"]
+        lm.with_spec(spec, self.obs)
+        _, jk, _ = self.obs.jacobians(self.x_hat, self.n_hat)
+        self.lin.a[:, idx] = jk[:, idx] * self.scale[idx]
+        self._an[:, idx] = self._project(self.lin.a[:, idx])
+        return self._an[:, idx]
+
+    def _choose_friction(self, cand: np.ndarray) -> None:
+        """The net-torque terms' friction levels (module docstring, step 5)."""
+        lm, idx = self.ext["lost_motion"]
+        spec = lm.spec
+        net = list(spec.net_joints)
+        first = len(spec.joints) + len(spec.torque_joints)
+        torques = spec.torques(self.obs.robot, self.obs.q)
+        grid = {j: [0.0, *np.quantile(np.abs(torques[j]), FRICTION_GRID), np.inf]
+                for j in net}
+        cols = []                                 # per grid level: (m, k) columns
+        for g in range(len(FRICTION_GRID) + 2):
+            cols.append(self._rebind_lost_motion(spec.with_friction(
+                {j: grid[j][g] for j in net})))
+        cur = self._project(cand)
+        choice = dict.fromkeys(net, len(FRICTION_GRID) + 1)          # inf: the motion's
+
+        def level(c: int) -> int:                 # the grid level of column c now
+            return choice[net[c - first]] if first <= c < first + len(net) else 0
+
+        for _ in range(2):
+            for i, j in enumerate(net):
+                k = first + i
+                others = [cols[level(c)][:, c] for c in range(len(idx)) if c != k]
+                fixed = _orth(np.column_stack([cur, *others]), 1e-12)
+                rho = self._rn - fixed @ (fixed.T @ self._rn)
+                rss = []
+                for g in range(len(cols)):
+                    c = cols[g][:, k] - fixed @ (fixed.T @ cols[g][:, k])
+                    cc = float(c @ c)
+                    rss.append(float(rho @ rho) - (float(c @ rho) ** 2 / cc if cc > 0
+                                                   else 0.0))
+                best = int(np.argmin(rss))
+                motion = len(cols) - 1
+                if rss[motion] - rss[best] <= FRICTION_MIN_GAIN * rss[motion]:
+                    best = motion
+                choice[j] = best
+        self._rebind_lost_motion(spec.with_friction({j: grid[j][choice[j]] for j in net}))
+
     def accepted(self, name: str, cols: np.ndarray, cand: np.ndarray) -> None:
         """Family ``name`` was accepted; ``cols`` (P, p) and ``cand`` (m, p) the model's
         physical directions and columns with it (module docstring, step 4)."""
@@ -259,21 +337,21 @@ class FamilyBlocks:
 
 def _follow_compliance(obs, compliance, lost_motion, values) -> bool:
     """Give the lost motion's gravity-loaded flanks the fitted compliance's torque (a
-    joint whose fitted deflection pattern is zero keeps its equal weights); False when
-    no flank follows a torque."""
+    joint whose fitted deflection pattern is zero, or, on a net-torque term, one with a
+    value that is not positive, keeps its equal weights); False when no flank follows a
+    torque."""
     spec = lost_motion.spec
-    if not spec.torque_joints:
+    if not (spec.torque_joints or spec.net_joints):
         return False
     w = dict(zip(compliance.spec.pairs, values[:len(compliance.spec.pairs)], strict=True))
     tp = {}
-    for j in spec.torque_joints:
+    for j in (*spec.torque_joints, *spec.net_joints):
         pw = spec.torque_points[j]
         fitted = tuple((p, float(w.get((j, p), 0.0))) for p, _ in pw)
-        tp[j] = fitted if any(v != 0.0 for _, v in fitted) else pw
-    lost_motion.with_spec(LostMotionFamily(joints=spec.joints,
-                                           transition_rad=spec.transition_rad,
-                                           torque_joints=spec.torque_joints,
-                                           torque_points=tp), obs)
+        usable = (all(v > 0.0 for _, v in fitted) if j in spec.net_joints
+                  else any(v != 0.0 for _, v in fitted))
+        tp[j] = fitted if usable else pw
+    lost_motion.with_spec(replace(spec, torque_points=tp), obs)
     return True
 
 
