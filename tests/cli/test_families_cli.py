@@ -148,3 +148,38 @@ def test_the_lost_motion_compensation_follows_each_circles_direction(cell, tmp_p
     assert {n.split("-")[-1] for n in g["lost motion"]} == {"ccw", "cw"}
     for name, value in g["lost motion"].items():
         assert value < 0.75 * g["geometry"][name], (name, value, g["geometry"][name])
+
+
+def test_compensate_and_robot_fk_with_a_net_torque_flank(tmp_path):
+    """A lost motion whose joint 2 and 5 flanks follow the net torque (issue 22): the
+    compensated program under the calibrated model is the program under the nominal, and
+    the net law changes the correction against the motion's flank on a joint loaded
+    beyond its level."""
+    spec = LostMotionFamily(joints=(1,), transition_rad=2.2e-4,
+                            torque_points={2: ((4, 1.0), (TOOL_POINT, 1.0)),
+                                           5: ((TOOL_POINT, 1.0),)},
+                            net_joints=(2, 5), friction={2: 5.0, 5: 0.05})
+    fam = FittedFamily(spec, np.array([218.0, 300.0, 291.0]), np.full(3, 5.0))
+    outs = {}
+    for key, f in (("net", fam), ("motion", FittedFamily(spec.with_friction(
+            {2: np.inf, 5: np.inf}), fam.values, fam.std))):
+        doc = robot_to_dict(dbbcal.load_robot("epson-c4-a901").perturbed({"a2": 0.05}))
+        doc["families"] = families_doc([f])
+        model = tmp_path / f"{key}.toml"
+        model.write_text(tomli_w.dumps(doc))
+        prog, out = tmp_path / "p.csv", tmp_path / f"p_{key}.csv"
+        prog.write_text(PROGRAM)
+        r = run("compensate", "--model", model, "--nominal", "epson-c4-a901", "--program",
+                prog, "--out", out, "--full-pose", "--json")
+        assert r.exit_code == 0, r.output
+        r1 = run("robot", "fk", model, "--program", out, "--json")
+        r0 = run("robot", "fk", "epson-c4-a901", "--program", prog, "--json")
+        assert r1.exit_code == 0 and r0.exit_code == 0, r1.output + r0.output
+        got = np.array([p["xyz_mm"] for p in json.loads(r1.output)])
+        want = np.array([p["xyz_mm"] for p in json.loads(r0.output)])
+        assert np.abs(got - want).max() < 1e-6
+        outs[key] = np.loadtxt(out, delimiter=",", skiprows=1, usecols=range(1, 7))
+    assert read_calibrated(tmp_path / "net.toml").families[0].spec.net_joints == (2, 5)
+    # joint 2 of the program is loaded far beyond 5 N m per unit weight: the load's flank,
+    # not the motion's, so the two corrections differ (by tens of urad)
+    assert np.abs(outs["net"] - outs["motion"]).max() > 1e-3

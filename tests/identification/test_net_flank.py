@@ -1,0 +1,181 @@
+"""The lost motion's net-torque flank (issue 22): the law against the variant cell's own
+formula away from its smooth change, its nesting of the motion's and the load's flanks,
+its Jacobian columns against complex-step differences, the terms a campaign gets, and a
+model file round trip (a file written before the law reads and evaluates as before)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import tomli_w
+
+from dbbcal.compensation.calibrated_robot import CalibratedRobot, families_doc, read_calibrated
+from dbbcal.errors import InputError
+from dbbcal.identification.blocks import blocks_from_campaign
+from dbbcal.identification.context import SampleContext, motion_context, stack_contexts
+from dbbcal.identification.families.bases import (
+    TOOL_POINT,
+    flank_state,
+    lost_motion_basis,
+    net_flank_state,
+)
+from dbbcal.identification.families.choose import FamilyOptions, choose_families
+from dbbcal.identification.families.extension import FamilyExtension
+from dbbcal.identification.families.spec import FittedFamily, LostMotionFamily
+from dbbcal.identification.observations import ObservationModel
+from dbbcal.kinematics.robot_file import robot_to_dict
+from dbbcal.simulate.variant_effects import GradualLostMotion
+
+H = 1e-30
+
+
+def _settled(approach):
+    """A context of samples each approached as ``approach`` (N,) says, fully engaged."""
+    a = np.asarray(approach, float)[:, None]
+    return SampleContext(approach=a, travel_rad=np.full(a.shape, np.inf))
+
+
+def test_net_flank_is_the_variants_law_away_from_its_smooth_change():
+    # the variant cell's lost motion -h tanh((T_f d - T_g) / T_w) with d = +-1 settled:
+    # where |T_f d - T_g| >= 12 T_w the tanh is +-1 to within 1e-10, the step law's value
+    lm = GradualLostMotion(width_arcmin=(1.0,), transition_arcmin=(30.0,),
+                           friction_nm=(1.5,), flank_torque_nm=(0.05,))
+    h = lm.arrays(1)[0][0]
+    rng = np.random.default_rng(4)
+    a = rng.choice([-1.0, 1.0], 400)
+    tg = rng.uniform(-4.0, 4.0, 400)
+    keep = np.abs(1.5 * a - tg) >= 12 * 0.05
+    a, tg = a[keep], tg[keep]
+    want = lm.offset(a[:, None], tg[:, None])[:, 0]                   # rad
+    s = net_flank_state(_settled(a), 1, 1e-4, tg, 1.5)
+    assert np.abs(-h * s - want).max() < 1e-10 * h
+    # both regimes are in the samples: the load's flank and the motion's
+    assert np.any(np.abs(tg) > 1.5) and np.any(np.abs(tg) < 1.5)
+    assert np.any((np.abs(tg) > 1.5) & (s != a))
+
+
+def test_net_flank_nests_the_motion_and_the_load():
+    ctx = motion_context(np.array([[0.0], [1.0], [0.5], [0.5004], [2.0]]))
+    t = np.array([3.0, -1.0, -2.0, 0.5, 0.0])
+    motion = flank_state(ctx, 1, 1e-3)
+    assert np.array_equal(net_flank_state(ctx, 1, 1e-3, t, np.inf), motion)
+    assert np.array_equal(net_flank_state(ctx, 1, 1e-3, t, 0.0), -np.sign(t))
+    # in between: the motion's (with its transition) where |T| is below the level
+    mid = net_flank_state(ctx, 1, 1e-3, t, 1.5)
+    assert np.array_equal(mid, np.where(np.abs(t) < 1.5, motion, -np.sign(t)))
+    assert 0 < abs(mid[3]) < 1                        # within the transition
+    # an unknown approach: 0 where the motion's flank holds, the load's elsewhere
+    unknown = SampleContext(approach=np.zeros((5, 1)), travel_rad=np.zeros((5, 1)))
+    assert np.array_equal(net_flank_state(unknown, 1, 1e-3, t, 1.5), [-1, 0, 1, 0, 0])
+    with pytest.raises(InputError, match="friction level"):
+        net_flank_state(ctx, 1, 1e-3, t, -1.0)
+    b = lost_motion_basis(np.zeros((5, 2)), ctx, joints=[], transition_rad=1e-3,
+                          net_joints=[1], torques={1: t}, friction={1: 1.5})
+    assert b.shape == (5, 2, 1) and np.array_equal(b[:, 0, 0], -0.5e-6 * mid)
+
+
+def _net_spec(level=0.6):
+    return LostMotionFamily(joints=(1,), transition_rad=3e-4, torque_joints=(3,),
+                            torque_points={2: ((4, 1.0), (TOOL_POINT, 0.5)),
+                                           3: ((6, 1.0),), 5: ((TOOL_POINT, 1.0),)},
+                            net_joints=(2, 5), friction={2: 20.0, 5: level})
+
+
+def test_net_columns_against_complex_step(epson, paper_base):
+    blocks = blocks_from_campaign(paper_base)[:4]
+    for b in blocks:
+        b.context = motion_context(b.q, approach0=[1, -1, 1, 1, -1, 1])
+    q = np.concatenate([b.q for b in blocks])
+    mid = float(np.median(np.abs(_net_spec().torques(epson, q)[2])))
+    spec = _net_spec().with_friction({2: mid, 5: 0.6})   # joint 2 in both regimes
+    obs = ObservationModel(epson, blocks, extensions=[FamilyExtension(spec)])
+    assert obs.param_names[-2:] == ["lost_motion:j2:net", "lost_motion:j5:net"]
+    rng = np.random.default_rng(5)
+    x = obs.x0()
+    x[:obs.n_robot] += rng.normal(size=obs.n_robot) * 1e-3
+    x[obs.n_robot:] = rng.normal(size=x.size - obs.n_robot) * 50.0
+    nu = obs.nuisance0 + rng.normal(size=obs.nuisance0.size) * 0.05
+    _, jk, _ = obs.jacobians(x, nu)
+    for k in range(obs.n_robot, x.size):
+        dx = np.zeros(x.size, complex)
+        dx[k] = 1j * H
+        d = obs.predict(x + dx, nu).imag / H * obs.weights
+        assert np.abs(d - jk[:, k]).max() <= 1e-9 * max(1.0, np.abs(jk[:, k]).max())
+        assert np.abs(jk[:, k]).max() > 0, obs.param_names[k]
+    # joint 2's column has both regimes on these circles: the load's and the motion's
+    tq = spec.torques(epson, obs.q)[2]
+    assert np.mean(np.abs(tq) < mid) == pytest.approx(0.5, abs=0.01)
+
+
+def test_loaded_joints_get_one_net_term(epson, paper_base):
+    blocks = blocks_from_campaign(paper_base)
+    q = np.concatenate([b.q for b in blocks])
+    ctx = stack_contexts([b.context for b in blocks], [b.n_samples for b in blocks], 6)
+    lm = {s.name: s for s in choose_families(epson, q, ctx, 870.0)}["lost_motion"]
+    comp = {s.name: s for s in choose_families(epson, q, ctx, 870.0)}["compliance"]
+    paired = {j for j, _ in comp.pairs}
+    # every joint with a compliance pair has its net term (level inf: the motion's flank
+    # until the selection chooses it), no superposed torque term, no motion term
+    assert set(lm.net_joints) <= paired and not lm.torque_joints
+    assert not set(lm.joints) & set(lm.net_joints)
+    assert all(np.isinf(lm.friction[j]) for j in lm.net_joints)
+    forced = choose_families(epson, q, ctx, 870.0,
+                             FamilyOptions(flank={j: "motion" for j in paired}))
+    lm_m = {s.name: s for s in forced}["lost_motion"]
+    assert not lm_m.net_joints and set(lm.net_joints) <= set(lm_m.joints)
+
+
+def test_model_file_round_trip_of_a_net_term(epson, tmp_path):
+    geometry = epson.perturbed({"a2": 0.05})
+    fam = FittedFamily(_net_spec(), np.array([200.0, -120.0, 250.0, 300.0]),
+                       np.array([4.0, 3.0, np.nan, 6.0]), combinations_fitted=4)
+    doc = robot_to_dict(geometry)
+    doc["families"] = families_doc([fam])
+    terms = doc["families"]["lost_motion"]["terms"]
+    assert [t["flank"] for t in terms] == ["motion", "torque", "net", "net"]
+    assert terms[3]["friction"] == 0.6 and terms[3]["torque_points"] == ["tool"]
+    path = tmp_path / "calibrated_robot.toml"
+    path.write_text(tomli_w.dumps(doc))
+    back = read_calibrated(path)
+    rng = np.random.default_rng(2)
+    q = rng.uniform(-1.0, 1.0, (30, 6))
+    ctx = back.context(q)
+    assert np.array_equal(back.joint_offsets(q, ctx),
+                          CalibratedRobot(geometry, (fam,)).joint_offsets(q, ctx))
+    assert back.families[0].spec.friction == {2: 20.0, 5: 0.6}
+    # a level of inf is the motion's flank: written as a motion term, same offsets
+    inf = FittedFamily(_net_spec().with_friction({2: 20.0, 5: np.inf}), fam.values, fam.std)
+    doc["families"] = families_doc([inf])
+    assert doc["families"]["lost_motion"]["terms"][3]["flank"] == "motion"
+    path.write_text(tomli_w.dumps(doc))
+    back = read_calibrated(path)
+    assert np.array_equal(back.joint_offsets(q, back.context(q)),
+                          CalibratedRobot(geometry, (inf,)).joint_offsets(q, back.context(q)))
+    bad = dict(doc["families"]["lost_motion"])
+    bad["terms"] = [dict(terms[2], friction=-1.0)]
+    doc["families"] = {"lost_motion": bad}
+    path.write_text(tomli_w.dumps(doc))
+    with pytest.raises(InputError, match=r"\[families.lost_motion\] term 1: friction"):
+        read_calibrated(path)
+
+
+def test_a_file_written_before_the_net_law_reads_as_before(epson, tmp_path):
+    # the superposed motion and torque terms of a model file of the previous version
+    table = {"model": "...", "transition_deg": 0.0166667, "terms": [
+        {"joint": 1, "width": 250.0, "unit": "urad", "flank": "motion"},
+        {"joint": 2, "width": 80.0, "unit": "urad", "flank": "motion"},
+        {"joint": 2, "width": -60.0, "unit": "urad", "flank": "torque",
+         "torque_points": ["o4", "tool"], "torque_weights": [1.0, 0.5]}]}
+    doc = robot_to_dict(epson)
+    doc["families"] = {"lost_motion": table}
+    path = tmp_path / "old.toml"
+    path.write_text(tomli_w.dumps(doc))
+    back = read_calibrated(path)
+    q = np.random.default_rng(3).uniform(-1.0, 1.0, (20, 6))
+    ctx = back.context(q)
+    tq = back.families[0].spec.torques(epson, q)[2]
+    want = np.zeros((20, 6))
+    want[:, 0] = -125e-6 * flank_state(ctx, 1, np.radians(0.0166667))
+    want[:, 1] = (-40e-6 * flank_state(ctx, 2, np.radians(0.0166667))
+                  + 30e-6 * np.sign(tq))
+    assert np.abs(back.joint_offsets(q, ctx) - want).max() < 1e-18
