@@ -215,9 +215,10 @@ def test_choose_families_for_the_paper_campaign(epson, paper_base):
     # the ball lies on joint 6's axis: no term of joint 6 moves it
     assert all(j != 6 for j, _ in by["compliance"].pairs)
     assert 6 not in by["lost_motion"].joints
-    # joints 2 and 3 carry the arm: each has one net-torque term, no motion term
-    assert {2, 3} <= set(by["lost_motion"].net_joints)
-    assert not {2, 3} & set(by["lost_motion"].joints) and not by["lost_motion"].torque_joints
+    # joints 2 and 3 carry the arm: a torque-flank term beside the motion term where the
+    # torque's sign changes (it does not on these planes), no net term by default
+    assert set(by["lost_motion"].torque_joints) <= {2, 3}
+    assert {2, 3} <= set(by["lost_motion"].joints) and not by["lost_motion"].net_joints
     assert "servo" not in by                       # no time column: no velocity
     only = choose_families(epson, q, ctx, 870.0, FamilyOptions(families=("compliance",)))
     assert [s.name for s in only] == ["compliance"]

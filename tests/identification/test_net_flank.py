@@ -1,7 +1,8 @@
 """The lost motion's net-torque flank (issue 22): the law against the variant cell's own
 formula away from its smooth change, its nesting of the motion's and the load's flanks,
 its Jacobian columns against complex-step differences, the terms a campaign gets, and a
-model file round trip (a file written before the law reads and evaluates as before)."""
+model file round trip (a file written before the law reads and evaluates as before); the
+law is an option (``lost_motion_flank = "net"``), the default the superposed terms."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import tomli_w
 from dbbcal.compensation.calibrated_robot import CalibratedRobot, families_doc, read_calibrated
 from dbbcal.errors import InputError
 from dbbcal.identification.blocks import blocks_from_campaign
+from dbbcal.identification.config import CalibrationConfig
 from dbbcal.identification.context import SampleContext, motion_context, stack_contexts
 from dbbcal.identification.families.bases import (
     TOOL_POINT,
@@ -107,22 +109,81 @@ def test_net_columns_against_complex_step(epson, paper_base):
     assert np.mean(np.abs(tq) < mid) == pytest.approx(0.5, abs=0.01)
 
 
-def test_loaded_joints_get_one_net_term(epson, paper_base):
+def _paper_samples(paper_base, q2_shift_deg=0.0):
+    """The paper campaign's stacked joints (N, 6) rad, joint 2 shifted by
+    ``q2_shift_deg`` (-25 deg: joint 3's gravity torque then takes both signs), and their
+    stacked context."""
     blocks = blocks_from_campaign(paper_base)
     q = np.concatenate([b.q for b in blocks])
+    q[:, 1] += np.radians(q2_shift_deg)
     ctx = stack_contexts([b.context for b in blocks], [b.n_samples for b in blocks], 6)
-    lm = {s.name: s for s in choose_families(epson, q, ctx, 870.0)}["lost_motion"]
+    return q, ctx
+
+
+def _lost_motion_of(epson, q, ctx, **options):
+    return {s.name: s for s in choose_families(epson, q, ctx, 870.0,
+                                               FamilyOptions(**options))}["lost_motion"]
+
+
+def test_the_default_is_the_superposed_law(epson, paper_base):
+    # the terms the chooser gave before the net law (recorded from it at commit f65290d
+    # on these samples): a motion term per moving joint, a torque-sign term on joint 3
+    # (it holds the link of point 6; its torque takes both signs here), no net term
+    q, ctx = _paper_samples(paper_base, -25.0)
+    want = LostMotionFamily(joints=(1, 2, 3, 5), transition_rad=np.radians(1.0 / 60.0),
+                            torque_joints=(3,), torque_points={3: ((6, 1.0),
+                                                                   (TOOL_POINT, 1.0))})
+    lm = _lost_motion_of(epson, q, ctx)
+    assert lm == want and lm.friction == {}
+    assert FamilyOptions().lost_motion_flank == "superposed"
+    assert _lost_motion_of(epson, q, ctx, flank={3: "torque"}) == LostMotionFamily(
+        joints=(1, 2, 5), transition_rad=want.transition_rad, torque_joints=(3,),
+        torque_points=want.torque_points)
+    # one joint forced to the net law, the others superposed
+    one = _lost_motion_of(epson, q, ctx, flank={3: "net"})
+    assert (one.joints, one.torque_joints, one.net_joints) == ((1, 2, 5), (), (3,))
+    assert np.isinf(one.friction[3])
+
+
+def test_the_net_option_gives_one_net_term_per_loaded_joint(epson, paper_base):
+    q, ctx = _paper_samples(paper_base)
+    lm = _lost_motion_of(epson, q, ctx, lost_motion_flank="net")
     comp = {s.name: s for s in choose_families(epson, q, ctx, 870.0)}["compliance"]
     paired = {j for j, _ in comp.pairs}
     # every joint with a compliance pair has its net term (level inf: the motion's flank
     # until the selection chooses it), no superposed torque term, no motion term
-    assert set(lm.net_joints) <= paired and not lm.torque_joints
+    assert {2, 3} <= set(lm.net_joints) <= paired and not lm.torque_joints
     assert not set(lm.joints) & set(lm.net_joints)
     assert all(np.isinf(lm.friction[j]) for j in lm.net_joints)
-    forced = choose_families(epson, q, ctx, 870.0,
-                             FamilyOptions(flank={j: "motion" for j in paired}))
-    lm_m = {s.name: s for s in forced}["lost_motion"]
+    lm_m = _lost_motion_of(epson, q, ctx, lost_motion_flank="net",
+                           flank={j: "motion" for j in paired})
     assert not lm_m.net_joints and set(lm.net_joints) <= set(lm_m.joints)
+    # under the net law a forced torque flank needs a pair only (the tool's will do)
+    q3, ctx3 = _paper_samples(paper_base, -25.0)
+    lm_t = _lost_motion_of(epson, q3, ctx3, lost_motion_flank="net", flank={3: "torque"})
+    assert lm_t.torque_joints == (3,) and 3 not in lm_t.net_joints + lm_t.joints
+
+
+def test_a_bad_flank_law_is_refused():
+    with pytest.raises(InputError, match=r"lost_motion_flank 'gross'.*'superposed', 'net'"):
+        FamilyOptions(lost_motion_flank="gross")
+    with pytest.raises(InputError, match=r"flank of joint 2: 'sign' must be 'motion', "
+                                         r"'torque' or 'net'"):
+        FamilyOptions(flank={2: "sign"})
+    with pytest.raises(InputError, match=r"lost_motion_flank = 'Net'.*'superposed', 'net'"):
+        CalibrationConfig(lost_motion_flank="Net")
+    cfg = CalibrationConfig(lost_motion_flank="net")
+    assert cfg.family_options().lost_motion_flank == "net"
+    assert cfg.to_json_dict()["lost_motion_flank"] == "net"
+    assert CalibrationConfig().family_options() == FamilyOptions()
+
+
+def test_a_forced_flank_needs_gravity_on_its_joint(epson, paper_base):
+    q, ctx = _paper_samples(paper_base)
+    # joint 1's axis is vertical: no compliance pair, no gravity
+    for law in ("torque", "net"):
+        with pytest.raises(InputError, match=f"flank of joint 1: '{law}' needs gravity"):
+            _lost_motion_of(epson, q, ctx, flank={1: law})
 
 
 def test_model_file_round_trip_of_a_net_term(epson, tmp_path):

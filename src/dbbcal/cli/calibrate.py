@@ -41,6 +41,7 @@ from dbbcal.cli.common import (
 )
 from dbbcal.errors import ComputationError, InputError
 from dbbcal.identification.config import LOSSES, CalibrationConfig
+from dbbcal.identification.families.choose import LOST_MOTION_FLANKS
 from dbbcal.identification.families.spec import FAMILY_NAMES
 from dbbcal.identification.priors import read_priors
 from dbbcal.report.folders import render_report_folder, write_failure_folder, write_fleet_folder
@@ -136,6 +137,13 @@ def _checked_numbers(range_mm: float, eps: float, iterations: int, noise_mm: flo
               help="Parameter families beyond geometry tried on top of the chosen "
               "geometry, each kept only if cross-validation accepts it (comma list of "
               f"{', '.join(FAMILY_NAMES)}; 'none' for the geometry only).")
+@click.option("--lost-motion-flank", "lost_motion_flank",
+              type=click.Choice(LOST_MOTION_FLANKS), default=LOST_MOTION_FLANKS[0],
+              show_default=True,
+              help="The lost-motion family's flank on a gravity-loaded joint: superposed = a "
+              "motion and a torque-sign term on each joint that holds a link; net = one "
+              "net-torque term (backlash with Coulomb friction, its friction level chosen "
+              "from a grid) on each joint with a compliance pair (docs/method.md 4.4).")
 @click.option("--thermal", is_flag=True,
               help="Remove the thermal growth that repeated circles (repeat_of, "
               "start_time) show from the readings before the fit (always reported).")
@@ -159,7 +167,7 @@ def calibrate(campaign_files: tuple[str, ...], list_file: str | None, workers: i
               rule: str, strict: bool, range_mm: float, seed: int, polar_range: str | None,
               force: bool, as_json: bool, quiet: bool, allow_outside_data: bool = False,
               priors_file: str | None = None, families: str = "",
-              thermal: bool = False) -> None:
+              thermal: bool = False, lost_motion_flank: str = "superposed") -> None:
     """Calibrate the robot of a campaign from its circle tests (or a fleet of robots).
 
     Reads CAMPAIGN.toml and its CSVs (every problem is reported with the file, the row or
@@ -202,7 +210,8 @@ def calibrate(campaign_files: tuple[str, ...], list_file: str | None, workers: i
         loss=loss if method == "lm" else "linear", eps=eps, iterations=iterations,
         joints=joints, rule=rule, noise_mm=noise_mm, max_std_mm=max_std_mm,
         range_mm=range_mm, strict=strict, priors=priors_file,
-        families=_families_arg(families), thermal=thermal)
+        families=_families_arg(families), thermal=thermal,
+        lost_motion_flank=lost_motion_flank)
     if priors_file is not None:              # a bad priors file is bad input before any work
 
         read_priors(priors_file)
@@ -211,7 +220,7 @@ def calibrate(campaign_files: tuple[str, ...], list_file: str | None, workers: i
                "joints": joints, "noise_mm": noise_mm, "max_std_mm": max_std_mm,
                "rule": config.effective_rule, "strict": strict, "range_mm": range_mm,
                "seed": seed, "priors": priors_file, "families": list(config.families),
-               "thermal": thermal}
+               "thermal": thermal, "lost_motion_flank": lost_motion_flank}
     job = CalibrationJob(config, options, allow_outside_data, polar_range_um)
     if list_file is not None or len(campaign_files) > 1:
         _fleet(list(campaign_files), list_file, job, workers, scheduler, out_dir, force,

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from dbbcal.arguments import path_argument
 from dbbcal.errors import InputError, InputTypeError
-from dbbcal.identification.families.choose import FamilyOptions
+from dbbcal.identification.families.choose import LOST_MOTION_FLANKS, FamilyOptions
 from dbbcal.identification.families.spec import FAMILY_NAMES
 from dbbcal.identification.priors import Priors, read_priors
 
@@ -166,6 +166,13 @@ class CalibrationConfig:
     thermal:
         Remove the thermal growth repeated circles show from the readings before the fit
         (:mod:`dbbcal.identification.thermal`; it is reported either way).
+    lost_motion_flank:
+        The lost-motion family's law of a gravity-loaded joint's flank
+        (:data:`~dbbcal.identification.families.choose.LOST_MOTION_FLANKS`):
+        ``"superposed"`` (the default: a motion and a torque-sign term on each joint that
+        holds a link's mass point) or ``"net"`` (one net-torque term, backlash with
+        Coulomb friction, on each joint with a compliance pair, its friction level chosen
+        from a grid; :mod:`dbbcal.identification.families.choose`).
 
     Identifiability
     ---------------
@@ -229,12 +236,14 @@ class CalibrationConfig:
     reselect: bool | None = None
     families: tuple[str, ...] = FAMILY_NAMES
     thermal: bool = False
+    lost_motion_flank: str = "superposed"
 
     def __post_init__(self) -> None:
         _choice("method", self.method, METHODS)
         _choice("rule", self.rule, RULES)
         _choice("loss", self.loss, LOSSES)
         _choice("joints", self.joints, JOINTS)
+        _choice("lost_motion_flank", self.lost_motion_flank, LOST_MOTION_FLANKS)
         if self.loss != "linear" and self.method == "paper":
             raise InputError(f"CalibrationConfig.loss = {self.loss!r} applies to method "
                              "'lm' only; the paper's method has no robust loss.")
@@ -298,7 +307,8 @@ class CalibrationConfig:
         fams = self.families if judged else ()
         if not fams and not self.thermal:
             return None
-        return FamilyOptions(families=fams, thermal=self.thermal)
+        return FamilyOptions(families=fams, thermal=self.thermal,
+                             lost_motion_flank=self.lost_motion_flank)
 
     def resolved_priors(self) -> Priors | None:
         """The priors as an object (a path is read and checked here: a bad file is an

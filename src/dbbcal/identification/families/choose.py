@@ -14,20 +14,29 @@ The rules, each stated so that a user can predict the family a campaign gets:
   two payloads (``payload_kg`` of the context) that differ by 0.1 kg or more; otherwise
   the payload is part of the tool point's lumped mass and the family stays in
   identifiable units.
-* **lost motion**: every joint's flank may follow its motion (the friction's side); a
-  joint is gravity-loaded when it has a compliance pair (the chain beyond it carries a
-  mass point, links or the tool, whose gravity lever about it varies), and then its one
-  term's flank follows the net torque through the gear
-  (:func:`~.bases.net_flank_state`): the gravity torque of its mass points (equal
-  weights, or the compliance family's fitted values once it is accepted and they are all
-  positive) against a friction level, the load's flank where the torque beats the
-  level, the motion's where it does not. The level starts at ``inf`` (the motion's flank)
-  and the default rule chooses it per joint from a grid
-  (:mod:`~dbbcal.identification.families.trial`, step 5); the fit says which flank holds
-  where. A term is tried when its flank state takes both signs on at least
-  :data:`MIN_FLANK_SHARE` of the samples each, at some level; ``flank`` forces one law
-  on a joint (``"motion"``: the motion's flank; ``"torque"``: the superposed torque term
-  of model files before the net law, ``sign`` of the torque, no motion term).
+* **lost motion**: every joint's flank may follow its motion (the friction's side). Then
+  by ``lost_motion_flank``:
+
+  - ``"superposed"`` (the default): a joint is also gravity-loaded when the chain beyond
+    it carries a mass point other than the tool point with a pair on the joint (it holds
+    links, not only the tool), and then has a second term whose flank follows the sign
+    of the gravity torque of its mass points (equal weights, or the compliance family's
+    fitted values once it is accepted): which of the two carries the lost motion depends
+    on whether the load beats the friction, and the fit splits the width between them.
+  - ``"net"``: every joint with a compliance pair (the chain beyond it carries a mass
+    point, links or the tool, whose gravity lever about it varies) is gravity-loaded and
+    has one term whose flank follows the net torque through the gear
+    (:func:`~.bases.net_flank_state`): the gravity torque of its mass points (weighted as
+    above; the fitted values only when they are all positive) against a friction level,
+    the load's flank where the torque beats the level, the motion's where it does not.
+    The level starts at ``inf`` (the motion's flank) and is chosen per joint from a grid
+    (:mod:`~dbbcal.identification.families.trial`, step 5).
+
+  A term is tried when its flank state takes both signs on at least
+  :data:`MIN_FLANK_SHARE` of the samples each (a net term: at level ``inf`` or 0);
+  ``flank`` forces one law on a joint: ``"motion"`` (the motion's flank only),
+  ``"torque"`` (the sign of the torque only, no motion term) or ``"net"`` (one net-torque
+  term, under either setting; it needs a compliance pair on the joint).
 * **transmission**: orders ``orders`` (default 1, 2, 3) and each joint's gear order when
   ``gear_ratio`` is given, on every revolute joint that moves over at least
   :data:`MIN_SPAN_DEG` in the samples, an order h only where the joint's span covers a
@@ -58,8 +67,8 @@ from dbbcal.identification.families.spec import (
 from dbbcal.kinematics.fk import fk_frames_t
 from dbbcal.kinematics.jacobian import joint_jacobian
 
-__all__ = ["MERGE_MM", "MIN_FLANK_SHARE", "MIN_LEVER_FRACTION", "MIN_SPAN_DEG",
-           "FamilyOptions", "choose_families", "mass_points"]
+__all__ = ["FLANK_LAWS", "LOST_MOTION_FLANKS", "MERGE_MM", "MIN_FLANK_SHARE",
+           "MIN_LEVER_FRACTION", "MIN_SPAN_DEG", "FamilyOptions", "choose_families", "mass_points"]
 
 MERGE_MM = 1.0
 """Mass points closer than this (mm, constant along the chain) are one point."""
@@ -75,6 +84,11 @@ DEFAULT_TRANSITION_DEG = 1.0 / 60.0
 """The lost motion's transition: the flank changes linearly over the first arc minute of
 travel after a reversal (the play operator of a 1-arcmin lost motion, the middle of the
 public figures for strain-wave gears, 1-3 arcmin)."""
+LOST_MOTION_FLANKS = ("superposed", "net")
+"""The laws of a gravity-loaded joint's lost-motion flank
+(:attr:`FamilyOptions.lost_motion_flank`), the default first."""
+FLANK_LAWS = ("motion", "torque", "net")
+"""The laws :attr:`FamilyOptions.flank` may force on one joint."""
 
 
 @dataclass(frozen=True)
@@ -93,8 +107,13 @@ class FamilyOptions:
         Optional (n,) gear ratios: each joint's gear order is then tried as well.
     transition_deg:
         The lost motion's transition (:data:`DEFAULT_TRANSITION_DEG`).
+    lost_motion_flank:
+        The law of a gravity-loaded joint's lost-motion flank (module docstring):
+        ``"superposed"`` (a motion and a torque-sign term, the fit splits the width) or
+        ``"net"`` (one net-torque term with a chosen friction level).
     flank:
-        Optional ``{joint: "motion" | "torque"}`` overriding the gravity-loaded rule.
+        Optional ``{joint: "motion" | "torque" | "net"}`` overriding the gravity-loaded
+        rule on those joints.
     thermal:
         Remove the thermal growth the repeated circles show (fitted linearly in time,
         :mod:`dbbcal.identification.thermal`) from the readings before the fit; it is
@@ -107,6 +126,7 @@ class FamilyOptions:
     transition_deg: float = DEFAULT_TRANSITION_DEG
     flank: dict | None = None
     thermal: bool = False
+    lost_motion_flank: str = "superposed"
 
     def __post_init__(self) -> None:
         bad = [f for f in self.families if f not in FAMILY_NAMES]
@@ -119,9 +139,13 @@ class FamilyOptions:
             raise InputError("the lost motion's transition_deg must be a non-negative number.")
         if any(not (np.isfinite(h) and h > 0) for h in self.orders):
             raise InputError("transmission orders must be positive numbers.")
+        if self.lost_motion_flank not in LOST_MOTION_FLANKS:
+            raise InputError(f"lost_motion_flank {self.lost_motion_flank!r}: give one of "
+                             f"{', '.join(repr(f) for f in LOST_MOTION_FLANKS)}.")
         for j, f in (self.flank or {}).items():
-            if f not in ("motion", "torque"):
-                raise InputError(f"flank of joint {j}: {f!r} must be 'motion' or 'torque'.")
+            if f not in FLANK_LAWS:
+                raise InputError(f"flank of joint {j}: {f!r} must be 'motion', 'torque' or "
+                                 "'net'.")
 
 
 def mass_points(robot) -> list[int]:
@@ -167,8 +191,7 @@ def _compliance(robot, q, lc, context) -> ComplianceFamily | None:
 
 
 def loaded_points(compliance: ComplianceFamily | None) -> dict[int, tuple[int, ...]]:
-    """``{joint: mass points}`` of the gravity-loaded joints of a compliance family:
-    every joint with a pair (module docstring)."""
+    """``{joint: mass points}`` of every joint with a pair of a compliance family."""
     if compliance is None:
         return {}
     out: dict[int, list[int]] = {}
@@ -183,18 +206,34 @@ def _both_flanks(s) -> bool:
             and np.sum(s < -0.5) / n >= MIN_FLANK_SHARE)
 
 
+def _flank_laws(options: FamilyOptions, paired: dict) -> dict[int, str]:
+    """``{joint: "superposed" | "torque" | "net"}`` of the gravity-loaded joints (module
+    docstring); a joint not in it has the motion's flank only. ``paired`` is
+    :func:`loaded_points`'s."""
+    net_law = options.lost_motion_flank == "net"
+    links = {j for j, ps in paired.items() if any(p != TOOL_POINT for p in ps)}
+    laws = dict.fromkeys(paired, "net") if net_law else dict.fromkeys(sorted(links),
+                                                                        "superposed")
+    for j, f in {int(j): f for j, f in (options.flank or {}).items()}.items():
+        if f == "motion":
+            laws.pop(j, None)
+            continue
+        if f == "torque" and not net_law and j not in links:
+            raise InputError(f"flank of joint {j}: 'torque' needs gravity on that joint "
+                             "(a compliance pair of a link's mass point); none was found.")
+        if j not in paired:
+            raise InputError(f"flank of joint {j}: {f!r} needs gravity on that joint "
+                             "(a compliance pair); none was found.")
+        laws[j] = f
+    return laws
+
+
 def _lost_motion(robot, q, context, options, compliance, live) -> LostMotionFamily | None:
     if context is None:
         return None
-    loaded = loaded_points(compliance)
-    forced = {int(j): f for j, f in (options.flank or {}).items()}
-    for j, f in forced.items():
-        if f == "motion":
-            loaded.pop(j, None)
-        elif j not in loaded:
-            raise InputError(f"flank of joint {j}: 'torque' needs gravity on that joint "
-                             "(a compliance pair); none was found.")
-    tp = {j: tuple((p, 1.0) for p in ps) for j, ps in loaded.items()}
+    paired = loaded_points(compliance)
+    laws = _flank_laws(options, paired)
+    tp = {j: tuple((p, 1.0) for p in paired[j]) for j in laws}
     transition = float(np.radians(options.transition_deg))
     probe = LostMotionFamily(joints=(), transition_rad=transition,
                              torque_joints=tuple(sorted(tp)), torque_points=tp)
@@ -204,13 +243,13 @@ def _lost_motion(robot, q, context, options, compliance, live) -> LostMotionFami
         if robot.prismatic[j - 1] or j not in live:
             continue
         moves = _both_flanks(flank_state(context, j, transition))
-        if j not in torques:
-            if moves:
-                motion.append(j)
-        elif forced.get(j) == "torque":
-            if _both_flanks(flank_state(context, j, transition, torques[j])):
-                torque.append(j)
-        elif moves or _both_flanks(np.sign(torques[j])):
+        law = laws.get(j)
+        if law in (None, "superposed") and moves:
+            motion.append(j)
+        if law in ("superposed", "torque") and _both_flanks(
+                flank_state(context, j, transition, torques[j])):
+            torque.append(j)
+        if law == "net" and (moves or _both_flanks(np.sign(torques[j]))):
             net.append(j)              # both flanks at level inf (motion) or 0 (load)
     if not (motion or torque or net):
         return None
