@@ -183,3 +183,29 @@ def test_compensate_and_robot_fk_with_a_net_torque_flank(tmp_path):
     # joint 2 of the program is loaded far beyond 5 N m per unit weight: the load's flank,
     # not the motion's, so the two corrections differ (by tens of urad)
     assert np.abs(outs["net"] - outs["motion"]).max() > 1e-3
+
+
+def test_the_lost_motion_flank_option_reaches_the_fit(cell, tmp_path):
+    """``--lost-motion-flank net`` gives the lost motion's trial net-torque terms on the
+    gravity-loaded joints and is recorded; the default tries the superposed terms; a bad
+    value is refused as bad input."""
+    terms, recorded = {}, {}
+    for law in ("superposed", "net"):
+        out = tmp_path / law
+        r = run("calibrate", cell / "cell" / "campaign.toml", "--out", out, "--families",
+                "lost_motion", "--quiet", *(("--lost-motion-flank", law) if law == "net"
+                                            else ()))
+        assert r.exit_code == 0, r.output
+        res = json.loads((out / "results.json").read_text())
+        recorded[law] = res["options"]["lost_motion_flank"]
+        (trial,) = [t for t in res["trust"]["cross_validation"]["families"]
+                    if t["family"] == "lost_motion"]
+        terms[law] = trial["terms"]
+    assert recorded == {"superposed": "superposed", "net": "net"}
+    assert not any(t.endswith(":net") for t in terms["superposed"])
+    assert {"lost_motion:j2:net", "lost_motion:j3:net"} <= set(terms["net"])
+    assert "lost_motion:j2" in terms["superposed"] and "lost_motion:j2" not in terms["net"]
+    r = run("calibrate", cell / "cell" / "campaign.toml", "--out", tmp_path / "bad",
+            "--lost-motion-flank", "gross", "--quiet")
+    assert r.exit_code == 2 and "--lost-motion-flank" in r.output
+    assert not (tmp_path / "bad").exists()
