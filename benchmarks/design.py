@@ -83,8 +83,12 @@ def _effects_arg(text: str | None) -> dict:
 
 def _calibrate_options(a) -> dict:
     """The calibration's options: the default's (every parameter family tried) unless
-    ``--no-families`` (the geometric model only, as before issue 22)."""
-    return {"families": ()} if a.no_families else {}
+    ``--no-families`` (the geometric model only, as before issue 22), with
+    ``--lost-motion-flank``'s law when it is not the default."""
+    if a.no_families:
+        return {"families": ()}
+    return {} if a.lost_motion_flank == "superposed" else {
+        "lost_motion_flank": a.lost_motion_flank}
 
 
 def yardstick_section(model, res, a, kw: dict) -> tuple[dict, list, float]:
@@ -176,6 +180,9 @@ def main() -> None:
                          "(';' between cells; default every effect on)")
     ap.add_argument("--no-families", action="store_true",
                     help="calibrate the geometry only (no parameter families, issue 22)")
+    ap.add_argument("--lost-motion-flank", choices=("superposed", "net"),
+                    default="superposed",
+                    help="the lost motion's law of a gravity-loaded joint's flank")
     a = ap.parse_args()
     a.yardstick_effects = _effects_arg(a.yardstick_effects)
     model = dbbcal.load_robot("epson-c4-a901")

@@ -243,14 +243,16 @@ def _domain_absolute(robot, nominal, model, res) -> dict | None:
 
 
 def run_case(seed: int, log: str, samples: int, cell: str = "project",
-             families: tuple[str, ...] | None = None) -> dict:
+             families: tuple[str, ...] | None = None,
+             lost_motion_flank: str = "superposed") -> dict:
     import dbbcal
     from dbbcal.compensation.calibrated_robot import CalibratedRobot
 
     t0 = time.process_time()
     nominal, robot, camp, _ = _cell(seed, log, samples, effects=True, cell=cell)
-    cfg = dbbcal.CalibrationConfig() if families is None else \
-        dbbcal.CalibrationConfig(families=families)
+    cfg = dbbcal.CalibrationConfig(lost_motion_flank=lost_motion_flank)
+    if families is not None:
+        cfg = cfg.replace(families=families)
     res = dbbcal.calibrate(camp, cfg).result
     _, r_geo, camp_geo, _ = _cell(seed, log, samples, effects=False)
     k = res.combination_fit.k if res.applied else 0
@@ -365,13 +367,16 @@ def main() -> None:
                     help="calibrate the geometry only (no parameter families, issue 22)")
     ap.add_argument("--families", default=None,
                     help="the families tried, comma-separated (default: every family)")
+    ap.add_argument("--lost-motion-flank", choices=("superposed", "net"),
+                    default="superposed",
+                    help="the lost motion's law of a gravity-loaded joint's flank")
     a = ap.parse_args()
     fams = () if a.no_families else (None if a.families is None else
                                      tuple(f for f in a.families.split(",") if f))
     rows = []
     for log in a.logs.split(","):
         for seed in range(1, a.seeds + 1):
-            rows.append(run_case(seed, log, a.samples, a.cell, fams))
+            rows.append(run_case(seed, log, a.samples, a.cell, fams, a.lost_motion_flank))
             print(f"seed {seed} {log}: k {rows[-1]['k']}, applied {rows[-1]['applied']}, "
                   f"families {rows[-1]['families'] or 'none'}, "
                   f"{rows[-1]['cpu_s']:.0f} s CPU", flush=True)
