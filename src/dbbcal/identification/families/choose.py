@@ -68,7 +68,8 @@ from dbbcal.kinematics.fk import fk_frames_t
 from dbbcal.kinematics.jacobian import joint_jacobian
 
 __all__ = ["FLANK_LAWS", "LOST_MOTION_FLANKS", "MERGE_MM", "MIN_FLANK_SHARE",
-           "MIN_LEVER_FRACTION", "MIN_SPAN_DEG", "FamilyOptions", "choose_families", "mass_points"]
+           "MIN_LEVER_FRACTION", "MIN_SPAN_DEG", "FamilyOptions", "both_flanks",
+           "choose_families", "mass_points"]
 
 MERGE_MM = 1.0
 """Mass points closer than this (mm, constant along the chain) are one point."""
@@ -200,7 +201,11 @@ def loaded_points(compliance: ComplianceFamily | None) -> dict[int, tuple[int, .
     return {j: tuple(ps) for j, ps in out.items()}
 
 
-def _both_flanks(s) -> bool:
+def both_flanks(s) -> bool:
+    """Whether a flank state ``s`` (N,) in [-1, 1] is on each flank (beyond half way) on
+    at least :data:`MIN_FLANK_SHARE` of the samples: a state that is not is a joint
+    offset on them, not lost motion."""
+    s = np.asarray(s, float)
     n = max(s.size, 1)
     return (np.sum(s > 0.5) / n >= MIN_FLANK_SHARE
             and np.sum(s < -0.5) / n >= MIN_FLANK_SHARE)
@@ -242,14 +247,14 @@ def _lost_motion(robot, q, context, options, compliance, live) -> LostMotionFami
     for j in range(1, robot.n_joints + 1):
         if robot.prismatic[j - 1] or j not in live:
             continue
-        moves = _both_flanks(flank_state(context, j, transition))
+        moves = both_flanks(flank_state(context, j, transition))
         law = laws.get(j)
         if law in (None, "superposed") and moves:
             motion.append(j)
-        if law in ("superposed", "torque") and _both_flanks(
+        if law in ("superposed", "torque") and both_flanks(
                 flank_state(context, j, transition, torques[j])):
             torque.append(j)
-        if law == "net" and (moves or _both_flanks(np.sign(torques[j]))):
+        if law == "net" and (moves or both_flanks(np.sign(torques[j]))):
             net.append(j)              # both flanks at level inf (motion) or 0 (load)
     if not (motion or torque or net):
         return None

@@ -83,6 +83,9 @@ from dataclasses import replace
 import numpy as np
 
 from dbbcal.identification.combinations import CombinationBasis, combination_std_hac
+from dbbcal.identification.families.bases import net_flank_state
+from dbbcal.identification.families.choose import both_flanks
+from dbbcal.identification.families.extension import model_context
 from dbbcal.identification.families.spec import FittedFamily
 from dbbcal.identification.observations import ObservationModel
 
@@ -93,6 +96,7 @@ __all__ = [
     "MIN_GAIN_MM2",
     "NESTED_MIN_TILT_DEG",
     "FamilyBlocks",
+    "eligible_friction_levels",
     "family_extensions",
     "fitted_families",
     "keep_accepted",
@@ -141,6 +145,19 @@ def tool_axis_tilt_deg(robot, q) -> float:
         return 0.0
     angle = np.arctan2(np.linalg.norm(np.cross(z, z[0]), axis=1), z @ z[0])  # no arccos
     return float(np.degrees(angle.max()))
+
+
+def eligible_friction_levels(context, joint: int, transition_rad: float, torque,
+                             levels) -> np.ndarray:
+    """(G,) bool: which friction ``levels`` (G,) of net-torque joint ``joint`` (1-based)
+    may be chosen (module docstring, step 5): those whose flank state
+    (:func:`~dbbcal.identification.families.bases.net_flank_state`, ``torque`` (N,) the
+    joint's torque estimate, ``context`` the samples') is on each flank on at least
+    :data:`~dbbcal.identification.families.choose.MIN_FLANK_SHARE` of the samples
+    (:func:`~dbbcal.identification.families.choose.both_flanks`). ``inf`` gives the
+    motion's flank: eligible where the motion term is."""
+    return np.array([both_flanks(net_flank_state(context, joint, transition_rad, torque,
+                                                 float(f))) for f in levels], bool)
 
 
 def family_extensions(obs) -> list:
@@ -290,12 +307,17 @@ class FamilyBlocks:
         torques = spec.torques(self.obs.robot, self.obs.q)
         grid = {j: [0.0, *np.quantile(np.abs(torques[j]), FRICTION_GRID), np.inf]
                 for j in net}
+        context = model_context(self.obs)
+        eligible = {j: eligible_friction_levels(context, j, spec.transition_rad,
+                                                torques[j], grid[j]) for j in net}
         cols = []                                 # per grid level: (m, k) columns
         for g in range(len(FRICTION_GRID) + 2):
             cols.append(self._rebind_lost_motion(spec.with_friction(
                 {j: grid[j][g] for j in net})))
         cur = self._project(cand)
-        choice = dict.fromkeys(net, len(FRICTION_GRID) + 1)          # inf: the motion's
+        motion = len(FRICTION_GRID) + 1           # inf: the motion's flank
+        ref = {j: motion if eligible[j][motion] or not eligible[j][0] else 0 for j in net}
+        choice = dict(ref)
 
         def level(c: int) -> int:                 # the grid level of column c now
             return choice[net[c - first]] if first <= c < first + len(net) else 0
@@ -306,16 +328,16 @@ class FamilyBlocks:
                 others = [cols[level(c)][:, c] for c in range(len(idx)) if c != k]
                 fixed = _orth(np.column_stack([cur, *others]), 1e-12)
                 rho = self._rn - fixed @ (fixed.T @ self._rn)
-                rss = []
-                for g in range(len(cols)):
+                rss = np.full(len(cols), np.inf)
+                for g in np.flatnonzero(eligible[j]):
                     c = cols[g][:, k] - fixed @ (fixed.T @ cols[g][:, k])
                     cc = float(c @ c)
-                    rss.append(float(rho @ rho) - (float(c @ rho) ** 2 / cc if cc > 0
-                                                   else 0.0))
+                    rss[g] = float(rho @ rho) - (float(c @ rho) ** 2 / cc if cc > 0 else 0.0)
                 best = int(np.argmin(rss))
-                motion = len(cols) - 1
-                if rss[motion] - rss[best] <= FRICTION_MIN_GAIN * rss[motion]:
-                    best = motion
+                r0 = ref[j]
+                if not np.isfinite(rss[best]) or (
+                        rss[r0] - rss[best] <= FRICTION_MIN_GAIN * rss[r0]):
+                    best = r0
                 choice[j] = best
         self._rebind_lost_motion(spec.with_friction({j: grid[j][choice[j]] for j in net}))
 
