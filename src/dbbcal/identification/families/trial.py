@@ -64,11 +64,18 @@ it asks of the families is :class:`FamilyBlocks`:
    joint's torque estimate's magnitude over the samples, and ``inf`` (the motion's
    flank everywhere, the term as without the net law), by the linearised least-squares
    fit of the readings on the current model's columns and the family's (projected off
-   the set-ups' nuisance), joint after joint, twice over. A level is kept only when it
-   lowers that fit's residual sum of squares by more than :data:`FRICTION_MIN_GAIN` of
-   it against ``inf`` (ties and near-ties go to the motion's flank). The levels are
-   chosen on all the readings, not within the folds: the folds then judge the family's
-   widths at those levels, by the rule of step 2, as any other candidate.
+   the set-ups' nuisance), joint after joint, twice over. Only a level whose flank
+   state takes both signs on at least
+   :data:`~dbbcal.identification.families.choose.MIN_FLANK_SHARE` of the samples each
+   is eligible (:func:`eligible_friction_levels`; the rule the chooser applies to every
+   lost-motion term: a flank that never changes is a joint offset, which the geometry
+   holds, not lost motion); so ``inf`` is eligible where the joint's motion term would
+   be, and 0 where its torque changes sign. A level is kept only when it lowers that
+   fit's residual sum of squares by more than :data:`FRICTION_MIN_GAIN` of it against
+   ``inf`` (ties and near-ties go to the motion's flank; where that is not eligible,
+   against 0, the load's flank). The levels are chosen on all the readings, not within
+   the folds: the folds then judge the family's widths at those levels, by the rule of
+   step 2, as any other candidate.
 
 :func:`split_families` and :func:`keep_accepted` are the identification's: the geometry's
 identifiability is analysed without the families, and the model that is reported and
