@@ -21,7 +21,12 @@ from dbbcal.identification.families.bases import (
     servo_basis,
     transmission_basis,
 )
-from dbbcal.identification.families.choose import FamilyOptions, choose_families, mass_points
+from dbbcal.identification.families.choose import (
+    MIN_RATE_FRACTION,
+    FamilyOptions,
+    choose_families,
+    mass_points,
+)
 from dbbcal.identification.families.extension import FamilyExtension
 from dbbcal.identification.families.spec import (
     ComplianceFamily,
@@ -224,6 +229,32 @@ def test_choose_families_for_the_paper_campaign(epson, paper_base):
     assert [s.name for s in only] == ["compliance"]
     with pytest.raises(InputError, match="unknown parameter family"):
         FamilyOptions(families=("backlash",))
+
+
+def test_a_joint_held_still_gets_no_servo_term(epson, paper_base):
+    """A joint whose logged angle moves by rounding only (4.5e-12 rad/s on trust.py's
+    command log) has no servo term: its column is noise, its effective lag 1e7 ms."""
+    blocks = blocks_from_campaign(paper_base)
+    q = np.concatenate([b.q for b in blocks])
+    t = np.arange(q.shape[0]) * 0.01
+    q = q.copy()
+    q[:, 3] = 0.1 + 1e-13 * np.sin(np.arange(q.shape[0]))       # joint 4: still
+    ctx = motion_context(q, t)
+    rows = np.ones(q.shape[0], bool)
+    specs = choose_families(epson, q, ctx, 870.0, FamilyOptions(families=("servo",)),
+                            dynamic_rows=rows)
+    servo = {s.name: s for s in specs}["servo"]
+    assert 4 not in servo.joints and servo.reference not in servo.joints
+    rms = np.sqrt(np.mean(ctx.qdot ** 2, axis=0))
+    assert 0 < rms[3] < MIN_RATE_FRACTION * rms.max()
+    # a slow joint above the fraction keeps its term
+    q[:, 3] = 0.1 + 0.5 * np.sin(np.arange(q.shape[0]) * 0.05)
+    ctx = motion_context(q, t)
+    rms = np.sqrt(np.mean(ctx.qdot ** 2, axis=0))
+    assert rms[3] > MIN_RATE_FRACTION * rms.max()
+    specs = choose_families(epson, q, ctx, 870.0, FamilyOptions(families=("servo",)),
+                            dynamic_rows=rows)
+    assert 4 in {s.name: s for s in specs}["servo"].joints
 
 
 def test_a_harmonic_is_tried_only_over_a_whole_period(epson, paper_base):

@@ -45,8 +45,9 @@ The rules, each stated so that a user can predict the family a campaign gets:
   see its extrapolation beyond it (``benchmarks/trust.py``, the paper's 30 planes: joint
   spans of 52-117 deg; orders 1-3 accepted there made every class outside the campaign's
   domain worse, random 3-D after a rigid fit 119 -> 350 um).
-* **servo**: every joint with a known, non-zero velocity on the ball-bar samples, less the
-  joint with the largest RMS velocity (the reference: only lag differences are seen).
+* **servo**: every joint with a known velocity on the ball-bar samples whose RMS is above
+  :data:`MIN_RATE_FRACTION` of the fastest joint's, less the joint with the largest RMS
+  velocity (the reference: only lag differences are seen).
 """
 
 from __future__ import annotations
@@ -68,8 +69,8 @@ from dbbcal.kinematics.fk import fk_frames_t
 from dbbcal.kinematics.jacobian import joint_jacobian
 
 __all__ = ["FLANK_LAWS", "LOST_MOTION_FLANKS", "MERGE_MM", "MIN_FLANK_SHARE",
-           "MIN_LEVER_FRACTION", "MIN_SPAN_DEG", "FamilyOptions", "both_flanks",
-           "choose_families", "mass_points"]
+           "MIN_LEVER_FRACTION", "MIN_RATE_FRACTION", "MIN_SPAN_DEG", "FamilyOptions",
+           "both_flanks", "choose_families", "mass_points"]
 
 MERGE_MM = 1.0
 """Mass points closer than this (mm, constant along the chain) are one point."""
@@ -78,6 +79,12 @@ MIN_LEVER_FRACTION = 0.01
 least this fraction of L_c (1 % of the reach: 6-9 mm on a 4-kg arm)."""
 MIN_FLANK_SHARE = 0.05
 """A lost-motion term is tried when each flank holds at least this share of the samples."""
+MIN_RATE_FRACTION = 0.01
+"""A servo term is tried on a joint whose RMS velocity over the ball-bar samples is above
+this fraction of the fastest joint's. A lag shows as ``tau qdot``: below 1 % it would need
+a lag a hundred times the fastest joint's to be seen, and a joint held still reads a
+rounding-level velocity (1e-12 rad/s from joint values logged to a few decimals) whose
+column is noise; fitted, its effective lag is a meaningless number of 1e7 ms and more."""
 MIN_SPAN_DEG = 10.0
 """A transmission term is tried on a joint that moves at least this far in the samples:
 below, a harmonic of the joint angle is a joint offset to within a few per cent."""
@@ -282,7 +289,8 @@ def _servo(robot, q, context, dynamic_rows, live) -> ServoFamily | None:
         return None
     v = context.qdot[dynamic_rows]
     rms = np.sqrt(np.mean(v * v, axis=0))
-    moving = [j for j in range(robot.n_joints) if rms[j] > 0 and j + 1 in live]
+    moving = [j for j in range(robot.n_joints)
+              if rms[j] > MIN_RATE_FRACTION * rms.max() and j + 1 in live]
     if len(moving) < 2:
         return None
     ref = int(np.argmax(rms))
