@@ -65,6 +65,7 @@ def _scan_joint(q: np.ndarray, s: np.ndarray, resid: np.ndarray, orders: np.ndar
     out = np.empty(orders.size)
     rs, s2 = resid * s, s * s
     total = float(s2.sum())
+    # np.allclose's tolerances, without its overhead (called once per periodogram)
     even = orders.size > 2 and bool(np.all(np.abs(np.diff(orders) - (orders[1] - orders[0]))
                                            <= 1e-8 + 1e-5 * abs(orders[1] - orders[0])))
     for start in range(0, orders.size, 256):
