@@ -42,8 +42,7 @@ from dbbcal.simulate.effects import (
     gravity_torques,
     play_operator,
 )
-
-H = 1e-30
+from family_checks import assert_family_columns_match_complex_step
 
 
 def _random_q(epson, n=40, seed=0):
@@ -195,20 +194,7 @@ def test_family_columns_against_complex_step(epson, paper_base):
              ServoFamily(joints=(1, 2), reference=3)]
     obs = _obs_with(epson, paper_base, specs)
     assert obs.param_names[-2:] == ["servo:j1-j3", "servo:j2-j3"]
-    rng = np.random.default_rng(5)
-    x = obs.x0()
-    x[:obs.n_robot] += rng.normal(size=obs.n_robot) * 1e-3
-    x[obs.n_robot:] = rng.normal(size=x.size - obs.n_robot) * 50.0
-    nu = obs.nuisance0 + rng.normal(size=obs.nuisance0.size) * 0.05
-    _, jk, _ = obs.jacobians(x, nu)
-    w = obs.weights
-    for k in range(obs.n_robot, x.size):
-        dx = np.zeros(x.size, complex)
-        dx[k] = 1j * H
-        d = obs.predict(x + dx, nu).imag / H * w
-        assert np.abs(d - jk[:, k]).max() <= 1e-9 * max(1.0, np.abs(jk[:, k]).max()), \
-            obs.param_names[k]
-        assert np.abs(jk[:, k]).max() > 0, obs.param_names[k]
+    assert_family_columns_match_complex_step(obs)
 
 
 def test_choose_families_for_the_paper_campaign(epson, paper_base):

@@ -27,8 +27,7 @@ from dbbcal.identification.families.spec import FittedFamily, LostMotionFamily
 from dbbcal.identification.observations import ObservationModel
 from dbbcal.kinematics.robot_file import robot_to_dict
 from dbbcal.simulate.variant_effects import GradualLostMotion
-
-H = 1e-30
+from family_checks import assert_family_columns_match_complex_step
 
 
 def _settled(approach):
@@ -92,18 +91,7 @@ def test_net_columns_against_complex_step(epson, paper_base):
     spec = _net_spec().with_friction({2: mid, 5: 0.6})   # joint 2 in both regimes
     obs = ObservationModel(epson, blocks, extensions=[FamilyExtension(spec)])
     assert obs.param_names[-2:] == ["lost_motion:j2:net", "lost_motion:j5:net"]
-    rng = np.random.default_rng(5)
-    x = obs.x0()
-    x[:obs.n_robot] += rng.normal(size=obs.n_robot) * 1e-3
-    x[obs.n_robot:] = rng.normal(size=x.size - obs.n_robot) * 50.0
-    nu = obs.nuisance0 + rng.normal(size=obs.nuisance0.size) * 0.05
-    _, jk, _ = obs.jacobians(x, nu)
-    for k in range(obs.n_robot, x.size):
-        dx = np.zeros(x.size, complex)
-        dx[k] = 1j * H
-        d = obs.predict(x + dx, nu).imag / H * obs.weights
-        assert np.abs(d - jk[:, k]).max() <= 1e-9 * max(1.0, np.abs(jk[:, k]).max())
-        assert np.abs(jk[:, k]).max() > 0, obs.param_names[k]
+    assert_family_columns_match_complex_step(obs)
     # joint 2's column has both regimes on these circles: the load's and the motion's
     tq = spec.torques(epson, obs.q)[2]
     assert np.mean(np.abs(tq) < mid) == pytest.approx(0.5, abs=0.01)
