@@ -1,12 +1,14 @@
-"""Fleet runs: 6 virtual-cell campaigns (different seeds, one broken, two folders of one
-name) calibrated with 2 local workers and on a Dask LocalCluster equal the 8 single runs,
+"""Fleet runs: 4 virtual-cell campaigns (different seeds, one broken, two folders of one
+name) calibrated with 2 local workers and on a Dask LocalCluster equal the 4 single runs,
 file for file (apart from run ids and dates), and fleet.csv says so; bad fleet input,
 --force, --list and a campaign's own priors.
 
-6 campaigns, not more: each worker still runs several (3 apiece with 2 workers), and the
-plant still holds every case the checks look at (a broken campaign between good ones, a
-name met twice); every campaign is compared file for file with its single run, so a
-larger plant would repeat the same comparison, not add one.
+4 campaigns, the fewest that hold every case the checks look at: a broken campaign
+between good ones (r00, r01 broken, r02), a name met twice (line1/r02 and line2/r02,
+named r02 and r02-2), and twice as many campaigns as workers, so that a worker runs a
+campaign after another (what a worker carries from one campaign to the next would show
+in the later one's files). Every campaign is compared file for file
+with its single run, so a larger plant would repeat the same comparison, not add one.
 
 The campaigns are small (3 set-ups of the paper's grid, 16 readings per circle: about a
 second of CPU each, most of it the report's figures); the single runs run two at a time
@@ -30,8 +32,8 @@ from pool_helpers import single_runs
 pytestmark = pytest.mark.xdist_group("workflow-fleet")
 """Keeps this module on one xdist worker: its ``plant`` fixture is built once."""
 
-N_ROBOTS = 6                     # r00..r04 in line1/, the last is line2/r04
-BROKEN = 3                       # the robot whose campaign is damaged
+N_ROBOTS = 4                     # r00..r02 in line1/, the last is line2/r02
+BROKEN = 1                       # the robot whose campaign is damaged: between good ones
 TWICE = N_ROBOTS - 2             # the robot whose folder name the last one repeats
 NAME_TWICE = f"r{TWICE:02d}"
 SAMPLES = 16
@@ -178,10 +180,10 @@ def test_a_campaigns_own_priors_apply_to_it_alone_and_force_replaces_the_fleet(p
                                             "angle_sigma_deg = 0.05\n")
     own.write_text('priors = "priors.toml"\n' + own.read_text())
     out = tmp_path / "fleet"
-    r = invoke("calibrate", own, paths[1], "--out", out, "--workers", 1, "--quiet")
+    r = invoke("calibrate", own, paths[2], "--out", out, "--workers", 1, "--quiet")
     assert r.exit_code == 0, r.output
     with_priors = json.loads((out / "own" / "results.json").read_text())
-    without = json.loads((out / "r01" / "results.json").read_text())
+    without = json.loads((out / "r02" / "results.json").read_text())
     assert with_priors["options"]["priors"].endswith("priors.toml")
     assert with_priors["trust"]["priors"] and not without["trust"]["priors"]
     assert without["options"]["priors"] is None
@@ -191,14 +193,14 @@ def test_a_campaigns_own_priors_apply_to_it_alone_and_force_replaces_the_fleet(p
     # the fleet folder is one run: refused without --force, replaced whole with it (a
     # fleet of one, by --list)
     one = tmp_path / "one.txt"
-    one.write_text(f"{paths[2]}\n")
+    one.write_text(f"{paths[0]}\n")
     r = invoke("calibrate", "--list", one, "--out", out, "--quiet")
     assert r.exit_code == 2 and "not empty" in r.output
     r = invoke("calibrate", "--list", one, "--out", out, "--quiet", "--force")
     assert r.exit_code == 0, r.output
     assert sorted(p.name for p in out.iterdir()) == ["dbbcal-manifest.json", "fleet.csv",
-                                                     "fleet.html", "fleet.json", "r02"]
-    assert check_run_folder(out) == [] and check_run_folder(out / "r02") == []
+                                                     "fleet.html", "fleet.json", "r00"]
+    assert check_run_folder(out) == [] and check_run_folder(out / "r00") == []
     fleet = json.loads((out / "fleet.json").read_text())
     assert fleet["ok"] and fleet["counts"] == {"calibrated": 1, "not-applied": 0, "failed": 0}
 
