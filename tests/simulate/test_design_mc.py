@@ -41,11 +41,24 @@ def _numbers(draws):
 
 
 def test_same_numbers_with_1_and_2_workers_and_a_local_cluster(setting):
+    """Every draw depends on its index and the seed only, whatever process runs it: the
+    same numbers, bit for bit, in this process, on 2 local workers and on a Dask cluster
+    (by client and by address), and different numbers for another draw or seed.
+
+    Each draw is the whole draw (simulation, the default identification with its
+    cross-validated selection, fail-closed verdict and scores), with one calibration
+    option: ``families=()``, the geometry only, as ``--families none``. What this test
+    guards is the draw's plumbing: a draw that reads anything but its task (a shared
+    generator, state an earlier draw left in the same worker, options lost on the way to
+    a worker) differs already without the families' trials, which would add about half
+    of each draw's CPU to every run here. The option travels with the configuration to
+    the workers, so its transport is checked too."""
     distributed = pytest.importorskip("dask.distributed")
     model, plan, held = setting
     # 2 draws: with 2 workers each runs one (the split is exercised), and the two draws'
     # scores must differ (draws are told apart); a third draw adds no new case
-    cfg = MCConfig(draws=2, seed=5, oracle=False, readings_per_deg=0.1)
+    cfg = MCConfig(draws=2, seed=5, oracle=False, readings_per_deg=0.1,
+                   calibrate_options={"families": ()})
     one = run_monte_carlo(model, plan, held, cfg, workers=1)
     two = run_monte_carlo(model, plan, held, cfg, workers=2)
     assert _numbers(one) == _numbers(two)                 # bitwise: floats compared with ==
@@ -62,8 +75,7 @@ def test_same_numbers_with_1_and_2_workers_and_a_local_cluster(setting):
     assert _numbers(by_address) == _numbers(one)[:1]
     # different draws differ, and a different seed gives different robots
     assert one[0]["scores"] != one[1]["scores"]
-    other = run_monte_carlo(model, plan, held, MCConfig(draws=1, seed=6, oracle=False,
-                                                        readings_per_deg=0.1), workers=1)
+    other = run_monte_carlo(model, plan, held, replace(cfg, draws=1, seed=6), workers=1)
     assert other[0]["scores"] != one[0]["scores"]
 
 
