@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -20,6 +21,9 @@ from dbbcal.errors import InputError
 from dbbcal.run_folder import MANIFEST, RunFolder, check_run_folder, read_manifest
 
 SRC = str(Path(__file__).resolve().parents[2] / "src")
+pytestmark = pytest.mark.xdist_group("cli-run_folder")
+"""Keeps this module on one xdist worker: its ``campaign4`` and ``calibrated4`` fixtures
+are built once."""
 
 
 def invoke(*args):
@@ -69,8 +73,6 @@ def test_force_replaces_only_the_previous_runs_files(tmp_path):
 def test_force_does_not_replace_another_verbs_run(tmp_path, campaign4):
     """calibrate --out CAMPAIGN_FOLDER --force must not remove the campaign's CSVs."""
     folder = tmp_path / "camp"
-    import shutil
-
     shutil.copytree(campaign4.parent, folder)
     r = invoke("calibrate", campaign4, "--out", folder, "--force")   # another verb's run
     assert r.exit_code == 2 and "simulate campaign" in r.output, r.output
@@ -142,10 +144,27 @@ def campaign4(tmp_path_factory):
     return base / "s4" / "campaign.toml"
 
 
-def test_issue_example_failed_force_run_does_not_keep_run_1(tmp_path, campaign4):
-    out = tmp_path / "cal"
+@pytest.fixture(scope="module")
+def calibrated4(campaign4, tmp_path_factory):
+    """A complete ``dbbcal calibrate`` run folder of ``campaign4`` (run 1 of the tests
+    that run again over it). Read-only: a test copies it (:func:`_run_1_at`); a run folder
+    holds no path of its own (the manifest lists relative paths), so the copy is that run
+    1, and the calibration is computed once instead of once per test."""
+    out = tmp_path_factory.mktemp("cal4") / "cal"
     r = invoke("calibrate", campaign4, "--out", out, "--quiet")
     assert r.exit_code == 0, r.output
+    return out
+
+
+def _run_1_at(calibrated4: Path, out: Path) -> Path:
+    """A copy of the run folder ``calibrated4`` at ``out``, checked complete."""
+    shutil.copytree(calibrated4, out)
+    assert check_run_folder(out) == []
+    return out
+
+
+def test_issue_example_failed_force_run_does_not_keep_run_1(tmp_path, campaign4, calibrated4):
+    out = _run_1_at(calibrated4, tmp_path / "cal")
     assert (out / "calibrated_robot.toml").exists() and check_run_folder(out) == []
     (out / "my-notes.txt").write_text("keep me")
     r = invoke("calibrate", campaign4, "--out", out, "--force", "--noise", 1,
@@ -320,10 +339,10 @@ def test_interrupted_demo_while_writing_leaves_old_run(tmp_path, monkeypatch, ca
 
 @pytest.mark.parametrize("calls", [1, 3, 8])
 def test_calibrate_interrupted_while_writing_the_report_keeps_the_old_run(
-        tmp_path, monkeypatch, campaign4, calls):
-    """Ctrl-C after "writing the report": at the n-th file written, over a previous run."""
-    out = tmp_path / "cal"
-    assert invoke("calibrate", campaign4, "--out", out, "--quiet").exit_code == 0
+        tmp_path, monkeypatch, campaign4, calibrated4, calls):
+    """Ctrl-C after "writing the report": at the n-th file written, over a previous run
+    (a copy of ``calibrated4``)."""
+    out = _run_1_at(calibrated4, tmp_path / "cal")
     old = read_manifest(out)["run_id"]
     before = {p.name: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     n = _interrupt_at_write(monkeypatch, calls)
