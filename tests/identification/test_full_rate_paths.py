@@ -8,18 +8,30 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 import dbbcal.identification.cross_validation as cross_validation
 import dbbcal.identification.full_rate as full_rate
 from dbbcal.identification.identify import calibrate_campaign
 
+pytestmark = pytest.mark.xdist_group("identification-full_rate_paths")
+"""Keeps this module on one xdist worker: its ``designed_campaign`` is built once."""
 
-def test_pieces_and_fold_parts_change_no_bit(epson, monkeypatch):
+
+@pytest.fixture(scope="module")
+def designed_campaign(epson):
+    """The small designed campaign of tests/identification/test_selection.py, measured on
+    the virtual cell (seed 3): the same campaign for both path comparisons, designed and
+    measured once. Read-only (a calibration does not change its campaign)."""
     from tests.identification.test_selection import _measured, _small_design
 
     from dbbcal.simulate.design_monte_carlo import plan_of_design
 
-    camp = _measured(epson, plan_of_design(_small_design(epson)))
+    return _measured(epson, plan_of_design(_small_design(epson)))
+
+
+def test_pieces_and_fold_parts_change_no_bit(designed_campaign, monkeypatch):
+    camp = designed_campaign
     # the geometry's selection, every fold on the whole model
     monkeypatch.setattr(full_rate, "PART_AT_MOST", 0.0)
     whole = calibrate_campaign(camp, families=())
@@ -75,15 +87,11 @@ def test_stacked_set_up_triangles_give_the_fold_refits(epson, paper_base, monkey
             np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12 * size)
 
 
-def test_pieces_and_fold_parts_with_the_families_change_no_bit(epson, monkeypatch):
+def test_pieces_and_fold_parts_with_the_families_change_no_bit(designed_campaign, monkeypatch):
     """The same with the parameter families tried (the default): their joint offsets and
     position columns taken from their bases' rows of each piece and of each fold's part.
     """
-    from tests.identification.test_selection import _measured, _small_design
-
-    from dbbcal.simulate.design_monte_carlo import plan_of_design
-
-    camp = _measured(epson, plan_of_design(_small_design(epson)))
+    camp = designed_campaign
     monkeypatch.setattr(full_rate, "PART_AT_MOST", 0.0)
     whole = calibrate_campaign(camp)
     monkeypatch.setattr(full_rate, "PART_AT_MOST", 1.0)
