@@ -80,18 +80,23 @@ def test_same_numbers_with_1_and_2_workers_and_a_local_cluster(setting):
 
 
 def test_one_draw_reports_its_cpu_and_calibration_helps(setting):
+    """One draw with the oracle (the default), geometric errors only: its CPU is measured
+    and reported, and the calibration and the oracle beat the nominal model.
+
+    The CPU figure is the same measurement of the whole draw (simulate, identify, score,
+    with the oracle's second calibration) whatever effects the cell has on, so the draw
+    that checks the scores also checks it; the draws with every effect on are those of
+    the other tests of this module (and of tests/design/test_plan.py, oracle included)."""
     model, plan, held = setting
     assert len({c.geometry["setup"] for c in plan}) == 3
-    # every effect on (the default): the CPU of one draw (simulate, identify, score, with
-    # the oracle's second calibration) is measured and reported; its budget is the
-    # benchmark's (benchmarks/design.py), not a test's
-    s = summarise(run_monte_carlo(model, plan, held, MCConfig(draws=1, seed=1), workers=1))
-    assert 0.0 < s["cpu_s_per_draw"]["max"] < float("inf")
     # geometric errors only: the default rule fits combinations (no more than the
     # structural rank), the cross-validation applies them, and the held-out error drops
     draws = run_monte_carlo(model, plan, held, MCConfig(draws=1, seed=1, effects=False),
                             workers=1)
     s = summarise(draws)
+    # the CPU of the draw is measured and reported; its budget is the benchmark's
+    # (benchmarks/design.py), not a test's
+    assert 0.0 < s["cpu_s_per_draw"]["max"] < float("inf")
     assert s["not_applied"] == {"calibrated": 0, "oracle": 0}
     assert 0 < draws[0]["fitted"] <= draws[0]["rank"]
     for cls in ("tilted", "vertical"):
@@ -225,9 +230,12 @@ def test_variant_cell_draw_with_the_held_out_yardstick(setting):
     s = summarise(draws)
     assert s["yardstick"]["per_draw"][0]["best_geometric"] == list(y["scores"]
                                                                    ["best_geometric"])
-    # the project's cell gives other robots' readings: the cells differ
-    proj = run_monte_carlo(model, plan, with_ys, MCConfig(draws=1, seed=1, oracle=False,
-                                                          readings_per_deg=0.1), workers=1)
+    # the project's cell gives other robots' readings: the cells differ (the nominal
+    # model's score depends on the cell's robot, not on its calibration: the geometry
+    # alone is identified there, half a draw's CPU)
+    proj = run_monte_carlo(model, plan, with_ys, MCConfig(
+        draws=1, seed=1, oracle=False, readings_per_deg=0.1,
+        calibrate_options={"families": ()}), workers=1)
     assert proj[0]["yardstick"]["scores"]["nominal"] != y["scores"]["nominal"]
     with pytest.raises(dbbcal.errors.InputError, match="cell"):
         run_monte_carlo(model, plan, held, MCConfig(draws=1, cell="other"), workers=1)
