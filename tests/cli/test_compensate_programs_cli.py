@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 import dbbcal
@@ -23,6 +24,9 @@ sys.path.insert(0, str(ROOT / "tests" / "compensation"))
 from program_helpers import calibrated_from  # noqa: E402
 
 KUKA = str(EXAMPLES / "kuka-kr6-r900.toml")
+pytestmark = pytest.mark.xdist_group("cli-compensate_programs")
+"""Keeps this module on one xdist worker: its ``krl_corrected`` and ``spel_corrected``
+are computed once."""
 
 
 def _model(tmp_path, robot, kinds=None) -> Path:
@@ -42,22 +46,45 @@ def _krl_copy(tmp_path) -> Path:
     return folder
 
 
-def test_krl_pair_is_written_under_its_module_names(tmp_path):
+@pytest.fixture(scope="module")
+def krl_corrected(tmp_path_factory) -> Path:
+    """The example KRL pair (weld_seam.src with the example's $config.dat) compensated
+    once with the seed-5 calibrated KUKA: the folder ``corrected`` it was written to.
+    Read-only: the tests that compare with this first run read it or copy it (the model
+    file of every test holds the same seeded robot, so their runs are comparable)."""
+    base = tmp_path_factory.mktemp("krl-run")
+    folder = _krl_copy(base)
+    r = _run("compensate", "--model", _model(base, KUKA), "--nominal", KUKA, "--program",
+             folder / "weld_seam.src", "--frames", folder / "$config.dat", "--out",
+             base / "corrected")
+    assert r.exit_code == 0, r.output
+    return base / "corrected"
+
+
+@pytest.fixture(scope="module")
+def spel_corrected(tmp_path_factory) -> Path:
+    """The example SPEL+ program (dbb_cell.prg, loading dbb_cell.pts) compensated once with
+    the seed-5 calibrated EPSON: its output folder. Read-only."""
+    base = tmp_path_factory.mktemp("spel-run")
+    r = _run("compensate", "--model", _model(base, "epson-c4-a901"), "--nominal",
+             "epson-c4-a901", "--program", EXAMPLES / "spel" / "dbb_cell.prg", "--out",
+             base / "spel")
+    assert r.exit_code == 0, r.output
+    return base / "spel"
+
+
+def test_krl_pair_is_written_under_its_module_names(tmp_path, krl_corrected):
     model = _model(tmp_path, KUKA)
     folder = _krl_copy(tmp_path)
     frames = folder / "$config.dat"
-    r = _run("compensate", "--model", model, "--nominal", KUKA, "--program",
-             folder / "weld_seam.src", "--frames", frames, "--out", tmp_path / "corrected")
-    assert r.exit_code == 0, r.output
-    assert sorted(p.name for p in (tmp_path / "corrected").iterdir()) == ["weld_seam.dat",
-                                                                       "weld_seam.src"]
+    assert sorted(p.name for p in krl_corrected.iterdir()) == ["weld_seam.dat",
+                                                               "weld_seam.src"]
     # the .dat given instead of the .src: the same pair, the same bytes
     r2 = _run("compensate", "--model", model, "--nominal", KUKA, "--program",
               folder / "weld_seam.dat", "--frames", frames, "--out", tmp_path / "c2")
     assert r2.exit_code == 0, r2.output
     for name in ("weld_seam.src", "weld_seam.dat"):
-        assert (tmp_path / "c2" / name).read_bytes() == (tmp_path / "corrected" /
-                                                        name).read_bytes()
+        assert (tmp_path / "c2" / name).read_bytes() == (krl_corrected / name).read_bytes()
     # --out naming the .src puts both beside it; another name is refused
     r3 = _run("compensate", "--model", model, "--nominal", KUKA, "--program",
               folder / "weld_seam.src", "--frames", frames, "--out",
@@ -70,7 +97,9 @@ def test_krl_pair_is_written_under_its_module_names(tmp_path):
     assert not (tmp_path / "c4").exists()
 
 
-def test_nothing_the_user_had_is_overwritten(tmp_path):
+def test_nothing_the_user_had_is_overwritten(tmp_path, krl_corrected):
+    """An input file is never an output; an earlier run's files (a copy of
+    ``krl_corrected``, the run of these arguments) are replaced only with --force."""
     model = _model(tmp_path, KUKA)
     folder = _krl_copy(tmp_path)
     args = ["compensate", "--model", model, "--nominal", KUKA, "--program",
@@ -78,7 +107,7 @@ def test_nothing_the_user_had_is_overwritten(tmp_path):
     r = _run(*args, "--out", folder)
     assert r.exit_code == 2 and "an input file" in r.output
     out = tmp_path / "o"
-    assert _run(*args, "--out", out).exit_code == 0
+    shutil.copytree(krl_corrected, out)
     before = (out / "weld_seam.dat").read_bytes()
     r = _run(*args, "--out", out)
     assert r.exit_code == 2 and "--force" in r.output
@@ -109,13 +138,10 @@ def test_details_list_every_target_and_json_summary(tmp_path):
     assert np.all(np.linalg.norm(shifts, axis=1) > 0.01)
 
 
-def test_spel_point_files_follow_the_program(tmp_path):
+def test_spel_point_files_follow_the_program(tmp_path, spel_corrected):
     model = _model(tmp_path, "epson-c4-a901")
-    r = _run("compensate", "--model", model, "--nominal", "epson-c4-a901", "--program",
-             EXAMPLES / "spel" / "dbb_cell.prg", "--out", tmp_path / "spel")
-    assert r.exit_code == 0, r.output
-    assert sorted(p.name for p in (tmp_path / "spel").iterdir()) == ["dbb_cell.prg",
-                                                                     "dbb_cell.pts"]
+    assert sorted(p.name for p in spel_corrected.iterdir()) == ["dbb_cell.prg",
+                                                                "dbb_cell.pts"]
     r = _run("compensate", "--model", model, "--nominal", "epson-c4-a901", "--program",
              EXAMPLES / "spel" / "dbb_cell.pts", "--out", tmp_path / "x")
     assert r.exit_code == 2 and "give the .prg that loads it" in r.output
@@ -146,9 +172,10 @@ def test_points_that_cannot_be_corrected_write_nothing(tmp_path):
     assert not (tmp_path / "w.script").exists()
 
 
-def test_tools_and_frames_from_another_file(tmp_path):
+def test_tools_and_frames_from_another_file(tmp_path, spel_corrected):
     """RAPID tooldata/wobjdata declared in another module, SPEL+ TLSet given apart: the
-    same corrected targets as when the program declares them."""
+    same corrected targets as when the program declares them (for SPEL+, the example's
+    own run, ``spel_corrected``)."""
     abb = str(EXAMPLES / "abb-irb120.toml")
     model = _model(tmp_path, abb)
     text = (EXAMPLES / "rapid" / "PickPlace.mod").read_bytes().decode()
@@ -178,10 +205,8 @@ def test_tools_and_frames_from_another_file(tmp_path):
                                                       if ln not in tlset).encode())
     (tmp_path / "tools.prg").write_bytes(("\r\n".join(tlset) + "\r\n").encode())
     base = ["compensate", "--model", model, "--nominal", "epson-c4-a901"]
-    assert _run(*base, "--program", EXAMPLES / "spel" / "dbb_cell.prg", "--out",
-                tmp_path / "s1").exit_code == 0
     r = _run(*base, "--program", folder / "dbb_cell.prg", "--frames", tmp_path / "tools.prg",
              "--out", tmp_path / "s2")
     assert r.exit_code == 0, r.output
-    assert (tmp_path / "s1" / "dbb_cell.pts").read_bytes() == \
+    assert (spel_corrected / "dbb_cell.pts").read_bytes() == \
         (tmp_path / "s2" / "dbb_cell.pts").read_bytes()
