@@ -102,10 +102,12 @@ class FoldSolver:
         for rows, _ in lin.groups:
             self._in_group[rows] = True
 
-    def _fold_parts(self, fold, c: np.ndarray, skip=frozenset()):
+    def _fold_parts(self, fold, c: np.ndarray, skip=frozenset(), whole: dict | None = None):
         """Training rows and held-out rows of one fold, projected as the module docstring
         says: ``(C_t, rho_t, C_h, rho_h, test row indices)``; without the set-ups
-        ``skip`` (indices into ``lin.groups``)."""
+        ``skip`` (indices into ``lin.groups``). ``whole`` keeps, between the folds of one
+        candidate matrix ``c``, the projected rows of each set-up that trains whole (the
+        same in every fold that does not hold it out)."""
         lin = self.lin
         ct, rt, ch, rh, idx = [], [], [], [], []
         train, test = fold.train, np.zeros(lin.rho.size, bool)
@@ -127,6 +129,14 @@ class FoldSolver:
                     ch.append(c[te] - uh @ (uh.T @ c[te]))
                     rh.append(lin.rho[te] - uh @ (uh.T @ lin.rho[te]))
                     idx.append(te)
+                continue
+            if te.size == 0 and whole is not None and tr.size == rows.size:
+                if g not in whole:
+                    u = _orth(lin.jn[np.ix_(tr, cols)])[0]
+                    whole[g] = (c[tr] - u @ (u.T @ c[tr]),
+                                lin.rho[tr] - u @ (u.T @ lin.rho[tr]))
+                ct.append(whole[g][0])
+                rt.append(whole[g][1])
                 continue
             # the training rows' nuisance fit (minimum norm where they leave a direction
             # of it undetermined: that direction stays at the full solution's value)
@@ -160,12 +170,13 @@ class FoldSolver:
         low = np.zeros((n_f, len(prefixes)), bool)
         zs, res, readings = [], [], np.zeros(n_f, int)
         stacked: dict = {}
+        whole: dict = {}
         for f, fold in enumerate(self.plan.folds):
             if self.lin.rho.size > fold_triangles.STACK_ABOVE_ROWS:
                 r, y, c_h, r_h, idx = fold_triangles.fold_triangle(self, fold, c, stacked,
                                                                    _orth)
             else:
-                c_t, r_t, c_h, r_h, idx = self._fold_parts(fold, c)
+                c_t, r_t, c_h, r_h, idx = self._fold_parts(fold, c, whole=whole)
                 q, r = np.linalg.qr(c_t)
                 y = q.T @ r_t
             if r.shape[0] < c.shape[1]:          # fewer training rows than columns
