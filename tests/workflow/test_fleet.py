@@ -7,12 +7,12 @@ file for file (apart from run ids and dates), and fleet.csv says so; bad fleet i
 between good ones (r00, r01 broken, r02), a name met twice (line1/r02 and line2/r02,
 named r02 and r02-2), and twice as many campaigns as workers, so that a worker runs a
 campaign after another (what a worker carries from one campaign to the next would show
-in the later one's files). Every campaign is compared file for file
-with its single run, so a larger plant would repeat the same comparison, not add one.
+in the later one's files). Every campaign is compared file for file with its single run,
+so a larger plant would repeat the same comparison, not add one.
 
-The campaigns are small (3 set-ups of the paper's grid, 16 readings per circle: about a
-second of CPU each, most of it the report's figures); the single runs run two at a time
-in their own processes. The method is the same at any size.
+The campaigns are small (3 set-ups of the paper's grid, 16 readings per circle; most of a
+run's CPU goes to the report's figures); the single runs run two at a time in their own
+processes. The method is the same at any size.
 """
 
 from __future__ import annotations
