@@ -180,13 +180,12 @@ def _reversals(runs, tol_deg: float) -> list[dict[int, list[int]]]:
     return out
 
 
-def _spike_shape(run: RunSignals, index: int, width_rad: float) -> np.ndarray:
-    """exp(-travel / w) after sample ``index`` (-1: from the first sample on)."""
-    travel = run.travel_rad()
-    out = np.zeros(run.n)
-    after = np.arange(run.n) > index
+def _spike_shape(travel: np.ndarray, index: int, width_rad: float) -> np.ndarray:
+    """exp(-travel / w) after sample ``index`` (-1: from the first sample on); ``travel``
+    (N,) the run's :meth:`RunSignals.travel_rad`."""
+    out = np.zeros(travel.size)
     start = travel[index] if index >= 0 else 0.0
-    out[after] = np.exp(-(travel[after] - start) / width_rad)
+    out[index + 1:] = np.exp(-(travel[index + 1:] - start) / width_rad)
     return out
 
 
@@ -209,11 +208,12 @@ def _lost_motion_term(runs, j: int, width: float, play) -> EffectTerm:
         summary=lambda v: _fmt(v, "b"), offset=offset)
 
 
-def _start_transient(runs, width_rad: float) -> EffectTerm:
+def _start_transient(runs, travels, width_rad: float) -> EffectTerm:
     """Nuisance: a transient decaying from each run's first sample over the spikes' bar
     travel (a reversal in the lead-in arc just before the data arc leaves its spike or
     settling there: on the paper's circles joint 3 turns 95 ms before the data start)."""
-    cols = [_block(runs, k, _spike_shape(r, -1, width_rad)) for k, r in enumerate(runs)]
+    cols = [_block(runs, k, _spike_shape(travel, -1, width_rad))
+            for k, travel in enumerate(travels)]
     return EffectTerm("start", "start transient", np.hstack(cols),
                       tuple((f"run {k + 1}", "µm", 1e3) for k in range(len(runs))),
                       "a transient decaying from the first sample", nuisance=True)
@@ -236,7 +236,7 @@ def _turn_samples(runs, revs) -> EffectTerm | None:
                       "the reading at each reversal sample, fitted freely", nuisance=True)
 
 
-def _spike_term(runs, j: int, revs, directions, width_rad) -> EffectTerm | None:
+def _spike_term(runs, travels, j: int, revs, directions, width_rad) -> EffectTerm | None:
     """Reversal spikes of joint j (0-based) through the sensitivities."""
     if not any(revs[k].get(j + 1) for k in range(len(runs))):
         return None
@@ -244,7 +244,8 @@ def _spike_term(runs, j: int, revs, directions, width_rad) -> EffectTerm | None:
     for k, r in enumerate(runs):
         shape = np.zeros(r.n)
         for i in revs[k].get(j + 1, []):
-            shape += -directions[k][min(i + 1, r.n - 1), j] * _spike_shape(r, i, width_rad)
+            shape += -directions[k][min(i + 1, r.n - 1), j] * _spike_shape(travels[k], i,
+                                                                          width_rad)
         spikes.append(r.sensitivity_mm_per_rad[:, j] * shape)
     return EffectTerm(
         f"spikes:{j + 1}", "reversal spikes", np.concatenate(spikes)[:, None],
@@ -254,13 +255,13 @@ def _spike_term(runs, j: int, revs, directions, width_rad) -> EffectTerm | None:
         "joint's Jacobian", joint=j + 1, summary=lambda v: _fmt(v, "amplitude"))
 
 
-def _joint_terms_free(runs, j: int, revs, width_rad) -> list[EffectTerm]:
+def _joint_terms_free(runs, travels, j: int, revs, width_rad) -> list[EffectTerm]:
     """Lost motion (steps) and spikes of joint j at its reversals, free per reversal."""
     steps, spikes, names = [], [], []
     for k, r in enumerate(runs):
         for i in revs[k].get(j + 1, []):
             steps.append(_block(runs, k, (np.arange(r.n) > i).astype(float)))
-            spikes.append(_block(runs, k, _spike_shape(r, i, width_rad)))
+            spikes.append(_block(runs, k, _spike_shape(travels[k], i, width_rad)))
             names.append(f"{r.name + ' ' if len(runs) > 1 else ''}sample {i}")
     if not steps:
         return []
@@ -325,17 +326,18 @@ class CircleTerms:
         width = math.radians(spike_width_deg)
         revs = _reversals(runs, reversal_tol_deg)
         self._revs = revs
+        self._travels = [r.travel_rad() for r in runs]
         self.spike_width_deg = float(spike_width_deg)
         turn = _turn_samples(runs, revs)
         if turn is not None:
             self.fixed.append(turn)
-        self.fixed.append(_start_transient(runs, width))
+        self.fixed.append(_start_transient(runs, self._travels, width))
         tol = math.radians(reversal_tol_deg)
         moving = np.any([_moving(r, tol) for r in runs], axis=0)
         self.mapped = all(r.sensitivity_mm_per_rad is not None for r in runs)
         if not self.mapped:
             for j in np.flatnonzero(moving):
-                self.fixed += _joint_terms_free(runs, j, revs, width)
+                self.fixed += _joint_terms_free(runs, self._travels, j, revs, width)
             self.absent.append(("cyclic error, servo mismatch", "no robot model to map "
                                 "joint offsets to the bar (give the robot)"))
             return
@@ -344,7 +346,7 @@ class CircleTerms:
         moving &= s_max > 1e-6 * max(float(s_max.max()), 1e-300)
         self.lost_motion_joints = [int(j) for j in np.flatnonzero(moving)]
         for j in self.lost_motion_joints:
-            term = _spike_term(runs, j, revs, self.directions, width)
+            term = _spike_term(runs, self._travels, j, revs, self.directions, width)
             if term is not None:
                 self.fixed.append(term)
         if len({_direction(r) for r in runs}) < 2:
@@ -365,9 +367,10 @@ class CircleTerms:
         width = math.radians(width_deg)
         self.spike_width_deg = float(width_deg)
         fixed = [t for t in self.fixed if not t.key.startswith(("spikes:", "start"))]
-        fixed.append(_start_transient(self.runs, width))
+        fixed.append(_start_transient(self.runs, self._travels, width))
         for j in self.lost_motion_joints:
-            term = _spike_term(self.runs, j, self._revs, self.directions, width)
+            term = _spike_term(self.runs, self._travels, j, self._revs, self.directions,
+                               width)
             if term is not None:
                 fixed.append(term)
         self.fixed = fixed
