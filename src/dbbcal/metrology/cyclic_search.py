@@ -121,6 +121,7 @@ class _Search:
                        for o in [_order_range(runs, j)] if o.size >= 3}
         self.tried = sum(o.size for o in self.orders.values())
         self._base = None
+        self._residuals: dict = {}
         self.widths = {j: math.ceil(2 * math.pi / _travel_and_step(runs, j)[0])
                        for j in self.orders}
         """Resolution width of each joint's periodogram, orders (2 pi / its travel)."""
@@ -135,7 +136,16 @@ class _Search:
     def residual(self, found: dict) -> tuple[np.ndarray, int]:
         """The residual of the fit with the lines ``found`` and the number of columns:
         the base terms (those without lines) are factored once, a line's columns are
-        projected off them."""
+        projected off them. Kept per set of lines (the search asks for the same set
+        again: a line refined or dropped and put back); the array is read-only."""
+        key = tuple(sorted((j, tuple(sorted(h))) for j, h in found.items()))
+        hit = self._residuals.get(key)
+        if hit is None:
+            hit = self._residuals[key] = self._residual(found)
+            hit[0].flags.writeable = False
+        return hit
+
+    def _residual(self, found: dict) -> tuple[np.ndarray, int]:
         if self._base is None:
             terms = self.terms_for({})
             fixed = sum((t.offset for t in terms if t.offset is not None), np.zeros(self.d.size))

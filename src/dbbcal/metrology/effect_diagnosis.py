@@ -54,13 +54,21 @@ class _WidthFit:
                                 np.zeros(d.size))
         self.q = np.linalg.qr(np.column_stack([t.columns for t in others]))[0]
         self.joints = [t.joint - 1 for t in terms_now(np.zeros(n_joints))[0] if _is_play(t)]
+        self._ss: dict[bytes, float] = {}
 
     def _project(self, r: np.ndarray) -> np.ndarray:
         return r - self.q @ (self.q.T @ r)
 
     def ss(self, widths) -> float:
         """Residual sum of squares with the plays at exactly ``widths`` (every other term
-        fitted)."""
+        fitted); kept per widths (the descents from the two starts meet the same ones)."""
+        key = np.asarray(widths, float).tobytes()
+        hit = self._ss.get(key)
+        if hit is None:
+            hit = self._ss[key] = self._ss_at(widths)
+        return hit
+
+    def _ss_at(self, widths) -> float:
         r = self.d - self.fixed_offset
         for t in self.terms_now(widths)[0]:
             if _is_play(t):
