@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import fdtri
@@ -51,6 +52,73 @@ MAX_CYCLIC_LINES = 8
 
 FALSE_ALARM = 1e-3
 """False-alarm probability of a line, over all the orders tried."""
+KEPT_ELEMENTS = 2**22
+"""At most this many complex exponentials (samples x orders: 64 MB) are kept per search."""
+
+
+CHUNK = 256
+"""Orders per block of a periodogram (each block's powers start from a fresh exponential)."""
+
+
+@dataclass(frozen=True)
+class _OrderBlock:
+    """What a periodogram's block of orders ``h`` needs besides the residual: ``z`` (N, k)
+    ``exp(i h q)`` and the pairs' Gram matrices ``[[a, bb], [bb, c]]`` with their
+    determinants ``det``, ``ok`` where they are not singular."""
+
+    z: np.ndarray
+    a: np.ndarray
+    c: np.ndarray
+    bb: np.ndarray
+    det: np.ndarray
+    ok: np.ndarray
+
+
+def _order_blocks(q: np.ndarray, s: np.ndarray, orders: np.ndarray) -> list[_OrderBlock]:
+    """The blocks of :data:`CHUNK` orders of :func:`_scan_joint`, which depend on the joint
+    angles ``q``, the sensitivities ``s`` and the orders only (not on the residual).
+
+    With ``z = exp(i h q)``, ``sum s^2 z^2`` gives the pair's Gram matrix
+    (``sin^2 = (1 - cos 2x) / 2``, ...). Orders evenly spaced by d are powers
+    ``z_h = z_h0 * exp(i d q)^k`` (a cumulative product, no sine per order)."""
+    s2 = s * s
+    total = float(s2.sum())
+    # np.allclose's tolerances, without its overhead (called once per periodogram)
+    even = orders.size > 2 and bool(np.all(np.abs(np.diff(orders) - (orders[1] - orders[0]))
+                                           <= 1e-8 + 1e-5 * abs(orders[1] - orders[0])))
+    blocks = []
+    for start in range(0, orders.size, CHUNK):
+        h = orders[start:start + CHUNK]
+        if even:
+            z = np.empty((q.size, h.size), complex)
+            z[:, 0] = np.exp(1j * h[0] * q)
+            z[:, 1:] = np.exp(1j * (h[1] - h[0]) * q)[:, None]
+            z = np.cumprod(z, axis=1)
+        else:
+            z = np.exp(1j * q[:, None] * h[None, :])
+        w = s2 @ (z * z)                 # sum s^2 cos 2hq + i sum s^2 sin 2hq
+        a = 0.5 * (total - w.real)       # sum (s sin)^2
+        c = 0.5 * (total + w.real)       # sum (s cos)^2
+        bb = 0.5 * w.imag                # sum s^2 sin cos
+        det = a * c - bb * bb
+        blocks.append(_OrderBlock(z, a, c, bb, det, det > 1e-12 * a * c))
+    return blocks
+
+
+def _scan_blocks(blocks: list[_OrderBlock], s: np.ndarray, resid: np.ndarray) -> np.ndarray:
+    """:func:`_scan_joint` from its :func:`_order_blocks`."""
+    out = np.empty(sum(b.z.shape[1] for b in blocks))
+    rs = resid * s
+    start = 0
+    for b in blocks:
+        g = rs @ b.z                     # cos part + i sin part
+        g1, g2 = g.imag, g.real
+        a, c, bb, ok = b.a, b.c, b.bb, b.ok
+        ss = np.zeros(g.size)
+        ss[ok] = (c * g1 * g1 - 2 * bb * g1 * g2 + a * g2 * g2)[ok] / b.det[ok]
+        out[start:start + g.size] = ss
+        start += g.size
+    return out
 
 
 def _scan_joint(q: np.ndarray, s: np.ndarray, resid: np.ndarray, orders: np.ndarray
@@ -59,36 +127,8 @@ def _scan_joint(q: np.ndarray, s: np.ndarray, resid: np.ndarray, orders: np.ndar
     (the pair's own Gram matrix; ``resid`` is orthogonal to the fitted terms already).
 
     With ``z = exp(i h q)``: ``g = sum r s z`` gives the pair's products with the residual
-    and ``sum s^2 z^2`` its Gram matrix (``sin^2 = (1 - cos 2x) / 2``, ...). Orders evenly
-    spaced by d are powers ``z_h = z_h0 * exp(i d q)^k`` (a cumulative product, no sine
-    per order)."""
-    out = np.empty(orders.size)
-    rs, s2 = resid * s, s * s
-    total = float(s2.sum())
-    # np.allclose's tolerances, without its overhead (called once per periodogram)
-    even = orders.size > 2 and bool(np.all(np.abs(np.diff(orders) - (orders[1] - orders[0]))
-                                           <= 1e-8 + 1e-5 * abs(orders[1] - orders[0])))
-    for start in range(0, orders.size, 256):
-        h = orders[start:start + 256]
-        if even:
-            z = np.empty((q.size, h.size), complex)
-            z[:, 0] = np.exp(1j * h[0] * q)
-            z[:, 1:] = np.exp(1j * (h[1] - h[0]) * q)[:, None]
-            z = np.cumprod(z, axis=1)
-        else:
-            z = np.exp(1j * q[:, None] * h[None, :])
-        g = rs @ z                       # cos part + i sin part
-        w = s2 @ (z * z)                 # sum s^2 cos 2hq + i sum s^2 sin 2hq
-        g1, g2 = g.imag, g.real
-        a = 0.5 * (total - w.real)       # sum (s sin)^2
-        c = 0.5 * (total + w.real)       # sum (s cos)^2
-        bb = 0.5 * w.imag                # sum s^2 sin cos
-        det = a * c - bb * bb
-        ok = det > 1e-12 * a * c
-        ss = np.zeros(h.size)
-        ss[ok] = (c * g1 * g1 - 2 * bb * g1 * g2 + a * g2 * g2)[ok] / det[ok]
-        out[start:start + h.size] = ss
-    return out
+    (:func:`_order_blocks` the rest)."""
+    return _scan_blocks(_order_blocks(q, s, orders), s, resid)
 
 
 def _travel_and_step(runs, j: int) -> tuple[float, float]:
@@ -122,6 +162,8 @@ class _Search:
         self.tried = sum(o.size for o in self.orders.values())
         self._base = None
         self._residuals: dict = {}
+        self._blocks: dict = {}
+        self._kept = 0
         self.widths = {j: math.ceil(2 * math.pi / _travel_and_step(runs, j)[0])
                        for j in self.orders}
         """Resolution width of each joint's periodogram, orders (2 pi / its travel)."""
@@ -132,6 +174,23 @@ class _Search:
         for j, o in self.orders.items():
             step = max(_travel_and_step([r], j)[1] for r in runs)
             self.strides[j] = max(1, math.floor(math.pi / 2 / (float(o[-1]) * step)))
+
+    def scan(self, j: int, stride: int, resid: np.ndarray, orders: np.ndarray) -> np.ndarray:
+        """:func:`_scan_joint` of joint j (0-based) on every ``stride``-th sample
+        (``resid`` taken on those samples already). The parts that do not depend on the
+        residual (:func:`_order_blocks`) are kept per joint, stride and orders, up to
+        :data:`KEPT_ELEMENTS` in all: the search scans the same orders again with the
+        residual of other lines."""
+        sub = slice(None, None, stride)
+        q, s = self.q[sub, j], self.s[sub, j]
+        key = (j, stride, orders.tobytes())
+        blocks = self._blocks.get(key)
+        if blocks is None:
+            blocks = _order_blocks(q, s, orders)
+            if self._kept + q.size * orders.size <= KEPT_ELEMENTS:
+                self._blocks[key] = blocks
+                self._kept += q.size * orders.size
+        return _scan_blocks(blocks, s, resid)
 
     def residual(self, found: dict) -> tuple[np.ndarray, int]:
         """The residual of the fit with the lines ``found`` and the number of columns:
@@ -176,11 +235,10 @@ class _Search:
                 continue
             step = max(1, self.widths[j] // 4)
             coarse = orders[::step]
-            sub = slice(None, None, self.strides[j])
-            ss = _scan_joint(self.q[sub, j], self.s[sub, j], resid[sub], coarse)
+            ss = self.scan(j, self.strides[j], resid[::self.strides[j]], coarse)
             k = int(np.argmax(ss))
             near = orders[np.abs(orders - coarse[k]) < step]
-            ss_near = _scan_joint(self.q[:, j], self.s[:, j], resid, near)
+            ss_near = self.scan(j, 1, resid, near)
             ss = ss * (float(ss_near.max()) / max(float(ss[k]), 1e-300))  # to full scale
             m = int(np.argmax(ss_near))
             if (ss_near[m] >= LINE_RATIO * float(np.median(ss))
@@ -208,7 +266,7 @@ class _Search:
                 cand = self.orders[j - 1]
                 cand = cand[(np.abs(cand - h) <= width) & ~np.isin(cand, others.get(j, []))]
                 if cand.size:
-                    ss = _scan_joint(self.q[:, j - 1], self.s[:, j - 1], resid, cand)
+                    ss = self.scan(j - 1, 1, resid, cand)
                     out[j][m] = float(cand[int(np.argmax(ss))])
         return out
 
