@@ -189,16 +189,16 @@ def _spike_shape(travel: np.ndarray, index: int, width_rad: float) -> np.ndarray
     return out
 
 
-def _lost_motion_term(runs, j: int, width: float, play) -> EffectTerm:
-    """Lost motion of joint j (0-based) linearised at ``width`` (rad); ``play(k, j, w)``
-    gives run k's (offset, derivative in the width) of the play (cached by the caller)."""
-    col = np.concatenate([r.sensitivity_mm_per_rad[:, j] * play(k, j, width)[1]
-                          for k, r in enumerate(runs)])
+def _lost_motion_term(runs, j: int, width: float) -> EffectTerm:
+    """Lost motion of joint j (0-based) linearised at ``width`` (rad)."""
+    plays = [r.shapes.lost_motion(j + 1, width) for r in runs]  # (offset, d / d width)
+    col = np.concatenate([r.sensitivity_mm_per_rad[:, j] * play[1]
+                          for r, play in zip(runs, plays, strict=True)])
     offset = None
     if width > 0:
         # the Gauss-Newton linearisation about the width b0: offset(b0) - b0 * basis(b0)
-        offset = np.concatenate([r.sensitivity_mm_per_rad[:, j] * play(k, j, width)[0]
-                                 for k, r in enumerate(runs)]) - width * col
+        offset = np.concatenate([r.sensitivity_mm_per_rad[:, j] * play[0]
+                                 for r, play in zip(runs, plays, strict=True)]) - width * col
     return EffectTerm(
         f"lost_motion:{j + 1}", "lost motion", col[:, None],
         (("width b", "arcmin", ARCMIN_PER_RAD),),
@@ -314,7 +314,6 @@ class CircleTerms:
         self.fixed = _static_terms(runs, order)
         self.absent: list[tuple[str, str]] = []
         self.lost_motion_joints: list[int] = []
-        self._plays: dict = {}
         self._play_terms: dict = {}
         self._lines: dict = {}
         self.mapped = False
@@ -375,28 +374,23 @@ class CircleTerms:
                 fixed.append(term)
         self.fixed = fixed
 
-    def _play(self, k: int, j: int, width: float):
-        key = (k, j, float(width))
-        hit = self._plays.get(key)
-        if hit is None:
-            hit = self.runs[k].shapes.lost_motion(j + 1, width)
-            if len(self._plays) > 4096:
-                self._plays.clear()
-            self._plays[key] = hit
-        return hit
+    def play_term(self, j: int, width: float) -> EffectTerm:
+        """The lost motion of joint j (0-based, one of :attr:`lost_motion_joints`)
+        linearised at ``width`` rad (kept per joint and width)."""
+        w = float(width)
+        term = self._play_terms.get((j, w))
+        if term is None:
+            if len(self._play_terms) > 4096:
+                self._play_terms.clear()
+            term = self._play_terms[j, w] = _lost_motion_term(self.runs, j, w)
+        return term
 
     def terms(self, widths=None, lines: dict | None = None) -> list[EffectTerm]:
         """Every term: the fixed ones, lost motion linearised at ``widths`` (n,) rad (None:
         instantaneous switches) and the cyclic ``lines`` ({joint: [orders]})."""
         out = list(self.fixed)
         for j in self.lost_motion_joints:
-            w = 0.0 if widths is None else float(widths[j])
-            term = self._play_terms.get((j, w))
-            if term is None:
-                if len(self._play_terms) > 4096:
-                    self._play_terms.clear()
-                term = self._play_terms[j, w] = _lost_motion_term(self.runs, j, w, self._play)
-            out.append(term)
+            out.append(self.play_term(j, 0.0 if widths is None else widths[j]))
         for j, orders in sorted((lines or {}).items()):
             key = (j, tuple(sorted(orders)))
             if key not in self._lines:

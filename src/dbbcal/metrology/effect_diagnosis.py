@@ -45,15 +45,16 @@ class _WidthFit:
     transition's length moves with its width) and joints that reverse together have
     nearly the same signature, so it runs from two starts, the widths given and the best
     width common to every joint of :data:`COMMON_WIDTHS_ARCMIN`, and keeps the lower
-    residual. The other terms do not depend on the widths: they are factored once."""
+    residual. The other terms (those of ``built`` with the cyclic ``lines``) do not
+    depend on the widths: they are factored once."""
 
-    def __init__(self, d: np.ndarray, terms_now, n_joints: int) -> None:
-        self.d, self.terms_now, self.n = d, terms_now, n_joints
-        others = [t for t in terms_now(np.zeros(n_joints))[0] if not _is_play(t)]
+    def __init__(self, d: np.ndarray, built: CircleTerms, lines: dict, n_joints: int) -> None:
+        self.d, self.built, self.n = d, built, n_joints
+        others = [t for t in built.terms(np.zeros(n_joints), lines) if not _is_play(t)]
         self.fixed_offset = sum((t.offset for t in others if t.offset is not None),
                                 np.zeros(d.size))
         self.q = np.linalg.qr(np.column_stack([t.columns for t in others]))[0]
-        self.joints = [t.joint - 1 for t in terms_now(np.zeros(n_joints))[0] if _is_play(t)]
+        self.joints = list(built.lost_motion_joints)
         self._ss: dict[bytes, float] = {}
 
     def _project(self, r: np.ndarray) -> np.ndarray:
@@ -70,16 +71,15 @@ class _WidthFit:
 
     def _ss_at(self, widths) -> float:
         r = self.d - self.fixed_offset
-        for t in self.terms_now(widths)[0]:
-            if _is_play(t):
-                r = r - ((0.0 if t.offset is None else t.offset)
-                         + widths[t.joint - 1] * t.columns[:, 0])
+        for j in self.joints:
+            t = self.built.play_term(j, widths[j])
+            r = r - ((0.0 if t.offset is None else t.offset) + widths[j] * t.columns[:, 0])
         r = self._project(r)
         return float(r @ r)
 
     def step_target(self, widths) -> np.ndarray:
         """The widths of the linear fit with the signatures linearised at ``widths``."""
-        plays = [t for t in self.terms_now(widths)[0] if _is_play(t)]
+        plays = [self.built.play_term(j, widths[j]) for j in self.joints]
         r = self._project(self.d - self.fixed_offset - sum(
             (t.offset for t in plays if t.offset is not None), np.zeros(self.d.size)))
         a = self._project(np.column_stack([t.columns[:, 0] for t in plays]))
@@ -193,21 +193,18 @@ def diagnose_effects(runs: list[RunSignals], *, orders: int | None = None,
     widths = None if n_joints is None else np.zeros(n_joints)
     found: dict[int, list[float]] = {}
 
-    def terms_now(w=None):
-        return built.terms(widths if w is None else w, found), built.absent
-
     if built.lost_motion_joints:
-        widths = _WidthFit(d, terms_now, n_joints).run(widths)
+        widths = _WidthFit(d, built, found, n_joints).run(widths)
         if any(t.key.startswith("spikes:") for t in built.fixed):
             if _choose_spike_width(d, built, widths) != spike_width_deg:
-                widths = _WidthFit(d, terms_now, n_joints).run(widths)
+                widths = _WidthFit(d, built, found, n_joints).run(widths)
             notes.append(f"reversal spikes decay over {built.spike_width_deg:.3g} deg of bar "
                          "travel (the least residual from "
                          f"{SPIKE_WIDTH_RANGE_DEG[0]:g} to {SPIKE_WIDTH_RANGE_DEG[1]:g} deg)")
     if built.mapped:
         found.update(find_cyclic_lines(runs, d, lambda lines: built.terms(widths, lines)))
         if found and built.lost_motion_joints:
-            widths = _WidthFit(d, terms_now, n_joints).run(widths)
+            widths = _WidthFit(d, built, found, n_joints).run(widths)
         elif not found:
             notes.append("no cyclic error found: no line in the residual's periodogram "
                          "against any joint angle")
