@@ -263,10 +263,13 @@ def _factor(a: np.ndarray):
     return q, r, perm, norms
 
 
-def _prune(terms: list[EffectTerm]) -> tuple[list[EffectTerm], list[tuple[str, str]]]:
+def _prune(terms: list[EffectTerm]) -> tuple[list[EffectTerm], list[tuple[str, str]], tuple]:
     """Leave out terms without a signature, then, one at a time, the least independent
-    non-nuisance term below :data:`MIN_INDEPENDENCE` (module docstring, step 1)."""
+    non-nuisance term below :data:`MIN_INDEPENDENCE` (module docstring, step 1). Returns
+    the terms kept, those dropped [(label, why)] and the kept terms' ``(a, owner)`` of
+    :func:`_stack` with their :func:`_factor` (None when none is kept)."""
     dropped = []
+    factored = None
     kept = []
     for t in terms:
         if not np.any(np.abs(t.columns) > 0):
@@ -276,7 +279,8 @@ def _prune(terms: list[EffectTerm]) -> tuple[list[EffectTerm], list[tuple[str, s
             kept.append(t)
     while kept:
         a, owner = _stack(kept)
-        _, r, perm, _ = _factor(a)
+        factored = (a, owner, *_factor(a))
+        r, perm = factored[3], factored[4]
         diag = np.abs(np.diag(r))
         singular = np.flatnonzero(diag <= 1e-12 * diag.max())
         worst, worst_ind = None, MIN_INDEPENDENCE
@@ -300,11 +304,12 @@ def _prune(terms: list[EffectTerm]) -> tuple[list[EffectTerm], list[tuple[str, s
                     worst, worst_ind = k, v
         if worst is None:
             break
+        factored = None
         term = kept.pop(worst)
         within = "; ".join(_overlapping(term, kept)) or "the others"
         dropped.append((_label(term), f"not determined by these data: its signature lies "
                         f"within that of {within} (independence {worst_ind:.1e})"))
-    return kept, dropped
+    return kept, dropped, factored
 
 
 def _overlapping(term: EffectTerm, others: list[EffectTerm]) -> list[str]:
@@ -343,18 +348,17 @@ def rank_effects(deviation_mm, terms: list[EffectTerm], *,
                 or (t.param_map is not None and t.param_map.shape[1] != t.columns.shape[1])):
             raise InputError(f"rank_effects: term {t.key} has columns {t.columns.shape} and "
                              f"{len(t.params)} parameters for {n} samples.")
-    kept, dropped = _prune(list(terms))
+    kept, dropped, factored = _prune(list(terms))
     if not kept:
         raise InputError("rank_effects: no effect has a signature on these samples.")
     offsets = {t.key: np.zeros(n) if t.offset is None else np.asarray(t.offset, float)
                for t in kept}
     d = d - sum(offsets.values())
-    a, owner = _stack(kept)
+    a, owner, q, r, perm, norms = factored
     p = a.shape[1]
     if n <= p:
         raise InputError(f"rank_effects: {n} samples cannot determine {p} terms; fewer "
                          "effects (a lower harmonic order) are needed.")
-    q, r, perm, norms = _factor(a)
     xs = np.empty(p)
     xs[perm] = np.linalg.solve(r, q.T @ d)
     x = xs / norms
