@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from dbbcal.errors import InputError
-from dbbcal.metrology.circle_signatures import RunSignals
-from dbbcal.metrology.cyclic_search import _scan_joint
+from dbbcal.metrology.circle_signatures import CircleTerms, RunSignals
+from dbbcal.metrology.cyclic_search import _scan_joint, _Search
 from dbbcal.metrology.effect_diagnosis import diagnose_effects
 from dbbcal.metrology.effect_ranking import EffectTerm, rank_effects
 from dbbcal.metrology.harmonic_order import MAX_CONDITION, determined_order
@@ -181,6 +181,33 @@ def test_periodogram_equals_the_sums_of_squares_of_direct_fits():
             want.append(float((a @ x) @ (a @ x)))
         np.testing.assert_allclose(got, want, rtol=1e-7)
 
+
+
+def test_the_search_keeps_what_does_not_depend_on_the_residual():
+    """The cyclic search keeps each periodogram's exponentials per joint and orders, and
+    each set of lines' residual: scanning another residual with what it kept gives the
+    same bits as a fresh scan, and asking for a set of lines again (in any order) the
+    same residual as a fresh search."""
+    t, q, sens, time = _joint_circle()
+    rng = np.random.default_rng(5)
+    run = RunSignals(t, 1e-3 * rng.normal(size=t.size), R, time, q, sens,
+                     shapes=FamilyShapes.of_run(q, time))
+    built = CircleTerms([run], 4)
+    search = _Search([run], run.deviation_mm, lambda lines: built.terms(None, lines))
+    orders = np.array([40.0, 41.0, 43.0, 47.0])          # not evenly spaced: exponentials
+    for j, stride in ((0, 1), (1, 2), (0, 1)):
+        for _ in range(2):
+            r = rng.normal(size=t.size)[::stride]
+            want = _scan_joint(q[::stride, j], sens[::stride, j], r, orders)
+            np.testing.assert_array_equal(search.scan(j, stride, r, orders), want)
+    assert len(search._blocks) == 2
+    lines = {1: [40.0, 47.0], 2: [12.0]}
+    first, p = search.residual(lines)
+    again, p2 = search.residual({2: [12.0], 1: [47.0, 40.0]})
+    assert again is first and p2 == p
+    fresh = _Search([run], run.deviation_mm, lambda lines: built.terms(None, lines))
+    np.testing.assert_array_equal(fresh.residual(lines)[0], first)
+    assert not first.flags.writeable
 
 def _joint_circle(n=720, reversal=(200, 530)):
     """A synthetic run: joint 1 turning at the given samples, joint 2 moving smoothly, a
