@@ -6,15 +6,17 @@ Run: ``python3 benchmarks/diagnostics.py [--baseline SRC] [--repeat N] [CAMPAIGN
 
 Per code tree (this checkout's ``src``, and ``--baseline``'s, e.g. a worktree of main at
 the commit before a change) one child process imports dbbcal from that tree
-(``PYTHONPATH``), calibrates each campaign once (``dbbcal.calibrate`` with the default
-config) and then times
-``dbbcal.workflow.setup_diagnostics.setup_diagnostics(campaign, cal.setups)`` ``--repeat``
-times (default 3) with ``time.process_time`` (this process's CPU only, so other jobs on a
-shared machine do not count, though a loaded machine inflates it). Printed per campaign:
-the median CPU time of each tree, its lowest and highest, and whether the diagnoses are
-identical: every set-up's runs and pairs rankings, skipped circles and notes, as JSON
-with every float written in full (``repr``, which round-trips), compared as text. When
-they differ the first differing set-up and the first differing line are printed.
+(``PYTHONPATH``) and calibrates each campaign once (``dbbcal.calibrate`` with the default
+config); the parent then has the children time
+``dbbcal.workflow.setup_diagnostics.setup_diagnostics(campaign, cal.setups)`` in turn,
+``--repeat`` times (default 3) per campaign and tree, interleaved so that a change in a
+shared machine's load touches both trees alike. CPU time is ``time.process_time`` of the
+child (other jobs do not count, though a loaded machine inflates it). Printed per
+campaign: the median CPU time of each tree, its lowest and highest, and whether the
+diagnoses are identical: every set-up's runs and pairs rankings (items, values, standard
+errors, statuses, notes, residual RMS) and skipped circles, as JSON with every float
+written in full (``repr``, which round-trips), compared as text; when they differ, the
+first differing line.
 """
 
 from __future__ import annotations
@@ -33,33 +35,54 @@ HERE = Path(__file__).resolve().parent
 DEFAULT_CAMPAIGN = HERE.parent / "examples" / "epson-30-planes" / "campaign.toml"
 
 
-def _child(out: str, repeat: int, campaigns: list[str]) -> None:
+def _child(folder: str, campaigns: list[str]) -> None:
+    """Calibrate every campaign, then, for each index read from stdin, time one
+    set-up diagnostics of that campaign; print its CPU time (s) and write its
+    fingerprint to ``folder``/<index>.json."""
     import dbbcal
     from dbbcal.workflow.setup_diagnostics import setup_diagnostics
 
-    result = {}
+    protocol, sys.stdout = sys.stdout, sys.stderr     # anything else printed goes aside
+    loaded = []
     for path in campaigns:
         campaign = dbbcal.read_campaign(path)
-        cal = dbbcal.calibrate(campaign)
-        times, prints = [], []
-        for _ in range(repeat):
-            t0 = time.process_time()
-            diags = setup_diagnostics(campaign, cal.setups)
-            times.append(time.process_time() - t0)
-            prints.append(json.dumps([d.to_json_dict() for d in diags], indent=1))
-        if len(set(prints)) != 1:
-            raise SystemExit(f"{path}: the diagnoses of one tree differ between repeats")
-        result[path] = {"cpu_s": times, "fingerprint": prints[0]}
-    Path(out).write_text(json.dumps(result))
+        loaded.append((campaign, dbbcal.calibrate(campaign).setups))
+    print("ready", file=protocol, flush=True)
+    for line in sys.stdin:
+        k = int(line)
+        campaign, setups = loaded[k]
+        t0 = time.process_time()
+        diags = setup_diagnostics(campaign, setups)
+        cpu = time.process_time() - t0
+        Path(folder, f"{k}.json").write_text(
+            json.dumps([d.to_json_dict() for d in diags], indent=1))
+        print(cpu, file=protocol, flush=True)
 
 
-def _run_tree(src: Path, repeat: int, campaigns: list[str]) -> dict:
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "out.json"
+class _Tree:
+    """A child process importing dbbcal from ``src``, its campaigns calibrated."""
+
+    def __init__(self, src: Path, campaigns: list[str], folder: Path) -> None:
+        self.folder = folder
+        folder.mkdir()
         env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS="1")
-        subprocess.run([sys.executable, __file__, "--child", str(out), "--repeat",
-                        str(repeat), *campaigns], check=True, env=env, cwd=tmp)
-        return json.loads(out.read_text())
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, "--child", str(folder), *campaigns], env=env,
+            cwd=folder, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        if self.proc.stdout.readline().strip() != "ready":
+            raise SystemExit(f"the child importing {src} failed")
+        self.cpu: dict[int, list[float]] = {}
+        self.prints: dict[int, set[str]] = {}
+
+    def run(self, k: int) -> None:
+        self.proc.stdin.write(f"{k}\n")
+        self.proc.stdin.flush()
+        self.cpu.setdefault(k, []).append(float(self.proc.stdout.readline()))
+        self.prints.setdefault(k, set()).add(Path(self.folder, f"{k}.json").read_text())
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
 
 
 def _first_difference(a: str, b: str) -> str:
@@ -79,21 +102,30 @@ def main() -> None:
     args = ap.parse_args()
     campaigns = [str(Path(c).resolve()) for c in args.campaigns]
     if args.child:
-        _child(args.child, args.repeat, campaigns)
+        _child(args.child, campaigns)
         return
-    trees = {"this": HERE.parent / "src"}
+    srcs = {"this": HERE.parent / "src"}
     if args.baseline:
-        trees["baseline"] = args.baseline.resolve()
-    results = {name: _run_tree(src, args.repeat, campaigns) for name, src in trees.items()}
-    for path in campaigns:
+        srcs["baseline"] = args.baseline.resolve()
+    with tempfile.TemporaryDirectory() as tmp:
+        trees = {name: _Tree(src, campaigns, Path(tmp, name)) for name, src in srcs.items()}
+        for _ in range(args.repeat):          # interleaved: the load touches both alike
+            for k in range(len(campaigns)):
+                for tree in trees.values():
+                    tree.run(k)
+        for tree in trees.values():
+            tree.close()
+    for k, path in enumerate(campaigns):
         print(path)
-        for name, res in results.items():
-            t = res[path]["cpu_s"]
+        for name, tree in trees.items():
+            t = tree.cpu[k]
             print(f"  {name:9s} setup_diagnostics CPU median {statistics.median(t):6.2f} s "
                   f"(min {min(t):.2f}, max {max(t):.2f}, {len(t)} runs)")
-        if "baseline" in results:
-            a = results["this"][path]["fingerprint"]
-            b = results["baseline"][path]["fingerprint"]
+            if len(tree.prints[k]) != 1:
+                print(f"  {name}: the diagnoses differ between repeats")
+        if "baseline" in trees:
+            a = min(trees["this"].prints[k])
+            b = min(trees["baseline"].prints[k])
             print("  diagnoses: " + ("bit-identical" if a == b else
                                      "DIFFER at " + _first_difference(a, b)))
 
