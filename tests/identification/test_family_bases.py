@@ -18,6 +18,7 @@ from dbbcal.identification.families.bases import (
     gravity_levers,
     lost_motion_basis,
     lost_motion_width_derivative,
+    play_columns,
     servo_basis,
     transmission_basis,
 )
@@ -127,6 +128,22 @@ def test_lost_motion_width_derivative_is_the_plays_derivative():
     with pytest.raises(InputError, match="SampleContext"):
         lost_motion_width_derivative(x[:, None], None, joints=[1], width_rad=width)
 
+
+
+def test_play_columns_are_the_bases_columns():
+    """The diagnostics' per-joint columns carry the bits of the (N, n, 1) bases' columns."""
+    rng = np.random.default_rng(2)
+    q = np.cumsum(rng.normal(0, 2e-4, (300, 3)), axis=0)
+    ctx = motion_context(q, approach0=[1, -1, 1])
+    for joint in (1, 2, 3):
+        for width in (0.0, 3e-4, 1.1e-3, 0.05):
+            basis, slope = play_columns(ctx, joint, width)
+            want_basis = lost_motion_basis(q, ctx, joints=[joint], transition_rad=width)
+            want_slope = lost_motion_width_derivative(q, ctx, joints=[joint], width_rad=width)
+            assert np.array_equal(basis, want_basis[:, joint - 1, 0])
+            assert np.array_equal(slope, want_slope[:, joint - 1, 0])
+    with pytest.raises(InputError, match="SampleContext"):
+        play_columns(None, 1, 1e-3)
 
 def test_torque_flank_follows_the_torque_sign():
     q = np.zeros((4, 2))

@@ -26,8 +26,7 @@ from dbbcal.identification.context import SampleContext, motion_context
 from dbbcal.identification.families.bases import (
     MS,
     URAD,
-    lost_motion_basis,
-    lost_motion_width_derivative,
+    play_columns,
     servo_basis,
     transmission_basis,
 )
@@ -72,11 +71,8 @@ class FamilyShapes:
         """(offset (N,) rad, d offset / d width (N,)) of a play of ``width_rad`` rad in
         ``joint`` (1-based)."""
         w = float(width_rad)
-        basis = lost_motion_basis(self.joints_rad, self.context, joints=[joint],
-                                  transition_rad=w)[:, joint - 1, 0] / URAD
-        slope = lost_motion_width_derivative(self.joints_rad, self.context, joints=[joint],
-                                             width_rad=w)[:, joint - 1, 0] / URAD
-        return w * basis, slope
+        basis, slope = play_columns(self.context, joint, w)
+        return w * (basis / URAD), slope / URAD
 
     def servo_lag(self) -> np.ndarray | None:
         """(N, n) rad per s of lag of each joint; None without sample times."""

@@ -40,7 +40,7 @@ from dbbcal.kinematics.fk import as_joint_array, fk_frames_t
 
 __all__ = ["G_STANDARD", "TOOL_POINT", "compliance_basis", "flank_state", "gravity_levers",
            "lost_motion_basis", "lost_motion_width_derivative", "net_flank_state",
-           "servo_basis", "transmission_basis"]
+           "play_columns", "servo_basis", "transmission_basis"]
 
 G_STANDARD = 9.80665
 """Standard gravity, m/s^2."""
@@ -228,10 +228,29 @@ def lost_motion_width_derivative(q, context, *, joints, width_rad: float) -> np.
                          "(a SampleContext).")
     out = np.zeros((*q.shape, len(joints)))
     for c, j in enumerate(joints):
-        a = context.approach[:, int(j) - 1]
-        settled = context.travel_rad[:, int(j) - 1] >= float(width_rad)
-        out[:, int(j) - 1, c] = -0.5 * URAD * np.where(settled, a, -a)
+        out[:, int(j) - 1, c] = -0.5 * URAD * _play_slope_sign(context, int(j), width_rad)
     return out
+
+
+def _play_slope_sign(context, joint: int, width_rad: float) -> np.ndarray:
+    """(N,) ``d(b s_j(b)) / db`` at ``b = width_rad``: the approach sign where joint
+    ``joint`` (1-based) has travelled at least b since its last reversal, minus it within
+    the transition."""
+    a = context.approach[:, joint - 1]
+    settled = context.travel_rad[:, joint - 1] >= float(width_rad)
+    return np.where(settled, a, -a)
+
+
+def play_columns(context, joint: int, width_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """((N,), (N,)) joint ``joint``'s (1-based) column of :func:`lost_motion_basis` with
+    ``transition_rad = width_rad`` and of :func:`lost_motion_width_derivative` at
+    ``width_rad``, rad per urad: the same values, without the (N, n, 1) arrays (the
+    ball-bar diagnostics evaluate them per joint and width)."""
+    if context is None:
+        raise InputError("the lost-motion family needs the samples' approach directions "
+                         "(a SampleContext).")
+    return (-0.5 * URAD * flank_state(context, joint, width_rad),
+            -0.5 * URAD * _play_slope_sign(context, joint, width_rad))
 
 
 def servo_basis(q, context=None, *, joints) -> np.ndarray:
