@@ -197,7 +197,7 @@ def generate_candidates(model, opts: DesignOptions, columns: np.ndarray, reach_m
                     specs.append((plane, frame, float(L), start, span, ang, pts))
                     poses.append(tool_poses(pts, np.radians(rpy)))
             allp = np.concatenate(poses)
-            res = solve_ik_detailed(model, allp, q_c[None], restarts=0)
+            res = solve_ik_detailed(model, allp, q_c[None], restarts=0, diagnose=False)
             frames, tool = fk_frames(model, res.q)
             jj = joint_jacobian_from_frames(model, frames, tool)            # (N, 6, n)
             jj[:, 3:] *= reach_mm
@@ -220,7 +220,7 @@ def generate_candidates(model, opts: DesignOptions, columns: np.ndarray, reach_m
 def _solve_one(model, pose, seeds):
     """Nominal IK of one pose (1, 4, 4) from the first seed that converges, or None."""
     for s in seeds:
-        r = solve_ik_detailed(model, pose, s[None], restarts=0)
+        r = solve_ik_detailed(model, pose, s[None], restarts=0, diagnose=False)
         if r.converged[0]:
             return r.q[0]
     return None

@@ -124,7 +124,7 @@ def validation_poses(model, volume, n: int, tilt_deg: float, seed: int):
         todo = np.flatnonzero(~done)
         if not todo.size:
             break
-        r = solve_ik_detailed(model, poses[todo], s[None], restarts=0)
+        r = solve_ik_detailed(model, poses[todo], s[None], restarts=0, diagnose=False)
         q[todo[r.converged]] = r.q[r.converged]
         done[todo[r.converged]] = True
     return q[done], pts[done]
@@ -206,7 +206,7 @@ def _program(model, cand: Candidate, step_deg: float):
                             - 180.0), axis=1)
     pts = circle_points(cand.centre_mm, cand.bar_length_mm, np.radians(ang), cand.frame)
     poses = tool_poses(pts, np.radians(cand.tool_rpy_deg))
-    res = solve_ik_detailed(model, poses, cand.q[near], restarts=0)
+    res = solve_ik_detailed(model, poses, cand.q[near], restarts=0, diagnose=False)
     reach = np.abs(model.fk_positions(res.q) - pts).max()
     lim = model.limits
     inside = np.all((res.q >= lim[:, 0]) & (res.q <= lim[:, 1]))

@@ -96,7 +96,7 @@ def domain_sampling(robot, q_samples: np.ndarray, domain: ValidityDomain,
         n = robot.n_joints
         return DomainSampling(np.zeros((0, n)), np.zeros((0, 3)), np.zeros((0, 3)), 0, counts)
     tgt, seed = np.concatenate(targets), np.concatenate(seeds)
-    r = solve_ik_detailed(robot, tgt, seed, restarts=0)
+    r = solve_ik_detailed(robot, tgt, seed, restarts=0, diagnose=False)
     ok = r.converged
     return DomainSampling(r.q[ok], tgt[ok, :3, 3], np.concatenate(want_rpy)[ok],
                           int(tgt.shape[0]), counts)

@@ -145,8 +145,13 @@ def _nearest_turn(model, q, seed):
 
 def solve_ik_detailed(model, target, q0, *, position_only: bool = False, path: bool = False,
                       tol_mm: float = 1e-9, tol_rad: float = 1e-9, max_iter: int = 100,
-                      respect_limits: bool = True, restarts: int = 8) -> IKResult:
-    """Solve IK for N targets without raising for unreachable ones; see :func:`solve_ik`."""
+                      respect_limits: bool = True, restarts: int = 8,
+                      diagnose: bool = True) -> IKResult:
+    """Solve IK for N targets without raising for unreachable ones; see :func:`solve_ik`.
+
+    ``diagnose=False`` leaves the reasons of the targets that fail as "did not converge"
+    (no second solve without limits to tell a joint limit from a target out of reach):
+    for callers that read only ``q`` and ``converged``, which it does not change."""
     tgt, _ = _targets(model, target, position_only)
     n_tgt = tgt.shape[0]
     seed, _ = as_joint_array(model, q0, "q0")
@@ -161,7 +166,7 @@ def solve_ik_detailed(model, target, q0, *, position_only: bool = False, path: b
         return _retry_failed(model, tgt, res.q, res, position_only, tol_mm, tol_rad, max_iter,
                              respect_limits, restarts)
     res = _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
-                       respect_limits)
+                       respect_limits, diagnose=diagnose)
     return _retry_failed(model, tgt, seed, res, position_only, tol_mm, tol_rad, max_iter,
                          respect_limits, restarts)
 

@@ -188,7 +188,7 @@ def held_out_poses(model, volume, seed: int = 0, n_tilted: int = 100,
                                                                     20.0)), f)
             poses = tool_poses(pts, np.radians([180.0, 0.0, 0.0]))
             for s in design_seeds(model):
-                r = solve_ik_detailed(model, poses, s[None], restarts=0)
+                r = solve_ik_detailed(model, poses, s[None], restarts=0, diagnose=False)
                 if r.converged.all():
                     q_v.append(r.q)
                     circles.append(HeldCircle("vertical", slice(row, row + len(pts)), pts,

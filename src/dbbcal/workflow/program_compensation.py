@@ -34,7 +34,11 @@ from dbbcal.compensation.programs.correct import (
     ordered_targets,
     with_program_tool,
 )
-from dbbcal.compensation.programs.nominal_ik import solve_in_configuration
+from dbbcal.compensation.programs.nominal_ik import (
+    choose_configuration,
+    search_by_tool,
+    solve_in_configuration,
+)
 from dbbcal.errors import ComputationError, InputError
 from dbbcal.kinematics.transforms import rotation_log
 from dbbcal.workflow.compensation_run import correction_mode, domain_check, nominal_for
@@ -167,6 +171,14 @@ def reread(lang, files: dict[str, bytes], program_name: str, frames, corr: Progr
     if parsed.refusals or len(keys) != len(corr.keys):
         raise ComputationError("the corrected program does not read back as the original "
                                "did (a filter error); nothing was written")
+    def config_sets(qq):
+        return lang.config_sets(arm_posture(nominal, qq))
+
+    found = search_by_tool(nominal, [                  # independent searches: one batch
+        (i, corr.uses[i].tool.matrix, corr.uses[i].frame.matrix @ parsed.targets[key].values)
+        for i, key in enumerate(keys)
+        if parsed.targets[key].kind != "joints" and parsed.targets[key].config is not None],
+        with_program_tool)
     joint_diff, pos_err, rot_err, prev = 0.0, 0.0, 0.0, None
     for i, key in enumerate(keys):
         t, orig, use = parsed.targets[key], corr.targets[i], corr.uses[i]
@@ -176,13 +188,16 @@ def reread(lang, files: dict[str, bytes], program_name: str, frames, corr: Progr
             if "seed_c" in t.extra:
                 prev = ctrl.to_model(t.extra["seed_c"])
             nom_t = with_program_tool(nominal, use.tool.matrix)
-            sol, why = solve_in_configuration(
-                nom_t, (use.frame.matrix @ t.values)[None], [t.config],
-                lambda qq: lang.config_sets(arm_posture(nominal, qq)), [prev],
-                lang.describe_config)
-            if why[0]:
-                raise ComputationError(f"the corrected {t.name} does not read back: {why[0]}")
-            q = sol[0]
+            if i in found:
+                q, why = choose_configuration(nom_t, found[i], t.config, config_sets, prev,
+                                              lang.describe_config)
+            else:
+                sol, whys = solve_in_configuration(
+                    nom_t, (use.frame.matrix @ t.values)[None], [t.config], config_sets,
+                    [prev], lang.describe_config)
+                q, why = sol[0], whys[0]
+            if why:
+                raise ComputationError(f"the corrected {t.name} does not read back: {why}")
             model = with_program_tool(calibrated, use.tool.matrix)
             reached = (CalibratedRobot(model, fams).fk(q, corr.context.take([i]))
                        if fams else model.fk(q))

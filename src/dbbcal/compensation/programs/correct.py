@@ -35,7 +35,11 @@ from dbbcal.compensation.joint_correction import (
 )
 from dbbcal.compensation.programs.arm import arm_posture
 from dbbcal.compensation.programs.core import Edit, ParsedProgram, Target, Use, apply_edits
-from dbbcal.compensation.programs.nominal_ik import solve_in_configuration
+from dbbcal.compensation.programs.nominal_ik import (
+    choose_configuration,
+    search_by_tool,
+    solve_in_configuration,
+)
 from dbbcal.errors import InputError
 from dbbcal.fileio import MAX_JOINT_DEG, MAX_LENGTH_MM
 from dbbcal.identification.context import SampleContext
@@ -125,10 +129,22 @@ class ProgramCorrection:
 
 
 def _nominal_joints(parsed, lang, nominal, ctrl, keys, uses):
-    """(N, n) nominal model joints of the targets (rad) and per target why not."""
+    """(N, n) nominal model joints of the targets (rad) and per target why not. The
+    configuration searches of the Cartesian targets with configuration data do not depend
+    on one another and are solved together; the choices (nearest the previous target's
+    joints) and the targets without configuration data are taken in program order."""
     n = nominal.n_joints
     q = np.full((len(keys), n), np.nan)
     why = [""] * len(keys)
+
+    def config_sets(qq):
+        return lang.config_sets(arm_posture(nominal, qq))
+
+    found = search_by_tool(nominal, [
+        (i, uses[key][0].tool.matrix, uses[key][0].frame.matrix @ parsed.targets[key].values)
+        for i, key in enumerate(keys)
+        if parsed.targets[key].kind != "joints" and parsed.targets[key].config is not None],
+        with_program_tool)
     for i, key in enumerate(keys):
         t = parsed.targets[key]
         if t.kind == "joints":
@@ -138,14 +154,19 @@ def _nominal_joints(parsed, lang, nominal, ctrl, keys, uses):
             q[i] = ctrl.to_model(t.values)
             continue
         use = uses[key][0]
-        model_t = with_program_tool(nominal, use.tool.matrix)
-        world = use.frame.matrix @ t.values
         prev = q[i - 1] if i > 0 and np.all(np.isfinite(q[i - 1])) else None
         if "seed_c" in t.extra:              # the program names the joints to solve near
             prev = ctrl.to_model(t.extra["seed_c"])
+        if i in found:
+            sol, why[i] = choose_configuration(with_program_tool(nominal, use.tool.matrix),
+                                               found[i], t.config, config_sets, prev,
+                                               lang.describe_config)
+            if sol is not None:
+                q[i] = sol
+            continue
         sol, reasons = solve_in_configuration(
-            model_t, world[None], [t.config], lambda qq: lang.config_sets(
-                arm_posture(nominal, qq)), [prev], lang.describe_config)
+            with_program_tool(nominal, use.tool.matrix), (use.frame.matrix @ t.values)[None],
+            [t.config], config_sets, [prev], lang.describe_config)
         q[i] = sol[0]
         why[i] = reasons[0]
     return q, why

@@ -24,7 +24,8 @@ import numpy as np
 
 from dbbcal.kinematics.ik import solve_ik_detailed
 
-__all__ = ["DISTINCT_RAD", "STARTS", "solve_in_configuration"]
+__all__ = ["DISTINCT_RAD", "STARTS", "choose_configuration", "configuration_search",
+           "search_by_tool", "solve_in_configuration"]
 
 STARTS = 96
 """Seeded random starts per target with configuration data (a six-axis arm has up to 8
@@ -101,32 +102,68 @@ def solve_in_configuration(model, targets: np.ndarray, wanted: list, config_sets
     return q_out, reasons
 
 
-def _solve_with_configuration(model, targets, wanted, config_sets, previous, describe, seed,
-                              rows, q_out, reasons) -> None:
+def configuration_search(model, targets: np.ndarray, seed: int = 0) -> list[list[np.ndarray]]:
+    """Every converged solution (n,) rad of each pose target (N, 4, 4), from :data:`STARTS`
+    seeded starts in the joint box: the same starts for every target (the first draws of
+    ``numpy.random.default_rng(seed)``), so a target's solutions do not depend on the
+    others solved with it. The targets are solved in one batch."""
     rng = np.random.default_rng(seed)
     lo = np.where(np.isfinite(model.limits[:, 0]), model.limits[:, 0], -np.pi)
     hi = np.where(np.isfinite(model.limits[:, 1]), model.limits[:, 1], np.pi)
     lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
-    starts = rng.uniform(lo, hi, (len(rows) * STARTS, model.n_joints))
-    tgt = np.repeat(targets[rows], STARTS, axis=0)
-    res = solve_ik_detailed(model, tgt, starts, restarts=0)
-    for k, i in enumerate(rows):
+    starts = rng.uniform(lo, hi, (STARTS, model.n_joints))
+    n_t = targets.shape[0]
+    res = solve_ik_detailed(model, np.repeat(targets, STARTS, axis=0), np.tile(starts, (n_t, 1)),
+                            restarts=0, diagnose=False)
+    out = []
+    for k in range(n_t):
         block = slice(k * STARTS, (k + 1) * STARTS)
-        found = [res.q[block][m] for m in np.flatnonzero(res.converged[block])]
-        if not found:
-            reasons[i] = "the nominal model does not reach it"
-            continue
-        cands = np.concatenate([_turns(model, q) for q in _distinct(found)])
-        sets = config_sets(cands)
-        good = _distinct([cands[m] for m in range(len(cands)) if _matches(sets[m], wanted[i])])
-        if len(good) == 1:
-            q_out[i] = good[0]
-        elif not good:
-            reasons[i] = (f"no solution of the nominal model has its configuration "
-                          f"{describe(wanted[i])}")
-        elif previous[i] is not None:
-            q_out[i] = min(good, key=lambda q: float(np.max(np.abs(q - previous[i]))))
-        else:
-            reasons[i] = (f"its configuration {describe(wanted[i])} leaves {len(good)} "
-                          "solutions of the nominal model and no joint position before it "
-                          "chooses one")
+        out.append([res.q[block][m] for m in np.flatnonzero(res.converged[block])])
+    return out
+
+
+def choose_configuration(model, found: list[np.ndarray], wanted: tuple, config_sets: ConfigSets,
+                         previous: np.ndarray | None, describe: Callable[[tuple], str] = str
+                         ) -> tuple[np.ndarray | None, str]:
+    """The solution (n,) rad among ``found`` (:func:`configuration_search`) in the
+    configuration ``wanted``, and why not ("" when chosen; module docstring)."""
+    if not found:
+        return None, "the nominal model does not reach it"
+    cands = np.concatenate([_turns(model, q) for q in _distinct(found)])
+    sets = config_sets(cands)
+    good = _distinct([cands[m] for m in range(len(cands)) if _matches(sets[m], wanted)])
+    if len(good) == 1:
+        return good[0], ""
+    if not good:
+        return None, f"no solution of the nominal model has its configuration {describe(wanted)}"
+    if previous is not None:
+        return min(good, key=lambda q: float(np.max(np.abs(q - previous)))), ""
+    return None, (f"its configuration {describe(wanted)} leaves {len(good)} solutions of the "
+                  "nominal model and no joint position before it chooses one")
+
+
+def _solve_with_configuration(model, targets, wanted, config_sets, previous, describe, seed,
+                              rows, q_out, reasons) -> None:
+    found = configuration_search(model, targets[rows], seed)
+    for k, i in enumerate(rows):
+        q, why = choose_configuration(model, found[k], wanted[i], config_sets, previous[i],
+                                      describe)
+        if q is not None:
+            q_out[i] = q
+        reasons[i] = why
+
+
+def search_by_tool(nominal, requests: list[tuple[int, np.ndarray, np.ndarray]],
+                   with_tool: Callable, seed: int = 0) -> dict[int, list[np.ndarray]]:
+    """:func:`configuration_search` of many targets, one batch per tool:
+    ``requests`` are ``(key, tool matrix (4, 4), pose target (4, 4))``, ``with_tool(nominal,
+    tool)`` the model with that tool; returns ``{key: solutions}``."""
+    by_tool: dict[bytes, list] = {}
+    for key, tool, target in requests:
+        by_tool.setdefault(np.asarray(tool, float).tobytes(), []).append((key, tool, target))
+    out: dict[int, list[np.ndarray]] = {}
+    for group in by_tool.values():
+        found = configuration_search(with_tool(nominal, group[0][1]),
+                                     np.stack([t for _, _, t in group]), seed)
+        out.update({key: f for (key, _, _), f in zip(group, found, strict=True)})
+    return out
