@@ -13,11 +13,13 @@ from dbbcal.compensation.programs.arm import arm_posture
 from dbbcal.compensation.programs.configurations import abb_sets, epson_sets, j6_flag, kuka_sets
 from dbbcal.compensation.programs.core import (
     Edit,
+    Refusals,
     SourceFile,
     apply_edits,
     format_fixed,
     mask_code,
 )
+from dbbcal.errors import InputError
 
 
 def test_any_bytes_decode_and_encode_back(tmp_path):
@@ -124,3 +126,20 @@ def test_epson_flags_of_known_postures():
     # J3 folded back: the wrist centre (y -58.6 mm, the arm reaches along +y) is behind J1
     # and behind the line J2 (y 100, z 320) - J3 (y 269, z 682.5)
     assert flags([0, -25, -170, 10, 39, 86]) == ("L", "B", "NF", 0, 0)
+
+
+def test_refusals_of_one_line_are_listed_in_one_order(tmp_path):
+    """Two refusals of the same line read the same whatever order they were found in (a
+    set's order once made KRL's TOOL_DATA/BASE_DATA messages differ between runs)."""
+    src = SourceFile(tmp_path / "m.src", b"PTP P1\n")
+    messages = []
+    for texts in (("TOOL_DATA[1] undefined", "BASE_DATA[2] undefined"),
+                  ("BASE_DATA[2] undefined", "TOOL_DATA[1] undefined")):
+        ref = Refusals()
+        for text in texts:
+            ref.add(src, 1, text, is_line=True)
+        with pytest.raises(InputError) as err:
+            ref.raise_if_any()
+        messages.append(str(err.value))
+    assert messages[0] == messages[1]
+    assert messages[0].index("BASE_DATA") < messages[0].index("TOOL_DATA")

@@ -187,7 +187,8 @@ class Refusals:
         """InputError listing the refusals (up to 10), each ``FILE line L: why``."""
         if not self.items:
             return
-        items = sorted(set(self.items), key=lambda t: (t[0], t[1]))
+        # by file, line and text: two refusals of one line in the same order every run
+        items = sorted(set(self.items), key=lambda t: (t[0], t[1], t[2]))
         shown = "; ".join(f"{f} line {ln}: {why}" for f, ln, why in items[:10])
         more = "" if len(items) <= 10 else f"; and {len(items) - 10} more"
         raise InputError(f"{len(items)} place(s) in {what} cannot be compensated: {shown}"
