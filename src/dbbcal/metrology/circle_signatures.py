@@ -180,26 +180,25 @@ def _reversals(runs, tol_deg: float) -> list[dict[int, list[int]]]:
     return out
 
 
-def _spike_shape(run: RunSignals, index: int, width_rad: float) -> np.ndarray:
-    """exp(-travel / w) after sample ``index`` (-1: from the first sample on)."""
-    travel = run.travel_rad()
-    out = np.zeros(run.n)
-    after = np.arange(run.n) > index
+def _spike_shape(travel: np.ndarray, index: int, width_rad: float) -> np.ndarray:
+    """exp(-travel / w) after sample ``index`` (-1: from the first sample on); ``travel``
+    (N,) the run's :meth:`RunSignals.travel_rad`."""
+    out = np.zeros(travel.size)
     start = travel[index] if index >= 0 else 0.0
-    out[after] = np.exp(-(travel[after] - start) / width_rad)
+    out[index + 1:] = np.exp(-(travel[index + 1:] - start) / width_rad)
     return out
 
 
-def _lost_motion_term(runs, j: int, width: float, play) -> EffectTerm:
-    """Lost motion of joint j (0-based) linearised at ``width`` (rad); ``play(k, j, w)``
-    gives run k's (offset, derivative in the width) of the play (cached by the caller)."""
-    col = np.concatenate([r.sensitivity_mm_per_rad[:, j] * play(k, j, width)[1]
-                          for k, r in enumerate(runs)])
+def _lost_motion_term(runs, j: int, width: float) -> EffectTerm:
+    """Lost motion of joint j (0-based) linearised at ``width`` (rad)."""
+    plays = [r.shapes.lost_motion(j + 1, width) for r in runs]  # (offset, d / d width)
+    col = np.concatenate([r.sensitivity_mm_per_rad[:, j] * play[1]
+                          for r, play in zip(runs, plays, strict=True)])
     offset = None
     if width > 0:
         # the Gauss-Newton linearisation about the width b0: offset(b0) - b0 * basis(b0)
-        offset = np.concatenate([r.sensitivity_mm_per_rad[:, j] * play(k, j, width)[0]
-                                 for k, r in enumerate(runs)]) - width * col
+        offset = np.concatenate([r.sensitivity_mm_per_rad[:, j] * play[0]
+                                 for r, play in zip(runs, plays, strict=True)]) - width * col
     return EffectTerm(
         f"lost_motion:{j + 1}", "lost motion", col[:, None],
         (("width b", "arcmin", ARCMIN_PER_RAD),),
@@ -209,11 +208,12 @@ def _lost_motion_term(runs, j: int, width: float, play) -> EffectTerm:
         summary=lambda v: _fmt(v, "b"), offset=offset)
 
 
-def _start_transient(runs, width_rad: float) -> EffectTerm:
+def _start_transient(runs, travels, width_rad: float) -> EffectTerm:
     """Nuisance: a transient decaying from each run's first sample over the spikes' bar
     travel (a reversal in the lead-in arc just before the data arc leaves its spike or
     settling there: on the paper's circles joint 3 turns 95 ms before the data start)."""
-    cols = [_block(runs, k, _spike_shape(r, -1, width_rad)) for k, r in enumerate(runs)]
+    cols = [_block(runs, k, _spike_shape(travel, -1, width_rad))
+            for k, travel in enumerate(travels)]
     return EffectTerm("start", "start transient", np.hstack(cols),
                       tuple((f"run {k + 1}", "µm", 1e3) for k in range(len(runs))),
                       "a transient decaying from the first sample", nuisance=True)
@@ -236,7 +236,7 @@ def _turn_samples(runs, revs) -> EffectTerm | None:
                       "the reading at each reversal sample, fitted freely", nuisance=True)
 
 
-def _spike_term(runs, j: int, revs, directions, width_rad) -> EffectTerm | None:
+def _spike_term(runs, travels, j: int, revs, directions, width_rad) -> EffectTerm | None:
     """Reversal spikes of joint j (0-based) through the sensitivities."""
     if not any(revs[k].get(j + 1) for k in range(len(runs))):
         return None
@@ -244,7 +244,8 @@ def _spike_term(runs, j: int, revs, directions, width_rad) -> EffectTerm | None:
     for k, r in enumerate(runs):
         shape = np.zeros(r.n)
         for i in revs[k].get(j + 1, []):
-            shape += -directions[k][min(i + 1, r.n - 1), j] * _spike_shape(r, i, width_rad)
+            shape += -directions[k][min(i + 1, r.n - 1), j] * _spike_shape(travels[k], i,
+                                                                          width_rad)
         spikes.append(r.sensitivity_mm_per_rad[:, j] * shape)
     return EffectTerm(
         f"spikes:{j + 1}", "reversal spikes", np.concatenate(spikes)[:, None],
@@ -254,13 +255,13 @@ def _spike_term(runs, j: int, revs, directions, width_rad) -> EffectTerm | None:
         "joint's Jacobian", joint=j + 1, summary=lambda v: _fmt(v, "amplitude"))
 
 
-def _joint_terms_free(runs, j: int, revs, width_rad) -> list[EffectTerm]:
+def _joint_terms_free(runs, travels, j: int, revs, width_rad) -> list[EffectTerm]:
     """Lost motion (steps) and spikes of joint j at its reversals, free per reversal."""
     steps, spikes, names = [], [], []
     for k, r in enumerate(runs):
         for i in revs[k].get(j + 1, []):
             steps.append(_block(runs, k, (np.arange(r.n) > i).astype(float)))
-            spikes.append(_block(runs, k, _spike_shape(r, i, width_rad)))
+            spikes.append(_block(runs, k, _spike_shape(travels[k], i, width_rad)))
             names.append(f"{r.name + ' ' if len(runs) > 1 else ''}sample {i}")
     if not steps:
         return []
@@ -313,7 +314,6 @@ class CircleTerms:
         self.fixed = _static_terms(runs, order)
         self.absent: list[tuple[str, str]] = []
         self.lost_motion_joints: list[int] = []
-        self._plays: dict = {}
         self._play_terms: dict = {}
         self._lines: dict = {}
         self.mapped = False
@@ -325,17 +325,18 @@ class CircleTerms:
         width = math.radians(spike_width_deg)
         revs = _reversals(runs, reversal_tol_deg)
         self._revs = revs
+        self._travels = [r.travel_rad() for r in runs]
         self.spike_width_deg = float(spike_width_deg)
         turn = _turn_samples(runs, revs)
         if turn is not None:
             self.fixed.append(turn)
-        self.fixed.append(_start_transient(runs, width))
+        self.fixed.append(_start_transient(runs, self._travels, width))
         tol = math.radians(reversal_tol_deg)
         moving = np.any([_moving(r, tol) for r in runs], axis=0)
         self.mapped = all(r.sensitivity_mm_per_rad is not None for r in runs)
         if not self.mapped:
             for j in np.flatnonzero(moving):
-                self.fixed += _joint_terms_free(runs, j, revs, width)
+                self.fixed += _joint_terms_free(runs, self._travels, j, revs, width)
             self.absent.append(("cyclic error, servo mismatch", "no robot model to map "
                                 "joint offsets to the bar (give the robot)"))
             return
@@ -344,7 +345,7 @@ class CircleTerms:
         moving &= s_max > 1e-6 * max(float(s_max.max()), 1e-300)
         self.lost_motion_joints = [int(j) for j in np.flatnonzero(moving)]
         for j in self.lost_motion_joints:
-            term = _spike_term(runs, j, revs, self.directions, width)
+            term = _spike_term(runs, self._travels, j, revs, self.directions, width)
             if term is not None:
                 self.fixed.append(term)
         if len({_direction(r) for r in runs}) < 2:
@@ -365,35 +366,31 @@ class CircleTerms:
         width = math.radians(width_deg)
         self.spike_width_deg = float(width_deg)
         fixed = [t for t in self.fixed if not t.key.startswith(("spikes:", "start"))]
-        fixed.append(_start_transient(self.runs, width))
+        fixed.append(_start_transient(self.runs, self._travels, width))
         for j in self.lost_motion_joints:
-            term = _spike_term(self.runs, j, self._revs, self.directions, width)
+            term = _spike_term(self.runs, self._travels, j, self._revs, self.directions,
+                               width)
             if term is not None:
                 fixed.append(term)
         self.fixed = fixed
 
-    def _play(self, k: int, j: int, width: float):
-        key = (k, j, float(width))
-        hit = self._plays.get(key)
-        if hit is None:
-            hit = self.runs[k].shapes.lost_motion(j + 1, width)
-            if len(self._plays) > 4096:
-                self._plays.clear()
-            self._plays[key] = hit
-        return hit
+    def play_term(self, j: int, width: float) -> EffectTerm:
+        """The lost motion of joint j (0-based, one of :attr:`lost_motion_joints`)
+        linearised at ``width`` rad (kept per joint and width)."""
+        w = float(width)
+        term = self._play_terms.get((j, w))
+        if term is None:
+            if len(self._play_terms) > 4096:
+                self._play_terms.clear()
+            term = self._play_terms[j, w] = _lost_motion_term(self.runs, j, w)
+        return term
 
     def terms(self, widths=None, lines: dict | None = None) -> list[EffectTerm]:
         """Every term: the fixed ones, lost motion linearised at ``widths`` (n,) rad (None:
         instantaneous switches) and the cyclic ``lines`` ({joint: [orders]})."""
         out = list(self.fixed)
         for j in self.lost_motion_joints:
-            w = 0.0 if widths is None else float(widths[j])
-            term = self._play_terms.get((j, w))
-            if term is None:
-                if len(self._play_terms) > 4096:
-                    self._play_terms.clear()
-                term = self._play_terms[j, w] = _lost_motion_term(self.runs, j, w, self._play)
-            out.append(term)
+            out.append(self.play_term(j, 0.0 if widths is None else widths[j]))
         for j, orders in sorted((lines or {}).items()):
             key = (j, tuple(sorted(orders)))
             if key not in self._lines:
