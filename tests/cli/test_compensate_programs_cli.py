@@ -115,6 +115,30 @@ def test_nothing_the_user_had_is_overwritten(tmp_path, krl_corrected):
     assert (out / "weld_seam.dat").read_bytes() == before
 
 
+def test_outputs_are_refused_before_the_correction_is_computed(tmp_path, krl_corrected,
+                                                               monkeypatch):
+    """An existing --out (without --force), an input as --out and --details on an output
+    are refused once the program is read, before the correction's work."""
+    import dbbcal.workflow.program_compensation as flow
+
+    def no_correction(*args, **kwargs):
+        raise AssertionError("the correction ran before the outputs were checked")
+
+    monkeypatch.setattr(flow, "correct_program", no_correction)
+    model = _model(tmp_path, KUKA)
+    folder = _krl_copy(tmp_path)
+    args = ["compensate", "--model", model, "--nominal", KUKA, "--program",
+            folder / "weld_seam.src", "--frames", folder / "$config.dat"]
+    r = _run(*args, "--out", folder)
+    assert r.exit_code == 2 and "an input file" in r.output
+    out = tmp_path / "o"
+    shutil.copytree(krl_corrected, out)
+    r = _run(*args, "--out", out)
+    assert r.exit_code == 2 and "--force" in r.output
+    r = _run(*args, "--out", tmp_path / "new", "--details", folder / "weld_seam.dat")
+    assert r.exit_code == 2 and "--details" in r.output and not (tmp_path / "new").exists()
+
+
 def test_details_list_every_target_and_json_summary(tmp_path):
     model = _model(tmp_path, "ur5e", kinds=["dbb"])
     details = tmp_path / "d.csv"

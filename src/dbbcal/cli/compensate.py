@@ -210,20 +210,27 @@ def _compensate_program(mp: Path, program_path: str, out_path: str, frames_path,
                         tol_mm, payload_kg, force, as_json, quiet) -> None:
     """``compensate`` of a controller program: check the outputs, correct, write all
     files (or none), print the summary."""
+    given = [Path(program_path)] + ([Path(frames_path)] if frames_path else [])
+
+    def check_outputs(names: list[str], read: list[Path]) -> None:
+        """Refuse the outputs before the correction is computed."""
+        paths = output_paths(out_path, names, given + read)
+        for p in paths.values():
+            check_writable(p, force)
+        if details_path is not None:
+            if Path(details_path).resolve() in {p.resolve()
+                                                for p in [*paths.values(), *given, *read]}:
+                raise InputError(f"--details {details_path}: is an output or input file; "
+                                 "give the details their own file")
+            check_writable(details_path, force)
+
     done = compensate_program_file(mp, program_path, nominal=nominal, frames=frames_path,
                                    position_only=position_only, full_pose=full_pose,
                                    strict=strict, max_correction_deg=max_correction_deg,
-                                   tol_mm=tol_mm, payload_kg=payload_kg, notify=warn)
-    inputs = [Path(program_path)] + ([Path(frames_path)] if frames_path else [])
-    inputs += done.inputs
-    paths = output_paths(out_path, list(done.files), inputs)
-    for p in paths.values():
-        check_writable(p, force)
+                                   tol_mm=tol_mm, payload_kg=payload_kg, notify=warn,
+                                   check_outputs=check_outputs)
+    paths = output_paths(out_path, list(done.files), given + done.inputs)  # checked above
     if details_path is not None:
-        if Path(details_path).resolve() in {p.resolve() for p in [*paths.values(), *inputs]}:
-            raise InputError(f"--details {details_path}: is an output or input file; give "
-                             "the details their own file")
-        check_writable(details_path, force)
         atomic_write_text(details_path, program_details_csv(done.rows), force=force)
     fails = done.failures
     if not fails:

@@ -219,12 +219,19 @@ def compensate_program_file(model_path: str | os.PathLike, program_path: str | o
                             position_only: bool = False, full_pose: bool = False,
                             strict: bool = False, max_correction_deg: float = 0.5,
                             tol_mm: float = 1e-9, payload_kg: float | None = None,
-                            notify: Notify = _silent) -> ProgramFileCompensation:
+                            notify: Notify = _silent,
+                            check_outputs: Callable[[list[str], list[Path]], None] | None = None
+                            ) -> ProgramFileCompensation:
     """Correct the targets of the controller program at ``program_path`` with the
     calibrated robot TOML at ``model_path`` (module docstring). ``frames`` optionally
     names a file of the same language defining tools and frames the program uses. A
     model with ``[families]`` is inverted with them (the approach of every joint from the
     program's own motion, the payload ``payload_kg``).
+
+    ``check_outputs(names, inputs)``, given, is called once the program is read and
+    before any correction: the names of the files the program's corrected copy will have
+    and the paths of the files it was read from (the command refuses an existing output
+    or an input as output there, before the work).
 
     Raises InputError for anything the filter cannot interpret (each place named) and
     ComputationError for a program outside the validity domain with ``strict`` or a
@@ -246,6 +253,8 @@ def compensate_program_file(model_path: str | os.PathLike, program_path: str | o
     use_position, why_mode = correction_mode(calibrated, mp, position_only, full_pose, notify)
     lang = language_for(program_path)
     parsed = lang.read(program_path, frames)
+    if check_outputs is not None:
+        check_outputs(list(parsed.outputs), [src.path for src in parsed.sources])
     corr = correct_program(parsed, lang, nom, model, position_only=use_position,
                            max_correction_deg=max_correction_deg, tol_mm=tol_mm,
                            payload_kg=payload_kg)
