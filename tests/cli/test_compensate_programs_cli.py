@@ -46,6 +46,14 @@ def _krl_copy(tmp_path) -> Path:
     return folder
 
 
+def _krl_args(tmp_path) -> tuple[list, Path]:
+    """``compensate`` of a copy of the example KRL pair with the seed-5 calibrated KUKA,
+    without --out, and the copy's folder."""
+    folder = _krl_copy(tmp_path)
+    return (["compensate", "--model", _model(tmp_path, KUKA), "--nominal", KUKA, "--program",
+             folder / "weld_seam.src", "--frames", folder / "$config.dat"], folder)
+
+
 @pytest.fixture(scope="module")
 def krl_corrected(tmp_path_factory) -> Path:
     """The example KRL pair (weld_seam.src with the example's $config.dat) compensated
@@ -53,10 +61,8 @@ def krl_corrected(tmp_path_factory) -> Path:
     Read-only: the tests that compare with this first run read it or copy it (the model
     file of every test holds the same seeded robot, so their runs are comparable)."""
     base = tmp_path_factory.mktemp("krl-run")
-    folder = _krl_copy(base)
-    r = _run("compensate", "--model", _model(base, KUKA), "--nominal", KUKA, "--program",
-             folder / "weld_seam.src", "--frames", folder / "$config.dat", "--out",
-             base / "corrected")
+    args, _ = _krl_args(base)
+    r = _run(*args, "--out", base / "corrected")
     assert r.exit_code == 0, r.output
     return base / "corrected"
 
@@ -100,10 +106,7 @@ def test_krl_pair_is_written_under_its_module_names(tmp_path, krl_corrected):
 def test_nothing_the_user_had_is_overwritten(tmp_path, krl_corrected):
     """An input file is never an output; an earlier run's files (a copy of
     ``krl_corrected``, the run of these arguments) are replaced only with --force."""
-    model = _model(tmp_path, KUKA)
-    folder = _krl_copy(tmp_path)
-    args = ["compensate", "--model", model, "--nominal", KUKA, "--program",
-            folder / "weld_seam.src", "--frames", folder / "$config.dat"]
+    args, folder = _krl_args(tmp_path)
     r = _run(*args, "--out", folder)
     assert r.exit_code == 2 and "an input file" in r.output
     out = tmp_path / "o"
@@ -125,10 +128,7 @@ def test_outputs_are_refused_before_the_correction_is_computed(tmp_path, krl_cor
         raise AssertionError("the correction ran before the outputs were checked")
 
     monkeypatch.setattr(flow, "correct_program", no_correction)
-    model = _model(tmp_path, KUKA)
-    folder = _krl_copy(tmp_path)
-    args = ["compensate", "--model", model, "--nominal", KUKA, "--program",
-            folder / "weld_seam.src", "--frames", folder / "$config.dat"]
+    args, folder = _krl_args(tmp_path)
     r = _run(*args, "--out", folder)
     assert r.exit_code == 2 and "an input file" in r.output
     out = tmp_path / "o"
