@@ -315,6 +315,7 @@ class CircleTerms:
         self.absent: list[tuple[str, str]] = []
         self.lost_motion_joints: list[int] = []
         self._play_terms: dict = {}
+        self._play_parts: dict = {}
         self._lines: dict = {}
         self.mapped = False
         if any(r.joints_rad is None for r in runs):
@@ -384,6 +385,28 @@ class CircleTerms:
                 self._play_terms.clear()
             term = self._play_terms[j, w] = _lost_motion_term(self.runs, j, w)
         return term
+
+    def play_parts(self, widths) -> tuple[np.ndarray, np.ndarray]:
+        """Every lost-motion joint's play at ``widths`` (n,) rad at once: ((N, k) offsets,
+        (N, k) columns), k the :attr:`lost_motion_joints` in turn; column i holds the bits
+        of :meth:`play_term`'s ``offset`` (when its width is > 0; else no offset) and
+        ``columns[:, 0]`` for joint ``lost_motion_joints[i]`` (kept per widths)."""
+        w = np.asarray(widths, dtype=float)[self.lost_motion_joints]
+        key = w.tobytes()
+        hit = self._play_parts.get(key)
+        if hit is None:
+            if len(self._play_parts) >= 256:
+                self._play_parts.clear()
+            joints = np.asarray(self.lost_motion_joints) + 1
+            offsets, cols = [], []
+            for r in self.runs:
+                play, slope = r.shapes.lost_motion_columns(joints, w)
+                s = r.sensitivity_mm_per_rad[:, self.lost_motion_joints]
+                offsets.append(s * play)
+                cols.append(s * slope)
+            col = np.concatenate(cols)
+            hit = self._play_parts[key] = (np.concatenate(offsets) - w * col, col)
+        return hit
 
     def terms(self, widths=None, lines: dict | None = None) -> list[EffectTerm]:
         """Every term: the fixed ones, lost motion linearised at ``widths`` (n,) rad (None:

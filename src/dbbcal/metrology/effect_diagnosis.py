@@ -70,23 +70,26 @@ class _WidthFit:
         return hit
 
     def _ss_at(self, widths) -> float:
+        offsets, cols = self.built.play_parts(widths)
         r = self.d - self.fixed_offset
-        for j in self.joints:
-            t = self.built.play_term(j, widths[j])
-            r = r - ((0.0 if t.offset is None else t.offset) + widths[j] * t.columns[:, 0])
+        for k, j in enumerate(self.joints):     # a play of width 0 has no offset
+            r = r - ((offsets[:, k] if widths[j] > 0 else 0.0) + widths[j] * cols[:, k])
         r = self._project(r)
         return float(r @ r)
 
     def step_target(self, widths) -> np.ndarray:
         """The widths of the linear fit with the signatures linearised at ``widths``."""
-        plays = [self.built.play_term(j, widths[j]) for j in self.joints]
-        r = self._project(self.d - self.fixed_offset - sum(
-            (t.offset for t in plays if t.offset is not None), np.zeros(self.d.size)))
-        a = self._project(np.column_stack([t.columns[:, 0] for t in plays]))
+        offsets, cols = self.built.play_parts(widths)
+        fixed = np.zeros(self.d.size)
+        for k, j in enumerate(self.joints):
+            if widths[j] > 0:
+                fixed = fixed + offsets[:, k]
+        r = self._project(self.d - self.fixed_offset - fixed)
+        a = self._project(np.ascontiguousarray(cols))
         x, *_ = np.linalg.lstsq(a, r, rcond=None)
         out = np.zeros(self.n)
-        for t, v in zip(plays, x, strict=True):
-            out[t.joint - 1] = max(float(v), 0.0)
+        for j, v in zip(self.joints, x, strict=True):
+            out[j] = max(float(v), 0.0)
         return out
 
     def run(self, widths) -> np.ndarray:

@@ -45,6 +45,12 @@ class JointOffsetShapes(Protocol):
         that offset with respect to the width (N,), rad/rad)."""
         ...
 
+    def lost_motion_columns(self, joints, widths_rad) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`lost_motion` of the 1-based ``joints`` (k,) at ``widths_rad`` (k,) at
+        once, as ((N, k) offsets, (N, k) derivatives), each column the very values of
+        :meth:`lost_motion` for its joint and width."""
+        ...
+
     def servo_lag(self) -> np.ndarray | None:
         """(N, n) joint offsets per second of following lag, rad/s (``-qdot``); None when
         the run has no sample times."""

@@ -74,6 +74,22 @@ class FamilyShapes:
         basis, slope = play_columns(self.context, joint, w)
         return w * (basis / URAD), slope / URAD
 
+    def lost_motion_columns(self, joints, widths_rad) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`lost_motion` of several joints at once: ``joints`` (k,) 1-based,
+        ``widths_rad`` (k,) rad (>= 0); ((N, k) offsets rad, (N, k) derivatives in the
+        width). :func:`~dbbcal.identification.families.bases.play_columns`' expressions
+        element by element, so every value is the bits of :meth:`lost_motion`'s (tested):
+        the diagnosis's width fit evaluates every joint's play at each trial widths."""
+        idx = np.asarray(joints, dtype=int) - 1
+        w = np.asarray(widths_rad, dtype=float)
+        a = self.context.approach[:, idx]
+        t = self.context.travel_rad[:, idx]
+        engaged = w > 0                        # flank_state: a width of 0 switches at once
+        ramp = np.minimum(1.0, t / np.where(engaged, w, 1.0))
+        basis = -0.5 * URAD * np.where(engaged, a * (2.0 * ramp - 1.0), a)
+        slope = -0.5 * URAD * np.where(t >= w, a, -a)
+        return w * (basis / URAD), slope / URAD
+
     def servo_lag(self) -> np.ndarray | None:
         """(N, n) rad per s of lag of each joint; None without sample times."""
         if self.context.qdot is None:

@@ -1,0 +1,63 @@
+"""The set-up diagnosis's shortcuts give the bits of the way round they replace: the plays
+of every joint at once (:meth:`CircleTerms.play_parts`,
+:meth:`FamilyShapes.lost_motion_columns`) against the per-joint play terms, each kept per
+widths (a cache keyed on anything less would hand one widths' plays to another)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dbbcal.metrology.circle_signatures import CircleTerms, RunSignals
+from dbbcal.workflow.joint_effect_shapes import FamilyShapes
+
+R = 150.0
+ARCMIN = np.radians(1 / 60)
+
+
+def _run(n=540, reversals=(150, 400), seed=0, sign=1.0) -> RunSignals:
+    """A synthetic run of a 3-joint robot: joint 1 turning at ``reversals``, joint 2
+    moving smoothly, joint 3 reversing once; sensitivities of a few 100 mm/rad."""
+    t = sign * np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    i = np.arange(n, dtype=float)
+    i1, i2 = reversals
+    q1 = np.where(i <= i1, i, np.where(i <= i2, 2 * i1 - i, 2 * i1 - 2 * i2 + i)) * 2e-4
+    q2 = 0.4 * np.sin(t)
+    q3 = 0.05 * np.abs(i - n / 2) / n
+    q = np.column_stack([q1, q2, q3])
+    sens = np.column_stack([600.0 * np.cos(t - 0.3), 300.0 * np.sin(t), 80.0 + 0 * t])
+    time = i * 0.01
+    dev = 1e-3 * np.random.default_rng(seed).normal(size=n)
+    return RunSignals(t, dev, R, time, q, sens, shapes=FamilyShapes.of_run(q, time))
+
+
+def test_every_joints_play_at_once_is_each_joints_play_to_the_bit():
+    run = _run()
+    shapes = run.shapes
+    joints = np.array([1, 2, 3])
+    for widths in ([0.0, 0.0, 0.0], [0.8 * ARCMIN, 0.0, 3.0 * ARCMIN],
+                   [1e-9, 2.5 * ARCMIN, 0.3 * ARCMIN], [1.0, 1.0, 1.0]):
+        play, slope = shapes.lost_motion_columns(joints, widths)
+        for k, (j, w) in enumerate(zip(joints, widths, strict=True)):
+            want_play, want_slope = shapes.lost_motion(int(j), w)
+            np.testing.assert_array_equal(play[:, k], want_play)
+            np.testing.assert_array_equal(slope[:, k], want_slope)
+
+
+def test_play_parts_are_the_play_terms_kept_per_widths():
+    built = CircleTerms([_run(seed=1), _run(seed=2, sign=-1.0)], 4)
+    joints = built.lost_motion_joints
+    assert len(joints) >= 2
+    rng = np.random.default_rng(3)
+    trials = [np.zeros(3)] + [np.where(rng.random(3) < 0.3, 0.0, rng.random(3) * 4 * ARCMIN)
+                              for _ in range(6)]
+    trials.append(trials[1].copy())                            # asked again
+    for widths in trials + trials[::-1]:
+        offsets, cols = built.play_parts(widths)
+        for k, j in enumerate(joints):
+            term = built.play_term(j, widths[j])
+            np.testing.assert_array_equal(cols[:, k], term.columns[:, 0])
+            if term.offset is None:
+                assert widths[j] == 0.0
+            else:
+                np.testing.assert_array_equal(offsets[:, k], term.offset)
+    assert len(built._play_parts) == len({w.tobytes() for w in trials})
