@@ -1,13 +1,14 @@
 """The set-up diagnosis's shortcuts give the bits of the way round they replace: the plays
 of every joint at once (:meth:`CircleTerms.play_parts`,
 :meth:`FamilyShapes.lost_motion_columns`) against the per-joint play terms, each kept per
-widths (a cache keyed on anything less would hand one widths' plays to another)."""
+widths (a cache keyed on anything less would hand one widths' plays to another); the
+spikes' decays of every reversal at once against one reversal's."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from dbbcal.metrology.circle_signatures import CircleTerms, RunSignals
+from dbbcal.metrology.circle_signatures import CircleTerms, RunSignals, _decays, _spike_shape
 from dbbcal.workflow.joint_effect_shapes import FamilyShapes
 
 R = 150.0
@@ -61,3 +62,15 @@ def test_play_parts_are_the_play_terms_kept_per_widths():
             else:
                 np.testing.assert_array_equal(offsets[:, k], term.offset)
     assert len(built._play_parts) == len({w.tobytes() for w in trials})
+
+
+def test_the_decays_of_all_reversals_at_once_are_each_spike_shape():
+    run = _run()
+    travel = run.travel_rad()
+    n = travel.size
+    revs = [{1: [150, 400], 2: [0, 150], 3: [n - 1]}]
+    for width in (np.radians(2.0), np.radians(0.25), 1e-6):
+        decays = _decays([travel], revs, width)[0]
+        assert sorted(decays) == [-1, 0, 150, 400, n - 1]
+        for index, row in decays.items():
+            np.testing.assert_array_equal(row, _spike_shape(travel, index, width))

@@ -208,12 +208,27 @@ def _lost_motion_term(runs, j: int, width: float) -> EffectTerm:
         summary=lambda v: _fmt(v, "b"), offset=offset)
 
 
-def _start_transient(runs, travels, width_rad: float) -> EffectTerm:
+def _decays(travels, revs, width_rad: float) -> list[dict[int, np.ndarray]]:
+    """Per run, :func:`_spike_shape` from the first sample (index -1) and from each
+    reversal sample of any joint: index -> (N,) decay, every value the bits of
+    :func:`_spike_shape`'s (one exponential per element, the samples up to the index
+    given ``exp(-inf) = 0``)."""
+    out = []
+    for travel, by_joint in zip(travels, revs, strict=True):
+        index = np.array(sorted({-1}.union(*by_joint.values())))
+        start = np.where(index >= 0, travel[np.maximum(index, 0)], 0.0)
+        after = np.arange(travel.size)[None, :] > index[:, None]
+        rows = np.exp(-np.where(after, travel[None, :] - start[:, None], np.inf) / width_rad)
+        out.append(dict(zip(index.tolist(), rows, strict=True)))
+    return out
+
+
+def _start_transient(runs, decays) -> EffectTerm:
     """Nuisance: a transient decaying from each run's first sample over the spikes' bar
     travel (a reversal in the lead-in arc just before the data arc leaves its spike or
-    settling there: on the paper's circles joint 3 turns 95 ms before the data start)."""
-    cols = [_block(runs, k, _spike_shape(travel, -1, width_rad))
-            for k, travel in enumerate(travels)]
+    settling there: on the paper's circles joint 3 turns 95 ms before the data start);
+    ``decays`` those of :func:`_decays`."""
+    cols = [_block(runs, k, decay[-1]) for k, decay in enumerate(decays)]
     return EffectTerm("start", "start transient", np.hstack(cols),
                       tuple((f"run {k + 1}", "µm", 1e3) for k in range(len(runs))),
                       "a transient decaying from the first sample", nuisance=True)
@@ -236,16 +251,16 @@ def _turn_samples(runs, revs) -> EffectTerm | None:
                       "the reading at each reversal sample, fitted freely", nuisance=True)
 
 
-def _spike_term(runs, travels, j: int, revs, directions, width_rad) -> EffectTerm | None:
-    """Reversal spikes of joint j (0-based) through the sensitivities."""
+def _spike_term(runs, decays, j: int, revs, directions, width_rad) -> EffectTerm | None:
+    """Reversal spikes of joint j (0-based) through the sensitivities (``decays`` of
+    :func:`_decays` at ``width_rad``)."""
     if not any(revs[k].get(j + 1) for k in range(len(runs))):
         return None
     spikes = []
     for k, r in enumerate(runs):
         shape = np.zeros(r.n)
         for i in revs[k].get(j + 1, []):
-            shape += -directions[k][min(i + 1, r.n - 1), j] * _spike_shape(travels[k], i,
-                                                                          width_rad)
+            shape += -directions[k][min(i + 1, r.n - 1), j] * decays[k][i]
         spikes.append(r.sensitivity_mm_per_rad[:, j] * shape)
     return EffectTerm(
         f"spikes:{j + 1}", "reversal spikes", np.concatenate(spikes)[:, None],
@@ -331,7 +346,8 @@ class CircleTerms:
         turn = _turn_samples(runs, revs)
         if turn is not None:
             self.fixed.append(turn)
-        self.fixed.append(_start_transient(runs, self._travels, width))
+        decays = _decays(self._travels, revs, width)
+        self.fixed.append(_start_transient(runs, decays))
         tol = math.radians(reversal_tol_deg)
         moving = np.any([_moving(r, tol) for r in runs], axis=0)
         self.mapped = all(r.sensitivity_mm_per_rad is not None for r in runs)
@@ -346,7 +362,7 @@ class CircleTerms:
         moving &= s_max > 1e-6 * max(float(s_max.max()), 1e-300)
         self.lost_motion_joints = [int(j) for j in np.flatnonzero(moving)]
         for j in self.lost_motion_joints:
-            term = _spike_term(runs, self._travels, j, revs, self.directions, width)
+            term = _spike_term(runs, decays, j, revs, self.directions, width)
             if term is not None:
                 self.fixed.append(term)
         if len({_direction(r) for r in runs}) < 2:
@@ -367,10 +383,10 @@ class CircleTerms:
         width = math.radians(width_deg)
         self.spike_width_deg = float(width_deg)
         fixed = [t for t in self.fixed if not t.key.startswith(("spikes:", "start"))]
-        fixed.append(_start_transient(self.runs, self._travels, width))
+        decays = _decays(self._travels, self._revs, width)
+        fixed.append(_start_transient(self.runs, decays))
         for j in self.lost_motion_joints:
-            term = _spike_term(self.runs, self._travels, j, self._revs, self.directions,
-                               width)
+            term = _spike_term(self.runs, decays, j, self._revs, self.directions, width)
             if term is not None:
                 fixed.append(term)
         self.fixed = fixed
