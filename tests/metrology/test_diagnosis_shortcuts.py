@@ -2,13 +2,15 @@
 of every joint at once (:meth:`CircleTerms.play_parts`,
 :meth:`FamilyShapes.lost_motion_columns`) against the per-joint play terms, each kept per
 widths (a cache keyed on anything less would hand one widths' plays to another); the
-spikes' decays of every reversal at once against one reversal's."""
+spikes' decays of every reversal at once against one reversal's; the cyclic search's
+exponentials kept per order against the direct product."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from dbbcal.metrology.circle_signatures import CircleTerms, RunSignals, _decays, _spike_shape
+from dbbcal.metrology.cyclic_search import _Exponentials, _scan_joint, _Search
 from dbbcal.workflow.joint_effect_shapes import FamilyShapes
 
 R = 150.0
@@ -74,3 +76,35 @@ def test_the_decays_of_all_reversals_at_once_are_each_spike_shape():
         assert sorted(decays) == [-1, 0, 150, 400, n - 1]
         for index, row in decays.items():
             np.testing.assert_array_equal(row, _spike_shape(travel, index, width))
+
+
+def test_exponentials_kept_per_order_are_the_direct_products():
+    q = 0.4 * np.sin(np.linspace(0.0, 6.0, 301)) + 0.1
+    orders = np.arange(20.0, 90.0)
+    table = _Exponentials(q, orders)
+    rng = np.random.default_rng(4)
+    for _ in range(5):                     # overlapping subsets, in and out of order
+        h = np.unique(rng.choice(orders, 17))
+        np.testing.assert_array_equal(table.of(h, 10**9), np.exp(1j * q[:, None] * h[None, :]))
+    assert 0 < table.kept < orders.size * q.size
+    kept = table.kept
+    for h in (np.array([20.5, 30.0]), orders[[3, 5, 69]] - 100):     # not in the range
+        np.testing.assert_array_equal(table.of(h, 10**9), np.exp(1j * q[:, None] * h[None, :]))
+    h = np.setdiff1d(orders, orders[table.done])[:4]
+    np.testing.assert_array_equal(table.of(h, 0), np.exp(1j * q[:, None] * h[None, :]))
+    assert table.kept == kept                                         # over the budget
+
+
+def test_the_search_scans_uneven_orders_sharing_exponentials_to_the_bit():
+    run = _run()
+    built = CircleTerms([run], 4)
+    search = _Search([run], run.deviation_mm, lambda lines: built.terms(None, lines))
+    j = 1
+    base = search.orders[j]
+    rng = np.random.default_rng(6)
+    for cut in (3, 8, 3):
+        orders = np.delete(base, [cut, cut + 5])[: 40]           # gaps: not evenly spaced
+        r = rng.normal(size=run.n)
+        want = _scan_joint(run.joints_rad[:, j], run.sensitivity_mm_per_rad[:, j], r, orders)
+        np.testing.assert_array_equal(search.scan(j, 1, r, orders), want)
+    assert search._exponentials[j, 1].kept > 0

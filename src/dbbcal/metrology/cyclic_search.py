@@ -74,13 +74,44 @@ class _OrderBlock:
     ok: np.ndarray
 
 
-def _order_blocks(q: np.ndarray, s: np.ndarray, orders: np.ndarray) -> list[_OrderBlock]:
+class _Exponentials:
+    """``exp(i h q)`` of one joint's samples ``q`` (N,) for the orders h of its range
+    ``orders`` (sorted), each order computed at most once: an element depends on its
+    sample and order only, so the (N, k) block of any orders gathered from here has the
+    bits of the direct product ``exp(1j * q[:, None] * h[None, :])``. ``kept`` counts
+    the elements computed; :meth:`of` stores no more once ``budget`` is reached."""
+
+    def __init__(self, q: np.ndarray, orders: np.ndarray) -> None:
+        self.q, self.orders = q, orders
+        self.rows = np.empty((orders.size, q.size), complex)   # order-major: rows touched
+        self.done = np.zeros(orders.size, bool)
+        self.kept = 0
+
+    def of(self, h: np.ndarray, budget: int) -> np.ndarray:
+        """(N, k) ``exp(i h q)`` (C order) for the orders ``h`` (k,)."""
+        pos = np.searchsorted(self.orders, h).clip(max=self.orders.size - 1)
+        todo = np.unique(pos[~self.done[pos]])
+        if (not np.array_equal(self.orders[pos], h)
+                or self.kept + todo.size * self.q.size > budget):
+            return np.exp(1j * self.q[:, None] * h[None, :])
+        if todo.size:
+            self.rows[todo] = np.exp(1j * self.q[None, :] * self.orders[todo][:, None])
+            self.done[todo] = True
+            self.kept += todo.size * self.q.size
+        return np.ascontiguousarray(self.rows[pos].T)
+
+
+def _order_blocks(q: np.ndarray, s: np.ndarray, orders: np.ndarray,
+                  direct: Callable[[np.ndarray], np.ndarray] | None = None
+                  ) -> list[_OrderBlock]:
     """The blocks of :data:`CHUNK` orders of :func:`_scan_joint`, which depend on the joint
     angles ``q``, the sensitivities ``s`` and the orders only (not on the residual).
 
     With ``z = exp(i h q)``, ``sum s^2 z^2`` gives the pair's Gram matrix
     (``sin^2 = (1 - cos 2x) / 2``, ...). Orders evenly spaced by d are powers
-    ``z_h = z_h0 * exp(i d q)^k`` (a cumulative product, no sine per order)."""
+    ``z_h = z_h0 * exp(i d q)^k`` (a cumulative product, no sine per order); others are
+    taken directly, by ``direct(h)`` when given (the same values, e.g.
+    :meth:`_Exponentials.of`)."""
     s2 = s * s
     total = float(s2.sum())
     # np.allclose's tolerances, without its overhead (called once per periodogram)
@@ -94,6 +125,8 @@ def _order_blocks(q: np.ndarray, s: np.ndarray, orders: np.ndarray) -> list[_Ord
             z[:, 0] = np.exp(1j * h[0] * q)
             z[:, 1:] = np.exp(1j * (h[1] - h[0]) * q)[:, None]
             z = np.cumprod(z, axis=1)
+        elif direct is not None:
+            z = direct(h)
         else:
             z = np.exp(1j * q[:, None] * h[None, :])
         w = s2 @ (z * z)                 # sum s^2 cos 2hq + i sum s^2 sin 2hq
@@ -163,6 +196,7 @@ class _Search:
         self._base = None
         self._residuals: dict = {}
         self._blocks: dict = {}
+        self._exponentials: dict = {}
         self._kept = 0
         self.widths = {j: math.ceil(2 * math.pi / _travel_and_step(runs, j)[0])
                        for j in self.orders}
@@ -178,19 +212,32 @@ class _Search:
     def scan(self, j: int, stride: int, resid: np.ndarray, orders: np.ndarray) -> np.ndarray:
         """:func:`_scan_joint` of joint j (0-based) on every ``stride``-th sample
         (``resid`` taken on those samples already). The parts that do not depend on the
-        residual (:func:`_order_blocks`) are kept per joint, stride and orders, up to
-        :data:`KEPT_ELEMENTS` in all: the search scans the same orders again with the
-        residual of other lines."""
+        residual (:func:`_order_blocks`) are kept per joint, stride and orders, and the
+        exponentials of orders not evenly spaced per joint, stride and order
+        (:class:`_Exponentials`), up to :data:`KEPT_ELEMENTS` in all: the search scans
+        the same orders again with the residual of other lines."""
         sub = slice(None, None, stride)
         q, s = self.q[sub, j], self.s[sub, j]
         key = (j, stride, orders.tobytes())
         blocks = self._blocks.get(key)
         if blocks is None:
-            blocks = _order_blocks(q, s, orders)
+            table = self._exponentials.get((j, stride))
+            if table is None:
+                table = self._exponentials[j, stride] = _Exponentials(q, self.orders[j])
+            blocks = _order_blocks(q, s, orders, self._direct(table))
             if self._kept + q.size * orders.size <= KEPT_ELEMENTS:
                 self._blocks[key] = blocks
                 self._kept += q.size * orders.size
         return _scan_blocks(blocks, s, resid)
+
+    def _direct(self, table: _Exponentials) -> Callable[[np.ndarray], np.ndarray]:
+        """``table``'s exponentials, its elements counted in the search's budget."""
+        def of(h: np.ndarray) -> np.ndarray:
+            before = table.kept
+            z = table.of(h, KEPT_ELEMENTS - self._kept)
+            self._kept += table.kept - before
+            return z
+        return of
 
     def residual(self, found: dict) -> tuple[np.ndarray, int]:
         """The residual of the fit with the lines ``found`` and the number of columns:
