@@ -41,7 +41,7 @@ from dbbcal.identification.extensions import (
 )
 from dbbcal.identification.pose_block import moved_points, sample_points
 from dbbcal.identification.setup_fit import fit_local_nuisance
-from dbbcal.kinematics.chain import workspace
+from dbbcal.kinematics.chain import chain_segments, workspace
 from dbbcal.kinematics.fk import as_joint_array, frames_cos_sin, positions_cos_sin, positions_kernel
 from dbbcal.kinematics.jacobian import position_jacobian
 
@@ -280,8 +280,12 @@ class ObservationModel:
         last = self._last_positions
         if last is not None and last[0] == key:
             return last[1]
-        model = self.robot if params is None else self.robot.with_params(params)
-        p = positions_kernel(workspace(model).segments, model.prismatic,
+        if params is not None and not np.all(np.isfinite(params)):
+            self.robot.with_params(params)           # raises its InputError: not finite
+        # the segments of robot.with_params(params), without making that model
+        segments = (workspace(self.robot).segments if params is None else
+                    chain_segments(self.robot, np.asarray(params, dtype=float)))
+        p = positions_kernel(segments, self.robot.prismatic,
                              self.q if q is None else q,
                              self._cos_sin_positions if q is None else None, points).T
         p.setflags(write=False)

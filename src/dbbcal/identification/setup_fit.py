@@ -58,60 +58,80 @@ def fit_local_nuisance(obs, x_cols, nuisance, free, max_iter: int = 50,
     """
     nu = np.array(nuisance, dtype=float)
     free = np.asarray(free, dtype=bool)
-    work = []
     rw = None if row_weights is None else np.asarray(row_weights, dtype=float)
-    for k, (_, ns, _) in enumerate(obs._setups):
-        idx = np.arange(ns.start, ns.stop)[free[ns]]
-        if idx.size and (rw is None or np.any(rw[obs.setup_rows(k)] > 0)):
-            work.append((k, idx))
-    if not work:
+    direct, groups = _fit_plan(obs, free, rw)
+    if not direct and not groups:
         return (nu, []) if return_status else nu
     p = obs.positions_at(x_cols)
     d_l = nu[-1] if obs.bar_offset else 0.0
     failed: dict[int, str] = {}
-    groups = _fit_direct_and_group(obs, work, p, nu, free, rw)
-    for (_, local), ks in groups.items():
-        local = np.array(local, dtype=int)
-        poses, meas, w, bar, rnd = setup_stack(obs, tuple(ks))
-        if rw is not None:
-            w = w * np.array([rw[obs.setup_rows(k)] for k in ks])
-        c0 = np.array([nu[obs._setups[k][1]] for k in ks])
+    for k, idx in direct:
+        _fit_direct(obs, k, idx, p, nu, free, rw)
+    for ks, local, (poses, meas, w, bar, rnd), slices in groups:
+        c0 = np.array([nu[ns] for ns in slices])
         pb = np.ascontiguousarray(p[:, poses].transpose(1, 0, 2))   # (G, 3, n)
         c, why = _fit_group(pb, meas, w, bar, rnd, c0, local,
                             d_l, max_iter, tol_mm, gtol)
         for i, k in enumerate(ks):
-            nu[obs._setups[k][1]] = c[i]
+            nu[slices[i]] = c[i]
             if why[i]:
                 failed[k] = why[i]
     status = [(obs._setups[k][0], failed[k]) for k in sorted(failed)]
     return (nu, status) if return_status else nu
 
 
-def _fit_direct_and_group(obs, work, p: np.ndarray, nu: np.ndarray, free: np.ndarray,
-                          rw: np.ndarray | None) -> dict[tuple, list[int]]:
-    """The set-ups of ``work`` whose fit is direct, fitted in ``nu`` in place: a pose
-    station (its rigid fit) and an interferometer line (linear in its zero: one exact
-    step); the others (DBB set-ups) grouped by shape, ``{(readings, free components):
-    [set-up index]}``, for :func:`_fit_group`."""
-    groups: dict[tuple, list[int]] = {}
-    for k, idx in work:
-        _, ns, members = obs._setups[k]
-        b = obs.blocks[members[0]]
-        if isinstance(b, PoseBlock):                 # a station: the rigid fit
-            pb = p[:, obs.setup_poses(k)]
-            samples = None if rw is None else np.flatnonzero(      # x rows = samples
-                rw[obs.setup_rows(k)][:b.n_samples] > 0)
-            nu[ns] = b.fit_station(pb, nu[ns], free[ns], samples=samples)
+def _fit_plan(obs, free: np.ndarray, rw: np.ndarray | None) -> tuple[list, list]:
+    """What :func:`fit_local_nuisance` fits for the pattern ``free`` and ``rw``, which does
+    not depend on the robot: ``(direct, groups)``, the set-ups with a free nuisance and a
+    row of positive weight, split into those fitted directly (a pose station, an
+    interferometer line: ``[(set-up index, free nuisance indices)]``) and the DBB set-ups
+    grouped by shape (number of readings, free components): per group ``(set-up indices,
+    free components, :func:`setup_stack` with the weights times ``rw``, nuisance
+    slices)``. The last pattern's plan is kept on ``obs`` (cross-validation fits every
+    candidate of a fold with one pattern), under the pattern's bytes."""
+    key = (free.tobytes(), None if rw is None else rw.tobytes())
+    last = obs._setup_cache.get("fit plan")
+    if last is not None and last[0] == key:
+        return last[1]
+    direct, shapes = [], {}
+    for k, (_, ns, members) in enumerate(obs._setups):
+        idx = np.arange(ns.start, ns.stop)[free[ns]]
+        if not idx.size or (rw is not None and not np.any(rw[obs.setup_rows(k)] > 0)):
             continue
-        if isinstance(b, AxisBlock):                 # linear in its zero: one exact step
-            rs = obs.setup_rows(k)
-            pb = p[:, obs.setup_poses(k)]
-            gap = obs.measured[rs] - b.direction @ (pb - b.origin_mm[:, None])
-            nu[idx] = np.mean(gap) if rw is None else np.average(gap, weights=rw[rs])
-            continue
-        key = (setup_arrays(obs, k)[0].size, tuple(idx - ns.start))
-        groups.setdefault(key, []).append(k)
-    return groups
+        if isinstance(obs.blocks[members[0]], (PoseBlock, AxisBlock)):
+            direct.append((k, idx))
+        else:
+            shape = (setup_arrays(obs, k)[0].size, tuple(idx - ns.start))
+            shapes.setdefault(shape, []).append(k)
+    groups = []
+    for (_, local), ks in shapes.items():
+        poses, meas, w, bar, rnd = setup_stack(obs, tuple(ks))
+        if rw is not None:
+            w = w * np.array([rw[obs.setup_rows(k)] for k in ks])
+        groups.append((tuple(ks), np.array(local, dtype=int), (poses, meas, w, bar, rnd),
+                       [obs._setups[k][1] for k in ks]))
+    plan = (direct, groups)
+    obs._setup_cache["fit plan"] = (key, plan)
+    return plan
+
+
+def _fit_direct(obs, k: int, idx: np.ndarray, p: np.ndarray, nu: np.ndarray,
+                free: np.ndarray, rw: np.ndarray | None) -> None:
+    """Fit set-up ``k``'s nuisance (free indices ``idx``) in ``nu`` in place, directly: a
+    pose station (its rigid fit) or an interferometer line (linear in its zero: one exact
+    step)."""
+    _, ns, members = obs._setups[k]
+    b = obs.blocks[members[0]]
+    if isinstance(b, PoseBlock):                 # a station: the rigid fit
+        pb = p[:, obs.setup_poses(k)]
+        samples = None if rw is None else np.flatnonzero(      # x rows = samples
+            rw[obs.setup_rows(k)][:b.n_samples] > 0)
+        nu[ns] = b.fit_station(pb, nu[ns], free[ns], samples=samples)
+        return
+    rs = obs.setup_rows(k)                       # an AxisBlock
+    pb = p[:, obs.setup_poses(k)]
+    gap = obs.measured[rs] - b.direction @ (pb - b.origin_mm[:, None])
+    nu[idx] = np.mean(gap) if rw is None else np.average(gap, weights=rw[rs])
 
 
 def _resid(pb, c, meas, w, bar, d_l):
@@ -131,6 +151,13 @@ def _mv(a: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (a @ v[:, :, None])[:, :, 0]
 
 
+def _rows_of(x: np.ndarray, idx: np.ndarray, n: int) -> np.ndarray:
+    """``x[idx]`` for sorted distinct indices ``idx`` into ``x``'s first axis (of length
+    ``n``); ``x`` itself when they are all of them (no copy: the same values, so the same
+    bits)."""
+    return x if idx.size == n else x[idx]
+
+
 def _fit_group(pb, meas, w, bar, rnd, c0, local, d_l, max_iter, tol_mm, gtol):
     """The set-up fit of G set-ups of one shape (:func:`fit_local_nuisance`).
 
@@ -146,24 +173,20 @@ def _fit_group(pb, meas, w, bar, rnd, c0, local, d_l, max_iter, tol_mm, gtol):
     cost = _dots(res, res)
     why = [f"not converged in {max_iter} Gauss-Newton iterations"] * n_set
     active = np.arange(n_set)
-    eye = np.eye(nl)
+    diag = np.arange(nl)
     for _ in range(max_iter):
         if active.size == 0:
             break
         a = active
-        e_all = d[a] / r[a][:, None, :]                         # (A, 3, n) = d r / d p
-        jb = (-e_all.transpose(0, 2, 1))[:, :, local] * w[a][:, :, None]  # d pred / d c
-        u, s, vt = np.linalg.svd(jb, full_matrices=False)
-        g = _mv(u.transpose(0, 2, 1), res[a])
-        # stationary: residual orthogonal to the columns (cosine gtol), or a
-        # gradient U^T r at its own rounding level (||U^T dr|| <= ||dr|| ~ rnd;
-        # 10 for margin), which includes a residual zero to rounding
-        gg = _dots(g, g)
-        stat = (np.sqrt(gg) <= gtol * np.sqrt(cost[a])) | (np.sqrt(gg) <= 10.0 * rnd[a])
+        e_all, u, s, vt, g, gg, stat = _gauss_newton_basis(
+            _rows_of(d, a, n_set), _rows_of(r, a, n_set), _rows_of(w, a, n_set),
+            _rows_of(res, a, n_set), _rows_of(cost, a, n_set), _rows_of(rnd, a, n_set),
+            local, gtol)
         for i in a[stat]:
             why[i] = ""
-        go = ~stat
-        a, e_all, u, s, vt, g, gg = a[go], e_all[go], u[go], s[go], vt[go], g[go], gg[go]
+        if stat.any():
+            go = ~stat
+            a, e_all, u, s, vt, g, gg = a[go], e_all[go], u[go], s[go], vt[go], g[go], gg[go]
         if a.size == 0:
             active = a
             break
@@ -176,11 +199,11 @@ def _fit_group(pb, meas, w, bar, rnd, c0, local, d_l, max_iter, tol_mm, gtol):
         # a centre height seen only at second order, where the residual, not the
         # Jacobian, carries the curvature. Used when positive definite.
         e = e_all[:, local, :]                                   # (A, nl, n)
-        coef = res[a] * w[a] / r[a]
+        coef = _rows_of(res, a, n_set) * _rows_of(w, a, n_set) / _rows_of(r, a, n_set)
         sm = ((e * coef[:, None, :]) @ e.transpose(0, 2, 1)
-              - coef.sum(axis=1)[:, None, None] * eye)
+              - coef.sum(axis=1)[:, None, None] * np.eye(nl))
         hv = np.zeros((a.size, nl, nl))
-        hv[:, np.arange(nl), np.arange(nl)] = s * s
+        hv[:, diag, diag] = s * s
         hv = hv + (vt @ sm) @ vt.transpose(0, 2, 1)
         lam, ev = np.linalg.eigh(hv)
         pd = lam[:, 0] > lam[:, -1] * nl * eps
@@ -192,46 +215,81 @@ def _fit_group(pb, meas, w, bar, rnd, c0, local, d_l, max_iter, tol_mm, gtol):
         # cost can resolve (its rounding, 2 ||r|| rnd, times 10) cannot be checked
         # on the cost: then the full step is taken if the cost does not rise by
         # more than that rounding (the problem is linear to that precision)
-        slack = 20.0 * np.sqrt(cost[a]) * rnd[a]
-        # each set-up's line search: its step halved until it lowers the cost (41
-        # tries), then the next step (Newton, then Gauss-Newton)
-        trial = np.where(pd, 0, 1)
-        t = np.ones(a.size)
-        tries = np.zeros(a.size, dtype=int)
-        taken = np.zeros(a.size, dtype=bool)
-        searching = np.arange(a.size)
-        while searching.size:
-            j = searching
-            step = steps[j, trial[j]]
-            c_try = c[a[j]].copy()
-            c_try[:, local] += t[j, None] * step
-            res_t, d_t, r_t = _resid(pb[a[j]], c_try, meas[a[j]], w[a[j]], bar[a[j]], d_l)
-            cost_t = _dots(res_t, res_t)
-            ok = (cost_t < cost[a[j]]) | ((t[j] == 1.0) & (gg[j] <= slack[j])
-                                         & (cost_t <= cost[a[j]] + slack[j]))
-            if ok.any():
-                jo, sel = j[ok], a[j[ok]]
-                c[sel], res[sel], d[sel], r[sel], cost[sel] = (
-                    c_try[ok], res_t[ok], d_t[ok], r_t[ok], cost_t[ok])
-                taken[jo] = True
-                small = np.abs(t[jo, None] * step[ok]).max(axis=1) < tol_mm
-                for i in sel[small]:
-                    why[i] = ""
-                taken[jo[small]] = False                         # converged: leaves
-            jn = j[~ok]
-            t[jn] *= 0.5
-            tries[jn] += 1
-            nxt = jn[tries[jn] == 41]
-            trial[nxt] += 1
-            t[nxt] = 1.0
-            tries[nxt] = 0
-            out = nxt[trial[nxt] > 1]
-            for i in out:
-                cosine = float(np.sqrt(gg[i] / cost[a[i]]))
-                why[a[i]] = f"no step lowers the residual (cosine {cosine:.3g} > gtol {gtol:g})"
-            searching = jn[trial[jn] <= 1]
+        slack = 20.0 * np.sqrt(_rows_of(cost, a, n_set)) * _rows_of(rnd, a, n_set)
+        state = [c, res, d, r, cost]
+        taken = _line_search(state, steps, pd, a, slack, gg, pb, meas, w, bar, local, d_l,
+                             tol_mm, gtol, why)
+        c, res, d, r, cost = state
         active = a[taken]
     return c, why
+
+
+def _gauss_newton_basis(d, r, w, res, cost, rnd, local, gtol):
+    """The SVD of the active set-ups' nuisance Jacobians and their stationarity:
+    ``(e_all (A, 3, n) = d r / d p, U, s, V^T, g = U^T r, ||g||^2, stationary (A,))``."""
+    e_all = d / r[:, None, :]
+    jb = (-e_all.transpose(0, 2, 1))[:, :, local] * w[:, :, None]    # d pred / d c
+    u, s, vt = np.linalg.svd(jb, full_matrices=False)
+    g = _mv(u.transpose(0, 2, 1), res)
+    # stationary: residual orthogonal to the columns (cosine gtol), or a
+    # gradient U^T r at its own rounding level (||U^T dr|| <= ||dr|| ~ rnd;
+    # 10 for margin), which includes a residual zero to rounding
+    gg = _dots(g, g)
+    stat = (np.sqrt(gg) <= gtol * np.sqrt(cost)) | (np.sqrt(gg) <= 10.0 * rnd)
+    return e_all, u, s, vt, g, gg, stat
+
+
+def _line_search(state, steps, pd, a, slack, gg, pb, meas, w, bar, local, d_l, tol_mm,
+                 gtol, why) -> np.ndarray:
+    """Each active set-up's line search (:func:`_fit_group`): its step halved until it
+    lowers the cost (41 tries), then the next step (Newton, then Gauss-Newton). Updates
+    ``state`` (the group's ``[c, res, d, r, cost]``) and ``why``; returns (A,) whether
+    each set-up took a step and stays in the group."""
+    c, res, d, r, cost = state
+    n_set = c.shape[0]
+    trial = np.where(pd, 0, 1)
+    t = np.ones(a.size)
+    tries = np.zeros(a.size, dtype=int)
+    taken = np.zeros(a.size, dtype=bool)
+    searching = np.arange(a.size)
+    while searching.size:
+        j = searching
+        aj = _rows_of(a, j, a.size)
+        step = steps[j, trial[j]]
+        c_try = _rows_of(c, aj, n_set).copy()
+        c_try[:, local] += t[j, None] * step
+        res_t, d_t, r_t = _resid(_rows_of(pb, aj, n_set), c_try, _rows_of(meas, aj, n_set),
+                                 _rows_of(w, aj, n_set), _rows_of(bar, aj, n_set), d_l)
+        cost_t = _dots(res_t, res_t)
+        cost_j = _rows_of(cost, aj, n_set)
+        ok = (cost_t < cost_j) | ((t[j] == 1.0) & (gg[j] <= slack[j])
+                                  & (cost_t <= cost_j + slack[j]))
+        if ok.any():
+            jo, sel = j[ok], aj[ok]
+            if sel.size == n_set:            # the whole group moves: its new arrays
+                state[:] = c_try, res_t, d_t, r_t, cost_t
+                c, res, d, r, cost = state
+            else:
+                c[sel], res[sel], d[sel], r[sel], cost[sel] = (
+                    c_try[ok], res_t[ok], d_t[ok], r_t[ok], cost_t[ok])
+            taken[jo] = True
+            small = np.abs(t[jo, None] * step[ok]).max(axis=1) < tol_mm
+            for i in sel[small]:
+                why[i] = ""
+            taken[jo[small]] = False                             # converged: leaves
+        jn = j[~ok]
+        t[jn] *= 0.5
+        tries[jn] += 1
+        nxt = jn[tries[jn] == 41]
+        trial[nxt] += 1
+        t[nxt] = 1.0
+        tries[nxt] = 0
+        out = nxt[trial[nxt] > 1]
+        for i in out:
+            cosine = float(np.sqrt(gg[i] / cost[a[i]]))
+            why[a[i]] = f"no step lowers the residual (cosine {cosine:.3g} > gtol {gtol:g})"
+        searching = jn[trial[jn] <= 1]
+    return taken
 
 
 def setup_arrays(obs, k: int) -> tuple[np.ndarray, ...]:

@@ -21,7 +21,7 @@ import numpy as np
 
 from dbbcal.kinematics.transforms import rot, trans
 
-__all__ = ["KinematicsWorkspace", "ParamOp", "chain_form", "workspace"]
+__all__ = ["KinematicsWorkspace", "ParamOp", "chain_form", "chain_segments", "workspace"]
 
 _JOINT_OPS = {
     "dh": (("theta", "R", 2), ("q", "R", 2), ("d", "T", 2), ("a", "T", 0), ("alpha", "R", 0)),
@@ -50,12 +50,43 @@ def chain_form(model, params: np.ndarray | None = None
     ``params`` (optional, any float or complex dtype) overrides the model's values;
     this is how complex-step derivative checks run through the same code.
     """
+    return _chain(model, params, locate=True)
+
+
+def chain_segments(model, params: np.ndarray) -> list[np.ndarray]:
+    """The segments of :func:`chain_form` alone (the same products, so the same bits) at
+    the parameter values ``params`` of ``model``'s structure: those of
+    ``chain_form(model.with_params(params))`` without making that model (the positions
+    of a solver's new parameter vector)."""
+    return _chain(model, params, locate=False)[0]
+
+
+def _chain(model, params, locate: bool):
     p = model.params if params is None else np.asarray(params)
     if p.shape != model.params.shape:
         raise ValueError(f"expected {model.params.size} parameter values, got {p.shape}")
     dtype = np.result_type(p.dtype, float)
     value = dict(zip(model.param_names, p, strict=True))
-    ops: list[tuple[str | None, str, int]] = []  # (param name or None for q, kind, axis)
+    segments: list[np.ndarray] = []
+    where: dict[str, ParamOp] = {}
+    current = np.eye(4, dtype=dtype)
+    for name, kind, ax in workspace(model).memo("chain_ops", _chain_ops):
+        if name is None:
+            segments.append(current)
+            current = np.eye(4, dtype=dtype)
+            continue
+        if locate:
+            where[name] = ParamOp(len(segments), current.copy(), kind, ax)
+        factor = rot(ax, value[name]) if kind == "R" else trans(ax, value[name])
+        current = current @ factor
+    segments.append(current)
+    return segments, [where[n] for n in model.param_names] if locate else []
+
+
+def _chain_ops(model) -> list[tuple[str | None, str, int]]:
+    """The chain's elementary factors in order: (parameter name, or None for a joint
+    variable; "R" or "T"; axis)."""
+    ops: list[tuple[str | None, str, int]] = []
     ops += [(f"base_{k}", kind, ax) for k, kind, ax in _FRAME_OPS]
     for i, j in enumerate(model.joints, start=1):
         for key, kind, ax in _JOINT_OPS[j.convention]:
@@ -64,20 +95,7 @@ def chain_form(model, params: np.ndarray | None = None
             else:
                 ops.append((f"{key}{i}", kind, ax))
     ops += [(f"tool_{k}", kind, ax) for k, kind, ax in _FRAME_OPS]
-
-    segments: list[np.ndarray] = []
-    where: dict[str, ParamOp] = {}
-    current = np.eye(4, dtype=dtype)
-    for name, kind, ax in ops:
-        if name is None:
-            segments.append(current)
-            current = np.eye(4, dtype=dtype)
-            continue
-        where[name] = ParamOp(len(segments), current.copy(), kind, ax)
-        factor = rot(ax, value[name]) if kind == "R" else trans(ax, value[name])
-        current = current @ factor
-    segments.append(current)
-    return segments, [where[n] for n in model.param_names]
+    return ops
 
 
 class KinematicsWorkspace:
