@@ -151,3 +151,41 @@ def test_kept_pieces_follow_a_rebound_family(epson, paper_base, monkeypatch):
     assert np.abs(pieces[:, fam] - first[:, fam]).max() > 1e4 * tol
     np.testing.assert_allclose(pieces[:, fam], 2.0 * first[:, fam], rtol=1e-3, atol=1e-3 *
                                np.abs(first[:, fam]).max())
+
+
+
+def test_reused_buffers_give_fresh_bits_and_spare_held_results(epson, paper_base,
+                                                               monkeypatch):
+    """The Jacobians in pieces reuse the arrays of a result nobody holds any longer: each
+    result equals, to the bit, the one computed into new arrays (the entries a reused
+    nuisance Jacobian does not get again are its zeros), and a result still held (the
+    solver keeps its last one) is never written over."""
+    from dbbcal.identification.blocks import blocks_from_campaign
+    from dbbcal.identification.observations import ObservationModel
+
+    obs, fresh = (ObservationModel(epson, blocks_from_campaign(paper_base), bar_offset=True)
+                  for _ in range(2))
+    monkeypatch.setattr(full_rate, "PIECES_ABOVE", 0)
+    monkeypatch.setattr(full_rate, "POSES_PER_PIECE", 13)
+    assert full_rate.in_pieces(obs) and full_rate.in_pieces(fresh)
+    rng = np.random.default_rng(5)
+    x0, n0 = obs.x0(), obs.nuisance0
+    points = [(x0 + rng.normal(0.0, 1e-4, x0.size), n0 + rng.normal(0.0, 1e-2, n0.size))
+              for _ in range(6)]
+    held = obs.jacobians(*points[0])
+    held_copy = [a.copy() for a in held]
+    seen = []
+    for x, nu in points[1:]:
+        got = obs.jacobians(x, nu)
+        seen.append(id(got[2]))
+        assert all(a is not b for a, b in zip(got, held, strict=True))
+        with monkeypatch.context() as m:
+            m.setattr(full_rate, "BUFFER_SETS", 0)            # new arrays every time
+            fresh.__dict__.pop("_jacobian_buffers", None)
+            want = fresh.jacobians(x, nu)
+        for a, b in zip(got, want, strict=True):
+            assert np.array_equal(a, b)
+        del got, want
+    assert len(set(seen)) < len(seen)                         # arrays were reused
+    for a, b in zip(held, held_copy, strict=True):
+        assert np.array_equal(a, b)

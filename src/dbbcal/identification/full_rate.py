@@ -23,6 +23,7 @@ the basis rows of its poses.
 
 from __future__ import annotations
 
+import sys
 import weakref
 
 import numpy as np
@@ -89,12 +90,11 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
             r() is b for r, b in zip(last[2], bases, strict=True)):
         obs._last_jacobians = last
         return last[1]
-    poses, _, row_idx, cen, bar = obs._dbb_plan
+    poses, _, _, cen, bar = obs._dbb_plan
+    del last
     n = obs.n_rows
     d_l = nuisance[-1] if obs.bar_offset else 0.0
-    pred = np.empty(n)
-    jk = np.empty((n, cols.size if not ext else sub_all.size))
-    jn = np.zeros((n, len(obs.nuisance_names)))
+    pred, jk, jn = _buffers(obs, n, cols.size if not ext else sub_all.size)
     q = obs.q if q is None else q
     cos_sin = obs._cos_sin_frames if q is obs.q else None
     model = obs.robot if params is None else obs.robot.with_params(params)  # tables once
@@ -125,8 +125,11 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
         s += np.multiply(g[2], jac[2], out=t)
         jk[a:b] = s.T
         jk[a:b] *= w
-        # the weights times the rows' only non-zero entries (zeros stay zeros)
-        jn[row_idx[a:b], cen[:, a:b].T] = -g.T * w
+        # the weights times the rows' only non-zero entries (zeros stay zeros), a run of
+        # rows of one centre at a time
+        vals = -g.T * w
+        for lo, hi, c in _centre_runs(obs, a, b):
+            jn[lo:hi, c:c + 3] = vals[lo - a:hi - a]
         if obs.bar_offset:
             jn[a:b, -1] = -1.0 * w[:, 0]
     for i in obs._other_blocks:
@@ -148,9 +151,69 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
 
 
 def drop_kept(obs) -> None:
-    """Forget the Jacobians :func:`jacobians_in_pieces` keeps on ``obs`` (once nothing will
-    ask for them again: at full rate they are the largest arrays of the run)."""
+    """Forget the Jacobians :func:`jacobians_in_pieces` keeps on ``obs`` and the buffers it
+    may reuse (once nothing will ask for them again: at full rate they are the largest
+    arrays of the run)."""
     obs.__dict__.pop("_last_jacobians", None)
+    obs.__dict__.pop("_jacobian_buffers", None)
+
+
+BUFFER_SETS = 3
+"""Sets of result arrays :func:`jacobians_in_pieces` keeps for reuse: the kept result,
+the one a solver holds beside it, and the one being written."""
+
+
+def _held_elsewhere(arrays: tuple) -> bool:
+    """Whether anything but the tuple ``arrays`` refers to one of its arrays (or to a
+    view of one: a view refers to its base)."""
+    return any(sys.getrefcount(arrays[j]) > _UNHELD for j in range(len(arrays)))
+
+
+def _references_unheld() -> int:
+    alone = (np.empty(0),)
+    return sys.getrefcount(alone[0])
+
+
+_UNHELD = _references_unheld()
+"""References to an array held by one tuple alone, counted as :func:`_held_elsewhere`
+counts them."""
+
+
+def _buffers(obs, n: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Writable ``(pred (n,), jk (n, width), jn (n, K))`` for a new result of
+    :func:`jacobians_in_pieces`: a set handed out before that nothing holds any longer
+    (its pages are mapped already: new arrays of these sizes cost more to fault in than
+    to compute), else a new set, ``jn`` zeros. Every call writes the same entries of
+    ``jn`` (the model's structure decides which: the dbb rows' centre coordinates, the
+    other blocks' rows and set-up columns, the bar offset's column of the rows that use
+    it), so the entries a reused ``jn`` does not get again are its zeros."""
+    pool = obs.__dict__.setdefault("_jacobian_buffers", [])
+    for i in range(len(pool)):
+        if pool[i][1].shape[1] == width and not _held_elsewhere(pool[i]):
+            got = pool[i]
+            for arr in got:
+                arr.setflags(write=True)
+            return got
+    got = (np.empty(n), np.empty((n, width)), np.zeros((n, len(obs.nuisance_names))))
+    pool.append(got)
+    del pool[:max(len(pool) - BUFFER_SETS, 0)]
+    return got
+
+
+def _centre_runs(obs, a: int, b: int):
+    """``(lo, hi, c)`` for each run of consecutive dbb rows of one set of centre
+    nuisance columns ``c:c + 3`` within the rows ``a:b`` (rows = poses on this path)."""
+    starts = obs.__dict__.get("_centre_run_starts")
+    if starts is None:
+        cen = obs._dbb_plan[3][0]
+        starts = np.concatenate([[0], np.flatnonzero(np.diff(cen)) + 1, [cen.size]])
+        obs.__dict__["_centre_run_starts"] = starts
+    cen = obs._dbb_plan[3][0]
+    i = int(np.searchsorted(starts, a, side="right")) - 1
+    while starts[i] < b:
+        lo, hi = max(int(starts[i]), a), min(int(starts[i + 1]), b)
+        yield lo, hi, int(cen[lo])
+        i += 1
 
 
 def part_for(obs, rows: np.ndarray, touched: np.ndarray):
