@@ -23,7 +23,6 @@ the basis rows of its poses.
 
 from __future__ import annotations
 
-import sys
 import weakref
 
 import numpy as np
@@ -94,7 +93,9 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
     del last
     n = obs.n_rows
     d_l = nuisance[-1] if obs.bar_offset else 0.0
-    pred, jk, jn = _buffers(obs, n, cols.size if not ext else sub_all.size)
+    pred = np.empty(n)
+    jk = np.empty((n, cols.size if not ext else sub_all.size))
+    jn = np.zeros((n, len(obs.nuisance_names)))
     q = obs.q if q is None else q
     cos_sin = obs._cos_sin_frames if q is obs.q else None
     model = obs.robot if params is None else obs.robot.with_params(params)  # tables once
@@ -151,53 +152,9 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
 
 
 def drop_kept(obs) -> None:
-    """Forget the Jacobians :func:`jacobians_in_pieces` keeps on ``obs`` and the buffers it
-    may reuse (once nothing will ask for them again: at full rate they are the largest
-    arrays of the run)."""
+    """Forget the Jacobians :func:`jacobians_in_pieces` keeps on ``obs`` (once nothing will
+    ask for them again: at full rate they are the largest arrays of the run)."""
     obs.__dict__.pop("_last_jacobians", None)
-    obs.__dict__.pop("_jacobian_buffers", None)
-
-
-BUFFER_SETS = 3
-"""Sets of result arrays :func:`jacobians_in_pieces` keeps for reuse: the kept result,
-the one a solver holds beside it, and the one being written."""
-
-
-def _held_elsewhere(arrays: tuple) -> bool:
-    """Whether anything but the tuple ``arrays`` refers to one of its arrays (or to a
-    view of one: a view refers to its base)."""
-    return any(sys.getrefcount(arrays[j]) > _UNHELD for j in range(len(arrays)))
-
-
-def _references_unheld() -> int:
-    alone = (np.empty(0),)
-    return sys.getrefcount(alone[0])
-
-
-_UNHELD = _references_unheld()
-"""References to an array held by one tuple alone, counted as :func:`_held_elsewhere`
-counts them."""
-
-
-def _buffers(obs, n: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Writable ``(pred (n,), jk (n, width), jn (n, K))`` for a new result of
-    :func:`jacobians_in_pieces`: a set handed out before that nothing holds any longer
-    (its pages are mapped already: new arrays of these sizes cost more to fault in than
-    to compute), else a new set, ``jn`` zeros. Every call writes the same entries of
-    ``jn`` (the model's structure decides which: the dbb rows' centre coordinates, the
-    other blocks' rows and set-up columns, the bar offset's column of the rows that use
-    it), so the entries a reused ``jn`` does not get again are its zeros."""
-    pool = obs.__dict__.setdefault("_jacobian_buffers", [])
-    for i in range(len(pool)):
-        if pool[i][1].shape[1] == width and not _held_elsewhere(pool[i]):
-            got = pool[i]
-            for arr in got:
-                arr.setflags(write=True)
-            return got
-    got = (np.empty(n), np.empty((n, width)), np.zeros((n, len(obs.nuisance_names))))
-    pool.append(got)
-    del pool[:max(len(pool) - BUFFER_SETS, 0)]
-    return got
 
 
 def _centre_runs(obs, a: int, b: int):
