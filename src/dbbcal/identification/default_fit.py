@@ -277,6 +277,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     lin_at = np.flatnonzero(within) if force_k is None and k_noise else np.arange(k_spec)
     same = set(order[lin_at].tolist()) == fitted_set and priors is None
     if not same:
+        sol[4].clear()          # the first fit's last Jacobians: not alive beside these
         b, sol = fit(cb.v[:, lin_at])
     k_lin = int(lin_at.size)
     tf = CombinationFit(x=sol[0], nuisance=sol[1], converged=sol[2], message=sol[3],
@@ -296,6 +297,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
                            "chosen": int(tf.k), "families": list(tf.families)})
             if refit is None:
                 break
+            tf.last_jac.clear()     # replaced below: not alive beside the refit's
             b, sol = fit(refit)
             tf.x, tf.nuisance, tf.converged, tf.message, tf.last_jac = sol[:5]
             tf.basis_matrix, tf.prior_rows = b, prior["rows"]
@@ -312,6 +314,7 @@ def fit_combinations(obs, x0, n0, fit_n, scale, length_scale_mm, rtol_fn, *, max
     elif set(range(k_lin)) != set(lin_at.tolist()):      # the labelled ones, as a prefix
         refit = cb.v[:, :k_lin]
     if refit is not None:
+        tf.last_jac.clear()
         b, sol = fit(refit)
         tf.x, tf.nuisance, tf.converged, tf.message, tf.last_jac = sol[:5]
         tf.basis_matrix, tf.prior_rows = b, prior["rows"]

@@ -171,6 +171,7 @@ def _solve_projected(fit: _Evaluations, n0: np.ndarray, free: np.ndarray, groups
 
     def jac_vp(z, record=True):
         x, nu = inner(z)
+        fit.last_jac.clear()        # the last Jacobians are not alive beside the new ones
         r, jk, jn = fit.jk_of(x, nu)
         fit.last_jac.update(x=x, nu=nu, r=r, jk=jk, jn=jn)
         a = project_off_setups(-jk, jn, groups, free)
