@@ -133,6 +133,18 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
             jn[lo:hi, c:c + 3] = vals[lo - a:hi - a]
         if obs.bar_offset:
             jn[a:b, -1] = -1.0 * w[:, 0]
+    _other_block_rows(obs, jacobian, nuisance, d_l, pred, jk, jn)
+    for arr in (pred, jk, jn):
+        arr.setflags(write=False)
+    obs._last_jacobians = (key, (pred, jk, jn), [weakref.ref(b) for b in bases])
+    return pred, jk, jn
+
+
+def _other_block_rows(obs, jacobian, nuisance: np.ndarray, d_l: float, pred: np.ndarray,
+                      jk: np.ndarray, jn: np.ndarray) -> None:
+    """The rows of the blocks after the dbb blocks, written into ``pred``, ``jk``, ``jn``
+    as ``ObservationModel._evaluate`` writes them; ``jacobian(a, b)`` gives the positions
+    and position Jacobian of the poses ``a:b``."""
     for i in obs._other_blocks:
         blk, ps, rs, ns = (obs.blocks[i], obs._pose_slices[i], obs._row_slices[i],
                            obs._nuis_slices[i])
@@ -145,10 +157,6 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
         w = obs.weights[rs, None]
         jk[rs] *= w
         jn[rs] *= w
-    for arr in (pred, jk, jn):
-        arr.setflags(write=False)
-    obs._last_jacobians = (key, (pred, jk, jn), [weakref.ref(b) for b in bases])
-    return pred, jk, jn
 
 
 def drop_kept(obs) -> None:
