@@ -89,7 +89,8 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
             r() is b for r, b in zip(last[2], bases, strict=True)):
         obs._last_jacobians = last
         return last[1]
-    poses, _, row_idx, cen, bar = obs._dbb_plan
+    poses, _, _, cen, bar = obs._dbb_plan
+    del last
     n = obs.n_rows
     d_l = nuisance[-1] if obs.bar_offset else 0.0
     pred = np.empty(n)
@@ -125,10 +126,25 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
         s += np.multiply(g[2], jac[2], out=t)
         jk[a:b] = s.T
         jk[a:b] *= w
-        # the weights times the rows' only non-zero entries (zeros stay zeros)
-        jn[row_idx[a:b], cen[:, a:b].T] = -g.T * w
+        # the weights times the rows' only non-zero entries (zeros stay zeros), a run of
+        # rows of one centre at a time
+        vals = -g.T * w
+        for lo, hi, c in _centre_runs(obs, a, b):
+            jn[lo:hi, c:c + 3] = vals[lo - a:hi - a]
         if obs.bar_offset:
             jn[a:b, -1] = -1.0 * w[:, 0]
+    _other_block_rows(obs, jacobian, nuisance, d_l, pred, jk, jn)
+    for arr in (pred, jk, jn):
+        arr.setflags(write=False)
+    obs._last_jacobians = (key, (pred, jk, jn), [weakref.ref(b) for b in bases])
+    return pred, jk, jn
+
+
+def _other_block_rows(obs, jacobian, nuisance: np.ndarray, d_l: float, pred: np.ndarray,
+                      jk: np.ndarray, jn: np.ndarray) -> None:
+    """The rows of the blocks after the dbb blocks, written into ``pred``, ``jk``, ``jn``
+    as ``ObservationModel._evaluate`` writes them; ``jacobian(a, b)`` gives the positions
+    and position Jacobian of the poses ``a:b``."""
     for i in obs._other_blocks:
         blk, ps, rs, ns = (obs.blocks[i], obs._pose_slices[i], obs._row_slices[i],
                            obs._nuis_slices[i])
@@ -141,16 +157,28 @@ def jacobians_in_pieces(obs, params, cols: np.ndarray, nuisance: np.ndarray, x_c
         w = obs.weights[rs, None]
         jk[rs] *= w
         jn[rs] *= w
-    for arr in (pred, jk, jn):
-        arr.setflags(write=False)
-    obs._last_jacobians = (key, (pred, jk, jn), [weakref.ref(b) for b in bases])
-    return pred, jk, jn
 
 
 def drop_kept(obs) -> None:
     """Forget the Jacobians :func:`jacobians_in_pieces` keeps on ``obs`` (once nothing will
     ask for them again: at full rate they are the largest arrays of the run)."""
     obs.__dict__.pop("_last_jacobians", None)
+
+
+def _centre_runs(obs, a: int, b: int):
+    """``(lo, hi, c)`` for each run of consecutive dbb rows of one set of centre
+    nuisance columns ``c:c + 3`` within the rows ``a:b`` (rows = poses on this path)."""
+    starts = obs.__dict__.get("_centre_run_starts")
+    if starts is None:
+        cen = obs._dbb_plan[3][0]
+        starts = np.concatenate([[0], np.flatnonzero(np.diff(cen)) + 1, [cen.size]])
+        obs.__dict__["_centre_run_starts"] = starts
+    cen = obs._dbb_plan[3][0]
+    i = int(np.searchsorted(starts, a, side="right")) - 1
+    while starts[i] < b:
+        lo, hi = max(int(starts[i]), a), min(int(starts[i + 1]), b)
+        yield lo, hi, int(cen[lo])
+        i += 1
 
 
 def part_for(obs, rows: np.ndarray, touched: np.ndarray):
