@@ -23,13 +23,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _paired_trees import ChildTree, run_interleaved
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_CAMPAIGN = HERE.parent / "examples" / "epson-30-planes" / "campaign.toml"
@@ -59,32 +59,6 @@ def _child(folder: str, campaigns: list[str]) -> None:
         print(cpu, file=protocol, flush=True)
 
 
-class _Tree:
-    """A child process importing dbbcal from ``src``, its campaigns calibrated."""
-
-    def __init__(self, src: Path, campaigns: list[str], folder: Path) -> None:
-        self.folder = folder
-        folder.mkdir()
-        env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS="1")
-        self.proc = subprocess.Popen(
-            [sys.executable, __file__, "--child", str(folder), *campaigns], env=env,
-            cwd=folder, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        if self.proc.stdout.readline().strip() != "ready":
-            raise SystemExit(f"the child importing {src} failed")
-        self.cpu: dict[int, list[float]] = {}
-        self.prints: dict[int, set[str]] = {}
-
-    def run(self, k: int) -> None:
-        self.proc.stdin.write(f"{k}\n")
-        self.proc.stdin.flush()
-        self.cpu.setdefault(k, []).append(float(self.proc.stdout.readline()))
-        self.prints.setdefault(k, set()).add(Path(self.folder, f"{k}.json").read_text())
-
-    def close(self) -> None:
-        self.proc.stdin.close()
-        self.proc.wait()
-
-
 def _first_difference(a: str, b: str) -> str:
     la, lb = a.splitlines(), b.splitlines()
     for i, (x, y) in enumerate(zip(la, lb, strict=False)):
@@ -107,25 +81,31 @@ def main() -> None:
     srcs = {"this": HERE.parent / "src"}
     if args.baseline:
         srcs["baseline"] = args.baseline.resolve()
+    cpu: dict[tuple[str, int], list[float]] = {}
+    prints: dict[tuple[str, int], set[str]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        trees = {name: _Tree(src, campaigns, Path(tmp, name)) for name, src in srcs.items()}
-        for _ in range(args.repeat):          # interleaved: the load touches both alike
-            for k in range(len(campaigns)):
-                for tree in trees.values():
-                    tree.run(k)
-        for tree in trees.values():
-            tree.close()
+        folders = {name: Path(tmp, name) for name in srcs}
+
+        def record(name: str, k: int, answer: str) -> None:
+            cpu.setdefault((name, k), []).append(float(answer))
+            prints.setdefault((name, k), set()).add((folders[name] / f"{k}.json").read_text())
+
+        for folder in folders.values():
+            folder.mkdir()
+        trees = {name: ChildTree(__file__, src, [str(folders[name]), *campaigns],
+                                 folders[name]) for name, src in srcs.items()}
+        run_interleaved(trees, len(campaigns), args.repeat, record)
     for k, path in enumerate(campaigns):
         print(path)
-        for name, tree in trees.items():
-            t = tree.cpu[k]
+        for name in trees:
+            t = cpu[name, k]
             print(f"  {name:9s} setup_diagnostics CPU median {statistics.median(t):6.2f} s "
                   f"(min {min(t):.2f}, max {max(t):.2f}, {len(t)} runs)")
-            if len(tree.prints[k]) != 1:
+            if len(prints[name, k]) != 1:
                 print(f"  {name}: the diagnoses differ between repeats")
         if "baseline" in trees:
-            a = min(trees["this"].prints[k])
-            b = min(trees["baseline"].prints[k])
+            a = min(prints["this", k])
+            b = min(prints["baseline", k])
             print("  diagnoses: " + ("bit-identical" if a == b else
                                      "DIFFER at " + _first_difference(a, b)))
 

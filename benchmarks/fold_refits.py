@@ -22,14 +22,14 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 import warnings
 from pathlib import Path
+
+from _paired_trees import ChildTree, run_interleaved
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_CAMPAIGN = HERE.parent / "examples" / "epson-30-planes" / "campaign.toml"
@@ -60,31 +60,6 @@ def _child(campaigns: list[str]) -> None:
               file=protocol, flush=True)
 
 
-class _Tree:
-    """A child process importing dbbcal from ``src``, its campaigns read."""
-
-    def __init__(self, src: Path, campaigns: list[str], folder: Path) -> None:
-        env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS="1")
-        self.proc = subprocess.Popen(
-            [sys.executable, __file__, "--child", *campaigns], env=env, cwd=folder,
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        if self.proc.stdout.readline().strip() != "ready":
-            raise SystemExit(f"the child importing {src} failed")
-        self.cpu: dict[int, list[float]] = {}
-        self.prints: dict[int, set[tuple[str, str]]] = {}
-
-    def run(self, k: int) -> None:
-        self.proc.stdin.write(f"{k}\n")
-        self.proc.stdin.flush()
-        cpu, values, results = self.proc.stdout.readline().split()
-        self.cpu.setdefault(k, []).append(float(cpu))
-        self.prints.setdefault(k, set()).add((values, results))
-
-    def close(self) -> None:
-        self.proc.stdin.close()
-        self.proc.wait()
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("campaigns", nargs="*", default=[str(DEFAULT_CAMPAIGN)])
@@ -99,24 +74,28 @@ def main() -> None:
     srcs = {"this": HERE.parent / "src"}
     if args.baseline:
         srcs["baseline"] = args.baseline.resolve()
+    cpu: dict[tuple[str, int], list[float]] = {}
+    prints: dict[tuple[str, int], set[tuple[str, str]]] = {}
+
+    def record(name: str, k: int, answer: str) -> None:
+        t, values, results = answer.split()
+        cpu.setdefault((name, k), []).append(float(t))
+        prints.setdefault((name, k), set()).add((values, results))
+
     with tempfile.TemporaryDirectory() as tmp:
-        trees = {name: _Tree(src, campaigns, Path(tmp)) for name, src in srcs.items()}
-        for _ in range(args.repeat):          # interleaved: the load touches both alike
-            for k in range(len(campaigns)):
-                for tree in trees.values():
-                    tree.run(k)
-        for tree in trees.values():
-            tree.close()
+        trees = {name: ChildTree(__file__, src, campaigns, Path(tmp))
+                 for name, src in srcs.items()}
+        run_interleaved(trees, len(campaigns), args.repeat, record)
     for k, path in enumerate(campaigns):
         print(path)
-        for name, tree in trees.items():
-            t = tree.cpu[k]
+        for name in trees:
+            t = cpu[name, k]
             print(f"  {name:9s} calibrate CPU median {statistics.median(t):6.2f} s "
                   f"(min {min(t):.2f}, max {max(t):.2f}, {len(t)} runs)")
-            if len(tree.prints[k]) != 1:
+            if len(prints[name, k]) != 1:
                 print(f"  {name}: the results differ between repeats")
         if "baseline" in trees:
-            a, b = min(trees["this"].prints[k]), min(trees["baseline"].prints[k])
+            a, b = min(prints["this", k]), min(prints["baseline", k])
             same = [what for what, x, y in zip(("values", "results.json"), a, b,
                                                strict=True) if x == y]
             print("  identified and nuisance values, results.json: "
