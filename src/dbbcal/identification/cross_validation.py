@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dbbcal.identification import fold_triangles, full_rate
+from dbbcal.identification.setup_fit import fit_plan, fit_stacked
 
 FOLD_CENTRE_TOL_MM = 1e-7
 """Step (mm) below which a fold's set-up refit has converged. Gauss-Newton converges
@@ -45,6 +46,12 @@ centre left after a step of 1e-7 mm is within about (1e-7)^2 / L = 2e-16 mm of t
 optimum, and the held-out readings move by less than that: far below the reading
 resolution (0.1 um). The solver's own set-up fit keeps its 1e-12 mm: it defines the
 solution."""
+
+STACK_POSES_AT_MOST = 262_144
+"""The folds whose set-up fits are stacked (:func:`nonlinear_fold_errors`) are batched so
+that the models they evaluate (the whole model for each fold scored on it, or the
+fold's part) hold at most this many poses (6.3 MB of positions kept); a fold larger than
+that is a batch of its own (full-rate data: one fold at a time)."""
 
 __all__ = ["FoldSolver", "Linearised", "linearise", "nonlinear_fold_errors"]
 
@@ -209,54 +216,88 @@ def nonlinear_fold_errors(obs, plan, n_hat, free, models) -> dict:
     ``models[f][j]`` the considered-parameter vector of candidate j in fold f. In each
     fold only the set-ups with held-out readings have their free nuisance re-fitted (the
     others do not enter the held-out readings): on the fold's training readings, or on
-    their own held-out ones when the fold holds all of a set-up out. Returns ``{"sse":
-    (F, C) held-out sums of squares, mm^2, "residual": [fold][candidate] (held-out rows,
-    residual mm)}``.
+    their own held-out ones when the fold holds all of a set-up out. The folds are
+    independent: those of a batch (:data:`STACK_POSES_AT_MOST`) have their set-up fits of
+    each candidate stacked (:func:`~dbbcal.identification.setup_fit.fit_stacked`, the
+    bits of each fold's fit alone). Returns ``{"sse": (F, C) held-out sums of squares,
+    mm^2, "residual": [fold][candidate] (held-out rows, residual mm)}``.
     """
-    n_f, n_c = len(plan.folds), len(models[0]) if models else 0
-    sse = np.zeros((n_f, n_c))
-    res = []
+    n_f = len(plan.folds)
+    sse = np.zeros((n_f, len(models[0]) if models else 0))
+    res: list = [None] * n_f
     groups, _ = obs.nuisance_groups()
-    all_rows = np.arange(obs.n_rows)
+    batch, poses = [], 0
     for f, fold in enumerate(plan.folds):
-        test = np.zeros(obs.n_rows, bool)
-        test[fold.test] = True
-        weights = fold.train.astype(float)
-        touched = np.zeros(free.size, bool)
-        for rows, cols in groups:
-            idx = all_rows[rows]
-            if not test[idx].any():
-                continue
-            touched[cols] = free[cols]
-            if not fold.train[idx].any():          # its nuisance from its own rows
-                weights[idx[test[idx]]] = 1.0
-        out = []
-        test_rows = all_rows[fold.test]
-        part = full_rate.part_for(obs, test_rows, touched)   # None: the whole model
-        start = n_hat if part is None else n_hat[part[2]]
-        for j, x in enumerate(models[f]):
-            # each set-up fit starts where the fold's previous candidate's ended: the
-            # candidates are nested, their centres differ least (the optimum is the same)
-            if part is not None:
-                e, start = _part_errors(part, x, start, touched, weights, test_rows)
-                sse[f, j] = float(e @ e)
-                out.append((fold.test, e))
-                continue
-            start = obs.fit_local_nuisance(x, start, touched, tol_mm=FOLD_CENTRE_TOL_MM,
-                                           row_weights=weights) if touched.any() else n_hat
-            e = (obs.measured - obs.predict(x, start))[fold.test]
-            sse[f, j] = float(e @ e)
-            out.append((fold.test, e))
-        res.append(out)
+        scored = _fold_scoring(obs, fold, groups, free)
+        size = obs.q.shape[0] if scored[3] is None else scored[3][0].q.shape[0]
+        if batch and poses + size > STACK_POSES_AT_MOST:
+            _score_batch(obs, batch, n_hat, models, sse, res)
+            batch, poses = [], 0
+        batch.append((f, fold, *scored))
+        poses += size
+    if batch:
+        _score_batch(obs, batch, n_hat, models, sse, res)
     return {"sse": sse, "residual": res}
 
 
-def _part_errors(part, x, start, touched, weights, test_rows
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def _fold_scoring(obs, fold, groups, free) -> tuple:
+    """What fold ``fold`` fits and scores: ``(row weights (m,), touched (K,) the free
+    nuisance of the set-ups with held-out readings, held-out rows, part)`` with ``part``
+    the fold's part of the model (:func:`~dbbcal.identification.full_rate.part_for`),
+    None for the whole model."""
+    test = np.zeros(obs.n_rows, bool)
+    test[fold.test] = True
+    weights = fold.train.astype(float)
+    touched = np.zeros(free.size, bool)
+    all_rows = np.arange(obs.n_rows)
+    for rows, cols in groups:
+        idx = all_rows[rows]
+        if not test[idx].any():
+            continue
+        touched[cols] = free[cols]
+        if not fold.train[idx].any():          # its nuisance from its own rows
+            weights[idx[test[idx]]] = 1.0
+    test_rows = all_rows[fold.test]
+    return weights, touched, test_rows, full_rate.part_for(obs, test_rows, touched)
+
+
+def _score_batch(obs, batch, n_hat, models, sse, res) -> None:
+    """Every candidate of the folds ``batch`` (``(f, fold, *`` :func:`_fold_scoring` ``)``)
+    scored into ``sse`` and ``res``: per candidate one stacked set-up fit of the folds,
+    each fold's fit starting where its previous candidate's ended (the candidates are
+    nested, their centres differ least; the optimum is the same), then each fold's
+    held-out readings predicted from the positions kept by the fit."""
+    jobs = []
+    for _, _, weights, touched, _, part in batch:
+        model, free_m, rw, start = ((obs, touched, weights, n_hat) if part is None else
+                                    (part[0], touched[part[2]], weights[part[1]],
+                                     n_hat[part[2]]))
+        jobs.append([model, None, start, free_m, rw,
+                     fit_plan(model, free_m, rw) if touched.any() else None])
+    out: list = [[] for _ in batch]
+    whole = sum(part is None for *_, part in batch)
+    with obs._kept_positions.holding(whole + 1):
+        for j in range(sse.shape[1]):
+            fit = [b for b, job in enumerate(jobs) if job[5] is not None]
+            for b in fit:
+                jobs[b][1] = models[batch[b][0]][j]
+            nus, _ = fit_stacked([tuple(jobs[b]) for b in fit], tol_mm=FOLD_CENTRE_TOL_MM)
+            for b, nu in zip(fit, nus, strict=True):
+                jobs[b][2] = nu
+            for b, (f, fold, _, _, test_rows, part) in enumerate(batch):
+                x, nu = models[f][j], jobs[b][2]
+                if part is None:
+                    e = (obs.measured - obs.predict(x, nu))[fold.test]
+                else:
+                    e = _part_errors(part, x, nu, test_rows)
+                sse[f, j] = float(e @ e)
+                out[b].append((fold.test, e))
+    for b, (f, *_) in enumerate(batch):
+        res[f] = out[b]
+
+
+def _part_errors(part, x, nu, test_rows) -> np.ndarray:
     """Held-out residuals (mm) of model ``x`` on the fold's part of the model
-    (:func:`~dbbcal.identification.full_rate.part_for`), and the part's nuisance fitted
-    from ``start`` (the part's nuisance vector)."""
-    sub, rows, nidx = part
-    nu = sub.fit_local_nuisance(x, start, touched[nidx], tol_mm=FOLD_CENTRE_TOL_MM,
-                                row_weights=weights[rows]) if touched.any() else start
-    return (sub.measured - sub.predict(x, nu))[np.searchsorted(rows, test_rows)], nu
+    (:func:`~dbbcal.identification.full_rate.part_for`) with the part's nuisance ``nu``."""
+    sub, rows, _ = part
+    return (sub.measured - sub.predict(x, nu))[np.searchsorted(rows, test_rows)]

@@ -39,6 +39,7 @@ from dbbcal.identification.extensions import (
     offsets_key,
     with_extension_columns,
 )
+from dbbcal.identification.kept_arrays import KeptArrays
 from dbbcal.identification.pose_block import moved_points, sample_points
 from dbbcal.identification.setup_fit import fit_local_nuisance
 from dbbcal.kinematics.chain import chain_segments, workspace
@@ -145,7 +146,7 @@ class ObservationModel:
         self.n_rows = row
         self.measured = np.concatenate([b.measured_rows() for b in self.blocks])
         self.weights = np.concatenate([np.full(b.n_rows, 1.0 / b.sigma_mm) for b in self.blocks])
-        self._last_positions = None
+        self._kept_positions = KeptArrays()
         self._last_joints = None
         self._setup_cache: dict = {}
         self._base_points = sample_points(self.blocks, self._pose_slices, self.q.shape[0])
@@ -266,8 +267,9 @@ class ObservationModel:
         joints or the effective joints ``q`` (N, n), of the tool points ``points`` (N, 3)
         (default those of pose data, else the tool point), read-only.
 
-        The last result is kept: a solver asks for the positions of one parameter vector
-        several times (the set-up fit, then the residual of the same point).
+        The last result is kept (the last few in ``_kept_positions.holding``): a solver
+        asks for the positions of one parameter vector several times (the set-up fit,
+        then the residual of the same point).
         """
         points = self._base_points if points is None else points
         key = None if params is None else np.asarray(params, dtype=float).tobytes()
@@ -277,9 +279,9 @@ class ObservationModel:
                 key = (key, "effective joints", last_q[0])    # kept read-only: its values
             elif extra is not None:
                 key = (key, np.asarray(extra, dtype=float).tobytes())
-        last = self._last_positions
-        if last is not None and last[0] == key:
-            return last[1]
+        got = self._kept_positions.get(key)
+        if got is not None:
+            return got
         if params is not None and not np.all(np.isfinite(params)):
             self.robot.with_params(params)           # raises its InputError: not finite
         # the segments of robot.with_params(params), without making that model
@@ -289,7 +291,7 @@ class ObservationModel:
                              self.q if q is None else q,
                              self._cos_sin_positions if q is None else None, points).T
         p.setflags(write=False)
-        self._last_positions = (key, p)
+        self._kept_positions.put(key, p)
         return p
 
     def _evaluate(self, x_cols, nuisance, want_jac: bool, subset=None):

@@ -13,7 +13,7 @@ import numpy as np
 from dbbcal.identification.blocks import AxisBlock
 from dbbcal.identification.pose_block import PoseBlock
 
-__all__ = ["fit_local_nuisance", "setup_arrays", "setup_stack"]
+__all__ = ["fit_local_nuisance", "fit_plan", "fit_stacked", "setup_arrays", "setup_stack"]
 
 
 def fit_local_nuisance(obs, x_cols, nuisance, free, max_iter: int = 50,
@@ -56,43 +56,76 @@ def fit_local_nuisance(obs, x_cols, nuisance, free, max_iter: int = 50,
     Returns the new (K,) nuisance vector, and with ``return_status`` also the list of
     ``(set-up name, reason)`` for the set-ups that did not converge.
     """
-    nu = np.array(nuisance, dtype=float)
     free = np.asarray(free, dtype=bool)
     rw = None if row_weights is None else np.asarray(row_weights, dtype=float)
-    direct, groups = _fit_plan(obs, free, rw)
-    if not direct and not groups:
-        return (nu, []) if return_status else nu
-    p = obs.positions_at(x_cols)
-    d_l = nu[-1] if obs.bar_offset else 0.0
-    failed: dict[int, str] = {}
-    for k, idx in direct:
-        _fit_direct(obs, k, idx, p, nu, free, rw)
-    for ks, local, (poses, meas, w, bar, rnd), slices in groups:
-        c0 = np.array([nu[ns] for ns in slices])
-        pb = np.ascontiguousarray(p[:, poses].transpose(1, 0, 2))   # (G, 3, n)
-        c, why = _fit_group(pb, meas, w, bar, rnd, c0, local,
-                            d_l, max_iter, tol_mm, gtol)
-        for i, k in enumerate(ks):
-            nu[slices[i]] = c[i]
-            if why[i]:
-                failed[k] = why[i]
-    status = [(obs._setups[k][0], failed[k]) for k in sorted(failed)]
+    job = (obs, x_cols, nuisance, free, rw, _fit_plan(obs, free, rw))
+    (nu,), failed = fit_stacked([job], max_iter=max_iter, tol_mm=tol_mm, gtol=gtol)
+    status = [(obs._setups[k][0], why) for (_, k), why in sorted(failed.items())]
     return (nu, status) if return_status else nu
 
 
+def fit_stacked(jobs, max_iter: int = 50, tol_mm: float = 1e-12, gtol: float = 1e-10
+                ) -> tuple[list[np.ndarray], dict[tuple[int, int], str]]:
+    """Several independent set-up fits (:func:`fit_local_nuisance`) at once.
+
+    ``jobs`` lists ``(obs, x_cols, nuisance, free, row_weights, plan)``, each a fit of
+    its own model (or the same one) at its own robot parameters, from its own start, with
+    its own pattern and its plan (:func:`fit_plan`). The DBB set-ups of every job that
+    share a shape and a bar offset take their steps as one group (:func:`_fit_group`:
+    each set-up's arithmetic is its own, so every job gets the bits of its fit alone,
+    with the Python work of one fit per shape). Returns each job's (K,) nuisance vector
+    and ``{(job index, set-up index): reason}`` for the set-ups that did not converge.
+    """
+    out, shapes = [], {}
+    for j, (obs, x_cols, nuisance, free, rw, (direct, groups)) in enumerate(jobs):
+        nu = np.array(nuisance, dtype=float)
+        out.append(nu)
+        if not direct and not groups:
+            continue
+        p = obs.positions_at(x_cols)
+        for k, idx in direct:
+            _fit_direct(obs, k, idx, p, nu, free, rw)
+        d_l = nu[-1] if obs.bar_offset else 0.0
+        for ks, local, (poses, meas, w, bar, rnd), slices in groups:
+            c0 = np.array([nu[ns] for ns in slices])
+            pb = np.ascontiguousarray(p[:, poses].transpose(1, 0, 2))   # (G, 3, n)
+            shapes.setdefault((meas.shape[1], local.tobytes(), float(d_l)), []).append(
+                (j, ks, slices, local, pb, meas, w, bar, rnd, c0))
+    failed: dict[tuple[int, int], str] = {}
+    for (_, _, d_l), parts in shapes.items():
+        arrays = [np.concatenate([pt[i] for pt in parts]) if len(parts) > 1 else parts[0][i]
+                  for i in range(4, 10)]
+        c, why = _fit_group(*arrays, parts[0][3], d_l, max_iter, tol_mm, gtol)
+        i = 0
+        for j, ks, slices, *_ in parts:
+            for k, ns in zip(ks, slices, strict=True):
+                out[j][ns] = c[i]
+                if why[i]:
+                    failed[(j, k)] = why[i]
+                i += 1
+    return out, failed
+
+
 def _fit_plan(obs, free: np.ndarray, rw: np.ndarray | None) -> tuple[list, list]:
+    """:func:`fit_plan`, the last pattern's plan kept on ``obs`` (cross-validation fits
+    every candidate of a fold with one pattern), under the pattern's bytes."""
+    key = (free.tobytes(), None if rw is None else rw.tobytes())
+    last = obs._setup_cache.get("fit plan")
+    if last is not None and last[0] == key:
+        return last[1]
+    plan = fit_plan(obs, free, rw)
+    obs._setup_cache["fit plan"] = (key, plan)
+    return plan
+
+
+def fit_plan(obs, free: np.ndarray, rw: np.ndarray | None) -> tuple[list, list]:
     """What :func:`fit_local_nuisance` fits for the pattern ``free`` and ``rw``, which does
     not depend on the robot: ``(direct, groups)``, the set-ups with a free nuisance and a
     row of positive weight, split into those fitted directly (a pose station, an
     interferometer line: ``[(set-up index, free nuisance indices)]``) and the DBB set-ups
     grouped by shape (number of readings, free components): per group ``(set-up indices,
     free components, :func:`setup_stack` with the weights times ``rw``, nuisance
-    slices)``. The last pattern's plan is kept on ``obs`` (cross-validation fits every
-    candidate of a fold with one pattern), under the pattern's bytes."""
-    key = (free.tobytes(), None if rw is None else rw.tobytes())
-    last = obs._setup_cache.get("fit plan")
-    if last is not None and last[0] == key:
-        return last[1]
+    slices)``. ``free`` (K,) bool, ``rw`` (m,) float or None."""
     direct, shapes = [], {}
     for k, (_, ns, members) in enumerate(obs._setups):
         idx = np.arange(ns.start, ns.stop)[free[ns]]
@@ -110,9 +143,7 @@ def _fit_plan(obs, free: np.ndarray, rw: np.ndarray | None) -> tuple[list, list]
             w = w * np.array([rw[obs.setup_rows(k)] for k in ks])
         groups.append((tuple(ks), np.array(local, dtype=int), (poses, meas, w, bar, rnd),
                        [obs._setups[k][1] for k in ks]))
-    plan = (direct, groups)
-    obs._setup_cache["fit plan"] = (key, plan)
-    return plan
+    return direct, groups
 
 
 def _fit_direct(obs, k: int, idx: np.ndarray, p: np.ndarray, nu: np.ndarray,
