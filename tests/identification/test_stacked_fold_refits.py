@@ -12,6 +12,7 @@ import dbbcal.identification.setup_fit as setup_fit
 from campaign_helpers import campaign_from
 from dbbcal.identification.blocks import blocks_from_campaign
 from dbbcal.identification.cv_folds import blocked_folds, leave_setups_out
+from dbbcal.identification.extensions import LinearJointOffsets
 from dbbcal.identification.kept_arrays import KeptArrays
 from dbbcal.identification.observations import ObservationModel
 
@@ -26,10 +27,23 @@ def measured(epson, paper_base):
                          noise_mm=0.002, rng=rng)
 
 
-def _problem(camp, plan_of):
+def _bend(o) -> np.ndarray:
+    """(N, n, 2) basis of a joint-offset family: joint 2 bent with sin(q2), joint 3 shifted."""
+    b = np.zeros((o.q.shape[0], o.q.shape[1], 2))
+    b[:, 1, 0] = 1e-3 * np.sin(o.q[:, 1])
+    b[:, 2, 1] = 1e-3
+    return b
+
+
+def _model(camp, family: bool = False) -> ObservationModel:
+    ext = (LinearJointOffsets("bend", ("bend:a", "bend:b"), _bend),) if family else ()
+    return ObservationModel(camp.robot, blocks_from_campaign(camp), extensions=ext)
+
+
+def _problem(camp, plan_of, family: bool = False):
     """A model, a fold plan, a start, the free nuisance (the plane normals held: set-ups of
     several shapes) and three candidates per fold, each fold's its own."""
-    obs = ObservationModel(camp.robot, blocks_from_campaign(camp))
+    obs = _model(camp, family)
     plan = plan_of(obs)
     rng = np.random.default_rng(7)
     x0 = obs.x0()
@@ -65,15 +79,16 @@ def _counted(monkeypatch) -> list[int]:
     return sizes
 
 
-@pytest.mark.parametrize("plan_of, part", [
-    (lambda obs: blocked_folds(obs, {}, n_folds=8), 1.0),     # every fold on the whole model
-    (leave_setups_out, 0.5),                                  # every fold on its part
-    (leave_setups_out, 0.0),                                  # the same on the whole model
+@pytest.mark.parametrize("plan_of, part, family", [
+    (lambda obs: blocked_folds(obs, {}, n_folds=8), 1.0, False),   # folds on the whole model
+    (lambda obs: blocked_folds(obs, {}, n_folds=8), 1.0, True),    # with joint offsets
+    (leave_setups_out, 0.5, True),                                 # every fold on its part
+    (leave_setups_out, 0.0, False),                                # the same, whole model
 ])
 def test_stacked_fold_refits_give_the_bits_of_each_fold_alone(measured, monkeypatch,
-                                                              plan_of, part):
+                                                              plan_of, part, family):
     monkeypatch.setattr(full_rate, "PART_AT_MOST", part)
-    problem = _problem(measured, plan_of)
+    problem = _problem(measured, plan_of, family)
     assert len(problem[1].folds) >= 8
     sizes = _counted(monkeypatch)
     stacked = cross_validation.nonlinear_fold_errors(*problem)
@@ -106,16 +121,20 @@ def test_kept_arrays_hand_back_only_their_own_key():
 
 
 def test_positions_kept_for_several_vectors_are_each_their_own(measured):
-    obs = ObservationModel(measured.robot, blocks_from_campaign(measured))
+    obs = _model(measured, family=True)
     rng = np.random.default_rng(1)
     xs = [obs.x0() + rng.normal(0.0, 1e-3, obs.x0().size) for _ in range(3)]
-    fresh = ObservationModel(measured.robot, blocks_from_campaign(measured))
-    with obs._kept_positions.holding(3):
+    fresh = _model(measured, family=True)
+    with obs._kept_positions.holding(3), obs._kept_joints.holding(3):
         first = [obs.positions_at(x) for x in xs]
+        joints = [obs.effective_joints(x) for x in xs]
         again = [obs.positions_at(x) for x in xs]
         assert all(a is b for a, b in zip(first, again, strict=True))     # kept
-    for x, p in zip(xs, first, strict=True):
+        assert all(q is obs.effective_joints(x) for q, x in zip(joints, xs, strict=True))
+    for x, p, q in zip(xs, first, joints, strict=True):
         assert p.tobytes() == fresh.positions_at(x).tobytes()
+        assert q.tobytes() == fresh.effective_joints(x).tobytes()
+    assert not np.array_equal(joints[0], joints[1])
     assert not np.array_equal(first[0], first[1])
     assert obs.positions_at(xs[0]) is not first[0]          # one kept again after the block
     assert obs.positions_at(xs[0]) is obs.positions_at(xs[0])

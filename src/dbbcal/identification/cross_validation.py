@@ -50,8 +50,9 @@ solution."""
 STACK_POSES_AT_MOST = 262_144
 """The folds whose set-up fits are stacked (:func:`nonlinear_fold_errors`) are batched so
 that the models they evaluate (the whole model for each fold scored on it, or the
-fold's part) hold at most this many poses (6.3 MB of positions kept); a fold larger than
-that is a batch of its own (full-rate data: one fold at a time)."""
+fold's part) hold at most this many poses (6.3 MB of positions kept, and with joint
+offsets 2 MB per joint of effective joints); a fold larger than that is a batch of its
+own (full-rate data: one fold at a time)."""
 
 __all__ = ["FoldSolver", "Linearised", "linearise", "nonlinear_fold_errors"]
 
@@ -266,7 +267,8 @@ def _score_batch(obs, batch, n_hat, models, sse, res) -> None:
     scored into ``sse`` and ``res``: per candidate one stacked set-up fit of the folds,
     each fold's fit starting where its previous candidate's ended (the candidates are
     nested, their centres differ least; the optimum is the same), then each fold's
-    held-out readings predicted from the positions kept by the fit."""
+    held-out readings predicted from the positions (and effective joints) kept by the
+    fit."""
     jobs = []
     for _, _, weights, touched, _, part in batch:
         model, free_m, rw, start = ((obs, touched, weights, n_hat) if part is None else
@@ -276,7 +278,7 @@ def _score_batch(obs, batch, n_hat, models, sse, res) -> None:
                      fit_plan(model, free_m, rw) if touched.any() else None])
     out: list = [[] for _ in batch]
     whole = sum(part is None for *_, part in batch)
-    with obs._kept_positions.holding(whole + 1):
+    with obs._kept_positions.holding(whole + 1), obs._kept_joints.holding(whole + 1):
         for j in range(sse.shape[1]):
             fit = [b for b, job in enumerate(jobs) if job[5] is not None]
             for b in fit:

@@ -1,16 +1,17 @@
 """A bounded cache of the last arrays an observation model computed, by key.
 
-:class:`~dbbcal.identification.observations.ObservationModel` keeps the tool positions of
-the last parameter vector it evaluated (a solver asks for them several times at one
-point). Cross-validation fits the set-ups of several folds together, each fold at its
-own parameter vector, then predicts each fold's held-out readings: for the length of
-that, :meth:`KeptArrays.holding` keeps the positions of every fold of the batch.
+:class:`~dbbcal.identification.observations.ObservationModel` keeps the tool positions
+and the effective joints of the last parameter vector it evaluated (a solver asks for
+them several times at one point). Cross-validation fits the set-ups of several folds
+together, each fold at its own parameter vector, then predicts each fold's held-out
+readings: for the length of that, :meth:`KeptArrays.holding` keeps those of every fold
+of the batch.
 """
 
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Hashable, Iterator
+from collections.abc import Callable, Hashable, Iterator
 from contextlib import contextmanager
 
 __all__ = ["KeptArrays"]
@@ -34,6 +35,10 @@ class KeptArrays:
         if got is not None:
             self._items.move_to_end(key)
         return got
+
+    def find(self, match: Callable[[object], bool]):
+        """The most recent value for which ``match`` is true, or None."""
+        return next((v for v in reversed(self._items.values()) if match(v)), None)
 
     def put(self, key: Hashable, value) -> None:
         """Store ``value`` under ``key``, dropping the oldest beyond :attr:`capacity`."""

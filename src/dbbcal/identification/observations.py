@@ -147,7 +147,7 @@ class ObservationModel:
         self.measured = np.concatenate([b.measured_rows() for b in self.blocks])
         self.weights = np.concatenate([np.full(b.n_rows, 1.0 / b.sigma_mm) for b in self.blocks])
         self._kept_positions = KeptArrays()
-        self._last_joints = None
+        self._kept_joints = KeptArrays()
         self._setup_cache: dict = {}
         self._base_points = sample_points(self.blocks, self._pose_slices, self.q.shape[0])
         self.extensions = tuple(extensions)
@@ -222,8 +222,8 @@ class ObservationModel:
         joint)."""
         x_cols = np.asarray(x_cols)
         key = offsets_key(self.extensions, x_cols[self.n_robot:])
-        last = self._last_joints
-        if key is not None and last is not None and last[0] == key and all(
+        last = None if key is None else self._kept_joints.get(key)
+        if last is not None and all(
                 (r() if r is not None else None) is getattr(e, "basis", None)
                 for r, e in zip(last[1], self.extensions, strict=True)):
             return last[2]
@@ -237,7 +237,7 @@ class ObservationModel:
             q.setflags(write=False)
             refs = [None if getattr(e, "basis", None) is None else weakref.ref(e.basis)
                     for e in self.extensions]
-            self._last_joints = (key, refs, q)
+            self._kept_joints.put(key, (key, refs, q))
         return q
 
     def positions_at(self, x_cols) -> np.ndarray:
@@ -273,7 +273,7 @@ class ObservationModel:
         """
         points = self._base_points if points is None else points
         key = None if params is None else np.asarray(params, dtype=float).tobytes()
-        last_q = self._last_joints
+        last_q = None if q is None else self._kept_joints.find(lambda kept: kept[2] is q)
         for extra in (q, points):
             if extra is not None and last_q is not None and extra is last_q[2]:
                 key = (key, "effective joints", last_q[0])    # kept read-only: its values
