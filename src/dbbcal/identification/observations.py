@@ -39,6 +39,7 @@ from dbbcal.identification.extensions import (
     offsets_key,
     with_extension_columns,
 )
+from dbbcal.identification.kept_arrays import KeptArrays
 from dbbcal.identification.pose_block import moved_points, sample_points
 from dbbcal.identification.setup_fit import fit_local_nuisance
 from dbbcal.kinematics.chain import chain_segments, workspace
@@ -145,8 +146,8 @@ class ObservationModel:
         self.n_rows = row
         self.measured = np.concatenate([b.measured_rows() for b in self.blocks])
         self.weights = np.concatenate([np.full(b.n_rows, 1.0 / b.sigma_mm) for b in self.blocks])
-        self._last_positions = None
-        self._last_joints = None
+        self._kept_positions = KeptArrays()
+        self._kept_joints = KeptArrays()
         self._setup_cache: dict = {}
         self._base_points = sample_points(self.blocks, self._pose_slices, self.q.shape[0])
         self.extensions = tuple(extensions)
@@ -221,8 +222,8 @@ class ObservationModel:
         joint)."""
         x_cols = np.asarray(x_cols)
         key = offsets_key(self.extensions, x_cols[self.n_robot:])
-        last = self._last_joints
-        if key is not None and last is not None and last[0] == key and all(
+        last = None if key is None else self._kept_joints.get(key)
+        if last is not None and all(
                 (r() if r is not None else None) is getattr(e, "basis", None)
                 for r, e in zip(last[1], self.extensions, strict=True)):
             return last[2]
@@ -236,7 +237,7 @@ class ObservationModel:
             q.setflags(write=False)
             refs = [None if getattr(e, "basis", None) is None else weakref.ref(e.basis)
                     for e in self.extensions]
-            self._last_joints = (key, refs, q)
+            self._kept_joints.put(key, (key, refs, q))
         return q
 
     def positions_at(self, x_cols) -> np.ndarray:
@@ -266,20 +267,21 @@ class ObservationModel:
         joints or the effective joints ``q`` (N, n), of the tool points ``points`` (N, 3)
         (default those of pose data, else the tool point), read-only.
 
-        The last result is kept: a solver asks for the positions of one parameter vector
-        several times (the set-up fit, then the residual of the same point).
+        The last result is kept (the last few in ``_kept_positions.holding``): a solver
+        asks for the positions of one parameter vector several times (the set-up fit,
+        then the residual of the same point).
         """
         points = self._base_points if points is None else points
         key = None if params is None else np.asarray(params, dtype=float).tobytes()
-        last_q = self._last_joints
+        last_q = None if q is None else self._kept_joints.find(lambda kept: kept[2] is q)
         for extra in (q, points):
             if extra is not None and last_q is not None and extra is last_q[2]:
                 key = (key, "effective joints", last_q[0])    # kept read-only: its values
             elif extra is not None:
                 key = (key, np.asarray(extra, dtype=float).tobytes())
-        last = self._last_positions
-        if last is not None and last[0] == key:
-            return last[1]
+        got = self._kept_positions.get(key)
+        if got is not None:
+            return got
         if params is not None and not np.all(np.isfinite(params)):
             self.robot.with_params(params)           # raises its InputError: not finite
         # the segments of robot.with_params(params), without making that model
@@ -289,7 +291,7 @@ class ObservationModel:
                              self.q if q is None else q,
                              self._cos_sin_positions if q is None else None, points).T
         p.setflags(write=False)
-        self._last_positions = (key, p)
+        self._kept_positions.put(key, p)
         return p
 
     def _evaluate(self, x_cols, nuisance, want_jac: bool, subset=None):
