@@ -177,33 +177,56 @@ def fk_frames_t(model, q: np.ndarray, params=None, cos_sin=None
     (j >= 1) is ``F_j = C_0 V_1 ... C_{j-1} V_j`` (its z axis is joint j's axis, after
     the joint's motion), and ``tool`` (3, 4, N): rows 0-2 of the tool transform.
     The poses-last layout makes every later step an elementwise or BLAS operation.
-    ``cos_sin`` optionally gives :func:`frames_cos_sin` of ``q``.
+    ``cos_sin`` optionally gives :func:`frames_cos_sin` of ``q``; without it the cos and
+    sin of every joint come from one call of ``half_angle_cos_sin`` on all of ``q`` (the
+    same elementwise arithmetic as joint by joint, so the same bits, in fewer calls).
     """
-    segs = segments_for(model, params)
-    dtype = np.result_type(segs[0].dtype, float)
-    n_pose, n = q.shape[0], model.n_joints
+    if params is None:
+        segs_t, prismatic = workspace(model).memo("frames_kernel", _frames_kernel)
+        dtype = np.float64
+    else:
+        segs_t = [sg.T for sg in chain_form(model, params)[0]]
+        prismatic, dtype = model.prismatic, np.result_type(segs_t[0].dtype, float)
+    n_pose, n = q.shape[0], len(prismatic)
     frames = np.empty((n + 1, 3, 4, n_pose), dtype=dtype)
-    frames[0] = np.eye(4, dtype=dtype)[:3, :, None]
-    frames[1] = segs[0][:3, :, None]
-    tmp = np.empty((2, 3, n_pose), dtype=dtype)
+    frames[0] = _IDENTITY_ROWS
+    frames[1] = segs_t[0].T[:3, :, None]
+    if cos_sin is None:
+        c_all, s_all = half_angle_cos_sin(q)
+    signed = None
+    if cos_sin is None and dtype == np.float64:
+        # (s, -s) per joint: c col1 + (-s) col0 is c col1 - s col0 to the bit (negation
+        # is exact and x - y is x + (-y)), so both new columns come from one sum
+        signed = np.empty((n, 2, n_pose))
+        signed[:, 0] = s_all.T
+        np.negative(s_all.T, out=signed[:, 1])
     for j in range(n):
         m = frames[j + 1]                   # C_0 V_1 ... C_j so far; V_{j+1} applied here
         if j > 0:
-            np.matmul(segs[j].T, frames[j], out=m)
-        qj = q[:, j]
-        if model.prismatic[j]:
-            m[:, 3] += qj * m[:, 2]
-        else:
-            c, s = half_angle_cos_sin(qj) if cos_sin is None else cos_sin[j]
-            # columns (0, 1) <- (c col0 + s col1, c col1 - s col0), in place
-            col0, col1 = m[:, 0], m[:, 1]
-            np.multiply(c, col0, out=tmp[0])
-            np.multiply(s, col1, out=tmp[1])
-            np.multiply(s, col0, out=col0)
-            np.multiply(c, col1, out=col1)
-            np.subtract(col1, col0, out=col1)
-            np.add(tmp[0], tmp[1], out=col0)
-    return frames, np.matmul(segs[n].T, frames[n])
+            np.matmul(segs_t[j], frames[j], out=m)
+        if prismatic[j]:
+            m[:, 3] += q[:, j] * m[:, 2]
+            continue
+        # columns (0, 1) <- (c col0 + s col1, c col1 - s col0)
+        cols = m[:, :2]
+        if signed is not None:
+            np.add(cols * c_all[:, j], m[:, 1::-1] * signed[j], out=cols)
+            continue
+        c, s = (c_all[:, j], s_all[:, j]) if cos_sin is None else cos_sin[j]
+        by_c = cols * c
+        by_s = m[:, 1::-1] * s
+        np.add(by_c[:, 0], by_s[:, 0], out=cols[:, 0])
+        np.subtract(by_c[:, 1], by_s[:, 1], out=cols[:, 1])
+    return frames, np.matmul(segs_t[n], frames[n])
+
+
+def _frames_kernel(model) -> tuple[list[np.ndarray], np.ndarray]:
+    """The transposed segments (views) and the prismatic mask :func:`fk_frames_t` uses."""
+    return [sg.T for sg in workspace(model).segments], model.prismatic
+
+
+_IDENTITY_ROWS = np.eye(4)[:3, :, None]
+"""Rows 0-2 of the 4x4 identity, (3, 4, 1): ``frames[0]`` of :func:`fk_frames_t`."""
 
 
 def fk_frames(model, q: np.ndarray, params=None) -> tuple[np.ndarray, np.ndarray]:

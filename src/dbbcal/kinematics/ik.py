@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from dbbcal.errors import InputError, InputTypeError, UnreachableError
-from dbbcal.kinematics.fk import as_joint_array, fk_frames
-from dbbcal.kinematics.jacobian import joint_jacobian_from_frames
+from dbbcal.kinematics.fk import as_joint_array, fk_frames_t
+from dbbcal.kinematics.jacobian import joint_jacobian_t
 from dbbcal.kinematics.transforms import rotation_log
 
 TWO_PI = 2.0 * np.pi
@@ -107,16 +107,24 @@ def _rotation_weight(model) -> float:
 
 
 def _errors(model, q, tgt, position_only, w):
-    frames, tool = fk_frames(model, q)
+    """Position errors (N, 3), rotation error norms (N,), the weighted error (N, 6) or
+    (N, 3) and its joint Jacobian (N, 6, n) or (N, 3, n), C-contiguous, at joints q."""
+    frames, tool_t = fk_frames_t(model, q)
+    tool = tool_t.transpose(2, 0, 1)                           # (N, 3, 4) view
     e_pos = tgt[:, :3, 3] - tool[:, :, 3] if not position_only else tgt - tool[:, :, 3]
-    jac = joint_jacobian_from_frames(model, frames, tool)
+    jac = joint_jacobian_t(model.prismatic, frames, tool_t)
     if position_only:
-        return e_pos, np.zeros(len(q)), e_pos, jac[:, :3]
+        return e_pos, np.zeros(len(q)), e_pos, np.ascontiguousarray(jac[:, :3])
     e_rot = rotation_log(tgt[:, :3, :3] @ tool[:, :, :3].transpose(0, 2, 1))
     e = np.concatenate([e_pos, w * e_rot], axis=1)
-    jac = jac.copy()
     jac[:, 3:] *= w
-    return e_pos, np.linalg.norm(e_rot, axis=1), e, jac
+    return e_pos, _row_norms(e_rot), e, jac
+
+
+def _row_norms(x: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(x, axis=1)`` of a real (N, k) array, by the same operations
+    (the square root of the sum of the squares along the rows) without its checks."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
 
 
 def _into_limits(model, q):
@@ -234,81 +242,106 @@ def _damped_step(jac: np.ndarray, err: np.ndarray, lam: np.ndarray) -> np.ndarra
     jt = jac.transpose(0, 2, 1)
     gram = jac @ jt if m < n else jt @ jac
     ev = np.linalg.eigvalsh(gram)                            # ascending, s^2
-    mu = lam * ev[:, -1]
+    top = ev[:, -1]
+    mu = lam * top
     k = gram.shape[1]
-    gram[:, np.arange(k), np.arange(k)] += mu[:, None]
-    ok = ev[:, -1] + mu < STEP_COND_MAX * (np.maximum(ev[:, 0], 0.0) + mu)
+    diagonal = gram.reshape(-1, k * k)[:, ::k + 1]           # a view of the diagonals
+    diagonal += mu[:, None]
+    ok = top + mu < STEP_COND_MAX * (np.maximum(ev[:, 0], 0.0) + mu)
+    if m >= n and ok.all() and jac.flags.c_contiguous and err.flags.c_contiguous:
+        # every row solved directly: the arrays themselves, as the copies of the rows
+        # below would be (the same layout, so the same products)
+        rhs = np.einsum("nji,nj->ni", jac, err)
+        return np.linalg.solve(gram, rhs[..., None])[..., 0]
     dq = np.empty((jac.shape[0], n))
-    if np.any(ok):
+    if ok.any():
         if m < n:
             dq[ok] = np.einsum("nij,nj->ni", jt[ok],
                                np.linalg.solve(gram[ok], err[ok][..., None])[..., 0])
         else:
             rhs = np.einsum("nji,nj->ni", jac[ok], err[ok])
             dq[ok] = np.linalg.solve(gram[ok], rhs[..., None])[..., 0]
-    if not np.all(ok):
+    if not ok.all():
         dq[~ok] = _svd_step(jac[~ok], err[~ok], lam[~ok])
     return dq
+
+
+class _Rows:
+    """The state of the targets still iterating in :func:`_solve_batch`, row by row:
+    their indices into the batch, joints (K, n), weighted errors (K, m) and Jacobians
+    (K, m, n), squared error norms, position and rotation errors, damping ``lam`` and
+    its growth factor ``nu``, iterations and targets. Compact (C-contiguous copies, as
+    indexing the batch's arrays by the active rows would give), so an iteration touches
+    only these rows and never gathers them again."""
+
+    def __init__(self, active, q, e, jac, cost, pos, rot, tgt):
+        self.active, self.q, self.e, self.jac, self.cost = active, q, e, jac, cost
+        self.pos, self.rot, self.tgt = pos, rot, tgt
+        self.lam = np.full(active.size, 1e-6)   # relative to the largest squared s.v.
+        self.nu = np.full(active.size, 2.0)
+        self.iters = np.zeros(active.size, dtype=int)
+
+    def keep(self, keep: np.ndarray, out: IKResult, out_jac: np.ndarray) -> None:
+        """Keep the rows where ``keep`` is True; write the others' state into ``out``
+        and their Jacobians into ``out_jac``."""
+        gone = ~keep
+        idx = self.active[gone]
+        out.q[idx], out_jac[idx] = self.q[gone], self.jac[gone]
+        out.pos_err_mm[idx], out.rot_err_rad[idx] = self.pos[gone], self.rot[gone]
+        out.iterations[idx] = self.iters[gone]
+        if not keep.any():
+            self.active = self.active[keep]
+            return
+        for name in ("active", "q", "e", "jac", "cost", "pos", "rot", "tgt", "lam", "nu",
+                     "iters"):
+            setattr(self, name, getattr(self, name)[keep])
+
+    def take(self, better, q_new, e_pos, e_rot, e, jac, cost) -> None:
+        """The new state of the rows where the step lowered the error, ``better``."""
+        if better.all():
+            np.copyto(self.q, q_new)
+            np.copyto(self.e, e)
+            np.copyto(self.jac, jac)
+            self.cost = cost
+            # the rows' norms as of the rows' copy (C-contiguous: the same sums)
+            self.pos = _row_norms(np.ascontiguousarray(e_pos))
+            self.rot = e_rot
+            return
+        self.q[better], self.e[better], self.jac[better] = q_new[better], e[better], jac[better]
+        self.cost[better] = cost[better]
+        self.pos[better] = _row_norms(e_pos[better])
+        self.rot[better] = e_rot[better]
 
 
 def _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
                  respect_limits, diagnose=True) -> IKResult:
     n_tgt = seed.shape[0]
-    lo, hi = (model.limits[:, 0], model.limits[:, 1]) if respect_limits else (-np.inf, np.inf)
+    limits = model.limits
+    lo, hi = (limits[:, 0], limits[:, 1]) if respect_limits else (-np.inf, np.inf)
     w = _rotation_weight(model)
     q = np.clip(_into_limits(model, seed) if respect_limits else seed, lo, hi)
-    pos_err = np.empty(n_tgt)
-    rot_err = np.empty(n_tgt)
-    iters = np.zeros(n_tgt, dtype=int)
-    lam = np.full(n_tgt, 1e-6)   # damping relative to the largest squared singular value
-    nu = np.full(n_tgt, 2.0)
-    active = np.arange(n_tgt)
     e_pos, e_rot, e, jac = _errors(model, q, tgt, position_only, w)
-    cost = np.einsum("ij,ij->i", e, e)
-    pos_err[:] = np.linalg.norm(e_pos, axis=1)
-    rot_err[:] = e_rot
+    res = IKResult(q, np.zeros(n_tgt, bool), _row_norms(e_pos), e_rot,
+                   np.zeros(n_tgt, dtype=int), [])
+    active = np.arange(n_tgt)
+    rows = _Rows(active, q[active], e[active], jac[active],
+                 np.einsum("ij,ij->i", e, e), res.pos_err_mm.copy(), e_rot.copy(), tgt)
     for _ in range(max_iter):
-        done = (pos_err[active] <= tol_mm) & (rot_err[active] <= tol_rad)
-        active = active[~done]
-        if active.size == 0:
+        done = (rows.pos <= tol_mm) & (rows.rot <= tol_rad)
+        if done.any():
+            rows.keep(~done, res, jac)
+        if rows.active.size == 0:
             break
-        iters[active] += 1
-        ja, ea = jac[active], e[active]
-        dq = _damped_step(ja, ea, lam[active])
-        if respect_limits:
-            # a joint at a limit that the step pushes further out is frozen for this
-            # step (its column removed), so the other joints still converge
-            blocked = (q[active] + dq < lo) | (q[active] + dq > hi)
-            if np.any(blocked):
-                rows = np.flatnonzero(blocked.any(axis=1))
-                jb = ja[rows] * ~blocked[rows, None, :]
-                dq[rows] = _damped_step(jb, ea[rows], lam[active[rows]])
-        q_new = np.clip(q[active] + dq, lo, hi)
-        dq = q_new - q[active]
-        ep_n, er_n, e_n, j_n = _errors(model, q_new, tgt[active], position_only, w)
-        cost_n = np.einsum("ij,ij->i", e_n, e_n)
-        lin = ea - np.einsum("nij,nj->ni", ja, dq)
-        predicted = cost[active] - np.einsum("ij,ij->i", lin, lin)
-        better = cost_n < cost[active]
-        # Nielsen's damping update from the gain ratio: smooth, no oscillation of lam
-        rho = np.where(predicted > 0, (cost[active] - cost_n) / np.where(predicted > 0,
-                                                                          predicted, 1.0), 0.0)
-        idx = active[better]
-        q[idx] = q_new[better]
-        e[idx], jac[idx], cost[idx] = e_n[better], j_n[better], cost_n[better]
-        pos_err[idx] = np.linalg.norm(ep_n[better], axis=1)
-        rot_err[idx] = er_n[better]
-        shrink = np.maximum(1.0 / 3.0, 1.0 - (2.0 * rho[better] - 1.0) ** 3)
-        lam[idx] = np.maximum(lam[idx] * shrink, 1e-15)
-        nu[idx] = 2.0
-        worse = active[~better]
-        lam[worse] *= nu[worse]
-        nu[worse] *= 2.0
+        rows.iters += 1
+        _newton_iteration(model, rows, lo, hi, position_only, w, respect_limits)
         # damping this large means no step improves the error any more: stop trying
-        active = active[lam[active] < 1e6]
+        going = rows.lam < 1e6
+        if not going.all():
+            rows.keep(going, res, jac)
+    rows.keep(np.zeros(rows.active.size, bool), res, jac)
+    pos_err, rot_err = res.pos_err_mm, res.rot_err_rad
     converged = (pos_err <= tol_mm) & (rot_err <= tol_rad)
-    if respect_limits:
-        q = _nearest_turn(model, q, seed)
+    q = _nearest_turn(model, q, seed) if respect_limits else q
     if diagnose:
         # smallest singular value of the Jacobian where each failed target stopped
         sing_min = np.full(n_tgt, np.inf)
@@ -319,7 +352,45 @@ def _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
                             respect_limits, pos_err, rot_err, max_iter)
     else:
         reasons = ["" if c else "did not converge" for c in converged]
-    return IKResult(q, converged, pos_err, rot_err, iters, reasons)
+    return IKResult(q, converged, pos_err, rot_err, res.iterations, reasons)
+
+
+def _newton_iteration(model, rows: _Rows, lo, hi, position_only, w, respect_limits) -> None:
+    """One damped Newton step of every row of ``rows``, taken where it lowers the error,
+    with Nielsen's update of the damping from the gain ratio (smooth, no oscillation)."""
+    ja, ea, qa, cost = rows.jac, rows.e, rows.q, rows.cost
+    dq = _damped_step(ja, ea, rows.lam)
+    if respect_limits:
+        # a joint at a limit that the step pushes further out is frozen for this
+        # step (its column removed), so the other joints still converge
+        q_try = qa + dq
+        blocked = (q_try < lo) | (q_try > hi)
+        if blocked.any():
+            sel = np.flatnonzero(blocked.any(axis=1))
+            jb = ja[sel] * ~blocked[sel, None, :]
+            dq[sel] = _damped_step(jb, ea[sel], rows.lam[sel])
+    q_new = np.clip(qa + dq, lo, hi)
+    dq = q_new - qa
+    ep_n, er_n, e_n, j_n = _errors(model, q_new, rows.tgt, position_only, w)
+    cost_n = np.einsum("ij,ij->i", e_n, e_n)
+    lin = ea - np.einsum("nij,nj->ni", ja, dq)
+    predicted = cost - np.einsum("ij,ij->i", lin, lin)
+    better = cost_n < cost
+    gain = predicted > 0
+    rho = np.where(gain, (cost - cost_n) / np.where(gain, predicted, 1.0), 0.0)
+    lam, nu = rows.lam, rows.nu
+    if better.all():
+        shrink = np.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+        rows.lam = np.maximum(lam * shrink, 1e-15)
+        nu[:] = 2.0
+    else:
+        shrink = np.maximum(1.0 / 3.0, 1.0 - (2.0 * rho[better] - 1.0) ** 3)
+        lam[better] = np.maximum(lam[better] * shrink, 1e-15)
+        nu[better] = 2.0
+        worse = ~better
+        lam[worse] *= nu[worse]
+        nu[worse] *= 2.0
+    rows.take(better, q_new, ep_n, er_n, e_n, j_n, cost_n)
 
 
 def _diagnose(model, tgt, q, converged, sing_min, position_only, respect_limits,

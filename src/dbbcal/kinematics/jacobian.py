@@ -91,20 +91,35 @@ def param_jacobian(model, q) -> np.ndarray:
 
 def joint_jacobian_from_frames(model, frames: np.ndarray, tool: np.ndarray) -> np.ndarray:
     """Geometric joint Jacobian (N, 6, n) from the poses-first frames of :func:`fk_frames`."""
-    p = tool[:, :, 3]
-    z = frames[1:, :, :, 2].transpose(1, 0, 2)                 # (N, n, 3)
-    o = frames[1:, :, :, 3].transpose(1, 0, 2)
-    d = p[:, None, :] - o
-    jac = np.empty((z.shape[0], 6, z.shape[1]))
-    # z x d by components (np.cross's own arithmetic, without its per-call overhead)
-    jac[:, 0] = z[..., 1] * d[..., 2] - z[..., 2] * d[..., 1]
-    jac[:, 1] = z[..., 2] * d[..., 0] - z[..., 0] * d[..., 2]
-    jac[:, 2] = z[..., 0] * d[..., 1] - z[..., 1] * d[..., 0]
-    jac[:, 3:] = z.transpose(0, 2, 1)
-    pris = model.prismatic
-    if pris.any():
-        jac[:, :3, pris] = z[:, pris].transpose(0, 2, 1)
-        jac[:, 3:, pris] = 0.0
+    return joint_jacobian_t(model.prismatic, frames.transpose(0, 2, 3, 1),
+                            tool.transpose(1, 2, 0))
+
+
+def joint_jacobian_t(prismatic: np.ndarray, frames: np.ndarray, tool: np.ndarray
+                     ) -> np.ndarray:
+    """Geometric joint Jacobian (N, 6, n), C-contiguous, from the poses-last frames
+    (n + 1, 3, 4, N) and tool rows (3, 4, N) of :func:`fk_frames_t` (``prismatic`` (n,)).
+
+    Column j: ``z_j x (p - o_j)`` over ``z_j`` for a revolute joint, ``z_j`` over zeros for
+    a prismatic one (``z_j``, ``o_j`` the axis and origin of joint frame j, ``p`` the tool
+    point). The cross product is taken for all joints and poses at once on the axes and
+    offsets with their first two components repeated after the third (so rows 1-3 and
+    2-4 are the cyclic shifts), elementwise as component by component: the same bits.
+    """
+    n, n_pose = frames.shape[0] - 1, frames.shape[3]
+    jac = np.empty((n_pose, 6, n))
+    rows = jac.transpose(1, 2, 0)                              # (6, n, N) view
+    z = frames[1:, :, 2].transpose(1, 0, 2)                    # (3, n, N) joint axes
+    z5 = np.concatenate([z, z[:2]])
+    d5 = np.empty((5, n, n_pose))
+    np.subtract(tool[:, None, 3], frames[1:, :, 3].transpose(1, 0, 2), out=d5[:3])
+    d5[3:] = d5[:2]
+    np.multiply(z5[1:4], d5[2:5], out=rows[:3])
+    np.subtract(rows[:3], z5[2:5] * d5[1:4], out=rows[:3])
+    rows[3:] = z
+    if prismatic.any():
+        rows[:3, prismatic] = z[:, prismatic]
+        rows[3:, prismatic] = 0.0
     return jac
 
 
