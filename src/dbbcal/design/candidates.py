@@ -35,6 +35,7 @@ columns divided by ``R`` (column scaling as in the identifiability analysis), we
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -134,9 +135,10 @@ class Candidate:
     min_clearance_mm: float = 0.0
     stroke_used_mm: float = 0.0
 
-    @property
+    @cached_property
     def info(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(A, B, C) = (R^T R, R^T N, N^T N) for rows R and centre rows N."""
+        """(A, B, C) = (R^T R, R^T N, N^T N) for rows R and centre rows N (computed on
+        first use; the rows are not changed after the candidate is made)."""
         r, n = self.rows, self.centre_rows
         return r.T @ r, r.T @ n, n.T @ n
 
@@ -178,11 +180,13 @@ def generate_candidates(model, opts: DesignOptions, columns: np.ndarray, reach_m
     seeds = design_seeds(model)
     out: list[Candidate] = []
     for k, c in enumerate(pivots):
-        q_teach = _solve_one(model, tool_poses(c[None], np.radians(TEACH_RPY_DEG)), seeds)
+        solved: dict[bytes, np.ndarray | None] = {}    # the teach pose is a tool pose too
+        q_teach = _solve_one(model, tool_poses(c[None], np.radians(TEACH_RPY_DEG)), seeds,
+                             solved)
         for rpy in opts.tools_deg:
             rpy = np.asarray(rpy, float)
             centre_pose = tool_poses(c[None], np.radians(rpy))
-            q_c = _solve_one(model, centre_pose, seeds)
+            q_c = _solve_one(model, centre_pose, seeds, solved)
             if q_c is None:
                 _reject(opts, "pivot pose out of reach", len(opts.planes) * len(
                     opts.bar_lengths_mm))
@@ -217,13 +221,23 @@ def generate_candidates(model, opts: DesignOptions, columns: np.ndarray, reach_m
     return pivots, out
 
 
-def _solve_one(model, pose, seeds):
-    """Nominal IK of one pose (1, 4, 4) from the first seed that converges, or None."""
+def _solve_one(model, pose, seeds, solved: dict | None = None):
+    """Nominal IK of one pose (1, 4, 4) from the first seed that converges, or None.
+
+    ``solved`` optionally keeps the answers by the pose's bytes (for the same ``seeds``):
+    a pose met again is not solved again (the same solve would give the same bits)."""
+    key = pose.tobytes()
+    if solved is not None and key in solved:
+        return solved[key]
+    q = None
     for s in seeds:
         r = solve_ik_detailed(model, pose, s[None], restarts=0, diagnose=False)
         if r.converged[0]:
-            return r.q[0]
-    return None
+            q = r.q[0]
+            break
+    if solved is not None:
+        solved[key] = q
+    return q
 
 
 def reading_gradients(model, q, q_teach, e, columns) -> tuple[np.ndarray, np.ndarray]:

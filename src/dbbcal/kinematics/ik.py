@@ -327,17 +327,15 @@ def _solve_batch(model, tgt, seed, position_only, tol_mm, tol_rad, max_iter,
     rows = _Rows(active, q[active], e[active], jac[active],
                  np.einsum("ij,ij->i", e, e), res.pos_err_mm.copy(), e_rot.copy(), tgt)
     for _ in range(max_iter):
-        done = (rows.pos <= tol_mm) & (rows.rot <= tol_rad)
-        if done.any():
-            rows.keep(~done, res, jac)
+        # the targets met leave; so do those whose damping grew this large (no step
+        # improves their error any more: stop trying)
+        going = ~((rows.pos <= tol_mm) & (rows.rot <= tol_rad)) & (rows.lam < 1e6)
+        if not going.all():
+            rows.keep(going, res, jac)
         if rows.active.size == 0:
             break
         rows.iters += 1
         _newton_iteration(model, rows, lo, hi, position_only, w, respect_limits)
-        # damping this large means no step improves the error any more: stop trying
-        going = rows.lam < 1e6
-        if not going.all():
-            rows.keep(going, res, jac)
     rows.keep(np.zeros(rows.active.size, bool), res, jac)
     pos_err, rot_err = res.pos_err_mm, res.rot_err_rad
     converged = (pos_err <= tol_mm) & (rot_err <= tol_rad)
@@ -360,16 +358,17 @@ def _newton_iteration(model, rows: _Rows, lo, hi, position_only, w, respect_limi
     with Nielsen's update of the damping from the gain ratio (smooth, no oscillation)."""
     ja, ea, qa, cost = rows.jac, rows.e, rows.q, rows.cost
     dq = _damped_step(ja, ea, rows.lam)
+    q_new = qa + dq
     if respect_limits:
         # a joint at a limit that the step pushes further out is frozen for this
         # step (its column removed), so the other joints still converge
-        q_try = qa + dq
-        blocked = (q_try < lo) | (q_try > hi)
+        blocked = (q_new < lo) | (q_new > hi)
         if blocked.any():
             sel = np.flatnonzero(blocked.any(axis=1))
             jb = ja[sel] * ~blocked[sel, None, :]
             dq[sel] = _damped_step(jb, ea[sel], rows.lam[sel])
-    q_new = np.clip(qa + dq, lo, hi)
+            q_new = np.clip(qa + dq, lo, hi)
+    # (without a blocked joint, or without limits, the clip would return q_new itself)
     dq = q_new - qa
     ep_n, er_n, e_n, j_n = _errors(model, q_new, rows.tgt, position_only, w)
     cost_n = np.einsum("ij,ij->i", e_n, e_n)
@@ -377,7 +376,10 @@ def _newton_iteration(model, rows: _Rows, lo, hi, position_only, w, respect_limi
     predicted = cost - np.einsum("ij,ij->i", lin, lin)
     better = cost_n < cost
     gain = predicted > 0
-    rho = np.where(gain, (cost - cost_n) / np.where(gain, predicted, 1.0), 0.0)
+    if gain.all():
+        rho = (cost - cost_n) / predicted
+    else:
+        rho = np.where(gain, (cost - cost_n) / np.where(gain, predicted, 1.0), 0.0)
     lam, nu = rows.lam, rows.nu
     if better.all():
         shrink = np.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
