@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dbbcal.errors import InputError, InputTypeError, UnreachableError
+from dbbcal.kinematics.chain import workspace
 from dbbcal.kinematics.fk import as_joint_array, fk_frames_t
 from dbbcal.kinematics.jacobian import joint_jacobian_t
 from dbbcal.kinematics.transforms import rotation_log
@@ -102,7 +103,12 @@ def reach_bound_mm(model) -> float:
 
 
 def _rotation_weight(model) -> float:
-    """Length (mm) that makes one radian of orientation error weigh like ``w`` mm."""
+    """Length (mm) that makes one radian of orientation error weigh like ``w`` mm (made
+    once per model, in its workspace)."""
+    return workspace(model).memo("ik_rotation_weight", _weight_of)
+
+
+def _weight_of(model) -> float:
     return max(reach_bound_mm(model) / 2.0, 1.0) if np.isfinite(reach_bound_mm(model)) else 500.0
 
 

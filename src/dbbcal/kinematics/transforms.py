@@ -65,6 +65,10 @@ _SMALL_BATCH = 16
 whole-array operations, whose fixed cost dominates below it."""
 
 
+_EYE3 = np.eye(3)
+_DIAG3 = np.arange(3)
+
+
 def _rotvec_from_quat(x: float, y: float, z: float, w: float) -> list[float]:
     """scipy's ``as_rotvec`` of one quaternion (normalised here), in Python floats."""
     norm = math.sqrt(x * x + y * y + z * z + w * w)
@@ -97,7 +101,7 @@ def _markley(m00, m01, m02, m10, m11, m12, m20, m21, m22) -> tuple:
 def _rotation_log_batch(m: np.ndarray) -> np.ndarray:
     """:func:`rotation_log` of (N, 3, 3) orthonormal right-handed matrices, vectorised."""
     n = m.shape[0]
-    diag = np.arange(3)
+    diag = _DIAG3
     trace = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
     decision = np.empty((n, 4))
     decision[:, :3] = m[:, diag, diag]
@@ -169,7 +173,7 @@ def rotation_log(r: np.ndarray) -> np.ndarray:
         det = (e[0] * (e[4] * e[8] - e[5] * e[7]) - e[1] * (e[3] * e[8] - e[5] * e[6])
                + e[2] * (e[3] * e[7] - e[4] * e[6]))
         gram = m @ m.transpose(0, 2, 1)
-        if np.abs(gram - np.eye(3)).max() <= _ORTHONORMAL_TOL and np.all(det > 0):
+        if np.abs(gram - _EYE3).max() <= _ORTHONORMAL_TOL and (det > 0).all():
             return _rotation_log_batch(m).reshape(*shape, 3)
 
     return Rotation.from_matrix(m).as_rotvec().reshape(*shape, 3)
