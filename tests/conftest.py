@@ -41,6 +41,15 @@ OpenBLAS's threads oversubscribe a busy 2-core machine (small dense SVDs then ta
 100x longer), and two workers already use both cores; the identification is
 single-threaded by design, so the thread count is pinned here before numpy is imported
 (it has no effect if numpy already was). The workers inherit it.
+
+Python's bytecode cache is switched back on for the processes this run starts (the
+xdist workers and every command a test runs) where the machine turned it off
+(``PYTHONDONTWRITEBYTECODE`` is removed from the environment they inherit): the suite
+starts a Python process for every documented command and for each test of a real
+``dbbcal`` process (well over a hundred), and without the cache each one compiles
+dbbcal's modules from source again, about 0.3 s of CPU before it does anything. The cache
+is Python's own ``__pycache__`` folders (ignored by git), as on any machine that keeps
+the default; no test reads or depends on it.
 """
 
 from __future__ import annotations
@@ -50,6 +59,7 @@ import sys
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 sys.path.insert(0, str(Path(__file__).parent))   # campaign_helpers
 
 import pytest

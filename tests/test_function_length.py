@@ -7,6 +7,8 @@ import ast
 import re
 from pathlib import Path
 
+from source_ast import parsed
+
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "src" / "dbbcal"
 DOC = ROOT / "docs" / "architecture.md"
@@ -18,7 +20,7 @@ def _long_functions() -> dict[str, int]:
     """``{"folder/module.py name": length}`` of every function over :data:`MAX_LINES`."""
     out = {}
     for path in sorted(PKG.rglob("*.py")):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
+        tree = parsed(path)
         for node in ast.walk(tree):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 length = node.end_lineno - node.lineno + 1

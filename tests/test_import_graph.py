@@ -20,6 +20,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from source_ast import parsed
+
 SRC = Path(__file__).resolve().parents[1] / "src"
 PKG = SRC / "dbbcal"
 MAX_LAZY_OWN = 20
@@ -119,7 +121,7 @@ def read_imports(pkg: Path = PKG, src: Path = SRC) -> list[_Import]:
     out = []
     for path in paths:
         mod = module_name(path, src)
-        tree = ast.parse(path.read_text(encoding="utf-8"))
+        tree = parsed(path)
         typing_only = _is_type_checking(tree)
         for node, function in _walk(tree):
             if isinstance(node, ast.ImportFrom) and node.module == "__future__":

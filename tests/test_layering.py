@@ -25,6 +25,8 @@ from pathlib import Path
 
 import pytest
 
+from source_ast import parsed
+
 SRC = Path(__file__).resolve().parents[1] / "src"
 PKG = SRC / "dbbcal"
 MAX_LINES = 500
@@ -69,7 +71,7 @@ def _imports(path: Path, src: Path = SRC) -> list[tuple[str, str | None]]:
     mod = _module_name(path, src)
     package = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
     out = []
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in ast.walk(parsed(path)):
         if isinstance(node, ast.Import):
             out += [(a.name, None) for a in node.names if a.name.split(".")[0] == "dbbcal"]
         elif isinstance(node, ast.ImportFrom):

@@ -6,6 +6,7 @@ import ast
 from pathlib import Path
 
 from dbbcal.progress import note, track
+from source_ast import parsed
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "dbbcal"
 
@@ -26,7 +27,7 @@ def test_no_other_progress_protocol_in_the_library():
     old = {"say", "wrap"}
     found = []
     for path in SRC.rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        for node in ast.walk(parsed(path)):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 args = node.args.args + node.args.kwonlyargs
                 found += [f"{path.relative_to(SRC)}:{node.name}({a.arg})" for a in args
