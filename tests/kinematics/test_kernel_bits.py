@@ -10,7 +10,7 @@ import pytest
 from kin_helpers import custom_models, perturbed_model, random_q
 
 import dbbcal
-from dbbcal.kinematics import ik
+from dbbcal.kinematics import ik, ik_newton
 from dbbcal.kinematics.chain import workspace
 from dbbcal.kinematics.fk import fk_frames, fk_frames_t, frames_cos_sin
 from dbbcal.kinematics.jacobian import joint_jacobian_from_frames, joint_jacobian_t
@@ -104,7 +104,7 @@ def test_row_norms_are_numpys_norms_to_the_bit():
     rng = np.random.default_rng(1)
     x = rng.normal(size=(50, 3)) * 10.0 ** rng.integers(-8, 8, (50, 1))
     for a in (x, np.asfortranarray(x), x[::2], np.ascontiguousarray(x.T).T):
-        np.testing.assert_array_equal(ik._row_norms(a), np.linalg.norm(a, axis=1))
+        np.testing.assert_array_equal(ik_newton.row_norms(a), np.linalg.norm(a, axis=1))
 
 
 def plain_errors(model, q, tgt, position_only, w):
@@ -127,7 +127,7 @@ def plain_damped_step(jac, err, lam):
     mu = lam * ev[:, -1]
     k = gram.shape[1]
     gram[:, np.arange(k), np.arange(k)] += mu[:, None]
-    ok = ev[:, -1] + mu < ik.STEP_COND_MAX * (np.maximum(ev[:, 0], 0.0) + mu)
+    ok = ev[:, -1] + mu < ik_newton.STEP_COND_MAX * (np.maximum(ev[:, 0], 0.0) + mu)
     dq = np.empty((jac.shape[0], n))
     if np.any(ok):
         if m < n:
@@ -137,7 +137,7 @@ def plain_damped_step(jac, err, lam):
             rhs = np.einsum("nji,nj->ni", jac[ok], err[ok])
             dq[ok] = np.linalg.solve(gram[ok], rhs[..., None])[..., 0]
     if not np.all(ok):
-        dq[~ok] = ik._svd_step(jac[~ok], err[~ok], lam[~ok])
+        dq[~ok] = ik_newton.svd_step(jac[~ok], err[~ok], lam[~ok])
     return dq
 
 
@@ -229,5 +229,5 @@ def test_damped_step_has_the_plain_forms_bits_conditioned_or_not():
     lam = 10.0 ** rng.uniform(-15, -1, 30)
     for j, e, la in ((jac[1::4], err[1::4], lam[1::4]), (jac, err, lam),
                      (np.ascontiguousarray(jac[:, :3]), err[:, :3], lam)):
-        np.testing.assert_array_equal(ik._damped_step(j.copy(), e, la),
+        np.testing.assert_array_equal(ik_newton.damped_step(j.copy(), e, la),
                                       plain_damped_step(j.copy(), e, la))

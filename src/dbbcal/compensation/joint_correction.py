@@ -36,8 +36,8 @@ import numpy as np
 from dbbcal.compensation.compensation_result import CompensationResult
 from dbbcal.compensation.program_csv import JointProgram, read_program_csv, write_program_csv
 from dbbcal.errors import InputError
-from dbbcal.kinematics.ik import _errors as _ik_errors
 from dbbcal.kinematics.ik import _rotation_weight, solve_ik_detailed
+from dbbcal.kinematics.ik_newton import pose_errors
 from dbbcal.kinematics.transforms import rotation_log
 
 __all__ = [
@@ -293,7 +293,7 @@ def _estimate_at_seed(calibrated, seed, tgt, position_only, w, scale):
     / w, prismatic columns * w (the solver weighs orientation rows * w instead). With fewer
     joints than matched components the singular value measures how independent the
     joints' motions are."""
-    _, _, e0, jac0 = _ik_errors(calibrated, seed, tgt, position_only, w)
+    _, _, e0, jac0 = pose_errors(calibrated, seed, tgt, position_only, w)
     e0 = e0 / w
     jac0 = jac0 * (scale / w)[None, None, :]
     return _linear_estimate(jac0, e0)
