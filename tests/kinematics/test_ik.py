@@ -131,7 +131,8 @@ def test_ik_bad_seed_or_target(bad):
 def test_damped_step_matches_the_svd_filter():
     # normal-system steps equal the SVD filter s / (s^2 + lam s_1^2); ill-conditioned and
     # wide (position-only) Jacobians included
-    from dbbcal.kinematics.ik import _damped_step, _svd_step
+    from dbbcal.kinematics.ik_newton import damped_step as _damped_step
+    from dbbcal.kinematics.ik_newton import svd_step as _svd_step
 
     rng = np.random.default_rng(3)
     jac = rng.normal(size=(40, 6, 6))

@@ -98,7 +98,7 @@ def damped_step(jac: np.ndarray, err: np.ndarray, lam: np.ndarray) -> np.ndarray
 
 
 class ActiveRows:
-    """The state of the targets still iterating in :func:`_solve_batch`, row by row:
+    """The state of the targets still iterating in ``ik._solve_batch``, row by row:
     their indices into the batch, joints (K, n), weighted errors (K, m) and Jacobians
     (K, m, n), squared error norms, position and rotation errors, damping ``lam`` and
     its growth factor ``nu``, iterations and targets. Compact (C-contiguous copies, as
