@@ -31,12 +31,14 @@ builds the block of a kind.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
 from dbbcal.errors import InputError
 from dbbcal.identification.context import motion_context
+from dbbcal.identification.object_memo import ObjectMemo
 from dbbcal.identification.observation_block import ObservationBlock
 from dbbcal.identification.pose_block import pose_blocks
 from dbbcal.metrology.circle_io import plane_axes
@@ -184,6 +186,11 @@ class AxisBlock(ObservationBlock):
         return np.ones((self.n_rows, 1))
 
 
+CONTEXTS = ObjectMemo()
+"""The sample contexts of the circles and lines whose blocks were built, one per live
+object (:func:`circle_context`)."""
+
+
 BLOCK_CLASSES: dict[str, type[ObservationBlock]] = {
     c.kind: c for c in (XYBlock, XYZBlock, DbbBlock, AxisBlock)}
 """The block class of each kind spelling."""
@@ -228,7 +235,9 @@ def blocks_from_campaign(campaign, sigma_dbb_mm: float = 1.0, sigma_xy_mm: float
         blocks.append(AxisBlock(name=ln.name, q=ln.joints_rad, measured=ln.data.measured_mm,
                                 origin_mm=ln.origin_mm, direction=ln.direction,
                                 sigma_mm=sigma_axis_mm,
-                                context=motion_context(ln.joints_rad, moving=False)))
+                                context=CONTEXTS.get(
+                                    ln, (ln.joints_rad,),
+                                    partial(motion_context, ln.joints_rad, moving=False))))
     if getattr(camp, "poses", None):
         blocks += pose_blocks(camp, sigma_pose_mm)
     return blocks
@@ -240,7 +249,20 @@ def circle_context(circle):
     ``start_time`` plus its ``time_s`` column), the velocity from ``time_s`` (None without
     one), the approach of each joint from its motion along the circle (the start
     approached the way the circle then moves it: a circle is run on from its lead-in
-    arc), the circle's ``payload_kg``."""
+    arc), the circle's ``payload_kg``.
+
+    The context is made once per circle object and handed back while the circle lives
+    and still holds the very joint and time arrays, start time and payload it was made
+    from (:data:`CONTEXTS`): a calibration builds the blocks of its campaign several
+    times (the fit, then each outcome), and every copy of a resolved campaign shares its
+    circles. The arrays of a campaign are not written in place (a changed circle is a new
+    one, ``dataclasses.replace``)."""
+    inputs = (circle.joints_rad, circle.data.time_s, getattr(circle, "start_time_s", None),
+              getattr(circle, "payload_kg", None))
+    return CONTEXTS.get(circle, inputs, lambda: _circle_context(circle))
+
+
+def _circle_context(circle):
     q = circle.joints_rad
     t = circle.data.time_s
     if t is not None and (t.size < 2 or np.any(np.diff(t) <= 0)):
