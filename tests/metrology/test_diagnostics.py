@@ -149,3 +149,27 @@ def test_bad_input():
         diagnose(np.linspace(0, 1, 10), np.full(10, R), R, orders=10)
     with pytest.raises(InputError, match="integer from 0 to 10"):
         diagnose(np.linspace(0, 6, 50), np.full(50, R), R, orders=11)
+
+
+def test_a_design_kept_for_the_same_angles_and_joints_gives_the_fresh_fit():
+    """diagnose keeps the design (reversals, order, columns, SVD) of the last angles and
+    joints it saw: the fit of a second profile on them is the one made from scratch."""
+    from dbbcal.metrology import diagnostics as D
+
+    t = np.linspace(0.0, 2 * np.pi, 240, endpoint=False)
+    q = np.column_stack([np.degrees(np.sin(t)), np.degrees(np.cos(2 * t))])
+    profiles = [R + 1e-3 * np.cos(2 * t - 0.3) + 2e-4 * (np.arange(t.size) > 60),
+                R + 5e-4 * np.sin(3 * t)]
+    D._DESIGNS.clear()
+    kept = [diagnose(t, r, R, joints_deg=q).to_dict() for r in profiles]
+    assert len(D._DESIGNS) == 1
+    fresh = []
+    for r in profiles:
+        D._DESIGNS.clear()
+        fresh.append(diagnose(t, r, R, joints_deg=q).to_dict())
+    assert kept == fresh
+    other = diagnose(t, profiles[0], R, joints_deg=q + 1.0, spike_width_deg=3.0)
+    assert len(D._DESIGNS) == 2 and other.spike_width_deg == 3.0
+    for k in range(2 * D._DESIGNS_KEPT):
+        diagnose(t, profiles[1], R, orders=k % 4)
+    assert len(D._DESIGNS) == D._DESIGNS_KEPT

@@ -46,3 +46,25 @@ def test_prediction_json_round_trip_keeps_an_unknown_uncertainty_unknown():
     assert math.isnan(back.std_mm) and back.noise_std_mm == pytest.approx(0.002)
     q = FigurePrediction(0.1, PREDICTION_FLOOR_MM, 0.0, 0.0, "s")
     assert FigurePrediction.from_json_dict(q.to_json_dict()) == q
+
+
+def test_a_batch_function_is_kept_for_its_last_two_batches():
+    from dbbcal.workflow.prediction import _kept_for_batches
+
+    calls = []
+
+    def f(ee):
+        calls.append(ee)
+        return ee * 2.0
+
+    g = _kept_for_batches(f)
+    a, b, c = np.ones((2, 3)), np.zeros((2, 3)), np.ones((2, 3))
+    assert g(a) is g(a)
+    g(b)
+    g(a)
+    assert len(calls) == 2                       # a and b kept
+    np.testing.assert_array_equal(g(c), c * 2.0)  # equal values, another batch: computed
+    assert len(calls) == 3
+    g(b)                                          # kept: the last two are b and c
+    g(a)                                          # a was dropped
+    assert len(calls) == 4

@@ -45,6 +45,8 @@ nominal inverse kinematics (:func:`joint_reversals`).
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -267,26 +269,12 @@ def diagnose(angle_rad, radius_mm, nominal_radius_mm: float, *, joints_deg=None,
                          f"of one length; got {t.shape} and {r.shape}.")
     if not (math.isfinite(spike_width_deg) and spike_width_deg > 0):
         raise InputError(f"{source}: spike_width_deg {spike_width_deg!r} must be positive.")
-    notes: list[str] = []
-    by_index, rev_source = _reversal_samples(t, joints_deg, reversal_indices,
-                                             reversal_tol_deg)
-    # a reversal at the last sample changes nothing that was measured
-    idx = [i for i in sorted(by_index) if i < t.size - 1]
-    if len(idx) < len(by_index):
-        notes.append("a reversal at the last sample has no samples after it; left out")
-    order = determined_order(t, orders, source=source)
-    if t.size <= 1 + 2 * order.order + 2 * len(idx):
-        if idx:
-            notes.append(f"{t.size} samples cannot determine a step and a spike at each of "
-                         f"the {len(idx)} reversals beside harmonics 1..{order.order}: "
-                         "steps and spikes left out")
-        idx = []
-    A = _columns(t, order.order, idx, math.radians(spike_width_deg))
-    x, undetermined = _min_norm_solve(A, r - float(nominal_radius_mm))
-    if undetermined.any():
-        notes.append("some terms are not determined by these samples (dependent columns); "
-                     "they are reported as null")
-    resid = r - float(nominal_radius_mm) - A @ x
+    design = _design_of(t, joints_deg, reversal_indices, orders, spike_width_deg,
+                        reversal_tol_deg, source)
+    order, idx, by_index = design.order, design.idx, design.by_index
+    notes = list(design.notes)
+    x, undetermined = design.solve(r - float(nominal_radius_mm))
+    resid = r - float(nominal_radius_mm) - design.A @ x
     harmonics = []
     for k in range(1, order.order + 1):
         a, b = x[2 * k - 1], x[2 * k]
@@ -305,21 +293,108 @@ def diagnose(angle_rad, radius_mm, nominal_radius_mm: float, *, joints_deg=None,
                                   None if undetermined[cp] else float(x[cp])))
     return CircleDiagnostics(float(x[0]), harmonics, reversals,
                              float(np.sqrt(np.mean(resid**2))), float(spike_width_deg),
-                             rev_source, notes, order)
+                             design.reversals_source, notes, order)
 
 
-def _min_norm_solve(A: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Minimum-norm least squares of ``A x = d`` on unit-norm columns (SVD, lstsq's rank
-    tolerance ``sv_max * max(M, N) * eps``); returns x and a flag per column whose value
-    the data do not determine (a component in the numerical null space, e.g. a step at the
-    first sample is the constant term)."""
+@dataclass(frozen=True)
+class _Design:
+    """What :func:`diagnose` fits a profile with, given its angles and joints: the
+    reversal samples (``by_index`` {sample: joint}, ``idx`` those fitted, their source),
+    the harmonic order, the columns ``A`` (N, m), their norms and the SVD of the
+    unit-norm columns, and the notes on them."""
+
+    by_index: dict
+    reversals_source: str
+    idx: list
+    order: HarmonicOrder
+    A: np.ndarray
+    norms: np.ndarray
+    u: np.ndarray
+    sv: np.ndarray
+    vt: np.ndarray
+    keep: np.ndarray
+    undetermined: np.ndarray
+    notes: tuple
+
+    def solve(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Minimum-norm least squares of ``A x = d`` (d (N,) mm) on this design's SVD of
+        the unit-norm columns: x (m,) and the flags of the columns not determined."""
+        keep, u, sv, vt = self.keep, self.u, self.sv, self.vt
+        x = vt[keep].T @ ((u[:, keep].T @ d) / sv[keep])
+        return x / self.norms, self.undetermined
+
+
+_DESIGNS: OrderedDict = OrderedDict()
+_DESIGNS_KEPT = 4
+"""How many designs :func:`_design_of` keeps: a circle's before and after profiles (and
+its diagnostics) share their angles and joints and come one after the other."""
+_DESIGNS_LOCK = threading.Lock()
+
+
+def _design_of(t, joints_deg, reversal_indices, orders, spike_width_deg: float,
+               reversal_tol_deg: float, source: str) -> _Design:
+    """The :class:`_Design` of angles ``t`` (N,) with ``joints_deg`` and the options of
+    :func:`diagnose`: made once for the same angles, joints and options (by value: the
+    bytes of the arrays), the last :data:`_DESIGNS_KEPT` kept."""
+    q = None if joints_deg is None else np.asarray(joints_deg, dtype=float)
+    key = (t.tobytes(), None if q is None else (q.shape, q.tobytes()),
+           None if reversal_indices is None else tuple(int(i) for i in reversal_indices),
+           orders, float(spike_width_deg), float(reversal_tol_deg), source)
+    try:
+        hash(key)
+    except TypeError:                # an option of another type: its own error, uncached
+        return _make_design(t, q, reversal_indices, orders, spike_width_deg,
+                            reversal_tol_deg, source)
+    with _DESIGNS_LOCK:
+        design = _DESIGNS.get(key)
+        if design is not None:
+            _DESIGNS.move_to_end(key)
+            return design
+    design = _make_design(t, q, reversal_indices, orders, spike_width_deg,
+                          reversal_tol_deg, source)
+    with _DESIGNS_LOCK:
+        _DESIGNS[key] = design
+        while len(_DESIGNS) > _DESIGNS_KEPT:
+            _DESIGNS.popitem(last=False)
+    return design
+
+
+def _make_design(t, joints_deg, reversal_indices, orders, spike_width_deg: float,
+                 reversal_tol_deg: float, source: str) -> _Design:
+    notes: list[str] = []
+    by_index, rev_source = _reversal_samples(t, joints_deg, reversal_indices,
+                                             reversal_tol_deg)
+    # a reversal at the last sample changes nothing that was measured
+    idx = [i for i in sorted(by_index) if i < t.size - 1]
+    if len(idx) < len(by_index):
+        notes.append("a reversal at the last sample has no samples after it; left out")
+    order = determined_order(t, orders, source=source)
+    if t.size <= 1 + 2 * order.order + 2 * len(idx):
+        if idx:
+            notes.append(f"{t.size} samples cannot determine a step and a spike at each of "
+                         f"the {len(idx)} reversals beside harmonics 1..{order.order}: "
+                         "steps and spikes left out")
+        idx = []
+    A = _columns(t, order.order, idx, math.radians(spike_width_deg))
+    norms, u, sv, vt, keep, undetermined = _unit_svd(A)
+    if undetermined.any():
+        notes.append("some terms are not determined by these samples (dependent columns); "
+                     "they are reported as null")
+    return _Design(by_index, rev_source, idx, order, A, norms, u, sv, vt, keep,
+                   undetermined, tuple(notes))
+
+
+def _unit_svd(A: np.ndarray):
+    """The column norms of ``A`` (0 taken as 1), the SVD of its unit-norm columns, the
+    singular values kept (lstsq's rank tolerance ``sv_max * max(M, N) * eps``) and a flag
+    per column whose value no data determine (a component in the numerical null space,
+    e.g. a step at the first sample is the constant term)."""
     norms = np.linalg.norm(A, axis=0)
     norms[norms == 0] = 1.0
     As = A / norms
     u, sv, vt = np.linalg.svd(As, full_matrices=False)
     keep = sv > sv[0] * max(As.shape) * np.finfo(float).eps
-    x = vt[keep].T @ ((u[:, keep].T @ d) / sv[keep])
     undetermined = np.zeros(A.shape[1], bool)
     if not keep.all():
         undetermined = np.abs(vt[~keep]).max(axis=0) > 1e-6
-    return x / norms, undetermined
+    return norms, u, sv, vt, keep, undetermined

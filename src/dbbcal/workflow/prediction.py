@@ -206,6 +206,24 @@ def _figure_std(figs, profile: np.ndarray, deltas: np.ndarray, sigma: float, see
     return values, par, noise
 
 
+def _kept_for_batches(f):
+    """``f`` of a batch (k, n) remembered for the last two batches it was given (by
+    identity): :func:`_figure_std` hands each batch to every figure, and the figures of a
+    circle share its profiles (what ``f`` gives is not written to)."""
+    kept: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def g(ee):
+        for x, v in kept:
+            if x is ee:
+                return v
+        v = f(ee)
+        kept.append((ee, v))
+        del kept[:-2]
+        return v
+
+    return g
+
+
 def _lsc_roundness_batch(t: np.ndarray):
     """ISO 230-4 G of profiles ``R`` (k, n) about their least-squares centres, to first
     order in the centre offset (the limacon fit: the radial deviation minus its best
@@ -272,8 +290,12 @@ def predicted_figures(campaign, model, covariance: ParameterCovariance, *,
 
         g_lin = _lsc_roundness_batch(np.asarray(t, float))
 
-        def radii(ee, radius=radius):
+        def radii(ee, radius=radius, kind=c.kind, L=L):
+            if kind == "dbb":          # the bar reads L + e: the rows at once, the same sums
+                return L + ee
             return np.array([radius(row) for row in ee])
+
+        radii = _kept_for_batches(radii)
 
         figs = {"re": (lambda ee, radius=radius: np.ptp(radius(ee)),
                        lambda ee, radii=radii: np.ptp(radii(ee), axis=1)),
