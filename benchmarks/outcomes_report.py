@@ -123,9 +123,18 @@ def _reproduce_job(folder: Path) -> tuple[dict[str, float], str]:
 def _child(folder: str, jobs: list[str], campaigns: dict[str, str]) -> None:
     """For each index read from stdin, run that job into a fresh folder; print its
     phases' CPU times (s) as JSON and write its fingerprint to ``folder``/<index>.json."""
-    import dbbcal  # noqa: F401  (imported before the first round: not timed)
+    import warnings
 
+    import matplotlib.figure  # noqa: F401  (imported before the first round: not timed)
+
+    import dbbcal
+    import dbbcal.report.folders  # noqa: F401
+
+    warnings.simplefilter("ignore")                   # the campaigns' own (slipped balls)
     protocol, sys.stdout = sys.stdout, sys.stderr     # anything else printed goes aside
+    if "reproduce" in jobs:
+        import dbbcal.cli.reproduce  # noqa: F401
+    _calibration_job(str(EXAMPLE), Path(folder, "warm-up"))   # first-use costs, untimed
     print("ready", file=protocol, flush=True)
     for line in sys.stdin:
         k = int(line)

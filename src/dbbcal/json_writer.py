@@ -71,6 +71,23 @@ def _number_list(items: list) -> list[str] | None:
     return out
 
 
+def _leaf(v) -> str | None:
+    """The JSON of a plain Python leaf (exact type str, float, int, bool or None), or None
+    for anything else (containers, numpy values, subclasses: :func:`_write` takes them)."""
+    t = type(v)
+    if t is float:
+        return _FLOAT_REPR(v) if math.isfinite(v) else "null"
+    if t is str:
+        return encode_basestring_ascii(v)
+    if t is int:
+        return _INT_REPR(v)
+    if v is None:
+        return "null"
+    if t is bool:
+        return "true" if v else "false"
+    return None
+
+
 def _write(o, parts: list[str], newline: str, step: str) -> None:
     """Append the JSON of ``o`` to ``parts``; ``newline`` is the line break and
     indentation of ``o``'s own level."""
@@ -88,10 +105,12 @@ def _write(o, parts: list[str], newline: str, step: str) -> None:
         inner = newline + step
         sep = "{" + inner
         for k, v in o.items():
-            parts.append(sep)
-            parts.append(encode_basestring_ascii(k))
-            parts.append(": ")
-            _write(v, parts, inner, step)
+            leaf = _leaf(v)
+            if leaf is not None:
+                parts.append(sep + encode_basestring_ascii(k) + ": " + leaf)
+            else:
+                parts.append(sep + encode_basestring_ascii(k) + ": ")
+                _write(v, parts, inner, step)
             sep = "," + inner
         parts.append(newline + "}")
         return
@@ -106,8 +125,12 @@ def _write(o, parts: list[str], newline: str, step: str) -> None:
             return
         sep = "[" + inner
         for v in o:
-            parts.append(sep)
-            _write(v, parts, inner, step)
+            leaf = _leaf(v)
+            if leaf is not None:
+                parts.append(sep + leaf)
+            else:
+                parts.append(sep)
+                _write(v, parts, inner, step)
             sep = "," + inner
         parts.append(newline + "]")
         return
