@@ -128,13 +128,16 @@ def _child(folder: str, jobs: list[str], campaigns: dict[str, str]) -> None:
     import matplotlib.figure  # noqa: F401  (imported before the first round: not timed)
 
     import dbbcal
-    import dbbcal.report.folders  # noqa: F401
+    import dbbcal.report.folders  # imported before the first round
+    from dbbcal.report import figures
 
     warnings.simplefilter("ignore")                   # the campaigns' own (slipped balls)
     protocol, sys.stdout = sys.stdout, sys.stderr     # anything else printed goes aside
     if "reproduce" in jobs:
         import dbbcal.cli.reproduce  # noqa: F401
-    _calibration_job(str(EXAMPLE), Path(folder, "warm-up"))   # first-use costs, untimed
+    # the first figure's costs (fonts, caches) before the first round, untimed
+    figures.save_figure(figures.convergence_figure({"warm-up": [1.0, 0.5]}),
+                        Path(folder, "warm-up.png"))
     print("ready", file=protocol, flush=True)
     for line in sys.stdin:
         k = int(line)
