@@ -68,3 +68,16 @@ def test_a_batch_function_is_kept_for_its_last_two_batches():
     g(b)                                          # kept: the last two are b and c
     g(a)                                          # a was dropped
     assert len(calls) == 4
+
+
+def test_known_figures_are_used_only_for_the_very_same_profile():
+    from dbbcal.workflow.prediction import _known_values
+
+    t = np.linspace(0.0, 6.0, 7)
+    r = 150.0 + 1e-3 * np.sin(t)
+    assert _known_values(None, t, r) is None
+    assert _known_values((t, r.copy(), 0.1, 0.2), t, r) == {"re": 0.1, "G": 0.2}
+    assert _known_values((t, r + 1e-15 * 150.0, 0.1, 0.2), t, r) is None
+    assert _known_values((t[:-1], r[:-1], 0.1, 0.2), t, r) is None
+    z = np.zeros(3)
+    assert _known_values((z, -z, 0.0, 0.0), z, z) is None     # -0.0 is not 0.0's bits

@@ -203,7 +203,9 @@ def calibration_outcomes(result, campaign, *,
         predictions = predicted_figures(
             circ_only, result.calibrated, ParameterCovariance.from_result(result),
             residuals={o.name: o.residual_after_mm for o in circles},
-            sources={o.name: o.after_source for o in circles})
+            sources={o.name: o.after_source for o in circles},
+            known={o.name: (o.angle_rad, o.radius_after_mm, o.after.re_mm, o.after.G_mm)
+                   for o in circles})
     return CalibrationOutcomes(circles, setups, head, r_before, r_after,
                                param_table(result), convergence_series(result),
                                line_figures(campaign), ws, note, verdict,

@@ -180,14 +180,17 @@ def _noise_sigma(e: np.ndarray) -> float:
     return float(np.std(np.diff(e)) / np.sqrt(2.0)) if e.size > 2 else 0.0
 
 
-def _figure_std(figs, profile: np.ndarray, deltas: np.ndarray, sigma: float, seed_name: str
+def _figure_std(figs, profile: np.ndarray, deltas: np.ndarray, sigma: float, seed_name: str,
+                values: dict[str, float] | None = None
                 ) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
     """Values, parameter parts and noise parts of the figures ``figs`` ({name: (f, fb)}:
     ``f(e)`` the figure of a prediction from the residual ``e`` (n,), ``fb(E)`` the same
     for a batch (k, n), first order in the deviation from ``profile`` where ``f`` is
     not linear) at ``profile`` with the parameter perturbations ``deltas`` (n, r) and
-    reading noise ``sigma``."""
-    values = {k: float(f(profile)) for k, (f, _) in figs.items()}
+    reading noise ``sigma``; ``values`` the figures ``f(profile)`` when the caller has
+    them."""
+    if values is None:
+        values = {k: float(f(profile)) for k, (f, _) in figs.items()}
     r = deltas.shape[1]
     batch = np.vstack([profile + deltas.T, profile - deltas.T]) if r else None
     noise_batch = None
@@ -204,6 +207,23 @@ def _figure_std(figs, profile: np.ndarray, deltas: np.ndarray, sigma: float, see
         noise[k] = (float(np.sqrt(2.0) * np.std(fb(noise_batch), ddof=1))
                     if noise_batch is not None else 0.0)
     return values, par, noise
+
+
+def _known_values(known: tuple | None, t: np.ndarray, radius: np.ndarray
+                  ) -> dict[str, float] | None:
+    """``{"re", "G"}`` of a circle's predicted profile ``radius`` at angles ``t`` from
+    ``known`` (angle, radius, RE, G), when those are the same values to the bit."""
+    if known is None:
+        return None
+    angle, r, re, g = known
+    if not (_same_bits(angle, t) and _same_bits(r, radius)):
+        return None
+    return {"re": float(re), "G": float(g)}
+
+
+def _same_bits(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
 def _kept_for_batches(f):
@@ -265,15 +285,19 @@ def _item_model(campaign, model):
 
 def predicted_figures(campaign, model, covariance: ParameterCovariance, *,
                       residuals: dict[str, np.ndarray] | None = None,
-                      sources: dict[str, str] | None = None) -> dict[str, dict]:
+                      sources: dict[str, str] | None = None,
+                      known: dict[str, tuple] | None = None) -> dict[str, dict]:
     """``{item name: {figure: FigurePrediction}}`` for every circle (``re``, ``G``) and
     interferometer line (``range``, ``std``) of ``campaign`` (the measurement before,
     resolved) predicted by the calibrated ``model`` (module docstring).
 
     ``residuals``: ``{name: (rows,) mm}`` to predict from instead of the model's residual
-    (a calibration's held-out predictions); ``sources``: what each prediction is.
+    (a calibration's held-out predictions); ``sources``: what each prediction is;
+    ``known``: ``{circle: (angle (N,) rad, radius (N,) mm, RE mm, G mm)}``, the figures of
+    predicted profiles the caller has already (the calibration's outcomes): used where
+    the angles and the predicted profile are these very values, else computed.
     """
-    residuals, sources = dict(residuals or {}), dict(sources or {})
+    residuals, sources, known = dict(residuals or {}), dict(sources or {}), dict(known or {})
     obs, r, jp = _item_model(campaign, model)
     dirs = covariance.directions(list(campaign.robot.param_names))
     r_by = obs.block_residuals(r)
@@ -302,7 +326,8 @@ def predicted_figures(campaign, model, covariance: ParameterCovariance, *,
                 "G": (lambda ee, t=t, radius=radius: lsc(t, radius(ee)).roundness_mm,
                       lambda ee, radii=radii, g_lin=g_lin: g_lin(radii(ee)))}
         deltas = -(j_by[c.name] @ dirs)
-        vals, par, noise = _figure_std(figs, e, deltas, _noise_sigma(e), c.name)
+        vals, par, noise = _figure_std(figs, e, deltas, _noise_sigma(e), c.name,
+                                       _known_values(known.get(c.name), t, radius(e)))
         src = sources.get(c.name, "predicted from the before-measurement")
         out[c.name] = {k: _total(par[k], noise[k], vals[k], src, known=covariance.finite)
                        for k in figs}
