@@ -1,6 +1,7 @@
 """Child processes that import dbbcal from a given code tree, driven in turn: the pattern
 of the benchmarks that compare this checkout with a baseline on one shared machine
-(benchmarks/diagnostics.py, benchmarks/fold_refits.py).
+(benchmarks/diagnostics.py, benchmarks/fold_refits.py,
+benchmarks/outcomes_report.py).
 
 Each child runs the benchmark's own script with ``--child ...`` under
 ``PYTHONPATH=src``, prepares its work, prints ``ready`` and then answers one line per
