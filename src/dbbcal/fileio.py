@@ -31,7 +31,6 @@ import numpy as np
 
 from dbbcal.arguments import path_argument
 from dbbcal.errors import InputError, MissingInputError
-from dbbcal.json_writer import indented_json
 
 MAX_TOML_BYTES = 16 * 1024 * 1024
 """Largest TOML file read (robot, campaign, priors, plan), bytes: a campaign of 10,000
@@ -437,12 +436,7 @@ def json_safe(o):
 def json_text(obj, indent: int | None = 2) -> str:
     """``obj`` as strict JSON (RFC 8259): NaN and infinities, which ``json.dumps`` writes as
     the non-JSON ``NaN``/``-Infinity``, become null; numpy scalars and arrays become numbers
-    and lists. Every JSON dbbcal prints or writes goes through here; indented JSON is
-    written in one pass (:func:`dbbcal.json_writer.indented_json`, the same text)."""
-    if isinstance(indent, int) and indent >= 0:
-        text = indented_json(obj, indent)
-        if text is not None:
-            return text
+    and lists. Every JSON dbbcal prints or writes goes through here."""
     return json.dumps(json_safe(obj), indent=indent, allow_nan=False)
 
 
