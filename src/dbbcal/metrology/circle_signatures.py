@@ -331,6 +331,7 @@ class CircleTerms:
         self.lost_motion_joints: list[int] = []
         self._play_terms: dict = {}
         self._play_parts: dict = {}
+        self._play_sens: np.ndarray | None = None
         self._lines: dict = {}
         self.mapped = False
         if any(r.joints_rad is None for r in runs):
@@ -413,15 +414,16 @@ class CircleTerms:
         if hit is None:
             if len(self._play_parts) >= 256:
                 self._play_parts.clear()
+            if self._play_sens is None:      # the runs' sensitivities, stacked once
+                self._play_sens = np.concatenate([
+                    r.sensitivity_mm_per_rad[:, self.lost_motion_joints] for r in self.runs])
             joints = np.asarray(self.lost_motion_joints) + 1
-            offsets, cols = [], []
-            for r in self.runs:
-                play, slope = r.shapes.lost_motion_columns(joints, w)
-                s = r.sensitivity_mm_per_rad[:, self.lost_motion_joints]
-                offsets.append(s * play)
-                cols.append(s * slope)
-            col = np.concatenate(cols)
-            hit = self._play_parts[key] = (np.concatenate(offsets) - w * col, col)
+            parts = [r.shapes.lost_motion_columns(joints, w) for r in self.runs]
+            play, slope = parts[0] if len(parts) == 1 else (
+                np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+            s = self._play_sens              # elementwise: the runs' products, stacked
+            col = s * slope
+            hit = self._play_parts[key] = (s * play - w * col, col)
         return hit
 
     def terms(self, widths=None, lines: dict | None = None) -> list[EffectTerm]:
@@ -430,6 +432,12 @@ class CircleTerms:
         out = list(self.fixed)
         for j in self.lost_motion_joints:
             out.append(self.play_term(j, 0.0 if widths is None else widths[j]))
+        return out + self.line_terms(lines)
+
+    def line_terms(self, lines: dict | None) -> list[EffectTerm]:
+        """The cyclic terms of ``lines`` ({joint: [orders]}), joints in turn: those
+        :meth:`terms` ends with (kept per joint and orders)."""
+        out = []
         for j, orders in sorted((lines or {}).items()):
             key = (j, tuple(sorted(orders)))
             if key not in self._lines:

@@ -186,8 +186,11 @@ def _threshold(tried: int, dof: int) -> float:
 class _Search:
     """The state of one search: the runs, the data and the terms without lines."""
 
-    def __init__(self, runs, d: np.ndarray, terms_for: Callable[[dict], list]) -> None:
+    def __init__(self, runs, d: np.ndarray, terms_for: Callable[[dict], list],
+                 lines_for: Callable[[dict], list] | None = None) -> None:
         self.runs, self.d, self.terms_for = runs, d, terms_for
+        self.lines_for = lines_for or (lambda found: [
+            t for t in terms_for(found) if t.key.startswith("cyclic:")])
         self.q = np.vstack([r.joints_rad for r in runs])
         self.s = np.vstack([r.sensitivity_mm_per_rad for r in runs])
         self.orders = {j: o for j in range(self.q.shape[1]) if np.any(self.s[:, j])
@@ -259,7 +262,7 @@ class _Search:
             r = self.d - fixed
             self._base = (q, r - q @ (q.T @ r))
         q, r = self._base
-        lines = [t.columns for t in self.terms_for(found) if t.key.startswith("cyclic:")]
+        lines = [t.columns for t in self.lines_for(found)]
         if not lines:
             return r, q.shape[1]
         a = np.column_stack(lines)
@@ -341,11 +344,14 @@ class _Search:
         return out
 
 
-def find_cyclic_lines(runs, d: np.ndarray, terms_for: Callable[[dict], list]
+def find_cyclic_lines(runs, d: np.ndarray, terms_for: Callable[[dict], list],
+                      lines_for: Callable[[dict], list] | None = None
                       ) -> dict[int, list[float]]:
     """The cyclic orders found, ``{joint (1-based): [orders per revolution]}`` (module
-    docstring); ``terms_for(lines)`` gives every term of the fit with those lines."""
-    search = _Search(runs, np.asarray(d, float), terms_for)
+    docstring); ``terms_for(lines)`` gives every term of the fit with those lines,
+    ``lines_for(lines)`` the cyclic terms among them alone, in the same order (default:
+    picked from ``terms_for``'s by their ``cyclic:`` keys)."""
+    search = _Search(runs, np.asarray(d, float), terms_for, lines_for)
     if not search.orders:
         return {}
     found: dict[int, list[float]] = {}

@@ -71,9 +71,13 @@ class _WidthFit:
 
     def _ss_at(self, widths) -> float:
         offsets, cols = self.built.play_parts(widths)
+        w = np.asarray(widths, dtype=float)[self.joints]
+        # each joint's play, offset + width * column (a play of width 0 has no offset),
+        # element by element, then taken off the data joint by joint in turn
+        plays = (np.where(w > 0, offsets, 0.0) + w * cols).T
         r = self.d - self.fixed_offset
-        for k, j in enumerate(self.joints):     # a play of width 0 has no offset
-            r = r - ((offsets[:, k] if widths[j] > 0 else 0.0) + widths[j] * cols[:, k])
+        for play in plays:
+            r = r - play
         r = self._project(r)
         return float(r @ r)
 
@@ -205,7 +209,8 @@ def diagnose_effects(runs: list[RunSignals], *, orders: int | None = None,
                          "travel (the least residual from "
                          f"{SPIKE_WIDTH_RANGE_DEG[0]:g} to {SPIKE_WIDTH_RANGE_DEG[1]:g} deg)")
     if built.mapped:
-        found.update(find_cyclic_lines(runs, d, lambda lines: built.terms(widths, lines)))
+        found.update(find_cyclic_lines(runs, d, lambda lines: built.terms(widths, lines),
+                                       built.line_terms))
         if found and built.lost_motion_joints:
             widths = _WidthFit(d, built, found, n_joints).run(widths)
         elif not found:

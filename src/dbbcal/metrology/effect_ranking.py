@@ -312,10 +312,11 @@ def _prune(terms: list[EffectTerm]) -> tuple[list[EffectTerm], list[tuple[str, s
     return kept, dropped, factored
 
 
-def _overlapping(term: EffectTerm, others: list[EffectTerm]) -> list[str]:
+def _overlapping(term: EffectTerm, others: list[EffectTerm], stacked=None) -> list[str]:
     """The (at most 3) other terms that reproduce most of ``term``'s signature: the
-    largest coefficient norms of its unit columns regressed on theirs."""
-    a, owner = _stack(others)
+    largest coefficient norms of its unit columns regressed on theirs. ``stacked``:
+    their ``(a, owner)`` of :func:`_stack` when known (the same values)."""
+    a, owner = _stack(others) if stacked is None else stacked
     coef, *_ = np.linalg.lstsq(a / np.linalg.norm(a, axis=0), term.columns, rcond=None)
     weight = np.array([np.linalg.norm(coef[owner == k]) for k in range(len(others))])
     top = [others[k] for k in np.argsort(weight)[::-1][:3] if weight[k] > 0.1 * weight.max()]
@@ -390,7 +391,9 @@ def rank_effects(deviation_mm, terms: list[EffectTerm], *,
         shares = ()
         if describe and unique < 0.5 * rms:
             others = [o for o in kept if o is not t]
-            shares = tuple(_overlapping(t, others)) if others else ()
+            rest = ~sel                     # the others' columns, stacked in their order
+            shares = tuple(_overlapping(t, others, (a[:, rest], owner[rest] - (owner[rest] > k))
+                                        )) if others else ()
         significant = bool(s2 == 0 or ss_unique / s2 > chdtri(sel.sum(), 1 - SIGNIFICANCE))
         status = "found"
         if not significant:

@@ -18,7 +18,7 @@ shorter than b restarts the transition where a play would not move: the families
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -54,6 +54,8 @@ class FamilyShapes:
 
     joints_rad: np.ndarray
     context: SampleContext
+    _columns: dict = field(default_factory=dict, init=False, repr=False)
+    """:meth:`_approach_and_travel`'s arrays per joints."""
 
     @classmethod
     def of_run(cls, joints_rad, time_s=None) -> FamilyShapes:
@@ -80,15 +82,24 @@ class FamilyShapes:
         width). :func:`~dbbcal.identification.families.bases.play_columns`' expressions
         element by element, so every value is the bits of :meth:`lost_motion`'s (tested):
         the diagnosis's width fit evaluates every joint's play at each trial widths."""
-        idx = np.asarray(joints, dtype=int) - 1
         w = np.asarray(widths_rad, dtype=float)
-        a = self.context.approach[:, idx]
-        t = self.context.travel_rad[:, idx]
+        a, t = self._approach_and_travel(joints)
         engaged = w > 0                        # flank_state: a width of 0 switches at once
         ramp = np.minimum(1.0, t / np.where(engaged, w, 1.0))
         basis = -0.5 * URAD * np.where(engaged, a * (2.0 * ramp - 1.0), a)
         slope = -0.5 * URAD * np.where(t >= w, a, -a)
         return w * (basis / URAD), slope / URAD
+
+    def _approach_and_travel(self, joints) -> tuple[np.ndarray, np.ndarray]:
+        """The context's approach and travel of ``joints`` (1-based), (N, k) each (kept
+        per joints: the width fit asks for the same joints at every trial widths)."""
+        key = tuple(int(j) for j in np.asarray(joints).reshape(-1))
+        hit = self._columns.get(key)
+        if hit is None:
+            idx = np.asarray(key, dtype=int) - 1
+            hit = self._columns[key] = (self.context.approach[:, idx],
+                                        self.context.travel_rad[:, idx])
+        return hit
 
     def servo_lag(self) -> np.ndarray | None:
         """(N, n) rad per s of lag of each joint; None without sample times."""
