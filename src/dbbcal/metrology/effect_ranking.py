@@ -323,6 +323,48 @@ def _overlapping(term: EffectTerm, others: list[EffectTerm], stacked=None) -> li
     return [_label(t) for t in top]
 
 
+SURE_FACTOR = 1e3
+""":func:`_shares_from_covariance` decides only where its weights are this many times
+``kappa_F^2 eps`` apart (``kappa_F = ||R||_F ||R^-1||_F`` of the unit columns, an upper
+bound of their condition number): the weights differ from the regression's by at most
+1 % of ``kappa_F^2 eps`` on the example and designed campaigns (measured), so this leaves
+a factor of 1e5."""
+
+
+def _shares_from_covariance(k: int, others: list[EffectTerm], owner: np.ndarray,
+                            cov_s: np.ndarray, norms: np.ndarray, sure: float
+                            ) -> list[str] | None:
+    """:func:`_overlapping` of the kept term ``k`` from the fit's covariance of the unit
+    columns ``cov_s`` (p, p) instead of a regression per term: the coefficients of a
+    block T on the others O are ``-M_OT M_TT^-1`` for M the inverse Gram matrix, which
+    the fit has. They carry up to ``kappa^2 eps`` of rounding more than the regression's,
+    so the names are given only when every comparison that makes them (the order of the
+    first three weights, the next one, the cut at a tenth of the largest) is apart by
+    more than ``sure`` times the largest weight; else None (the caller regresses)."""
+    sel = owner == k
+    rest = ~sel
+    m_tt = cov_s[np.ix_(sel, sel)]
+    coef = -np.linalg.solve(m_tt, cov_s[np.ix_(sel, rest)]).T * norms[sel]
+    rows = np.sum(coef * coef, axis=1)
+    starts = np.flatnonzero(np.r_[True, np.diff(owner[rest]) != 0])
+    weight = np.sqrt(np.add.reduceat(rows, starts))
+    order = np.argsort(weight)[::-1]
+    top = weight[order]
+    if top.size == 0 or not top[0] > 0:
+        return None
+    margin = 2.0 * sure * top[0]
+    out = []
+    for i in range(min(3, top.size)):
+        if abs(top[i] - 0.1 * top[0]) <= margin:
+            return None
+        if top[i] < 0.1 * top[0]:
+            break
+        if i + 1 < top.size and top[i] - top[i + 1] <= margin:
+            return None
+        out.append(_label(others[order[i]]))
+    return out
+
+
 def _label(t: EffectTerm) -> str:
     return t.effect if t.joint is None else f"{t.effect}, joint {t.joint}"
 
@@ -370,6 +412,7 @@ def rank_effects(deviation_mm, terms: list[EffectTerm], *,
     cov_s = np.empty((p, p))
     cov_s[np.ix_(perm, perm)] = rinv @ rinv.T          # (As^T As)^-1, scaled columns
     cov = cov_s / np.outer(norms, norms)
+    sure = SURE_FACTOR * p * float(np.trace(cov_s)) * np.finfo(float).eps
     resid_rms = math.sqrt(float(resid @ resid) / n)
     nuis = np.concatenate([np.full(t.columns.shape[1], t.nuisance) for t in kept])
     dev_free = d + sum(offsets.values()) - a[:, nuis] @ x[nuis]
@@ -391,9 +434,11 @@ def rank_effects(deviation_mm, terms: list[EffectTerm], *,
         shares = ()
         if describe and unique < 0.5 * rms:
             others = [o for o in kept if o is not t]
-            rest = ~sel                     # the others' columns, stacked in their order
-            shares = tuple(_overlapping(t, others, (a[:, rest], owner[rest] - (owner[rest] > k))
-                                        )) if others else ()
+            shares = _shares_from_covariance(k, others, owner, cov_s, norms, sure)
+            if shares is None and others:   # too close to call: the regression itself
+                rest = ~sel                 # the others' columns, stacked in their order
+                shares = _overlapping(t, others, (a[:, rest], owner[rest] - (owner[rest] > k)))
+            shares = tuple(shares or ())
         significant = bool(s2 == 0 or ss_unique / s2 > chdtri(sel.sum(), 1 - SIGNIFICANCE))
         status = "found"
         if not significant:
