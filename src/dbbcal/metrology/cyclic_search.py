@@ -64,7 +64,7 @@ CHUNK = 256
 class _OrderBlock:
     """What a periodogram's block of orders ``h`` needs besides the residual: ``z`` (N, k)
     ``exp(i h q)`` and the pairs' Gram matrices ``[[a, bb], [bb, c]]`` with their
-    determinants ``det``, ``ok`` where they are not singular."""
+    determinants ``det``, ``ok`` where they are not singular (``all_ok``: everywhere)."""
 
     z: np.ndarray
     a: np.ndarray
@@ -72,6 +72,7 @@ class _OrderBlock:
     bb: np.ndarray
     det: np.ndarray
     ok: np.ndarray
+    all_ok: bool
 
 
 class _Exponentials:
@@ -134,24 +135,29 @@ def _order_blocks(q: np.ndarray, s: np.ndarray, orders: np.ndarray,
         c = 0.5 * (total + w.real)       # sum (s cos)^2
         bb = 0.5 * w.imag                # sum s^2 sin cos
         det = a * c - bb * bb
-        blocks.append(_OrderBlock(z, a, c, bb, det, det > 1e-12 * a * c))
+        ok = det > 1e-12 * a * c
+        blocks.append(_OrderBlock(z, a, c, bb, det, ok, bool(ok.all())))
     return blocks
 
 
 def _scan_blocks(blocks: list[_OrderBlock], s: np.ndarray, resid: np.ndarray) -> np.ndarray:
     """:func:`_scan_joint` from its :func:`_order_blocks`."""
-    out = np.empty(sum(b.z.shape[1] for b in blocks))
     rs = resid * s
-    start = 0
+    parts = []
     for b in blocks:
         g = rs @ b.z                     # cos part + i sin part
         g1, g2 = g.imag, g.real
-        a, c, bb, ok = b.a, b.c, b.bb, b.ok
+        a, c, bb = b.a, b.c, b.bb
+        if b.all_ok:                     # (the same elements as through the mask)
+            parts.append((c * g1 * g1 - 2 * bb * g1 * g2 + a * g2 * g2) / b.det)
+            continue
         ss = np.zeros(g.size)
+        ok = b.ok
         ss[ok] = (c * g1 * g1 - 2 * bb * g1 * g2 + a * g2 * g2)[ok] / b.det[ok]
-        out[start:start + g.size] = ss
-        start += g.size
-    return out
+        parts.append(ss)
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def _scan_joint(q: np.ndarray, s: np.ndarray, resid: np.ndarray, orders: np.ndarray

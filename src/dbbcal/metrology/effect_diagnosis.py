@@ -131,18 +131,51 @@ SPIKE_WIDTH_RANGE_DEG = (0.25, 16.0)
 """The decays of a reversal spike searched, deg of bar travel."""
 
 
+class _SpikeFitLayout:
+    """The design matrix and right-hand side of the spike-width search's fits, kept
+    between its trial decays: only the spikes' and the start transient's columns change
+    with the decay, so they are written into the matrix of the first trial in place (the
+    same values, at the same places as a fresh stack), and the terms' fixed offsets (the
+    plays') are summed once. Another layout of terms, or an offset on a changing term,
+    stacks afresh."""
+
+    CHANGING = ("spikes:", "start")
+
+    def __init__(self) -> None:
+        self.keys: list | None = None
+
+    def update(self, terms, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(a, d - offsets) of ``terms`` on the data ``d``."""
+        keys = [(t.key, t.columns.shape) for t in terms]
+        changing = [t.key.startswith(self.CHANGING) for t in terms]
+        if (keys != self.keys
+                or any(t.offset is not None for t, c in zip(terms, changing, strict=True) if c)):
+            fixed = sum((t.offset for t in terms if t.offset is not None), np.zeros(d.size))
+            self.a = np.column_stack([t.columns for t in terms])
+            self.rhs = d - fixed
+            self.keys = keys
+            ends = np.cumsum([t.columns.shape[1] for t in terms])
+            self.slots = [slice(e - t.columns.shape[1], e)
+                          for t, e, c in zip(terms, ends, changing, strict=True) if c]
+            return self.a, self.rhs
+        for t, slot in zip((t for t, c in zip(terms, changing, strict=True) if c),
+                           self.slots, strict=True):
+            self.a[:, slot] = t.columns.reshape(d.size, -1)
+        return self.a, self.rhs
+
+
 def _choose_spike_width(d, built, widths) -> float:
     """The spike decay in :data:`SPIKE_WIDTH_RANGE_DEG` with the least residual (the plays
     at ``widths``, linearised there), by golden-section search on its logarithm (to 2 %);
     sets it on ``built`` and returns it."""
 
+    kept = _SpikeFitLayout()
+
     def ss(log_w: float) -> float:
         built.set_spike_width(math.exp(log_w))
-        terms = built.terms(widths)
-        fixed = sum((t.offset for t in terms if t.offset is not None), np.zeros(d.size))
-        a = np.column_stack([t.columns for t in terms])
-        x, *_ = np.linalg.lstsq(a, d - fixed, rcond=None)
-        r = d - fixed - a @ x
+        a, rhs = kept.update(built.terms(widths), d)
+        x, *_ = np.linalg.lstsq(a, rhs, rcond=None)
+        r = rhs - a @ x
         return float(r @ r)
 
     lo, hi = (math.log(w) for w in SPIKE_WIDTH_RANGE_DEG)

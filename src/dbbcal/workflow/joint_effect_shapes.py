@@ -55,7 +55,7 @@ class FamilyShapes:
     joints_rad: np.ndarray
     context: SampleContext
     _columns: dict = field(default_factory=dict, init=False, repr=False)
-    """:meth:`_approach_and_travel`'s arrays per joints."""
+    """:meth:`_play_inputs`' arrays per joints."""
 
     @classmethod
     def of_run(cls, joints_rad, time_s=None) -> FamilyShapes:
@@ -83,22 +83,27 @@ class FamilyShapes:
         element by element, so every value is the bits of :meth:`lost_motion`'s (tested):
         the diagnosis's width fit evaluates every joint's play at each trial widths."""
         w = np.asarray(widths_rad, dtype=float)
-        a, t = self._approach_and_travel(joints)
-        engaged = w > 0                        # flank_state: a width of 0 switches at once
-        ramp = np.minimum(1.0, t / np.where(engaged, w, 1.0))
-        basis = -0.5 * URAD * np.where(engaged, a * (2.0 * ramp - 1.0), a)
-        slope = -0.5 * URAD * np.where(t >= w, a, -a)
-        return w * (basis / URAD), slope / URAD
+        a, t, after, before = self._play_inputs(joints)
+        if np.all(w > 0):       # (np.where of all True picks the first operand)
+            basis = -0.5 * URAD * (a * (2.0 * np.minimum(1.0, t / w) - 1.0))
+        else:
+            engaged = w > 0                    # flank_state: a width of 0 switches at once
+            ramp = np.minimum(1.0, t / np.where(engaged, w, 1.0))
+            basis = -0.5 * URAD * np.where(engaged, a * (2.0 * ramp - 1.0), a)
+        return w * (basis / URAD), np.where(t >= w, after, before)
 
-    def _approach_and_travel(self, joints) -> tuple[np.ndarray, np.ndarray]:
-        """The context's approach and travel of ``joints`` (1-based), (N, k) each (kept
-        per joints: the width fit asks for the same joints at every trial widths)."""
+    def _play_inputs(self, joints) -> tuple[np.ndarray, ...]:
+        """(N, k) each: the context's approach and travel of ``joints`` (1-based), and
+        the play's derivative once the transition is over and during it (``-0.5 URAD
+        (+-a) / URAD``, as :meth:`lost_motion_columns` would take it element by element);
+        kept per joints (the width fit asks for the same joints at every trial widths)."""
         key = tuple(int(j) for j in np.asarray(joints).reshape(-1))
         hit = self._columns.get(key)
         if hit is None:
             idx = np.asarray(key, dtype=int) - 1
-            hit = self._columns[key] = (self.context.approach[:, idx],
-                                        self.context.travel_rad[:, idx])
+            a = self.context.approach[:, idx]
+            hit = self._columns[key] = (a, self.context.travel_rad[:, idx],
+                                        -0.5 * URAD * a / URAD, -0.5 * URAD * -a / URAD)
         return hit
 
     def servo_lag(self) -> np.ndarray | None:
