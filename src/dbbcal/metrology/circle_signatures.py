@@ -49,6 +49,7 @@ from dbbcal.metrology.diagnostics import DEFAULT_REVERSAL_TOL_DEG, DEFAULT_SPIKE
 from dbbcal.metrology.diagnostics import joint_reversals as _joint_reversals
 from dbbcal.metrology.effect_ranking import EffectTerm
 from dbbcal.metrology.joint_signatures import JointOffsetShapes
+from dbbcal.metrology.reversal_spikes import ReversalSpikes
 
 __all__ = ["ARCMIN_PER_RAD", "CircleTerms", "RunSignals", "circle_terms", "cyclic_terms"]
 
@@ -251,25 +252,6 @@ def _turn_samples(runs, revs) -> EffectTerm | None:
                       "the reading at each reversal sample, fitted freely", nuisance=True)
 
 
-def _spike_term(runs, decays, j: int, revs, directions, width_rad) -> EffectTerm | None:
-    """Reversal spikes of joint j (0-based) through the sensitivities (``decays`` of
-    :func:`_decays` at ``width_rad``)."""
-    if not any(revs[k].get(j + 1) for k in range(len(runs))):
-        return None
-    spikes = []
-    for k, r in enumerate(runs):
-        shape = np.zeros(r.n)
-        for i in revs[k].get(j + 1, []):
-            shape += -directions[k][min(i + 1, r.n - 1), j] * decays[k][i]
-        spikes.append(r.sensitivity_mm_per_rad[:, j] * shape)
-    return EffectTerm(
-        f"spikes:{j + 1}", "reversal spikes", np.concatenate(spikes)[:, None],
-        (("amplitude", "arcsec", ARCSEC_PER_RAD),),
-        f"a transient against the new direction at each reversal of the joint, decaying "
-        f"over {math.degrees(width_rad):g} deg of bar travel, mapped through the "
-        "joint's Jacobian", joint=j + 1, summary=lambda v: _fmt(v, "amplitude"))
-
-
 def _joint_terms_free(runs, travels, j: int, revs, width_rad) -> list[EffectTerm]:
     """Lost motion (steps) and spikes of joint j at its reversals, free per reversal."""
     steps, spikes, names = [], [], []
@@ -362,10 +344,9 @@ class CircleTerms:
         s_max = np.max([np.abs(r.sensitivity_mm_per_rad).max(axis=0) for r in runs], axis=0)
         moving &= s_max > 1e-6 * max(float(s_max.max()), 1e-300)
         self.lost_motion_joints = [int(j) for j in np.flatnonzero(moving)]
-        for j in self.lost_motion_joints:
-            term = _spike_term(runs, decays, j, revs, self.directions, width)
-            if term is not None:
-                self.fixed.append(term)
+        self._spikes = ReversalSpikes(runs, self._travels, revs, self.directions,
+                                      self.lost_motion_joints)
+        self.fixed += self._spikes.terms(width)[1]
         if len({_direction(r) for r in runs}) < 2:
             self.absent.append(("servo mismatch", "needs the CCW and CW runs of the set-up: "
                                 "in one direction a joint's lag reads as a static error"))
@@ -383,14 +364,9 @@ class CircleTerms:
             return
         width = math.radians(width_deg)
         self.spike_width_deg = float(width_deg)
-        fixed = [t for t in self.fixed if not t.key.startswith(("spikes:", "start"))]
-        decays = _decays(self._travels, self._revs, width)
-        fixed.append(_start_transient(self.runs, decays))
-        for j in self.lost_motion_joints:
-            term = _spike_term(self.runs, decays, j, self._revs, self.directions, width)
-            if term is not None:
-                fixed.append(term)
-        self.fixed = fixed
+        start, spikes = self._spikes.terms(width)     # (_start_transient, _spike_term's)
+        self.fixed = [t for t in self.fixed if not t.key.startswith(("spikes:", "start"))
+                      ] + [start, *spikes]
 
     def play_term(self, j: int, width: float) -> EffectTerm:
         """The lost motion of joint j (0-based, one of :attr:`lost_motion_joints`)
