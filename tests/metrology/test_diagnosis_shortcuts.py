@@ -10,7 +10,12 @@ from __future__ import annotations
 import numpy as np
 
 from dbbcal.metrology.circle_signatures import CircleTerms, RunSignals, _decays, _spike_shape
-from dbbcal.metrology.cyclic_search import _Exponentials, _scan_joint, _Search
+from dbbcal.metrology.cyclic_search import (
+    SharedExponentials,
+    _Exponentials,
+    _scan_joint,
+    _Search,
+)
 from dbbcal.workflow.joint_effect_shapes import FamilyShapes
 
 R = 150.0
@@ -108,3 +113,33 @@ def test_the_search_scans_uneven_orders_sharing_exponentials_to_the_bit():
         want = _scan_joint(run.joints_rad[:, j], run.sensitivity_mm_per_rad[:, j], r, orders)
         np.testing.assert_array_equal(search.scan(j, 1, r, orders), want)
     assert search._exponentials[j, 1].kept > 0
+
+
+def test_a_setups_search_stacks_its_runs_exponentials_to_the_bit():
+    runs = [_run(seed=7), _run(seed=8, sign=-1.0)]
+    shared = SharedExponentials()
+    singles = []
+    for run in runs:                            # each run's own search keeps its blocks
+        built = CircleTerms([run], 4)
+        singles.append(_Search([run], run.deviation_mm,
+                               lambda lines, b=built: b.terms(None, lines), shared=shared))
+    built = CircleTerms(runs, 4)
+    d = np.concatenate([r.deviation_mm for r in runs])
+    both = _Search(runs, d, lambda lines: built.terms(None, lines), shared=shared)
+    alone = _Search(runs, d, lambda lines: built.terms(None, lines))
+    rng = np.random.default_rng(9)
+    j = 1
+    base = both.orders[j]
+    for orders in (base[::3], np.delete(base, [4, 9])[:50], base[10:30]):
+        for search in singles:
+            search.scan(j, 1, rng.normal(size=search.q.shape[0]), orders)
+        r = rng.normal(size=d.size)
+        np.testing.assert_array_equal(both.scan(j, 1, r, orders), alone.scan(j, 1, r, orders))
+        key = (j, 1, orders.tobytes())
+        for got, want in zip(both._blocks[key], alone._blocks[key], strict=True):
+            np.testing.assert_array_equal(got.z, want.z)
+            np.testing.assert_array_equal(got.det, want.det)
+    assert shared.kept > 0
+    # the uneven orders' exponentials: the set-up's search stacked its runs', the plain
+    # search computed its own
+    assert both._exponentials[j, 1].kept == 0 < alone._exponentials[j, 1].kept

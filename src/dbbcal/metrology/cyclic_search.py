@@ -40,7 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import fdtri
 
-__all__ = ["LINE_RATIO", "MAX_CYCLIC_LINES", "MAX_CYCLIC_ORDER", "find_cyclic_lines"]
+__all__ = ["LINE_RATIO", "MAX_CYCLIC_LINES", "MAX_CYCLIC_ORDER", "SharedExponentials",
+           "find_cyclic_lines"]
 
 MAX_CYCLIC_ORDER = 500
 """Highest order searched, per joint revolution (strain-wave gears: 2N for gear ratios N up
@@ -102,9 +103,39 @@ class _Exponentials:
         return np.ascontiguousarray(self.rows[pos].T)
 
 
+class SharedExponentials:
+    """The blocks ``exp(i h q)`` (N, k) of :func:`_order_blocks` of each run's own samples,
+    per joint and block of orders, kept across the searches of one set-up's diagnoses
+    (at most :data:`KEPT_ELEMENTS` elements): a search of several runs (the set-up's CCW
+    and CW runs together) stacks the blocks its runs' own searches computed. Each element
+    depends on its sample and order only (the powers of evenly spaced orders run along
+    the orders, sample by sample), so a stacked block is the bits of the block of the
+    stacked samples. Keys are the runs' identities: it holds the runs it has blocks of."""
+
+    def __init__(self) -> None:
+        self._z: dict = {}
+        self._runs: dict = {}
+        self.kept = 0
+
+    def block(self, runs, j: int, h: np.ndarray, make: Callable[[], np.ndarray]
+              ) -> np.ndarray:
+        """Joint j's (0-based) block of orders ``h`` of ``runs``' samples in turn:
+        stacked from those kept, else ``make()`` (kept when of one run)."""
+        keys = [(id(r), j, h.tobytes()) for r in runs]
+        parts = [self._z.get(k) for k in keys]
+        if all(p is not None for p in parts):
+            return parts[0] if len(parts) == 1 else np.vstack(parts)
+        z = make()
+        if len(runs) == 1 and self.kept + z.size <= KEPT_ELEMENTS:
+            self._z[keys[0]] = z
+            self._runs[id(runs[0])] = runs[0]
+            self.kept += z.size
+        return z
+
+
 def _order_blocks(q: np.ndarray, s: np.ndarray, orders: np.ndarray,
-                  direct: Callable[[np.ndarray], np.ndarray] | None = None
-                  ) -> list[_OrderBlock]:
+                  direct: Callable[[np.ndarray], np.ndarray] | None = None,
+                  known: Callable | None = None) -> list[_OrderBlock]:
     """The blocks of :data:`CHUNK` orders of :func:`_scan_joint`, which depend on the joint
     angles ``q``, the sensitivities ``s`` and the orders only (not on the residual).
 
@@ -112,7 +143,8 @@ def _order_blocks(q: np.ndarray, s: np.ndarray, orders: np.ndarray,
     (``sin^2 = (1 - cos 2x) / 2``, ...). Orders evenly spaced by d are powers
     ``z_h = z_h0 * exp(i d q)^k`` (a cumulative product, no sine per order); others are
     taken directly, by ``direct(h)`` when given (the same values, e.g.
-    :meth:`_Exponentials.of`)."""
+    :meth:`_Exponentials.of`). ``known(h, make)``, when given, gives a block's ``z``
+    (:meth:`SharedExponentials.block`; ``make()`` computes it as above)."""
     s2 = s * s
     total = float(s2.sum())
     # np.allclose's tolerances, without its overhead (called once per periodogram)
@@ -121,15 +153,18 @@ def _order_blocks(q: np.ndarray, s: np.ndarray, orders: np.ndarray,
     blocks = []
     for start in range(0, orders.size, CHUNK):
         h = orders[start:start + CHUNK]
-        if even:
-            z = np.empty((q.size, h.size), complex)
-            z[:, 0] = np.exp(1j * h[0] * q)
-            z[:, 1:] = np.exp(1j * (h[1] - h[0]) * q)[:, None]
-            z = np.cumprod(z, axis=1)
-        elif direct is not None:
-            z = direct(h)
-        else:
-            z = np.exp(1j * q[:, None] * h[None, :])
+
+        def make(h=h) -> np.ndarray:
+            if even:
+                z = np.empty((q.size, h.size), complex)
+                z[:, 0] = np.exp(1j * h[0] * q)
+                z[:, 1:] = np.exp(1j * (h[1] - h[0]) * q)[:, None]
+                return np.cumprod(z, axis=1)
+            if direct is not None:
+                return direct(h)
+            return np.exp(1j * q[:, None] * h[None, :])
+
+        z = make() if known is None else known(h, make)
         w = s2 @ (z * z)                 # sum s^2 cos 2hq + i sum s^2 sin 2hq
         a = 0.5 * (total - w.real)       # sum (s sin)^2
         c = 0.5 * (total + w.real)       # sum (s cos)^2
@@ -193,8 +228,9 @@ class _Search:
     """The state of one search: the runs, the data and the terms without lines."""
 
     def __init__(self, runs, d: np.ndarray, terms_for: Callable[[dict], list],
-                 lines_for: Callable[[dict], list] | None = None) -> None:
-        self.runs, self.d, self.terms_for = runs, d, terms_for
+                 lines_for: Callable[[dict], list] | None = None,
+                 shared: SharedExponentials | None = None) -> None:
+        self.runs, self.d, self.terms_for, self.shared = runs, d, terms_for, shared
         self.lines_for = lines_for or (lambda found: [
             t for t in terms_for(found) if t.key.startswith("cyclic:")])
         self.q = np.vstack([r.joints_rad for r in runs])
@@ -233,7 +269,11 @@ class _Search:
             table = self._exponentials.get((j, stride))
             if table is None:
                 table = self._exponentials[j, stride] = _Exponentials(q, self.orders[j])
-            blocks = _order_blocks(q, s, orders, self._direct(table))
+            known = None
+            if self.shared is not None and stride == 1:
+                def known(h, make, j=j):
+                    return self.shared.block(self.runs, j, h, make)
+            blocks = _order_blocks(q, s, orders, self._direct(table), known)
             if self._kept + q.size * orders.size <= KEPT_ELEMENTS:
                 self._blocks[key] = blocks
                 self._kept += q.size * orders.size
@@ -351,13 +391,14 @@ class _Search:
 
 
 def find_cyclic_lines(runs, d: np.ndarray, terms_for: Callable[[dict], list],
-                      lines_for: Callable[[dict], list] | None = None
-                      ) -> dict[int, list[float]]:
+                      lines_for: Callable[[dict], list] | None = None,
+                      shared: SharedExponentials | None = None) -> dict[int, list[float]]:
     """The cyclic orders found, ``{joint (1-based): [orders per revolution]}`` (module
     docstring); ``terms_for(lines)`` gives every term of the fit with those lines,
     ``lines_for(lines)`` the cyclic terms among them alone, in the same order (default:
-    picked from ``terms_for``'s by their ``cyclic:`` keys)."""
-    search = _Search(runs, np.asarray(d, float), terms_for, lines_for)
+    picked from ``terms_for``'s by their ``cyclic:`` keys); ``shared``: the exponentials
+    of the runs kept across one set-up's searches (:class:`SharedExponentials`)."""
+    search = _Search(runs, np.asarray(d, float), terms_for, lines_for, shared)
     if not search.orders:
         return {}
     found: dict[int, list[float]] = {}

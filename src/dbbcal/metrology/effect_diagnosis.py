@@ -20,7 +20,7 @@ from dataclasses import replace
 import numpy as np
 
 from dbbcal.metrology.circle_signatures import CircleTerms, RunSignals
-from dbbcal.metrology.cyclic_search import find_cyclic_lines
+from dbbcal.metrology.cyclic_search import SharedExponentials, find_cyclic_lines
 from dbbcal.metrology.diagnostics import DEFAULT_REVERSAL_TOL_DEG, DEFAULT_SPIKE_WIDTH_DEG
 from dbbcal.metrology.effect_ranking import EffectRanking, rank_effects, ranked
 from dbbcal.metrology.harmonic_order import determined_order
@@ -210,9 +210,11 @@ def _physical(items):
 def diagnose_effects(runs: list[RunSignals], *, orders: int | None = None,
                      spike_width_deg: float = DEFAULT_SPIKE_WIDTH_DEG,
                      reversal_tol_deg: float = DEFAULT_REVERSAL_TOL_DEG,
-                     source: str = "circle") -> EffectRanking:
+                     source: str = "circle",
+                     exponentials: SharedExponentials | None = None) -> EffectRanking:
     """The ranked list of ``runs`` (one run, or the runs of one set-up) in um (module
-    docstring); ``orders``: the harmonic order (None: what the arc determines)."""
+    docstring); ``orders``: the harmonic order (None: what the arc determines);
+    ``exponentials``: the cyclic search's, kept across the diagnoses of one set-up."""
     d = np.concatenate([np.asarray(r.deviation_mm, float) for r in runs])
     t = np.concatenate([np.asarray(r.angle_rad, float) for r in runs])
     order = determined_order(t, orders, source=source)
@@ -243,7 +245,7 @@ def diagnose_effects(runs: list[RunSignals], *, orders: int | None = None,
                          f"{SPIKE_WIDTH_RANGE_DEG[0]:g} to {SPIKE_WIDTH_RANGE_DEG[1]:g} deg)")
     if built.mapped:
         found.update(find_cyclic_lines(runs, d, lambda lines: built.terms(widths, lines),
-                                       built.line_terms))
+                                       built.line_terms, exponentials))
         if found and built.lost_motion_joints:
             widths = _WidthFit(d, built, found, n_joints).run(widths)
         elif not found:

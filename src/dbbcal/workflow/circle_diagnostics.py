@@ -19,6 +19,7 @@ import numpy as np
 
 from dbbcal.kinematics.circle_paths import plane_frame
 from dbbcal.metrology.circle_signatures import RunSignals
+from dbbcal.metrology.cyclic_search import SharedExponentials
 from dbbcal.metrology.effect_diagnosis import diagnose_effects
 from dbbcal.metrology.effect_ranking import EffectRanking
 from dbbcal.workflow.joint_effect_shapes import FamilyShapes
@@ -57,7 +58,9 @@ def run_signals(angle_rad, radius_mm, nominal_radius_mm: float, *, time_s=None,
                       float(nominal_radius_mm), t, q, s, name, shapes)
 
 
-def rank_runs(runs: list[RunSignals], *, orders: int | None = None,
-              source: str = "circle") -> EffectRanking:
-    """The ranked list of one run or of the runs of one set-up (the same bar length)."""
-    return diagnose_effects(runs, orders=orders, source=source)
+def rank_runs(runs: list[RunSignals], *, orders: int | None = None, source: str = "circle",
+              exponentials: SharedExponentials | None = None) -> EffectRanking:
+    """The ranked list of one run or of the runs of one set-up (the same bar length);
+    ``exponentials``: kept across the diagnoses of one set-up's runs (one
+    :class:`~dbbcal.metrology.cyclic_search.SharedExponentials` per set-up)."""
+    return diagnose_effects(runs, orders=orders, source=source, exponentials=exponentials)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dbbcal.errors import InputError
+from dbbcal.metrology.cyclic_search import SharedExponentials
 from dbbcal.metrology.effect_ranking import EffectRanking
 from dbbcal.reprs import compact_repr
 from dbbcal.workflow.circle_diagnostics import rank_runs, run_signals
@@ -77,6 +78,7 @@ def setup_diagnostics(campaign, setups) -> list[SetupDiagnostics]:
     for s in setups:
         diag = SetupDiagnostics(s.name)
         signals, groups = {}, {}
+        shared = SharedExponentials()      # the runs' exponentials, for their pairs
         for o in s.runs:
             c = by_name.get(o.name)
             if c is None:
@@ -91,7 +93,8 @@ def setup_diagnostics(campaign, setups) -> list[SetupDiagnostics]:
             groups.setdefault(_geometry(c, camp.bar_length_mm), []).append(o.name)
         for name, sig in signals.items():
             try:
-                diag.runs[name] = rank_runs([sig], source=f"circle {name}")
+                diag.runs[name] = rank_runs([sig], source=f"circle {name}",
+                                            exponentials=shared)
             except (InputError, np.linalg.LinAlgError) as exc:  # an aid: it never stops a run
                 diag.skipped[name] = str(exc)
         for names in groups.values():
@@ -99,7 +102,8 @@ def setup_diagnostics(campaign, setups) -> list[SetupDiagnostics]:
                 continue
             try:
                 diag.pairs.append((names, rank_runs([signals[n] for n in names],
-                                                    source=f"set-up {s.name}")))
+                                                    source=f"set-up {s.name}",
+                                                    exponentials=shared)))
             except (InputError, np.linalg.LinAlgError) as exc:
                 diag.skipped[" + ".join(names)] = str(exc)
         out.append(diag)
