@@ -54,6 +54,7 @@ class _WidthFit:
         self.fixed_offset = sum((t.offset for t in others if t.offset is not None),
                                 np.zeros(d.size))
         self.q = np.linalg.qr(np.column_stack([t.columns for t in others]))[0]
+        self.free = d - self.fixed_offset           # the data less the fixed offsets
         self.joints = list(built.lost_motion_joints)
         self._ss: dict[bytes, float] = {}
 
@@ -71,11 +72,11 @@ class _WidthFit:
 
     def _ss_at(self, widths) -> float:
         offsets, cols = self.built.play_parts(widths)
-        w = np.asarray(widths, dtype=float)[self.joints]
+        w = np.asarray(widths, dtype=float)[self.joints][:, None]
         # each joint's play, offset + width * column (a play of width 0 has no offset),
-        # element by element, then taken off the data joint by joint in turn
-        plays = (np.where(w > 0, offsets, 0.0) + w * cols).T
-        r = self.d - self.fixed_offset
+        # element by element (a row per joint), then taken off the data joint by joint
+        plays = np.where(w > 0, offsets.T, 0.0) + w * cols.T
+        r = self.free
         for play in plays:
             r = r - play
         r = self._project(r)
@@ -88,7 +89,7 @@ class _WidthFit:
         for k, j in enumerate(self.joints):
             if widths[j] > 0:
                 fixed = fixed + offsets[:, k]
-        r = self._project(self.d - self.fixed_offset - fixed)
+        r = self._project(self.free - fixed)
         a = self._project(np.ascontiguousarray(cols))
         x, *_ = np.linalg.lstsq(a, r, rcond=None)
         out = np.zeros(self.n)
