@@ -12,7 +12,8 @@ config); the parent then has the children time
 ``--repeat`` times (default 3) per campaign and tree, interleaved so that a change in a
 shared machine's load touches both trees alike. CPU time is ``time.process_time`` of the
 child (other jobs do not count, though a loaded machine inflates it). Printed per
-campaign: the median CPU time of each tree, its lowest and highest, and whether the
+campaign: the median CPU time of each tree, its lowest and highest, their ratios (of the
+medians and of the fastest runs, the least disturbed by other jobs), and whether the
 diagnoses are identical: every set-up's runs and pairs rankings (items, values, standard
 errors, statuses, notes, residual RMS) and skipped circles, as JSON with every float
 written in full (``repr``, which round-trips), compared as text; when they differ, the
@@ -104,6 +105,9 @@ def main() -> None:
             if len(prints[name, k]) != 1:
                 print(f"  {name}: the diagnoses differ between repeats")
         if "baseline" in trees:
+            this, base = cpu["this", k], cpu["baseline", k]
+            print(f"  this / baseline: {statistics.median(this) / statistics.median(base):.3f} "
+                  f"(medians), {min(this) / min(base):.3f} (fastest runs)")
             a = min(prints["this", k])
             b = min(prints["baseline", k])
             print("  diagnoses: " + ("bit-identical" if a == b else
