@@ -40,7 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import fdtri
 
-__all__ = ["LINE_RATIO", "MAX_CYCLIC_LINES", "MAX_CYCLIC_ORDER", "find_cyclic_lines"]
+__all__ = ["LINE_RATIO", "MAX_CYCLIC_LINES", "MAX_CYCLIC_ORDER", "SharedExponentials",
+           "find_cyclic_lines"]
 
 MAX_CYCLIC_ORDER = 500
 """Highest order searched, per joint revolution (strain-wave gears: 2N for gear ratios N up
@@ -64,7 +65,7 @@ CHUNK = 256
 class _OrderBlock:
     """What a periodogram's block of orders ``h`` needs besides the residual: ``z`` (N, k)
     ``exp(i h q)`` and the pairs' Gram matrices ``[[a, bb], [bb, c]]`` with their
-    determinants ``det``, ``ok`` where they are not singular."""
+    determinants ``det``, ``ok`` where they are not singular (``all_ok``: everywhere)."""
 
     z: np.ndarray
     a: np.ndarray
@@ -72,6 +73,7 @@ class _OrderBlock:
     bb: np.ndarray
     det: np.ndarray
     ok: np.ndarray
+    all_ok: bool
 
 
 class _Exponentials:
@@ -101,9 +103,39 @@ class _Exponentials:
         return np.ascontiguousarray(self.rows[pos].T)
 
 
+class SharedExponentials:
+    """The blocks ``exp(i h q)`` (N, k) of :func:`_order_blocks` of each run's own samples,
+    per joint and block of orders, kept across the searches of one set-up's diagnoses
+    (at most :data:`KEPT_ELEMENTS` elements): a search of several runs (the set-up's CCW
+    and CW runs together) stacks the blocks its runs' own searches computed. Each element
+    depends on its sample and order only (the powers of evenly spaced orders run along
+    the orders, sample by sample), so a stacked block is the bits of the block of the
+    stacked samples. Keys are the runs' identities: it holds the runs it has blocks of."""
+
+    def __init__(self) -> None:
+        self._z: dict = {}
+        self._runs: dict = {}
+        self.kept = 0
+
+    def block(self, runs, j: int, h: np.ndarray, make: Callable[[], np.ndarray]
+              ) -> np.ndarray:
+        """Joint j's (0-based) block of orders ``h`` of ``runs``' samples in turn:
+        stacked from those kept, else ``make()`` (kept when of one run)."""
+        keys = [(id(r), j, h.tobytes()) for r in runs]
+        parts = [self._z.get(k) for k in keys]
+        if all(p is not None for p in parts):
+            return parts[0] if len(parts) == 1 else np.vstack(parts)
+        z = make()
+        if len(runs) == 1 and self.kept + z.size <= KEPT_ELEMENTS:
+            self._z[keys[0]] = z
+            self._runs[id(runs[0])] = runs[0]
+            self.kept += z.size
+        return z
+
+
 def _order_blocks(q: np.ndarray, s: np.ndarray, orders: np.ndarray,
-                  direct: Callable[[np.ndarray], np.ndarray] | None = None
-                  ) -> list[_OrderBlock]:
+                  direct: Callable[[np.ndarray], np.ndarray] | None = None,
+                  known: Callable | None = None) -> list[_OrderBlock]:
     """The blocks of :data:`CHUNK` orders of :func:`_scan_joint`, which depend on the joint
     angles ``q``, the sensitivities ``s`` and the orders only (not on the residual).
 
@@ -111,7 +143,8 @@ def _order_blocks(q: np.ndarray, s: np.ndarray, orders: np.ndarray,
     (``sin^2 = (1 - cos 2x) / 2``, ...). Orders evenly spaced by d are powers
     ``z_h = z_h0 * exp(i d q)^k`` (a cumulative product, no sine per order); others are
     taken directly, by ``direct(h)`` when given (the same values, e.g.
-    :meth:`_Exponentials.of`)."""
+    :meth:`_Exponentials.of`). ``known(h, make)``, when given, gives a block's ``z``
+    (:meth:`SharedExponentials.block`; ``make()`` computes it as above)."""
     s2 = s * s
     total = float(s2.sum())
     # np.allclose's tolerances, without its overhead (called once per periodogram)
@@ -120,38 +153,46 @@ def _order_blocks(q: np.ndarray, s: np.ndarray, orders: np.ndarray,
     blocks = []
     for start in range(0, orders.size, CHUNK):
         h = orders[start:start + CHUNK]
-        if even:
-            z = np.empty((q.size, h.size), complex)
-            z[:, 0] = np.exp(1j * h[0] * q)
-            z[:, 1:] = np.exp(1j * (h[1] - h[0]) * q)[:, None]
-            z = np.cumprod(z, axis=1)
-        elif direct is not None:
-            z = direct(h)
-        else:
-            z = np.exp(1j * q[:, None] * h[None, :])
+
+        def make(h=h) -> np.ndarray:
+            if even:
+                z = np.empty((q.size, h.size), complex)
+                z[:, 0] = np.exp(1j * h[0] * q)
+                z[:, 1:] = np.exp(1j * (h[1] - h[0]) * q)[:, None]
+                return np.cumprod(z, axis=1)
+            if direct is not None:
+                return direct(h)
+            return np.exp(1j * q[:, None] * h[None, :])
+
+        z = make() if known is None else known(h, make)
         w = s2 @ (z * z)                 # sum s^2 cos 2hq + i sum s^2 sin 2hq
         a = 0.5 * (total - w.real)       # sum (s sin)^2
         c = 0.5 * (total + w.real)       # sum (s cos)^2
         bb = 0.5 * w.imag                # sum s^2 sin cos
         det = a * c - bb * bb
-        blocks.append(_OrderBlock(z, a, c, bb, det, det > 1e-12 * a * c))
+        ok = det > 1e-12 * a * c
+        blocks.append(_OrderBlock(z, a, c, bb, det, ok, bool(ok.all())))
     return blocks
 
 
 def _scan_blocks(blocks: list[_OrderBlock], s: np.ndarray, resid: np.ndarray) -> np.ndarray:
     """:func:`_scan_joint` from its :func:`_order_blocks`."""
-    out = np.empty(sum(b.z.shape[1] for b in blocks))
     rs = resid * s
-    start = 0
+    parts = []
     for b in blocks:
         g = rs @ b.z                     # cos part + i sin part
         g1, g2 = g.imag, g.real
-        a, c, bb, ok = b.a, b.c, b.bb, b.ok
+        a, c, bb = b.a, b.c, b.bb
+        if b.all_ok:                     # (the same elements as through the mask)
+            parts.append((c * g1 * g1 - 2 * bb * g1 * g2 + a * g2 * g2) / b.det)
+            continue
         ss = np.zeros(g.size)
+        ok = b.ok
         ss[ok] = (c * g1 * g1 - 2 * bb * g1 * g2 + a * g2 * g2)[ok] / b.det[ok]
-        out[start:start + g.size] = ss
-        start += g.size
-    return out
+        parts.append(ss)
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def _scan_joint(q: np.ndarray, s: np.ndarray, resid: np.ndarray, orders: np.ndarray
@@ -186,8 +227,12 @@ def _threshold(tried: int, dof: int) -> float:
 class _Search:
     """The state of one search: the runs, the data and the terms without lines."""
 
-    def __init__(self, runs, d: np.ndarray, terms_for: Callable[[dict], list]) -> None:
-        self.runs, self.d, self.terms_for = runs, d, terms_for
+    def __init__(self, runs, d: np.ndarray, terms_for: Callable[[dict], list],
+                 lines_for: Callable[[dict], list] | None = None,
+                 shared: SharedExponentials | None = None) -> None:
+        self.runs, self.d, self.terms_for, self.shared = runs, d, terms_for, shared
+        self.lines_for = lines_for or (lambda found: [
+            t for t in terms_for(found) if t.key.startswith("cyclic:")])
         self.q = np.vstack([r.joints_rad for r in runs])
         self.s = np.vstack([r.sensitivity_mm_per_rad for r in runs])
         self.orders = {j: o for j in range(self.q.shape[1]) if np.any(self.s[:, j])
@@ -224,7 +269,11 @@ class _Search:
             table = self._exponentials.get((j, stride))
             if table is None:
                 table = self._exponentials[j, stride] = _Exponentials(q, self.orders[j])
-            blocks = _order_blocks(q, s, orders, self._direct(table))
+            known = None
+            if self.shared is not None and stride == 1:
+                def known(h, make, j=j):
+                    return self.shared.block(self.runs, j, h, make)
+            blocks = _order_blocks(q, s, orders, self._direct(table), known)
             if self._kept + q.size * orders.size <= KEPT_ELEMENTS:
                 self._blocks[key] = blocks
                 self._kept += q.size * orders.size
@@ -259,7 +308,7 @@ class _Search:
             r = self.d - fixed
             self._base = (q, r - q @ (q.T @ r))
         q, r = self._base
-        lines = [t.columns for t in self.terms_for(found) if t.key.startswith("cyclic:")]
+        lines = [t.columns for t in self.lines_for(found)]
         if not lines:
             return r, q.shape[1]
         a = np.column_stack(lines)
@@ -341,11 +390,15 @@ class _Search:
         return out
 
 
-def find_cyclic_lines(runs, d: np.ndarray, terms_for: Callable[[dict], list]
-                      ) -> dict[int, list[float]]:
+def find_cyclic_lines(runs, d: np.ndarray, terms_for: Callable[[dict], list],
+                      lines_for: Callable[[dict], list] | None = None,
+                      shared: SharedExponentials | None = None) -> dict[int, list[float]]:
     """The cyclic orders found, ``{joint (1-based): [orders per revolution]}`` (module
-    docstring); ``terms_for(lines)`` gives every term of the fit with those lines."""
-    search = _Search(runs, np.asarray(d, float), terms_for)
+    docstring); ``terms_for(lines)`` gives every term of the fit with those lines,
+    ``lines_for(lines)`` the cyclic terms among them alone, in the same order (default:
+    picked from ``terms_for``'s by their ``cyclic:`` keys); ``shared``: the exponentials
+    of the runs kept across one set-up's searches (:class:`SharedExponentials`)."""
+    search = _Search(runs, np.asarray(d, float), terms_for, lines_for, shared)
     if not search.orders:
         return {}
     found: dict[int, list[float]] = {}

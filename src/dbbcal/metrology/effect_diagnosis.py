@@ -20,7 +20,7 @@ from dataclasses import replace
 import numpy as np
 
 from dbbcal.metrology.circle_signatures import CircleTerms, RunSignals
-from dbbcal.metrology.cyclic_search import find_cyclic_lines
+from dbbcal.metrology.cyclic_search import SharedExponentials, find_cyclic_lines
 from dbbcal.metrology.diagnostics import DEFAULT_REVERSAL_TOL_DEG, DEFAULT_SPIKE_WIDTH_DEG
 from dbbcal.metrology.effect_ranking import EffectRanking, rank_effects, ranked
 from dbbcal.metrology.harmonic_order import determined_order
@@ -54,6 +54,7 @@ class _WidthFit:
         self.fixed_offset = sum((t.offset for t in others if t.offset is not None),
                                 np.zeros(d.size))
         self.q = np.linalg.qr(np.column_stack([t.columns for t in others]))[0]
+        self.free = d - self.fixed_offset           # the data less the fixed offsets
         self.joints = list(built.lost_motion_joints)
         self._ss: dict[bytes, float] = {}
 
@@ -71,9 +72,13 @@ class _WidthFit:
 
     def _ss_at(self, widths) -> float:
         offsets, cols = self.built.play_parts(widths)
-        r = self.d - self.fixed_offset
-        for k, j in enumerate(self.joints):     # a play of width 0 has no offset
-            r = r - ((offsets[:, k] if widths[j] > 0 else 0.0) + widths[j] * cols[:, k])
+        w = np.asarray(widths, dtype=float)[self.joints][:, None]
+        # each joint's play, offset + width * column (a play of width 0 has no offset),
+        # element by element (a row per joint), then taken off the data joint by joint
+        plays = np.where(w > 0, offsets.T, 0.0) + w * cols.T
+        r = self.free
+        for play in plays:
+            r = r - play
         r = self._project(r)
         return float(r @ r)
 
@@ -84,7 +89,7 @@ class _WidthFit:
         for k, j in enumerate(self.joints):
             if widths[j] > 0:
                 fixed = fixed + offsets[:, k]
-        r = self._project(self.d - self.fixed_offset - fixed)
+        r = self._project(self.free - fixed)
         a = self._project(np.ascontiguousarray(cols))
         x, *_ = np.linalg.lstsq(a, r, rcond=None)
         out = np.zeros(self.n)
@@ -127,18 +132,51 @@ SPIKE_WIDTH_RANGE_DEG = (0.25, 16.0)
 """The decays of a reversal spike searched, deg of bar travel."""
 
 
+class _SpikeFitLayout:
+    """The design matrix and right-hand side of the spike-width search's fits, kept
+    between its trial decays: only the spikes' and the start transient's columns change
+    with the decay, so they are written into the matrix of the first trial in place (the
+    same values, at the same places as a fresh stack), and the terms' fixed offsets (the
+    plays') are summed once. Another layout of terms, or an offset on a changing term,
+    stacks afresh."""
+
+    CHANGING = ("spikes:", "start")
+
+    def __init__(self) -> None:
+        self.keys: list | None = None
+
+    def update(self, terms, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(a, d - offsets) of ``terms`` on the data ``d``."""
+        keys = [(t.key, t.columns.shape) for t in terms]
+        changing = [t.key.startswith(self.CHANGING) for t in terms]
+        if (keys != self.keys
+                or any(t.offset is not None for t, c in zip(terms, changing, strict=True) if c)):
+            fixed = sum((t.offset for t in terms if t.offset is not None), np.zeros(d.size))
+            self.a = np.column_stack([t.columns for t in terms])
+            self.rhs = d - fixed
+            self.keys = keys
+            ends = np.cumsum([t.columns.shape[1] for t in terms])
+            self.slots = [slice(e - t.columns.shape[1], e)
+                          for t, e, c in zip(terms, ends, changing, strict=True) if c]
+            return self.a, self.rhs
+        for t, slot in zip((t for t, c in zip(terms, changing, strict=True) if c),
+                           self.slots, strict=True):
+            self.a[:, slot] = t.columns.reshape(d.size, -1)
+        return self.a, self.rhs
+
+
 def _choose_spike_width(d, built, widths) -> float:
     """The spike decay in :data:`SPIKE_WIDTH_RANGE_DEG` with the least residual (the plays
     at ``widths``, linearised there), by golden-section search on its logarithm (to 2 %);
     sets it on ``built`` and returns it."""
 
+    kept = _SpikeFitLayout()
+
     def ss(log_w: float) -> float:
         built.set_spike_width(math.exp(log_w))
-        terms = built.terms(widths)
-        fixed = sum((t.offset for t in terms if t.offset is not None), np.zeros(d.size))
-        a = np.column_stack([t.columns for t in terms])
-        x, *_ = np.linalg.lstsq(a, d - fixed, rcond=None)
-        r = d - fixed - a @ x
+        a, rhs = kept.update(built.terms(widths), d)
+        x, *_ = np.linalg.lstsq(a, rhs, rcond=None)
+        r = rhs - a @ x
         return float(r @ r)
 
     lo, hi = (math.log(w) for w in SPIKE_WIDTH_RANGE_DEG)
@@ -173,9 +211,11 @@ def _physical(items):
 def diagnose_effects(runs: list[RunSignals], *, orders: int | None = None,
                      spike_width_deg: float = DEFAULT_SPIKE_WIDTH_DEG,
                      reversal_tol_deg: float = DEFAULT_REVERSAL_TOL_DEG,
-                     source: str = "circle") -> EffectRanking:
+                     source: str = "circle",
+                     exponentials: SharedExponentials | None = None) -> EffectRanking:
     """The ranked list of ``runs`` (one run, or the runs of one set-up) in um (module
-    docstring); ``orders``: the harmonic order (None: what the arc determines)."""
+    docstring); ``orders``: the harmonic order (None: what the arc determines);
+    ``exponentials``: the cyclic search's, kept across the diagnoses of one set-up."""
     d = np.concatenate([np.asarray(r.deviation_mm, float) for r in runs])
     t = np.concatenate([np.asarray(r.angle_rad, float) for r in runs])
     order = determined_order(t, orders, source=source)
@@ -205,7 +245,8 @@ def diagnose_effects(runs: list[RunSignals], *, orders: int | None = None,
                          "travel (the least residual from "
                          f"{SPIKE_WIDTH_RANGE_DEG[0]:g} to {SPIKE_WIDTH_RANGE_DEG[1]:g} deg)")
     if built.mapped:
-        found.update(find_cyclic_lines(runs, d, lambda lines: built.terms(widths, lines)))
+        found.update(find_cyclic_lines(runs, d, lambda lines: built.terms(widths, lines),
+                                       built.line_terms, exponentials))
         if found and built.lost_motion_joints:
             widths = _WidthFit(d, built, found, n_joints).run(widths)
         elif not found:
