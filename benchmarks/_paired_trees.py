@@ -18,6 +18,18 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+THIS_SRC = Path(__file__).resolve().parents[1] / "src"
+"""This checkout's ``src``: the tree a benchmark measures."""
+
+
+def code_trees(baseline: Path | None) -> dict[str, Path]:
+    """The code trees a paired benchmark runs, by name: ``"this"`` (this checkout's src)
+    and, when given, ``"baseline"`` (another checkout's src, e.g. a worktree at the
+    commit to compare with)."""
+    trees = {"this": THIS_SRC}
+    if baseline is not None:
+        trees["baseline"] = Path(baseline).resolve()
+    return trees
 
 class ChildTree:
     """A child process of ``script`` importing dbbcal from ``src`` (``child_args`` after

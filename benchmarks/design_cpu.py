@@ -39,7 +39,7 @@ import time
 import warnings
 from pathlib import Path
 
-from _paired_trees import ChildTree, run_interleaved
+from _paired_trees import ChildTree, code_trees, run_interleaved
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_ROBOTS = ["ur5e", str(HERE.parent / "examples" / "programs" / "abb-irb120.toml")]
@@ -186,9 +186,7 @@ def main() -> None:
     if args.child:
         _child(jobs)
         return
-    srcs = {"this": HERE.parent / "src"}
-    if args.baseline:
-        srcs["baseline"] = args.baseline.resolve()
+    srcs = code_trees(args.baseline)
     cpu: dict[tuple[str, int], list[float]] = {}
     prints: dict[tuple[str, int], set[str]] = {}
 

@@ -30,7 +30,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _paired_trees import ChildTree, run_interleaved
+from _paired_trees import ChildTree, code_trees, run_interleaved
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_CAMPAIGN = HERE.parent / "examples" / "epson-30-planes" / "campaign.toml"
@@ -79,9 +79,7 @@ def main() -> None:
     if args.child:
         _child(args.child, campaigns)
         return
-    srcs = {"this": HERE.parent / "src"}
-    if args.baseline:
-        srcs["baseline"] = args.baseline.resolve()
+    srcs = code_trees(args.baseline)
     cpu: dict[tuple[str, int], list[float]] = {}
     prints: dict[tuple[str, int], set[str]] = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -42,7 +42,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _paired_trees import ChildTree, run_interleaved
+from _paired_trees import ChildTree, code_trees, run_interleaved
 
 HERE = Path(__file__).resolve().parent
 EXAMPLE = HERE.parent / "examples" / "epson-30-planes" / "campaign.toml"
@@ -209,9 +209,7 @@ def main() -> None:
         _child(folder, spec["jobs"], spec["campaigns"])
         return
     jobs = list(args.only or JOBS)
-    srcs = {"this": HERE.parent / "src"}
-    if args.baseline:
-        srcs["baseline"] = args.baseline.resolve()
+    srcs = code_trees(args.baseline)
     cpu: dict[tuple[str, int], list[dict]] = {}
     prints: dict[tuple[str, int], set[str]] = {}
     with tempfile.TemporaryDirectory() as tmp:
